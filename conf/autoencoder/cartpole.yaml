@@ -1,0 +1,6 @@
+# Auto-encoder for CartPole (paper Sec. III-A): MSE, Adam, 25 epochs.
+epochs: 25
+batch_size: 32               # ours: the paper gives none (Keras' default is 32)
+optimizer: adam
+lr: 0.001                    # ours: Keras' Adam default
+augment: null                # no augmentation for vector inputs

@@ -1,0 +1,24 @@
+# @package _global_
+# CartPole as the paper runs it (Kimura 2018, Sec. III-A).
+env:
+  name: cartpole
+  id: daqn/CartPole-v1
+  angle_limit_deg: 15        # paper: episode ends past 15 deg; gymnasium's own default is 12 deg
+  max_episode_steps: 300     # paper: maximum reward 300
+  corpora: [all]             # pretraining corpora this env can provide (besides none)
+  corpus_samples: 10000      # paper: 10k random-policy steps
+  collect_envs: 8            # vector envs that collect the random-policy corpus
+  network:
+    input_scale: 1.0         # observations are fed as they are
+    decoder_output: linear   # reconstruct raw (unbounded) observations
+    encoder:                 # paper Fig. 2: three hidden ReLU layers; 16 units as keras-rl's example
+      - {kind: dense, units: 16}
+      - {kind: dense, units: 16}
+      - {kind: dense, units: 16}
+
+train:
+  steps: 3000                # paper reports the reward at 3k DQN steps
+
+eval:
+  every: 250                 # ours: the paper's curve points are not given
+  episodes: 100              # paper: 100 test episodes

@@ -1,0 +1,46 @@
+"""Exploration policies with keras-rl's semantics (rl/policy.py); the test policy is greedy."""
+
+from dataclasses import dataclass
+
+import numpy as np
+from omegaconf import DictConfig
+
+from daqn.errors import ConfigError
+
+KINDS = ("boltzmann", "eps_greedy")
+
+
+def boltzmann_probabilities(q: np.ndarray, tau: float, clip: tuple[float, float]) -> np.ndarray:
+    """keras-rl BoltzmannQPolicy: p ∝ exp(clip(q / tau)); the clip keeps exp finite."""
+    weights = np.exp(np.clip(q.astype(np.float64) / tau, clip[0], clip[1]))
+    return weights / weights.sum()
+
+
+def linear_schedule(start: float, end: float, steps: int, step: int) -> float:
+    """keras-rl LinearAnnealedPolicy: from `start` to `end` over `steps`, then held at `end`."""
+    if steps <= 0:
+        return end
+    return start + (end - start) * min(step, steps) / steps
+
+
+@dataclass
+class Explorer:
+    cfg: DictConfig
+
+    def __post_init__(self):
+        if self.cfg.kind not in KINDS:
+            raise ConfigError(f"agent.exploration.kind={self.cfg.kind!r}; valid: {', '.join(KINDS)}")
+
+    def value(self, step: int) -> float:
+        """The exploration parameter at `step`: Boltzmann tau or epsilon."""
+        if self.cfg.kind == "boltzmann":
+            return float(self.cfg.tau)
+        return linear_schedule(self.cfg.eps_start, self.cfg.eps_end, self.cfg.eps_steps, step)
+
+    def act(self, q: np.ndarray, step: int, rng: np.random.Generator) -> int:
+        if self.cfg.kind == "boltzmann":
+            p = boltzmann_probabilities(q, self.cfg.tau, tuple(self.cfg.clip))
+            return int(rng.choice(len(q), p=p))
+        if rng.random() < self.value(step):
+            return int(rng.integers(len(q)))
+        return int(np.argmax(q))

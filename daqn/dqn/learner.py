@@ -1,0 +1,64 @@
+"""The DQN update, with keras-rl's semantics (rl/agents/dqn.py) as options.
+
+target  y = r + gamma * (1 - terminal) * Q_target(s', a*)
+        a* = argmax_a Q_online(s', a)   with Double DQN, else argmax_a Q_target(s', a)
+loss    Huber(y - Q(s, a)) with threshold delta_clip; delta_clip = inf gives 0.5 * x^2
+"""
+
+import math
+
+import torch
+from omegaconf import DictConfig
+from torch import nn
+
+from daqn.errors import ConfigError
+
+OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "rmsprop": torch.optim.RMSprop}
+
+
+def make_optimizer(name: str, params, lr: float) -> torch.optim.Optimizer:
+    if name not in OPTIMIZERS:
+        raise ConfigError(f"optimizer={name!r}; valid: {', '.join(OPTIMIZERS)}")
+    return OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr)
+
+
+def huber(x: torch.Tensor, delta: float) -> torch.Tensor:
+    if math.isinf(delta):
+        return 0.5 * x.square()
+    absolute = x.abs()
+    return torch.where(absolute < delta, 0.5 * x.square(), delta * (absolute - 0.5 * delta))
+
+
+@torch.no_grad()
+def td_target(batch: dict, online: nn.Module, target: nn.Module, gamma: float, double_dqn: bool) -> torch.Tensor:
+    next_q = target(batch["next_obs"])
+    if double_dqn:
+        best = online(batch["next_obs"]).argmax(dim=1, keepdim=True)
+    else:
+        best = next_q.argmax(dim=1, keepdim=True)
+    next_value = next_q.gather(1, best).squeeze(1)
+    return batch["reward"] + gamma * (1.0 - batch["terminal"]) * next_value
+
+
+def update(online: nn.Module, target: nn.Module, optimizer: torch.optim.Optimizer, batch: dict, agent: DictConfig) -> dict:
+    """One gradient step on a sampled batch; returns the loss and mean Q of the taken actions."""
+    y = td_target(batch, online, target, agent.gamma, agent.double_dqn)
+    q = online(batch["obs"]).gather(1, batch["action"].unsqueeze(1)).squeeze(1)
+    loss = huber(y - q, float(agent.delta_clip)).mean()
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if agent.grad_clip is not None:
+        nn.utils.clip_grad_norm_(online.parameters(), agent.grad_clip)
+    optimizer.step()
+    return {"loss": loss.item(), "mean_q": q.mean().item()}
+
+
+@torch.no_grad()
+def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
+    """theta_target <- (1 - tau) * theta_target + tau * theta_online."""
+    for t, o in zip(target.parameters(), online.parameters(), strict=True):
+        t.lerp_(o, tau)
+
+
+def hard_update(target: nn.Module, online: nn.Module) -> None:
+    target.load_state_dict(online.state_dict())

@@ -1,0 +1,141 @@
+"""The DQN training loop. Everything a run needs to continue lives in one TrainState."""
+
+import copy
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import torch
+from omegaconf import DictConfig
+from torch import nn
+
+from daqn.dqn import learner
+from daqn.dqn.explore import Explorer
+from daqn.dqn.replay import ReplayMemory
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainState:
+    qnet: nn.Module
+    target: nn.Module
+    optimizer: torch.optim.Optimizer
+    replay: ReplayMemory
+    rng: np.random.Generator          # exploration and replay sampling
+    step: int = 0                     # DQN steps done (keras-rl's `step` of the next action)
+    updates: int = 0                  # gradient steps done
+    episodes: int = 0
+    history: list = field(default_factory=list)  # (step, metrics) of every evaluation
+
+    def state_dict(self) -> dict:
+        return {
+            "qnet": self.qnet.state_dict(), "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(), "replay": self.replay.state_dict(),
+            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+            "step": self.step, "updates": self.updates, "episodes": self.episodes, "history": self.history,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.qnet.load_state_dict(state["qnet"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.replay.load_state_dict(state["replay"])
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        self.step, self.updates, self.episodes = state["step"], state["updates"], state["episodes"]
+        self.history = state["history"]
+
+
+def init_state(qnet: nn.Module, env: gym.Env, agent: DictConfig, seed: int) -> TrainState:
+    target = copy.deepcopy(qnet)
+    target.requires_grad_(False)
+    space = env.observation_space
+    return TrainState(
+        qnet=qnet, target=target,
+        optimizer=learner.make_optimizer(agent.optimizer, qnet.parameters(), agent.lr),
+        replay=ReplayMemory(agent.memory, space.shape, space.dtype),
+        rng=np.random.default_rng(seed),
+    )
+
+
+def _device(module: nn.Module) -> torch.device:
+    return next(module.parameters()).device
+
+
+def train(
+    state: TrainState,
+    env: gym.Env,
+    agent: DictConfig,
+    steps: int,
+    evaluate: Callable[[nn.Module], dict],
+    log_metrics: Callable[[dict, int], None],
+    eval_every: int,
+    log_every: int,
+    seed: int,
+    checkpoint: Callable[[TrainState], None] | None = None,
+    checkpoint_every: int = 0,
+) -> TrainState:
+    """Run DQN from `state.step` to `steps`; evaluate at 0, every `eval_every` and at the end."""
+    explorer = Explorer(agent.exploration)
+    device = _device(state.qnet)
+    hard_every = int(agent.target_update) if agent.target_update >= 1 else 0
+
+    def run_evaluation():
+        metrics = evaluate(state.qnet)
+        state.history.append((state.step, metrics))
+        log_metrics(metrics, state.step)
+        log.info("step %d: %s", state.step, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
+
+    if state.step == 0:
+        run_evaluation()
+    obs, _ = env.reset(seed=seed)
+    episode_reward, window = 0.0, {"loss": [], "mean_q": []}
+    clock, clock_step = time.perf_counter(), state.step
+    while state.step < steps:
+        step = state.step
+        with torch.no_grad():
+            q = state.qnet(torch.as_tensor(obs, device=device).unsqueeze(0))[0].cpu().numpy()
+        action = explorer.act(q, step, state.rng)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        state.replay.add(obs, action, reward, next_obs, terminated)
+        episode_reward += float(reward)
+
+        if step > agent.warmup and step % agent.train_interval == 0:
+            batch = state.replay.sample(agent.batch_size, state.rng, device)
+            out = learner.update(state.qnet, state.target, state.optimizer, batch, agent)
+            state.updates += 1
+            window["loss"].append(out["loss"])
+            window["mean_q"].append(out["mean_q"])
+            if not hard_every:
+                learner.soft_update(state.target, state.qnet, float(agent.target_update))
+        if hard_every and step % hard_every == 0:
+            learner.hard_update(state.target, state.qnet)
+
+        if terminated or truncated:
+            state.episodes += 1
+            log_metrics({"train/episode_reward": episode_reward}, step + 1)
+            episode_reward = 0.0
+            next_obs, _ = env.reset()
+        obs = next_obs
+        state.step = step + 1
+
+        if state.step % log_every == 0 or state.step == steps:
+            elapsed = time.perf_counter() - clock
+            metrics = {f"train/{k}": float(np.mean(v)) for k, v in window.items() if v}
+            metrics |= {"train/exploration": explorer.value(state.step), "train/episodes": state.episodes,
+                        "perf/steps_per_sec": (state.step - clock_step) / max(elapsed, 1e-9)}
+            log_metrics(metrics, state.step)
+            window = {k: [] for k in window}
+        if state.step % eval_every == 0 or state.step == steps:
+            run_evaluation()
+        if checkpoint and checkpoint_every and state.step % checkpoint_every == 0 and state.step < steps:
+            checkpoint(state)
+        if state.step % log_every == 0 or state.step % eval_every == 0:
+            clock, clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
+    if checkpoint:
+        checkpoint(state)
+    return state

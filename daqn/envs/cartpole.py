@@ -1,0 +1,19 @@
+"""CartPole with the paper's failure angle (15 deg) instead of gymnasium's 12 deg."""
+
+import math
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+
+
+class PaperCartPole(CartPoleEnv):
+    def __init__(self, angle_limit_deg: float = 15.0, render_mode: str | None = None):
+        super().__init__(render_mode=render_mode)
+        self.theta_threshold_radians = angle_limit_deg * 2 * math.pi / 360
+        # Twice the limit, as gymnasium does, so the failing observation stays in bounds.
+        high = np.array(
+            [self.x_threshold * 2, np.inf, self.theta_threshold_radians * 2, np.inf],
+            dtype=np.float32,
+        )
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)

@@ -1,0 +1,142 @@
+"""Encoder, mirrored decoder and Q-network, built from the layer specs in `env.network`.
+
+A spec is a list of layers: {kind: dense, units}, {kind: conv, filters, kernel, stride, padding},
+{kind: maxpool, size}, {kind: flatten} (added automatically before the first dense layer on
+image inputs). Every weighted layer carries a ReLU, as in the paper. The decoder mirrors the
+encoder (dense -> dense, conv -> transposed conv, maxpool -> up-sampling), so an auto-encoder's
+encoder and a Q-network's encoder have identical layers and their weights can be copied.
+"""
+
+from collections.abc import Sequence
+
+import torch
+from omegaconf import DictConfig
+from torch import nn
+
+from daqn.errors import ConfigError
+
+LAYER_KINDS = ("dense", "conv", "maxpool", "flatten")
+DECODER_OUTPUTS = ("linear", "sigmoid")
+
+
+class Preprocess(nn.Module):
+    """Observation -> network input: images (uint8 HWC) become float CHW, then scaled."""
+
+    def __init__(self, obs_shape: Sequence[int], scale: float):
+        super().__init__()
+        self.image = len(obs_shape) == 3
+        self.scale = float(scale)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = obs.float()
+        if self.image:
+            x = x.permute(0, 3, 1, 2)
+        return x * self.scale if self.scale != 1.0 else x
+
+
+def input_shape(obs_shape: Sequence[int]) -> tuple[int, ...]:
+    """Shape the encoder sees for one observation (channels first for images)."""
+    if len(obs_shape) == 3:
+        h, w, c = obs_shape
+        return (c, h, w)
+    return tuple(obs_shape)
+
+
+def _layer(spec: DictConfig, in_shape: tuple[int, ...]) -> nn.Module:
+    kind = spec.kind
+    if kind == "dense":
+        if len(in_shape) != 1:
+            raise ConfigError(f"dense layer needs a flat input, got shape {in_shape}; add {{kind: flatten}}")
+        return nn.Sequential(nn.Linear(in_shape[0], spec.units), nn.ReLU())
+    if kind == "conv":
+        if len(in_shape) != 3:
+            raise ConfigError(f"conv layer needs an image input (C, H, W), got shape {in_shape}")
+        conv = nn.Conv2d(in_shape[0], spec.filters, spec.kernel, spec.get("stride", 1), spec.get("padding", 0))
+        return nn.Sequential(conv, nn.ReLU())
+    if kind == "maxpool":
+        return nn.MaxPool2d(spec.size)
+    if kind == "flatten":
+        return nn.Flatten()
+    raise ConfigError(f"unknown layer kind {kind!r}; valid: {', '.join(LAYER_KINDS)}")
+
+
+def _out_shape(module: nn.Module, in_shape: tuple[int, ...]) -> tuple[int, ...]:
+    with torch.no_grad():
+        return tuple(module(torch.zeros(1, *in_shape)).shape[1:])
+
+
+def build_encoder(specs: Sequence[DictConfig], in_shape: tuple[int, ...]) -> tuple[nn.Sequential, list[tuple]]:
+    """The encoder and the shape entering each of its layers (plus the output shape last)."""
+    layers, shapes = [], [in_shape]
+    for spec in specs:
+        if spec.kind == "dense" and len(shapes[-1]) > 1:
+            layers.append(nn.Flatten())
+            shapes.append(_out_shape(layers[-1], shapes[-1]))
+        layers.append(_layer(spec, shapes[-1]))
+        shapes.append(_out_shape(layers[-1], shapes[-1]))
+    if not any(weighted_layers(nn.Sequential(*layers))):
+        raise ConfigError("env.network.encoder has no weighted layer (dense or conv)")
+    return nn.Sequential(*layers), shapes
+
+
+def _mirror(layer: nn.Module, in_shape: tuple, out_shape: tuple, last: bool, output: str) -> nn.Module:
+    """The decoder layer that maps `out_shape` back to `in_shape`."""
+    activation = (nn.Identity() if output == "linear" else nn.Sigmoid()) if last else nn.ReLU()
+    if isinstance(layer, nn.Flatten):
+        return nn.Unflatten(1, in_shape)
+    if isinstance(layer, nn.MaxPool2d):
+        return nn.Upsample(size=in_shape[1:], mode="nearest")
+    inner = layer[0]
+    if isinstance(inner, nn.Linear):
+        return nn.Sequential(nn.Linear(inner.out_features, inner.in_features), activation)
+    conv = nn.ConvTranspose2d(inner.out_channels, inner.in_channels, inner.kernel_size, inner.stride, inner.padding)
+    # Strided convolutions lose rows/columns; output_padding restores the exact input size.
+    natural = _out_shape(conv, out_shape)
+    conv.output_padding = (in_shape[1] - natural[1], in_shape[2] - natural[2])
+    return nn.Sequential(conv, activation)
+
+
+def build_decoder(encoder: nn.Sequential, shapes: list[tuple], output: str) -> nn.Sequential:
+    if output not in DECODER_OUTPUTS:
+        raise ConfigError(f"env.network.decoder_output={output!r}; valid: {', '.join(DECODER_OUTPUTS)}")
+    layers = list(encoder)
+    last_weighted = min(weighted_layers(encoder))
+    mirrored = [
+        _mirror(layers[i], shapes[i], shapes[i + 1], last=(i == last_weighted), output=output)
+        for i in reversed(range(len(layers)))
+    ]
+    return nn.Sequential(*mirrored)
+
+
+def weighted_layers(encoder: nn.Sequential) -> list[int]:
+    """Indices of the encoder layers that carry weights: the units `transfer.depth` counts."""
+    return [i for i, layer in enumerate(encoder) if any(True for _ in layer.parameters())]
+
+
+class QNetwork(nn.Module):
+    """Encoder + a randomly initialised linear head with one output per action."""
+
+    def __init__(self, network: DictConfig, obs_shape: Sequence[int], n_actions: int):
+        super().__init__()
+        self.preprocess = Preprocess(obs_shape, network.input_scale)
+        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape))
+        self.head = nn.Linear(shapes[-1][0], n_actions)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.encoder(self.preprocess(obs)))
+
+
+class AutoEncoder(nn.Module):
+    """The same encoder as the Q-network, with a mirrored decoder that reconstructs its input."""
+
+    def __init__(self, network: DictConfig, obs_shape: Sequence[int]):
+        super().__init__()
+        self.preprocess = Preprocess(obs_shape, network.input_scale)
+        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape))
+        if len(shapes[-1]) != 1:
+            raise ConfigError(f"the encoder must end in a flat layer for the Q head, got shape {shapes[-1]}")
+        self.decoder = build_decoder(self.encoder, shapes, network.decoder_output)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Reconstruction of an already preprocessed input."""
+        return self.decoder(self.encoder(x))

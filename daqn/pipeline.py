@@ -1,0 +1,101 @@
+"""One DAQN run, top to bottom: env -> Q-network -> (corpus -> auto-encoder -> transfer) -> DQN."""
+
+import logging
+import tempfile
+from pathlib import Path
+
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from daqn import autoencoder, envs, tracking, transfer
+from daqn.data import corpora
+from daqn.dqn import loop
+from daqn.errors import ConfigError
+from daqn.evaluate import GreedyEpisodes
+from daqn.nets import QNetwork
+
+log = logging.getLogger(__name__)
+
+
+def validate(cfg: DictConfig) -> None:
+    """Fail before any work on a config that cannot run, naming the valid choices."""
+    corpora.check(cfg.pretrain, cfg.env)
+    if cfg.train.steps < 1 or cfg.eval.every < 1 or cfg.train.log_every < 1:
+        raise ConfigError("train.steps, eval.every and train.log_every must be positive integers")
+    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
+
+
+def _output_dir() -> Path:
+    if HydraConfig.initialized():
+        return Path(HydraConfig.get().runtime.output_dir)
+    return Path(tempfile.mkdtemp(prefix="daqn-"))
+
+
+def pretrain(cfg: DictConfig, qnet: QNetwork, device: torch.device, out: Path) -> tuple[str, list[str]]:
+    """Fit the auto-encoder in its own MLflow run, copy its encoder into `qnet`; return run id, copied layers."""
+    corpus = corpora.load(cfg.pretrain, cfg.env, cfg.seed)
+    with tracking.start_run(cfg, "autoencoder", f"ae-{cfg.pretrain.corpus}-seed{cfg.seed}") as run:
+        run.log_params(tracking.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
+        ae = autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics)
+        torch.save(ae.state_dict(), out / "autoencoder.pt")
+        run.log_artifact(out / "autoencoder.pt")
+    copied = transfer.copy(ae.encoder, qnet.encoder, cfg.transfer.depth, cfg.transfer.freeze)
+    return run.id, copied
+
+
+def run(cfg: DictConfig) -> dict:
+    validate(cfg)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    device = torch.device(cfg.device)
+    out = _output_dir()
+    method = tracking.method_name(cfg.pretrain, cfg.transfer)
+
+    env = envs.make(cfg.env)
+    torch.manual_seed(cfg.seed)  # the same Q-network initialisation for every method of a seed
+    qnet = QNetwork(cfg.env.network, env.observation_space.shape, env.action_space.n).to(device)
+    transfer.resolve_depth(cfg.transfer.depth, qnet.encoder)  # reject a bad depth before any work
+
+    lineage: dict[str, str] = {}
+    if cfg.pretrain.corpus != "none":
+        lineage["pretrain_run_id"], copied = pretrain(cfg, qnet, device, out)
+        lineage["transferred_layers"] = ",".join(copied)
+
+    with tracking.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=lineage) as run:
+        run.log_params(tracking.flatten(cfg) | {"overrides": " ".join(tracking.hydra_overrides())})
+        (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        (out / "overrides.yaml").write_text(OmegaConf.to_yaml(tracking.hydra_overrides()))
+        run.log_artifact(out / "config.yaml")
+        run.log_artifact(out / "overrides.yaml")
+
+        state = loop.init_state(qnet, env, cfg.agent, cfg.seed)
+        evaluator = GreedyEpisodes(cfg.env, cfg.eval.episodes, cfg.seed + cfg.eval.seed_offset)
+
+        def checkpoint(s: loop.TrainState) -> None:
+            torch.save(s.state_dict(), out / "checkpoint.pt")
+
+        loop.train(
+            state, env, cfg.agent, cfg.train.steps, evaluator, run.log_metrics,
+            eval_every=cfg.eval.every, log_every=cfg.train.log_every, seed=cfg.seed,
+            checkpoint=checkpoint, checkpoint_every=cfg.train.checkpoint_every,
+        )
+        evaluator.close()
+        env.close()
+        torch.save({"state_dict": qnet.state_dict(), "network": OmegaConf.to_container(cfg.env.network),
+                    "obs_shape": env.observation_space.shape, "n_actions": env.action_space.n},
+                   out / "qnetwork.pt")
+        run.log_artifact(out / "qnetwork.pt")
+        run.log_artifact(out / "checkpoint.pt")
+
+    step, final = state.history[-1]
+    uri = tracking.tracking_uri(cfg.tracking)
+    print(
+        f"\n{method} seed {cfg.seed} on {cfg.env.name}: "
+        + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
+        f"MLflow run {run.id} in experiment {cfg.tracking.experiment}\n"
+        f"Open it with: mlflow ui --backend-store-uri {uri}\n",
+        flush=True,
+    )
+    return {"run_id": run.id, "method": method, "step": step, **final}

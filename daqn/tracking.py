@@ -1,0 +1,186 @@
+"""MLflow tracking: store location, run naming and tags, buffered metrics, sweep parent runs.
+
+Naming is derived, never typed: the method comes from pretrain/transfer, the run name is
+`<method>-seed<k>`, the experiment is per env. Every run carries the tags the analysis groups
+by; a Hydra multirun gets one parent run that each job's runs hang under.
+"""
+
+import logging
+import os
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import mlflow
+from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
+from mlflow.entities import Metric, Param, RunStatus, RunTag
+from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger(__name__)
+
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+PARENT_RUN_FILE = "mlflow_parent_run_id"
+
+
+def method_name(pretrain: DictConfig, transfer: DictConfig) -> str:
+    if pretrain.corpus == "none":
+        return "dqn"
+    if transfer.depth == "all":
+        return f"daqn-{pretrain.corpus}"
+    if transfer.depth == 1:
+        return f"first-layer-{pretrain.corpus}"
+    return f"daqn-{pretrain.corpus}-depth{transfer.depth}"
+
+
+def tracking_uri(tracking: DictConfig) -> str:
+    """tracking.uri, else $MLFLOW_TRACKING_URI, else SQLite in the working directory's mlruns/."""
+    uri = tracking.uri or os.environ.get("MLFLOW_TRACKING_URI")
+    if uri:
+        return uri
+    store = Path.cwd() / "mlruns"
+    store.mkdir(exist_ok=True)
+    return f"sqlite:///{store / 'mlflow.db'}"
+
+
+def _artifact_location(tracking: DictConfig, uri: str) -> str | None:
+    """Artifacts sit beside a SQLite store; a server decides for itself."""
+    if tracking.artifacts:
+        return Path(tracking.artifacts).resolve().as_uri()
+    if uri.startswith("sqlite:///"):
+        return (Path(uri.removeprefix("sqlite:///")).parent / "artifacts").as_uri()
+    return None
+
+
+def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
+    """A client on the configured store and the id of the configured experiment (created if new)."""
+    uri = tracking_uri(tracking)
+    if uri.startswith("sqlite:///"):
+        Path(uri.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name(tracking.experiment)
+    if experiment is not None:
+        return client, experiment.experiment_id
+    return client, client.create_experiment(tracking.experiment, artifact_location=_artifact_location(tracking, uri))
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=PROJECT_ROOT, capture_output=True, text=True, check=True)
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def flatten(cfg: DictConfig) -> dict[str, str]:
+    """The resolved config as dotted keys, each value within MLflow's parameter limit."""
+    flat: dict[str, str] = {}
+
+    def walk(node: Any, prefix: str) -> None:
+        if isinstance(node, dict) and node:
+            for key, value in node.items():
+                walk(value, f"{prefix}.{key}" if prefix else str(key))
+        else:
+            flat[prefix] = str(node)[:MAX_PARAM_VAL_LENGTH]
+
+    walk(OmegaConf.to_container(cfg, resolve=True), "")
+    return flat
+
+
+def hydra_overrides() -> list[str]:
+    return list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+
+
+def sweep_context() -> tuple[str | None, str | None]:
+    """(sweep id, parent run id) when this job is part of a Hydra multirun, else (None, None)."""
+    if not HydraConfig.initialized():
+        return None, None
+    hc = HydraConfig.get()
+    if hc.mode is None or hc.mode.name != "MULTIRUN":
+        return None, None
+    marker = Path(hc.sweep.dir) / PARENT_RUN_FILE
+    parent = marker.read_text().strip() if marker.exists() else None
+    return str(hc.sweep.dir), parent
+
+
+class Run:
+    """One MLflow run with buffered metrics (one database write per flush, not per point)."""
+
+    def __init__(self, client: mlflow.MlflowClient, experiment_id: str, name: str, tags: dict[str, str]):
+        self.client = client
+        self.id = client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
+        self._metrics: list[Metric] = []
+
+    def log_params(self, params: dict[str, str]) -> None:
+        items = [Param(k, v) for k, v in params.items()]
+        for i in range(0, len(items), MAX_PARAMS_TAGS_PER_BATCH):
+            self.client.log_batch(self.id, params=items[i : i + MAX_PARAMS_TAGS_PER_BATCH])
+
+    def set_tags(self, tags: dict[str, str]) -> None:
+        self.client.log_batch(self.id, tags=[RunTag(k, str(v)) for k, v in tags.items()])
+
+    def log_metrics(self, metrics: dict[str, float], step: int) -> None:
+        now = int(time.time() * 1000)
+        self._metrics += [Metric(k, float(v), now, int(step)) for k, v in metrics.items()]
+        if len(self._metrics) >= MAX_METRICS_PER_BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        for i in range(0, len(self._metrics), MAX_METRICS_PER_BATCH):
+            self.client.log_batch(self.id, metrics=self._metrics[i : i + MAX_METRICS_PER_BATCH])
+        self._metrics = []
+
+    def log_artifact(self, path: Path, folder: str | None = None) -> None:
+        self.flush()
+        self.client.log_artifact(self.id, str(path), folder)
+
+    def end(self, failed: bool = False) -> None:
+        self.flush()
+        status = RunStatus.to_string(RunStatus.FAILED if failed else RunStatus.FINISHED)
+        self.client.set_terminated(self.id, status)
+
+    def __enter__(self) -> "Run":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.end(failed=exc_type is not None)
+
+
+def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | None = None) -> Run:
+    """A run in the env's experiment with the common tags, under the sweep's parent if any."""
+    client, experiment_id = client_for(cfg.tracking)
+    sweep_id, parent = sweep_context()
+    base = {
+        "method": method_name(cfg.pretrain, cfg.transfer), "env": cfg.env.name, "corpus": cfg.pretrain.corpus,
+        "transfer": str(cfg.transfer.depth), "seed": str(cfg.seed), "stage": stage, "git_commit": git_commit(),
+    }
+    if sweep_id:
+        base["sweep_id"] = sweep_id
+    if parent:
+        base["mlflow.parentRunId"] = parent
+    return Run(client, experiment_id, name, base | (tags or {}))
+
+
+class SweepParentRun(Callback):
+    """Hydra callback: a multirun gets one parent MLflow run; every job's runs are its children."""
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep_dir = Path(config.hydra.sweep.dir)
+        sweep_dir.mkdir(parents=True, exist_ok=True)
+        client, experiment_id = client_for(config.tracking)
+        overrides = " ".join(config.hydra.overrides.task)
+        run = client.create_run(
+            experiment_id,
+            run_name=f"sweep-{sweep_dir.name}",
+            tags={"stage": "sweep", "sweep_id": str(sweep_dir), "git_commit": git_commit(), "overrides": overrides},
+        )
+        (sweep_dir / PARENT_RUN_FILE).write_text(run.info.run_id)
+        log.info("MLflow parent run %s for sweep %s", run.info.run_id, sweep_dir)
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        marker = Path(config.hydra.sweep.dir) / PARENT_RUN_FILE
+        if marker.exists():
+            client, _ = client_for(config.tracking)
+            client.set_terminated(marker.read_text().strip())
