@@ -74,7 +74,7 @@ def build_encoder(specs: Sequence[DictConfig], in_shape: tuple[int, ...]) -> tup
             shapes.append(_out_shape(layers[-1], shapes[-1]))
         layers.append(_layer(spec, shapes[-1]))
         shapes.append(_out_shape(layers[-1], shapes[-1]))
-    if not any(weighted_layers(nn.Sequential(*layers))):
+    if not weighted_layers(nn.Sequential(*layers)):
         raise ConfigError("env.network.encoder has no weighted layer (dense or conv)")
     return nn.Sequential(*layers), shapes
 

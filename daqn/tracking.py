@@ -154,7 +154,7 @@ def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | Non
     sweep_id, parent = sweep_context()
     base = {
         "method": method_name(cfg.pretrain, cfg.transfer), "env": cfg.env.name, "corpus": cfg.pretrain.corpus,
-        "transfer": str(cfg.transfer.depth), "seed": str(cfg.seed), "stage": stage, "git_commit": git_commit(),
+        "transfer": "none" if cfg.pretrain.corpus == "none" else str(cfg.transfer.depth), "seed": str(cfg.seed), "stage": stage, "git_commit": git_commit(),
     }
     if sweep_id:
         base["sweep_id"] = sweep_id

@@ -1,0 +1,3 @@
+# Pretrain on MNIST digits (an unrelated domain), resized to the input and grey -> RGB.
+corpus: mnist
+samples: ${env.corpus_samples}

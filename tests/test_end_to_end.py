@@ -1,0 +1,100 @@
+import subprocess
+import sys
+import uuid
+
+import mlflow
+import pytest
+from mlflow.artifacts import list_artifacts
+
+from daqn import pipeline
+from tests.conftest import ROOT, TINY, make_cfg
+
+EXPECTED_METHOD = {("none", "all"): "dqn", ("none", "first"): "dqn", ("all", "all"): "daqn-all", ("all", "first"): "first-layer-all"}
+
+
+def tiny_run(store, *overrides):
+    experiment = f"test-{uuid.uuid4().hex[:8]}"
+    cfg = make_cfg(*TINY, f"tracking.uri={store}", f"tracking.experiment={experiment}", *overrides)
+    return pipeline.run(cfg), mlflow.MlflowClient(store)
+
+
+def history(client, run_id):
+    run = client.get_run(run_id)
+    return {k: [(m.step, m.value) for m in client.get_metric_history(run_id, k)]
+            for k in run.data.metrics if not k.startswith("perf/")}
+
+
+@pytest.mark.parametrize("pretrain, transfer", list(EXPECTED_METHOD))
+def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, pretrain, transfer):
+    result, client = tiny_run(store, f"pretrain={pretrain}", f"transfer={transfer}", "seed=3")
+    method = EXPECTED_METHOD[(pretrain, transfer)]
+    run = client.get_run(result["run_id"])
+    assert run.info.run_name == f"{method}-seed3" and run.info.status == "FINISHED"
+    tags = run.data.tags
+    assert {tags[k] for k in ("method", "env", "corpus", "seed", "stage")} == {method, "cartpole", pretrain, "3", "dqn"}
+    assert len(tags["git_commit"]) in (40, len("unknown"))
+    assert run.data.params["agent.lr"] == "0.001" and run.data.params["train.steps"] == "40"
+    evals = client.get_metric_history(run.info.run_id, "eval/reward")
+    assert [m.step for m in evals] == [0, 20, 40]
+    assert result["eval/reward"] == evals[-1].value
+    assert {"eval/reward_std", "train/loss", "train/mean_q", "train/exploration", "perf/steps_per_sec"} <= set(run.data.metrics)
+    artifacts = {a.path for a in list_artifacts(run_id=run.info.run_id, tracking_uri=store)}
+    assert {"config.yaml", "overrides.yaml", "qnetwork.pt", "checkpoint.pt"} <= artifacts
+
+    if pretrain == "none":
+        assert "pretrain_run_id" not in tags
+        return
+    ae_run = client.get_run(tags["pretrain_run_id"])
+    assert ae_run.data.tags["stage"] == "autoencoder" and ae_run.info.status == "FINISHED"
+    assert [m.step for m in client.get_metric_history(ae_run.info.run_id, "ae/loss")] == [1, 2]
+
+
+def test_transferred_layers_tag_matches_depth(store):
+    first, client = tiny_run(store, "transfer=first")
+    every, _ = tiny_run(store, "transfer=all")
+    assert client.get_run(first["run_id"]).data.tags["transferred_layers"] == "encoder.0"
+    assert client.get_run(every["run_id"]).data.tags["transferred_layers"] == "encoder.0,encoder.1,encoder.2"
+
+
+def test_same_seed_same_config_gives_identical_metric_history(store):
+    a, client = tiny_run(store, "seed=5")
+    b, _ = tiny_run(store, "seed=5")
+    c, _ = tiny_run(store, "seed=6")
+    assert history(client, a["run_id"]) == history(client, b["run_id"])
+    assert history(client, a["run_id"]) != history(client, c["run_id"])
+
+
+def run_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
+    experiment = f"test-sweep-{uuid.uuid4().hex[:8]}"
+    out = run_cli("env=cartpole", "pretrain=none", "-m", "seed=0,1", *TINY, f"tracking.uri={store}",
+                  f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    client = mlflow.MlflowClient(store)
+    runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    parents = [r for r in runs if r.data.tags.get("stage") == "sweep"]
+    children = [r for r in runs if r.data.tags.get("stage") == "dqn"]
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    assert sorted(r.info.run_name for r in children) == ["dqn-seed0", "dqn-seed1"]
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
+    assert {r.data.tags["sweep_id"] for r in children} == {parents[0].data.tags["sweep_id"]}
+    assert "Open it with: mlflow ui --backend-store-uri" in out.stdout
+
+
+def test_help_lists_groups_and_cfg_job_prints_resolved_config():
+    helped = run_cli("--help", timeout=60)
+    assert helped.returncode == 0
+    for group in ("env: cartpole", "pretrain: all, background, mnist, none", "transfer: all, first", "tracking:"):
+        assert group in helped.stdout
+    printed = run_cli("pretrain=none", "--cfg", "job", "--resolve", timeout=60)
+    assert printed.returncode == 0 and "corpus: none" in printed.stdout and "experiment: daqn-cartpole" in printed.stdout
+
+
+def test_bad_combination_fails_with_valid_options():
+    out = run_cli("pretrain=background", f"tracking.uri=sqlite:///{ROOT}/nonexistent-should-not-be-created.db", timeout=60)
+    assert out.returncode != 0
+    assert "pretrain=background makes no sense for env=cartpole; valid: none, all" in out.stderr
+    assert not (ROOT / "nonexistent-should-not-be-created.db").exists()

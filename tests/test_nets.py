@@ -1,0 +1,41 @@
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from daqn.errors import ConfigError
+from daqn.nets import AutoEncoder, QNetwork
+
+NATURE_CNN = [{"kind": "conv", "filters": 8, "kernel": 8, "stride": 4}, {"kind": "conv", "filters": 8, "kernel": 4, "stride": 2},
+              {"kind": "conv", "filters": 8, "kernel": 3, "stride": 1}, {"kind": "dense", "units": 16}]
+POOLED = [{"kind": "conv", "filters": 4, "kernel": 3, "padding": 1}, {"kind": "maxpool", "size": 2},
+          {"kind": "conv", "filters": 4, "kernel": 3, "padding": 1}, {"kind": "maxpool", "size": 2},
+          {"kind": "dense", "units": 8}]
+
+
+def network(encoder, output="sigmoid"):
+    return OmegaConf.create({"input_scale": 1 / 255, "decoder_output": output, "encoder": encoder})
+
+
+@pytest.mark.parametrize("encoder, obs_shape", [(NATURE_CNN, (88, 88, 4)), (POOLED, (63, 63, 3)), (POOLED, (64, 64, 3))])
+def test_decoder_mirrors_encoder_to_the_exact_input_shape(encoder, obs_shape):
+    ae = AutoEncoder(network(encoder), obs_shape)
+    obs = torch.randint(0, 256, (2, *obs_shape), dtype=torch.uint8)
+    x = ae.preprocess(obs)
+    assert x.shape == (2, obs_shape[2], obs_shape[0], obs_shape[1]) and x.max() <= 1.0
+    recon = ae(x)
+    assert recon.shape == x.shape and 0.0 <= recon.min() and recon.max() <= 1.0
+
+
+def test_q_network_and_auto_encoder_share_the_encoder_layout():
+    ae, qnet = AutoEncoder(network(POOLED), (64, 64, 3)), QNetwork(network(POOLED), (64, 64, 3), 3)
+    assert {k: v.shape for k, v in ae.encoder.state_dict().items()} == {k: v.shape for k, v in qnet.encoder.state_dict().items()}
+    assert qnet(torch.zeros(5, 64, 64, 3, dtype=torch.uint8)).shape == (5, 3)
+
+
+def test_bad_specs_name_valid_choices():
+    with pytest.raises(ConfigError, match="dense, conv, maxpool, flatten"):
+        QNetwork(network([{"kind": "lstm"}]), (4,), 2)
+    with pytest.raises(ConfigError, match="linear, sigmoid"):
+        AutoEncoder(network([{"kind": "dense", "units": 3}], output="tanh"), (4,))
+    with pytest.raises(ConfigError, match="no weighted layer"):
+        QNetwork(network([]), (4,), 2)
