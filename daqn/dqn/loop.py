@@ -88,7 +88,7 @@ def train(
         metrics = evaluate(state.qnet)
         state.history.append((state.step, metrics))
         log_metrics(metrics, state.step)
-        log.info("step %d: %s", state.step, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
+        log.info("step %d/%d: %s", state.step, steps, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
 
     if state.step == 0:
         run_evaluation()
