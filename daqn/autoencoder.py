@@ -1,6 +1,7 @@
 """Auto-encoder pretraining: reconstruct the corpus with MSE, then hand over the encoder."""
 
 import logging
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -13,6 +14,19 @@ from daqn.nets import AutoEncoder
 log = logging.getLogger(__name__)
 
 
+def augment(x: torch.Tensor, aug: DictConfig, generator: torch.Generator) -> torch.Tensor:
+    """Random shift, rotation and horizontal flip of an image batch (N, C, H, W), on x's device."""
+    n = x.shape[0]
+    draws = torch.rand(n, 4, generator=generator).to(x.device)
+    angle = (draws[:, 0] * 2 - 1) * math.radians(aug.rotate)
+    flip = torch.where(draws[:, 1] < 0.5, -1.0, 1.0) if aug.flip else torch.ones(n, device=x.device)
+    shift = (draws[:, 2:] * 2 - 1) * aug.shift * 2  # affine_grid spans [-1, 1]: a width is 2
+    cos, sin = torch.cos(angle), torch.sin(angle)
+    theta = torch.stack([torch.stack([cos * flip, -sin, shift[:, 0]], 1), torch.stack([sin * flip, cos, shift[:, 1]], 1)], 1)
+    grid = torch.nn.functional.affine_grid(theta, list(x.shape), align_corners=False)
+    return torch.nn.functional.grid_sample(x, grid, padding_mode="border", align_corners=False)
+
+
 def fit(
     network: DictConfig,
     corpus: np.ndarray,
@@ -21,7 +35,11 @@ def fit(
     device: torch.device,
     log_metrics: Callable[[dict, int], None],
 ) -> AutoEncoder:
-    """Train an auto-encoder on `corpus` (observations); logs `ae/loss` per epoch (step = epoch)."""
+    """Train an auto-encoder on `corpus` (observations); logs `ae/loss` per epoch (step = epoch).
+
+    With `autoencoder.augment`, each batch is freshly shifted/rotated/flipped and the
+    auto-encoder reconstructs the augmented image.
+    """
     with torch.random.fork_rng(devices=[]):  # leave the caller's RNG stream untouched
         torch.manual_seed(seed)
         ae = AutoEncoder(network, corpus.shape[1:]).to(device)
@@ -32,6 +50,8 @@ def fit(
             losses = []
             for idx in torch.randperm(len(data), generator=order).split(ae_cfg.batch_size):
                 x = ae.preprocess(data[idx].to(device))
+                if ae_cfg.augment:
+                    x = augment(x, ae_cfg.augment, order)
                 loss = torch.nn.functional.mse_loss(ae(x), x)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()

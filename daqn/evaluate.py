@@ -1,4 +1,10 @@
-"""Greedy evaluation on separately seeded environments."""
+"""Greedy evaluation on data the agent does not train on.
+
+Episodic envs (CartPole): returns of greedy episodes on separately seeded envs.
+The RPS game: the greedy win ratio over test trials drawn from the held-out test split.
+"""
+
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -6,6 +12,8 @@ from omegaconf import DictConfig
 from torch import nn
 
 from daqn import envs
+from daqn.data.images import HANDS
+from daqn.envs.rps import outcome
 
 
 class GreedyEpisodes:
@@ -31,5 +39,62 @@ class GreedyEpisodes:
             done |= terminated | truncated
         return {"eval/reward": float(returns.mean()), "eval/reward_std": float(returns.std())}
 
+    def artifacts(self, qnet: nn.Module, out: Path) -> list[Path]:
+        return []
+
     def close(self) -> None:
         self.envs.close()
+
+
+@torch.no_grad()
+def greedy_hands(qnet: nn.Module, images: np.ndarray, batch: int = 256) -> np.ndarray:
+    device = next(qnet.parameters()).device
+    chosen = [qnet(torch.as_tensor(np.asarray(images[i : i + batch]), device=device)).argmax(dim=1).cpu().numpy()
+              for i in range(0, len(images), batch)]
+    return np.concatenate(chosen)
+
+
+class WinRatio:
+    """Greedy win ratio over `trials` rounds whose opponents are test-split hand images.
+
+    The trials (which test image, in which order) are fixed by the seed, so every evaluation
+    of every method plays the same rounds.
+    """
+
+    def __init__(self, env_cfg: DictConfig, trials: int, seed: int):
+        images, labels = envs.image_set(env_cfg).split("test", HANDS)
+        if len(images) == 0:
+            raise ValueError("the test split holds no hand images to evaluate on")
+        pick = np.random.default_rng(seed).integers(len(images), size=trials)
+        self.unique, self.inverse = np.unique(pick, return_inverse=True)  # each image is classified once
+        self.images, self.opponents = images[self.unique], labels[pick]
+
+    def _chosen(self, qnet: nn.Module) -> np.ndarray:
+        return greedy_hands(qnet, self.images)[self.inverse]
+
+    def __call__(self, qnet: nn.Module) -> dict[str, float]:
+        result = outcome(self.opponents, self._chosen(qnet))
+        return {"eval/win_ratio": float((result == 1).mean()), "eval/draw_ratio": float((result == 0).mean()),
+                "eval/reward": float(result.mean())}
+
+    def confusion(self, qnet: nn.Module) -> np.ndarray:
+        """Counts of (opponent's hand, chosen hand) over the trials."""
+        counts = np.zeros((3, 3), dtype=np.int64)
+        np.add.at(counts, (self.opponents, self._chosen(qnet)), 1)
+        return counts
+
+    def artifacts(self, qnet: nn.Module, out: Path) -> list[Path]:
+        counts = self.confusion(qnet)
+        path = out / "confusion.csv"
+        rows = [",".join(["opponent\\chosen", *HANDS])] + [",".join([h, *map(str, row)]) for h, row in zip(HANDS, counts)]
+        path.write_text("\n".join(rows) + "\n")
+        return [path]
+
+    def close(self) -> None:
+        pass
+
+
+def for_env(cfg: DictConfig) -> GreedyEpisodes | WinRatio:
+    if cfg.env.name == "rps":
+        return WinRatio(cfg.env, cfg.eval.trials, cfg.eval.seed_offset)  # the same rounds for every seed
+    return GreedyEpisodes(cfg.env, cfg.eval.episodes, cfg.seed + cfg.eval.seed_offset)

@@ -1,9 +1,9 @@
 """Encoder, mirrored decoder and Q-network, built from the layer specs in `env.network`.
 
 A spec is a list of layers: {kind: dense, units}, {kind: conv, filters, kernel, stride, padding},
-{kind: maxpool, size}, {kind: flatten} (added automatically before the first dense layer on
+{kind: maxpool, size}, {kind: dropout, p}, {kind: flatten} (added automatically before the first dense layer on
 image inputs). Every weighted layer carries a ReLU, as in the paper. The decoder mirrors the
-encoder (dense -> dense, conv -> transposed conv, maxpool -> up-sampling), so an auto-encoder's
+encoder (dense -> dense, conv -> transposed conv, maxpool -> up-sampling, dropout -> nothing), so an auto-encoder's
 encoder and a Q-network's encoder have identical layers and their weights can be copied.
 """
 
@@ -15,7 +15,7 @@ from torch import nn
 
 from daqn.errors import ConfigError
 
-LAYER_KINDS = ("dense", "conv", "maxpool", "flatten")
+LAYER_KINDS = ("dense", "conv", "maxpool", "dropout", "flatten")
 DECODER_OUTPUTS = ("linear", "sigmoid")
 
 
@@ -55,6 +55,8 @@ def _layer(spec: DictConfig, in_shape: tuple[int, ...]) -> nn.Module:
         return nn.Sequential(conv, nn.ReLU())
     if kind == "maxpool":
         return nn.MaxPool2d(spec.size)
+    if kind == "dropout":
+        return nn.Dropout(spec.p)
     if kind == "flatten":
         return nn.Flatten()
     raise ConfigError(f"unknown layer kind {kind!r}; valid: {', '.join(LAYER_KINDS)}")
@@ -84,6 +86,8 @@ def _mirror(layer: nn.Module, in_shape: tuple, out_shape: tuple, last: bool, out
     activation = (nn.Identity() if output == "linear" else nn.Sigmoid()) if last else nn.ReLU()
     if isinstance(layer, nn.Flatten):
         return nn.Unflatten(1, in_shape)
+    if isinstance(layer, nn.Dropout):
+        return nn.Identity()
     if isinstance(layer, nn.MaxPool2d):
         return nn.Upsample(size=in_shape[1:], mode="nearest")
     inner = layer[0]

@@ -8,11 +8,10 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import autoencoder, envs, tracking, transfer
-from daqn.data import corpora
+from daqn import autoencoder, envs, evaluate, tracking, transfer
+from daqn.data import corpora, images
 from daqn.dqn import loop
 from daqn.errors import ConfigError
-from daqn.evaluate import GreedyEpisodes
 from daqn.nets import QNetwork
 
 log = logging.getLogger(__name__)
@@ -71,7 +70,9 @@ def run(cfg: DictConfig) -> dict:
         run.log_artifact(out / "overrides.yaml")
 
         state = loop.init_state(qnet, env, cfg.agent, cfg.seed)
-        evaluator = GreedyEpisodes(cfg.env, cfg.eval.episodes, cfg.seed + cfg.eval.seed_offset)
+        evaluator = evaluate.for_env(cfg)
+        if cfg.env.name == "rps":  # what the agent sees, for a reviewer to look at
+            run.log_artifact(images.save_png(images.contact_sheet(envs.image_set(cfg.env)), out / "contact_sheet.png"))
 
         def checkpoint(s: loop.TrainState) -> None:
             torch.save(s.state_dict(), out / "checkpoint.pt")
@@ -81,6 +82,8 @@ def run(cfg: DictConfig) -> dict:
             eval_every=cfg.eval.every, log_every=cfg.train.log_every, seed=cfg.seed,
             checkpoint=checkpoint, checkpoint_every=cfg.train.checkpoint_every,
         )
+        for path in evaluator.artifacts(qnet, out):
+            run.log_artifact(path)
         evaluator.close()
         env.close()
         torch.save({"state_dict": qnet.state_dict(), "network": OmegaConf.to_container(cfg.env.network),

@@ -1,8 +1,15 @@
-"""Pretraining corpora: which data `pretrain=<corpus>` means for each env."""
+"""Pretraining corpora: which data `pretrain=<corpus>` means for each env.
+
+CartPole: observations of a random-policy agent. RPS: images of the training split (all
+four classes, or background only) or MNIST digits. Test images never reach pretraining.
+"""
 
 import numpy as np
 from omegaconf import DictConfig
 
+from daqn import envs
+from daqn.data import mnist
+from daqn.data.images import CLASSES
 from daqn.data.rollouts import random_policy_observations
 from daqn.errors import ConfigError
 
@@ -17,9 +24,22 @@ def check(pretrain: DictConfig, env_cfg: DictConfig) -> None:
         raise ConfigError(f"pretrain.samples={pretrain.samples!r}; it must be a positive integer")
 
 
+def _subset(images: np.ndarray, samples: int, seed: int) -> np.ndarray:
+    if len(images) <= samples:
+        return np.asarray(images)
+    return np.asarray(images[np.sort(np.random.default_rng(seed).choice(len(images), samples, replace=False))])
+
+
 def load(pretrain: DictConfig, env_cfg: DictConfig, seed: int) -> np.ndarray:
     """The corpus as an array of observations shaped like the env's (at most `pretrain.samples`)."""
     check(pretrain, env_cfg)
-    if env_cfg.name == "cartpole" and pretrain.corpus == "all":
+    corpus = pretrain.corpus
+    if env_cfg.name == "cartpole":
         return random_policy_observations(env_cfg, pretrain.samples, seed)
-    raise ConfigError(f"no loader for pretrain={pretrain.corpus} on env={env_cfg.name}")
+    if corpus == "mnist":
+        return mnist.as_rgb_images(pretrain.file, env_cfg.image_size, pretrain.samples, seed)
+    classes = CLASSES if corpus == "all" else ("background",)
+    images, _ = envs.image_set(env_cfg).split("train", classes)
+    if len(images) == 0:
+        raise ConfigError(f"pretrain={corpus}: the image set has no training images of {', '.join(classes)}")
+    return _subset(images, pretrain.samples, seed)

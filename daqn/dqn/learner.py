@@ -31,13 +31,15 @@ def huber(x: torch.Tensor, delta: float) -> torch.Tensor:
 
 @torch.no_grad()
 def td_target(batch: dict, online: nn.Module, target: nn.Module, gamma: float, double_dqn: bool) -> torch.Tensor:
-    next_q = target(batch["next_obs"])
-    if double_dqn:
-        best = online(batch["next_obs"]).argmax(dim=1, keepdim=True)
-    else:
-        best = next_q.argmax(dim=1, keepdim=True)
-    next_value = next_q.gather(1, best).squeeze(1)
-    return batch["reward"] + gamma * (1.0 - batch["terminal"]) * next_value
+    y = batch["reward"].clone()
+    live = batch["terminal"] == 0  # only these bootstrap; a batch of terminals (RPS) needs no forward pass
+    if not live.any():
+        return y
+    next_obs = batch["next_obs"][live]
+    next_q = target(next_obs)
+    best = (online(next_obs) if double_dqn else next_q).argmax(dim=1, keepdim=True)
+    y[live] += gamma * next_q.gather(1, best).squeeze(1)
+    return y
 
 
 def update(online: nn.Module, target: nn.Module, optimizer: torch.optim.Optimizer, batch: dict, agent: DictConfig) -> dict:

@@ -1,0 +1,65 @@
+# The RPS pre-experiment (paper Sec. III-C-2, Table I): five candidate networks trained as
+# supervised 4-class classifiers (rock, paper, scissors, background) on a 90/10 split.
+# Use: python -m daqn.preexperiment [+preset=rps_small] [classifier.epochs=5 classifier.trials=1]
+defaults:
+  - env: rps
+  - tracking: local
+  - _self_
+
+seed: 0
+device: cpu
+threads: null
+
+classifier:
+  networks: [i, ii, iii, iv, v]
+  epochs: 80                  # paper: accuracy after 80 epochs
+  trials: 5                   # paper: five trials
+  batch_size: 32              # ours
+  optimizer: adam             # ours: the paper does not say
+  lr: 0.001
+  paper_accuracy: {i: 95.7, ii: 97.2, iii: 97.8, iv: 97.6, v: 97.1}
+  # Layer lists from the paper's table; every "fc" is a hidden ReLU layer, "softmax" the 4-way
+  # output. Filter counts and kernel sizes are ours (the paper gives none); iii is the network
+  # the DQN uses, so it is read from env.network.
+  specs:
+    i:
+      - {kind: conv, filters: 16, kernel: 5, stride: 2, padding: 2}
+      - {kind: maxpool, size: 2}
+      - {kind: conv, filters: 32, kernel: 3, padding: 1}
+      - {kind: maxpool, size: 2}
+      - {kind: dense, units: 128}
+    ii:
+      - {kind: conv, filters: 16, kernel: 5, stride: 2, padding: 2}
+      - {kind: maxpool, size: 2}
+      - {kind: conv, filters: 32, kernel: 3, padding: 1}
+      - {kind: conv, filters: 32, kernel: 3, stride: 2, padding: 1}
+      - {kind: dense, units: 128}
+    iii: ${env.network.encoder}
+    iv:
+      - {kind: conv, filters: 16, kernel: 5, stride: 2, padding: 2}
+      - {kind: maxpool, size: 2}
+      - {kind: conv, filters: 32, kernel: 3, padding: 1}
+      - {kind: conv, filters: 32, kernel: 3, padding: 1}
+      - {kind: maxpool, size: 2}
+      - {kind: conv, filters: 64, kernel: 3, padding: 1}
+      - {kind: maxpool, size: 2}
+      - {kind: dense, units: 128}
+    v:
+      - {kind: conv, filters: 16, kernel: 5, stride: 2, padding: 2}
+      - {kind: maxpool, size: 2}
+      - {kind: conv, filters: 32, kernel: 3, padding: 1}
+      - {kind: conv, filters: 32, kernel: 3, padding: 1}
+      - {kind: maxpool, size: 2}
+      - {kind: dropout, p: 0.25}
+      - {kind: conv, filters: 64, kernel: 3, padding: 1}
+      - {kind: maxpool, size: 2}
+      - {kind: dropout, p: 0.25}
+      - {kind: dense, units: 128}
+      - {kind: dense, units: 128}
+
+tracking:
+  experiment: rps-classifier
+
+hydra:
+  job:
+    chdir: false

@@ -1,0 +1,89 @@
+"""The RPS pre-experiment: which candidate network classifies the hand images best?
+
+python -m daqn.preexperiment [overrides]   trains networks i-v (paper Table I) as supervised
+4-class classifiers, logs each trial to MLflow (experiment `rps-classifier`) and prints the
+accuracy table beside the paper's.
+"""
+
+import logging
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from daqn import envs, tracking
+from daqn.data.images import CLASSES
+from daqn.dqn.learner import make_optimizer
+from daqn.errors import ConfigError
+from daqn.evaluate import greedy_hands
+from daqn.nets import QNetwork
+
+log = logging.getLogger(__name__)
+
+
+def train_classifier(spec, cfg: DictConfig, image_set, seed: int, log_metrics) -> float:
+    """Train one classifier (encoder + 4-way output); return its final test accuracy in %."""
+    network = OmegaConf.merge(cfg.env.network, {"encoder": spec})
+    torch.manual_seed(seed)
+    device = torch.device(cfg.device)
+    model = QNetwork(network, image_set.images.shape[1:], len(CLASSES)).to(device)  # outputs are class logits
+    optimizer = make_optimizer(cfg.classifier.optimizer, model.parameters(), cfg.classifier.lr)
+    train_x, train_y = image_set.split("train")
+    test_x, test_y = image_set.split("test")
+    train_y = torch.from_numpy(np.asarray(train_y))
+    order = torch.Generator().manual_seed(seed)
+    accuracy = 0.0
+    for epoch in range(1, cfg.classifier.epochs + 1):
+        model.train()
+        losses = []
+        for idx in torch.randperm(len(train_y), generator=order).split(cfg.classifier.batch_size):
+            x = torch.from_numpy(np.asarray(train_x[np.sort(idx.numpy())])).to(device)
+            y = train_y[np.sort(idx.numpy())].to(device)
+            loss = torch.nn.functional.cross_entropy(model(x), y)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+        model.eval()
+        accuracy = 100.0 * float(np.mean(greedy_hands(model, test_x) == np.asarray(test_y)))
+        log_metrics({"train/loss": float(np.mean(losses)), "test/accuracy": accuracy}, epoch)
+        log.info("epoch %d/%d: loss %.4f, test accuracy %.2f%%", epoch, cfg.classifier.epochs, np.mean(losses), accuracy)
+    return accuracy
+
+
+def table(results: dict[str, list[float]], paper: DictConfig) -> str:
+    lines = ["| network | accuracy % (mean ± std) | trials | paper % |", "|---|---|---|---|"]
+    for name, accs in results.items():
+        lines.append(f"| {name} | {np.mean(accs):.1f} ± {np.std(accs):.1f} | {len(accs)} | {paper.get(name, '–')} |")
+    return "\n".join(lines)
+
+
+def run(cfg: DictConfig) -> dict[str, list[float]]:
+    unknown = [n for n in cfg.classifier.networks if n not in cfg.classifier.specs]
+    if unknown:
+        raise ConfigError(f"classifier.networks has {', '.join(unknown)}; valid: {', '.join(cfg.classifier.specs)}")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    image_set = envs.image_set(cfg.env)
+    client, experiment_id = tracking.client_for(cfg.tracking)
+    results: dict[str, list[float]] = {}
+    for name in cfg.classifier.networks:
+        for trial in range(cfg.classifier.trials):
+            tags = {"stage": "classifier", "network": name, "trial": str(trial), "env": cfg.env.name,
+                    "git_commit": tracking.git_commit()}
+            with tracking.Run(client, experiment_id, f"net-{name}-trial{trial}", tags) as run:
+                run.log_params(tracking.flatten(OmegaConf.masked_copy(cfg, ["env", "classifier", "seed"])))
+                accuracy = train_classifier(cfg.classifier.specs[name], cfg, image_set, cfg.seed + trial, run.log_metrics)
+            results.setdefault(name, []).append(accuracy)
+    print("\n" + table(results, cfg.classifier.paper_accuracy) + "\n", flush=True)
+    return results
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="preexperiment")
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()

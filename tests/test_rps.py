@@ -1,0 +1,187 @@
+import cv2
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from omegaconf import OmegaConf
+
+from daqn import envs
+from daqn.data import corpora, images, mnist, synthetic
+from daqn.envs.rps import outcome
+from daqn.errors import ConfigError
+from daqn.evaluate import WinRatio
+from tests.conftest import make_cfg
+
+SMALL = ["env=rps", "env.image_size=36", "env.images.count=80", "env.images.workers=1"]
+
+
+def rps_cfg(tmp_path, *overrides):
+    return make_cfg(*SMALL, f"env.images.cache={tmp_path / 'cache'}", *overrides)
+
+
+def test_outcome_table():
+    rock, paper, scissors = 0, 1, 2
+    opponent = np.array([rock, rock, rock, paper, paper, paper, scissors, scissors, scissors])
+    chosen = np.array([rock, paper, scissors] * 3)
+    assert outcome(opponent, chosen).tolist() == [0, 1, -1, -1, 0, 1, 1, -1, 0]
+
+
+def test_generated_set_is_deterministic_balanced_and_independent_of_workers():
+    a, labels = synthetic.generate(24, 40, seed=3, workers=1)
+    b, _ = synthetic.generate(24, 40, seed=3, workers=2)
+    c, _ = synthetic.generate(24, 40, seed=4, workers=1)
+    assert a.shape == (24, 40, 40, 3) and a.dtype == np.uint8
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.bincount(labels).tolist() == [6, 6, 6, 6]
+
+
+def test_generated_set_is_cached_and_split_stratified(tmp_path):
+    cfg = rps_cfg(tmp_path)
+    first = images.load(cfg.env.images, 36)
+    assert len(list((tmp_path / "cache").iterdir())) == 1
+    again = images.load(cfg.env.images, 36)
+    np.testing.assert_array_equal(first.images, again.images)
+    assert set(first.train).isdisjoint(first.test) and len(first.train) + len(first.test) == 80
+    assert np.bincount(first.labels[first.test]).tolist() == [2, 2, 2, 2]  # 10% of 20 per class
+
+
+def test_rps_env_passes_checker_and_pays_by_the_rules(tmp_path):
+    env = envs.make(rps_cfg(tmp_path).env)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (36, 36, 3) and obs.dtype == np.uint8
+    beating = (info["opponent"] + 1) % 3
+    _, reward, terminated, truncated, _ = env.step(beating)
+    assert (reward, terminated, truncated) == (1.0, True, False)
+    hand_labels = env.unwrapped.labels
+    assert set(np.unique(hand_labels)) <= {0, 1, 2}  # background images are never opponents
+
+
+def test_opponents_come_from_the_training_split_only(tmp_path):
+    cfg = rps_cfg(tmp_path)
+    image_set = envs.image_set(cfg.env)
+    env = envs.make(cfg.env)
+    train_hands = image_set.train[image_set.labels[image_set.train] < 3]
+    np.testing.assert_array_equal(env.unwrapped.images, image_set.images[train_hands])
+
+
+def test_stable_baselines3_dqn_trains_on_the_game_unmodified(tmp_path):
+    from stable_baselines3 import DQN
+
+    env = envs.make(rps_cfg(tmp_path).env)
+    model = DQN("CnnPolicy", env, learning_starts=8, buffer_size=64, batch_size=8, train_freq=1,
+                policy_kwargs={"features_extractor_kwargs": {"features_dim": 16}}, seed=0, device="cpu")
+    model.learn(total_timesteps=24)
+    action, _ = model.predict(env.reset(seed=1)[0], deterministic=True)
+    assert env.action_space.contains(int(action))
+
+
+class Always(torch.nn.Module):
+    def __init__(self, hand):
+        super().__init__()
+        self.hand, self.w = hand, torch.nn.Parameter(torch.zeros(1))
+
+    def forward(self, obs):
+        q = torch.zeros(len(obs), 3)
+        q[:, self.hand] = 1.0
+        return q
+
+
+def test_win_ratio_and_confusion_of_a_constant_policy(tmp_path):
+    cfg = rps_cfg(tmp_path)
+    evaluator = WinRatio(cfg.env, trials=300, seed=0)
+    metrics = evaluator(Always(1))  # paper beats rock, draws paper, loses to scissors
+    opponents = evaluator.opponents
+    assert metrics["eval/win_ratio"] == pytest.approx(np.mean(opponents == 0))
+    assert metrics["eval/draw_ratio"] == pytest.approx(np.mean(opponents == 1))
+    confusion = evaluator.confusion(Always(1))
+    assert confusion[:, 1].tolist() == np.bincount(opponents, minlength=3).tolist() and confusion.sum() == 300
+    test_hands, _ = envs.image_set(cfg.env).split("test", images.HANDS)
+    assert len(evaluator.images) <= len(test_hands)
+
+
+@pytest.mark.parametrize("corpus, classes", [("all", {0, 1, 2, 3}), ("background", {3})])
+def test_image_corpora_use_training_images_of_their_classes_only(tmp_path, corpus, classes):
+    cfg = rps_cfg(tmp_path, f"pretrain={corpus}", "pretrain.samples=1000")
+    image_set = envs.image_set(cfg.env)
+    corpus_images = corpora.load(cfg.pretrain, cfg.env, seed=0)
+    train_of_classes = image_set.train[np.isin(image_set.labels[image_set.train], list(classes))]
+    assert len(corpus_images) == len(train_of_classes)
+    np.testing.assert_array_equal(corpus_images, image_set.images[train_of_classes])
+    capped = corpora.load(OmegaConf.merge(cfg.pretrain, {"samples": 5}), cfg.env, seed=0)
+    assert len(capped) == 5
+
+
+def test_mnist_corpus_is_resized_rgb_from_the_bundled_file(tmp_path):
+    cfg = rps_cfg(tmp_path, "pretrain=mnist", "pretrain.samples=16")
+    digits = corpora.load(cfg.pretrain, cfg.env, seed=0)
+    assert digits.shape == (16, 36, 36, 3) and digits.dtype == np.uint8
+    np.testing.assert_array_equal(digits[..., 0], digits[..., 2])
+    assert digits.max() > 200 and digits.min() == 0
+    with pytest.raises(ConfigError, match="make setup"):
+        mnist.load_digits(tmp_path / "missing.pkl.gz")
+
+
+def write_photo(path, color, size=(50, 70)):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.full((*size, 3), color, np.uint8))
+
+
+def test_user_folder_with_any_format_and_size_is_loaded_and_split(tmp_path):
+    root = tmp_path / "photos"
+    for c, name in enumerate(["rock", "paper", "scissors"]):
+        for k in range(10):
+            write_photo(root / name / f"{k}.{'png' if k % 2 else 'jpg'}", (40 * c, 80, 200), size=(50 + k, 70))
+    cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
+    image_set = images.load(cfg.env.images, 36)
+    assert image_set.images.shape == (30, 36, 36, 3)
+    assert np.bincount(image_set.labels[image_set.test]).tolist() == [1, 1, 1]
+    first_rock = image_set.images[image_set.labels == 0][0, 0, 0].astype(int)  # written as BGR, stored RGB
+    assert np.abs(first_rock - [200, 80, 0]).max() <= 2  # JPEG may round
+
+
+def test_user_folder_explicit_train_test_split(tmp_path):
+    root = tmp_path / "photos"
+    for part, n in (("train", 4), ("test", 2)):
+        for name in ("rock", "paper", "scissors", "background"):
+            for k in range(n):
+                write_photo(root / part / name / f"{k}.png", (10, 20, 30))
+    cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
+    image_set = images.load(cfg.env.images, 36)
+    assert (len(image_set.train), len(image_set.test)) == (16, 8)
+
+
+@pytest.mark.parametrize("breakage, message", [
+    ("missing_class", "lacks class sub-folder.*scissors"),
+    ("empty_class", "paper holds no images"),
+    ("bad_file", "could not be read:\n.*broken.jpg"),
+    ("no_folder", "does not exist"),
+])
+def test_bad_user_folders_get_clear_errors(tmp_path, breakage, message):
+    root = tmp_path / "photos"
+    for name in ("rock", "paper", "scissors"):
+        write_photo(root / name / "a.png", (1, 2, 3))
+    if breakage == "missing_class":
+        for f in (root / "scissors").iterdir():
+            f.unlink()
+        (root / "scissors").rmdir()
+    elif breakage == "empty_class":
+        (root / "paper" / "a.png").unlink()
+    elif breakage == "bad_file":
+        (root / "rock" / "broken.jpg").write_bytes(b"not an image")
+    else:
+        root = tmp_path / "nowhere"
+    cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
+    with pytest.raises(ConfigError, match=message):
+        images.load(cfg.env.images, 36)
+
+
+def test_contact_sheet_has_a_row_per_class(tmp_path):
+    sheet = images.contact_sheet(images.load(rps_cfg(tmp_path).env.images, 36), per_class=4)
+    assert sheet.shape == (4 * 36, 90 + 4 * 36, 3)
+
+
+def test_rps_registered_with_gymnasium():
+    assert "daqn/RockPaperScissors-v0" in gym.registry
