@@ -81,7 +81,7 @@ def _cached(images_cfg: DictConfig, key: dict, build) -> dict[str, np.ndarray]:
 
 def generated(images_cfg: DictConfig, size: int) -> tuple[np.ndarray, np.ndarray]:
     key = {"source": "generated", "count": images_cfg.count, "size": size, "seed": images_cfg.seed,
-           "mid_change": images_cfg.mid_change, "version": 1}
+           "mid_change": images_cfg.mid_change, "version": synthetic.VERSION}
 
     def build():
         start = time.perf_counter()
@@ -94,18 +94,23 @@ def generated(images_cfg: DictConfig, size: int) -> tuple[np.ndarray, np.ndarray
     return arrays["images"], arrays["labels"]
 
 
-def read_image(path: Path, size: int) -> np.ndarray:
-    """A photo as size x size RGB: centre-cropped to a square, then resized."""
-    data = np.fromfile(path, dtype=np.uint8)
-    bgr = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
-    if bgr is None:
-        raise ValueError("unreadable or empty image")
+def square_rgb(bgr: np.ndarray, size: int) -> np.ndarray:
+    """A BGR picture of any shape as size x size RGB: centre-cropped to a square, then resized."""
     h, w = bgr.shape[:2]
     side = min(h, w)
     top, left = (h - side) // 2, (w - side) // 2
     square = bgr[top : top + side, left : left + side]
     interpolation = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
     return cv2.cvtColor(cv2.resize(square, (size, size), interpolation=interpolation), cv2.COLOR_BGR2RGB)
+
+
+def read_image(path: Path, size: int) -> np.ndarray:
+    """A photo file as size x size RGB."""
+    data = np.fromfile(path, dtype=np.uint8)
+    bgr = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if bgr is None:
+        raise ValueError("unreadable or empty image")
+    return square_rgb(bgr, size)
 
 
 def _class_files(folder: Path) -> dict[str, list[Path]]:

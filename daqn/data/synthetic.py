@@ -34,6 +34,7 @@ FINGER_X = np.array([-0.36, -0.12, 0.12, 0.36])
 FINGER_LEN = np.array([0.92, 1.02, 0.95, 0.74])
 FINGER_W = np.array([0.23, 0.24, 0.22, 0.19])
 
+VERSION = 2        # bump when a change alters the images: cached sets are keyed by it
 SCENES = 8        # distinct backgrounds: enough that background-only pretraining has something to learn
 SCENE_SCALE = 1.6  # scenes are larger than a frame so the camera can move over them
 
@@ -85,11 +86,11 @@ def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: flo
     extension = GESTURES[label].copy()
     if rng.random() < mid_change:  # caught mid-change: partly still the previous gesture
         other = GESTURES[rng.choice([g for g in HANDS if g != label])]
-        t = rng.uniform(0.6, 0.85)
+        t = rng.uniform(0.7, 0.9)
         extension = t * extension + (1 - t) * other
     extension = np.clip(extension + rng.normal(0, 0.06, 5), 0, 1)
 
-    palm = size * rng.uniform(0.15, 0.26)              # palm width in pixels: distance to camera
+    palm = size * rng.uniform(0.18, 0.28)              # palm width in pixels: distance to camera
     angle = math.radians(rng.uniform(-40, 40))          # wrist rotation
     mirror = -1.0 if rng.random() < 0.5 else 1.0        # left or right hand
     wrist = np.array([rng.uniform(0.3, 0.7) * size, rng.uniform(0.7, 1.05) * size])  # height and position
@@ -117,10 +118,12 @@ def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: flo
     cv2.fillPoly(img, [corners], skin_c, cv2.LINE_AA)
     cv2.polylines(img, [corners], True, shade, max(1, int(palm * 0.04)), cv2.LINE_AA)
 
-    spread = rng.uniform(4, 18)
+    spread = rng.uniform(8, 20)
+    scissor_v = rng.uniform(6, 16)
     for k in range(4):  # index, middle, ring, little
         e = extension[k + 1]
-        tilt = math.radians((k - 1.5) * spread * e + (12 * (k - 0.5) if label == "scissors" and k < 2 else 0) * e)
+        v_sign = (2 * k - 1) if label == "scissors" and k < 2 else 0  # the V of scissors: index and middle apart
+        tilt = math.radians(((k - 1.5) * spread + v_sign * scissor_v) * e)
         base = np.array([FINGER_X[k], 1.02])
         length = FINGER_LEN[k] * (0.28 + 0.72 * e)      # a curled finger shows only its knuckle
         tip = base + length * np.array([math.sin(tilt), math.cos(tilt)])
@@ -147,10 +150,10 @@ def _camera(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     if rng.random() < 0.5:  # uneven light from one side
         ramp = np.linspace(rng.uniform(0.6, 1.0), rng.uniform(1.0, 1.3), w, dtype=np.float32)
         x = x * (ramp[None, :, None] if rng.random() < 0.5 else ramp[:, None, None])
-    sigma = rng.uniform(0, 1.4)
+    sigma = rng.uniform(0, 1.2)
     if sigma > 0.3:
         x = cv2.GaussianBlur(x, (0, 0), sigma)
-    x = x + rng.normal(0, rng.uniform(0.005, 0.05), x.shape).astype(np.float32)
+    x = x + rng.normal(0, rng.uniform(0.005, 0.04), x.shape).astype(np.float32)
     out = (np.clip(x, 0, 1) * 255).astype(np.uint8)
     quality = int(rng.integers(30, 95))
     ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, quality])

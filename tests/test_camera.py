@@ -1,0 +1,55 @@
+import cv2
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from daqn import camera, sheet
+from daqn.data import images, synthetic
+from daqn.nets import QNetwork
+from tests.conftest import make_cfg
+
+
+def write_video(path, frames):
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (w, h))
+    for frame in frames:
+        writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+    writer.release()
+    return path
+
+
+def test_capture_from_a_video_file_fills_the_class_folders(tmp_path, capsys):
+    frames, _ = synthetic.generate(12, 80, seed=0, workers=1)
+    video = write_video(tmp_path / "camera.avi", list(frames))
+    counts = camera.capture(camera.parser().parse_args(
+        ["capture", "--source", str(video), "--out", str(tmp_path / "photos"), "--per-class", "3",
+         "--countdown", "0", "--interval", "0"]))
+    assert counts == {"rock": 3, "paper": 3, "scissors": 3, "background": 3}
+    assert "scissors: 3 image(s)" in capsys.readouterr().out
+    cfg = make_cfg("env=rps", f"env.images.path={tmp_path / 'photos'}", f"env.images.cache={tmp_path / 'cache'}")
+    loaded = images.load(cfg.env.images, 36)  # what capture writes is what the folder loader reads
+    assert np.bincount(loaded.labels).tolist() == [3, 3, 3, 3]
+
+
+def test_play_prints_a_hand_and_latency_per_frame_and_saves_the_overlay(tmp_path, capsys):
+    network = make_cfg("env=rps").env.network
+    qnet = QNetwork(network, (36, 36, 3), 3)
+    model = tmp_path / "qnetwork.pt"
+    torch.save({"state_dict": qnet.state_dict(), "network": OmegaConf.to_container(network),
+                "obs_shape": (36, 36, 3), "n_actions": 3}, model)
+    frames, _ = synthetic.generate(5, 90, seed=1, workers=1)
+    video = write_video(tmp_path / "live.avi", list(frames))
+    out = tmp_path / "played.avi"
+    decisions = camera.play(camera.parser().parse_args(
+        ["play", "--model", str(model), "--source", str(video), "--save", str(out)]))
+    assert len(decisions) == 5 and all(hand in ("rock", "paper", "scissors") and ms > 0 for hand, ms in decisions)
+    printed = capsys.readouterr().out
+    assert "frame 5: robot plays" in printed and "median decision latency" in printed
+    assert cv2.VideoCapture(str(out)).read()[0]
+
+
+def test_sheet_command_writes_a_png(tmp_path):
+    path = sheet.main(["--out", str(tmp_path / "sheet.png"), "--per-class", "2", "env.image_size=36",
+                       "env.images.count=40", "env.images.workers=1", f"env.images.cache={tmp_path / 'cache'}"])
+    picture = cv2.imread(str(path))
+    assert picture.shape == (4 * 36, 90 + 2 * 36, 3)
