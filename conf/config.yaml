@@ -25,6 +25,8 @@ eval:
   seed_offset: 10000       # evaluation envs are seeded seed + seed_offset + i, apart from training
 
 hydra:
+  searchpath:
+    - file://.                 # the project root: makes sweeps/ a config group (+sweeps=NAME)
   job:
     chdir: false
   callbacks:

@@ -1,12 +1,14 @@
 """Auto-encoder pretraining: reconstruct the corpus with MSE, then hand over the encoder."""
 
+import hashlib
 import logging
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from daqn.dqn.learner import make_optimizer
 from daqn.nets import AutoEncoder
@@ -59,4 +61,17 @@ def fit(
                 losses.append(loss.item())
             log_metrics({"ae/loss": float(np.mean(losses))}, epoch)
             log.info("auto-encoder epoch %d/%d: loss %.5g", epoch, ae_cfg.epochs, np.mean(losses))
+    return ae
+
+
+def cache_key(cfg: DictConfig) -> str:
+    """Everything that determines a trained auto-encoder: env (data and network), corpus, settings, seed."""
+    identity = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"]), resolve=True)
+    identity["autoencoder"].pop("reuse", None)
+    return hashlib.sha256(OmegaConf.to_yaml(OmegaConf.create(identity)).encode()).hexdigest()[:20]
+
+
+def load(network: DictConfig, obs_shape: tuple, path: Path, device: torch.device) -> AutoEncoder:
+    ae = AutoEncoder(network, obs_shape).to(device)
+    ae.load_state_dict(torch.load(path, map_location=device))
     return ae

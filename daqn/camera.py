@@ -56,7 +56,10 @@ def load_policy(model: str, tracking_uri: str | None) -> tuple[QNetwork, int]:
     if not path.is_file():
         import mlflow
 
-        path = Path(mlflow.artifacts.download_artifacts(run_id=model, artifact_path="qnetwork.pt", tracking_uri=tracking_uri))
+        from daqn.tracking import tracking_uri as resolve_uri
+
+        path = Path(mlflow.artifacts.download_artifacts(run_id=model, artifact_path="qnetwork.pt",
+                                                        tracking_uri=resolve_uri(tracking_uri)))
     saved = torch.load(path, map_location="cpu", weights_only=False)
     qnet = QNetwork(OmegaConf.create(saved["network"]), saved["obs_shape"], saved["n_actions"])
     qnet.load_state_dict(saved["state_dict"])
@@ -117,10 +120,6 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     args = parser().parse_args(argv)
-    if args.command == "play" and args.tracking_uri is None and not Path(args.model).is_file():
-        from daqn.tracking import tracking_uri
-
-        args.tracking_uri = tracking_uri(OmegaConf.create({"uri": None}))
     args.run(args)
 
 

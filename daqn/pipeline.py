@@ -32,16 +32,29 @@ def _output_dir() -> Path:
     return Path(tempfile.mkdtemp(prefix="daqn-"))
 
 
-def pretrain(cfg: DictConfig, qnet: QNetwork, device: torch.device, out: Path) -> tuple[str, list[str]]:
-    """Fit the auto-encoder in its own MLflow run, copy its encoder into `qnet`; return run id, copied layers."""
-    corpus = corpora.load(cfg.pretrain, cfg.env, cfg.seed)
-    with tracking.start_run(cfg, "autoencoder", f"ae-{cfg.pretrain.corpus}-seed{cfg.seed}") as run:
-        run.log_params(tracking.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
-        ae = autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics)
-        torch.save(ae.state_dict(), out / "autoencoder.pt")
-        run.log_artifact(out / "autoencoder.pt")
+def pretrain(cfg: DictConfig, qnet: QNetwork, obs_shape: tuple, device: torch.device, out: Path) -> dict[str, str]:
+    """Fit (or reuse) the auto-encoder, copy its encoder into `qnet`; return lineage tags for the DQN run.
+
+    An auto-encoder with exactly the same corpus, network, settings and seed is found through
+    MLflow (tag `ae_key`) and reused, so sweeps on one tracking server train each one once.
+    """
+    key = autoencoder.cache_key(cfg)
+    reused = tracking.find_finished_run(cfg.tracking, {"stage": "autoencoder", "ae_key": key}) if cfg.autoencoder.reuse else None
+    if reused:
+        ae = autoencoder.load(cfg.env.network, obs_shape, tracking.download(cfg.tracking, reused, "autoencoder.pt", out), device)
+        run_id = reused
+        log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
+    else:
+        corpus = corpora.load(cfg.pretrain, cfg.env, cfg.seed)
+        name = f"ae-{cfg.pretrain.corpus}-seed{cfg.seed}"
+        with tracking.start_run(cfg, "autoencoder", name, tags={"ae_key": key}) as run:
+            run.log_params(tracking.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
+            ae = autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics)
+            torch.save(ae.state_dict(), out / "autoencoder.pt")
+            run.log_artifact(out / "autoencoder.pt")
+        run_id = run.id
     copied = transfer.copy(ae.encoder, qnet.encoder, cfg.transfer.depth, cfg.transfer.freeze)
-    return run.id, copied
+    return {"pretrain_run_id": run_id, "pretrain_reused": str(bool(reused)).lower(), "transferred_layers": ",".join(copied)}
 
 
 def run(cfg: DictConfig) -> dict:
@@ -57,10 +70,7 @@ def run(cfg: DictConfig) -> dict:
     qnet = QNetwork(cfg.env.network, env.observation_space.shape, env.action_space.n).to(device)
     transfer.resolve_depth(cfg.transfer.depth, qnet.encoder)  # reject a bad depth before any work
 
-    lineage: dict[str, str] = {}
-    if cfg.pretrain.corpus != "none":
-        lineage["pretrain_run_id"], copied = pretrain(cfg, qnet, device, out)
-        lineage["transferred_layers"] = ",".join(copied)
+    lineage = pretrain(cfg, qnet, env.observation_space.shape, device, out) if cfg.pretrain.corpus != "none" else {}
 
     with tracking.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=lineage) as run:
         run.log_params(tracking.flatten(cfg) | {"overrides": " ".join(tracking.hydra_overrides())})
@@ -93,7 +103,7 @@ def run(cfg: DictConfig) -> dict:
         run.log_artifact(out / "checkpoint.pt")
 
     step, final = state.history[-1]
-    uri = tracking.tracking_uri(cfg.tracking)
+    uri = tracking.tracking_uri(cfg.tracking.uri)
     print(
         f"\n{method} seed {cfg.seed} on {cfg.env.name}: "
         + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"

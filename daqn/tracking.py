@@ -35,9 +35,9 @@ def method_name(pretrain: DictConfig, transfer: DictConfig) -> str:
     return f"daqn-{pretrain.corpus}-depth{transfer.depth}"
 
 
-def tracking_uri(tracking: DictConfig) -> str:
-    """tracking.uri, else $MLFLOW_TRACKING_URI, else SQLite in the working directory's mlruns/."""
-    uri = tracking.uri or os.environ.get("MLFLOW_TRACKING_URI")
+def tracking_uri(configured: str | None = None) -> str:
+    """`configured` (tracking.uri), else $MLFLOW_TRACKING_URI, else SQLite in the working directory's mlruns/."""
+    uri = configured or os.environ.get("MLFLOW_TRACKING_URI")
     if uri:
         return uri
     store = Path.cwd() / "mlruns"
@@ -56,7 +56,7 @@ def _artifact_location(tracking: DictConfig, uri: str) -> str | None:
 
 def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
     """A client on the configured store and the id of the configured experiment (created if new)."""
-    uri = tracking_uri(tracking)
+    uri = tracking_uri(tracking.uri)
     if uri.startswith("sqlite:///"):
         Path(uri.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
     client = mlflow.MlflowClient(tracking_uri=uri)
@@ -161,6 +161,19 @@ def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | Non
     if parent:
         base["mlflow.parentRunId"] = parent
     return Run(client, experiment_id, name, base | (tags or {}))
+
+
+def find_finished_run(tracking: DictConfig, tags: dict[str, str]) -> str | None:
+    """Id of the newest finished run of the configured experiment carrying all `tags`, if any."""
+    client, experiment_id = client_for(tracking)
+    query = " and ".join([f"tags.{k} = '{v}'" for k, v in tags.items()] + ["attributes.status = 'FINISHED'"])
+    runs = client.search_runs([experiment_id], query, order_by=["attributes.start_time DESC"], max_results=1)
+    return runs[0].info.run_id if runs else None
+
+
+def download(tracking: DictConfig, run_id: str, artifact: str, folder: Path) -> Path:
+    return Path(mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path=artifact, dst_path=str(folder),
+                                                    tracking_uri=tracking_uri(tracking.uri)))
 
 
 class SweepParentRun(Callback):

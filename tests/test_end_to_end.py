@@ -9,12 +9,20 @@ from mlflow.artifacts import list_artifacts
 from daqn import pipeline
 from tests.conftest import ROOT, TINY, make_cfg
 
-EXPECTED_METHOD = {("none", "all"): "dqn", ("none", "first"): "dqn", ("all", "all"): "daqn-all", ("all", "first"): "first-layer-all"}
+JOBS = [  # (env, pretrain, transfer, expected method)
+    ("cartpole", "none", "all", "dqn"), ("cartpole", "none", "first", "dqn"),
+    ("cartpole", "all", "all", "daqn-all"), ("cartpole", "all", "first", "first-layer-all"),
+    ("rps", "none", "all", "dqn"), ("rps", "all", "all", "daqn-all"), ("rps", "background", "all", "daqn-background"),
+    ("rps", "mnist", "all", "daqn-mnist"), ("rps", "background", "first", "first-layer-background"),
+]
+TINY_RPS = ["env.image_size=36", "env.images.count=80", "env.images.workers=1", "eval.trials=50", "agent.memory=64"]
+EVAL_METRIC = {"cartpole": "eval/reward", "rps": "eval/win_ratio"}
 
 
 def tiny_run(store, *overrides):
     experiment = f"test-{uuid.uuid4().hex[:8]}"
-    cfg = make_cfg(*TINY, f"tracking.uri={store}", f"tracking.experiment={experiment}", *overrides)
+    extra = TINY_RPS if "env=rps" in overrides else []
+    cfg = make_cfg(*TINY, *extra, f"tracking.uri={store}", f"tracking.experiment={experiment}", *overrides)
     return pipeline.run(cfg), mlflow.MlflowClient(store)
 
 
@@ -24,22 +32,24 @@ def history(client, run_id):
             for k in run.data.metrics if not k.startswith("perf/")}
 
 
-@pytest.mark.parametrize("pretrain, transfer", list(EXPECTED_METHOD))
-def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, pretrain, transfer):
-    result, client = tiny_run(store, f"pretrain={pretrain}", f"transfer={transfer}", "seed=3")
-    method = EXPECTED_METHOD[(pretrain, transfer)]
+@pytest.mark.parametrize("env, pretrain, transfer, method", JOBS)
+def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path, env, pretrain, transfer, method):
+    cache = [f"env.images.cache={tmp_path}"] if env == "rps" else []
+    result, client = tiny_run(store, f"env={env}", f"pretrain={pretrain}", f"transfer={transfer}", "seed=3", *cache)
     run = client.get_run(result["run_id"])
     assert run.info.run_name == f"{method}-seed3" and run.info.status == "FINISHED"
     tags = run.data.tags
-    assert {tags[k] for k in ("method", "env", "corpus", "seed", "stage")} == {method, "cartpole", pretrain, "3", "dqn"}
+    assert [tags[k] for k in ("method", "env", "corpus", "seed", "stage")] == [method, env, pretrain, "3", "dqn"]
     assert len(tags["git_commit"]) in (40, len("unknown"))
-    assert run.data.params["agent.lr"] == "0.001" and run.data.params["train.steps"] == "40"
-    evals = client.get_metric_history(run.info.run_id, "eval/reward")
+    assert run.data.params["train.steps"] == "40" and "agent.lr" in run.data.params
+    evals = client.get_metric_history(run.info.run_id, EVAL_METRIC[env])
     assert [m.step for m in evals] == [0, 20, 40]
-    assert result["eval/reward"] == evals[-1].value
-    assert {"eval/reward_std", "train/loss", "train/mean_q", "train/exploration", "perf/steps_per_sec"} <= set(run.data.metrics)
+    assert result[EVAL_METRIC[env]] == evals[-1].value
+    assert {"train/loss", "train/mean_q", "train/exploration", "perf/steps_per_sec"} <= set(run.data.metrics)
     artifacts = {a.path for a in list_artifacts(run_id=run.info.run_id, tracking_uri=store)}
     assert {"config.yaml", "overrides.yaml", "qnetwork.pt", "checkpoint.pt"} <= artifacts
+    if env == "rps":
+        assert {"contact_sheet.png", "confusion.csv"} <= artifacts
 
     if pretrain == "none":
         assert "pretrain_run_id" not in tags
@@ -87,7 +97,7 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
 def test_help_lists_groups_and_cfg_job_prints_resolved_config():
     helped = run_cli("--help", timeout=60)
     assert helped.returncode == 0
-    for group in ("env: cartpole", "pretrain: all, background, mnist, none", "transfer: all, first", "tracking:"):
+    for group in ("env: cartpole, rps", "pretrain: all, background, mnist, none", "transfer: all, first", "tracking:"):
         assert group in helped.stdout
     printed = run_cli("pretrain=none", "--cfg", "job", "--resolve", timeout=60)
     assert printed.returncode == 0 and "corpus: none" in printed.stdout and "experiment: daqn-cartpole" in printed.stdout

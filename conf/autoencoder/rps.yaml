@@ -8,3 +8,4 @@ augment:
   shift: 0.1                 # ours: up to 10% of the width/height each way
   rotate: 15                 # ours: degrees each way
   flip: true                 # horizontal flip with probability 0.5
+reuse: true                  # reuse a finished MLflow auto-encoder run with the same ae_key

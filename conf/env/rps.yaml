@@ -10,7 +10,7 @@ env:
     path: null                 # a folder of your photos: rock/ paper/ scissors/ [background/] (or train/ and test/ holding those); null = the generated default set
     count: 50000               # generated set size (paper: 50k photos), balanced over 4 classes
     seed: 0                    # generated set seed: the same images for every run
-    mid_change: 0.25           # ours: share of hands caught mid-change between gestures
+    mid_change: 0.2            # ours: share of hands caught mid-change between gestures
     workers: 2                 # processes that generate the set
     test_fraction: 0.1         # paper: 90% / 10% train/test split, stratified per class
     split_seed: 0              # the same split for every run, so win ratios are comparable

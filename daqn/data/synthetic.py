@@ -31,10 +31,10 @@ SKIN = np.array([[189, 224, 255], [160, 200, 241], [134, 180, 224], [110, 160, 1
                  [84, 128, 176], [60, 98, 141], [45, 72, 107], [35, 55, 80]], dtype=np.float64)
 # Finger base x (palm widths, thumb side first), length and width relative to the palm.
 FINGER_X = np.array([-0.36, -0.12, 0.12, 0.36])
-FINGER_LEN = np.array([0.92, 1.02, 0.95, 0.74])
-FINGER_W = np.array([0.23, 0.24, 0.22, 0.19])
+FINGER_LEN = np.array([1.0, 1.12, 1.04, 0.82])
+FINGER_W = np.array([0.2, 0.21, 0.19, 0.17])
 
-VERSION = 2        # bump when a change alters the images: cached sets are keyed by it
+VERSION = 4        # bump when a change alters the images: cached sets are keyed by it
 SCENES = 8        # distinct backgrounds: enough that background-only pretraining has something to learn
 SCENE_SCALE = 1.6  # scenes are larger than a frame so the camera can move over them
 
@@ -66,7 +66,7 @@ def make_scene(seed: int, index: int, size: int) -> np.ndarray:
     for _ in range(rng.integers(2, 6)):  # lamps, plates, clocks
         centre = tuple(int(v) for v in rng.integers(0, side, 2))
         cv2.circle(scene, centre, int(rng.integers(side // 30, side // 8)), _color(rng), -1, cv2.LINE_AA)
-    for _ in range(rng.integers(1, 5)):  # cables, edges, frames
+    for _ in range(rng.integers(0, 3)):  # cables, edges, frames
         p, q = rng.integers(0, side, (2, 2))
         cv2.line(scene, tuple(int(v) for v in p), tuple(int(v) for v in q), _color(rng), int(rng.integers(1, 4)), cv2.LINE_AA)
     if rng.random() < 0.6:  # a bright window
@@ -90,8 +90,8 @@ def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: flo
         extension = t * extension + (1 - t) * other
     extension = np.clip(extension + rng.normal(0, 0.06, 5), 0, 1)
 
-    palm = size * rng.uniform(0.18, 0.28)              # palm width in pixels: distance to camera
-    angle = math.radians(rng.uniform(-40, 40))          # wrist rotation
+    palm = size * rng.uniform(0.2, 0.3)              # palm width in pixels: distance to camera
+    angle = math.radians(rng.uniform(-30, 30))          # wrist rotation
     mirror = -1.0 if rng.random() < 0.5 else 1.0        # left or right hand
     wrist = np.array([rng.uniform(0.3, 0.7) * size, rng.uniform(0.7, 1.05) * size])  # height and position
     rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
@@ -118,8 +118,8 @@ def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: flo
     cv2.fillPoly(img, [corners], skin_c, cv2.LINE_AA)
     cv2.polylines(img, [corners], True, shade, max(1, int(palm * 0.04)), cv2.LINE_AA)
 
-    spread = rng.uniform(8, 20)
-    scissor_v = rng.uniform(6, 16)
+    spread = rng.uniform(12, 24)
+    scissor_v = rng.uniform(10, 20)
     for k in range(4):  # index, middle, ring, little
         e = extension[k + 1]
         v_sign = (2 * k - 1) if label == "scissors" and k < 2 else 0  # the V of scissors: index and middle apart
@@ -160,7 +160,7 @@ def _camera(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return cv2.imdecode(buf, cv2.IMREAD_COLOR)
 
 
-def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray], mid_change: float = 0.25) -> np.ndarray:
+def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray], mid_change: float = 0.2) -> np.ndarray:
     """Image `index` of the set: class `label` (an index into CLASSES), size x size x 3 RGB uint8."""
     rng = np.random.default_rng([seed, index])
     scene = scenes[rng.integers(len(scenes))]
@@ -170,7 +170,7 @@ def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray
     if rng.random() < 0.5:
         img = img[:, ::-1]
     img = np.ascontiguousarray(img)
-    for _ in range(rng.integers(0, 4)):  # clutter in front of the scene
+    for _ in range(rng.integers(0, 3)):  # clutter in front of the scene
         centre = tuple(int(v) for v in rng.integers(0, size, 2))
         axes = tuple(int(v) for v in rng.integers(size // 30 + 1, size // 8, 2))
         cv2.ellipse(img, centre, axes, float(rng.uniform(0, 180)), 0, 360, _color(rng), -1, cv2.LINE_AA)
@@ -191,7 +191,7 @@ def _render_chunk(args) -> np.ndarray:
     return np.stack([render(seed, i, int(labels[i]), size, scenes, mid_change) for i in range(start, stop)])
 
 
-def generate(count: int, size: int, seed: int, workers: int = 2, mid_change: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+def generate(count: int, size: int, seed: int, workers: int = 2, mid_change: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
     """`count` images (N, size, size, 3) uint8 and their labels; the same for any `workers`."""
     chunk = 2000
     jobs = [(seed, s, min(s + chunk, count), size, mid_change) for s in range(0, count, chunk)]

@@ -1,0 +1,1 @@
+"""MLflow runs -> one tidy pandas frame -> the paper's figures and tables."""

@@ -1,0 +1,15 @@
+# @package _global_
+# Ablation: auto-encoder training length (the paper uses 25 epochs on CartPole).
+# Run: python run.py -m +sweeps=ablation_ae_epochs
+defaults:
+  - override /hydra/launcher: joblib
+
+threads: 1
+
+hydra:
+  launcher:
+    n_jobs: 2
+  sweeper:
+    params:
+      autoencoder.epochs: 1,5,25,100
+      seed: range(10)

@@ -1,0 +1,15 @@
+# @package _global_
+# Ablation: how many pretraining samples are enough (the paper uses 10k on CartPole).
+# Run: python run.py -m +sweeps=ablation_corpus_size
+defaults:
+  - override /hydra/launcher: joblib
+
+threads: 1
+
+hydra:
+  launcher:
+    n_jobs: 2
+  sweeper:
+    params:
+      pretrain.samples: 100,1000,10000,50000
+      seed: range(10)

@@ -1,0 +1,16 @@
+# @package _global_
+# CartPole, paper Sec. III-A: dqn, daqn-all, first-layer-all x 10 seeds, 3k steps, 100 eval episodes.
+# Run: python run.py -m +sweeps=cartpole_paper
+defaults:
+  - override /env: cartpole
+  - override /hydra/launcher: joblib
+
+threads: 1                   # one core per job; the joblib launcher runs one job per core
+
+hydra:
+  launcher:
+    n_jobs: 2
+  sweeper:
+    params:
+      +arm: dqn,daqn_all,first_layer_all
+      seed: range(10)

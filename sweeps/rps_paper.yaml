@@ -1,0 +1,15 @@
+# @package _global_
+# Rock-paper-scissors, paper Sec. III-C: dqn, daqn-all, daqn-background, daqn-mnist and
+# first-layer-background x 5 seeds, 200k DQN steps, 4k test trials (hours per job on a CPU).
+# Run: python run.py -m +sweeps=rps_paper
+defaults:
+  - override /env: rps
+  - override /hydra/launcher: joblib
+
+hydra:
+  launcher:
+    n_jobs: 1                  # one job uses every core; raise it on a bigger machine
+  sweeper:
+    params:
+      +arm: dqn,daqn_all,daqn_background,daqn_mnist,first_layer_background
+      seed: range(5)

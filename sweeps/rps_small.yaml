@@ -1,0 +1,16 @@
+# @package _global_
+# The RPS comparison on the reduced protocol that fits a 2-core CPU (preset rps_small), 3 seeds.
+# Run: python run.py -m +sweeps=rps_small
+defaults:
+  - /preset: rps_small
+  - override /hydra/launcher: joblib
+
+threads: 1
+
+hydra:
+  launcher:
+    n_jobs: 2
+  sweeper:
+    params:
+      +arm: dqn,daqn_all,daqn_background,daqn_mnist,first_layer_background
+      seed: range(3)
