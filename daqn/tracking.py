@@ -5,6 +5,7 @@ Naming is derived, never typed: the method comes from pretrain/transfer, the run
 by; a Hydra multirun gets one parent run that each job's runs hang under.
 """
 
+import atexit
 import logging
 import os
 import subprocess
@@ -177,7 +178,11 @@ def download(tracking: DictConfig, run_id: str, artifact: str, folder: Path) -> 
 
 
 class SweepParentRun(Callback):
-    """Hydra callback: a multirun gets one parent MLflow run; every job's runs are its children."""
+    """Hydra callback: a multirun gets one parent MLflow run; every job's runs are its children.
+
+    A failed job is recorded on the parent (tag `failed_job.<n>` with its overrides) while the
+    other jobs go on; the parent ends FAILED if any job failed, FINISHED otherwise.
+    """
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
@@ -190,10 +195,22 @@ class SweepParentRun(Callback):
             tags={"stage": "sweep", "sweep_id": str(sweep_dir), "git_commit": git_commit(), "overrides": overrides},
         )
         (sweep_dir / PARENT_RUN_FILE).write_text(run.info.run_id)
+        # Hydra skips on_multirun_end when a job failed; the parent still gets closed at exit.
+        atexit.register(self._close, client, run.info.run_id)
         log.info("MLflow parent run %s for sweep %s", run.info.run_id, sweep_dir)
 
-    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        marker = Path(config.hydra.sweep.dir) / PARENT_RUN_FILE
-        if marker.exists():
+    def on_job_end(self, config: DictConfig, job_return: Any, **kwargs: Any) -> None:
+        if job_return.status.name != "FAILED":
+            return
+        _, parent = sweep_context()
+        if parent:
             client, _ = client_for(config.tracking)
-            client.set_terminated(marker.read_text().strip())
+            error = f"{type(job_return._return_value).__name__}: {job_return._return_value}"
+            client.set_tag(parent, f"failed_job.{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000])
+
+    @staticmethod
+    def _close(client: mlflow.MlflowClient, run_id: str) -> None:
+        run = client.get_run(run_id)
+        if run.info.status == "RUNNING":
+            failed = any(k.startswith("failed_job.") for k in run.data.tags)
+            client.set_terminated(run_id, "FAILED" if failed else "FINISHED")

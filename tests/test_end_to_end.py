@@ -108,3 +108,34 @@ def test_bad_combination_fails_with_valid_options():
     assert out.returncode != 0
     assert "pretrain=background makes no sense for env=cartpole; valid: none, all" in out.stderr
     assert not (ROOT / "nonexistent-should-not-be-created.db").exists()
+
+
+def test_auto_encoder_is_reused_when_a_job_asks_for_exactly_the_same_one(store):
+    experiment = f"test-reuse-{uuid.uuid4().hex[:8]}"
+    common = [*TINY, f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    first = pipeline.run(make_cfg(*common))
+    again = pipeline.run(make_cfg(*common, "transfer=first"))
+    other = pipeline.run(make_cfg(*common, "autoencoder.epochs=1"))
+    client = mlflow.MlflowClient(store)
+    tags = [client.get_run(r["run_id"]).data.tags for r in (first, again, other)]
+    assert [t["pretrain_reused"] for t in tags] == ["false", "true", "false"]
+    assert tags[1]["pretrain_run_id"] == tags[0]["pretrain_run_id"] != tags[2]["pretrain_run_id"]
+    ae_runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'autoencoder'")
+    assert len(ae_runs) == 2
+
+
+def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failing_job(store, tmp_path):
+    experiment = f"test-sweepdef-{uuid.uuid4().hex[:8]}"
+    out = run_cli("-m", "+sweeps=cartpole_paper", "seed=0", "agent.lr=0.001,-1", *TINY, f"tracking.uri={store}",
+                  f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}")
+    assert out.returncode != 0  # the jobs with a negative learning rate fail …
+    client = mlflow.MlflowClient(store)
+    runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    dqn_runs = [r for r in runs if r.data.tags.get("stage") == "dqn"]
+    finished = sorted(r.data.tags["method"] for r in dqn_runs if r.info.status == "FINISHED")
+    assert finished == ["daqn-all", "dqn", "first-layer-all"]  # … every other job still ran …
+    assert sorted(r.data.params["agent.lr"] for r in dqn_runs if r.info.status == "FAILED") == ["-1"] * 3  # … failures recorded
+    parent = [r for r in runs if r.data.tags.get("stage") == "sweep"][0]
+    failures = [v for k, v in parent.data.tags.items() if k.startswith("failed_job.")]
+    assert len(failures) == 3 and all("agent.lr=-1" in f and "learning rate" in f for f in failures)
+    assert parent.info.status == "FAILED"
