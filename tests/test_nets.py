@@ -33,7 +33,7 @@ def test_q_network_and_auto_encoder_share_the_encoder_layout():
 
 
 def test_bad_specs_name_valid_choices():
-    with pytest.raises(ConfigError, match="dense, conv, maxpool, flatten"):
+    with pytest.raises(ConfigError, match="dense, conv, maxpool, dropout, flatten"):
         QNetwork(network([{"kind": "lstm"}]), (4,), 2)
     with pytest.raises(ConfigError, match="linear, sigmoid"):
         AutoEncoder(network([{"kind": "dense", "units": 3}], output="tanh"), (4,))
