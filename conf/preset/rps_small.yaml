@@ -1,6 +1,8 @@
 # @package _global_
-# The RPS protocol cut to fit a 2-core CPU: 64x64 images, a 10k-image set, 20k DQN steps,
+# The RPS protocol cut to fit a 2-core CPU: 64x64 images, a 10k-image set, 12k DQN steps,
 # the same network iii as the full protocol (about 8 ms per DQN update on 2 cores).
+# To see learning within 12k steps the SGD learning rate is 0.01, ten times the paper's 0.001
+# (at 0.001 every method stays at chance, ~33% wins, for the first 10k steps).
 # Use: python run.py +preset=rps_small pretrain=background -m seed=0,1,2
 defaults:
   - override /env: rps
@@ -12,15 +14,16 @@ env:
   corpus_samples: 10000
 
 train:
-  steps: 20000
+  steps: 12000
   log_every: 250
 
 eval:
   every: 500
 
 agent:
+  lr: 0.01                     # ours, see above; the full protocol keeps the paper's 0.001
   exploration:
-    eps_steps: 2000            # 10% of the steps, as the full protocol
+    eps_steps: 1200            # 10% of the steps, as the full protocol
 
 autoencoder:
   epochs: 10
