@@ -15,9 +15,9 @@ import cv2
 import numpy as np
 import torch
 
+from daqn import nets
 from daqn.data.images import CLASSES, HANDS, square_rgb
 from daqn.nets import QNetwork
-from omegaconf import OmegaConf
 
 
 def open_source(source: str) -> cv2.VideoCapture:
@@ -60,10 +60,8 @@ def load_policy(model: str, tracking_uri: str | None) -> tuple[QNetwork, int]:
 
         path = Path(mlflow.artifacts.download_artifacts(run_id=model, artifact_path="qnetwork.pt",
                                                         tracking_uri=resolve_uri(tracking_uri)))
-    saved = torch.load(path, map_location="cpu", weights_only=False)
-    qnet = QNetwork(OmegaConf.create(saved["network"]), saved["obs_shape"], saved["n_actions"])
-    qnet.load_state_dict(saved["state_dict"])
-    return qnet.eval(), saved["obs_shape"][0]
+    qnet = nets.load_policy(path)
+    return qnet, qnet.obs_shape[0]
 
 
 @torch.no_grad()

@@ -8,9 +8,10 @@ encoder and a Q-network's encoder have identical layers and their weights can be
 """
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
 from daqn.errors import ConfigError
@@ -122,6 +123,7 @@ class QNetwork(nn.Module):
 
     def __init__(self, network: DictConfig, obs_shape: Sequence[int], n_actions: int):
         super().__init__()
+        self.obs_shape = tuple(obs_shape)
         self.preprocess = Preprocess(obs_shape, network.input_scale)
         self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape))
         self.head = nn.Linear(shapes[-1][0], n_actions)
@@ -144,3 +146,17 @@ class AutoEncoder(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Reconstruction of an already preprocessed input."""
         return self.decoder(self.encoder(x))
+
+
+def save_policy(qnet: QNetwork, network: DictConfig, path: Path) -> Path:
+    """A Q-network with what it takes to rebuild it (network spec, observation shape, actions)."""
+    torch.save({"state_dict": qnet.state_dict(), "network": OmegaConf.to_container(network, resolve=True),
+                "obs_shape": qnet.obs_shape, "n_actions": qnet.head.out_features}, path)
+    return path
+
+
+def load_policy(path: Path) -> QNetwork:
+    saved = torch.load(path, map_location="cpu", weights_only=False)
+    qnet = QNetwork(OmegaConf.create(saved["network"]), saved["obs_shape"], saved["n_actions"])
+    qnet.load_state_dict(saved["state_dict"])
+    return qnet.eval()

@@ -12,7 +12,7 @@ from daqn import autoencoder, envs, evaluate, tracking, transfer
 from daqn.data import corpora, images
 from daqn.dqn import loop
 from daqn.errors import ConfigError
-from daqn.nets import QNetwork
+from daqn.nets import QNetwork, save_policy
 
 log = logging.getLogger(__name__)
 
@@ -96,10 +96,7 @@ def run(cfg: DictConfig) -> dict:
             run.log_artifact(path)
         evaluator.close()
         env.close()
-        torch.save({"state_dict": qnet.state_dict(), "network": OmegaConf.to_container(cfg.env.network),
-                    "obs_shape": env.observation_space.shape, "n_actions": env.action_space.n},
-                   out / "qnetwork.pt")
-        run.log_artifact(out / "qnetwork.pt")
+        run.log_artifact(save_policy(qnet, cfg.env.network, out / "qnetwork.pt"))
         run.log_artifact(out / "checkpoint.pt")
 
     step, final = state.history[-1]

@@ -1,11 +1,9 @@
 import cv2
 import numpy as np
-import torch
-from omegaconf import OmegaConf
 
 from daqn import camera, sheet
 from daqn.data import images, synthetic
-from daqn.nets import QNetwork
+from daqn.nets import QNetwork, save_policy
 from tests.conftest import make_cfg
 
 
@@ -34,9 +32,7 @@ def test_capture_from_a_video_file_fills_the_class_folders(tmp_path, capsys):
 def test_play_prints_a_hand_and_latency_per_frame_and_saves_the_overlay(tmp_path, capsys):
     network = make_cfg("env=rps").env.network
     qnet = QNetwork(network, (36, 36, 3), 3)
-    model = tmp_path / "qnetwork.pt"
-    torch.save({"state_dict": qnet.state_dict(), "network": OmegaConf.to_container(network),
-                "obs_shape": (36, 36, 3), "n_actions": 3}, model)
+    model = save_policy(qnet, network, tmp_path / "qnetwork.pt")
     frames, _ = synthetic.generate(5, 90, seed=1, workers=1)
     video = write_video(tmp_path / "live.avi", list(frames))
     out = tmp_path / "played.avi"

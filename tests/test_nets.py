@@ -39,3 +39,13 @@ def test_bad_specs_name_valid_choices():
         AutoEncoder(network([{"kind": "dense", "units": 3}], output="tanh"), (4,))
     with pytest.raises(ConfigError, match="no weighted layer"):
         QNetwork(network([]), (4,), 2)
+
+
+def test_saved_policy_rebuilds_the_same_q_values(tmp_path):
+    from daqn.nets import load_policy, save_policy
+
+    qnet = QNetwork(network(POOLED), (64, 64, 3), 3)
+    restored = load_policy(save_policy(qnet, network(POOLED), tmp_path / "q.pt"))
+    obs = torch.randint(0, 256, (4, 64, 64, 3), dtype=torch.uint8)
+    assert restored.obs_shape == (64, 64, 3)
+    torch.testing.assert_close(restored(obs), qnet.eval()(obs))
