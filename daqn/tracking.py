@@ -153,10 +153,10 @@ def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | Non
     """A run in the env's experiment with the common tags, under the sweep's parent if any."""
     client, experiment_id = client_for(cfg.tracking)
     sweep_id, parent = sweep_context()
-    base = {
-        "method": method_name(cfg.pretrain, cfg.transfer), "env": cfg.env.name, "corpus": cfg.pretrain.corpus,
-        "transfer": "none" if cfg.pretrain.corpus == "none" else str(cfg.transfer.depth), "seed": str(cfg.seed), "stage": stage, "git_commit": git_commit(),
-    }
+    base = {"env": cfg.env.name, "corpus": cfg.pretrain.corpus, "seed": str(cfg.seed), "stage": stage, "git_commit": git_commit()}
+    if stage == "dqn":  # an auto-encoder run serves every method that reuses it: it carries no method
+        base["method"] = method_name(cfg.pretrain, cfg.transfer)
+        base["transfer"] = "none" if cfg.pretrain.corpus == "none" else str(cfg.transfer.depth)
     if sweep_id:
         base["sweep_id"] = sweep_id
     if parent:
