@@ -29,6 +29,7 @@ env:
 train:
   steps: 200000                # paper: win ratios reported at 200k DQN steps
   log_every: 500
+  checkpoint_every: 10000      # the whole training state, to the job's output folder
 
 eval:
   every: 5000                  # ours: points of the win-ratio curve
