@@ -130,15 +130,16 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     client = mlflow.MlflowClient(uri)
     selection = {"sweep_id": args.sweep_id, "parent": args.parent, "filter_string": args.filter}
     runs = frames.search(client, args.experiment, **selection)
-    data = frames.load(uri, args.experiment, **selection)
-    if data.empty:
-        raise SystemExit("no finished DQN runs match the selection")
-    envs = data.env.dropna().unique()
-    env = envs[0] if len(envs) == 1 else None
+    if not runs:
+        raise SystemExit("no DQN runs match the selection")
+    envs = {r.data.tags.get("env") for r in runs} - {None}
+    env = envs.pop() if len(envs) == 1 else None
     metric = args.metric or DEFAULT_METRIC.get(env, "eval/reward")
+    data = frames.load(uri, args.experiment, metrics=[metric], **selection)
     tables = stats.curves(data, metric)
     if not tables:
-        raise SystemExit(f"the selected runs logged no {metric}; they have: {', '.join(sorted(data.metric.unique()))}")
+        logged = sorted({k for r in runs for k in r.data.metrics})
+        raise SystemExit(f"the selected finished runs logged no {metric}; they have: {', '.join(logged)}")
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
