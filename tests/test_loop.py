@@ -32,13 +32,13 @@ def agent(**changes):
     return OmegaConf.merge(make_cfg("pretrain=none").agent, changes)
 
 
-def run(env, agent_cfg, steps):
+def run(env, agent_cfg, steps, log_every=None):
     cfg = make_cfg("pretrain=none")
     qnet = QNetwork(cfg.env.network, env.observation_space.shape, env.action_space.n)
     state = loop.init_state(qnet, env, agent_cfg, seed=0)
     logged = []
     loop.train(state, env, agent_cfg, steps, evaluate=lambda q: {"eval/x": 0.0},
-               log_metrics=lambda m, s: logged.append((s, m)), eval_every=steps, log_every=steps, seed=0)
+               log_metrics=lambda m, s: logged.append((s, m)), eval_every=steps, log_every=log_every or steps, seed=0)
     return state, logged
 
 
@@ -87,10 +87,10 @@ def test_time_limit_end_is_not_terminal_but_true_termination_is():
     assert terminating.replay.next_obs[2].tolist() == [3.0] * 4
 
 
-def test_episode_rewards_and_training_metrics_are_logged():
-    _, logged = run(TimeLimit(Corridor(), 4), agent(warmup=2), steps=12)
+def test_episode_rewards_and_training_metrics_are_logged_per_window():
+    _, logged = run(TimeLimit(Corridor(), 3), agent(warmup=2), steps=12, log_every=6)
     episode_rewards = [(s, m["train/episode_reward"]) for s, m in logged if "train/episode_reward" in m]
-    assert episode_rewards == [(4, 4.0), (8, 4.0), (12, 4.0)]
+    assert episode_rewards == [(6, 3.0), (12, 3.0)]  # two 3-step episodes end in each 6-step window
     final = [m for s, m in logged if s == 12 and "train/loss" in m][0]
     assert {"train/loss", "train/mean_q", "train/exploration", "perf/steps_per_sec"} <= set(final)
     assert [s for s, m in logged if "eval/x" in m] == [0, 12]

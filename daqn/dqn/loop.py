@@ -79,7 +79,11 @@ def train(
     checkpoint: Callable[[TrainState], None] | None = None,
     checkpoint_every: int = 0,
 ) -> TrainState:
-    """Run DQN from `state.step` to `steps`; evaluate at 0, every `eval_every` and at the end."""
+    """Run DQN from `state.step` to `steps`; evaluate at 0, every `eval_every` and at the end.
+
+    Training metrics are means over each `log_every` window (`train/episode_reward` over the
+    episodes that ended in it), so one-step RPS episodes do not log a point per step.
+    """
     explorer = Explorer(agent.exploration)
     device = _device(state.qnet)
     hard_every = int(agent.target_update) if agent.target_update >= 1 else 0
@@ -93,7 +97,7 @@ def train(
     if state.step == 0:
         run_evaluation()
     obs, _ = env.reset(seed=seed)
-    episode_reward, window = 0.0, {"loss": [], "mean_q": []}
+    episode_reward, window = 0.0, {"loss": [], "mean_q": [], "episode_reward": []}
     clock, clock_step = time.perf_counter(), state.step
     while state.step < steps:
         step = state.step
@@ -117,7 +121,7 @@ def train(
 
         if terminated or truncated:
             state.episodes += 1
-            log_metrics({"train/episode_reward": episode_reward}, step + 1)
+            window["episode_reward"].append(episode_reward)
             episode_reward = 0.0
             next_obs, _ = env.reset()
         obs = next_obs
