@@ -7,6 +7,8 @@ only as a source package that pulls arch, seaborn and absl, and with one task pe
 stratified bootstrap is this same per-method bootstrap over seeds.
 """
 
+import warnings
+
 import numpy as np
 import pandas as pd
 from scipy import stats
@@ -20,8 +22,10 @@ def _interval(data: tuple, statistic, seed: int) -> tuple[float, float]:
     point = statistic(*data)
     if min(len(d) for d in data) < 2:
         return point, point
-    result = stats.bootstrap(data, statistic, vectorized=False, paired=False, confidence_level=CONFIDENCE,
-                             n_resamples=RESAMPLES, method="percentile", rng=np.random.default_rng(seed))
+    with warnings.catch_warnings():  # all-equal resamples are expected (e.g. every seed reaches a threshold together)
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        result = stats.bootstrap(data, statistic, vectorized=False, paired=False, confidence_level=CONFIDENCE,
+                                 n_resamples=RESAMPLES, method="percentile", rng=np.random.default_rng(seed))
     low, high = result.confidence_interval
     if np.isnan(low) or np.isnan(high):  # a degenerate sample (e.g. all seeds equal)
         return point, point
@@ -65,8 +69,10 @@ def curve_band(table: pd.DataFrame, seed: int = 0) -> tuple[np.ndarray, np.ndarr
     mean = values.mean(axis=0)
     if len(values) < 2:
         return mean, mean, mean
-    result = stats.bootstrap((values,), np.mean, axis=0, confidence_level=CONFIDENCE, n_resamples=RESAMPLES,
-                             method="percentile", rng=np.random.default_rng(seed))
+    with warnings.catch_warnings():  # steps where every seed agrees give a zero-width band
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        result = stats.bootstrap((values,), np.mean, axis=0, confidence_level=CONFIDENCE, n_resamples=RESAMPLES,
+                                 method="percentile", rng=np.random.default_rng(seed))
     low, high = result.confidence_interval
     return mean, np.where(np.isnan(low), mean, low), np.where(np.isnan(high), mean, high)
 
