@@ -50,7 +50,7 @@ def capture(args: argparse.Namespace) -> dict[str, int]:
     return counts
 
 
-def load_policy(model: str, tracking_uri: str | None) -> tuple[QNetwork, int]:
+def load_policy(model: str, tracking_uri: str | None) -> QNetwork:
     """A Q-network from a qnetwork.pt file or from the `qnetwork.pt` artifact of an MLflow run."""
     path = Path(model)
     if not path.is_file():
@@ -60,14 +60,14 @@ def load_policy(model: str, tracking_uri: str | None) -> tuple[QNetwork, int]:
 
         path = Path(mlflow.artifacts.download_artifacts(run_id=model, artifact_path="qnetwork.pt",
                                                         tracking_uri=resolve_uri(tracking_uri)))
-    qnet = nets.load_policy(path)
-    return qnet, qnet.obs_shape[0]
+    return nets.load_policy(path)
 
 
 @torch.no_grad()
 def play(args: argparse.Namespace) -> list[tuple[str, float]]:
     """For every frame: the chosen hand and the decision latency; optionally an annotated video."""
-    qnet, size = load_policy(args.model, args.tracking_uri)
+    qnet = load_policy(args.model, args.tracking_uri)
+    size = qnet.obs_shape[0]
     source = open_source(args.source)
     writer, decisions = None, []
     while args.max_frames is None or len(decisions) < args.max_frames:

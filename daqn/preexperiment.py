@@ -31,15 +31,15 @@ def train_classifier(spec, cfg: DictConfig, image_set, seed: int, log_metrics) -
     optimizer = make_optimizer(cfg.classifier.optimizer, model.parameters(), cfg.classifier.lr)
     train_x, train_y = image_set.split("train")
     test_x, test_y = image_set.split("test")
-    train_y = torch.from_numpy(np.asarray(train_y))
+    train_y = torch.from_numpy(train_y)
     order = torch.Generator().manual_seed(seed)
     accuracy = 0.0
     for epoch in range(1, cfg.classifier.epochs + 1):
         model.train()
         losses = []
         for idx in torch.randperm(len(train_y), generator=order).split(cfg.classifier.batch_size):
-            x = torch.from_numpy(np.asarray(train_x[np.sort(idx.numpy())])).to(device)
-            y = train_y[np.sort(idx.numpy())].to(device)
+            x = torch.from_numpy(train_x[idx.numpy()]).to(device)
+            y = train_y[idx].to(device)
             loss = torch.nn.functional.cross_entropy(model(x), y)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

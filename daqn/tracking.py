@@ -205,6 +205,7 @@ class SweepParentRun(Callback):
         _, parent = sweep_context()
         if parent:
             client, _ = client_for(config.tracking)
+            # The public `return_value` re-raises the job's exception; `_return_value` holds it.
             error = f"{type(job_return._return_value).__name__}: {job_return._return_value}"
             client.set_tag(parent, f"failed_job.{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000])
 

@@ -32,14 +32,21 @@ def agent(**changes):
     return OmegaConf.merge(make_cfg("pretrain=none").agent, changes)
 
 
-def run(env, agent_cfg, steps, log_every=None):
+def make_state(env, agent_cfg):
     cfg = make_cfg("pretrain=none")
-    qnet = QNetwork(cfg.env.network, env.observation_space.shape, env.action_space.n)
-    state = loop.init_state(qnet, env, agent_cfg, seed=0)
+    return loop.init_state(QNetwork(cfg.env.network, env.observation_space.shape, env.action_space.n), env, agent_cfg, seed=0)
+
+
+def train(state, env, agent_cfg, steps, log_every=None):
     logged = []
     loop.train(state, env, agent_cfg, steps, evaluate=lambda q: {"eval/x": 0.0},
                log_metrics=lambda m, s: logged.append((s, m)), eval_every=steps, log_every=log_every or steps, seed=0)
-    return state, logged
+    return logged
+
+
+def run(env, agent_cfg, steps, log_every=None):
+    state = make_state(env, agent_cfg)
+    return state, train(state, env, agent_cfg, steps, log_every)
 
 
 @pytest.mark.parametrize("warmup", [0, 5, 12])
@@ -55,18 +62,11 @@ def test_train_interval_counts_steps_past_warmup():
 
 
 def test_hard_target_update_every_n_steps(monkeypatch):
-    copied_at = []
-    state_ref = {}
+    env, cfg = TimeLimit(Corridor(), 50), agent(target_update=7, warmup=2)
+    state, copied_at = make_state(env, cfg), []
     original = learner.hard_update
-
-    def spy(target, online):
-        copied_at.append(state_ref["state"].step)
-        original(target, online)
-
-    monkeypatch.setattr(learner, "hard_update", spy)
-    real_init = loop.init_state
-    monkeypatch.setattr(loop, "init_state", lambda *a, **k: state_ref.setdefault("state", real_init(*a, **k)))
-    run(TimeLimit(Corridor(), 50), agent(target_update=7, warmup=2), steps=30)
+    monkeypatch.setattr(learner, "hard_update", lambda t, o: (copied_at.append(state.step), original(t, o)))
+    train(state, env, cfg, steps=30)
     assert copied_at == [0, 7, 14, 21, 28]
 
 

@@ -25,6 +25,7 @@ def check(pretrain: DictConfig, env_cfg: DictConfig) -> None:
 
 
 def _subset(images: np.ndarray, samples: int, seed: int) -> np.ndarray:
+    """At most `samples` items, a seeded random subset kept in index order."""
     if len(images) <= samples:
         return np.asarray(images)
     return np.asarray(images[np.sort(np.random.default_rng(seed).choice(len(images), samples, replace=False))])
@@ -37,7 +38,7 @@ def load(pretrain: DictConfig, env_cfg: DictConfig, seed: int) -> np.ndarray:
     if env_cfg.name == "cartpole":
         return random_policy_observations(env_cfg, pretrain.samples, seed)
     if corpus == "mnist":
-        return mnist.as_rgb_images(pretrain.file, env_cfg.image_size, pretrain.samples, seed)
+        return mnist.as_rgb_images(_subset(mnist.load_digits(pretrain.file), pretrain.samples, seed), env_cfg.image_size)
     classes = CLASSES if corpus == "all" else ("background",)
     images, _ = envs.image_set(env_cfg).split("train", classes)
     if len(images) == 0:

@@ -28,12 +28,9 @@ def load_digits(path: str | Path) -> np.ndarray:
     return train_x.reshape(-1, 28, 28)
 
 
-def as_rgb_images(path: str | Path, size: int, samples: int, seed: int) -> np.ndarray:
-    """`samples` seeded-random digits resized to size x size and repeated to 3 channels (uint8)."""
-    digits = load_digits(path)
-    idx = np.sort(np.random.default_rng(seed).choice(len(digits), size=min(samples, len(digits)), replace=False))
-    out = np.empty((len(idx), size, size, 3), np.uint8)
-    for k, i in enumerate(idx):
-        grey = cv2.resize((digits[i] * 255).astype(np.uint8), (size, size), interpolation=cv2.INTER_LINEAR)
-        out[k] = grey[:, :, None]
+def as_rgb_images(digits: np.ndarray, size: int) -> np.ndarray:
+    """Digits resized to size x size and repeated to 3 channels, as uint8 images."""
+    out = np.empty((len(digits), size, size, 3), np.uint8)
+    for k, digit in enumerate(digits):
+        out[k] = cv2.resize((digit * 255).astype(np.uint8), (size, size), interpolation=cv2.INTER_LINEAR)[:, :, None]
     return out
