@@ -1,10 +1,13 @@
 """One loader for every analysis script: MLflow runs as a tidy frame
-(run, method, env, seed, sweep_id, step, metric, value)."""
+(run, method, variant, env, seed, sweep_id, step, metric, value).
+
+`variant` is the method plus what the run's sweep varied besides it (tag `variant`); runs
+logged before that tag existed fall back to their method."""
 
 import mlflow
 import pandas as pd
 
-COLUMNS = ["run", "method", "env", "seed", "sweep_id", "step", "metric", "value"]
+COLUMNS = ["run", "method", "variant", "env", "seed", "sweep_id", "step", "metric", "value"]
 
 
 def _experiment_ids(client: mlflow.MlflowClient, names: list[str]) -> list[str]:
@@ -46,6 +49,7 @@ def load(tracking_uri: str, experiments: list[str], metrics: list[str] | None = 
         tags = run.data.tags
         for metric in metrics or sorted(run.data.metrics):
             for point in client.get_metric_history(run.info.run_id, metric):
-                rows.append((run.info.run_id, tags.get("method"), tags.get("env"), int(tags.get("seed", -1)),
+                rows.append((run.info.run_id, tags.get("method"), tags.get("variant", tags.get("method")),
+                             tags.get("env"), int(tags.get("seed", -1)),
                              tags.get("sweep_id"), point.step, metric, point.value))
     return pd.DataFrame(rows, columns=COLUMNS)

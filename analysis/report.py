@@ -27,17 +27,22 @@ from daqn.tracking import tracking_uri as default_uri  # noqa: E402
 BASELINE = "dqn"
 
 
-def _order(methods) -> list[str]:
-    return sorted(methods, key=lambda m: (m != BASELINE, m))
+def _order(variants) -> list[str]:
+    return sorted(variants, key=lambda v: (method_of(v) != BASELINE, v))
+
+
+def method_of(variant: str) -> str:
+    """`daqn-all[autoencoder.epochs=5]` -> `daqn-all`."""
+    return variant.partition("[")[0]
 
 
 def plot_curves(tables: dict[str, pd.DataFrame], metric: str, title: str, out: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for method in _order(tables):
-        table = tables[method]
+    for variant in _order(tables):
+        table = tables[variant]
         mean, low, high = stats.curve_band(table)
         steps = table.columns.to_numpy(float)
-        ax.plot(steps, mean, label=f"{method} (n={len(table)})")
+        ax.plot(steps, mean, label=f"{variant} (n={len(table)})")
         ax.fill_between(steps, low, high, alpha=0.2)
     ax.set_xlabel("DQN training steps")
     ax.set_ylabel(metric)
@@ -63,21 +68,21 @@ def results_table(tables: dict[str, pd.DataFrame], env: str | None, metric: str,
     paper_metric, paper_step, paper = REPORTED.get(env, (None, None, {}))
     baseline = tables.get(BASELINE)
     rows = []
-    for method in _order(tables):
-        table = tables[method]
+    for variant in _order(tables):
+        table = tables[variant]
         step, values = stats.value_at(table, at_step)
         mean, low, high = stats.mean_ci(values)
-        row = {"method": method, "seeds": len(values), "step": step, "mean": mean, "ci_low": low, "ci_high": high,
+        row = {"method": variant, "seeds": len(values), "step": step, "mean": mean, "ci_low": low, "ci_high": high,
                "iqm": stats.iqm(values)}
-        if baseline is not None and method != BASELINE:
+        if baseline is not None and variant != BASELINE:
             _, base_values = stats.value_at(baseline, step)
             row["p_improve"], row["p_improve_low"], row["p_improve_high"] = stats.probability_of_improvement_ci(values, base_values)
         if threshold is not None:
             row["steps_to_threshold"], row["steps_low"], row["steps_high"] = stats.steps_to_ci(table, threshold)
             if baseline is not None:
                 row["speedup"], row["speedup_low"], row["speedup_high"] = stats.speedup_ci(baseline, table, threshold)
-        if paper_metric == metric and method in paper:
-            row["paper"] = paper[method]
+        if paper_metric == metric and method_of(variant) in paper:
+            row["paper"] = paper[method_of(variant)]
             row["paper_step"] = paper_step
         rows.append(row)
     return pd.DataFrame(rows)

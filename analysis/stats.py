@@ -55,11 +55,15 @@ def probability_of_improvement_ci(x, y, seed: int = 0) -> tuple[float, float, fl
 
 
 def curves(frame: pd.DataFrame, metric: str) -> dict[str, pd.DataFrame]:
-    """method -> (seeds x steps) table of `metric`, on the steps every run of that method logged."""
+    """variant -> (seeds x steps) table of `metric`, on the steps every run of that variant logged.
+
+    A variant is a method plus what its sweep varies besides it (`daqn-all[autoencoder.epochs=5]`),
+    so ablations of one method stay apart.
+    """
     out = {}
-    for method, part in frame[frame.metric == metric].groupby("method"):
+    for variant, part in frame[frame.metric == metric].groupby("variant"):
         table = part.pivot_table(index="run", columns="step", values="value", aggfunc="last")
-        out[method] = table.dropna(axis=1)
+        out[variant] = table.dropna(axis=1)
     return out
 
 

@@ -7,6 +7,7 @@ defaults:
   - pretrain: all
   - transfer: all
   - agent: ${env}          # per-env DQN settings (Hydra "specializing configuration")
+  - semantics: keras_rl    # keras_rl (what the paper ran) | standard (the corrected DQN)
   - autoencoder: ${env}    # per-env auto-encoder settings
   - tracking: local
 
@@ -22,7 +23,7 @@ train:
 eval:
   every: 250               # DQN steps between greedy evaluations (and one at the end)
   episodes: 100            # greedy test episodes per evaluation
-  seed_offset: 10000       # evaluation envs are seeded seed + seed_offset + i, apart from training
+  seed_offset: 10000       # seed k evaluates on episode seeds seed_offset + k*episodes + i: its own block, shared by its methods
 
 hydra:
   searchpath:

@@ -1,17 +1,25 @@
 """Auto-encoder pretraining: reconstruct the corpus with MSE, then hand over the encoder."""
 
 import hashlib
+import json
 import logging
 import math
 from collections.abc import Callable
 from pathlib import Path
 
+import cv2
+import gymnasium
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from daqn.data.corpora import data_fingerprint
 from daqn.dqn.learner import make_optimizer
-from daqn.nets import AutoEncoder
+from daqn.nets import AutoEncoder, initialise
+
+PACKAGE = Path(__file__).resolve().parent
+# The code a trained auto-encoder depends on: its training, the networks, the data and the envs.
+CODE = ("autoencoder.py", "nets.py", "data/*.py", "envs/*.py")
 
 log = logging.getLogger(__name__)
 
@@ -36,15 +44,16 @@ def fit(
     seed: int,
     device: torch.device,
     log_metrics: Callable[[dict, int], None],
+    init: str = "keras",
 ) -> AutoEncoder:
     """Train an auto-encoder on `corpus` (observations); logs `ae/loss` per epoch (step = epoch).
 
     With `autoencoder.augment`, each batch is freshly shifted/rotated/flipped and the
-    auto-encoder reconstructs the augmented image.
+    auto-encoder reconstructs the augmented image. `init` is `semantics.init` (nets.initialise).
     """
     with torch.random.fork_rng(devices=[]):  # leave the caller's RNG stream untouched
         torch.manual_seed(seed)
-        ae = AutoEncoder(network, corpus.shape[1:]).to(device)
+        ae = initialise(AutoEncoder(network, corpus.shape[1:]), init).to(device)
         optimizer = make_optimizer(ae_cfg.optimizer, ae.parameters(), ae_cfg.lr)
         data = torch.from_numpy(corpus)
         order = torch.Generator().manual_seed(seed)
@@ -64,11 +73,28 @@ def fit(
     return ae
 
 
+def code_digest() -> str:
+    """SHA-256 over the source files an auto-encoder's weights depend on."""
+    digest = hashlib.sha256()
+    for path in sorted(p for pattern in CODE for p in PACKAGE.glob(pattern)):
+        digest.update(str(path.relative_to(PACKAGE)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
 def cache_key(cfg: DictConfig) -> str:
-    """Everything that determines a trained auto-encoder: env (data and network), corpus, settings, seed."""
+    """Everything that determines a trained auto-encoder, so that reuse never returns a stale one:
+    the env (data and network), corpus, settings, seed and initialisation; the corpus's data
+    (MNIST file, photo folder, generator version); our code; and the libraries that compute it."""
     identity = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"]), resolve=True)
     identity["autoencoder"].pop("reuse", None)
-    return hashlib.sha256(OmegaConf.to_yaml(OmegaConf.create(identity)).encode()).hexdigest()[:20]
+    identity |= {
+        "init": cfg.semantics.init,
+        "data": data_fingerprint(cfg.pretrain, cfg.env),
+        "code": code_digest(),
+        "libraries": {"torch": torch.__version__, "numpy": np.__version__, "gymnasium": gymnasium.__version__,
+                      "opencv": cv2.__version__},
+    }
+    return hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 
 def load(network: DictConfig, obs_shape: tuple, path: Path, device: torch.device) -> AutoEncoder:

@@ -2,6 +2,8 @@
 
 Episodic envs (CartPole): returns of greedy episodes on separately seeded envs.
 The RPS game: the greedy win ratio over test trials drawn from the held-out test split.
+Each training seed evaluates on its own block of episode seeds (or trials), disjoint from every
+other seed's, and the same block for every method of that seed, so methods stay paired.
 """
 
 from pathlib import Path
@@ -14,6 +16,13 @@ from torch import nn
 from daqn import envs
 from daqn.data.images import HANDS
 from daqn.envs.rps import outcome
+from daqn.nets import evaluating
+
+
+def episode_seeds(seed: int, episodes: int, offset: int) -> list[int]:
+    """Start seeds of the evaluation episodes of training seed `seed`: block `seed` of size `episodes`."""
+    start = offset + seed * episodes
+    return list(range(start, start + episodes))
 
 
 class GreedyEpisodes:
@@ -22,9 +31,9 @@ class GreedyEpisodes:
     The same start seeds are used at every evaluation, so curves compare policies, not luck.
     """
 
-    def __init__(self, env_cfg: DictConfig, episodes: int, seed: int):
-        self.envs = envs.make_vec(env_cfg, episodes)
-        self.seeds = [seed + i for i in range(episodes)]
+    def __init__(self, env_cfg: DictConfig, seeds: list[int]):
+        self.envs = envs.make_vec(env_cfg, len(seeds))
+        self.seeds = seeds
 
     @torch.no_grad()
     def __call__(self, qnet: nn.Module) -> dict[str, float]:
@@ -49,16 +58,17 @@ class GreedyEpisodes:
 @torch.no_grad()
 def greedy_hands(qnet: nn.Module, images: np.ndarray, batch: int = 256) -> np.ndarray:
     device = next(qnet.parameters()).device
-    chosen = [qnet(torch.as_tensor(np.asarray(images[i : i + batch]), device=device)).argmax(dim=1).cpu().numpy()
-              for i in range(0, len(images), batch)]
+    with evaluating(qnet):
+        chosen = [qnet(torch.as_tensor(np.asarray(images[i : i + batch]), device=device)).argmax(dim=1).cpu().numpy()
+                  for i in range(0, len(images), batch)]
     return np.concatenate(chosen)
 
 
 class WinRatio:
     """Greedy win ratio over `trials` rounds whose opponents are test-split hand images.
 
-    The trials (which test image, in which order) are fixed by the seed, so every evaluation
-    of every method plays the same rounds.
+    The trials (which test image, in which order) are fixed by `seed`, so every evaluation
+    of every method of one training seed plays the same rounds.
     """
 
     def __init__(self, env_cfg: DictConfig, trials: int, seed: int):
@@ -96,5 +106,5 @@ class WinRatio:
 
 def for_env(cfg: DictConfig) -> GreedyEpisodes | WinRatio:
     if cfg.env.name == "rps":
-        return WinRatio(cfg.env, cfg.eval.trials, cfg.eval.seed_offset)  # the same rounds for every seed
-    return GreedyEpisodes(cfg.env, cfg.eval.episodes, cfg.seed + cfg.eval.seed_offset)
+        return WinRatio(cfg.env, cfg.eval.trials, cfg.eval.seed_offset + cfg.seed)
+    return GreedyEpisodes(cfg.env, episode_seeds(cfg.seed, cfg.eval.episodes, cfg.eval.seed_offset))

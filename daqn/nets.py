@@ -7,7 +7,8 @@ encoder (dense -> dense, conv -> transposed conv, maxpool -> up-sampling, dropou
 encoder and a Q-network's encoder have identical layers and their weights can be copied.
 """
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -18,6 +19,7 @@ from daqn.errors import ConfigError
 
 LAYER_KINDS = ("dense", "conv", "maxpool", "dropout", "flatten")
 DECODER_OUTPUTS = ("linear", "sigmoid")
+INITS = ("keras", "torch")
 
 
 class Preprocess(nn.Module):
@@ -146,6 +148,30 @@ class AutoEncoder(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Reconstruction of an already preprocessed input."""
         return self.decoder(self.encoder(x))
+
+
+def initialise(module: nn.Module, scheme: str) -> nn.Module:
+    """`keras`: Glorot-uniform weights and zero biases, as Keras' Dense, Conv2D and Conv2DTranspose
+    start (the paper's networks); `torch`: PyTorch's defaults, left as built. Uses torch's RNG."""
+    if scheme not in INITS:
+        raise ConfigError(f"semantics.init={scheme!r}; valid: {', '.join(INITS)}")
+    if scheme == "keras":
+        for layer in module.modules():
+            if isinstance(layer, (nn.Linear, nn.Conv2d, nn.ConvTranspose2d)):
+                nn.init.xavier_uniform_(layer.weight)  # fans include the kernel area, as Keras counts them
+                nn.init.zeros_(layer.bias)
+    return module
+
+
+@contextmanager
+def evaluating(module: nn.Module) -> Iterator[nn.Module]:
+    """`module` in eval mode (dropout off) for acting and evaluation, its previous mode restored after."""
+    was_training = module.training
+    module.eval()
+    try:
+        yield module
+    finally:
+        module.train(was_training)
 
 
 def save_policy(qnet: QNetwork, network: DictConfig, path: Path) -> Path:

@@ -6,6 +6,7 @@ by; a Hydra multirun gets one parent run that each job's runs hang under.
 """
 
 import atexit
+import json
 import logging
 import os
 import subprocess
@@ -15,6 +16,7 @@ from typing import Any
 
 import mlflow
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.experimental.callback import Callback
 from mlflow.entities import Metric, Param, RunStatus, RunTag
 from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
@@ -24,6 +26,9 @@ log = logging.getLogger(__name__)
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 PARENT_RUN_FILE = "mlflow_parent_run_id"
+SWEPT_FILE = "swept_keys.json"
+# Swept keys a variant label leaves out: the seed axis, and what the method name already says.
+METHOD_KEYS = {"seed", "arm", "pretrain", "transfer", "transfer.depth"}
 
 
 def method_name(pretrain: DictConfig, transfer: DictConfig) -> str:
@@ -34,6 +39,27 @@ def method_name(pretrain: DictConfig, transfer: DictConfig) -> str:
     if transfer.depth == 1:
         return f"first-layer-{pretrain.corpus}"
     return f"daqn-{pretrain.corpus}-depth{transfer.depth}"
+
+
+def variant_name(method: str, swept: list[str], overrides: list[str]) -> str:
+    """The method plus the values of what the sweep varies besides it: `daqn-all[pretrain.samples=100]`.
+
+    Ablations of one method (corpus size, AE epochs, freezing, semantics) thereby stay apart in
+    the analysis; outside a sweep, or when only seeds and methods vary, it is the method.
+    """
+    varied = set(swept) - METHOD_KEYS
+    values = []
+    for override in OverridesParser.create().parse_overrides(overrides):
+        if override.key_or_group in varied:
+            values.append(f"{override.key_or_group}={override.input_line.partition('=')[2]}")
+    return f"{method}[{','.join(sorted(values))}]" if values else method
+
+
+def swept_keys(config: DictConfig) -> list[str]:
+    """Keys a multirun sweeps over: comma lists, ranges and choices, on the command line or in `hydra.sweeper.params`."""
+    params = config.hydra.sweeper.get("params") or {}
+    overrides = list(config.hydra.overrides.task) + [f"{k}={v}" for k, v in params.items()]
+    return sorted({o.key_or_group for o in OverridesParser.create().parse_overrides(overrides) if o.is_sweep_override()})
 
 
 def tracking_uri(configured: str | None = None) -> str:
@@ -94,16 +120,16 @@ def hydra_overrides() -> list[str]:
     return list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
 
 
-def sweep_context() -> tuple[str | None, str | None]:
-    """(sweep id, parent run id) when this job is part of a Hydra multirun, else (None, None)."""
+def sweep_context() -> tuple[str | None, str | None, list[str]]:
+    """(sweep id, parent run id, swept keys) when this job is part of a Hydra multirun, else (None, None, [])."""
     if not HydraConfig.initialized():
-        return None, None
+        return None, None, []
     hc = HydraConfig.get()
     if hc.mode is None or hc.mode.name != "MULTIRUN":
-        return None, None
-    marker = Path(hc.sweep.dir) / PARENT_RUN_FILE
+        return None, None, []
+    marker, swept = Path(hc.sweep.dir) / PARENT_RUN_FILE, Path(hc.sweep.dir) / SWEPT_FILE
     parent = marker.read_text().strip() if marker.exists() else None
-    return str(hc.sweep.dir), parent
+    return str(hc.sweep.dir), parent, json.loads(swept.read_text()) if swept.exists() else []
 
 
 class Run:
@@ -152,10 +178,11 @@ class Run:
 def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | None = None) -> Run:
     """A run in the env's experiment with the common tags, under the sweep's parent if any."""
     client, experiment_id = client_for(cfg.tracking)
-    sweep_id, parent = sweep_context()
+    sweep_id, parent, swept = sweep_context()
     base = {"env": cfg.env.name, "corpus": cfg.pretrain.corpus, "seed": str(cfg.seed), "stage": stage, "git_commit": git_commit()}
     if stage == "dqn":  # an auto-encoder run serves every method that reuses it: it carries no method
         base["method"] = method_name(cfg.pretrain, cfg.transfer)
+        base["variant"] = variant_name(base["method"], swept, hydra_overrides())
         base["transfer"] = "none" if cfg.pretrain.corpus == "none" else str(cfg.transfer.depth)
     if sweep_id:
         base["sweep_id"] = sweep_id
@@ -195,6 +222,7 @@ class SweepParentRun(Callback):
             tags={"stage": "sweep", "sweep_id": str(sweep_dir), "git_commit": git_commit(), "overrides": overrides},
         )
         (sweep_dir / PARENT_RUN_FILE).write_text(run.info.run_id)
+        (sweep_dir / SWEPT_FILE).write_text(json.dumps(swept_keys(config)))
         # Hydra skips on_multirun_end when a job failed; the parent still gets closed at exit.
         atexit.register(self._close, client, run.info.run_id)
         log.info("MLflow parent run %s for sweep %s", run.info.run_id, sweep_dir)
@@ -202,7 +230,7 @@ class SweepParentRun(Callback):
     def on_job_end(self, config: DictConfig, job_return: Any, **kwargs: Any) -> None:
         if job_return.status.name != "FAILED":
             return
-        _, parent = sweep_context()
+        _, parent, _ = sweep_context()
         if parent:
             client, _ = client_for(config.tracking)
             # The public `return_value` re-raises the job's exception; `_return_value` holds it.

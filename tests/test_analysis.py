@@ -98,3 +98,36 @@ def test_preexperiment_runs_feed_the_classifier_table(tmp_path):
     assert table.loc["iii", "accuracy"] == pytest.approx(np.mean(results["iii"]))
     assert table.loc["iii", "paper"] == 97.8 and table.loc["i", "trials"] == 2
     assert "| iii | 2 |" in (tmp_path / "out" / "classifier.md").read_text()
+
+
+def test_ablation_variants_of_one_method_stay_apart(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = mlflow.MlflowClient(uri)
+    experiment = client.create_experiment("daqn-cartpole")
+    for samples, value in [(100, 10.0), (10000, 90.0)]:
+        for seed in range(3):
+            tags = {"stage": "dqn", "method": "daqn-all", "variant": f"daqn-all[pretrain.samples={samples}]",
+                    "env": "cartpole", "seed": str(seed), "sweep_id": "ablation"}
+            run = client.create_run(experiment, tags=tags).info.run_id
+            client.log_metric(run, "eval/reward", value + seed, step=3000)
+            client.set_terminated(run)
+    results = report.main(["--experiment", "daqn-cartpole", "--out", str(tmp_path / "out"), "--tracking-uri", uri])
+    by_variant = results.set_index("method")
+    assert by_variant.loc["daqn-all[pretrain.samples=100]", "mean"] == 11.0
+    assert by_variant.loc["daqn-all[pretrain.samples=10000]", "mean"] == 91.0
+    assert by_variant.loc["daqn-all[pretrain.samples=100]", "paper"] == 189.6  # the method's paper number
+
+
+def test_variant_label_comes_from_what_the_sweep_varies():
+    from hydra import compose, initialize_config_dir
+
+    from daqn.tracking import swept_keys, variant_name
+    from tests.conftest import CONF
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["+sweeps=ablation_corpus_size"], return_hydra_config=True)
+    swept = swept_keys(cfg)
+    assert swept == ["pretrain.samples", "seed"]
+    job = ["+sweeps=ablation_corpus_size", "threads=1", "pretrain.samples=100", "seed=3"]
+    assert variant_name("daqn-all", swept, job) == "daqn-all[pretrain.samples=100]"
+    assert variant_name("dqn", ["arm", "seed"], ["+arm=dqn", "seed=0"]) == "dqn"  # methods and seeds: the method

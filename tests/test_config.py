@@ -25,7 +25,9 @@ def test_every_combination_composes_and_validates_or_names_valid_corpora(env, pr
 
 def test_cartpole_defaults_follow_the_paper():
     cfg = make_cfg()
-    assert (cfg.env.angle_limit_deg, cfg.env.max_episode_steps, cfg.train.steps, cfg.eval.episodes) == (15, 300, 3000, 100)
+    # 12 deg: what gym's CartPole code, which the paper ran, used (the paper's "15" is gym's web page)
+    assert (cfg.env.angle_limit_deg, cfg.env.max_episode_steps, cfg.train.steps, cfg.eval.episodes) == (12, 300, 3000, 100)
+    assert cfg.semantics.name == "keras_rl" and cfg.semantics.init == "keras" and cfg.semantics.episode_end_update
     assert (cfg.pretrain.corpus, cfg.pretrain.samples, cfg.autoencoder.epochs) == ("all", 10_000, 25)
     assert cfg.agent.exploration.kind == "boltzmann" and cfg.agent.optimizer == "adam" and cfg.agent.double_dqn
 
@@ -39,6 +41,10 @@ def test_unknown_choice_lists_available_options():
 @pytest.mark.parametrize("override, message", [
     ("train.steps=0", "must be positive"),
     ("device=cuda:3", "valid here: cpu"),
+    ("semantics.sampling=prioritised", "semantics.sampling='prioritised'; valid: keras_rl, uniform"),
+    ("semantics.init=orthogonal", "semantics.init='orthogonal'; valid: keras, torch"),
+    ("agent.batch_size=0", "agent.batch_size=0 must be at least 1"),
+    ("agent.memory=16", "at most agent.memory=16"),
 ])
 def test_bad_values_are_rejected_before_work(override, message):
     with pytest.raises(ConfigError, match=message):

@@ -66,6 +66,15 @@ def test_transferred_layers_tag_matches_depth(store):
     assert client.get_run(every["run_id"]).data.tags["transferred_layers"] == "encoder.0,encoder.1,encoder.2"
 
 
+def test_semantics_tag_names_the_preset_and_any_option_flipped_from_it(store):
+    keras, client = tiny_run(store)
+    flipped, _ = tiny_run(store, "semantics.init=torch", "semantics.sampling=uniform")
+    standard, _ = tiny_run(store, "semantics=standard")
+    tags = [client.get_run(r["run_id"]).data.tags for r in (keras, flipped, standard)]
+    assert [t["semantics"] for t in tags] == ["keras_rl", "keras_rl+sampling=uniform+init=torch", "standard"]
+    assert {t["method"] for t in tags} == {"daqn-all"} and {t["variant"] for t in tags} == {"daqn-all"}  # not a sweep
+
+
 def test_same_seed_same_config_gives_identical_metric_history(store):
     a, client = tiny_run(store, "seed=5")
     b, _ = tiny_run(store, "seed=5")
@@ -80,15 +89,19 @@ def run_cli(*args, timeout=300):
 
 def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
     experiment = f"test-sweep-{uuid.uuid4().hex[:8]}"
-    out = run_cli("env=cartpole", "pretrain=none", "-m", "seed=0,1", *TINY, f"tracking.uri={store}",
-                  f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}")
+    out = run_cli("env=cartpole", "pretrain=none", "-m", "seed=0,1", "semantics=keras_rl,standard", *TINY,
+                  f"tracking.uri={store}", f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}")
     assert out.returncode == 0, out.stderr[-3000:]
     client = mlflow.MlflowClient(store)
     runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
     parents = [r for r in runs if r.data.tags.get("stage") == "sweep"]
     children = [r for r in runs if r.data.tags.get("stage") == "dqn"]
     assert len(parents) == 1 and parents[0].info.status == "FINISHED"
-    assert sorted(r.info.run_name for r in children) == ["dqn-seed0", "dqn-seed1"]
+    assert sorted(r.info.run_name for r in children) == ["dqn-seed0", "dqn-seed0", "dqn-seed1", "dqn-seed1"]
+    # the method stays derived; what the sweep varies besides seeds labels the variant the analysis groups by
+    assert {r.data.tags["method"] for r in children} == {"dqn"}
+    assert sorted((r.data.tags["variant"], r.data.tags["semantics"]) for r in children) == sorted(
+        [("dqn[semantics=keras_rl]", "keras_rl"), ("dqn[semantics=standard]", "standard")] * 2)
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
     assert {r.data.tags["sweep_id"] for r in children} == {parents[0].data.tags["sweep_id"]}
     assert "Open it with: mlflow ui --backend-store-uri" in out.stdout

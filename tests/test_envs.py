@@ -2,6 +2,7 @@ import math
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from gymnasium.utils.env_checker import check_env
 
 from daqn import envs
@@ -12,16 +13,17 @@ def test_paper_cartpole_passes_gymnasium_checker():
     check_env(envs.make(make_cfg().env).unwrapped, skip_render_check=True)
 
 
-def test_pole_limit_is_configurable_and_defaults_to_fifteen_degrees():
+def test_pole_limit_is_configurable_and_defaults_to_twelve_degrees():
     def terminates_at(angle_deg, limit):
         env = envs.make(make_cfg(f"env.angle_limit_deg={limit}").env)
         env.reset(seed=0)
         env.unwrapped.state = np.array([0.0, 0.0, math.radians(angle_deg), 0.0])
         return env.step(0)[2]
 
-    assert not terminates_at(13.5, 15)   # past gymnasium's 12 deg, inside the paper's 15 deg
+    assert not terminates_at(13.5, 15)   # past gym's 12 deg, inside the paper's wording of 15 deg
     assert terminates_at(16.0, 15)
     assert terminates_at(13.5, 12)
+    assert envs.make(make_cfg().env).unwrapped.theta_threshold_radians == pytest.approx(math.radians(12))
 
 
 def test_episodes_are_truncated_at_max_episode_steps():

@@ -1,6 +1,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from gymnasium.wrappers import TimeLimit
 from omegaconf import OmegaConf
 
@@ -28,25 +29,30 @@ class Corridor(gym.Env):
         return np.full(4, self.t, np.float32), 1.0, self.t == self.terminate_at, False, {}
 
 
+STANDARD = make_cfg("pretrain=none", "semantics=standard").semantics
+KERAS_RL = make_cfg("pretrain=none", "semantics=keras_rl").semantics
+
+
 def agent(**changes):
     return OmegaConf.merge(make_cfg("pretrain=none").agent, changes)
 
 
-def make_state(env, agent_cfg):
+def make_state(env, agent_cfg, semantics=STANDARD):
     cfg = make_cfg("pretrain=none")
-    return loop.init_state(QNetwork(cfg.env.network, env.observation_space.shape, env.action_space.n), env, agent_cfg, seed=0)
+    qnet = QNetwork(cfg.env.network, env.observation_space.shape, env.action_space.n)
+    return loop.init_state(qnet, env, agent_cfg, semantics, seed=0)
 
 
-def train(state, env, agent_cfg, steps, log_every=None):
+def train(state, env, agent_cfg, steps, log_every=None, semantics=STANDARD):
     logged = []
-    loop.train(state, env, agent_cfg, steps, evaluate=lambda q: {"eval/x": 0.0},
+    loop.train(state, env, agent_cfg, semantics, steps, evaluate=lambda q: {"eval/x": 0.0},
                log_metrics=lambda m, s: logged.append((s, m)), eval_every=steps, log_every=log_every or steps, seed=0)
     return logged
 
 
-def run(env, agent_cfg, steps, log_every=None):
-    state = make_state(env, agent_cfg)
-    return state, train(state, env, agent_cfg, steps, log_every)
+def run(env, agent_cfg, steps, log_every=None, semantics=STANDARD):
+    state = make_state(env, agent_cfg, semantics)
+    return state, train(state, env, agent_cfg, steps, log_every, semantics)
 
 
 @pytest.mark.parametrize("warmup", [0, 5, 12])
@@ -94,3 +100,74 @@ def test_episode_rewards_and_training_metrics_are_logged_per_window():
     final = [m for s, m in logged if s == 12 and "train/loss" in m][0]
     assert {"train/loss", "train/mean_q", "train/exploration", "perf/steps_per_sec"} <= set(final)
     assert [s for s, m in logged if "eval/x" in m] == [0, 12]
+
+
+class OneStepGame(gym.Env):
+    """Like the RPS game: every step ends the episode (reward 1 for action 0)."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.ones(4, np.float32), {}
+
+    def step(self, action):
+        return np.ones(4, np.float32), float(action == 0), True, False, {}
+
+
+def test_keras_rl_trains_twice_per_one_step_episode_and_half_its_replay_is_padding():
+    steps, warmup = 40, 5
+    keras, _ = run(OneStepGame(), agent(warmup=warmup, memory=1000), steps=steps, semantics=KERAS_RL)
+    # keras-rl: backward at step k (k > warmup), then the post-episode backward at k + 1
+    expected = sum(k > warmup for k in range(steps)) + sum(k + 1 > warmup for k in range(steps))
+    assert keras.updates == expected == 2 * steps - 2 * warmup - 1
+    assert len(keras.replay) == 2 * steps
+    assert keras.replay.padding[: 2 * steps].tolist() == [False, True] * steps
+    standard, _ = run(OneStepGame(), agent(warmup=warmup, memory=1000), steps=steps, semantics=STANDARD)
+    assert standard.updates == steps - warmup - 1 and not standard.replay.padding.any()
+
+
+def test_keras_rl_post_episode_update_also_soft_updates_the_target(monkeypatch):
+    taus = []
+    monkeypatch.setattr(learner, "soft_update", lambda t, o, tau: taus.append(tau))
+    state, _ = run(TimeLimit(Corridor(), 5), agent(target_update=0.01, warmup=2), steps=20, semantics=KERAS_RL)
+    assert len(taus) == state.updates == sum(k > 2 for k in range(20)) + 4  # four episode ends, one more each
+
+
+def test_keras_rl_stores_a_time_limit_end_as_terminal():
+    state, _ = run(TimeLimit(Corridor(), 3), agent(warmup=100), steps=9, semantics=KERAS_RL)
+    real = ~state.replay.padding[: len(state.replay)]
+    assert state.replay.terminal[: len(state.replay)][real].tolist() == [0, 0, 1] * 3
+    flipped = OmegaConf.merge(KERAS_RL, {"timelimit_terminal": False})
+    state, _ = run(TimeLimit(Corridor(), 3), agent(warmup=100), steps=9, semantics=flipped)
+    assert not state.replay.terminal.any()
+
+
+class DropoutNet(torch.nn.Module):
+    """Records whether it ran in training mode, per call."""
+
+    def __init__(self):
+        super().__init__()
+        self.linear, self.modes = torch.nn.Linear(4, 2), []
+
+    def forward(self, x):
+        self.modes.append(self.training)
+        return self.linear(torch.nn.functional.dropout(x.float(), 0.5, self.training))
+
+
+def test_acting_and_evaluation_run_in_eval_mode_and_updates_in_train_mode():
+    env, cfg = TimeLimit(Corridor(), 50), agent(warmup=3, double_dqn=True)
+    net = DropoutNet()
+    state = loop.init_state(net, env, cfg, STANDARD, seed=0)
+    evaluated_in_training_mode = []
+
+    def evaluate(qnet):
+        evaluated_in_training_mode.append(qnet.training)
+        return {}
+
+    loop.train(state, env, cfg, STANDARD, 6, evaluate=evaluate, log_metrics=lambda m, s: None, eval_every=6, log_every=6, seed=0)
+    assert evaluated_in_training_mode == [False, False]  # at step 0 and at the end
+    # per step: act (eval); from step 4 on also the Double-DQN argmax (eval) and the loss forward (train)
+    assert net.modes == [False] * 4 + [False, False, True] * 2
+    assert not state.target.training

@@ -1,9 +1,11 @@
+import math
+
 import pytest
 import torch
 from omegaconf import OmegaConf
 
 from daqn.errors import ConfigError
-from daqn.nets import AutoEncoder, QNetwork
+from daqn.nets import AutoEncoder, QNetwork, initialise
 
 NATURE_CNN = [{"kind": "conv", "filters": 8, "kernel": 8, "stride": 4}, {"kind": "conv", "filters": 8, "kernel": 4, "stride": 2},
               {"kind": "conv", "filters": 8, "kernel": 3, "stride": 1}, {"kind": "dense", "units": 16}]
@@ -49,3 +51,28 @@ def test_saved_policy_rebuilds_the_same_q_values(tmp_path):
     obs = torch.randint(0, 256, (4, 64, 64, 3), dtype=torch.uint8)
     assert restored.obs_shape == (64, 64, 3)
     torch.testing.assert_close(restored(obs), qnet.eval()(obs))
+
+
+@pytest.mark.parametrize("layer, fans", [
+    (torch.nn.Linear(16, 3), (16, 3)),
+    (torch.nn.Conv2d(3, 16, 5), (3 * 25, 16 * 25)),  # Keras counts the kernel area in both fans
+    (torch.nn.ConvTranspose2d(16, 3, 5), (16 * 25, 3 * 25)),
+])
+def test_keras_init_is_glorot_uniform_with_zero_biases(layer, fans):
+    torch.manual_seed(0)
+    module = initialise(torch.nn.Sequential(layer), "keras")
+    bound = math.sqrt(6 / sum(fans))
+    weight = module[0].weight.detach()
+    assert weight.abs().max() <= bound and weight.abs().max() > 0.95 * bound
+    assert weight.std().item() == pytest.approx(bound / math.sqrt(3), rel=0.1)  # uniform(-b, b) has std b/sqrt(3)
+    assert not module[0].bias.any()
+
+
+def test_torch_init_keeps_pytorch_defaults_and_bad_scheme_is_named():
+    torch.manual_seed(0)
+    layer = torch.nn.Linear(16, 3)
+    before = layer.weight.detach().clone()
+    initialise(layer, "torch")
+    assert torch.equal(layer.weight, before) and layer.bias.any()
+    with pytest.raises(ConfigError, match="semantics.init='he'; valid: keras, torch"):
+        initialise(layer, "he")

@@ -3,7 +3,10 @@
 env:
   name: cartpole
   id: daqn/CartPole-v1
-  angle_limit_deg: 15        # paper: episode ends past 15 deg; gymnasium's own default is 12 deg
+  # The paper's "> 15 deg" is the wording of gym's web page at the time; gym's CartPole code, which
+  # the paper ran, ended episodes at 12 deg (as gymnasium's still does). We run what the code ran;
+  # env.angle_limit_deg=15 gives the paper's wording.
+  angle_limit_deg: 12
   max_episode_steps: 300     # paper: maximum reward 300
   corpora: [all]             # pretraining corpora this env can provide (besides none)
   corpus_samples: 10000      # paper: 10k random-policy steps

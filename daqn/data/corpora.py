@@ -4,12 +4,14 @@ CartPole: observations of a random-policy agent. RPS: images of the training spl
 four classes, or background only) or MNIST digits. Test images never reach pretraining.
 """
 
+from pathlib import Path
+
 import numpy as np
 from omegaconf import DictConfig
 
 from daqn import envs
-from daqn.data import mnist
-from daqn.data.images import CLASSES
+from daqn.data import mnist, synthetic
+from daqn.data.images import CLASSES, folder_fingerprint
 from daqn.data.rollouts import random_policy_observations
 from daqn.errors import ConfigError
 
@@ -44,3 +46,16 @@ def load(pretrain: DictConfig, env_cfg: DictConfig, seed: int) -> np.ndarray:
     if len(images) == 0:
         raise ConfigError(f"pretrain={corpus}: the image set has no training images of {', '.join(classes)}")
     return _subset(images, pretrain.samples, seed)
+
+
+def data_fingerprint(pretrain: DictConfig, env_cfg: DictConfig) -> dict:
+    """What the corpus is read from, beyond the config: the MNIST file's content, the user photo
+    folder's files (names, sizes, modification times) or the image generator's version."""
+    if pretrain.corpus == "mnist":
+        return {"mnist_sha256": mnist.digest(pretrain.file)}
+    if env_cfg.get("images") is None:  # observations of the env itself: its code and config say it all
+        return {}
+    if env_cfg.images.path:
+        folder = Path(env_cfg.images.path).expanduser().resolve()
+        return {"photos": folder_fingerprint(folder) if folder.is_dir() else []}
+    return {"generator_version": synthetic.VERSION}

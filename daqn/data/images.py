@@ -149,7 +149,7 @@ def _read_folder(folder: Path, size: int) -> tuple[np.ndarray, np.ndarray]:
     return np.stack(images), np.asarray(labels, dtype=np.int64)
 
 
-def _fingerprint(folder: Path) -> list:
+def folder_fingerprint(folder: Path) -> list:
     return [(str(p.relative_to(folder)), p.stat().st_size, p.stat().st_mtime_ns)
             for p in sorted(folder.rglob("*")) if p.is_file()]
 
@@ -161,7 +161,7 @@ def from_folder(images_cfg: DictConfig, size: int) -> dict[str, np.ndarray]:
     """
     folder = Path(images_cfg.path).expanduser().resolve()
     explicit = (folder / "train").is_dir() and (folder / "test").is_dir()
-    key = {"source": "folder", "path": str(folder), "size": size, "files": _fingerprint(folder) if folder.is_dir() else []}
+    key = {"source": "folder", "path": str(folder), "size": size, "files": folder_fingerprint(folder) if folder.is_dir() else []}
 
     def build():
         if not explicit:

@@ -12,6 +12,7 @@ from omegaconf import DictConfig
 from torch import nn
 
 from daqn.errors import ConfigError
+from daqn.nets import evaluating
 
 OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "rmsprop": torch.optim.RMSprop}
 
@@ -43,8 +44,13 @@ def td_target(batch: dict, online: nn.Module, target: nn.Module, gamma: float, d
 
 
 def update(online: nn.Module, target: nn.Module, optimizer: torch.optim.Optimizer, batch: dict, agent: DictConfig) -> dict:
-    """One gradient step on a sampled batch; returns the loss and mean Q of the taken actions."""
-    y = td_target(batch, online, target, agent.gamma, agent.double_dqn)
+    """One gradient step on a sampled batch; returns the loss and mean Q of the taken actions.
+
+    As in Keras, targets are predicted in inference mode and the loss in training mode (dropout).
+    """
+    with evaluating(online):
+        y = td_target(batch, online, target, agent.gamma, agent.double_dqn)
+    online.train()
     q = online(batch["obs"]).gather(1, batch["action"].unsqueeze(1)).squeeze(1)
     loss = huber(y - q, float(agent.delta_clip)).mean()
     optimizer.zero_grad(set_to_none=True)

@@ -1,4 +1,9 @@
-"""The DQN training loop. Everything a run needs to continue lives in one TrainState."""
+"""The DQN training loop. Everything a run needs to continue lives in one TrainState.
+
+`semantics` (conf/semantics/) chooses between keras-rl's loop, which the paper ran, and the
+standard one: whether an episode end adds a padding entry and one more training step, and
+whether a time-limit end is stored as terminal.
+"""
 
 import copy
 import logging
@@ -15,6 +20,7 @@ from torch import nn
 from daqn.dqn import learner
 from daqn.dqn.explore import Explorer
 from daqn.dqn.replay import ReplayMemory
+from daqn.nets import evaluating
 
 log = logging.getLogger(__name__)
 
@@ -50,14 +56,14 @@ class TrainState:
         self.history = state["history"]
 
 
-def init_state(qnet: nn.Module, env: gym.Env, agent: DictConfig, seed: int) -> TrainState:
-    target = copy.deepcopy(qnet)
+def init_state(qnet: nn.Module, env: gym.Env, agent: DictConfig, semantics: DictConfig, seed: int) -> TrainState:
+    target = copy.deepcopy(qnet).eval()  # the target network only ever predicts
     target.requires_grad_(False)
     space = env.observation_space
     return TrainState(
         qnet=qnet, target=target,
         optimizer=learner.make_optimizer(agent.optimizer, qnet.parameters(), agent.lr),
-        replay=ReplayMemory(agent.memory, space.shape, space.dtype),
+        replay=ReplayMemory(agent.memory, space.shape, space.dtype, semantics.sampling),
         rng=np.random.default_rng(seed),
     )
 
@@ -70,6 +76,7 @@ def train(
     state: TrainState,
     env: gym.Env,
     agent: DictConfig,
+    semantics: DictConfig,
     steps: int,
     evaluate: Callable[[nn.Module], dict],
     log_metrics: Callable[[dict, int], None],
@@ -83,31 +90,24 @@ def train(
 
     Training metrics are means over each `log_every` window (`train/episode_reward` over the
     episodes that ended in it), so one-step RPS episodes do not log a point per step.
+
+    A training step at keras-rl's `step` k happens when k > warmup and k % train_interval == 0;
+    with `semantics.episode_end_update` an episode end runs one more at k + 1 (keras-rl's
+    post-episode backward, after its step counter moved on), after storing a padding entry.
     """
     explorer = Explorer(agent.exploration)
     device = _device(state.qnet)
     hard_every = int(agent.target_update) if agent.target_update >= 1 else 0
 
     def run_evaluation():
-        metrics = evaluate(state.qnet)
+        with evaluating(state.qnet):
+            metrics = evaluate(state.qnet)
         state.history.append((state.step, metrics))
         log_metrics(metrics, state.step)
         log.info("step %d/%d: %s", state.step, steps, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
 
-    if state.step == 0:
-        run_evaluation()
-    obs, _ = env.reset(seed=seed)
-    episode_reward, window = 0.0, {"loss": [], "mean_q": [], "episode_reward": []}
-    clock, clock_step = time.perf_counter(), state.step
-    while state.step < steps:
-        step = state.step
-        with torch.no_grad():
-            q = state.qnet(torch.as_tensor(obs, device=device).unsqueeze(0))[0].cpu().numpy()
-        action = explorer.act(q, step, state.rng)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        state.replay.add(obs, action, reward, next_obs, terminated)
-        episode_reward += float(reward)
-
+    def backward(step: int) -> None:
+        """keras-rl's backward after storing: maybe a gradient step, then the target update."""
         if step > agent.warmup and step % agent.train_interval == 0:
             batch = state.replay.sample(agent.batch_size, state.rng, device)
             out = learner.update(state.qnet, state.target, state.optimizer, batch, agent)
@@ -119,10 +119,29 @@ def train(
         if hard_every and step % hard_every == 0:
             learner.hard_update(state.target, state.qnet)
 
+    if state.step == 0:
+        run_evaluation()
+    obs, _ = env.reset(seed=seed)
+    episode_reward, window = 0.0, {"loss": [], "mean_q": [], "episode_reward": []}
+    clock, clock_step = time.perf_counter(), state.step
+    while state.step < steps:
+        step = state.step
+        with torch.no_grad(), evaluating(state.qnet):
+            q = state.qnet(torch.as_tensor(obs, device=device).unsqueeze(0))[0].cpu().numpy()
+        action = explorer.act(q, step, state.rng)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        terminal = terminated or (truncated and semantics.timelimit_terminal)
+        state.replay.add(obs, action, reward, next_obs, terminal)
+        episode_reward += float(reward)
+        backward(step)
+
         if terminated or truncated:
             state.episodes += 1
             window["episode_reward"].append(episode_reward)
             episode_reward = 0.0
+            if semantics.episode_end_update:
+                state.replay.add_padding()
+                backward(step + 1)
             next_obs, _ = env.reset()
         obs = next_obs
         state.step = step + 1
@@ -131,6 +150,7 @@ def train(
             elapsed = time.perf_counter() - clock
             metrics = {f"train/{k}": float(np.mean(v)) for k, v in window.items() if v}
             metrics |= {"train/exploration": explorer.value(state.step), "train/episodes": state.episodes,
+                        "train/updates": state.updates,
                         "perf/steps_per_sec": (state.step - clock_step) / max(elapsed, 1e-9)}
             log_metrics(metrics, state.step)
             window = {k: [] for k in window}

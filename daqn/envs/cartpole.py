@@ -1,4 +1,5 @@
-"""CartPole with the paper's failure angle (15 deg) instead of gymnasium's 12 deg."""
+"""CartPole with a configurable failure angle: 12 deg as gym's code (which the paper ran) has it,
+15 deg as the paper's text (gym's web page of the time) says."""
 
 import math
 
@@ -8,7 +9,7 @@ from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 
 class PaperCartPole(CartPoleEnv):
-    def __init__(self, angle_limit_deg: float = 15.0, render_mode: str | None = None):
+    def __init__(self, angle_limit_deg: float = 12.0, render_mode: str | None = None):
         super().__init__(render_mode=render_mode)
         self.theta_threshold_radians = angle_limit_deg * 2 * math.pi / 360
         # Twice the limit, as gymnasium does, so the failing observation stays in bounds.

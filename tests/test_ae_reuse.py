@@ -1,0 +1,88 @@
+"""Auto-encoder reuse never returns a stale model: everything that changes its weights is in its key."""
+
+import shutil
+import uuid
+
+import mlflow
+import numpy as np
+
+from daqn import autoencoder, pipeline
+from daqn.data import synthetic
+from tests.conftest import ROOT, TINY, make_cfg
+from tests.test_rps import SMALL, write_photo
+
+
+def key(*overrides):
+    return autoencoder.cache_key(make_cfg(*overrides))
+
+
+def test_key_is_stable_and_ignores_only_the_reuse_switch():
+    assert key() == key() == key("autoencoder.reuse=false")
+    assert key() != key("autoencoder.epochs=3") != key("seed=1")
+    assert key() != key("semantics.init=torch")  # the initialisation changes the weights
+    assert key() == key("semantics.sampling=uniform")  # DQN-only options do not
+
+
+def test_key_follows_the_contents_of_a_photo_folder(tmp_path):
+    root = tmp_path / "photos"
+    for c, name in enumerate(["rock", "paper", "scissors"]):
+        for k in range(3):
+            write_photo(root / name / f"{k}.png", (60 * c, 80, 200))
+    folder = [*SMALL, f"env.images.path={root}", "pretrain=all"]
+    before = key(*folder)
+    assert key(*folder) == before
+    write_photo(root / "rock" / "3.png", (10, 10, 10))  # a new photo
+    added = key(*folder)
+    write_photo(root / "rock" / "0.png", (0, 0, 0), size=(80, 80))  # a changed one
+    assert len({before, added, key(*folder)}) == 3
+
+
+def test_key_follows_the_mnist_file(tmp_path):
+    copy = tmp_path / "mnist.pkl.gz"
+    shutil.copy(make_cfg(*SMALL, "pretrain=mnist").pretrain.file, copy)
+    mnist = [*SMALL, "pretrain=mnist", f"pretrain.file={copy}"]
+    before = key(*mnist)
+    with open(copy, "ab") as f:
+        f.write(b"\0")  # same path, same name, other content
+    assert key(*mnist) != before
+
+
+def test_key_follows_the_image_generator_version(monkeypatch):
+    before = key(*SMALL)
+    monkeypatch.setattr(synthetic, "VERSION", synthetic.VERSION + 1)
+    assert key(*SMALL) != before
+
+
+def code_copy(tmp_path, monkeypatch):
+    """Point the code fingerprint at a copy of the package, to change it without touching ours."""
+    package = tmp_path / "daqn"
+    shutil.copytree(ROOT / "daqn", package, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(autoencoder, "PACKAGE", package)
+    return package
+
+
+def test_key_follows_the_code_of_networks_auto_encoder_and_data(tmp_path, monkeypatch):
+    package = code_copy(tmp_path, monkeypatch)
+    keys = [key()]
+    for source in ("nets.py", "autoencoder.py", "data/corpora.py", "envs/cartpole.py"):
+        with open(package / source, "a") as f:
+            f.write("\n# changed\n")
+        keys.append(key())
+    assert len(set(keys)) == len(keys)
+    with open(package / "sheet.py", "a") as f:  # code that cannot change an auto-encoder
+        f.write("\n# changed\n")
+    assert key() == keys[-1]
+
+
+def test_changed_code_trains_a_new_auto_encoder_instead_of_reusing(store, tmp_path, monkeypatch):
+    common = [*TINY, f"tracking.uri={store}", f"tracking.experiment=test-stale-{uuid.uuid4().hex[:8]}"]
+    first, again = pipeline.run(make_cfg(*common)), pipeline.run(make_cfg(*common))
+    package = code_copy(tmp_path, monkeypatch)
+    with open(package / "nets.py", "a") as f:
+        f.write("\n# changed\n")
+    changed = pipeline.run(make_cfg(*common))
+    client = mlflow.MlflowClient(store)
+    tags = [client.get_run(r["run_id"]).data.tags for r in (first, again, changed)]
+    assert [t["pretrain_reused"] for t in tags] == ["false", "true", "false"]
+    assert tags[0]["pretrain_run_id"] == tags[1]["pretrain_run_id"] != tags[2]["pretrain_run_id"]
+    assert np.isfinite(changed["eval/reward"])

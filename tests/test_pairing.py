@@ -1,0 +1,34 @@
+"""Seeds are independent trials and methods of one seed are paired: same start, same evaluation."""
+
+import torch
+
+from daqn import envs, evaluate, pipeline
+from daqn.evaluate import episode_seeds
+from tests.conftest import make_cfg
+
+
+def test_every_training_seed_evaluates_on_its_own_disjoint_block():
+    blocks = [set(episode_seeds(seed, 100, 10_000)) for seed in range(50)]
+    assert all(len(b) == 100 for b in blocks)
+    assert len(set().union(*blocks)) == 50 * 100  # no episode shared between seeds
+
+
+def test_every_method_of_a_seed_evaluates_on_the_same_episodes():
+    seeds = {(pretrain, transfer): evaluate.for_env(make_cfg(f"pretrain={pretrain}", f"transfer={transfer}", "seed=4")).seeds
+             for pretrain, transfer in [("none", "all"), ("all", "all"), ("all", "first")]}
+    assert len({tuple(s) for s in seeds.values()}) == 1
+    assert seeds[("none", "all")] != evaluate.for_env(make_cfg("seed=5")).seeds
+
+
+def test_every_method_of_a_seed_starts_from_the_same_q_network():
+    def initial(*overrides):
+        cfg = make_cfg(*overrides)
+        return pipeline.initial_qnetwork(cfg, envs.make(cfg.env)).state_dict()
+
+    dqn, daqn, first = initial("pretrain=none", "seed=2"), initial("pretrain=all", "seed=2"), initial("transfer=first", "seed=2")
+    for key in dqn:
+        assert torch.equal(dqn[key], daqn[key]) and torch.equal(dqn[key], first[key])
+    other_seed = initial("pretrain=none", "seed=3")
+    assert not torch.equal(dqn["head.weight"], other_seed["head.weight"])
+    assert not dqn["head.bias"].any()  # keras_rl semantics: Keras' zero biases
+    assert initial("pretrain=none", "seed=2", "semantics=standard")["head.bias"].any()
