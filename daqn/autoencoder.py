@@ -1,5 +1,6 @@
 """Auto-encoder pretraining: reconstruct the corpus with MSE, then hand over the encoder."""
 
+import functools
 import hashlib
 import json
 import logging
@@ -73,8 +74,10 @@ def fit(
     return ae
 
 
+@functools.cache
 def code_digest() -> str:
-    """SHA-256 over the source files an auto-encoder's weights depend on."""
+    """SHA-256 over the source files an auto-encoder's weights depend on, read once per process:
+    the code a long sweep worker runs, even if the files change under it."""
     digest = hashlib.sha256()
     for path in sorted(p for pattern in CODE for p in PACKAGE.glob(pattern)):
         digest.update(str(path.relative_to(PACKAGE)).encode() + b"\0" + path.read_bytes())

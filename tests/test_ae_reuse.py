@@ -5,6 +5,7 @@ import uuid
 
 import mlflow
 import numpy as np
+import pytest
 
 from daqn import autoencoder, pipeline
 from daqn.data import synthetic
@@ -53,33 +54,38 @@ def test_key_follows_the_image_generator_version(monkeypatch):
     assert key(*SMALL) != before
 
 
+@pytest.fixture
 def code_copy(tmp_path, monkeypatch):
     """Point the code fingerprint at a copy of the package, to change it without touching ours."""
     package = tmp_path / "daqn"
     shutil.copytree(ROOT / "daqn", package, ignore=shutil.ignore_patterns("__pycache__"))
     monkeypatch.setattr(autoencoder, "PACKAGE", package)
-    return package
+    autoencoder.code_digest.cache_clear()
+    yield package
+    autoencoder.code_digest.cache_clear()
 
 
-def test_key_follows_the_code_of_networks_auto_encoder_and_data(tmp_path, monkeypatch):
-    package = code_copy(tmp_path, monkeypatch)
+def test_key_follows_the_code_of_networks_auto_encoder_and_data(code_copy):
+    package = code_copy
     keys = [key()]
     for source in ("nets.py", "autoencoder.py", "data/corpora.py", "envs/cartpole.py"):
         with open(package / source, "a") as f:
             f.write("\n# changed\n")
+        autoencoder.code_digest.cache_clear()  # a new process would read the changed code
         keys.append(key())
     assert len(set(keys)) == len(keys)
     with open(package / "sheet.py", "a") as f:  # code that cannot change an auto-encoder
         f.write("\n# changed\n")
+    autoencoder.code_digest.cache_clear()
     assert key() == keys[-1]
 
 
-def test_changed_code_trains_a_new_auto_encoder_instead_of_reusing(store, tmp_path, monkeypatch):
+def test_changed_code_trains_a_new_auto_encoder_instead_of_reusing(store, code_copy):
     common = [*TINY, f"tracking.uri={store}", f"tracking.experiment=test-stale-{uuid.uuid4().hex[:8]}"]
     first, again = pipeline.run(make_cfg(*common)), pipeline.run(make_cfg(*common))
-    package = code_copy(tmp_path, monkeypatch)
-    with open(package / "nets.py", "a") as f:
+    with open(code_copy / "nets.py", "a") as f:
         f.write("\n# changed\n")
+    autoencoder.code_digest.cache_clear()
     changed = pipeline.run(make_cfg(*common))
     client = mlflow.MlflowClient(store)
     tags = [client.get_run(r["run_id"]).data.tags for r in (first, again, changed)]

@@ -160,8 +160,12 @@ def _camera(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return cv2.imdecode(buf, cv2.IMREAD_COLOR)
 
 
-def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray], mid_change: float = 0.2) -> np.ndarray:
-    """Image `index` of the set: class `label` (an index into CLASSES), size x size x 3 RGB uint8."""
+def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray], mid_change: float = 0.2,
+           with_mask: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Image `index` of the set: class `label` (an index into CLASSES), size x size x 3 RGB uint8.
+
+    `with_mask` also returns the pixels the hand covers (for measuring how hands differ from scenes).
+    """
     rng = np.random.default_rng([seed, index])
     scene = scenes[rng.integers(len(scenes))]
     crop = int(size * rng.uniform(1.0, SCENE_SCALE * 0.95))  # camera zoom
@@ -174,9 +178,11 @@ def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray
         centre = tuple(int(v) for v in rng.integers(0, size, 2))
         axes = tuple(int(v) for v in rng.integers(size // 30 + 1, size // 8, 2))
         cv2.ellipse(img, centre, axes, float(rng.uniform(0, 180)), 0, 360, _color(rng), -1, cv2.LINE_AA)
+    before = img.copy()
     if CLASSES[label] != "background":
         _hand(img, rng, CLASSES[label], mid_change)
-    return cv2.cvtColor(_camera(img, rng), cv2.COLOR_BGR2RGB)
+    rgb = cv2.cvtColor(_camera(img, rng), cv2.COLOR_BGR2RGB)
+    return (rgb, (img != before).any(axis=2)) if with_mask else rgb
 
 
 def labels_for(count: int) -> np.ndarray:

@@ -1,0 +1,172 @@
+"""What each pretraining corpus gives the RPS encoder, measured without any DQN.
+
+python -m daqn.probe [--out reports/probe] [--corpora none,all,background,mnist] [config overrides …]
+e.g.  python -m daqn.probe +preset=rps_small
+
+For every corpus, the auto-encoder of `pretrain=<corpus>` is trained as a DAQN run would train it
+(`none`: the randomly initialised encoder a DQN starts from), then measured on the held-out hands:
+- `recon_mse`: its reconstruction error on test hand images;
+- `probe_acc`: accuracy of a linear read-out (ridge regression on the frozen encoder's features,
+  fitted on training hands) at telling rock, paper and scissors apart: how much of what the
+  game needs the encoder already keeps;
+- `edge_filters`: mean orientation coherence of the first-layer filters (1 = a clean oriented
+  edge, 0 = no orientation): edge detectors are what natural images teach;
+- `feature_norm` and `active`: the mean L2 norm of the features the Q head sees, and the share of
+  units active on a test hand: a larger norm is a larger step for the head under SGD, so a corpus
+  can speed early learning by scale alone, not by what its features mean.
+For the generated image set it also compares hand pixels with scene pixels (texture, and how many
+scene pixels a classic skin-colour detector accepts), since real cameras show no such gap.
+Writes probe.md and filters.png to --out.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+from daqn import autoencoder, envs
+from daqn.data import corpora, images, synthetic
+from daqn.nets import AutoEncoder, initialise
+
+CONF = Path(__file__).resolve().parent.parent / "conf"
+CORPORA = ("none", "all", "background", "mnist")
+
+
+@torch.no_grad()
+def features(encoder: torch.nn.Module, ae: AutoEncoder, x: np.ndarray, batch: int = 256) -> torch.Tensor:
+    return torch.cat([encoder(ae.preprocess(torch.from_numpy(np.asarray(x[i : i + batch])))) for i in range(0, len(x), batch)])
+
+
+def probe_accuracy(train_f: torch.Tensor, train_y: np.ndarray, test_f: torch.Tensor, test_y: np.ndarray, ridge: float = 1e-2) -> float:
+    """A ridge-regression read-out on standardised features, fitted on one split, scored on the other."""
+    mean, std = train_f.mean(0), train_f.std(0) + 1e-6
+    a, b = (train_f - mean) / std, (test_f - mean) / std
+    a, b = torch.cat([a, torch.ones(len(a), 1)], 1).double(), torch.cat([b, torch.ones(len(b), 1)], 1).double()
+    targets = torch.nn.functional.one_hot(torch.from_numpy(train_y), 3).double()
+    weights = torch.linalg.solve(a.T @ a + ridge * len(a) * torch.eye(a.shape[1], dtype=a.dtype), a.T @ targets)
+    return float(((b @ weights).argmax(1).numpy() == test_y).mean())
+
+
+def edge_coherence(conv_weight: torch.Tensor) -> float:
+    """Mean structure-tensor coherence (λ1 - λ2) / (λ1 + λ2) of each filter's grey kernel."""
+    values = []
+    for kernel in conv_weight.detach().sum(1).numpy().astype(np.float64):
+        gy, gx = np.gradient(kernel)
+        jxx, jyy, jxy = (gx * gx).sum(), (gy * gy).sum(), (gx * gy).sum()
+        trace = jxx + jyy
+        values.append(np.sqrt((jxx - jyy) ** 2 + 4 * jxy**2) / trace if trace > 0 else 0.0)
+    return float(np.mean(values))
+
+
+def trained_autoencoder(cfg: DictConfig, corpus: str) -> AutoEncoder:
+    shape = (cfg.env.image_size, cfg.env.image_size, 3)
+    if corpus == "none":
+        torch.manual_seed(cfg.seed)
+        return initialise(AutoEncoder(cfg.env.network, shape), cfg.semantics.init)
+    data = corpora.load(cfg.pretrain, cfg.env, cfg.seed)
+    print(f"  training the auto-encoder on {len(data)} {corpus} images for {cfg.autoencoder.epochs} epochs", flush=True)
+    return autoencoder.fit(cfg.env.network, data, cfg.autoencoder, cfg.seed, torch.device("cpu"), lambda m, s: None,
+                           cfg.semantics.init)
+
+
+def measure(cfg: DictConfig, ae: AutoEncoder, image_set: images.ImageSet) -> dict[str, float]:
+    (train_x, train_y), (test_x, test_y) = image_set.split("train", images.HANDS), image_set.split("test", images.HANDS)
+    ae.eval()
+    with torch.no_grad():
+        x = ae.preprocess(torch.from_numpy(np.asarray(test_x)))
+        recon = float(torch.nn.functional.mse_loss(ae(x), x))
+    first_conv = next(m for m in ae.encoder.modules() if isinstance(m, torch.nn.Conv2d))
+    test_f = features(ae.encoder, ae, test_x)
+    return {"recon_mse": recon,
+            "probe_acc": probe_accuracy(features(ae.encoder, ae, train_x), train_y, test_f, test_y),
+            "edge_filters": edge_coherence(first_conv.weight),
+            "feature_norm": float(test_f.norm(dim=1).mean()), "active": float((test_f > 0).float().mean())}
+
+
+def skin(rgb: np.ndarray) -> np.ndarray:
+    """The classic YCrCb skin-colour box (Cr 133-173, Cb 77-127)."""
+    ycrcb = cv2.cvtColor(rgb, cv2.COLOR_RGB2YCrCb)
+    return (ycrcb[..., 1] >= 133) & (ycrcb[..., 1] <= 173) & (ycrcb[..., 2] >= 77) & (ycrcb[..., 2] <= 127)
+
+
+def hand_vs_scene(images_cfg: DictConfig, size: int, count: int = 300) -> dict[str, float]:
+    """Pixel statistics of hands against their scenes, over `count` generated hand images."""
+    scenes = [synthetic.make_scene(images_cfg.seed, k, size) for k in range(synthetic.SCENES)]
+    texture, skin_rate = {"hand": [], "scene": []}, {"hand": [], "scene": []}
+    for i in range(count):
+        rgb, mask = synthetic.render(images_cfg.seed, i, i % 3, size, scenes, images_cfg.mid_change, with_mask=True)
+        grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        detail = np.abs(grey - cv2.GaussianBlur(grey, (0, 0), 2.0))
+        is_skin = skin(rgb)
+        for part, where in (("hand", mask), ("scene", ~mask)):
+            if where.any():
+                texture[part].append(detail[where].mean())
+                skin_rate[part].append(is_skin[where].mean())
+    return {"texture_hand": float(np.mean(texture["hand"])), "texture_scene": float(np.mean(texture["scene"])),
+            "skin_hand": float(np.mean(skin_rate["hand"])), "skin_scene": float(np.mean(skin_rate["scene"]))}
+
+
+def filter_sheet(filters: dict[str, torch.Tensor], path: Path, scale: int = 6) -> Path:
+    """One row of first-layer filters per corpus, each scaled to its own range."""
+    rows = []
+    for name, weight in filters.items():
+        tiles = []
+        for kernel in weight.detach().numpy():
+            k = kernel.transpose(1, 2, 0)
+            k = (k - k.min()) / (np.ptp(k) + 1e-8)
+            tiles.append(np.pad(cv2.resize((k * 255).astype(np.uint8), None, fx=scale, fy=scale,
+                                           interpolation=cv2.INTER_NEAREST), ((2, 2), (2, 2), (0, 0)), constant_values=255))
+        label = np.full((tiles[0].shape[0], 110, 3), 255, np.uint8)
+        cv2.putText(label, name, (4, tiles[0].shape[0] // 2 + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        rows.append(np.concatenate([label, *tiles], axis=1))
+    return images.save_png(np.concatenate(rows, axis=0), path)
+
+
+def main(argv: list[str]) -> dict[str, dict[str, float]]:
+    parser = argparse.ArgumentParser(prog="python -m daqn.probe", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="reports/probe")
+    parser.add_argument("--corpora", default=",".join(CORPORA), help=f"comma-separated, from {', '.join(CORPORA)}")
+    parser.add_argument("overrides", nargs="*", help="config overrides, as for run.py (env=rps is implied)")
+    args = parser.parse_args(argv)
+    chosen = args.corpora.split(",")
+    if unknown := sorted(set(chosen) - set(CORPORA)):
+        parser.error(f"unknown corpora {', '.join(unknown)}; valid: {', '.join(CORPORA)}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    results, filters = {}, {}
+    for corpus in chosen:
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            cfg = compose(config_name="config", overrides=["env=rps", f"pretrain={corpus}", *args.overrides])
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        print(f"{corpus}:", flush=True)
+        ae = trained_autoencoder(cfg, corpus)
+        results[corpus] = measure(cfg, ae, envs.image_set(cfg.env))
+        filters[corpus] = next(m for m in ae.encoder.modules() if isinstance(m, torch.nn.Conv2d)).weight
+        print("  " + ", ".join(f"{k}={v:.4f}" for k, v in results[corpus].items()), flush=True)
+
+    lines = ["| corpus | recon MSE on test hands | linear-probe accuracy (3 hands) | first-layer edge coherence "
+             "| feature norm | active units |", "|---|---|---|---|---|---|"]
+    lines += [f"| {c} | {r['recon_mse']:.4f} | {r['probe_acc']:.3f} | {r['edge_filters']:.3f} | {r['feature_norm']:.2f} "
+              f"| {r['active']:.2f} |" for c, r in results.items()]
+    if not cfg.env.images.path:
+        stats = hand_vs_scene(cfg.env.images, cfg.env.image_size)
+        results["pixels"] = stats
+        lines += ["", "| pixels | texture (mean abs high-pass) | share passing a skin-colour detector |", "|---|---|---|",
+                  f"| hand | {stats['texture_hand']:.2f} | {stats['skin_hand']:.3f} |",
+                  f"| scene | {stats['texture_scene']:.2f} | {stats['skin_scene']:.3f} |"]
+    table = "\n".join(lines) + "\n"
+    (out / "probe.md").write_text(table)
+    filter_sheet(filters, out / "filters.png")
+    print("\n" + table + f"\nprobe.md and filters.png in {out}/")
+    return results
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
