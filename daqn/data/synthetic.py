@@ -5,8 +5,15 @@ with per-finger extension, thumb, forearm and sleeve) over one of several clutte
 scenes, then degrade the picture as a cheap camera would. What varies, per image:
 scene and camera framing, clutter, skin tone, sleeve colour and pattern, left or right
 hand, position, height, scale and rotation, finger spread, gestures caught mid-change,
-lighting, white balance, blur, sensor noise and JPEG compression. Background images use
-the same scenes and camera with no hand.
+light falling across the hand and skin grain, lighting, white balance, blur, sensor noise and
+JPEG compression. Background images use the same scenes and camera with no hand.
+
+Version 5 closed gaps between hands and rooms that real cameras do not show, and that let an
+unrelated corpus (MNIST strokes) beat the game's own images: rooms had rainbow colour noise
+and no skin-coloured objects while hands were flat, outlined cartoons, the only smooth regions
+in the picture. Rooms now vary in brightness more than in hue and hold wood-, cardboard- and
+skin-coloured things; hands carry shading and grain; and there are 32 scenes rather than 8, so
+background-only pretraining cannot just memorise the rooms (`python -m daqn.probe` measures it).
 
 Image i depends only on (seed, i), so any number of workers produce the same set.
 """
@@ -34,8 +41,8 @@ FINGER_X = np.array([-0.36, -0.12, 0.12, 0.36])
 FINGER_LEN = np.array([1.0, 1.12, 1.04, 0.82])
 FINGER_W = np.array([0.2, 0.21, 0.19, 0.17])
 
-VERSION = 4        # bump when a change alters the images: cached sets are keyed by it
-SCENES = 8        # distinct backgrounds: enough that background-only pretraining has something to learn
+VERSION = 5        # bump when a change alters the images: cached sets are keyed by it
+SCENES = 32       # distinct backgrounds: too few and an auto-encoder memorises rooms instead of learning images
 SCENE_SCALE = 1.6  # scenes are larger than a frame so the camera can move over them
 
 
@@ -69,10 +76,17 @@ def make_scene(seed: int, index: int, size: int) -> np.ndarray:
     for _ in range(rng.integers(0, 3)):  # cables, edges, frames
         p, q = rng.integers(0, side, (2, 2))
         cv2.line(scene, tuple(int(v) for v in p), tuple(int(v) for v in q), _color(rng), int(rng.integers(1, 4)), cv2.LINE_AA)
+    for _ in range(rng.integers(1, 4)):  # wood, cardboard, a face or an arm: real rooms hold skin-coloured things
+        centre = tuple(int(v) for v in rng.integers(0, side, 2))
+        axes = tuple(int(v) for v in rng.integers(side // 20, side // 6, 2))
+        tone = SKIN[rng.integers(len(SKIN))] * rng.uniform(0.8, 1.15)
+        cv2.ellipse(scene, centre, axes, float(rng.uniform(0, 180)), 0, 360, tuple(float(c) for c in np.clip(tone, 0, 255)), -1, cv2.LINE_AA)
     if rng.random() < 0.6:  # a bright window
         x0, y0 = rng.integers(0, side * 3 // 4, 2)
         cv2.rectangle(scene, (int(x0), int(y0)), (int(x0 + side // 4), int(y0 + side // 5)), (235, 240, 245), -1)
-    texture = cv2.resize(rng.normal(0, 18, (side // 8, side // 8, 3)), (side, side), interpolation=cv2.INTER_CUBIC)
+    # Surfaces vary mostly in brightness (shading, grain), little in hue, as photographed rooms do.
+    grain = rng.normal(0, 9, (side // 8, side // 8, 1)) + rng.normal(0, 2.5, (side // 8, side // 8, 3))
+    texture = cv2.resize(grain, (side, side), interpolation=cv2.INTER_CUBIC)
     return np.clip(scene + texture, 0, 255).astype(np.uint8)
 
 
@@ -101,7 +115,8 @@ def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: flo
 
     skin = SKIN[rng.integers(len(SKIN))] * rng.uniform(0.85, 1.12) + rng.normal(0, 8, 3)
     skin_c = tuple(float(c) for c in np.clip(skin, 0, 255))
-    shade = tuple(float(c) for c in np.clip(skin * 0.72, 0, 255))
+    shade = tuple(float(c) for c in np.clip(skin * 0.85, 0, 255))  # creases and finger edges, not cartoon outlines
+    before = img.copy()
 
     # Forearm, then a sleeve over it.
     _capsule(img, to_px(0, -0.2), to_px(0, -2.6), palm * 0.85, skin_c)
@@ -138,6 +153,20 @@ def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: flo
     tip = base + np.array([-0.25 + 0.85 * (1 - e), 0.45 + 0.25 * e]) * (0.7 + 0.3 * e)
     _capsule(img, to_px(*base), to_px(*tip), palm * 0.27, shade)
     _capsule(img, to_px(*base), to_px(*tip), palm * 0.24, skin_c)
+    _light_skin(img, (img != before).any(axis=2), rng)
+
+
+def _light_skin(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> None:
+    """Light falling across the hand from one side, and skin grain: a real hand is not one flat colour."""
+    h, w = mask.shape
+    direction = rng.uniform(0, 2 * math.pi)
+    yy, xx = np.mgrid[0:h, 0:w] / max(h, w)
+    ramp = (xx * math.cos(direction) + yy * math.sin(direction)).astype(np.float32)
+    ramp = (ramp - ramp[mask].min()) / max(float(np.ptp(ramp[mask])), 1e-6)
+    low, high = rng.uniform(0.65, 0.9), rng.uniform(1.0, 1.2)
+    grain = cv2.resize(rng.normal(0, 0.05, (max(2, h // 6), max(2, w // 6))), (w, h), interpolation=cv2.INTER_CUBIC)
+    light = (low + (high - low) * ramp) * (1 + grain.astype(np.float32))
+    img[mask] = np.clip(img[mask] * light[mask][:, None], 0, 255).astype(np.uint8)
 
 
 def _camera(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
