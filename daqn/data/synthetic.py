@@ -94,8 +94,9 @@ def _capsule(img, p, q, width, color):
     cv2.line(img, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), color, max(1, int(width)), cv2.LINE_AA)
 
 
-def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: float) -> None:
-    """Draw a hand showing `label` (blended towards another gesture with probability `mid_change`)."""
+def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: float) -> np.ndarray:
+    """Draw a hand showing `label` (blended towards another gesture with probability `mid_change`);
+    return the mask of the pixels it covers."""
     size = img.shape[0]
     extension = GESTURES[label].copy()
     if rng.random() < mid_change:  # caught mid-change: partly still the previous gesture
@@ -153,7 +154,9 @@ def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: flo
     tip = base + np.array([-0.25 + 0.85 * (1 - e), 0.45 + 0.25 * e]) * (0.7 + 0.3 * e)
     _capsule(img, to_px(*base), to_px(*tip), palm * 0.27, shade)
     _capsule(img, to_px(*base), to_px(*tip), palm * 0.24, skin_c)
-    _light_skin(img, (img != before).any(axis=2), rng)
+    mask = (img != before).any(axis=2)
+    _light_skin(img, mask, rng)
+    return mask
 
 
 def _light_skin(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> None:
@@ -207,11 +210,9 @@ def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray
         centre = tuple(int(v) for v in rng.integers(0, size, 2))
         axes = tuple(int(v) for v in rng.integers(size // 30 + 1, size // 8, 2))
         cv2.ellipse(img, centre, axes, float(rng.uniform(0, 180)), 0, 360, _color(rng), -1, cv2.LINE_AA)
-    before = img.copy()
-    if CLASSES[label] != "background":
-        _hand(img, rng, CLASSES[label], mid_change)
+    hand = _hand(img, rng, CLASSES[label], mid_change) if CLASSES[label] != "background" else np.zeros((size, size), bool)
     rgb = cv2.cvtColor(_camera(img, rng), cv2.COLOR_BGR2RGB)
-    return (rgb, (img != before).any(axis=2)) if with_mask else rgb
+    return (rgb, hand) if with_mask else rgb
 
 
 def labels_for(count: int) -> np.ndarray:
