@@ -7,7 +7,9 @@ Two sampling rules (`semantics.sampling`):
   lands on a padding entry is redrawn (with replacement, so a batch may repeat one).
 
 Padding entries are what keras-rl's post-episode `backward(0., terminal=False)` stores: they
-take a slot of the capacity and are never returned.
+take a slot of the capacity and are never returned. (keras-rl itself does not check the oldest
+entry of a full ring for padding, so about one draw in its capacity can be a junk transition;
+that quirk is not copied.)
 """
 
 import numpy as np
