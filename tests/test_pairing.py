@@ -1,10 +1,13 @@
 """Seeds are independent trials and methods of one seed are paired: same start, same evaluation."""
 
+import uuid
+
 import torch
 
 from daqn import envs, evaluate, pipeline
+from daqn.dqn import loop
 from daqn.evaluate import episode_seeds
-from tests.conftest import make_cfg
+from tests.conftest import TINY, make_cfg
 
 
 def test_every_training_seed_evaluates_on_its_own_disjoint_block():
@@ -32,3 +35,14 @@ def test_every_method_of_a_seed_starts_from_the_same_q_network():
     assert not torch.equal(dqn["head.weight"], other_seed["head.weight"])
     assert not dqn["head.bias"].any()  # keras_rl semantics: Keras' zero biases
     assert initial("pretrain=none", "seed=2", "semantics=standard")["head.bias"].any()
+
+
+def test_pretraining_leaves_the_fresh_head_of_a_seed_unchanged(store, monkeypatch):
+    """Through the real pipeline: the Q head DQN starts from is the same with and without an auto-encoder."""
+    heads = []
+    original = loop.init_state
+    monkeypatch.setattr(loop, "init_state", lambda qnet, *a, **k: (heads.append({k: v.clone() for k, v in qnet.head.state_dict().items()}), original(qnet, *a, **k))[1])
+    experiment = f"test-pairing-{uuid.uuid4().hex[:8]}"
+    for pretrain in ("none", "all"):
+        pipeline.run(make_cfg(*TINY, f"pretrain={pretrain}", "seed=2", f"tracking.uri={store}", f"tracking.experiment={experiment}"))
+    assert len(heads) == 2 and all(torch.equal(heads[0][k], heads[1][k]) for k in heads[0])
