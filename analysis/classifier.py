@@ -11,7 +11,7 @@ import pandas as pd
 
 from analysis import frame, stats
 from analysis.paper import CLASSIFIER_ACCURACY
-from daqn.tracking import tracking_uri
+from daqn.tracking.store import tracking_uri
 
 
 def accuracy_table(tracking: str, experiment: str) -> pd.DataFrame:

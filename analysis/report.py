@@ -22,7 +22,7 @@ import pandas as pd  # noqa: E402
 from analysis import frame as frames  # noqa: E402
 from analysis import stats  # noqa: E402
 from analysis.paper import DEFAULT_METRIC, REPORTED  # noqa: E402
-from daqn.tracking import tracking_uri as default_uri  # noqa: E402
+from daqn.tracking.store import tracking_uri as default_uri  # noqa: E402
 
 BASELINE = "dqn"
 

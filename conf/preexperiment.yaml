@@ -1,9 +1,10 @@
 # The RPS pre-experiment (paper Sec. III-C-2, Table I): five candidate networks trained as
 # supervised 4-class classifiers (rock, paper, scissors, background) on a 90/10 split.
-# Use: python -m daqn.preexperiment [+preset=rps_small] [classifier.epochs=5 classifier.trials=1]
+# Use: python -m daqn.preexperiment [preset=rps_small] [classifier.epochs=5 classifier.trials=1]
 defaults:
   - env: rps
   - tracking: local
+  - preset: null               # preset=rps_small: the reduced image set (its DQN settings go unused here)
   - _self_
 
 seed: 0
@@ -62,4 +63,5 @@ tracking:
 
 hydra:
   job:
+    name: preexperiment
     chdir: false

@@ -1,3 +1,4 @@
-"""DAQN: Deep Auto-encoder and Q-Network (Kimura, 2018)."""
+"""DAQN: Deep Auto-encoder and Q-Network (Kimura, 2018).
 
-import daqn.envs  # noqa: F401  (registers the daqn/ gymnasium ids)
+Importing the package loads nothing heavy: `import daqn.envs` registers the gymnasium ids.
+"""

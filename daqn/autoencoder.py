@@ -14,13 +14,12 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from daqn.data.corpora import data_fingerprint
-from daqn.dqn.learner import make_optimizer
+from daqn import optim
 from daqn.nets import AutoEncoder, initialise
 
 PACKAGE = Path(__file__).resolve().parent
-# The code a trained auto-encoder depends on: its training, the networks, the data and the envs.
-CODE = ("autoencoder.py", "nets.py", "data/*.py", "envs/*.py")
+# The code a trained auto-encoder depends on: its training, the networks and optimisers, the data and the envs.
+CODE = ("autoencoder.py", "nets.py", "optim.py", "data/*.py", "envs/*.py")
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +54,7 @@ def fit(
     with torch.random.fork_rng(devices=[]):  # leave the caller's RNG stream untouched
         torch.manual_seed(seed)
         ae = initialise(AutoEncoder(network, corpus.shape[1:]), init).to(device)
-        optimizer = make_optimizer(ae_cfg.optimizer, ae.parameters(), ae_cfg.lr)
+        optimizer = optim.make(ae_cfg.optimizer, ae.parameters(), ae_cfg.lr, where="autoencoder")
         data = torch.from_numpy(corpus)
         order = torch.Generator().manual_seed(seed)
         for epoch in range(1, ae_cfg.epochs + 1):
@@ -84,15 +83,16 @@ def code_digest() -> str:
     return digest.hexdigest()
 
 
-def cache_key(cfg: DictConfig) -> str:
+def cache_key(cfg: DictConfig, data: dict) -> str:
     """Everything that determines a trained auto-encoder, so that reuse never returns a stale one:
-    the env (data and network), corpus, settings, seed and initialisation; the corpus's data
-    (MNIST file, photo folder, generator version); our code; and the libraries that compute it."""
+    the env (data and network), corpus, settings, seed and initialisation; the corpus's `data`
+    (the env plug-in's corpus_fingerprint: MNIST file, photo folder, generator version); our code;
+    and the libraries that compute it."""
     identity = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"]), resolve=True)
     identity["autoencoder"].pop("reuse", None)
     identity |= {
         "init": cfg.semantics.init,
-        "data": data_fingerprint(cfg.pretrain, cfg.env),
+        "data": data,
         "code": code_digest(),
         "libraries": {"torch": torch.__version__, "numpy": np.__version__, "gymnasium": gymnasium.__version__,
                       "opencv": cv2.__version__},

@@ -11,6 +11,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
@@ -172,6 +173,17 @@ def evaluating(module: nn.Module) -> Iterator[nn.Module]:
         yield module
     finally:
         module.train(was_training)
+
+
+@torch.no_grad()
+def greedy_actions(qnet: nn.Module, observations: Sequence[np.ndarray] | np.ndarray, batch: int = 256) -> np.ndarray:
+    """argmax_a Q(s, a) for every observation, in eval mode and in batches: the test policy
+    (and a classifier's prediction, since class logits are Q values of that network)."""
+    device = next(qnet.parameters()).device
+    with evaluating(qnet):
+        chosen = [qnet(torch.as_tensor(np.asarray(observations[i : i + batch]), device=device)).argmax(dim=1).cpu().numpy()
+                  for i in range(0, len(observations), batch)]
+    return np.concatenate(chosen)
 
 
 def save_policy(qnet: QNetwork, network: DictConfig, path: Path) -> Path:

@@ -8,25 +8,38 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import autoencoder, envs, evaluate, semantics, tracking, transfer
-from daqn.data import corpora, images
-from daqn.dqn import loop
-from daqn.errors import ConfigError
-from daqn.nets import QNetwork, initialise, save_policy
+from daqn import autoencoder, envs, optim, semantics, transfer
+from daqn.dqn import explore, loop
+from daqn.envs.plugin import EnvPlugin
+from daqn.errors import ConfigError, number_in, positive_int
+from daqn.nets import AutoEncoder, QNetwork, initialise, save_policy
+from daqn.tracking import naming, provenance, runs, store
 
 log = logging.getLogger(__name__)
 
 
-def validate(cfg: DictConfig) -> None:
-    """Fail before any work on a config that cannot run, naming the valid choices."""
-    corpora.check(cfg.pretrain, cfg.env)
+def validate(cfg: DictConfig) -> EnvPlugin:
+    """Fail before any work on a config that cannot run, naming the valid choices; return the env's plug-in."""
+    env = envs.plugin(cfg.env)
+    env.check(cfg)
     semantics.check(cfg.semantics)
-    if cfg.train.steps < 1 or cfg.eval.every < 1 or cfg.train.log_every < 1:
-        raise ConfigError("train.steps, eval.every and train.log_every must be positive integers")
-    if not 1 <= cfg.agent.batch_size <= cfg.agent.memory:
-        raise ConfigError(f"agent.batch_size={cfg.agent.batch_size} must be at least 1 and at most agent.memory={cfg.agent.memory}")
+    positive_int(cfg.train.steps, "train.steps")
+    positive_int(cfg.train.log_every, "train.log_every")
+    agent = cfg.agent
+    optim.check(agent.optimizer, agent.lr, "agent")
+    explore.check(agent.exploration)
+    number_in(agent.gamma, "agent.gamma", 0.0, 1.0)
+    positive_int(agent.memory, "agent.memory")
+    positive_int(agent.batch_size, "agent.batch_size")
+    if agent.batch_size > agent.memory:
+        raise ConfigError(f"agent.batch_size={agent.batch_size} must be at most agent.memory={agent.memory}")
+    if cfg.pretrain.corpus != "none":
+        optim.check(cfg.autoencoder.optimizer, cfg.autoencoder.lr, "autoencoder")
+        positive_int(cfg.autoencoder.epochs, "autoencoder.epochs")
+        positive_int(cfg.autoencoder.batch_size, "autoencoder.batch_size")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
+    return env
 
 
 def _output_dir() -> Path:
@@ -35,23 +48,24 @@ def _output_dir() -> Path:
     return Path(tempfile.mkdtemp(prefix="daqn-"))
 
 
-def pretrain(cfg: DictConfig, qnet: QNetwork, obs_shape: tuple, device: torch.device, out: Path) -> dict[str, str]:
+def pretrain(cfg: DictConfig, env: EnvPlugin, qnet: QNetwork, obs_shape: tuple, device: torch.device, out: Path) -> dict[str, str]:
     """Fit (or reuse) the auto-encoder, copy its encoder into `qnet`; return lineage tags for the DQN run.
 
     An auto-encoder with exactly the same corpus, network, settings and seed is found through
     MLflow (tag `ae_key`) and reused, so sweeps on one tracking server train each one once.
     """
-    key = autoencoder.cache_key(cfg)
-    reused = tracking.find_finished_run(cfg.tracking, {"stage": "autoencoder", "ae_key": key}) if cfg.autoencoder.reuse else None
+    key = autoencoder.cache_key(cfg, env.corpus_fingerprint(cfg.pretrain))
+    reused = store.find_finished_run(cfg.tracking, {"stage": "autoencoder", "ae_key": key}) if cfg.autoencoder.reuse else None
+    ae: AutoEncoder
     if reused:
-        ae = autoencoder.load(cfg.env.network, obs_shape, tracking.download(cfg.tracking, reused, "autoencoder.pt", out), device)
+        ae = autoencoder.load(cfg.env.network, obs_shape, store.download(reused, "autoencoder.pt", out, cfg.tracking.uri), device)
         run_id = reused
         log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
     else:
-        corpus = corpora.load(cfg.pretrain, cfg.env, cfg.seed)
+        corpus = env.corpus(cfg.pretrain, cfg.seed)
         name = f"ae-{cfg.pretrain.corpus}-seed{cfg.seed}"
-        with tracking.start_run(cfg, "autoencoder", name, tags={"ae_key": key}) as run:
-            run.log_params(tracking.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
+        with runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key}) as run:
+            run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
             ae = autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics, cfg.semantics.init)
             torch.save(ae.state_dict(), out / "autoencoder.pt")
             run.log_artifact(out / "autoencoder.pt")
@@ -68,31 +82,33 @@ def initial_qnetwork(cfg: DictConfig, env) -> QNetwork:
 
 
 def run(cfg: DictConfig) -> dict:
-    validate(cfg)
+    plugin = validate(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     device = torch.device(cfg.device)
     out = _output_dir()
-    method = tracking.method_name(cfg.pretrain, cfg.transfer)
+    method = naming.method_name(cfg.pretrain, cfg.transfer)
 
-    env = envs.make(cfg.env)
+    env = plugin.make()
     qnet = initial_qnetwork(cfg, env).to(device)
     transfer.resolve_depth(cfg.transfer.depth, qnet.encoder)  # reject a bad depth before any work
+    if cfg.pretrain.corpus != "none":
+        AutoEncoder(cfg.env.network, env.observation_space.shape)  # reject a network the AE cannot mirror, too
 
-    lineage = pretrain(cfg, qnet, env.observation_space.shape, device, out) if cfg.pretrain.corpus != "none" else {}
+    lineage = pretrain(cfg, plugin, qnet, env.observation_space.shape, device, out) if cfg.pretrain.corpus != "none" else {}
 
     tags = lineage | {"semantics": semantics.label(cfg.semantics)}
-    with tracking.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags) as run:
-        run.log_params(tracking.flatten(cfg) | {"overrides": " ".join(tracking.hydra_overrides())})
+    with runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags) as run:
+        run.log_params(runs.flatten(cfg) | {"overrides": " ".join(provenance.hydra_overrides())})
         (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-        (out / "overrides.yaml").write_text(OmegaConf.to_yaml(tracking.hydra_overrides()))
+        (out / "overrides.yaml").write_text(OmegaConf.to_yaml(provenance.hydra_overrides()))
         run.log_artifact(out / "config.yaml")
         run.log_artifact(out / "overrides.yaml")
+        for path in plugin.artifacts(out):
+            run.log_artifact(path)
 
         state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, cfg.seed)
-        evaluator = evaluate.for_env(cfg)
-        if cfg.env.name == "rps":  # what the agent sees, for a reviewer to look at
-            run.log_artifact(images.save_png(images.contact_sheet(envs.image_set(cfg.env)), out / "contact_sheet.png"))
+        evaluator = plugin.evaluator(cfg)
 
         def checkpoint(s: loop.TrainState) -> None:
             torch.save(s.state_dict(), out / "checkpoint.pt")
@@ -110,7 +126,7 @@ def run(cfg: DictConfig) -> dict:
         run.log_artifact(out / "checkpoint.pt")
 
     step, final = state.history[-1]
-    uri = tracking.tracking_uri(cfg.tracking.uri)
+    uri = store.tracking_uri(cfg.tracking.uri)
     print(
         f"\n{method} seed {cfg.seed} on {cfg.env.name}: "
         + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"

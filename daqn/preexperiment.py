@@ -7,28 +7,28 @@ accuracy table beside the paper's.
 
 import logging
 
-import hydra
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import envs, tracking
-from daqn.data.images import CLASSES
-from daqn.dqn.learner import make_optimizer
-from daqn.errors import ConfigError
-from daqn.evaluate import greedy_hands
-from daqn.nets import QNetwork
+from daqn import optim
+from daqn.cli import hydra_app
+from daqn.data import imageset
+from daqn.data.classes import CLASSES
+from daqn.errors import ConfigError, positive_int
+from daqn.nets import QNetwork, greedy_actions
+from daqn.tracking import runs
 
 log = logging.getLogger(__name__)
 
 
-def train_classifier(spec, cfg: DictConfig, image_set, seed: int, log_metrics) -> float:
+def train_classifier(spec: list, cfg: DictConfig, image_set: imageset.ImageSet, seed: int, log_metrics) -> float:
     """Train one classifier (encoder + 4-way output); return its final test accuracy in %."""
     network = OmegaConf.merge(cfg.env.network, {"encoder": spec})
     torch.manual_seed(seed)
     device = torch.device(cfg.device)
     model = QNetwork(network, image_set.images.shape[1:], len(CLASSES)).to(device)  # outputs are class logits
-    optimizer = make_optimizer(cfg.classifier.optimizer, model.parameters(), cfg.classifier.lr)
+    optimizer = optim.make(cfg.classifier.optimizer, model.parameters(), cfg.classifier.lr, where="classifier")
     train_x, train_y = image_set.split("train")
     test_x, test_y = image_set.split("test")
     train_y = torch.from_numpy(train_y)
@@ -46,7 +46,7 @@ def train_classifier(spec, cfg: DictConfig, image_set, seed: int, log_metrics) -
             optimizer.step()
             losses.append(loss.item())
         model.eval()
-        accuracy = 100.0 * float(np.mean(greedy_hands(model, test_x) == np.asarray(test_y)))
+        accuracy = 100.0 * float(np.mean(greedy_actions(model, test_x) == np.asarray(test_y)))
         log_metrics({"train/loss": float(np.mean(losses)), "test/accuracy": accuracy}, epoch)
         log.info("epoch %d/%d: loss %.4f, test accuracy %.2f%%", epoch, cfg.classifier.epochs, np.mean(losses), accuracy)
     return accuracy
@@ -63,26 +63,25 @@ def run(cfg: DictConfig) -> dict[str, list[float]]:
     unknown = [n for n in cfg.classifier.networks if n not in cfg.classifier.specs]
     if unknown:
         raise ConfigError(f"classifier.networks has {', '.join(unknown)}; valid: {', '.join(cfg.classifier.specs)}")
+    optim.check(cfg.classifier.optimizer, cfg.classifier.lr, "classifier")
+    for key in ("epochs", "trials", "batch_size"):
+        positive_int(cfg.classifier[key], f"classifier.{key}")
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    image_set = envs.image_set(cfg.env)
-    client, experiment_id = tracking.client_for(cfg.tracking)
+    image_set = imageset.for_env(cfg.env)
     results: dict[str, list[float]] = {}
     for name in cfg.classifier.networks:
         for trial in range(cfg.classifier.trials):
-            tags = {"stage": "classifier", "network": name, "trial": str(trial), "env": cfg.env.name,
-                    "git_commit": tracking.git_commit()}
-            with tracking.Run(client, experiment_id, f"net-{name}-trial{trial}", tags) as run:
-                run.log_params(tracking.flatten(OmegaConf.masked_copy(cfg, ["env", "classifier", "seed"])))
+            tags = {"network": name, "trial": str(trial)}
+            with runs.start_run(cfg, "classifier", f"net-{name}-trial{trial}", tags) as run:
+                run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "classifier", "seed"])))
                 accuracy = train_classifier(cfg.classifier.specs[name], cfg, image_set, cfg.seed + trial, run.log_metrics)
             results.setdefault(name, []).append(accuracy)
     print("\n" + table(results, cfg.classifier.paper_accuracy) + "\n", flush=True)
     return results
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="preexperiment")
-def main(cfg: DictConfig) -> None:
-    run(cfg)
+main = hydra_app("preexperiment", run)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """What each pretraining corpus gives the RPS encoder, measured without any DQN.
 
-python -m daqn.probe [--out reports/probe] [--corpora none,all,background,mnist] [config overrides …]
-e.g.  python -m daqn.probe +preset=rps_small
+python -m daqn.probe [probe.out=reports/probe] [probe.corpora=[none,all,background,mnist]] [overrides as for run.py]
+e.g.  python -m daqn.probe preset=rps_small
 
 For every corpus, the auto-encoder of `pretrain=<corpus>` is trained as a DAQN run would train it
 (`none`: the randomly initialised encoder a DQN starts from), then measured on the held-out hands:
@@ -16,24 +16,26 @@ For every corpus, the auto-encoder of `pretrain=<corpus>` is trained as a DAQN r
   can speed early learning by scale alone, not by what its features mean.
 For the generated image set it also compares hand pixels with scene pixels (texture, and how many
 scene pixels a classic skin-colour detector accepts), since real cameras show no such gap.
-Writes probe.md and filters.png to --out.
+Writes probe.md and filters.png to probe.out.
 """
 
-import argparse
-import sys
 from pathlib import Path
 
 import cv2
+import hydra
 import numpy as np
 import torch
-from hydra import compose, initialize_config_dir
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from daqn import autoencoder, envs
-from daqn.data import corpora, images, synthetic
+from daqn.cli import hydra_app
+from daqn.data import imageset, synthetic
+from daqn.data.classes import HANDS
+from daqn.data.contact_sheet import save_png
+from daqn.errors import ConfigError
 from daqn.nets import AutoEncoder, initialise
 
-CONF = Path(__file__).resolve().parent.parent / "conf"
 CORPORA = ("none", "all", "background", "mnist")
 
 
@@ -68,14 +70,14 @@ def trained_autoencoder(cfg: DictConfig, corpus: str) -> AutoEncoder:
     if corpus == "none":
         torch.manual_seed(cfg.seed)
         return initialise(AutoEncoder(cfg.env.network, shape), cfg.semantics.init)
-    data = corpora.load(cfg.pretrain, cfg.env, cfg.seed)
+    data = envs.plugin(cfg.env).corpus(cfg.pretrain, cfg.seed)
     print(f"  training the auto-encoder on {len(data)} {corpus} images for {cfg.autoencoder.epochs} epochs", flush=True)
     return autoencoder.fit(cfg.env.network, data, cfg.autoencoder, cfg.seed, torch.device("cpu"), lambda m, s: None,
                            cfg.semantics.init)
 
 
-def measure(cfg: DictConfig, ae: AutoEncoder, image_set: images.ImageSet) -> dict[str, float]:
-    (train_x, train_y), (test_x, test_y) = image_set.split("train", images.HANDS), image_set.split("test", images.HANDS)
+def measure(ae: AutoEncoder, image_set: imageset.ImageSet) -> dict[str, float]:
+    (train_x, train_y), (test_x, test_y) = image_set.split("train", HANDS), image_set.split("test", HANDS)
     ae.eval()
     with torch.no_grad():
         x = ae.preprocess(torch.from_numpy(np.asarray(test_x)))
@@ -124,30 +126,30 @@ def filter_sheet(filters: dict[str, torch.Tensor], path: Path, scale: int = 6) -
         label = np.full((tiles[0].shape[0], 110, 3), 255, np.uint8)
         cv2.putText(label, name, (4, tiles[0].shape[0] // 2 + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
         rows.append(np.concatenate([label, *tiles], axis=1))
-    return images.save_png(np.concatenate(rows, axis=0), path)
+    return save_png(np.concatenate(rows, axis=0), path)
 
 
-def main(argv: list[str]) -> dict[str, dict[str, float]]:
-    parser = argparse.ArgumentParser(prog="python -m daqn.probe", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="reports/probe")
-    parser.add_argument("--corpora", default=",".join(CORPORA), help=f"comma-separated, from {', '.join(CORPORA)}")
-    parser.add_argument("overrides", nargs="*", help="config overrides, as for run.py (env=rps is implied)")
-    args = parser.parse_args(argv)
-    chosen = args.corpora.split(",")
+def for_corpus(corpus: str) -> DictConfig:
+    """This command's config with `pretrain=<corpus>`: each corpus is measured as a DAQN run would pretrain on it."""
+    overrides = [o for o in HydraConfig.get().overrides.task if not o.lstrip("+~").startswith("pretrain=")]
+    return hydra.compose(config_name="probe", overrides=[*overrides, f"pretrain={corpus}"])
+
+
+def run(probe_cfg: DictConfig) -> dict[str, dict[str, float]]:
+    chosen = list(probe_cfg.probe.corpora)
     if unknown := sorted(set(chosen) - set(CORPORA)):
-        parser.error(f"unknown corpora {', '.join(unknown)}; valid: {', '.join(CORPORA)}")
-    out = Path(args.out)
+        raise ConfigError(f"probe.corpora has {', '.join(unknown)}; valid: {', '.join(CORPORA)}")
+    out = Path(probe_cfg.probe.out)
     out.mkdir(parents=True, exist_ok=True)
 
     results, filters = {}, {}
     for corpus in chosen:
-        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-            cfg = compose(config_name="config", overrides=["env=rps", f"pretrain={corpus}", *args.overrides])
+        cfg = for_corpus(corpus)
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
         print(f"{corpus}:", flush=True)
         ae = trained_autoencoder(cfg, corpus)
-        results[corpus] = measure(cfg, ae, envs.image_set(cfg.env))
+        results[corpus] = measure(ae, imageset.for_env(cfg.env))
         filters[corpus] = next(m for m in ae.encoder.modules() if isinstance(m, torch.nn.Conv2d)).weight
         print("  " + ", ".join(f"{k}={v:.4f}" for k, v in results[corpus].items()), flush=True)
 
@@ -168,5 +170,7 @@ def main(argv: list[str]) -> dict[str, dict[str, float]]:
     return results
 
 
+main = hydra_app("probe", run)
+
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main()

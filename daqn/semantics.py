@@ -4,15 +4,14 @@ A preset names a set of options; a run may flip any of them, and its label then 
 `keras_rl`, `standard`, `keras_rl+init=torch`.
 """
 
-from pathlib import Path
-
 from omegaconf import DictConfig, OmegaConf
 
+from daqn import paths
 from daqn.dqn.replay import SAMPLING
 from daqn.errors import ConfigError
 from daqn.nets import INITS
 
-PRESETS = Path(__file__).resolve().parent.parent / "conf" / "semantics"
+PRESETS = paths.CONF / "semantics"
 OPTIONS = {"episode_end_update": (True, False), "timelimit_terminal": (True, False), "sampling": SAMPLING, "init": INITS}
 
 

@@ -1,7 +1,8 @@
 # @package _global_
-# Ablation the paper raises but does not run: how many encoder layers to transfer
-# (0 = a pretrained run that copies nothing, 1 = Sandven, 3 = DAQN on CartPole).
-# Run: python run.py -m +sweeps=ablation_depth      (another env: add env=...)
+# Ablation the paper raises but does not run: how many weighted encoder layers to transfer
+# (0 = pretrained but nothing copied, 1 = Sandven's first layer, 2 = two layers, all = DAQN:
+# the 3 dense layers on CartPole, the 3 conv + 1 dense layers on RPS).
+# Run: python run.py sweeps=ablation_depth -m      (another env: add env=..., e.g. preset=rps_small)
 defaults:
   - override /hydra/launcher: joblib
 

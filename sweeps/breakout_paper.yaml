@@ -1,6 +1,6 @@
 # @package _global_
 # Atari Breakout, paper Sec. III-B: dqn, daqn-all, first-layer-all, 1.25M DQN steps, 20 test episodes.
-# Run: python run.py -m +sweeps=breakout_paper
+# Run: python run.py sweeps=breakout_paper -m
 # Until the Atari environment (env=atari) exists this stops at once, listing the envs there are.
 defaults:
   - override /env: atari
@@ -11,5 +11,5 @@ hydra:
     n_jobs: 1
   sweeper:
     params:
-      +arm: dqn,daqn_all,first_layer_all
+      arm: dqn,daqn_all,first_layer_all
       seed: range(5)

@@ -1,6 +1,6 @@
 # @package _global_
 # CartPole, paper Sec. III-A: dqn, daqn-all, first-layer-all x 10 seeds, 3k steps, 100 eval episodes.
-# Run: python run.py -m +sweeps=cartpole_paper
+# Run: python run.py sweeps=cartpole_paper -m
 defaults:
   - override /env: cartpole
   - override /hydra/launcher: joblib
@@ -12,5 +12,5 @@ hydra:
     n_jobs: 2
   sweeper:
     params:
-      +arm: dqn,daqn_all,first_layer_all
+      arm: dqn,daqn_all,first_layer_all
       seed: range(10)

@@ -1,7 +1,7 @@
 # @package _global_
 # Rock-paper-scissors, paper Sec. III-C: dqn, daqn-all, daqn-background, daqn-mnist and
 # first-layer-background x 5 seeds, 200k DQN steps, 4k test trials (hours per job on a CPU).
-# Run: python run.py -m +sweeps=rps_paper
+# Run: python run.py sweeps=rps_paper -m
 defaults:
   - override /env: rps
   - override /hydra/launcher: joblib
@@ -11,5 +11,5 @@ hydra:
     n_jobs: 1                  # one job uses every core; raise it on a bigger machine
   sweeper:
     params:
-      +arm: dqn,daqn_all,daqn_background,daqn_mnist,first_layer_background
+      arm: dqn,daqn_all,daqn_background,daqn_mnist,first_layer_background
       seed: range(5)

@@ -1,8 +1,8 @@
 # @package _global_
 # The RPS comparison on the reduced protocol that fits a 2-core CPU (preset rps_small), 3 seeds.
-# Run: python run.py -m +sweeps=rps_small
+# Run: python run.py sweeps=rps_small -m
 defaults:
-  - /preset: rps_small
+  - override /preset: rps_small
   - override /hydra/launcher: joblib
 
 threads: 1
@@ -12,5 +12,5 @@ hydra:
     n_jobs: 2
   sweeper:
     params:
-      +arm: dqn,daqn_all,daqn_background,daqn_mnist,first_layer_background
+      arm: dqn,daqn_all,daqn_background,daqn_mnist,first_layer_background
       seed: range(3)

@@ -4,6 +4,9 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
+from daqn.cli import prepare_configs
+
+prepare_configs()  # as every command does before Hydra reads conf/
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
 

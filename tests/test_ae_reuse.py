@@ -7,14 +7,15 @@ import mlflow
 import numpy as np
 import pytest
 
-from daqn import autoencoder, pipeline
-from daqn.data import synthetic
+from daqn import autoencoder, envs, pipeline
+from daqn.data import mnist, synthetic
 from tests.conftest import ROOT, TINY, make_cfg
 from tests.test_rps import SMALL, write_photo
 
 
 def key(*overrides):
-    return autoencoder.cache_key(make_cfg(*overrides))
+    cfg = make_cfg(*overrides)
+    return autoencoder.cache_key(cfg, envs.plugin(cfg.env).corpus_fingerprint(cfg.pretrain))
 
 
 def test_key_is_stable_and_ignores_only_the_reuse_switch():
@@ -40,12 +41,12 @@ def test_key_follows_the_contents_of_a_photo_folder(tmp_path):
 
 def test_key_follows_the_mnist_file(tmp_path):
     copy = tmp_path / "mnist.pkl.gz"
-    shutil.copy(make_cfg(*SMALL, "pretrain=mnist").pretrain.file, copy)
-    mnist = [*SMALL, "pretrain=mnist", f"pretrain.file={copy}"]
-    before = key(*mnist)
+    shutil.copy(mnist.location(None), copy)
+    corpus = [*SMALL, "pretrain=mnist", f"pretrain.file={copy}"]
+    before = key(*corpus)
     with open(copy, "ab") as f:
         f.write(b"\0")  # same path, same name, other content
-    assert key(*mnist) != before
+    assert key(*corpus) != before
 
 
 def test_key_follows_the_image_generator_version(monkeypatch):
@@ -68,7 +69,7 @@ def code_copy(tmp_path, monkeypatch):
 def test_key_follows_the_code_of_networks_auto_encoder_and_data(code_copy):
     package = code_copy
     keys = [key()]
-    for source in ("nets.py", "autoencoder.py", "data/corpora.py", "envs/cartpole.py"):
+    for source in ("nets.py", "autoencoder.py", "optim.py", "data/imageset.py", "envs/cartpole.py"):
         with open(package / source, "a") as f:
             f.write("\n# changed\n")
         autoencoder.code_digest.cache_clear()  # a new process would read the changed code

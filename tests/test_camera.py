@@ -1,10 +1,13 @@
 import cv2
 import numpy as np
 
-from daqn import camera, sheet
-from daqn.data import images, synthetic
+import subprocess
+import sys
+
+from daqn.camera.__main__ import main as camera
+from daqn.data import imageset, synthetic
 from daqn.nets import QNetwork, save_policy
-from tests.conftest import make_cfg
+from tests.conftest import ROOT, make_cfg
 
 
 def write_video(path, frames):
@@ -19,13 +22,12 @@ def write_video(path, frames):
 def test_capture_from_a_video_file_fills_the_class_folders(tmp_path, capsys):
     frames, _ = synthetic.generate(12, 80, seed=0, workers=1)
     video = write_video(tmp_path / "camera.avi", list(frames))
-    counts = camera.capture(camera.parser().parse_args(
-        ["capture", "--source", str(video), "--out", str(tmp_path / "photos"), "--per-class", "3",
-         "--countdown", "0", "--interval", "0"]))
+    counts = camera(["capture", "--source", str(video), "--out", str(tmp_path / "photos"), "--per-class", "3",
+                     "--countdown", "0", "--interval", "0"])
     assert counts == {"rock": 3, "paper": 3, "scissors": 3, "background": 3}
     assert "scissors: 3 image(s)" in capsys.readouterr().out
     cfg = make_cfg("env=rps", f"env.images.path={tmp_path / 'photos'}", f"env.images.cache={tmp_path / 'cache'}")
-    loaded = images.load(cfg.env.images, 36)  # what capture writes is what the folder loader reads
+    loaded = imageset.load(cfg.env.images, 36)  # what capture writes is what the folder loader reads
     assert np.bincount(loaded.labels).tolist() == [3, 3, 3, 3]
 
 
@@ -36,8 +38,7 @@ def test_play_prints_a_hand_and_latency_per_frame_and_saves_the_overlay(tmp_path
     frames, _ = synthetic.generate(5, 90, seed=1, workers=1)
     video = write_video(tmp_path / "live.avi", list(frames))
     out = tmp_path / "played.avi"
-    decisions = camera.play(camera.parser().parse_args(
-        ["play", "--model", str(model), "--source", str(video), "--save", str(out)]))
+    decisions = camera(["play", "--model", str(model), "--source", str(video), "--save", str(out)])
     assert len(decisions) == 5 and all(hand in ("rock", "paper", "scissors") and ms > 0 for hand, ms in decisions)
     printed = capsys.readouterr().out
     assert "frame 5: robot plays" in printed and "median decision latency" in printed
@@ -45,7 +46,12 @@ def test_play_prints_a_hand_and_latency_per_frame_and_saves_the_overlay(tmp_path
 
 
 def test_sheet_command_writes_a_png(tmp_path):
-    path = sheet.main(["--out", str(tmp_path / "sheet.png"), "--per-class", "2", "env.image_size=36",
-                       "env.images.count=40", "env.images.workers=1", f"env.images.cache={tmp_path / 'cache'}"])
+    path = tmp_path / "sheet.png"
+    done = subprocess.run(
+        [sys.executable, "-m", "daqn.sheet", f"sheet.out={path}", "sheet.per_class=2", "env.image_size=36",
+         "env.images.count=40", "env.images.workers=1", f"env.images.cache={tmp_path / 'cache'}",
+         f"hydra.run.dir={tmp_path / 'hydra'}"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert f"contact sheet written to {path}" in done.stdout
     picture = cv2.imread(str(path))
     assert picture.shape == (4 * 36, 90 + 2 * 36, 3)

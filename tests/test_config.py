@@ -39,12 +39,20 @@ def test_unknown_choice_lists_available_options():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("train.steps=0", "must be positive"),
+    ("train.steps=0", "train.steps=0; it must be a positive integer"),
+    ("train.steps=abc", "train.steps='abc'; it must be a positive integer"),
+    ("eval.episodes=0", "eval.episodes=0; it must be a positive integer"),
     ("device=cuda:3", "valid here: cpu"),
     ("semantics.sampling=prioritised", "semantics.sampling='prioritised'; valid: keras_rl, uniform"),
     ("semantics.init=orthogonal", "semantics.init='orthogonal'; valid: keras, torch"),
-    ("agent.batch_size=0", "agent.batch_size=0 must be at least 1"),
+    ("agent.batch_size=0", "agent.batch_size=0; it must be a positive integer"),
     ("agent.memory=16", "at most agent.memory=16"),
+    ("agent.gamma=2", "agent.gamma=2; it must be a number from 0.0 to 1.0"),
+    ("agent.optimizer=adamw", "agent.optimizer='adamw'; valid: adam, sgd, rmsprop"),
+    ("agent.lr=-1", "agent.lr=-1; it must be a positive number"),
+    ("agent.exploration.kind=softmax", "agent.exploration.kind='softmax'; valid: boltzmann, eps_greedy"),
+    ("autoencoder.optimizer=lbfgs", "autoencoder.optimizer='lbfgs'; valid: adam, sgd, rmsprop"),
+    ("env.plugin=daqn.envs.cartpole:Nope", "env.plugin='daqn.envs.cartpole:Nope' cannot be loaded"),
 ])
 def test_bad_values_are_rejected_before_work(override, message):
     with pytest.raises(ConfigError, match=message):

@@ -139,16 +139,16 @@ def test_auto_encoder_is_reused_when_a_job_asks_for_exactly_the_same_one(store):
 
 def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failing_job(store, tmp_path):
     experiment = f"test-sweepdef-{uuid.uuid4().hex[:8]}"
-    out = run_cli("-m", "+sweeps=cartpole_paper", "seed=0", "agent.lr=0.001,-1", *TINY, f"tracking.uri={store}",
+    out = run_cli("-m", "sweeps=cartpole_paper", "seed=0", "agent.lr=0.001,-1", *TINY, f"tracking.uri={store}",
                   f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}")
     assert out.returncode != 0  # the jobs with a negative learning rate fail …
     client = mlflow.MlflowClient(store)
     runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
     dqn_runs = [r for r in runs if r.data.tags.get("stage") == "dqn"]
-    finished = sorted(r.data.tags["method"] for r in dqn_runs if r.info.status == "FINISHED")
-    assert finished == ["daqn-all", "dqn", "first-layer-all"]  # … every other job still ran …
-    assert sorted(r.data.params["agent.lr"] for r in dqn_runs if r.info.status == "FAILED") == ["-1"] * 3  # … failures recorded
+    assert sorted(r.data.tags["method"] for r in dqn_runs) == ["daqn-all", "dqn", "first-layer-all"]  # … the others run …
+    assert {r.info.status for r in dqn_runs} == {"FINISHED"} and {r.data.params["agent.lr"] for r in dqn_runs} == {"0.001"}
+    assert len([r for r in runs if r.data.tags.get("stage") == "autoencoder"]) == 1  # … the refused jobs trained nothing …
     parent = [r for r in runs if r.data.tags.get("stage") == "sweep"][0]
     failures = [v for k, v in parent.data.tags.items() if k.startswith("failed_job.")]
-    assert len(failures) == 3 and all("agent.lr=-1" in f and "learning rate" in f for f in failures)
+    assert len(failures) == 3 and all("agent.lr=-1" in f and "positive number" in f for f in failures)  # … and are recorded
     assert parent.info.status == "FAILED"

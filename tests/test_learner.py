@@ -2,10 +2,12 @@ import math
 
 import pytest
 import torch
-from omegaconf import OmegaConf
 from torch import nn
 
+from daqn import optim
+from daqn.errors import ConfigError
 from daqn.dqn import learner
+from daqn.dqn.replay import Batch
 
 
 class TableQ(nn.Module):
@@ -20,10 +22,8 @@ class TableQ(nn.Module):
 
 
 def batch(terminal):
-    return {
-        "obs": torch.tensor([0, 0]), "action": torch.tensor([0, 1]), "reward": torch.tensor([1.0, -1.0]),
-        "next_obs": torch.tensor([1, 1]), "terminal": torch.tensor(terminal, dtype=torch.float32),
-    }
+    return Batch(obs=torch.tensor([0, 0]), action=torch.tensor([0, 1]), reward=torch.tensor([1.0, -1.0]),
+                 next_obs=torch.tensor([1, 1]), terminal=torch.tensor(terminal, dtype=torch.float32))
 
 
 def test_double_dqn_evaluates_online_argmax_with_target_net():
@@ -50,9 +50,8 @@ def test_huber_inf_is_half_square_and_finite_delta_is_linear_beyond():
 
 def test_update_moves_q_of_taken_action_towards_target():
     online, target = TableQ([[0.0, 0.0], [0.0, 0.0]]), TableQ([[0.0, 0.0], [0.0, 0.0]])
-    agent = OmegaConf.create({"gamma": 0.0, "double_dqn": True, "delta_clip": math.inf, "grad_clip": None})
     opt = torch.optim.SGD(online.parameters(), lr=1.0)
-    out = learner.update(online, target, opt, batch([0.0, 0.0]), agent)
+    out = learner.update(online, target, opt, batch([0.0, 0.0]), gamma=0.0, double_dqn=True, delta_clip=math.inf, grad_clip=None)
     assert out["loss"] == pytest.approx(0.5 * (1.0 + 1.0) / 2)
     # d/dq mean(0.5 (y - q)^2) = -(y - q) / 2 per sample
     torch.testing.assert_close(online.table.data[0], torch.tensor([0.5, -0.5]))
@@ -68,6 +67,15 @@ def test_soft_update_mixes_with_tau_and_hard_update_copies():
     torch.testing.assert_close(target.table.data, online.table.data)
 
 
-def test_unknown_optimizer_names_valid_ones():
-    with pytest.raises(ValueError, match="adam, sgd, rmsprop"):
-        learner.make_optimizer("adagrad", TableQ([[0.0]]).parameters(), 0.1)
+def test_unknown_optimizer_and_bad_learning_rate_are_named():
+    with pytest.raises(ConfigError, match="agent.optimizer='adagrad'; valid: adam, sgd, rmsprop"):
+        optim.make("adagrad", TableQ([[0.0]]).parameters(), 0.1, where="agent")
+    with pytest.raises(ConfigError, match="autoencoder.lr=-1; it must be a positive number"):
+        optim.make("adam", TableQ([[0.0]]).parameters(), -1, where="autoencoder")
+
+
+def test_optimiser_leaves_frozen_parameters_out():
+    net = nn.Sequential(nn.Linear(2, 2), nn.Linear(2, 1))
+    net[0].requires_grad_(False)
+    made = optim.make("sgd", net.parameters(), 0.1)
+    assert [p.shape for group in made.param_groups for p in group["params"]] == [(1, 2), (1,)]

@@ -4,7 +4,7 @@ import uuid
 
 import torch
 
-from daqn import envs, evaluate, pipeline
+from daqn import envs, pipeline
 from daqn.dqn import loop
 from daqn.evaluate import episode_seeds
 from tests.conftest import TINY, make_cfg
@@ -16,17 +16,22 @@ def test_every_training_seed_evaluates_on_its_own_disjoint_block():
     assert len(set().union(*blocks)) == 50 * 100  # no episode shared between seeds
 
 
+def evaluation_seeds(*overrides):
+    cfg = make_cfg(*overrides)
+    return envs.plugin(cfg.env).evaluator(cfg).seeds
+
+
 def test_every_method_of_a_seed_evaluates_on_the_same_episodes():
-    seeds = {(pretrain, transfer): evaluate.for_env(make_cfg(f"pretrain={pretrain}", f"transfer={transfer}", "seed=4")).seeds
+    seeds = {(pretrain, transfer): evaluation_seeds(f"pretrain={pretrain}", f"transfer={transfer}", "seed=4")
              for pretrain, transfer in [("none", "all"), ("all", "all"), ("all", "first")]}
     assert len({tuple(s) for s in seeds.values()}) == 1
-    assert seeds[("none", "all")] != evaluate.for_env(make_cfg("seed=5")).seeds
+    assert seeds[("none", "all")] != evaluation_seeds("seed=5")
 
 
 def test_every_method_of_a_seed_starts_from_the_same_q_network():
     def initial(*overrides):
         cfg = make_cfg(*overrides)
-        return pipeline.initial_qnetwork(cfg, envs.make(cfg.env)).state_dict()
+        return pipeline.initial_qnetwork(cfg, envs.plugin(cfg.env).make()).state_dict()
 
     dqn, daqn, first = initial("pretrain=none", "seed=2"), initial("pretrain=all", "seed=2"), initial("transfer=first", "seed=2")
     for key in dqn:

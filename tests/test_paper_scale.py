@@ -24,7 +24,7 @@ def test_cartpole_paper_protocol_learns_to_balance(store, pretrain):
 
 
 def test_reduced_rps_protocol_beats_chance(store):
-    result = pipeline.run(make_cfg("+preset=rps_small", "pretrain=background", f"tracking.uri={store}",
+    result = pipeline.run(make_cfg("preset=rps_small", "pretrain=background", f"tracking.uri={store}",
                                    f"tracking.experiment=slow-{uuid.uuid4().hex[:6]}"))
     start, end = first_and_last(store, result, "eval/win_ratio")
     assert end > start + 0.1

@@ -1,8 +1,12 @@
 import numpy as np
 import torch
 
+from hydra import compose, initialize_config_dir
+from hydra.core.hydra_config import HydraConfig
+
 from daqn import probe
 from daqn.data import synthetic
+from tests.conftest import CONF
 
 
 def test_linear_probe_reads_out_separable_features_and_not_noise():
@@ -32,9 +36,12 @@ def test_render_mask_marks_the_hand_and_background_has_none():
 
 def test_probe_command_measures_every_corpus_and_writes_its_report(tmp_path):
     out = tmp_path / "out"
-    results = probe.main(["--out", str(out), "--corpora", "none,background,mnist", "env.image_size=36", "env.images.count=80",
-                          "env.images.workers=1", f"env.images.cache={tmp_path}", "autoencoder.epochs=1",
-                          "pretrain.samples=64"])
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="probe", return_hydra_config=True, overrides=[
+            f"probe.out={out}", "probe.corpora=[none,background,mnist]", "env.image_size=36", "env.images.count=80",
+            "env.images.workers=1", f"env.images.cache={tmp_path}", "autoencoder.epochs=1", "pretrain.samples=64"])
+        HydraConfig.instance().set_config(cfg)  # what a Hydra app sets before calling its task
+        results = probe.run(cfg)
     assert set(results) == {"none", "background", "mnist", "pixels"}
     assert all(0 <= r["probe_acc"] <= 1 and r["recon_mse"] > 0 for k, r in results.items() if k != "pixels")
     assert results["mnist"]["feature_norm"] > 0 and 0 <= results["pixels"]["skin_scene"] <= 1

@@ -25,10 +25,10 @@ def test_ring_buffer_overwrites_oldest_and_keeps_dtype():
     assert len(memory) == 3
     assert sorted(memory.action.tolist()) == [2, 3, 4]
     batch = memory.sample(64, np.random.default_rng(0), CPU)
-    assert batch["obs"].dtype == torch.uint8
-    assert set(batch["action"].tolist()) == {2, 3, 4}  # uniform: the newest entry too
-    torch.testing.assert_close(batch["next_obs"][:, 0, 0].long(), batch["action"] + 1)
-    torch.testing.assert_close(batch["terminal"], (batch["action"] == 4).float())
+    assert batch.obs.dtype == torch.uint8
+    assert set(batch.action.tolist()) == {2, 3, 4}  # uniform: the newest entry too
+    torch.testing.assert_close(batch.next_obs[:, 0, 0].long(), batch.action + 1)
+    torch.testing.assert_close(batch.terminal, (batch.action == 4).float())
 
 
 @pytest.mark.parametrize("capacity, n", [(100, 60), (40, 130)])  # partly filled, and wrapped around
@@ -37,14 +37,14 @@ def test_keras_rl_sampling_is_without_replacement_and_never_the_newest(capacity,
     stored = set(range(n - min(capacity, n), n))
     seen = set()
     for _ in range(200):
-        actions = memory.sample(32, rng, CPU)["action"].tolist()
+        actions = memory.sample(32, rng, CPU).action.tolist()
         assert len(set(actions)) == 32  # no repeats
         seen |= set(actions)
     assert seen == stored - {n - 1}  # everything stored but the newest, whose next state keras-rl lacks
 
 
 def test_small_keras_rl_memory_falls_back_to_drawing_with_replacement():
-    actions = filled(10, 5, "keras_rl").sample(32, np.random.default_rng(0), CPU)["action"].tolist()
+    actions = filled(10, 5, "keras_rl").sample(32, np.random.default_rng(0), CPU).action.tolist()
     assert set(actions) == {0, 1, 2, 3}
 
 
@@ -52,7 +52,7 @@ def test_small_keras_rl_memory_falls_back_to_drawing_with_replacement():
 def test_padding_takes_a_slot_and_is_never_sampled(sampling):
     memory, rng = filled(10, 30, sampling, padding_every=2), np.random.default_rng(1)
     assert len(memory) == 10 and memory.padding.sum() == 5  # half of the capacity is padding, as in keras-rl on RPS
-    actions = np.concatenate([memory.sample(8, rng, CPU)["action"].numpy() for _ in range(100)])
+    actions = np.concatenate([memory.sample(8, rng, CPU).action.numpy() for _ in range(100)])
     assert set(actions.tolist()) <= {20, 22, 24, 26, 28}  # real entries only (odd ones are padding)
 
 
@@ -70,5 +70,5 @@ def test_state_dict_round_trip():
     np.testing.assert_array_equal(restored.padding, memory.padding)
     a = memory.sample(8, np.random.default_rng(1), CPU)
     b = restored.sample(8, np.random.default_rng(1), CPU)
-    for key in a:
-        torch.testing.assert_close(a[key], b[key])
+    for field_a, field_b in zip(a, b, strict=True):
+        torch.testing.assert_close(field_a, field_b)

@@ -7,10 +7,11 @@ from gymnasium.utils.env_checker import check_env
 from omegaconf import OmegaConf
 
 from daqn import envs
-from daqn.data import corpora, images, mnist, synthetic
-from daqn.envs.rps import outcome
+from daqn.data import imageset, mnist, synthetic
+from daqn.data.classes import HANDS
+from daqn.data.contact_sheet import contact_sheet
+from daqn.envs.rps import WinRatio, outcome
 from daqn.errors import ConfigError
-from daqn.evaluate import WinRatio
 from tests.conftest import make_cfg
 
 SMALL = ["env=rps", "env.image_size=36", "env.images.count=80", "env.images.workers=1"]
@@ -39,16 +40,16 @@ def test_generated_set_is_deterministic_balanced_and_independent_of_workers():
 
 def test_generated_set_is_cached_and_split_stratified(tmp_path):
     cfg = rps_cfg(tmp_path)
-    first = images.load(cfg.env.images, 36)
+    first = imageset.load(cfg.env.images, 36)
     assert len(list((tmp_path / "cache").iterdir())) == 1
-    again = images.load(cfg.env.images, 36)
+    again = imageset.load(cfg.env.images, 36)
     np.testing.assert_array_equal(first.images, again.images)
     assert set(first.train).isdisjoint(first.test) and len(first.train) + len(first.test) == 80
     assert np.bincount(first.labels[first.test]).tolist() == [2, 2, 2, 2]  # 10% of 20 per class
 
 
 def test_rps_env_passes_checker_and_pays_by_the_rules(tmp_path):
-    env = envs.make(rps_cfg(tmp_path).env)
+    env = envs.plugin(rps_cfg(tmp_path).env).make()
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=0)
     assert obs.shape == (36, 36, 3) and obs.dtype == np.uint8
@@ -61,8 +62,8 @@ def test_rps_env_passes_checker_and_pays_by_the_rules(tmp_path):
 
 def test_opponents_come_from_the_training_split_only(tmp_path):
     cfg = rps_cfg(tmp_path)
-    image_set = envs.image_set(cfg.env)
-    env = envs.make(cfg.env)
+    image_set = imageset.for_env(cfg.env)
+    env = envs.plugin(cfg.env).make()
     train_hands = image_set.train[image_set.labels[image_set.train] < 3]
     np.testing.assert_array_equal(env.unwrapped.images, image_set.images[train_hands])
 
@@ -70,7 +71,7 @@ def test_opponents_come_from_the_training_split_only(tmp_path):
 def test_stable_baselines3_dqn_trains_on_the_game_unmodified(tmp_path):
     from stable_baselines3 import DQN
 
-    env = envs.make(rps_cfg(tmp_path).env)
+    env = envs.plugin(rps_cfg(tmp_path).env).make()
     model = DQN("CnnPolicy", env, learning_starts=8, buffer_size=64, batch_size=8, train_freq=1,
                 policy_kwargs={"features_extractor_kwargs": {"features_dim": 16}}, seed=0, device="cpu")
     model.learn(total_timesteps=24)
@@ -91,32 +92,32 @@ class Always(torch.nn.Module):
 
 def test_win_ratio_and_confusion_of_a_constant_policy(tmp_path):
     cfg = rps_cfg(tmp_path)
-    evaluator = WinRatio(cfg.env, trials=300, seed=0)
+    evaluator = WinRatio(imageset.for_env(cfg.env).split("test", HANDS), trials=300, seed=0)
     metrics = evaluator(Always(1))  # paper beats rock, draws paper, loses to scissors
     opponents = evaluator.opponents
     assert metrics["eval/win_ratio"] == pytest.approx(np.mean(opponents == 0))
     assert metrics["eval/draw_ratio"] == pytest.approx(np.mean(opponents == 1))
     confusion = evaluator.confusion(Always(1))
     assert confusion[:, 1].tolist() == np.bincount(opponents, minlength=3).tolist() and confusion.sum() == 300
-    test_hands, _ = envs.image_set(cfg.env).split("test", images.HANDS)
+    test_hands, _ = imageset.for_env(cfg.env).split("test", HANDS)
     assert len(evaluator.images) <= len(test_hands)
 
 
 @pytest.mark.parametrize("corpus, classes", [("all", {0, 1, 2, 3}), ("background", {3})])
 def test_image_corpora_use_training_images_of_their_classes_only(tmp_path, corpus, classes):
     cfg = rps_cfg(tmp_path, f"pretrain={corpus}", "pretrain.samples=1000")
-    image_set = envs.image_set(cfg.env)
-    corpus_images = corpora.load(cfg.pretrain, cfg.env, seed=0)
+    image_set = imageset.for_env(cfg.env)
+    corpus_images = envs.plugin(cfg.env).corpus(cfg.pretrain, seed=0)
     train_of_classes = image_set.train[np.isin(image_set.labels[image_set.train], list(classes))]
     assert len(corpus_images) == len(train_of_classes)
     np.testing.assert_array_equal(corpus_images, image_set.images[train_of_classes])
-    capped = corpora.load(OmegaConf.merge(cfg.pretrain, {"samples": 5}), cfg.env, seed=0)
+    capped = envs.plugin(cfg.env).corpus(OmegaConf.merge(cfg.pretrain, {"samples": 5}), seed=0)
     assert len(capped) == 5
 
 
 def test_mnist_corpus_is_resized_rgb_from_the_bundled_file(tmp_path):
     cfg = rps_cfg(tmp_path, "pretrain=mnist", "pretrain.samples=16")
-    digits = corpora.load(cfg.pretrain, cfg.env, seed=0)
+    digits = envs.plugin(cfg.env).corpus(cfg.pretrain, seed=0)
     assert digits.shape == (16, 36, 36, 3) and digits.dtype == np.uint8
     np.testing.assert_array_equal(digits[..., 0], digits[..., 2])
     assert digits.max() > 200 and digits.min() == 0
@@ -135,7 +136,7 @@ def test_user_folder_with_any_format_and_size_is_loaded_and_split(tmp_path):
         for k in range(10):
             write_photo(root / name / f"{k}.{'png' if k % 2 else 'jpg'}", (40 * c, 80, 200), size=(50 + k, 70))
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
-    image_set = images.load(cfg.env.images, 36)
+    image_set = imageset.load(cfg.env.images, 36)
     assert image_set.images.shape == (30, 36, 36, 3)
     assert np.bincount(image_set.labels[image_set.test]).tolist() == [1, 1, 1]
     first_rock = image_set.images[image_set.labels == 0][0, 0, 0].astype(int)  # written as BGR, stored RGB
@@ -149,7 +150,7 @@ def test_user_folder_explicit_train_test_split(tmp_path):
             for k in range(n):
                 write_photo(root / part / name / f"{k}.png", (10, 20, 30))
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
-    image_set = images.load(cfg.env.images, 36)
+    image_set = imageset.load(cfg.env.images, 36)
     assert (len(image_set.train), len(image_set.test)) == (16, 8)
 
 
@@ -175,11 +176,11 @@ def test_bad_user_folders_get_clear_errors(tmp_path, breakage, message):
         root = tmp_path / "nowhere"
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
     with pytest.raises(ConfigError, match=message):
-        images.load(cfg.env.images, 36)
+        imageset.load(cfg.env.images, 36)
 
 
 def test_contact_sheet_has_a_row_per_class(tmp_path):
-    sheet = images.contact_sheet(images.load(rps_cfg(tmp_path).env.images, 36), per_class=4)
+    sheet = contact_sheet(imageset.load(rps_cfg(tmp_path).env.images, 36), per_class=4)
     assert sheet.shape == (4 * 36, 90 + 4 * 36, 3)
 
 

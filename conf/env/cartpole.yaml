@@ -3,6 +3,7 @@
 env:
   name: cartpole
   id: daqn/CartPole-v1
+  plugin: daqn.envs.cartpole:CartPole   # what the pipeline asks of this env (daqn/envs/plugin.py)
   # The paper's "> 15 deg" is the wording of gym's web page at the time; gym's CartPole code, which
   # the paper ran, ended episodes at 12 deg (as gymnasium's still does). We run what the code ran;
   # env.angle_limit_deg=15 gives the paper's wording.

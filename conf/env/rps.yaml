@@ -3,10 +3,11 @@
 env:
   name: rps
   id: daqn/RockPaperScissors-v0
+  plugin: daqn.envs.rps:RockPaperScissors   # what the pipeline asks of this env (daqn/envs/plugin.py)
   image_size: 120              # paper: images cropped to 120x120 colour
   corpora: [all, background, mnist]
   corpus_samples: 50000        # cap on pretraining images (paper: its whole 50k set)
-  images:
+  images:                      # the embedded set's values are also what a bare gym.make plays on (data/imageset.py)
     path: null                 # a folder of your photos: rock/ paper/ scissors/ [background/] (or train/ and test/ holding those); null = the generated default set
     count: 50000               # generated set size (paper: 50k photos), balanced over 4 classes
     seed: 0                    # generated set seed: the same images for every run
@@ -14,7 +15,7 @@ env:
     workers: 2                 # processes that generate the set
     test_fraction: 0.1         # paper: 90% / 10% train/test split, stratified per class
     split_seed: 0              # the same split for every run, so win ratios are comparable
-    cache: ${oc.env:DAQN_CACHE,.cache/daqn}
+    cache: null                # null = $DAQN_CACHE, else <project>/.cache/daqn
   network:
     input_scale: 0.00392156862745098   # uint8 pixels -> [0, 1]
     decoder_output: sigmoid

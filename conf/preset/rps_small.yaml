@@ -3,7 +3,7 @@
 # the same network iii as the full protocol (about 8 ms per DQN update on 2 cores).
 # To see learning within 12k steps the SGD learning rate is 0.01, ten times the paper's 0.001
 # (at 0.001 every method stays at chance, ~33% wins, for the first 10k steps).
-# Use: python run.py +preset=rps_small pretrain=background -m seed=0,1,2
+# Use: python run.py preset=rps_small pretrain=background -m seed=0,1,2
 defaults:
   - override /env: rps
 

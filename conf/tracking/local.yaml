@@ -1,5 +1,5 @@
-# Local MLflow store: SQLite inside mlruns/ (MLflow 3 refuses the plain file store).
+# Local MLflow store: SQLite inside the project's mlruns/ (MLflow 3 refuses the plain file store).
 # MLFLOW_TRACKING_URI, when set, wins over this default; tracking.uri=... wins over both.
-uri: null                    # null = $MLFLOW_TRACKING_URI or sqlite:///<project>/mlruns/mlflow.db
-artifacts: null              # null = <project>/mlruns/artifacts (for a local store)
+uri: null                    # null = $MLFLOW_TRACKING_URI, else sqlite:///<project>/mlruns/mlflow.db (whatever the working folder)
+artifacts: null              # null = beside the SQLite file (<project>/mlruns/artifacts); read when an experiment is created
 experiment: daqn-${env.name}

@@ -1,14 +1,11 @@
 """Observations of a random-policy agent: pretraining data that needs no reward."""
 
+import gymnasium as gym
 import numpy as np
-from omegaconf import DictConfig
-
-from daqn import envs
 
 
-def random_policy_observations(env_cfg: DictConfig, samples: int, seed: int) -> np.ndarray:
-    """`samples` observations from `env.collect_envs` vector envs acting uniformly at random."""
-    vec = envs.make_vec(env_cfg, env_cfg.collect_envs)
+def random_policy_observations(vec: gym.vector.VectorEnv, samples: int, seed: int) -> np.ndarray:
+    """`samples` observations from the envs of `vec` acting uniformly at random (seeded)."""
     vec.action_space.seed(seed)
     obs, _ = vec.reset(seed=seed)
     chunks, total = [obs], len(obs)
@@ -16,5 +13,4 @@ def random_policy_observations(env_cfg: DictConfig, samples: int, seed: int) -> 
         obs, *_ = vec.step(vec.action_space.sample())
         chunks.append(obs)
         total += len(obs)
-    vec.close()
     return np.concatenate(chunks)[:samples]

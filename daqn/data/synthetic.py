@@ -24,8 +24,7 @@ from concurrent.futures import ProcessPoolExecutor
 import cv2
 import numpy as np
 
-CLASSES = ("rock", "paper", "scissors", "background")
-HANDS = CLASSES[:3]
+from daqn.data.classes import CLASSES, HANDS
 
 # Finger extension (thumb, index, middle, ring, little): 1 = straight, 0 = curled into the palm.
 GESTURES = {
@@ -220,11 +219,32 @@ def labels_for(count: int) -> np.ndarray:
     return np.arange(count, dtype=np.int64) % len(CLASSES)
 
 
+class Rendered:
+    """Images `indices` of the generated set, rendered when read: `rendered[k]` is image `indices[k]`,
+    exactly as `generate` makes it, without generating the rest of the set."""
+
+    dtype = np.dtype(np.uint8)
+
+    def __init__(self, indices, size: int, seed: int, mid_change: float = 0.2):
+        self.indices = np.asarray(indices, dtype=np.int64)
+        self.size, self.seed, self.mid_change = size, seed, mid_change
+        self.shape = (len(self.indices), size, size, 3)
+        self._scenes: list[np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        if self._scenes is None:
+            self._scenes = [make_scene(self.seed, s, self.size) for s in range(SCENES)]
+        i = int(self.indices[k])
+        return render(self.seed, i, i % len(CLASSES), self.size, self._scenes, self.mid_change)
+
+
 def _render_chunk(args) -> np.ndarray:
     seed, start, stop, size, mid_change = args
-    scenes = [make_scene(seed, k, size) for k in range(SCENES)]
-    labels = labels_for(stop)
-    return np.stack([render(seed, i, int(labels[i]), size, scenes, mid_change) for i in range(start, stop)])
+    chunk = Rendered(range(start, stop), size, seed, mid_change)
+    return np.stack([chunk[k] for k in range(len(chunk))])
 
 
 def generate(count: int, size: int, seed: int, workers: int = 2, mid_change: float = 0.2) -> tuple[np.ndarray, np.ndarray]:

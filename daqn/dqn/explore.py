@@ -5,9 +5,20 @@ from dataclasses import dataclass
 import numpy as np
 from omegaconf import DictConfig
 
-from daqn.errors import ConfigError
+from daqn.errors import ConfigError, number_in
 
 KINDS = ("boltzmann", "eps_greedy")
+
+
+def check(cfg: DictConfig) -> None:
+    """Refuse an unknown policy or settings it cannot act with (`agent.exploration`)."""
+    if cfg.kind not in KINDS:
+        raise ConfigError(f"agent.exploration.kind={cfg.kind!r}; valid: {', '.join(KINDS)}")
+    if cfg.kind == "boltzmann":
+        number_in(cfg.tau, "agent.exploration.tau", 1e-12, float("inf"))
+    else:
+        for key in ("eps_start", "eps_end"):
+            number_in(cfg[key], f"agent.exploration.{key}", 0.0, 1.0)
 
 
 def boltzmann_probabilities(q: np.ndarray, tau: float, clip: tuple[float, float]) -> np.ndarray:
@@ -28,8 +39,7 @@ class Explorer:
     cfg: DictConfig
 
     def __post_init__(self):
-        if self.cfg.kind not in KINDS:
-            raise ConfigError(f"agent.exploration.kind={self.cfg.kind!r}; valid: {', '.join(KINDS)}")
+        check(self.cfg)
 
     def value(self, step: int) -> float:
         """The exploration parameter at `step`: Boltzmann tau or epsilon."""

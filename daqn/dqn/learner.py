@@ -8,19 +8,10 @@ loss    Huber(y - Q(s, a)) with threshold delta_clip; delta_clip = inf gives 0.5
 import math
 
 import torch
-from omegaconf import DictConfig
 from torch import nn
 
-from daqn.errors import ConfigError
+from daqn.dqn.replay import Batch
 from daqn.nets import evaluating
-
-OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "rmsprop": torch.optim.RMSprop}
-
-
-def make_optimizer(name: str, params, lr: float) -> torch.optim.Optimizer:
-    if name not in OPTIMIZERS:
-        raise ConfigError(f"optimizer={name!r}; valid: {', '.join(OPTIMIZERS)}")
-    return OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr)
 
 
 def huber(x: torch.Tensor, delta: float) -> torch.Tensor:
@@ -31,32 +22,41 @@ def huber(x: torch.Tensor, delta: float) -> torch.Tensor:
 
 
 @torch.no_grad()
-def td_target(batch: dict, online: nn.Module, target: nn.Module, gamma: float, double_dqn: bool) -> torch.Tensor:
-    y = batch["reward"].clone()
-    live = batch["terminal"] == 0  # only these bootstrap; a batch of terminals (RPS) needs no forward pass
+def td_target(batch: Batch, online: nn.Module, target: nn.Module, gamma: float, double_dqn: bool) -> torch.Tensor:
+    y = batch.reward.clone()
+    live = batch.terminal == 0  # only these bootstrap; a batch of terminals (RPS) needs no forward pass
     if not live.any():
         return y
-    next_obs = batch["next_obs"][live]
+    next_obs = batch.next_obs[live]
     next_q = target(next_obs)
     best = (online(next_obs) if double_dqn else next_q).argmax(dim=1, keepdim=True)
     y[live] += gamma * next_q.gather(1, best).squeeze(1)
     return y
 
 
-def update(online: nn.Module, target: nn.Module, optimizer: torch.optim.Optimizer, batch: dict, agent: DictConfig) -> dict:
+def update(
+    online: nn.Module,
+    target: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    batch: Batch,
+    gamma: float,
+    double_dqn: bool,
+    delta_clip: float,
+    grad_clip: float | None,
+) -> dict[str, float]:
     """One gradient step on a sampled batch; returns the loss and mean Q of the taken actions.
 
     As in Keras, targets are predicted in inference mode and the loss in training mode (dropout).
     """
     with evaluating(online):
-        y = td_target(batch, online, target, agent.gamma, agent.double_dqn)
+        y = td_target(batch, online, target, gamma, double_dqn)
     online.train()
-    q = online(batch["obs"]).gather(1, batch["action"].unsqueeze(1)).squeeze(1)
-    loss = huber(y - q, float(agent.delta_clip)).mean()
+    q = online(batch.obs).gather(1, batch.action.unsqueeze(1)).squeeze(1)
+    loss = huber(y - q, float(delta_clip)).mean()
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
-    if agent.grad_clip is not None:
-        nn.utils.clip_grad_norm_(online.parameters(), agent.grad_clip)
+    if grad_clip is not None:
+        nn.utils.clip_grad_norm_(online.parameters(), grad_clip)
     optimizer.step()
     return {"loss": loss.item(), "mean_q": q.mean().item()}
 

@@ -17,6 +17,7 @@ import torch
 from omegaconf import DictConfig
 from torch import nn
 
+from daqn import optim
 from daqn.dqn import learner
 from daqn.dqn.explore import Explorer
 from daqn.dqn.replay import ReplayMemory
@@ -62,7 +63,7 @@ def init_state(qnet: nn.Module, env: gym.Env, agent: DictConfig, semantics: Dict
     space = env.observation_space
     return TrainState(
         qnet=qnet, target=target,
-        optimizer=learner.make_optimizer(agent.optimizer, qnet.parameters(), agent.lr),
+        optimizer=optim.make(agent.optimizer, qnet.parameters(), agent.lr, where="agent"),
         replay=ReplayMemory(agent.memory, space.shape, space.dtype, semantics.sampling),
         rng=np.random.default_rng(seed),
     )
@@ -110,7 +111,8 @@ def train(
         """keras-rl's backward after storing: maybe a gradient step, then the target update."""
         if step > agent.warmup and step % agent.train_interval == 0:
             batch = state.replay.sample(agent.batch_size, state.rng, device)
-            out = learner.update(state.qnet, state.target, state.optimizer, batch, agent)
+            out = learner.update(state.qnet, state.target, state.optimizer, batch, agent.gamma, agent.double_dqn,
+                                 agent.delta_clip, agent.grad_clip)
             state.updates += 1
             window["loss"].append(out["loss"])
             window["mean_q"].append(out["mean_q"])

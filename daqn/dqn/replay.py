@@ -12,16 +12,30 @@ entry of a full ring for padding, so about one draw in its capacity can be a jun
 that quirk is not copied.)
 """
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 
+from daqn.errors import ConfigError
+
 SAMPLING = ("keras_rl", "uniform")
+
+
+class Batch(NamedTuple):
+    """Sampled transitions as tensors on the training device (one row per transition)."""
+
+    obs: torch.Tensor       # observations, in their stored dtype
+    action: torch.Tensor    # int64
+    reward: torch.Tensor    # float32
+    next_obs: torch.Tensor
+    terminal: torch.Tensor  # float32: 1 = the target does not bootstrap
 
 
 class ReplayMemory:
     def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, sampling: str = "uniform"):
         if sampling not in SAMPLING:
-            raise ValueError(f"semantics.sampling={sampling!r}; valid: {', '.join(SAMPLING)}")
+            raise ConfigError(f"semantics.sampling={sampling!r}; valid: {', '.join(SAMPLING)}")
         self.capacity = int(capacity)
         self.sampling = sampling
         self.obs = np.zeros((self.capacity, *obs_shape), dtype=obs_dtype)
@@ -61,13 +75,10 @@ class ReplayMemory:
             logical[bad] = rng.integers(0, span, size=int(bad.sum()))
         return self._slots(logical)
 
-    def sample(self, batch_size: int, rng: np.random.Generator, device: torch.device) -> dict[str, torch.Tensor]:
+    def sample(self, batch_size: int, rng: np.random.Generator, device: torch.device) -> Batch:
         idx = self._indices(batch_size, rng)
-        arrays = {
-            "obs": self.obs[idx], "action": self.action[idx], "reward": self.reward[idx],
-            "next_obs": self.next_obs[idx], "terminal": self.terminal[idx],
-        }
-        return {k: torch.from_numpy(v).to(device) for k, v in arrays.items()}
+        arrays = (self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.terminal[idx])
+        return Batch(*(torch.from_numpy(a).to(device) for a in arrays))
 
     def __len__(self) -> int:
         return self.size

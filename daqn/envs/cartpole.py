@@ -1,11 +1,14 @@
 """CartPole with a configurable failure angle: 12 deg as gym's code (which the paper ran) has it,
-15 deg as the paper's text (gym's web page of the time) says."""
+15 deg as the paper's text (gym's web page of the time) says. Its plug-in keeps every default:
+random-policy observations to pretrain on, greedy episodes to test."""
 
 import math
 
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+
+from daqn.envs.plugin import EnvPlugin
 
 
 class PaperCartPole(CartPoleEnv):
@@ -18,3 +21,8 @@ class PaperCartPole(CartPoleEnv):
             dtype=np.float32,
         )
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+
+
+class CartPole(EnvPlugin):
+    def gym_kwargs(self) -> dict:
+        return {"angle_limit_deg": self.env.angle_limit_deg, "max_episode_steps": self.env.max_episode_steps}

@@ -2,17 +2,27 @@
 
 One step per episode. The observation is a uint8 RGB image of the opponent's hand; the
 action is the agent's hand (0 rock, 1 paper, 2 scissors); the reward is +1 for a win, 0 for
-a draw, -1 for a loss.
+a draw, -1 for a loss. Its plug-in pretrains on the game's images (all, or background only)
+or on MNIST, and tests by the greedy win ratio on held-out hand images.
 """
+
+from collections.abc import Sequence
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from omegaconf import DictConfig
+from torch import nn
 
-ROCK, PAPER, SCISSORS = 0, 1, 2
-BEATS = {ROCK: PAPER, PAPER: SCISSORS, SCISSORS: ROCK}  # opponent's hand -> the hand that beats it
+from daqn.data import imageset, mnist, photos, synthetic
+from daqn.data.classes import CLASSES, HANDS
+from daqn.data.contact_sheet import contact_sheet, save_png
+from daqn.envs.plugin import EnvPlugin
+from daqn.errors import ConfigError, positive_int
+from daqn.nets import greedy_actions
 
 
-def outcome(opponent: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+def outcome(opponent: np.ndarray | int, chosen: np.ndarray | int) -> np.ndarray:
     """+1 win / 0 draw / -1 loss, elementwise (works on scalars and arrays)."""
     opponent, chosen = np.asarray(opponent), np.asarray(chosen)
     wins = chosen == (opponent + 1) % 3
@@ -20,16 +30,23 @@ def outcome(opponent: np.ndarray, chosen: np.ndarray) -> np.ndarray:
 
 
 class RockPaperScissorsEnv(gym.Env):
+    """With no arguments, the game at the paper's 120x120 on the embedded image set, opponents drawn
+    from its training split. `size`, `photos` (a folder of your photos, as `env.images.path` reads)
+    and `split` ("train" or "test") choose another; `hands` = (images, labels) already loaded
+    (DAQN's pipeline passes its image set's) replaces all three."""
+
     metadata = {"render_modes": ["rgb_array"]}
 
-    def __init__(self, images: np.ndarray, labels: np.ndarray, render_mode: str | None = None):
+    def __init__(self, size: int = 120, photos: str | None = None, split: str = "train",
+                 hands: tuple[Sequence[np.ndarray], np.ndarray] | None = None, render_mode: str | None = None):
+        images, labels = hands if hands is not None else imageset.hands(size, photos, split)
         if len(images) == 0:
             raise ValueError("the game needs at least one hand image")
-        if not np.isin(labels, [ROCK, PAPER, SCISSORS]).all():
+        if not np.isin(labels, range(len(HANDS))).all():
             raise ValueError("opponent images must be hands (labels 0 rock, 1 paper, 2 scissors); background excluded")
         self.images, self.labels = images, np.asarray(labels)
-        self.observation_space = gym.spaces.Box(0, 255, images.shape[1:], np.uint8)
-        self.action_space = gym.spaces.Discrete(3)
+        self.observation_space = gym.spaces.Box(0, 255, tuple(images.shape[1:]), np.uint8)
+        self.action_space = gym.spaces.Discrete(len(HANDS))
         self.render_mode = render_mode
         self._current = 0
 
@@ -46,3 +63,93 @@ class RockPaperScissorsEnv(gym.Env):
 
     def render(self):
         return np.asarray(self.images[self._current])
+
+
+class WinRatio:
+    """Greedy win ratio over `trials` rounds whose opponents are the given (held-out) hand images.
+
+    The trials (which image, in which order) are fixed by `seed`, so every evaluation of every
+    method of one training seed plays the same rounds.
+    """
+
+    def __init__(self, hands: tuple[np.ndarray, np.ndarray], trials: int, seed: int):
+        images, labels = hands
+        if len(images) == 0:
+            raise ConfigError("the test split holds no hand images to evaluate on")
+        pick = np.random.default_rng(seed).integers(len(images), size=trials)
+        self.unique, self.inverse = np.unique(pick, return_inverse=True)  # each image is classified once
+        self.images, self.opponents = images[self.unique], labels[pick]
+
+    def _chosen(self, qnet: nn.Module) -> np.ndarray:
+        return greedy_actions(qnet, self.images)[self.inverse]
+
+    def __call__(self, qnet: nn.Module) -> dict[str, float]:
+        result = outcome(self.opponents, self._chosen(qnet))
+        return {"eval/win_ratio": float((result == 1).mean()), "eval/draw_ratio": float((result == 0).mean()),
+                "eval/reward": float(result.mean())}
+
+    def confusion(self, qnet: nn.Module) -> np.ndarray:
+        """Counts of (opponent's hand, chosen hand) over the trials."""
+        counts = np.zeros((3, 3), dtype=np.int64)
+        np.add.at(counts, (self.opponents, self._chosen(qnet)), 1)
+        return counts
+
+    def artifacts(self, qnet: nn.Module, out: Path) -> list[Path]:
+        path = out / "confusion.csv"
+        rows = [",".join(["opponent\\chosen", *HANDS])]
+        rows += [",".join([h, *map(str, row)]) for h, row in zip(HANDS, self.confusion(qnet), strict=True)]
+        path.write_text("\n".join(rows) + "\n")
+        return [path]
+
+    def close(self) -> None:
+        pass
+
+
+def subset(items: np.ndarray, samples: int, seed: int) -> np.ndarray:
+    """At most `samples` items, a seeded random subset kept in index order."""
+    if len(items) <= samples:
+        return np.asarray(items)
+    return np.asarray(items[np.sort(np.random.default_rng(seed).choice(len(items), samples, replace=False))])
+
+
+class RockPaperScissors(EnvPlugin):
+    def image_set(self) -> imageset.ImageSet:
+        return imageset.for_env(self.env)
+
+    def gym_kwargs(self) -> dict:
+        # Opponents show hands from the training split only; background images are not opponents.
+        return {"hands": self.image_set().split("train", HANDS)}
+
+    def check(self, cfg: DictConfig) -> None:
+        super().check(cfg)
+        positive_int(self.env.image_size, "env.image_size")
+
+    def check_evaluation(self, evaluation: DictConfig) -> None:
+        positive_int(evaluation.trials, "eval.trials")
+
+    def corpus(self, pretrain: DictConfig, seed: int) -> np.ndarray:
+        """Training images of every class (`all`) or of the background (`background`), or MNIST digits;
+        test images never reach pretraining."""
+        if pretrain.corpus == "mnist":
+            return mnist.as_rgb_images(subset(mnist.load_digits(mnist.location(pretrain.file)), pretrain.samples, seed),
+                                       self.env.image_size)
+        classes = CLASSES if pretrain.corpus == "all" else ("background",)
+        images, _ = self.image_set().split("train", classes)
+        if len(images) == 0:
+            raise ConfigError(f"pretrain={pretrain.corpus}: the image set has no training images of {', '.join(classes)}")
+        return subset(images, pretrain.samples, seed)
+
+    def corpus_fingerprint(self, pretrain: DictConfig) -> dict:
+        """The MNIST file's content, the photo folder's files, or the image generator's version."""
+        if pretrain.corpus == "mnist":
+            return {"mnist_sha256": mnist.digest(mnist.location(pretrain.file))}
+        if self.env.images.path:
+            folder = Path(self.env.images.path).expanduser().resolve()
+            return {"photos": photos.fingerprint(folder) if folder.is_dir() else []}
+        return {"generator_version": synthetic.VERSION}
+
+    def evaluator(self, cfg: DictConfig) -> WinRatio:
+        return WinRatio(self.image_set().split("test", HANDS), cfg.eval.trials, cfg.eval.seed_offset + cfg.seed)
+
+    def artifacts(self, out: Path) -> list[Path]:
+        return [save_png(contact_sheet(self.image_set()), out / "contact_sheet.png")]

@@ -1,0 +1,29 @@
+# The DAQN experiment, as every experiment tool reads it (run.py, probe, sheet; see config.yaml):
+# collect -> pretrain an auto-encoder -> transfer its encoder -> DQN.
+# The method is derived from the choices, never typed:
+#   pretrain=none -> dqn;  pretrain=X transfer=all -> daqn-X;  pretrain=X transfer=first -> first-layer-X
+defaults:
+  - _self_
+  - env: cartpole          # the env file also sets its paper protocol (train.steps, eval.*)
+  - pretrain: all
+  - transfer: all
+  - agent: ${env}          # per-env DQN settings (Hydra "specializing configuration")
+  - semantics: keras_rl    # keras_rl (what the paper ran) | standard (the corrected DQN)
+  - autoencoder: ${env}    # per-env auto-encoder settings
+  - tracking: local
+  # Optional bundles, last so that they override the choices above (none by default):
+  - arm: null              # one (pretrain, transfer) pair of a comparison: arm=daqn_all
+  - preset: null           # a reduced protocol: preset=rps_small
+  - sweeps: null           # a whole study from sweeps/: sweeps=cartpole_paper -m
+
+seed: 0
+device: cpu                # cpu | cuda | cuda:N
+threads: null              # torch intra-op threads; null = torch's default
+
+train:                     # train.steps: set by the env's protocol
+  log_every: 100           # DQN steps between training-metric points
+  checkpoint_every: 0      # DQN steps between training-state checkpoints; 0 = only at the end
+
+eval:                      # eval.every: set by the env's protocol
+  episodes: 100            # greedy test episodes, for envs evaluated by episodes (the default evaluator)
+  seed_offset: 10000       # seed k evaluates on episode seeds seed_offset + k*episodes + i: its own block, shared by its methods

@@ -1,0 +1,43 @@
+"""python -m daqn.camera capture --source 0 --out photos/     labelled photos into rock/ paper/ scissors/ background/
+python -m daqn.camera play --model RUN_ID --source 0        a trained policy picks its hand for every live frame
+
+A source is a camera index, a video file or a stream URL (anything cv2.VideoCapture opens).
+"""
+
+import argparse
+import sys
+
+from daqn.camera.capture import capture
+from daqn.camera.play import play
+from daqn.data.classes import CLASSES
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(prog="python -m daqn.camera", description="The robot's camera side of the game.",
+                                  epilog=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = top.add_subparsers(dest="command", required=True)
+    cap = commands.add_parser("capture", help="take labelled photos into the folder layout env.images.path reads")
+    cap.add_argument("--source", default="0", help="camera index, video file or URL (default 0)")
+    cap.add_argument("--out", required=True, help="folder to fill with one sub-folder per class")
+    cap.add_argument("--classes", nargs="+", default=list(CLASSES), choices=CLASSES)
+    cap.add_argument("--per-class", type=int, default=100)
+    cap.add_argument("--countdown", type=int, default=3, help="seconds before each class starts")
+    cap.add_argument("--interval", type=float, default=0.1, help="seconds between frames")
+    cap.set_defaults(run=capture)
+    ply = commands.add_parser("play", help="a trained policy picks its hand on live frames")
+    ply.add_argument("--model", required=True, help="an MLflow run id (its qnetwork.pt) or a qnetwork.pt file")
+    ply.add_argument("--source", default="0")
+    ply.add_argument("--tracking-uri", default=None, help="MLflow store of the run (default: $MLFLOW_TRACKING_URI or mlruns/)")
+    ply.add_argument("--save", default=None, help="write the frames with the chosen hand overlaid to this .avi")
+    ply.add_argument("--max-frames", type=int, default=None)
+    ply.set_defaults(run=play)
+    return top
+
+
+def main(argv: list[str] | None = None) -> object:
+    args = parser().parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,77 @@
+"""How every DAQN command starts, and the list of them that `python run.py --help` prints.
+
+Two styles, one per kind of tool:
+- experiment tools read the experiment config (conf/) and take the same Hydra overrides as
+  run.py: they are Hydra apps made by `hydra_app` (run.py, preexperiment, probe, sheet);
+- tools that read no experiment config (the camera, the analysis) use argparse.
+A config error in a single run prints one line (`error: ...`) and exits with status 2; in a
+multirun it fails that job only, and the sweep's parent run records it.
+"""
+
+import os
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from daqn import paths
+from daqn.errors import ConfigError
+
+COMMANDS = (
+    ("python run.py [group=option ...] [key=value ...]", "one run (defaults: CartPole, daqn-all, seed 0)"),
+    ("python run.py ... -m seed=0,1,2", "a sweep: every combination, under one MLflow parent run"),
+    ("python run.py sweeps=NAME -m", "a study from sweeps/ (listed below)"),
+    ("python run.py preset=rps_small ...", "the RPS protocol cut to fit a 2-core CPU"),
+    ("python -m daqn.preexperiment [overrides]", "RPS pre-experiment: paper Table I's networks as classifiers"),
+    ("python -m daqn.probe [overrides]", "what each pretraining corpus gives the RPS encoder, without DQN"),
+    ("python -m daqn.sheet [overrides]", "a contact sheet of the RPS image set"),
+    ("python -m daqn.camera capture|play ...", "the robot's camera: take labelled photos, play live"),
+    ("python -m analysis.report [--sweep ID]", "the paper's figures and tables from MLflow"),
+    ("python -m analysis.classifier", "the pre-experiment table from MLflow"),
+    ("mlflow ui --backend-store-uri sqlite:///mlruns/mlflow.db", "browse the runs"),
+)
+MULTIRUN_FLAGS = ("-m", "--multirun")
+
+
+def usage() -> str:
+    width = max(len(command) for command, _ in COMMANDS)
+    lines = ["== DAQN: Deep Auto-encoder and Q-Network (Kimura, 2018) ==", "Commands:"]
+    lines += [f"  {command.ljust(width)}  {what}" for command, what in COMMANDS]
+    lines += [f"Sweeps (sweeps=NAME -m): {', '.join(sorted(p.stem for p in paths.SWEEPS.glob('*.yaml')))}"]
+    lines += ["Groups and options are chosen as group=option (no `+` needed); values as key=value.",
+              "Runs go to MLflow: tracking.uri=..., else the MLFLOW_TRACKING_URI variable, else sqlite:///<project>/mlruns/mlflow.db."]
+    return "\n".join(lines) + "\n"
+
+
+def prepare_configs() -> None:
+    """What the configs need before Hydra reads them: the project root (searchpath) and the help text."""
+    os.environ.setdefault("DAQN_ROOT", str(paths.ROOT))
+    if not OmegaConf.has_resolver("daqn_help"):
+        OmegaConf.register_new_resolver("daqn_help", usage)
+
+
+def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[], Any]:
+    """A command-line entry point running `task` on the composed `config_name` config."""
+
+    @hydra.main(version_base="1.3", config_path=str(paths.CONF), config_name=config_name)
+    def main(cfg: DictConfig) -> Any:
+        try:
+            return task(cfg)
+        except ConfigError as error:
+            if HydraConfig.get().mode.name == "MULTIRUN":
+                raise
+            print(f"error: {error}", file=sys.stderr, flush=True)
+            sys.exit(2)
+
+    def entry() -> Any:
+        prepare_configs()
+        # Hydra's argparse takes overrides as one positional list, so `a=1 -m seed=0,1` would fail;
+        # moving the value-less multirun flag to the front lets users write it anywhere.
+        args = sys.argv[1:]
+        sys.argv[1:] = [a for a in args if a in MULTIRUN_FLAGS] + [a for a in args if a not in MULTIRUN_FLAGS]
+        return main()
+
+    return entry

@@ -1,0 +1,95 @@
+"""The user's own photos: a folder with one sub-folder per class, read at one square size.
+
+Layout: rock/ paper/ scissors/ [background/], or train/ and test/ each holding those (an
+explicit split). Any format OpenCV reads, any size: each photo is centre-cropped to a square
+and resized. The pixels read are cached (data.cache), keyed by the folder's files.
+"""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from daqn.data.cache import cached_arrays
+from daqn.data.classes import CLASSES, HANDS
+from daqn.errors import ConfigError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
+
+
+def square_rgb(bgr: np.ndarray, size: int) -> np.ndarray:
+    """A BGR picture of any shape as size x size RGB: centre-cropped to a square, then resized."""
+    h, w = bgr.shape[:2]
+    side = min(h, w)
+    top, left = (h - side) // 2, (w - side) // 2
+    square = bgr[top : top + side, left : left + side]
+    interpolation = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
+    return cv2.cvtColor(cv2.resize(square, (size, size), interpolation=interpolation), cv2.COLOR_BGR2RGB)
+
+
+def read_image(path: Path, size: int) -> np.ndarray:
+    """A photo file as size x size RGB."""
+    data = np.fromfile(path, dtype=np.uint8)
+    bgr = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if bgr is None:
+        raise ValueError("unreadable or empty image")
+    return square_rgb(bgr, size)
+
+
+def class_files(folder: Path) -> dict[str, list[Path]]:
+    """Image files per class sub-folder; the hand classes are required, background optional."""
+    if not folder.is_dir():
+        raise ConfigError(f"image folder {folder} does not exist or is not a folder")
+    missing = [c for c in HANDS if not (folder / c).is_dir()]
+    if missing:
+        found = sorted(p.name for p in folder.iterdir() if p.is_dir())
+        raise ConfigError(
+            f"image folder {folder} lacks class sub-folder(s) {', '.join(missing)}; "
+            f"expected {', '.join(HANDS)} (and optionally background); found: {', '.join(found) or 'none'}"
+        )
+    files = {}
+    for c in CLASSES:
+        if (folder / c).is_dir():
+            files[c] = sorted(p for p in (folder / c).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            if not files[c]:
+                raise ConfigError(f"{folder / c} holds no images (looked for {', '.join(IMAGE_SUFFIXES)})")
+    return files
+
+
+def read_folder(folder: Path, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """All photos of a class-folder layout: (N, size, size, 3) uint8 RGB and labels into CLASSES."""
+    images, labels, bad = [], [], []
+    for c, paths in class_files(folder).items():
+        for path in paths:
+            try:
+                images.append(read_image(path, size))
+                labels.append(CLASSES.index(c))
+            except ValueError as error:
+                bad.append(f"{path} ({error})")
+    if bad:
+        shown = "\n  ".join(bad[:20]) + (f"\n  … and {len(bad) - 20} more" if len(bad) > 20 else "")
+        raise ConfigError(f"{len(bad)} image file(s) could not be read:\n  {shown}")
+    return np.stack(images), np.asarray(labels, dtype=np.int64)
+
+
+def fingerprint(folder: Path) -> list[tuple[str, int, int]]:
+    """Every file below `folder` as (relative name, size, modification time): a changed photo changes it."""
+    return [(str(p.relative_to(folder)), p.stat().st_size, p.stat().st_mtime_ns)
+            for p in sorted(folder.rglob("*")) if p.is_file()]
+
+
+def load(path: str | Path, size: int, cache: Path) -> dict[str, np.ndarray]:
+    """`images` and `labels` of a photo folder, and for an explicit train/test split a boolean `is_test`."""
+    folder = Path(path).expanduser().resolve()
+    explicit = (folder / "train").is_dir() and (folder / "test").is_dir()
+    key = {"source": "folder", "path": str(folder), "size": size, "files": fingerprint(folder) if folder.is_dir() else []}
+
+    def build() -> dict[str, np.ndarray]:
+        if not explicit:
+            images, labels = read_folder(folder, size)
+            return {"images": images, "labels": labels}
+        (train_x, train_y), (test_x, test_y) = (read_folder(folder / part, size) for part in ("train", "test"))
+        return {"images": np.concatenate([train_x, test_x]), "labels": np.concatenate([train_y, test_y]),
+                "is_test": np.arange(len(train_y) + len(test_y)) >= len(train_y)}
+
+    return cached_arrays(cache, key, build)

@@ -1,0 +1,27 @@
+"""Optimisers by name, shared by every trainer (DQN, auto-encoder, pre-experiment classifiers)."""
+
+from collections.abc import Iterable
+
+import torch
+
+from daqn.errors import ConfigError
+
+OPTIMIZERS: dict[str, type[torch.optim.Optimizer]] = {
+    "adam": torch.optim.Adam,
+    "sgd": torch.optim.SGD,
+    "rmsprop": torch.optim.RMSprop,
+}
+
+
+def check(name: str, lr: object, where: str) -> None:
+    """Refuse an unknown optimiser or a learning rate that is not a positive number; `where` names the config key."""
+    if name not in OPTIMIZERS:
+        raise ConfigError(f"{where}.optimizer={name!r}; valid: {', '.join(OPTIMIZERS)}")
+    if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not lr > 0:
+        raise ConfigError(f"{where}.lr={lr!r}; it must be a positive number")
+
+
+def make(name: str, params: Iterable[torch.nn.Parameter], lr: float, where: str = "optimizer") -> torch.optim.Optimizer:
+    """The optimiser over the trainable parameters only (frozen transferred layers stay as copied)."""
+    check(name, lr, where)
+    return OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr)

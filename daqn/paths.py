@@ -1,0 +1,13 @@
+"""Where DAQN keeps things, whatever the working directory: its configs and sweeps, the data cache, the local store."""
+
+import os
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent  # the project checkout (run.py, conf/, sweeps/)
+CONF = ROOT / "conf"
+SWEEPS = ROOT / "sweeps"
+
+
+def cache(configured: str | None = None) -> Path:
+    """`configured`, else $DAQN_CACHE, else <project>/.cache/daqn (where `make setup` puts MNIST)."""
+    return Path(configured or os.environ.get("DAQN_CACHE") or ROOT / ".cache" / "daqn").expanduser()

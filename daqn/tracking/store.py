@@ -1,0 +1,52 @@
+"""Where runs are stored, and reading them back: the local SQLite store or a tracking server."""
+
+import os
+from pathlib import Path
+
+import mlflow
+from omegaconf import DictConfig
+
+from daqn import paths
+
+
+def tracking_uri(configured: str | None = None) -> str:
+    """`configured` (tracking.uri), else $MLFLOW_TRACKING_URI, else SQLite in the project's mlruns/."""
+    uri = configured or os.environ.get("MLFLOW_TRACKING_URI")
+    if uri:
+        return uri
+    return f"sqlite:///{paths.ROOT / 'mlruns' / 'mlflow.db'}"
+
+
+def _artifact_location(tracking: DictConfig, uri: str) -> str | None:
+    """Artifacts sit beside a SQLite store; a server decides for itself."""
+    if tracking.artifacts:
+        return Path(tracking.artifacts).resolve().as_uri()
+    if uri.startswith("sqlite:///"):
+        return (Path(uri.removeprefix("sqlite:///")).parent / "artifacts").as_uri()
+    return None
+
+
+def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
+    """A client on the configured store and the id of the configured experiment (created if new)."""
+    uri = tracking_uri(tracking.uri)
+    if uri.startswith("sqlite:///"):
+        Path(uri.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name(tracking.experiment)
+    if experiment is not None:
+        return client, experiment.experiment_id
+    return client, client.create_experiment(tracking.experiment, artifact_location=_artifact_location(tracking, uri))
+
+
+def find_finished_run(tracking: DictConfig, tags: dict[str, str]) -> str | None:
+    """Id of the newest finished run of the configured experiment carrying all `tags`, if any."""
+    client, experiment_id = client_for(tracking)
+    query = " and ".join([f"tags.{k} = '{v}'" for k, v in tags.items()] + ["attributes.status = 'FINISHED'"])
+    runs = client.search_runs([experiment_id], query, order_by=["attributes.start_time DESC"], max_results=1)
+    return runs[0].info.run_id if runs else None
+
+
+def download(run_id: str, artifact: str, folder: Path | None, uri: str | None = None) -> Path:
+    """One artifact of a run, fetched into `folder` (a temporary one if None) from the store `uri` names."""
+    return Path(mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path=artifact,
+                                                    dst_path=str(folder) if folder else None, tracking_uri=tracking_uri(uri)))
