@@ -49,10 +49,15 @@ def test_interval_statistics(synthetic_store):
     step, values = stats.value_at(tables["dqn"], 200)
     mean, low, high = stats.mean_ci(values)
     assert (step, mean) == (200, np.mean(values))
-    assert values.min() <= low <= mean <= high <= values.max()
+    assert values.min() < low < mean < high < values.max()  # a real interval: neither collapsed nor the data's range
+    t_half_width = scipy_stats.t.ppf(0.975, len(values) - 1) * scipy_stats.sem(values)
+    assert 0.3 < (high - low) / (2 * t_half_width) < 1.2  # a percentile bootstrap is narrower than t at n=5, not wildly
     assert stats.iqm(values) == pytest.approx(scipy_stats.trim_mean(values, 0.25))
     _, better = stats.value_at(tables["daqn-all"], 200)
-    assert stats.probability_of_improvement_ci(better, values) == (1.0, 1.0, 1.0)
+    assert stats.probability_of_improvement_ci(better, values) == (1.0, 1.0, 1.0)  # every pair improves: no doubt left
+    point, low, high = stats.probability_of_improvement_ci(values + 2, values)  # overlapping samples
+    assert point == pytest.approx(np.mean([(x > y) + 0.5 * (x == y) for x in values + 2 for y in values]))
+    assert 0 < low < point < high <= 1
     assert stats.probability_of_improvement(values, values) == pytest.approx(0.5)
 
 

@@ -3,11 +3,24 @@ import numpy as np
 
 import subprocess
 import sys
+import time
 
+import torch
+
+from daqn.camera import play
 from daqn.camera.__main__ import main as camera
+from daqn.data.classes import HANDS
+from daqn.data.photos import square_rgb
 from daqn.data import imageset, synthetic
 from daqn.nets import QNetwork, save_policy
-from tests.conftest import ROOT, make_cfg
+from tests.conftest import make_cfg
+
+
+def read_frames(path):
+    capture, frames = cv2.VideoCapture(str(path)), []
+    while (frame := capture.read())[0]:
+        frames.append(cv2.cvtColor(frame[1], cv2.COLOR_BGR2RGB))
+    return frames
 
 
 def write_video(path, frames):
@@ -39,10 +52,28 @@ def test_play_prints_a_hand_and_latency_per_frame_and_saves_the_overlay(tmp_path
     video = write_video(tmp_path / "live.avi", list(frames))
     out = tmp_path / "played.avi"
     decisions = camera(["play", "--model", str(model), "--source", str(video), "--save", str(out)])
-    assert len(decisions) == 5 and all(hand in ("rock", "paper", "scissors") and ms > 0 for hand, ms in decisions)
+    qnet.eval()
+    expected = [HANDS[int(qnet(torch.from_numpy(square_rgb(cv2.cvtColor(f, cv2.COLOR_RGB2BGR), 36))[None]).argmax())]
+                for f in read_frames(video)]
+    assert [hand for hand, _ in decisions] == expected  # the policy's own choice on each frame
     printed = capsys.readouterr().out
     assert "frame 5: robot plays" in printed and "median decision latency" in printed
     assert cv2.VideoCapture(str(out)).read()[0]
+
+
+def test_play_latency_times_the_decision(tmp_path, monkeypatch):
+    class Slow(torch.nn.Module):
+        obs_shape = (36, 36, 3)
+
+        def forward(self, obs):
+            time.sleep(0.02)
+            return torch.tensor([[0.0, 1.0, 0.0]])
+
+    monkeypatch.setattr(play, "fetch_policy", lambda model, uri: Slow())
+    frames, _ = synthetic.generate(3, 40, seed=2, workers=1)
+    decisions = camera(["play", "--model", "any", "--source", str(write_video(tmp_path / "v.avi", list(frames)))])
+    assert [hand for hand, _ in decisions] == ["paper"] * 3
+    assert all(20 <= ms < 1000 for _, ms in decisions)  # the 20 ms decision is in the measured time
 
 
 def test_sheet_command_writes_a_png(tmp_path):

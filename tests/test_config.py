@@ -1,11 +1,14 @@
 import itertools
+import subprocess
+import sys
 
 import pytest
+from hydra import compose, initialize_config_dir
 from hydra.errors import MissingConfigException
 
 from daqn import pipeline
 from daqn.errors import ConfigError
-from tests.conftest import make_cfg, options
+from tests.conftest import CONF, ROOT, make_cfg, options
 
 COMBINATIONS = list(itertools.product(options("env"), options("pretrain"), options("transfer")))
 
@@ -57,3 +60,41 @@ def test_unknown_choice_lists_available_options():
 def test_bad_values_are_rejected_before_work(override, message):
     with pytest.raises(ConfigError, match=message):
         pipeline.validate(make_cfg(override))
+
+
+SWEEPS = sorted(p.stem for p in (ROOT / "sweeps").glob("*.yaml"))
+NOT_YET = {"breakout_paper": "env=atari lands with the Atari issue"}
+
+
+def compose_sweep(name: str):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="config", overrides=[f"sweeps={name}"], return_hydra_config=True)
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(reason=NOT_YET[n], strict=True)) if n in NOT_YET
+                                  else n for n in SWEEPS])
+def test_every_sweep_file_composes_into_a_valid_sweep(name):
+    cfg = compose_sweep(name)
+    params = cfg.hydra.sweeper.params
+    assert params and "seed" in params  # every study is repeated over seeds
+    assert cfg.hydra.launcher._target_.endswith("JoblibLauncher")
+    for arm in str(params.get("arm", "")).split(","):  # every arm it names exists and validates on its env
+        if arm:
+            with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+                job = compose(config_name="config", overrides=[f"sweeps={name}", f"arm={arm}"])
+            pipeline.validate(job)
+
+
+def test_sweeps_run_from_any_folder_and_a_wrong_name_is_refused(tmp_path):
+    run = [sys.executable, str(ROOT / "run.py")]
+    done = subprocess.run([*run, "sweeps=cartpole_paper", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "threads: 1" in done.stdout and "sweeps:" not in done.stdout  # the sweep file applied, not a stray value
+    wrong = subprocess.run([*run, "sweeps=cartpole_papr", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert wrong.returncode != 0 and "cartpole_papr" in wrong.stderr and "cartpole_paper" in wrong.stderr
+
+
+def test_optional_bundles_need_no_plus():
+    cfg = make_cfg("preset=rps_small", "arm=first_layer_background")
+    assert (cfg.env.name, cfg.env.image_size, cfg.pretrain.corpus, cfg.transfer.depth) == ("rps", 64, "background", 1)
+    assert make_cfg().get("preset") is None and make_cfg().get("sweeps") is None

@@ -6,7 +6,9 @@ import mlflow
 import pytest
 from mlflow.artifacts import list_artifacts
 
-from daqn import pipeline
+import torch
+
+from daqn import envs, pipeline
 from tests.conftest import ROOT, TINY, make_cfg
 
 JOBS = [  # (env, pretrain, transfer, expected method)
@@ -75,12 +77,31 @@ def test_semantics_tag_names_the_preset_and_any_option_flipped_from_it(store):
     assert {t["method"] for t in tags} == {"daqn-all"} and {t["variant"] for t in tags} == {"daqn-all"}  # not a sweep
 
 
-def test_same_seed_same_config_gives_identical_metric_history(store):
-    a, client = tiny_run(store, "seed=5")
-    b, _ = tiny_run(store, "seed=5")
-    c, _ = tiny_run(store, "seed=6")
+@pytest.mark.parametrize("env", ["cartpole", "rps"])
+def test_same_seed_same_config_gives_identical_metric_history(store, tmp_path, env):
+    extra = [f"env={env}", f"env.images.cache={tmp_path}"] if env == "rps" else []
+    a, client = tiny_run(store, "seed=5", *extra)
+    b, _ = tiny_run(store, "seed=5", *extra)
+    c, _ = tiny_run(store, "seed=6", *extra)
     assert history(client, a["run_id"]) == history(client, b["run_id"])
     assert history(client, a["run_id"]) != history(client, c["run_id"])
+
+
+def artifact(client, run_id, name, tmp_path):
+    return torch.load(client.download_artifacts(run_id, name, str(tmp_path)), weights_only=False)
+
+
+def test_frozen_transfer_keeps_the_copied_weights_through_training(store, tmp_path):
+    result, client = tiny_run(store, "transfer=first", "transfer.freeze=true")
+    tags = client.get_run(result["run_id"]).data.tags
+    trained = artifact(client, result["run_id"], "qnetwork.pt", tmp_path / "q")["state_dict"]
+    pretrained = artifact(client, tags["pretrain_run_id"], "autoencoder.pt", tmp_path / "ae")
+    start = pipeline.initial_qnetwork(make_cfg(*TINY), envs.plugin(make_cfg().env).make()).state_dict()
+    for name in ("encoder.0.0.weight", "encoder.0.0.bias"):  # the copied first layer: as the auto-encoder left it
+        torch.testing.assert_close(trained[name], pretrained[name])
+    assert client.get_run(result["run_id"]).data.metrics["train/updates"] > 0
+    moved = [name for name in ("encoder.1.0.weight", "encoder.2.0.weight", "head.weight") if not torch.equal(trained[name], start[name])]
+    assert moved == ["encoder.1.0.weight", "encoder.2.0.weight", "head.weight"]  # the rest trained
 
 
 def run_cli(*args, timeout=300):
@@ -110,16 +131,22 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
 def test_help_lists_groups_and_cfg_job_prints_resolved_config():
     helped = run_cli("--help", timeout=60)
     assert helped.returncode == 0
-    for group in ("env: cartpole, rps", "pretrain: all, background, mnist, none", "transfer: all, first", "tracking:"):
+    for group in ("env: cartpole, rps", "pretrain: all, background, mnist, none", "transfer: all, first", "tracking:",
+                  "preset: rps_small", "arm: daqn_all"):
         assert group in helped.stdout
+    sweeps = sorted(p.stem for p in (ROOT / "sweeps").glob("*.yaml"))
+    assert f"Sweeps (sweeps=NAME -m): {', '.join(sweeps)}" in helped.stdout
+    for command in ("python -m daqn.preexperiment", "python -m daqn.probe", "python -m daqn.sheet", "python -m daqn.camera",
+                    "python -m analysis.report"):
+        assert command in helped.stdout
     printed = run_cli("pretrain=none", "--cfg", "job", "--resolve", timeout=60)
     assert printed.returncode == 0 and "corpus: none" in printed.stdout and "experiment: daqn-cartpole" in printed.stdout
 
 
 def test_bad_combination_fails_with_valid_options():
     out = run_cli("pretrain=background", f"tracking.uri=sqlite:///{ROOT}/nonexistent-should-not-be-created.db", timeout=60)
-    assert out.returncode != 0
-    assert "pretrain=background makes no sense for env=cartpole; valid: none, all" in out.stderr
+    assert out.returncode == 2
+    assert out.stderr.strip() == "error: pretrain=background makes no sense for env=cartpole; valid: none, all"  # one line
     assert not (ROOT / "nonexistent-should-not-be-created.db").exists()
 
 

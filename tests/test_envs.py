@@ -1,12 +1,17 @@
 import math
+import subprocess
+import sys
 
+import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
 from daqn import envs
-from tests.conftest import make_cfg
+from daqn.data import imageset, synthetic
+from daqn.envs.plugin import EnvPlugin
+from tests.conftest import ROOT, make_cfg, options
 
 
 def test_paper_cartpole_passes_gymnasium_checker():
@@ -34,3 +39,74 @@ def test_episodes_are_truncated_at_max_episode_steps():
     ends = [env.step(0)[2:4] for _ in range(7)]
     assert ends[-1] == (False, True) and all(e == (False, False) for e in ends[:-1])
     assert isinstance(envs.plugin(make_cfg().env).make_vec(2), gym.vector.VectorEnv)
+
+
+DAQN_IDS = sorted(i for i in gym.registry if i.startswith("daqn/"))
+
+
+def test_every_env_config_names_a_registered_id_and_a_plugin():
+    for env in options("env"):
+        cfg = make_cfg(f"env={env}")
+        assert cfg.env.id in DAQN_IDS
+        assert isinstance(envs.plugin(cfg.env), EnvPlugin)
+
+
+@pytest.mark.parametrize("env_id", DAQN_IDS)
+def test_every_registered_env_builds_with_no_arguments_and_passes_the_checker(env_id):
+    env = gym.make(env_id)
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+
+
+def test_bare_rock_paper_scissors_plays_the_embedded_set_at_the_paper_size():
+    env = gym.make("daqn/RockPaperScissors-v0").unwrapped
+    assert env.observation_space.shape == (120, 120, 3) and len(env.images) > 30_000  # the training hands of 50k
+    spec = imageset.EMBEDDED
+    train, test = imageset.stratified_split(synthetic.labels_for(spec["count"]), spec["test_fraction"], spec["split_seed"])
+    assert set(env.images.indices) <= set(train) and set(env.labels) == {0, 1, 2}
+    # Rendered on demand, pixel for pixel the images the generated cache holds.
+    first = env.images.indices[:3]
+    generated, labels = synthetic.generate(int(first[-1]) + 1, 120, spec["seed"], workers=1, mid_change=spec["mid_change"])
+    for k, i in enumerate(first):
+        np.testing.assert_array_equal(env.images[k], generated[i])
+        assert env.labels[k] == labels[i]
+    held_out = gym.make("daqn/RockPaperScissors-v0", size=48, split="test").unwrapped
+    assert held_out.observation_space.shape == (48, 48, 3) and set(held_out.images.indices) <= set(test)
+    with pytest.raises(ValueError, match="split='validation'; valid: train, test"):
+        gym.make("daqn/RockPaperScissors-v0", split="validation")
+
+
+def test_rock_paper_scissors_keyword_chooses_a_photo_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("DAQN_CACHE", str(tmp_path / "cache"))
+    for c, name in enumerate(["rock", "paper", "scissors", "background"]):
+        for k in range(4):
+            path = tmp_path / "photos" / name / f"{k}.png"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(path), np.full((50, 70, 3), 40 * c + k, np.uint8))
+    env = gym.make("daqn/RockPaperScissors-v0", size=32, photos=str(tmp_path / "photos")).unwrapped
+    assert env.observation_space.shape == (32, 32, 3)
+    assert len(env.images) == 9 and set(env.labels) == {0, 1, 2}  # 3 of 4 photos per hand train; background never plays
+    check_env(gym.make("daqn/RockPaperScissors-v0", size=32, photos=str(tmp_path / "photos")), skip_render_check=True)
+
+
+def test_embedded_set_defaults_are_the_rps_config():
+    images = make_cfg("env=rps").env.images
+    assert {k: images[k] for k in imageset.EMBEDDED} == imageset.EMBEDDED
+
+
+def test_tracking_and_analysis_import_without_opencv_gymnasium_or_the_generator():
+    code = ("import sys, daqn.tracking.runs, daqn.tracking.store, daqn.tracking.sweep, analysis.report, analysis.classifier; "
+            "print(sorted(m for m in ('cv2', 'gymnasium', 'daqn.data.synthetic', 'daqn.envs') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+
+
+def test_no_shared_module_names_an_env():
+    """Adding an env touches its own module and config files: nothing outside daqn/envs/ switches on env names."""
+    shared = [p for p in (ROOT / "daqn").rglob("*.py") if "envs" not in p.parts]
+    for path in shared:
+        text = path.read_text()
+        for name in options("env"):
+            assert f'== "{name}"' not in text and f"== '{name}'" not in text, f"{path} switches on env {name}"

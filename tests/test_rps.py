@@ -68,15 +68,18 @@ def test_opponents_come_from_the_training_split_only(tmp_path):
     np.testing.assert_array_equal(env.unwrapped.images, image_set.images[train_hands])
 
 
-def test_stable_baselines3_dqn_trains_on_the_game_unmodified(tmp_path):
+def test_stable_baselines3_dqn_learns_the_game_unmodified(tmp_path):
+    """Our env is a plain gymnasium env: another library's DQN learns it well past chance (1/3 wins)."""
     from stable_baselines3 import DQN
 
     env = envs.plugin(rps_cfg(tmp_path).env).make()
-    model = DQN("CnnPolicy", env, learning_starts=8, buffer_size=64, batch_size=8, train_freq=1,
-                policy_kwargs={"features_extractor_kwargs": {"features_dim": 16}}, seed=0, device="cpu")
-    model.learn(total_timesteps=24)
-    action, _ = model.predict(env.reset(seed=1)[0], deterministic=True)
-    assert env.action_space.contains(int(action))
+    model = DQN("CnnPolicy", env, learning_starts=100, buffer_size=2000, batch_size=32, train_freq=1, learning_rate=1e-3,
+                exploration_fraction=0.3, exploration_final_eps=0.05, target_update_interval=100,
+                policy_kwargs={"features_extractor_kwargs": {"features_dim": 32}}, seed=0, device="cpu")
+    model.learn(total_timesteps=1500)
+    game = env.unwrapped
+    chosen, _ = model.predict(np.stack([game.images[k] for k in range(len(game.images))]), deterministic=True)
+    assert (outcome(game.labels, chosen) == 1).mean() > 0.6
 
 
 class Always(torch.nn.Module):
@@ -99,8 +102,18 @@ def test_win_ratio_and_confusion_of_a_constant_policy(tmp_path):
     assert metrics["eval/draw_ratio"] == pytest.approx(np.mean(opponents == 1))
     confusion = evaluator.confusion(Always(1))
     assert confusion[:, 1].tolist() == np.bincount(opponents, minlength=3).tolist() and confusion.sum() == 300
-    test_hands, _ = imageset.for_env(cfg.env).split("test", HANDS)
-    assert len(evaluator.images) <= len(test_hands)
+
+
+def test_evaluation_plays_held_out_hands_only(tmp_path):
+    cfg = rps_cfg(tmp_path)
+    image_set = imageset.for_env(cfg.env)
+    evaluator = envs.plugin(cfg.env).evaluator(cfg)
+    flat = lambda images: {np.asarray(image).tobytes() for image in images}  # noqa: E731
+    test_hands, test_labels = image_set.split("test", HANDS)
+    assert flat(evaluator.images) <= flat(test_hands)  # every evaluated image is a held-out hand …
+    assert flat(evaluator.images).isdisjoint(flat(image_set.split("train")[0]))  # … and none is a training image
+    by_image = {np.asarray(image).tobytes(): label for image, label in zip(test_hands, test_labels, strict=True)}
+    assert [by_image[np.asarray(evaluator.images[i]).tobytes()] for i in evaluator.inverse] == evaluator.opponents.tolist()
 
 
 @pytest.mark.parametrize("corpus, classes", [("all", {0, 1, 2, 3}), ("background", {3})])
