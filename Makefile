@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CACHE := .cache/daqn
 MNIST := $(CACHE)/mnist.pkl.gz
 
-.PHONY: setup run test test-slow clean
+.PHONY: setup run lint test test-slow clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,8 +26,14 @@ setup: $(STAMP) $(MNIST)
 run: setup
 	$(BIN)/python run.py $(ARGS)
 
-# The fast suite (CI runs exactly this); paper-scale checks are marked slow.
-test: setup
+# Lint, format and type checks: fast, and run first by `make test`.
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+# The checks and the fast suite (CI runs exactly this); paper-scale checks are marked slow.
+test: lint
 	$(BIN)/python -m pytest -q $(ARGS)
 
 test-slow: setup

@@ -23,15 +23,25 @@ def accuracy_table(tracking: str, experiment: str) -> pd.DataFrame:
     rows = []
     for network in sorted(finals, key=lambda n: (len(n), n)):  # i, ii, iii, iv, v
         mean, low, high = stats.mean_ci(finals[network])
-        rows.append({"network": network, "trials": len(finals[network]), "accuracy": mean, "ci_low": low,
-                     "ci_high": high, "paper": CLASSIFIER_ACCURACY.get(network)})
+        rows.append(
+            {
+                "network": network,
+                "trials": len(finals[network]),
+                "accuracy": mean,
+                "ci_low": low,
+                "ci_high": high,
+                "paper": CLASSIFIER_ACCURACY.get(network),
+            }
+        )
     return pd.DataFrame(rows)
 
 
 def markdown(table: pd.DataFrame) -> str:
     lines = ["| network | trials | test accuracy % (mean [95% CI]) | paper % |", "|---|---|---|---|"]
     for r in table.to_dict("records"):
-        lines.append(f"| {r['network']} | {r['trials']} | {r['accuracy']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}] | {r['paper']} |")
+        lines.append(
+            f"| {r['network']} | {r['trials']} | {r['accuracy']:.1f} [{r['ci_low']:.1f}, {r['ci_high']:.1f}] | {r['paper']} |"
+        )
     return "\n".join(lines) + "\n"
 
 

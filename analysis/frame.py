@@ -21,8 +21,14 @@ def _experiment_ids(client: mlflow.MlflowClient, names: list[str]) -> list[str]:
     return ids
 
 
-def search(client: mlflow.MlflowClient, experiments: list[str], stage: str = "dqn", sweep_id: str | None = None,
-           parent: str | None = None, filter_string: str | None = None) -> list:
+def search(
+    client: mlflow.MlflowClient,
+    experiments: list[str],
+    stage: str = "dqn",
+    sweep_id: str | None = None,
+    parent: str | None = None,
+    filter_string: str | None = None,
+) -> list:
     clauses = [f"tags.stage = '{stage}'"]
     if sweep_id:
         clauses.append(f"tags.sweep_id = '{sweep_id}'")
@@ -49,7 +55,17 @@ def load(tracking_uri: str, experiments: list[str], metrics: list[str] | None = 
         tags = run.data.tags
         for metric in metrics or sorted(run.data.metrics):
             for point in client.get_metric_history(run.info.run_id, metric):
-                rows.append((run.info.run_id, tags.get("method"), tags.get("variant", tags.get("method")),
-                             tags.get("env"), int(tags.get("seed", -1)),
-                             tags.get("sweep_id"), point.step, metric, point.value))
+                rows.append(
+                    (
+                        run.info.run_id,
+                        tags.get("method"),
+                        tags.get("variant", tags.get("method")),
+                        tags.get("env"),
+                        int(tags.get("seed", -1)),
+                        tags.get("sweep_id"),
+                        point.step,
+                        metric,
+                        point.value,
+                    )
+                )
     return pd.DataFrame(rows, columns=COLUMNS)

@@ -14,15 +14,15 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import mlflow  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import matplotlib.pyplot as plt
+import mlflow
+import numpy as np
+import pandas as pd
 
-from analysis import frame as frames  # noqa: E402
-from analysis import stats  # noqa: E402
-from analysis.paper import DEFAULT_METRIC, REPORTED  # noqa: E402
-from daqn.tracking.store import tracking_uri as default_uri  # noqa: E402
+from analysis import frame as frames
+from analysis import stats
+from analysis.paper import DEFAULT_METRIC, REPORTED
+from daqn.tracking.store import tracking_uri as default_uri
 
 BASELINE = "dqn"
 
@@ -63,8 +63,9 @@ def _fmt(value: float, low: float, high: float, digits: int) -> str:
     return f"{value:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def results_table(tables: dict[str, pd.DataFrame], env: str | None, metric: str, at_step: int | None,
-                  threshold: float | None) -> pd.DataFrame:
+def results_table(
+    tables: dict[str, pd.DataFrame], env: str | None, metric: str, at_step: int | None, threshold: float | None
+) -> pd.DataFrame:
     paper_metric, paper_step, paper = REPORTED.get(env, (None, None, {}))
     baseline = tables.get(BASELINE)
     rows = []
@@ -72,11 +73,20 @@ def results_table(tables: dict[str, pd.DataFrame], env: str | None, metric: str,
         table = tables[variant]
         step, values = stats.value_at(table, at_step)
         mean, low, high = stats.mean_ci(values)
-        row = {"method": variant, "seeds": len(values), "step": step, "mean": mean, "ci_low": low, "ci_high": high,
-               "iqm": stats.iqm(values)}
+        row = {
+            "method": variant,
+            "seeds": len(values),
+            "step": step,
+            "mean": mean,
+            "ci_low": low,
+            "ci_high": high,
+            "iqm": stats.iqm(values),
+        }
         if baseline is not None and variant != BASELINE:
             _, base_values = stats.value_at(baseline, step)
-            row["p_improve"], row["p_improve_low"], row["p_improve_high"] = stats.probability_of_improvement_ci(values, base_values)
+            row["p_improve"], row["p_improve_low"], row["p_improve_high"] = stats.probability_of_improvement_ci(
+                values, base_values
+            )
         if threshold is not None:
             row["steps_to_threshold"], row["steps_low"], row["steps_high"] = stats.steps_to_ci(table, threshold)
             if baseline is not None:
@@ -96,9 +106,15 @@ def markdown(results: pd.DataFrame, metric: str, threshold: float | None) -> str
     header += ["paper"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in results.to_dict("records"):
-        cells = [r["method"], str(r["seeds"]), f"{_fmt(r['mean'], r['ci_low'], r['ci_high'], digits)} @ {r['step']}",
-                 f"{r['iqm']:.{digits}f}",
-                 _fmt(r["p_improve"], r["p_improve_low"], r["p_improve_high"], 2) if not math.isnan(r.get("p_improve", math.nan)) else "–"]
+        cells = [
+            r["method"],
+            str(r["seeds"]),
+            f"{_fmt(r['mean'], r['ci_low'], r['ci_high'], digits)} @ {r['step']}",
+            f"{r['iqm']:.{digits}f}",
+            _fmt(r["p_improve"], r["p_improve_low"], r["p_improve_high"], 2)
+            if not math.isnan(r.get("p_improve", math.nan))
+            else "–",
+        ]
         if threshold is not None:
             cells.append(_fmt(r["steps_to_threshold"], r["steps_low"], r["steps_high"], 0))
             speed = r.get("speedup", math.nan)

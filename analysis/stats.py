@@ -24,8 +24,16 @@ def _interval(data: tuple, statistic, seed: int) -> tuple[float, float]:
         return point, point
     with warnings.catch_warnings():  # all-equal resamples are expected (e.g. every seed reaches a threshold together)
         warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        result = stats.bootstrap(data, statistic, vectorized=False, paired=False, confidence_level=CONFIDENCE,
-                                 n_resamples=RESAMPLES, method="percentile", rng=np.random.default_rng(seed))
+        result = stats.bootstrap(
+            data,
+            statistic,
+            vectorized=False,
+            paired=False,
+            confidence_level=CONFIDENCE,
+            n_resamples=RESAMPLES,
+            method="percentile",
+            rng=np.random.default_rng(seed),
+        )
     low, high = result.confidence_interval
     if np.isnan(low) or np.isnan(high):  # a degenerate sample (e.g. all seeds equal)
         return point, point
@@ -75,8 +83,15 @@ def curve_band(table: pd.DataFrame, seed: int = 0) -> tuple[np.ndarray, np.ndarr
         return mean, mean, mean
     with warnings.catch_warnings():  # steps where every seed agrees give a zero-width band
         warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        result = stats.bootstrap((values,), np.mean, axis=0, confidence_level=CONFIDENCE, n_resamples=RESAMPLES,
-                                 method="percentile", rng=np.random.default_rng(seed))
+        result = stats.bootstrap(
+            (values,),
+            np.mean,
+            axis=0,
+            confidence_level=CONFIDENCE,
+            n_resamples=RESAMPLES,
+            method="percentile",
+            rng=np.random.default_rng(seed),
+        )
     low, high = result.confidence_interval
     return mean, np.where(np.isnan(low), mean, low), np.where(np.isnan(high), mean, high)
 
@@ -101,6 +116,7 @@ def steps_to_ci(table: pd.DataFrame, threshold: float, seed: int = 0) -> tuple[f
 
 def speedup_ci(baseline: pd.DataFrame, method: pd.DataFrame, threshold: float, seed: int = 0) -> tuple[float, float, float]:
     """steps_to(baseline) / steps_to(method) with a bootstrap interval (nan where either never gets there)."""
+
     def ratio(a, b):
         steps_a, steps_b = steps_to(_rows(baseline)(a), threshold), steps_to(_rows(method)(b), threshold)
         return steps_a / steps_b if np.isfinite(steps_a) and np.isfinite(steps_b) and steps_b > 0 else np.nan

@@ -89,13 +89,18 @@ def cache_key(cfg: DictConfig, data: dict) -> str:
     (the env plug-in's corpus_fingerprint: MNIST file, photo folder, generator version); our code;
     and the libraries that compute it."""
     identity = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"]), resolve=True)
+    assert isinstance(identity, dict)
     identity["autoencoder"].pop("reuse", None)
     identity |= {
         "init": cfg.semantics.init,
         "data": data,
         "code": code_digest(),
-        "libraries": {"torch": torch.__version__, "numpy": np.__version__, "gymnasium": gymnasium.__version__,
-                      "opencv": cv2.__version__},
+        "libraries": {
+            "torch": torch.__version__,
+            "numpy": np.__version__,
+            "gymnasium": gymnasium.__version__,
+            "opencv": cv2.__version__,
+        },
     }
     return hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:20]
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import paths
@@ -41,8 +42,10 @@ def usage() -> str:
     lines = ["== DAQN: Deep Auto-encoder and Q-Network (Kimura, 2018) ==", "Commands:"]
     lines += [f"  {command.ljust(width)}  {what}" for command, what in COMMANDS]
     lines += [f"Sweeps (sweeps=NAME -m): {', '.join(sorted(p.stem for p in paths.SWEEPS.glob('*.yaml')))}"]
-    lines += ["Groups and options are chosen as group=option (no `+` needed); values as key=value.",
-              "Runs go to MLflow: tracking.uri=..., else the MLFLOW_TRACKING_URI variable, else sqlite:///<project>/mlruns/mlflow.db."]
+    lines += [
+        "Groups and options are chosen as group=option (no `+` needed); values as key=value.",
+        "Runs go to MLflow: tracking.uri=..., else the MLFLOW_TRACKING_URI variable, else sqlite:///<project>/mlruns/mlflow.db.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -61,7 +64,7 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
         try:
             return task(cfg)
         except ConfigError as error:
-            if HydraConfig.get().mode.name == "MULTIRUN":
+            if HydraConfig.get().mode == RunMode.MULTIRUN:
                 raise
             print(f"error: {error}", file=sys.stderr, flush=True)
             sys.exit(2)

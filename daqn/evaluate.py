@@ -47,7 +47,7 @@ class GreedyEpisodes:
     @torch.no_grad()
     def __call__(self, qnet: nn.Module) -> dict[str, float]:
         device = next(qnet.parameters()).device
-        obs, _ = self.envs.reset(seed=self.seeds)
+        obs, _ = self.envs.reset(seed=self.seeds)  # type: ignore[arg-type]  # gymnasium takes one seed per env
         returns = np.zeros(len(self.seeds))
         done = np.zeros(len(self.seeds), dtype=bool)
         while not done.all():

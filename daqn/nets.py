@@ -10,6 +10,7 @@ encoder and a Q-network's encoder have identical layers and their weights can be
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import torch
@@ -21,6 +22,7 @@ from daqn.errors import ConfigError
 LAYER_KINDS = ("dense", "conv", "maxpool", "dropout", "flatten")
 DECODER_OUTPUTS = ("linear", "sigmoid")
 INITS = ("keras", "torch")
+M = TypeVar("M", bound=nn.Module)
 
 
 class Preprocess(nn.Module):
@@ -73,7 +75,8 @@ def _out_shape(module: nn.Module, in_shape: tuple[int, ...]) -> tuple[int, ...]:
 
 def build_encoder(specs: Sequence[DictConfig], in_shape: tuple[int, ...]) -> tuple[nn.Sequential, list[tuple]]:
     """The encoder and the shape entering each of its layers (plus the output shape last)."""
-    layers, shapes = [], [in_shape]
+    layers: list[nn.Module] = []
+    shapes = [in_shape]
     for spec in specs:
         if spec.kind == "dense" and len(shapes[-1]) > 1:
             layers.append(nn.Flatten())
@@ -94,10 +97,12 @@ def _mirror(layer: nn.Module, in_shape: tuple, out_shape: tuple, last: bool, out
         return nn.Identity()
     if isinstance(layer, nn.MaxPool2d):
         return nn.Upsample(size=in_shape[1:], mode="nearest")
-    inner = layer[0]
+    inner = next(iter(layer.children()))  # the weighted module of a (module, ReLU) pair
     if isinstance(inner, nn.Linear):
         return nn.Sequential(nn.Linear(inner.out_features, inner.in_features), activation)
-    conv = nn.ConvTranspose2d(inner.out_channels, inner.in_channels, inner.kernel_size, inner.stride, inner.padding)
+    assert isinstance(inner, nn.Conv2d), f"no mirror for {inner}"
+    # Conv2d stores 2-tuples (and we build no string padding); torch's stubs type them more loosely.
+    conv = nn.ConvTranspose2d(inner.out_channels, inner.in_channels, inner.kernel_size, inner.stride, inner.padding)  # type: ignore[arg-type]
     # Strided convolutions lose rows/columns; output_padding restores the exact input size.
     natural = _out_shape(conv, out_shape)
     conv.output_padding = (in_shape[1] - natural[1], in_shape[2] - natural[2])
@@ -151,7 +156,7 @@ class AutoEncoder(nn.Module):
         return self.decoder(self.encoder(x))
 
 
-def initialise(module: nn.Module, scheme: str) -> nn.Module:
+def initialise(module: M, scheme: str) -> M:
     """`keras`: Glorot-uniform weights and zero biases, as Keras' Dense, Conv2D and Conv2DTranspose
     start (the paper's networks); `torch`: PyTorch's defaults, left as built. Uses torch's RNG."""
     if scheme not in INITS:
@@ -160,7 +165,8 @@ def initialise(module: nn.Module, scheme: str) -> nn.Module:
         for layer in module.modules():
             if isinstance(layer, (nn.Linear, nn.Conv2d, nn.ConvTranspose2d)):
                 nn.init.xavier_uniform_(layer.weight)  # fans include the kernel area, as Keras counts them
-                nn.init.zeros_(layer.bias)
+                if layer.bias is not None:
+                    nn.init.zeros_(layer.bias)
     return module
 
 
@@ -181,15 +187,24 @@ def greedy_actions(qnet: nn.Module, observations: Sequence[np.ndarray] | np.ndar
     (and a classifier's prediction, since class logits are Q values of that network)."""
     device = next(qnet.parameters()).device
     with evaluating(qnet):
-        chosen = [qnet(torch.as_tensor(np.asarray(observations[i : i + batch]), device=device)).argmax(dim=1).cpu().numpy()
-                  for i in range(0, len(observations), batch)]
+        chosen = [
+            qnet(torch.as_tensor(np.asarray(observations[i : i + batch]), device=device)).argmax(dim=1).cpu().numpy()
+            for i in range(0, len(observations), batch)
+        ]
     return np.concatenate(chosen)
 
 
 def save_policy(qnet: QNetwork, network: DictConfig, path: Path) -> Path:
     """A Q-network with what it takes to rebuild it (network spec, observation shape, actions)."""
-    torch.save({"state_dict": qnet.state_dict(), "network": OmegaConf.to_container(network, resolve=True),
-                "obs_shape": qnet.obs_shape, "n_actions": qnet.head.out_features}, path)
+    torch.save(
+        {
+            "state_dict": qnet.state_dict(),
+            "network": OmegaConf.to_container(network, resolve=True),
+            "obs_shape": qnet.obs_shape,
+            "n_actions": qnet.head.out_features,
+        },
+        path,
+    )
     return path
 
 

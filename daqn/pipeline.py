@@ -48,7 +48,9 @@ def _output_dir() -> Path:
     return Path(tempfile.mkdtemp(prefix="daqn-"))
 
 
-def pretrain(cfg: DictConfig, env: EnvPlugin, qnet: QNetwork, obs_shape: tuple, device: torch.device, out: Path) -> dict[str, str]:
+def pretrain(
+    cfg: DictConfig, env: EnvPlugin, qnet: QNetwork, obs_shape: tuple, device: torch.device, out: Path
+) -> dict[str, str]:
     """Fit (or reuse) the auto-encoder, copy its encoder into `qnet`; return lineage tags for the DQN run.
 
     An auto-encoder with exactly the same corpus, network, settings and seed is found through
@@ -92,10 +94,11 @@ def run(cfg: DictConfig) -> dict:
     env = plugin.make()
     qnet = initial_qnetwork(cfg, env).to(device)
     transfer.resolve_depth(cfg.transfer.depth, qnet.encoder)  # reject a bad depth before any work
+    obs_shape = tuple(qnet.obs_shape)
     if cfg.pretrain.corpus != "none":
-        AutoEncoder(cfg.env.network, env.observation_space.shape)  # reject a network the AE cannot mirror, too
+        AutoEncoder(cfg.env.network, obs_shape)  # reject a network the AE cannot mirror, too
 
-    lineage = pretrain(cfg, plugin, qnet, env.observation_space.shape, device, out) if cfg.pretrain.corpus != "none" else {}
+    lineage = pretrain(cfg, plugin, qnet, obs_shape, device, out) if cfg.pretrain.corpus != "none" else {}
 
     tags = lineage | {"semantics": semantics.label(cfg.semantics)}
     with runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags) as run:
@@ -114,9 +117,18 @@ def run(cfg: DictConfig) -> dict:
             torch.save(s.state_dict(), out / "checkpoint.pt")
 
         loop.train(
-            state, env, cfg.agent, cfg.semantics, cfg.train.steps, evaluator, run.log_metrics,
-            eval_every=cfg.eval.every, log_every=cfg.train.log_every, seed=cfg.seed,
-            checkpoint=checkpoint, checkpoint_every=cfg.train.checkpoint_every,
+            state,
+            env,
+            cfg.agent,
+            cfg.semantics,
+            cfg.train.steps,
+            evaluator,
+            run.log_metrics,
+            eval_every=cfg.eval.every,
+            log_every=cfg.train.log_every,
+            seed=cfg.seed,
+            checkpoint=checkpoint,
+            checkpoint_every=cfg.train.checkpoint_every,
         )
         for path in evaluator.artifacts(qnet, out):
             run.log_artifact(path)
@@ -129,7 +141,8 @@ def run(cfg: DictConfig) -> dict:
     uri = store.tracking_uri(cfg.tracking.uri)
     print(
         f"\n{method} seed {cfg.seed} on {cfg.env.name}: "
-        + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
+        + ", ".join(f"{k}={v:.4g}" for k, v in final.items())
+        + f" at DQN step {step}\n"
         f"MLflow run {run.id} in experiment {cfg.tracking.experiment}\n"
         f"Open it with: mlflow ui --backend-store-uri {uri}\n",
         flush=True,

@@ -25,13 +25,14 @@ log = logging.getLogger(__name__)
 def train_classifier(spec: list, cfg: DictConfig, image_set: imageset.ImageSet, seed: int, log_metrics) -> float:
     """Train one classifier (encoder + 4-way output); return its final test accuracy in %."""
     network = OmegaConf.merge(cfg.env.network, {"encoder": spec})
+    assert isinstance(network, DictConfig)
     torch.manual_seed(seed)
     device = torch.device(cfg.device)
     model = QNetwork(network, image_set.images.shape[1:], len(CLASSES)).to(device)  # outputs are class logits
     optimizer = optim.make(cfg.classifier.optimizer, model.parameters(), cfg.classifier.lr, where="classifier")
-    train_x, train_y = image_set.split("train")
+    train_x, train_labels = image_set.split("train")
     test_x, test_y = image_set.split("test")
-    train_y = torch.from_numpy(train_y)
+    train_y = torch.from_numpy(train_labels)
     order = torch.Generator().manual_seed(seed)
     accuracy = 0.0
     for epoch in range(1, cfg.classifier.epochs + 1):

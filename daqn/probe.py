@@ -44,7 +44,9 @@ def features(encoder: torch.nn.Module, ae: AutoEncoder, x: np.ndarray, batch: in
     return torch.cat([encoder(ae.preprocess(torch.from_numpy(np.asarray(x[i : i + batch])))) for i in range(0, len(x), batch)])
 
 
-def probe_accuracy(train_f: torch.Tensor, train_y: np.ndarray, test_f: torch.Tensor, test_y: np.ndarray, ridge: float = 1e-2) -> float:
+def probe_accuracy(
+    train_f: torch.Tensor, train_y: np.ndarray, test_f: torch.Tensor, test_y: np.ndarray, ridge: float = 1e-2
+) -> float:
     """A ridge-regression read-out on standardised features, fitted on one split, scored on the other."""
     mean, std = train_f.mean(0), train_f.std(0) + 1e-6
     a, b = (train_f - mean) / std, (test_f - mean) / std
@@ -72,8 +74,9 @@ def trained_autoencoder(cfg: DictConfig, corpus: str) -> AutoEncoder:
         return initialise(AutoEncoder(cfg.env.network, shape), cfg.semantics.init)
     data = envs.plugin(cfg.env).corpus(cfg.pretrain, cfg.seed)
     print(f"  training the auto-encoder on {len(data)} {corpus} images for {cfg.autoencoder.epochs} epochs", flush=True)
-    return autoencoder.fit(cfg.env.network, data, cfg.autoencoder, cfg.seed, torch.device("cpu"), lambda m, s: None,
-                           cfg.semantics.init)
+    return autoencoder.fit(
+        cfg.env.network, data, cfg.autoencoder, cfg.seed, torch.device("cpu"), lambda m, s: None, cfg.semantics.init
+    )
 
 
 def measure(ae: AutoEncoder, image_set: imageset.ImageSet) -> dict[str, float]:
@@ -84,10 +87,13 @@ def measure(ae: AutoEncoder, image_set: imageset.ImageSet) -> dict[str, float]:
         recon = float(torch.nn.functional.mse_loss(ae(x), x))
     first_conv = next(m for m in ae.encoder.modules() if isinstance(m, torch.nn.Conv2d))
     test_f = features(ae.encoder, ae, test_x)
-    return {"recon_mse": recon,
-            "probe_acc": probe_accuracy(features(ae.encoder, ae, train_x), train_y, test_f, test_y),
-            "edge_filters": edge_coherence(first_conv.weight),
-            "feature_norm": float(test_f.norm(dim=1).mean()), "active": float((test_f > 0).float().mean())}
+    return {
+        "recon_mse": recon,
+        "probe_acc": probe_accuracy(features(ae.encoder, ae, train_x), train_y, test_f, test_y),
+        "edge_filters": edge_coherence(first_conv.weight),
+        "feature_norm": float(test_f.norm(dim=1).mean()),
+        "active": float((test_f > 0).float().mean()),
+    }
 
 
 def skin(rgb: np.ndarray) -> np.ndarray:
@@ -99,9 +105,10 @@ def skin(rgb: np.ndarray) -> np.ndarray:
 def hand_vs_scene(images_cfg: DictConfig, size: int, count: int = 300) -> dict[str, float]:
     """Pixel statistics of hands against their scenes, over `count` generated hand images."""
     scenes = [synthetic.make_scene(images_cfg.seed, k, size) for k in range(synthetic.SCENES)]
-    texture, skin_rate = {"hand": [], "scene": []}, {"hand": [], "scene": []}
+    texture: dict[str, list[float]] = {"hand": [], "scene": []}
+    skin_rate: dict[str, list[float]] = {"hand": [], "scene": []}
     for i in range(count):
-        rgb, mask = synthetic.render(images_cfg.seed, i, i % 3, size, scenes, images_cfg.mid_change, with_mask=True)
+        rgb, mask = synthetic.render_with_mask(images_cfg.seed, i, i % 3, size, scenes, images_cfg.mid_change)
         grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
         detail = np.abs(grey - cv2.GaussianBlur(grey, (0, 0), 2.0))
         is_skin = skin(rgb)
@@ -109,8 +116,12 @@ def hand_vs_scene(images_cfg: DictConfig, size: int, count: int = 300) -> dict[s
             if where.any():
                 texture[part].append(detail[where].mean())
                 skin_rate[part].append(is_skin[where].mean())
-    return {"texture_hand": float(np.mean(texture["hand"])), "texture_scene": float(np.mean(texture["scene"])),
-            "skin_hand": float(np.mean(skin_rate["hand"])), "skin_scene": float(np.mean(skin_rate["scene"]))}
+    return {
+        "texture_hand": float(np.mean(texture["hand"])),
+        "texture_scene": float(np.mean(texture["scene"])),
+        "skin_hand": float(np.mean(skin_rate["hand"])),
+        "skin_scene": float(np.mean(skin_rate["scene"])),
+    }
 
 
 def filter_sheet(filters: dict[str, torch.Tensor], path: Path, scale: int = 6) -> Path:
@@ -121,8 +132,13 @@ def filter_sheet(filters: dict[str, torch.Tensor], path: Path, scale: int = 6) -
         for kernel in weight.detach().numpy():
             k = kernel.transpose(1, 2, 0)
             k = (k - k.min()) / (np.ptp(k) + 1e-8)
-            tiles.append(np.pad(cv2.resize((k * 255).astype(np.uint8), None, fx=scale, fy=scale,
-                                           interpolation=cv2.INTER_NEAREST), ((2, 2), (2, 2), (0, 0)), constant_values=255))
+            tiles.append(
+                np.pad(
+                    cv2.resize((k * 255).astype(np.uint8), None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST),
+                    ((2, 2), (2, 2), (0, 0)),
+                    constant_values=255,
+                )
+            )
         label = np.full((tiles[0].shape[0], 110, 3), 255, np.uint8)
         cv2.putText(label, name, (4, tiles[0].shape[0] // 2 + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
         rows.append(np.concatenate([label, *tiles], axis=1))
@@ -153,16 +169,26 @@ def run(probe_cfg: DictConfig) -> dict[str, dict[str, float]]:
         filters[corpus] = next(m for m in ae.encoder.modules() if isinstance(m, torch.nn.Conv2d)).weight
         print("  " + ", ".join(f"{k}={v:.4f}" for k, v in results[corpus].items()), flush=True)
 
-    lines = ["| corpus | recon MSE on test hands | linear-probe accuracy (3 hands) | first-layer edge coherence "
-             "| feature norm | active units |", "|---|---|---|---|---|---|"]
-    lines += [f"| {c} | {r['recon_mse']:.4f} | {r['probe_acc']:.3f} | {r['edge_filters']:.3f} | {r['feature_norm']:.2f} "
-              f"| {r['active']:.2f} |" for c, r in results.items()]
+    lines = [
+        "| corpus | recon MSE on test hands | linear-probe accuracy (3 hands) | first-layer edge coherence "
+        "| feature norm | active units |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {c} | {r['recon_mse']:.4f} | {r['probe_acc']:.3f} | {r['edge_filters']:.3f} | {r['feature_norm']:.2f} "
+        f"| {r['active']:.2f} |"
+        for c, r in results.items()
+    ]
     if not cfg.env.images.path:
         stats = hand_vs_scene(cfg.env.images, cfg.env.image_size)
         results["pixels"] = stats
-        lines += ["", "| pixels | texture (mean abs high-pass) | share passing a skin-colour detector |", "|---|---|---|",
-                  f"| hand | {stats['texture_hand']:.2f} | {stats['skin_hand']:.3f} |",
-                  f"| scene | {stats['texture_scene']:.2f} | {stats['skin_scene']:.3f} |"]
+        lines += [
+            "",
+            "| pixels | texture (mean abs high-pass) | share passing a skin-colour detector |",
+            "|---|---|---|",
+            f"| hand | {stats['texture_hand']:.2f} | {stats['skin_hand']:.3f} |",
+            f"| scene | {stats['texture_scene']:.2f} | {stats['skin_scene']:.3f} |",
+        ]
     table = "\n".join(lines) + "\n"
     (out / "probe.md").write_text(table)
     filter_sheet(filters, out / "filters.png")

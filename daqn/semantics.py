@@ -30,5 +30,6 @@ def check(semantics: DictConfig) -> None:
 def label(semantics: DictConfig) -> str:
     """The preset's name, plus every option that differs from it."""
     preset = OmegaConf.load(PRESETS / f"{semantics.name}.yaml")
+    assert isinstance(preset, DictConfig)
     changed = [f"{option}={semantics[option]}" for option in OPTIONS if semantics[option] != preset[option]]
     return "+".join([semantics.name, *changed])

@@ -19,7 +19,8 @@ def run(cfg: DictConfig) -> Path:
     positive_int(cfg.sheet.per_class, "sheet.per_class")
     start = time.perf_counter()
     image_set = imageset.for_env(cfg.env)
-    print(f"{len(image_set.labels)} images at {cfg.env.image_size}x{cfg.env.image_size} ready in {time.perf_counter() - start:.1f} s")
+    size = cfg.env.image_size
+    print(f"{len(image_set.labels)} images at {size}x{size} ready in {time.perf_counter() - start:.1f} s")
     path = save_png(contact_sheet(image_set, cfg.sheet.per_class), Path(cfg.sheet.out))
     print(f"contact sheet written to {path}")
     return path

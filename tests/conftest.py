@@ -12,8 +12,13 @@ CONF = ROOT / "conf"
 
 # Small enough for seconds per job, large enough to exercise every stage.
 TINY = [
-    "train.steps=40", "train.log_every=10", "eval.every=20", "eval.episodes=3",
-    "pretrain.samples=64", "autoencoder.epochs=2", "agent.warmup=5",
+    "train.steps=40",
+    "train.log_every=10",
+    "eval.every=20",
+    "eval.episodes=3",
+    "pretrain.samples=64",
+    "autoencoder.epochs=2",
+    "agent.warmup=5",
 ]
 
 

@@ -20,13 +20,21 @@ def synthetic_store(tmp_path_factory):
     parent = client.create_run(experiment, run_name="sweep", tags={"stage": "sweep"}).info.run_id
     for method, base in SHAPES.items():
         for seed in range(SEEDS):
-            tags = {"stage": "dqn", "method": method, "env": "cartpole", "seed": str(seed), "sweep_id": "s1",
-                    "mlflow.parentRunId": parent}
+            tags = {
+                "stage": "dqn",
+                "method": method,
+                "env": "cartpole",
+                "seed": str(seed),
+                "sweep_id": "s1",
+                "mlflow.parentRunId": parent,
+            }
             run = client.create_run(experiment, run_name=f"{method}-seed{seed}", tags=tags).info.run_id
-            for step, value in zip(STEPS, base):
+            for step, value in zip(STEPS, base, strict=False):
                 client.log_metric(run, "eval/reward", value + seed, step=step)
             client.set_terminated(run)
-    failed = client.create_run(experiment, tags={"stage": "dqn", "method": "dqn", "env": "cartpole", "seed": "9", "sweep_id": "s1"})
+    failed = client.create_run(
+        experiment, tags={"stage": "dqn", "method": "dqn", "env": "cartpole", "seed": "9", "sweep_id": "s1"}
+    )
     client.log_metric(failed.info.run_id, "eval/reward", 1e6, step=200)
     client.set_terminated(failed.info.run_id, "FAILED")
     return uri, parent
@@ -74,8 +82,9 @@ def test_steps_to_threshold_and_speedup(synthetic_store):
 
 def test_report_writes_figures_and_tables_and_logs_them_to_the_parent(synthetic_store, tmp_path):
     uri, parent = synthetic_store
-    results = report.main(["--experiment", "daqn-cartpole", "--sweep-id", "s1", "--threshold", "99",
-                           "--out", str(tmp_path), "--tracking-uri", uri])
+    results = report.main(
+        ["--experiment", "daqn-cartpole", "--sweep-id", "s1", "--threshold", "99", "--out", str(tmp_path), "--tracking-uri", uri]
+    )
     assert {p.name for p in tmp_path.iterdir()} >= {"curves.png", "curves.pdf", "results.md", "results.csv", "runs.csv"}
     by_method = results.set_index("method")
     assert by_method.loc["daqn-all", "speedup"] == 2.0
@@ -87,16 +96,27 @@ def test_report_writes_figures_and_tables_and_logs_them_to_the_parent(synthetic_
 
 
 def test_preexperiment_runs_feed_the_classifier_table(tmp_path):
+    from hydra import compose, initialize_config_dir
+
     from analysis import classifier
     from daqn import preexperiment
     from tests.conftest import CONF
-    from hydra import compose, initialize_config_dir
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="preexperiment", overrides=[
-            "env.image_size=36", "env.images.count=40", "env.images.workers=1", f"env.images.cache={tmp_path}",
-            "classifier.networks=[i,iii]", "classifier.epochs=1", "classifier.trials=2", f"tracking.uri={uri}"])
+        cfg = compose(
+            config_name="preexperiment",
+            overrides=[
+                "env.image_size=36",
+                "env.images.count=40",
+                "env.images.workers=1",
+                f"env.images.cache={tmp_path}",
+                "classifier.networks=[i,iii]",
+                "classifier.epochs=1",
+                "classifier.trials=2",
+                f"tracking.uri={uri}",
+            ],
+        )
     results = preexperiment.run(cfg)
     assert set(results) == {"i", "iii"} and all(len(v) == 2 for v in results.values())
     table = classifier.main(["--out", str(tmp_path / "out"), "--tracking-uri", uri]).set_index("network")
@@ -111,8 +131,14 @@ def test_ablation_variants_of_one_method_stay_apart(tmp_path):
     experiment = client.create_experiment("daqn-cartpole")
     for samples, value in [(100, 10.0), (10000, 90.0)]:
         for seed in range(3):
-            tags = {"stage": "dqn", "method": "daqn-all", "variant": f"daqn-all[pretrain.samples={samples}]",
-                    "env": "cartpole", "seed": str(seed), "sweep_id": "ablation"}
+            tags = {
+                "stage": "dqn",
+                "method": "daqn-all",
+                "variant": f"daqn-all[pretrain.samples={samples}]",
+                "env": "cartpole",
+                "seed": str(seed),
+                "sweep_id": "ablation",
+            }
             run = client.create_run(experiment, tags=tags).info.run_id
             client.log_metric(run, "eval/reward", value + seed, step=3000)
             client.set_terminated(run)

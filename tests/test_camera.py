@@ -1,17 +1,16 @@
-import cv2
-import numpy as np
-
 import subprocess
 import sys
 import time
 
+import cv2
+import numpy as np
 import torch
 
 from daqn.camera import play
 from daqn.camera.__main__ import main as camera
+from daqn.data import imageset, synthetic
 from daqn.data.classes import HANDS
 from daqn.data.photos import square_rgb
-from daqn.data import imageset, synthetic
 from daqn.nets import QNetwork, save_policy
 from tests.conftest import make_cfg
 
@@ -35,8 +34,21 @@ def write_video(path, frames):
 def test_capture_from_a_video_file_fills_the_class_folders(tmp_path, capsys):
     frames, _ = synthetic.generate(12, 80, seed=0, workers=1)
     video = write_video(tmp_path / "camera.avi", list(frames))
-    counts = camera(["capture", "--source", str(video), "--out", str(tmp_path / "photos"), "--per-class", "3",
-                     "--countdown", "0", "--interval", "0"])
+    counts = camera(
+        [
+            "capture",
+            "--source",
+            str(video),
+            "--out",
+            str(tmp_path / "photos"),
+            "--per-class",
+            "3",
+            "--countdown",
+            "0",
+            "--interval",
+            "0",
+        ]
+    )
     assert counts == {"rock": 3, "paper": 3, "scissors": 3, "background": 3}
     assert "scissors: 3 image(s)" in capsys.readouterr().out
     cfg = make_cfg("env=rps", f"env.images.path={tmp_path / 'photos'}", f"env.images.cache={tmp_path / 'cache'}")
@@ -53,8 +65,10 @@ def test_play_prints_a_hand_and_latency_per_frame_and_saves_the_overlay(tmp_path
     out = tmp_path / "played.avi"
     decisions = camera(["play", "--model", str(model), "--source", str(video), "--save", str(out)])
     qnet.eval()
-    expected = [HANDS[int(qnet(torch.from_numpy(square_rgb(cv2.cvtColor(f, cv2.COLOR_RGB2BGR), 36))[None]).argmax())]
-                for f in read_frames(video)]
+    expected = [
+        HANDS[int(qnet(torch.from_numpy(square_rgb(cv2.cvtColor(f, cv2.COLOR_RGB2BGR), 36))[None]).argmax())]
+        for f in read_frames(video)
+    ]
     assert [hand for hand, _ in decisions] == expected  # the policy's own choice on each frame
     printed = capsys.readouterr().out
     assert "frame 5: robot plays" in printed and "median decision latency" in printed
@@ -79,9 +93,23 @@ def test_play_latency_times_the_decision(tmp_path, monkeypatch):
 def test_sheet_command_writes_a_png(tmp_path):
     path = tmp_path / "sheet.png"
     done = subprocess.run(
-        [sys.executable, "-m", "daqn.sheet", f"sheet.out={path}", "sheet.per_class=2", "env.image_size=36",
-         "env.images.count=40", "env.images.workers=1", f"env.images.cache={tmp_path / 'cache'}",
-         f"hydra.run.dir={tmp_path / 'hydra'}"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+        [
+            sys.executable,
+            "-m",
+            "daqn.sheet",
+            f"sheet.out={path}",
+            "sheet.per_class=2",
+            "env.image_size=36",
+            "env.images.count=40",
+            "env.images.workers=1",
+            f"env.images.cache={tmp_path / 'cache'}",
+            f"hydra.run.dir={tmp_path / 'hydra'}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     assert f"contact sheet written to {path}" in done.stdout
     picture = cv2.imread(str(path))

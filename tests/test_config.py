@@ -41,22 +41,25 @@ def test_unknown_choice_lists_available_options():
     assert all(option in str(error.value) for option in options("pretrain"))
 
 
-@pytest.mark.parametrize("override, message", [
-    ("train.steps=0", "train.steps=0; it must be a positive integer"),
-    ("train.steps=abc", "train.steps='abc'; it must be a positive integer"),
-    ("eval.episodes=0", "eval.episodes=0; it must be a positive integer"),
-    ("device=cuda:3", "valid here: cpu"),
-    ("semantics.sampling=prioritised", "semantics.sampling='prioritised'; valid: keras_rl, uniform"),
-    ("semantics.init=orthogonal", "semantics.init='orthogonal'; valid: keras, torch"),
-    ("agent.batch_size=0", "agent.batch_size=0; it must be a positive integer"),
-    ("agent.memory=16", "at most agent.memory=16"),
-    ("agent.gamma=2", "agent.gamma=2; it must be a number from 0.0 to 1.0"),
-    ("agent.optimizer=adamw", "agent.optimizer='adamw'; valid: adam, sgd, rmsprop"),
-    ("agent.lr=-1", "agent.lr=-1; it must be a positive number"),
-    ("agent.exploration.kind=softmax", "agent.exploration.kind='softmax'; valid: boltzmann, eps_greedy"),
-    ("autoencoder.optimizer=lbfgs", "autoencoder.optimizer='lbfgs'; valid: adam, sgd, rmsprop"),
-    ("env.plugin=daqn.envs.cartpole:Nope", "env.plugin='daqn.envs.cartpole:Nope' cannot be loaded"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("train.steps=0", "train.steps=0; it must be a positive integer"),
+        ("train.steps=abc", "train.steps='abc'; it must be a positive integer"),
+        ("eval.episodes=0", "eval.episodes=0; it must be a positive integer"),
+        ("device=cuda:3", "valid here: cpu"),
+        ("semantics.sampling=prioritised", "semantics.sampling='prioritised'; valid: keras_rl, uniform"),
+        ("semantics.init=orthogonal", "semantics.init='orthogonal'; valid: keras, torch"),
+        ("agent.batch_size=0", "agent.batch_size=0; it must be a positive integer"),
+        ("agent.memory=16", "at most agent.memory=16"),
+        ("agent.gamma=2", "agent.gamma=2; it must be a number from 0.0 to 1.0"),
+        ("agent.optimizer=adamw", "agent.optimizer='adamw'; valid: adam, sgd, rmsprop"),
+        ("agent.lr=-1", "agent.lr=-1; it must be a positive number"),
+        ("agent.exploration.kind=softmax", "agent.exploration.kind='softmax'; valid: boltzmann, eps_greedy"),
+        ("autoencoder.optimizer=lbfgs", "autoencoder.optimizer='lbfgs'; valid: adam, sgd, rmsprop"),
+        ("env.plugin=daqn.envs.cartpole:Nope", "env.plugin='daqn.envs.cartpole:Nope' cannot be loaded"),
+    ],
+)
 def test_bad_values_are_rejected_before_work(override, message):
     with pytest.raises(ConfigError, match=message):
         pipeline.validate(make_cfg(override))
@@ -71,8 +74,9 @@ def compose_sweep(name: str):
         return compose(config_name="config", overrides=[f"sweeps={name}"], return_hydra_config=True)
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(reason=NOT_YET[n], strict=True)) if n in NOT_YET
-                                  else n for n in SWEEPS])
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.xfail(reason=NOT_YET[n], strict=True)) if n in NOT_YET else n for n in SWEEPS]
+)
 def test_every_sweep_file_composes_into_a_valid_sweep(name):
     cfg = compose_sweep(name)
     params = cfg.hydra.sweeper.params
@@ -87,10 +91,14 @@ def test_every_sweep_file_composes_into_a_valid_sweep(name):
 
 def test_sweeps_run_from_any_folder_and_a_wrong_name_is_refused(tmp_path):
     run = [sys.executable, str(ROOT / "run.py")]
-    done = subprocess.run([*run, "sweeps=cartpole_paper", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [*run, "sweeps=cartpole_paper", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 0, done.stderr
     assert "threads: 1" in done.stdout and "sweeps:" not in done.stdout  # the sweep file applied, not a stray value
-    wrong = subprocess.run([*run, "sweeps=cartpole_papr", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    wrong = subprocess.run(
+        [*run, "sweeps=cartpole_papr", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
     assert wrong.returncode != 0 and "cartpole_papr" in wrong.stderr and "cartpole_paper" in wrong.stderr
 
 

@@ -4,18 +4,22 @@ import uuid
 
 import mlflow
 import pytest
-from mlflow.artifacts import list_artifacts
-
 import torch
+from mlflow.artifacts import list_artifacts
 
 from daqn import envs, pipeline
 from tests.conftest import ROOT, TINY, make_cfg
 
 JOBS = [  # (env, pretrain, transfer, expected method)
-    ("cartpole", "none", "all", "dqn"), ("cartpole", "none", "first", "dqn"),
-    ("cartpole", "all", "all", "daqn-all"), ("cartpole", "all", "first", "first-layer-all"),
-    ("rps", "none", "all", "dqn"), ("rps", "all", "all", "daqn-all"), ("rps", "background", "all", "daqn-background"),
-    ("rps", "mnist", "all", "daqn-mnist"), ("rps", "background", "first", "first-layer-background"),
+    ("cartpole", "none", "all", "dqn"),
+    ("cartpole", "none", "first", "dqn"),
+    ("cartpole", "all", "all", "daqn-all"),
+    ("cartpole", "all", "first", "first-layer-all"),
+    ("rps", "none", "all", "dqn"),
+    ("rps", "all", "all", "daqn-all"),
+    ("rps", "background", "all", "daqn-background"),
+    ("rps", "mnist", "all", "daqn-mnist"),
+    ("rps", "background", "first", "first-layer-background"),
 ]
 TINY_RPS = ["env.image_size=36", "env.images.count=80", "env.images.workers=1", "eval.trials=50", "agent.memory=64"]
 EVAL_METRIC = {"cartpole": "eval/reward", "rps": "eval/win_ratio"}
@@ -30,8 +34,11 @@ def tiny_run(store, *overrides):
 
 def history(client, run_id):
     run = client.get_run(run_id)
-    return {k: [(m.step, m.value) for m in client.get_metric_history(run_id, k)]
-            for k in run.data.metrics if not k.startswith("perf/")}
+    return {
+        k: [(m.step, m.value) for m in client.get_metric_history(run_id, k)]
+        for k in run.data.metrics
+        if not k.startswith("perf/")
+    }
 
 
 @pytest.mark.parametrize("env, pretrain, transfer, method", JOBS)
@@ -100,7 +107,11 @@ def test_frozen_transfer_keeps_the_copied_weights_through_training(store, tmp_pa
     for name in ("encoder.0.0.weight", "encoder.0.0.bias"):  # the copied first layer: as the auto-encoder left it
         torch.testing.assert_close(trained[name], pretrained[name])
     assert client.get_run(result["run_id"]).data.metrics["train/updates"] > 0
-    moved = [name for name in ("encoder.1.0.weight", "encoder.2.0.weight", "head.weight") if not torch.equal(trained[name], start[name])]
+    moved = [
+        name
+        for name in ("encoder.1.0.weight", "encoder.2.0.weight", "head.weight")
+        if not torch.equal(trained[name], start[name])
+    ]
     assert moved == ["encoder.1.0.weight", "encoder.2.0.weight", "head.weight"]  # the rest trained
 
 
@@ -110,8 +121,17 @@ def run_cli(*args, timeout=300):
 
 def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
     experiment = f"test-sweep-{uuid.uuid4().hex[:8]}"
-    out = run_cli("env=cartpole", "pretrain=none", "-m", "seed=0,1", "semantics=keras_rl,standard", *TINY,
-                  f"tracking.uri={store}", f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}")
+    out = run_cli(
+        "env=cartpole",
+        "pretrain=none",
+        "-m",
+        "seed=0,1",
+        "semantics=keras_rl,standard",
+        *TINY,
+        f"tracking.uri={store}",
+        f"tracking.experiment={experiment}",
+        f"hydra.sweep.dir={tmp_path}",
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     client = mlflow.MlflowClient(store)
     runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
@@ -122,7 +142,8 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
     # the method stays derived; what the sweep varies besides seeds labels the variant the analysis groups by
     assert {r.data.tags["method"] for r in children} == {"dqn"}
     assert sorted((r.data.tags["variant"], r.data.tags["semantics"]) for r in children) == sorted(
-        [("dqn[semantics=keras_rl]", "keras_rl"), ("dqn[semantics=standard]", "standard")] * 2)
+        [("dqn[semantics=keras_rl]", "keras_rl"), ("dqn[semantics=standard]", "standard")] * 2
+    )
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
     assert {r.data.tags["sweep_id"] for r in children} == {parents[0].data.tags["sweep_id"]}
     assert "Open it with: mlflow ui --backend-store-uri" in out.stdout
@@ -131,13 +152,24 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
 def test_help_lists_groups_and_cfg_job_prints_resolved_config():
     helped = run_cli("--help", timeout=60)
     assert helped.returncode == 0
-    for group in ("env: cartpole, rps", "pretrain: all, background, mnist, none", "transfer: all, first", "tracking:",
-                  "preset: rps_small", "arm: daqn_all"):
+    for group in (
+        "env: cartpole, rps",
+        "pretrain: all, background, mnist, none",
+        "transfer: all, first",
+        "tracking:",
+        "preset: rps_small",
+        "arm: daqn_all",
+    ):
         assert group in helped.stdout
     sweeps = sorted(p.stem for p in (ROOT / "sweeps").glob("*.yaml"))
     assert f"Sweeps (sweeps=NAME -m): {', '.join(sweeps)}" in helped.stdout
-    for command in ("python -m daqn.preexperiment", "python -m daqn.probe", "python -m daqn.sheet", "python -m daqn.camera",
-                    "python -m analysis.report"):
+    for command in (
+        "python -m daqn.preexperiment",
+        "python -m daqn.probe",
+        "python -m daqn.sheet",
+        "python -m daqn.camera",
+        "python -m analysis.report",
+    ):
         assert command in helped.stdout
     printed = run_cli("pretrain=none", "--cfg", "job", "--resolve", timeout=60)
     assert printed.returncode == 0 and "corpus: none" in printed.stdout and "experiment: daqn-cartpole" in printed.stdout
@@ -166,8 +198,16 @@ def test_auto_encoder_is_reused_when_a_job_asks_for_exactly_the_same_one(store):
 
 def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failing_job(store, tmp_path):
     experiment = f"test-sweepdef-{uuid.uuid4().hex[:8]}"
-    out = run_cli("-m", "sweeps=cartpole_paper", "seed=0", "agent.lr=0.001,-1", *TINY, f"tracking.uri={store}",
-                  f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}")
+    out = run_cli(
+        "-m",
+        "sweeps=cartpole_paper",
+        "seed=0",
+        "agent.lr=0.001,-1",
+        *TINY,
+        f"tracking.uri={store}",
+        f"tracking.experiment={experiment}",
+        f"hydra.sweep.dir={tmp_path}",
+    )
     assert out.returncode != 0  # the jobs with a negative learning rate fail …
     client = mlflow.MlflowClient(store)
     runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
@@ -175,7 +215,7 @@ def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failin
     assert sorted(r.data.tags["method"] for r in dqn_runs) == ["daqn-all", "dqn", "first-layer-all"]  # … the others run …
     assert {r.info.status for r in dqn_runs} == {"FINISHED"} and {r.data.params["agent.lr"] for r in dqn_runs} == {"0.001"}
     assert len([r for r in runs if r.data.tags.get("stage") == "autoencoder"]) == 1  # … the refused jobs trained nothing …
-    parent = [r for r in runs if r.data.tags.get("stage") == "sweep"][0]
+    parent = next(r for r in runs if r.data.tags.get("stage") == "sweep")
     failures = [v for k, v in parent.data.tags.items() if k.startswith("failed_job.")]
     assert len(failures) == 3 and all("agent.lr=-1" in f and "positive number" in f for f in failures)  # … and are recorded
     assert parent.info.status == "FAILED"

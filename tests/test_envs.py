@@ -25,7 +25,7 @@ def test_pole_limit_is_configurable_and_defaults_to_twelve_degrees():
         env.unwrapped.state = np.array([0.0, 0.0, math.radians(angle_deg), 0.0])
         return env.step(0)[2]
 
-    assert not terminates_at(13.5, 15)   # past gym's 12 deg, inside the paper's wording of 15 deg
+    assert not terminates_at(13.5, 15)  # past gym's 12 deg, inside the paper's wording of 15 deg
     assert terminates_at(16.0, 15)
     assert terminates_at(13.5, 12)
     assert envs.plugin(make_cfg().env).make().unwrapped.theta_threshold_radians == pytest.approx(math.radians(12))
@@ -96,8 +96,10 @@ def test_embedded_set_defaults_are_the_rps_config():
 
 
 def test_tracking_and_analysis_import_without_opencv_gymnasium_or_the_generator():
-    code = ("import sys, daqn.tracking.runs, daqn.tracking.store, daqn.tracking.sweep, analysis.report, analysis.classifier; "
-            "print(sorted(m for m in ('cv2', 'gymnasium', 'daqn.data.synthetic', 'daqn.envs') if m in sys.modules))")
+    code = (
+        "import sys, daqn.tracking.runs, daqn.tracking.store, daqn.tracking.sweep, analysis.report, analysis.classifier; "
+        "print(sorted(m for m in ('cv2', 'gymnasium', 'daqn.data.synthetic', 'daqn.envs') if m in sys.modules))"
+    )
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"

@@ -5,9 +5,9 @@ import torch
 from torch import nn
 
 from daqn import optim
-from daqn.errors import ConfigError
 from daqn.dqn import learner
 from daqn.dqn.replay import Batch
+from daqn.errors import ConfigError
 
 
 class TableQ(nn.Module):
@@ -22,13 +22,18 @@ class TableQ(nn.Module):
 
 
 def batch(terminal):
-    return Batch(obs=torch.tensor([0, 0]), action=torch.tensor([0, 1]), reward=torch.tensor([1.0, -1.0]),
-                 next_obs=torch.tensor([1, 1]), terminal=torch.tensor(terminal, dtype=torch.float32))
+    return Batch(
+        obs=torch.tensor([0, 0]),
+        action=torch.tensor([0, 1]),
+        reward=torch.tensor([1.0, -1.0]),
+        next_obs=torch.tensor([1, 1]),
+        terminal=torch.tensor(terminal, dtype=torch.float32),
+    )
 
 
 def test_double_dqn_evaluates_online_argmax_with_target_net():
-    online = TableQ([[0.0, 0.0], [5.0, 1.0]])   # online prefers action 0 in state 1
-    target = TableQ([[0.0, 0.0], [2.0, 7.0]])   # target prefers action 1 in state 1
+    online = TableQ([[0.0, 0.0], [5.0, 1.0]])  # online prefers action 0 in state 1
+    target = TableQ([[0.0, 0.0], [2.0, 7.0]])  # target prefers action 1 in state 1
     b = batch([0.0, 0.0])
     double = learner.td_target(b, online, target, gamma=0.5, double_dqn=True)
     plain = learner.td_target(b, online, target, gamma=0.5, double_dqn=False)

@@ -45,8 +45,18 @@ def make_state(env, agent_cfg, semantics=STANDARD):
 
 def train(state, env, agent_cfg, steps, log_every=None, semantics=STANDARD):
     logged = []
-    loop.train(state, env, agent_cfg, semantics, steps, evaluate=lambda q: {"eval/x": 0.0},
-               log_metrics=lambda m, s: logged.append((s, m)), eval_every=steps, log_every=log_every or steps, seed=0)
+    loop.train(
+        state,
+        env,
+        agent_cfg,
+        semantics,
+        steps,
+        evaluate=lambda q: {"eval/x": 0.0},
+        log_metrics=lambda m, s: logged.append((s, m)),
+        eval_every=steps,
+        log_every=log_every or steps,
+        seed=0,
+    )
     return logged
 
 
@@ -97,7 +107,7 @@ def test_episode_rewards_and_training_metrics_are_logged_per_window():
     _, logged = run(TimeLimit(Corridor(), 3), agent(warmup=2), steps=12, log_every=6)
     episode_rewards = [(s, m["train/episode_reward"]) for s, m in logged if "train/episode_reward" in m]
     assert episode_rewards == [(6, 3.0), (12, 3.0)]  # two 3-step episodes end in each 6-step window
-    final = [m for s, m in logged if s == 12 and "train/loss" in m][0]
+    final = next(m for s, m in logged if s == 12 and "train/loss" in m)
     assert {"train/loss", "train/mean_q", "train/exploration", "perf/steps_per_sec"} <= set(final)
     assert [s for s, m in logged if "eval/x" in m] == [0, 12]
 

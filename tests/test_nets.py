@@ -7,11 +7,19 @@ from omegaconf import OmegaConf
 from daqn.errors import ConfigError
 from daqn.nets import AutoEncoder, QNetwork, initialise
 
-NATURE_CNN = [{"kind": "conv", "filters": 8, "kernel": 8, "stride": 4}, {"kind": "conv", "filters": 8, "kernel": 4, "stride": 2},
-              {"kind": "conv", "filters": 8, "kernel": 3, "stride": 1}, {"kind": "dense", "units": 16}]
-POOLED = [{"kind": "conv", "filters": 4, "kernel": 3, "padding": 1}, {"kind": "maxpool", "size": 2},
-          {"kind": "conv", "filters": 4, "kernel": 3, "padding": 1}, {"kind": "maxpool", "size": 2},
-          {"kind": "dense", "units": 8}]
+NATURE_CNN = [
+    {"kind": "conv", "filters": 8, "kernel": 8, "stride": 4},
+    {"kind": "conv", "filters": 8, "kernel": 4, "stride": 2},
+    {"kind": "conv", "filters": 8, "kernel": 3, "stride": 1},
+    {"kind": "dense", "units": 16},
+]
+POOLED = [
+    {"kind": "conv", "filters": 4, "kernel": 3, "padding": 1},
+    {"kind": "maxpool", "size": 2},
+    {"kind": "conv", "filters": 4, "kernel": 3, "padding": 1},
+    {"kind": "maxpool", "size": 2},
+    {"kind": "dense", "units": 8},
+]
 
 
 def network(encoder, output="sigmoid"):
@@ -25,7 +33,7 @@ def test_decoder_mirrors_encoder_to_the_exact_input_shape(encoder, obs_shape):
     x = ae.preprocess(obs)
     assert x.shape == (2, obs_shape[2], obs_shape[0], obs_shape[1]) and x.max() <= 1.0
     recon = ae(x)
-    assert recon.shape == x.shape and 0.0 <= recon.min() and recon.max() <= 1.0
+    assert recon.shape == x.shape and recon.min() >= 0.0 and recon.max() <= 1.0
 
 
 def test_q_network_and_auto_encoder_share_the_encoder_layout():
@@ -53,11 +61,14 @@ def test_saved_policy_rebuilds_the_same_q_values(tmp_path):
     torch.testing.assert_close(restored(obs), qnet.eval()(obs))
 
 
-@pytest.mark.parametrize("layer, fans", [
-    (torch.nn.Linear(16, 3), (16, 3)),
-    (torch.nn.Conv2d(3, 16, 5), (3 * 25, 16 * 25)),  # Keras counts the kernel area in both fans
-    (torch.nn.ConvTranspose2d(16, 3, 5), (16 * 25, 3 * 25)),
-])
+@pytest.mark.parametrize(
+    "layer, fans",
+    [
+        (torch.nn.Linear(16, 3), (16, 3)),
+        (torch.nn.Conv2d(3, 16, 5), (3 * 25, 16 * 25)),  # Keras counts the kernel area in both fans
+        (torch.nn.ConvTranspose2d(16, 3, 5), (16 * 25, 3 * 25)),
+    ],
+)
 def test_keras_init_is_glorot_uniform_with_zero_biases(layer, fans):
     torch.manual_seed(0)
     module = initialise(torch.nn.Sequential(layer), "keras")

@@ -22,8 +22,10 @@ def evaluation_seeds(*overrides):
 
 
 def test_every_method_of_a_seed_evaluates_on_the_same_episodes():
-    seeds = {(pretrain, transfer): evaluation_seeds(f"pretrain={pretrain}", f"transfer={transfer}", "seed=4")
-             for pretrain, transfer in [("none", "all"), ("all", "all"), ("all", "first")]}
+    seeds = {
+        (pretrain, transfer): evaluation_seeds(f"pretrain={pretrain}", f"transfer={transfer}", "seed=4")
+        for pretrain, transfer in [("none", "all"), ("all", "all"), ("all", "first")]
+    }
     assert len({tuple(s) for s in seeds.values()}) == 1
     assert seeds[("none", "all")] != evaluation_seeds("seed=5")
 
@@ -46,8 +48,16 @@ def test_pretraining_leaves_the_fresh_head_of_a_seed_unchanged(store, monkeypatc
     """Through the real pipeline: the Q head DQN starts from is the same with and without an auto-encoder."""
     heads = []
     original = loop.init_state
-    monkeypatch.setattr(loop, "init_state", lambda qnet, *a, **k: (heads.append({k: v.clone() for k, v in qnet.head.state_dict().items()}), original(qnet, *a, **k))[1])
+    monkeypatch.setattr(
+        loop,
+        "init_state",
+        lambda qnet, *a, **k: (heads.append({k: v.clone() for k, v in qnet.head.state_dict().items()}), original(qnet, *a, **k))[
+            1
+        ],
+    )
     experiment = f"test-pairing-{uuid.uuid4().hex[:8]}"
     for pretrain in ("none", "all"):
-        pipeline.run(make_cfg(*TINY, f"pretrain={pretrain}", "seed=2", f"tracking.uri={store}", f"tracking.experiment={experiment}"))
+        pipeline.run(
+            make_cfg(*TINY, f"pretrain={pretrain}", "seed=2", f"tracking.uri={store}", f"tracking.experiment={experiment}")
+        )
     assert len(heads) == 2 and all(torch.equal(heads[0][k], heads[1][k]) for k in heads[0])

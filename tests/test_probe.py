@@ -1,6 +1,5 @@
 import numpy as np
 import torch
-
 from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 
@@ -28,18 +27,29 @@ def test_edge_coherence_is_high_for_an_oriented_edge_and_low_for_noise():
 
 def test_render_mask_marks_the_hand_and_background_has_none():
     scenes = [synthetic.make_scene(0, k, 48) for k in range(2)]
-    rgb, mask = synthetic.render(0, 1, 0, 48, scenes, with_mask=True)
+    rgb, mask = synthetic.render_with_mask(0, 1, 0, 48, scenes)
     assert rgb.shape == (48, 48, 3) and 0.02 < mask.mean() < 0.8
     assert np.array_equal(rgb, synthetic.render(0, 1, 0, 48, scenes))  # the mask does not change the image
-    assert not synthetic.render(0, 3, 3, 48, scenes, with_mask=True)[1].any()
+    assert not synthetic.render_with_mask(0, 3, 3, 48, scenes)[1].any()
 
 
 def test_probe_command_measures_every_corpus_and_writes_its_report(tmp_path):
     out = tmp_path / "out"
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="probe", return_hydra_config=True, overrides=[
-            f"probe.out={out}", "probe.corpora=[none,background,mnist]", "env.image_size=36", "env.images.count=80",
-            "env.images.workers=1", f"env.images.cache={tmp_path}", "autoencoder.epochs=1", "pretrain.samples=64"])
+        cfg = compose(
+            config_name="probe",
+            return_hydra_config=True,
+            overrides=[
+                f"probe.out={out}",
+                "probe.corpora=[none,background,mnist]",
+                "env.image_size=36",
+                "env.images.count=80",
+                "env.images.workers=1",
+                f"env.images.cache={tmp_path}",
+                "autoencoder.epochs=1",
+                "pretrain.samples=64",
+            ],
+        )
         HydraConfig.instance().set_config(cfg)  # what a Hydra app sets before calling its task
         results = probe.run(cfg)
     assert set(results) == {"none", "background", "mnist", "pixels"}

@@ -73,9 +73,21 @@ def test_stable_baselines3_dqn_learns_the_game_unmodified(tmp_path):
     from stable_baselines3 import DQN
 
     env = envs.plugin(rps_cfg(tmp_path).env).make()
-    model = DQN("CnnPolicy", env, learning_starts=100, buffer_size=2000, batch_size=32, train_freq=1, learning_rate=1e-3,
-                exploration_fraction=0.3, exploration_final_eps=0.05, target_update_interval=100,
-                policy_kwargs={"features_extractor_kwargs": {"features_dim": 32}}, seed=0, device="cpu")
+    model = DQN(
+        "CnnPolicy",
+        env,
+        learning_starts=100,
+        buffer_size=2000,
+        batch_size=32,
+        train_freq=1,
+        learning_rate=1e-3,
+        exploration_fraction=0.3,
+        exploration_final_eps=0.05,
+        target_update_interval=100,
+        policy_kwargs={"features_extractor_kwargs": {"features_dim": 32}},
+        seed=0,
+        device="cpu",
+    )
     model.learn(total_timesteps=1500)
     game = env.unwrapped
     chosen, _ = model.predict(np.stack([game.images[k] for k in range(len(game.images))]), deterministic=True)
@@ -108,7 +120,7 @@ def test_evaluation_plays_held_out_hands_only(tmp_path):
     cfg = rps_cfg(tmp_path)
     image_set = imageset.for_env(cfg.env)
     evaluator = envs.plugin(cfg.env).evaluator(cfg)
-    flat = lambda images: {np.asarray(image).tobytes() for image in images}  # noqa: E731
+    flat = lambda images: {np.asarray(image).tobytes() for image in images}
     test_hands, test_labels = image_set.split("test", HANDS)
     assert flat(evaluator.images) <= flat(test_hands)  # every evaluated image is a held-out hand …
     assert flat(evaluator.images).isdisjoint(flat(image_set.split("train")[0]))  # … and none is a training image
@@ -167,12 +179,15 @@ def test_user_folder_explicit_train_test_split(tmp_path):
     assert (len(image_set.train), len(image_set.test)) == (16, 8)
 
 
-@pytest.mark.parametrize("breakage, message", [
-    ("missing_class", "lacks class sub-folder.*scissors"),
-    ("empty_class", "paper holds no images"),
-    ("bad_file", "could not be read:\n.*broken.jpg"),
-    ("no_folder", "does not exist"),
-])
+@pytest.mark.parametrize(
+    "breakage, message",
+    [
+        ("missing_class", "lacks class sub-folder.*scissors"),
+        ("empty_class", "paper holds no images"),
+        ("bad_file", "could not be read:\n.*broken.jpg"),
+        ("no_folder", "does not exist"),
+    ],
+)
 def test_bad_user_folders_get_clear_errors(tmp_path, breakage, message):
     root = tmp_path / "photos"
     for name in ("rock", "paper", "scissors"):

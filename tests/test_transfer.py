@@ -38,9 +38,18 @@ def test_copies_exactly_the_first_depth_layers_and_never_the_head(depth, copied)
 
 
 def test_conv_encoder_counts_only_weighted_layers():
-    network = OmegaConf.create({"input_scale": 1 / 255, "decoder_output": "sigmoid", "encoder": [
-        {"kind": "conv", "filters": 4, "kernel": 3, "padding": 1}, {"kind": "maxpool", "size": 2},
-        {"kind": "conv", "filters": 4, "kernel": 3, "padding": 1}, {"kind": "dense", "units": 8}]})
+    network = OmegaConf.create(
+        {
+            "input_scale": 1 / 255,
+            "decoder_output": "sigmoid",
+            "encoder": [
+                {"kind": "conv", "filters": 4, "kernel": 3, "padding": 1},
+                {"kind": "maxpool", "size": 2},
+                {"kind": "conv", "filters": 4, "kernel": 3, "padding": 1},
+                {"kind": "dense", "units": 8},
+            ],
+        }
+    )
     torch.manual_seed(0)
     ae = AutoEncoder(network, (8, 8, 3))
     qnet = QNetwork(network, (8, 8, 3), 3)

@@ -13,8 +13,12 @@ from daqn.data.classes import CLASSES
 
 
 def parser() -> argparse.ArgumentParser:
-    top = argparse.ArgumentParser(prog="python -m daqn.camera", description="The robot's camera side of the game.",
-                                  epilog=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    top = argparse.ArgumentParser(
+        prog="python -m daqn.camera",
+        description="The robot's camera side of the game.",
+        epilog=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     commands = top.add_subparsers(dest="command", required=True)
     cap = commands.add_parser("capture", help="take labelled photos into the folder layout env.images.path reads")
     cap.add_argument("--source", default="0", help="camera index, video file or URL (default 0)")

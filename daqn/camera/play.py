@@ -19,7 +19,8 @@ def play(args: argparse.Namespace) -> list[tuple[str, float]]:
     qnet = fetch_policy(args.model, args.tracking_uri)
     size = qnet.obs_shape[0]
     source = open_source(args.source)
-    writer, decisions = None, []
+    writer = None
+    decisions: list[tuple[str, float]] = []
     while args.max_frames is None or len(decisions) < args.max_frames:
         ok, frame = source.read()
         if not ok:
@@ -34,7 +35,7 @@ def play(args: argparse.Namespace) -> list[tuple[str, float]]:
             cv2.putText(frame, f"{hand} {latency_ms:.1f} ms", (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 255, 0), 2)
             if writer is None:
                 h, w = frame.shape[:2]
-                writer = cv2.VideoWriter(args.save, cv2.VideoWriter_fourcc(*"MJPG"), 10, (w, h))
+                writer = cv2.VideoWriter(args.save, cv2.VideoWriter.fourcc(*"MJPG"), 10, (w, h))
             writer.write(frame)
     source.release()
     if writer is not None:

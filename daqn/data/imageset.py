@@ -22,17 +22,25 @@ log = logging.getLogger(__name__)
 
 # The embedded set as conf/env/rps.yaml describes it (a test keeps the two equal): what
 # `gym.make("daqn/RockPaperScissors-v0")` plays on without a config.
-EMBEDDED = {"path": None, "count": 50000, "seed": 0, "mid_change": 0.2, "workers": 2, "test_fraction": 0.1,
-            "split_seed": 0, "cache": None}
+EMBEDDED = {
+    "path": None,
+    "count": 50000,
+    "seed": 0,
+    "mid_change": 0.2,
+    "workers": 2,
+    "test_fraction": 0.1,
+    "split_seed": 0,
+    "cache": None,
+}
 SPLITS = ("train", "test")
 
 
 @dataclass(frozen=True)
 class ImageSet:
-    images: np.ndarray   # (N, H, W, 3) uint8 RGB
-    labels: np.ndarray   # (N,) int64 index into CLASSES
-    train: np.ndarray    # indices of the training split
-    test: np.ndarray     # indices of the held-out split: never used for pretraining or DQN
+    images: np.ndarray  # (N, H, W, 3) uint8 RGB
+    labels: np.ndarray  # (N,) int64 index into CLASSES
+    train: np.ndarray  # indices of the training split
+    test: np.ndarray  # indices of the held-out split: never used for pretraining or DQN
 
     def split(self, part: str, classes: tuple[str, ...] = CLASSES) -> tuple[np.ndarray, np.ndarray]:
         """(images, labels) of one split restricted to `classes`, in index order."""
@@ -59,8 +67,14 @@ def stratified_split(labels: np.ndarray, test_fraction: float, seed: int) -> tup
 
 def generated(images_cfg: DictConfig, size: int) -> tuple[np.ndarray, np.ndarray]:
     """The embedded set at `size`, generated once and cached."""
-    key = {"source": "generated", "count": images_cfg.count, "size": size, "seed": images_cfg.seed,
-           "mid_change": images_cfg.mid_change, "version": synthetic.VERSION}
+    key = {
+        "source": "generated",
+        "count": images_cfg.count,
+        "size": size,
+        "seed": images_cfg.seed,
+        "mid_change": images_cfg.mid_change,
+        "version": synthetic.VERSION,
+    }
 
     def build() -> dict[str, np.ndarray]:
         start = time.perf_counter()
@@ -88,7 +102,9 @@ def load(images_cfg: DictConfig, size: int) -> ImageSet:
 
 @functools.lru_cache(maxsize=4)
 def _loaded(images_yaml: str, size: int) -> ImageSet:
-    return load(OmegaConf.create(images_yaml), size)
+    images_cfg = OmegaConf.create(images_yaml)
+    assert isinstance(images_cfg, DictConfig)
+    return load(images_cfg, size)
 
 
 def for_env(env_cfg: DictConfig) -> ImageSet:
@@ -108,6 +124,6 @@ def hands(size: int, photo_folder: str | None, split: str) -> tuple[np.ndarray |
     if photo_folder:
         return load(spec, size).split(split, HANDS)
     labels = synthetic.labels_for(spec.count)
-    part = dict(zip(SPLITS, stratified_split(labels, spec.test_fraction, spec.split_seed)))[split]
+    part = dict(zip(SPLITS, stratified_split(labels, spec.test_fraction, spec.split_seed), strict=False))[split]
     idx = split_indices(labels, part, HANDS)
     return synthetic.Rendered(idx, size, spec.seed, spec.mid_change), labels[idx]

@@ -74,8 +74,9 @@ def read_folder(folder: Path, size: int) -> tuple[np.ndarray, np.ndarray]:
 
 def fingerprint(folder: Path) -> list[tuple[str, int, int]]:
     """Every file below `folder` as (relative name, size, modification time): a changed photo changes it."""
-    return [(str(p.relative_to(folder)), p.stat().st_size, p.stat().st_mtime_ns)
-            for p in sorted(folder.rglob("*")) if p.is_file()]
+    return [
+        (str(p.relative_to(folder)), p.stat().st_size, p.stat().st_mtime_ns) for p in sorted(folder.rglob("*")) if p.is_file()
+    ]
 
 
 def load(path: str | Path, size: int, cache: Path) -> dict[str, np.ndarray]:
@@ -89,7 +90,10 @@ def load(path: str | Path, size: int, cache: Path) -> dict[str, np.ndarray]:
             images, labels = read_folder(folder, size)
             return {"images": images, "labels": labels}
         (train_x, train_y), (test_x, test_y) = (read_folder(folder / part, size) for part in ("train", "test"))
-        return {"images": np.concatenate([train_x, test_x]), "labels": np.concatenate([train_y, test_y]),
-                "is_test": np.arange(len(train_y) + len(test_y)) >= len(train_y)}
+        return {
+            "images": np.concatenate([train_x, test_x]),
+            "labels": np.concatenate([train_y, test_y]),
+            "is_test": np.arange(len(train_y) + len(test_y)) >= len(train_y),
+        }
 
     return cached_arrays(cache, key, build)

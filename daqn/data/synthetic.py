@@ -33,15 +33,26 @@ GESTURES = {
     "scissors": np.array([0.1, 1.0, 1.0, 0.0, 0.0]),
 }
 # Skin tones (BGR), light to dark; each image jitters around one.
-SKIN = np.array([[189, 224, 255], [160, 200, 241], [134, 180, 224], [110, 160, 198],
-                 [84, 128, 176], [60, 98, 141], [45, 72, 107], [35, 55, 80]], dtype=np.float64)
+SKIN = np.array(
+    [
+        [189, 224, 255],
+        [160, 200, 241],
+        [134, 180, 224],
+        [110, 160, 198],
+        [84, 128, 176],
+        [60, 98, 141],
+        [45, 72, 107],
+        [35, 55, 80],
+    ],
+    dtype=np.float64,
+)
 # Finger base x (palm widths, thumb side first), length and width relative to the palm.
 FINGER_X = np.array([-0.36, -0.12, 0.12, 0.36])
 FINGER_LEN = np.array([1.0, 1.12, 1.04, 0.82])
 FINGER_W = np.array([0.2, 0.21, 0.19, 0.17])
 
-VERSION = 5        # bump when a change alters the images: cached sets are keyed by it
-SCENES = 32       # distinct backgrounds: too few and an auto-encoder memorises rooms instead of learning images
+VERSION = 5  # bump when a change alters the images: cached sets are keyed by it
+SCENES = 32  # distinct backgrounds: too few and an auto-encoder memorises rooms instead of learning images
 SCENE_SCALE = 1.6  # scenes are larger than a frame so the camera can move over them
 
 
@@ -79,7 +90,17 @@ def make_scene(seed: int, index: int, size: int) -> np.ndarray:
         centre = tuple(int(v) for v in rng.integers(0, side, 2))
         axes = tuple(int(v) for v in rng.integers(side // 20, side // 6, 2))
         tone = SKIN[rng.integers(len(SKIN))] * rng.uniform(0.8, 1.15)
-        cv2.ellipse(scene, centre, axes, float(rng.uniform(0, 180)), 0, 360, tuple(float(c) for c in np.clip(tone, 0, 255)), -1, cv2.LINE_AA)
+        cv2.ellipse(
+            scene,
+            centre,
+            axes,
+            float(rng.uniform(0, 180)),
+            0,
+            360,
+            tuple(float(c) for c in np.clip(tone, 0, 255)),
+            -1,
+            cv2.LINE_AA,
+        )
     if rng.random() < 0.6:  # a bright window
         x0, y0 = rng.integers(0, side * 3 // 4, 2)
         cv2.rectangle(scene, (int(x0), int(y0)), (int(x0 + side // 4), int(y0 + side // 5)), (235, 240, 245), -1)
@@ -104,9 +125,9 @@ def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: flo
         extension = t * extension + (1 - t) * other
     extension = np.clip(extension + rng.normal(0, 0.06, 5), 0, 1)
 
-    palm = size * rng.uniform(0.2, 0.3)              # palm width in pixels: distance to camera
-    angle = math.radians(rng.uniform(-30, 30))          # wrist rotation
-    mirror = -1.0 if rng.random() < 0.5 else 1.0        # left or right hand
+    palm = size * rng.uniform(0.2, 0.3)  # palm width in pixels: distance to camera
+    angle = math.radians(rng.uniform(-30, 30))  # wrist rotation
+    mirror = -1.0 if rng.random() < 0.5 else 1.0  # left or right hand
     wrist = np.array([rng.uniform(0.3, 0.7) * size, rng.uniform(0.7, 1.05) * size])  # height and position
     rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
 
@@ -140,7 +161,7 @@ def _hand(img: np.ndarray, rng: np.random.Generator, label: str, mid_change: flo
         v_sign = (2 * k - 1) if label == "scissors" and k < 2 else 0  # the V of scissors: index and middle apart
         tilt = math.radians(((k - 1.5) * spread + v_sign * scissor_v) * e)
         base = np.array([FINGER_X[k], 1.02])
-        length = FINGER_LEN[k] * (0.28 + 0.72 * e)      # a curled finger shows only its knuckle
+        length = FINGER_LEN[k] * (0.28 + 0.72 * e)  # a curled finger shows only its knuckle
         tip = base + length * np.array([math.sin(tilt), math.cos(tilt)])
         width = FINGER_W[k] * palm
         _capsule(img, to_px(*base), to_px(*tip), width + 2, shade)
@@ -177,7 +198,7 @@ def _camera(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     gain = rng.uniform(0.55, 1.35)
     balance = rng.uniform(0.8, 1.2, 3).astype(np.float32)
     x = np.power(np.clip(x * gain * balance, 0, 1), rng.uniform(0.75, 1.35))
-    h, w = x.shape[:2]
+    _h, w = x.shape[:2]
     if rng.random() < 0.5:  # uneven light from one side
         ramp = np.linspace(rng.uniform(0.6, 1.0), rng.uniform(1.0, 1.3), w, dtype=np.float32)
         x = x * (ramp[None, :, None] if rng.random() < 0.5 else ramp[:, None, None])
@@ -187,16 +208,19 @@ def _camera(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     x = x + rng.normal(0, rng.uniform(0.005, 0.04), x.shape).astype(np.float32)
     out = (np.clip(x, 0, 1) * 255).astype(np.uint8)
     quality = int(rng.integers(30, 95))
-    ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    _, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return np.asarray(cv2.imdecode(buf, cv2.IMREAD_COLOR))
 
 
-def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray], mid_change: float = 0.2,
-           with_mask: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-    """Image `index` of the set: class `label` (an index into CLASSES), size x size x 3 RGB uint8.
+def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray], mid_change: float = 0.2) -> np.ndarray:
+    """Image `index` of the set: class `label` (an index into CLASSES), size x size x 3 RGB uint8."""
+    return render_with_mask(seed, index, label, size, scenes, mid_change)[0]
 
-    `with_mask` also returns the pixels the hand covers (for measuring how hands differ from scenes).
-    """
+
+def render_with_mask(
+    seed: int, index: int, label: int, size: int, scenes: list[np.ndarray], mid_change: float = 0.2
+) -> tuple[np.ndarray, np.ndarray]:
+    """`render`'s image and the pixels the hand covers (for measuring how hands differ from scenes)."""
     rng = np.random.default_rng([seed, index])
     scene = scenes[rng.integers(len(scenes))]
     crop = int(size * rng.uniform(1.0, SCENE_SCALE * 0.95))  # camera zoom
@@ -211,7 +235,7 @@ def render(seed: int, index: int, label: int, size: int, scenes: list[np.ndarray
         cv2.ellipse(img, centre, axes, float(rng.uniform(0, 180)), 0, 360, _color(rng), -1, cv2.LINE_AA)
     hand = _hand(img, rng, CLASSES[label], mid_change) if CLASSES[label] != "background" else np.zeros((size, size), bool)
     rgb = cv2.cvtColor(_camera(img, rng), cv2.COLOR_BGR2RGB)
-    return (rgb, hand) if with_mask else rgb
+    return rgb, hand
 
 
 def labels_for(count: int) -> np.ndarray:

@@ -32,18 +32,24 @@ class TrainState:
     target: nn.Module
     optimizer: torch.optim.Optimizer
     replay: ReplayMemory
-    rng: np.random.Generator          # exploration and replay sampling
-    step: int = 0                     # DQN steps done (keras-rl's `step` of the next action)
-    updates: int = 0                  # gradient steps done
+    rng: np.random.Generator  # exploration and replay sampling
+    step: int = 0  # DQN steps done (keras-rl's `step` of the next action)
+    updates: int = 0  # gradient steps done
     episodes: int = 0
     history: list = field(default_factory=list)  # (step, metrics) of every evaluation
 
     def state_dict(self) -> dict:
         return {
-            "qnet": self.qnet.state_dict(), "target": self.target.state_dict(),
-            "optimizer": self.optimizer.state_dict(), "replay": self.replay.state_dict(),
-            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-            "step": self.step, "updates": self.updates, "episodes": self.episodes, "history": self.history,
+            "qnet": self.qnet.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "replay": self.replay.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "step": self.step,
+            "updates": self.updates,
+            "episodes": self.episodes,
+            "history": self.history,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -61,8 +67,10 @@ def init_state(qnet: nn.Module, env: gym.Env, agent: DictConfig, semantics: Dict
     target = copy.deepcopy(qnet).eval()  # the target network only ever predicts
     target.requires_grad_(False)
     space = env.observation_space
+    assert space.shape is not None and space.dtype is not None, "DQN needs an observation space with a shape and dtype"
     return TrainState(
-        qnet=qnet, target=target,
+        qnet=qnet,
+        target=target,
         optimizer=optim.make(agent.optimizer, qnet.parameters(), agent.lr, where="agent"),
         replay=ReplayMemory(agent.memory, space.shape, space.dtype, semantics.sampling),
         rng=np.random.default_rng(seed),
@@ -111,8 +119,9 @@ def train(
         """keras-rl's backward after storing: maybe a gradient step, then the target update."""
         if step > agent.warmup and step % agent.train_interval == 0:
             batch = state.replay.sample(agent.batch_size, state.rng, device)
-            out = learner.update(state.qnet, state.target, state.optimizer, batch, agent.gamma, agent.double_dqn,
-                                 agent.delta_clip, agent.grad_clip)
+            out = learner.update(
+                state.qnet, state.target, state.optimizer, batch, agent.gamma, agent.double_dqn, agent.delta_clip, agent.grad_clip
+            )
             state.updates += 1
             window["loss"].append(out["loss"])
             window["mean_q"].append(out["mean_q"])
@@ -124,7 +133,8 @@ def train(
     if state.step == 0:
         run_evaluation()
     obs, _ = env.reset(seed=seed)
-    episode_reward, window = 0.0, {"loss": [], "mean_q": [], "episode_reward": []}
+    episode_reward = 0.0
+    window: dict[str, list[float]] = {"loss": [], "mean_q": [], "episode_reward": []}
     clock, clock_step = time.perf_counter(), state.step
     while state.step < steps:
         step = state.step
@@ -133,7 +143,7 @@ def train(
         action = explorer.act(q, step, state.rng)
         next_obs, reward, terminated, truncated, _ = env.step(action)
         terminal = terminated or (truncated and semantics.timelimit_terminal)
-        state.replay.add(obs, action, reward, next_obs, terminal)
+        state.replay.add(obs, action, float(reward), next_obs, terminal)
         episode_reward += float(reward)
         backward(step)
 
@@ -151,9 +161,12 @@ def train(
         if state.step % log_every == 0 or state.step == steps:
             elapsed = time.perf_counter() - clock
             metrics = {f"train/{k}": float(np.mean(v)) for k, v in window.items() if v}
-            metrics |= {"train/exploration": explorer.value(state.step), "train/episodes": state.episodes,
-                        "train/updates": state.updates,
-                        "perf/steps_per_sec": (state.step - clock_step) / max(elapsed, 1e-9)}
+            metrics |= {
+                "train/exploration": explorer.value(state.step),
+                "train/episodes": state.episodes,
+                "train/updates": state.updates,
+                "perf/steps_per_sec": (state.step - clock_step) / max(elapsed, 1e-9),
+            }
             log_metrics(metrics, state.step)
             window = {k: [] for k in window}
         if state.step % eval_every == 0 or state.step == steps:

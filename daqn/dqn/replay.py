@@ -25,9 +25,9 @@ SAMPLING = ("keras_rl", "uniform")
 class Batch(NamedTuple):
     """Sampled transitions as tensors on the training device (one row per transition)."""
 
-    obs: torch.Tensor       # observations, in their stored dtype
-    action: torch.Tensor    # int64
-    reward: torch.Tensor    # float32
+    obs: torch.Tensor  # observations, in their stored dtype
+    action: torch.Tensor  # int64
+    reward: torch.Tensor  # float32
     next_obs: torch.Tensor
     terminal: torch.Tensor  # float32: 1 = the target does not bootstrap
 
@@ -86,9 +86,15 @@ class ReplayMemory:
     def state_dict(self) -> dict:
         n = self.size
         return {
-            "capacity": self.capacity, "size": n, "cursor": self.cursor,
-            "obs": self.obs[:n].copy(), "next_obs": self.next_obs[:n].copy(), "action": self.action[:n].copy(),
-            "reward": self.reward[:n].copy(), "terminal": self.terminal[:n].copy(), "padding": self.padding[:n].copy(),
+            "capacity": self.capacity,
+            "size": n,
+            "cursor": self.cursor,
+            "obs": self.obs[:n].copy(),
+            "next_obs": self.next_obs[:n].copy(),
+            "action": self.action[:n].copy(),
+            "reward": self.reward[:n].copy(),
+            "terminal": self.terminal[:n].copy(),
+            "padding": self.padding[:n].copy(),
         }
 
     def load_state_dict(self, state: dict) -> None:

@@ -24,7 +24,9 @@ def plugin(env: DictConfig) -> EnvPlugin:
     try:
         cls = getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError, ValueError) as error:
-        raise ConfigError(f"env.plugin={env.get('plugin')!r} cannot be loaded ({error}); it names an EnvPlugin as module:Class") from error
+        raise ConfigError(
+            f"env.plugin={env.get('plugin')!r} cannot be loaded ({error}); it names an EnvPlugin as module:Class"
+        ) from error
     if not (isinstance(cls, type) and issubclass(cls, EnvPlugin)):
         raise ConfigError(f"env.plugin={env.plugin!r} is not an EnvPlugin subclass")
     return cls(env)

@@ -6,7 +6,6 @@ a draw, -1 for a loss. Its plug-in pretrains on the game's images (all, or backg
 or on MNIST, and tests by the greedy win ratio on held-out hand images.
 """
 
-from collections.abc import Sequence
 from pathlib import Path
 
 import gymnasium as gym
@@ -35,10 +34,16 @@ class RockPaperScissorsEnv(gym.Env):
     and `split` ("train" or "test") choose another; `hands` = (images, labels) already loaded
     (DAQN's pipeline passes its image set's) replaces all three."""
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata = {"render_modes": ["rgb_array"]}  # noqa: RUF012  (gymnasium declares it per instance)
 
-    def __init__(self, size: int = 120, photos: str | None = None, split: str = "train",
-                 hands: tuple[Sequence[np.ndarray], np.ndarray] | None = None, render_mode: str | None = None):
+    def __init__(
+        self,
+        size: int = 120,
+        photos: str | None = None,
+        split: str = "train",
+        hands: tuple[np.ndarray | synthetic.Rendered, np.ndarray] | None = None,
+        render_mode: str | None = None,
+    ):
         images, labels = hands if hands is not None else imageset.hands(size, photos, split)
         if len(images) == 0:
             raise ValueError("the game needs at least one hand image")
@@ -85,8 +90,11 @@ class WinRatio:
 
     def __call__(self, qnet: nn.Module) -> dict[str, float]:
         result = outcome(self.opponents, self._chosen(qnet))
-        return {"eval/win_ratio": float((result == 1).mean()), "eval/draw_ratio": float((result == 0).mean()),
-                "eval/reward": float(result.mean())}
+        return {
+            "eval/win_ratio": float((result == 1).mean()),
+            "eval/draw_ratio": float((result == 0).mean()),
+            "eval/reward": float(result.mean()),
+        }
 
     def confusion(self, qnet: nn.Module) -> np.ndarray:
         """Counts of (opponent's hand, chosen hand) over the trials."""
@@ -131,8 +139,9 @@ class RockPaperScissors(EnvPlugin):
         """Training images of every class (`all`) or of the background (`background`), or MNIST digits;
         test images never reach pretraining."""
         if pretrain.corpus == "mnist":
-            return mnist.as_rgb_images(subset(mnist.load_digits(mnist.location(pretrain.file)), pretrain.samples, seed),
-                                       self.env.image_size)
+            return mnist.as_rgb_images(
+                subset(mnist.load_digits(mnist.location(pretrain.file)), pretrain.samples, seed), self.env.image_size
+            )
         classes = CLASSES if pretrain.corpus == "all" else ("background",)
         images, _ = self.image_set().split("train", classes)
         if len(images) == 0:

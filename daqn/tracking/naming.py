@@ -28,7 +28,7 @@ def variant_name(method: str, swept: list[str], overrides: list[str]) -> str:
     values = []
     for override in OverridesParser.create().parse_overrides(overrides):
         if override.key_or_group in varied:
-            values.append(f"{override.key_or_group}={override.input_line.partition('=')[2]}")
+            values.append(f"{override.key_or_group}={str(override.input_line).partition('=')[2]}")
     return f"{method}[{','.join(sorted(values))}]" if values else method
 
 

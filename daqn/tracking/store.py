@@ -48,5 +48,8 @@ def find_finished_run(tracking: DictConfig, tags: dict[str, str]) -> str | None:
 
 def download(run_id: str, artifact: str, folder: Path | None, uri: str | None = None) -> Path:
     """One artifact of a run, fetched into `folder` (a temporary one if None) from the store `uri` names."""
-    return Path(mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path=artifact,
-                                                    dst_path=str(folder) if folder else None, tracking_uri=tracking_uri(uri)))
+    return Path(
+        mlflow.artifacts.download_artifacts(
+            run_id=run_id, artifact_path=artifact, dst_path=str(folder) if folder else None, tracking_uri=tracking_uri(uri)
+        )
+    )

@@ -26,8 +26,8 @@ SWEPT_FILE = "swept_keys.json"
 
 @dataclass(frozen=True)
 class JobContext:
-    sweep_id: str | None = None      # the sweep folder, when this job is part of a multirun
-    parent: str | None = None        # the sweep's parent run id
+    sweep_id: str | None = None  # the sweep folder, when this job is part of a multirun
+    parent: str | None = None  # the sweep's parent run id
     swept: list[str] = field(default_factory=list)  # the keys the sweep varies
 
 
@@ -71,7 +71,9 @@ class SweepParentRun(Callback):
             client, _ = store.client_for(config.tracking)
             # The public `return_value` re-raises the job's exception; `_return_value` holds it.
             error = f"{type(job_return._return_value).__name__}: {job_return._return_value}"
-            client.set_tag(parent, f"failed_job.{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000])
+            client.set_tag(
+                parent, f"failed_job.{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000]
+            )
 
     @staticmethod
     def _close(client: mlflow.MlflowClient, run_id: str) -> None:
