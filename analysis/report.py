@@ -125,7 +125,7 @@ def markdown(results: pd.DataFrame, metric: str, threshold: float | None) -> str
     return "\n".join(lines) + "\n"
 
 
-def parent_run(client: mlflow.MlflowClient, runs: list, parent: str | None) -> str | None:
+def parent_run(runs: list, parent: str | None) -> str | None:
     """The one sweep parent run of the selected runs, if there is exactly one."""
     if parent:
         return parent
@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     print(markdown(results, metric, args.threshold))
     print(f"figures and tables in {out}/")
 
-    parent = parent_run(client, runs, args.parent)
+    parent = parent_run(runs, args.parent)
     if parent:
         for path in [*figures, out / "results.md", out / "results.csv"]:
             client.log_artifact(parent, str(path), "analysis")
