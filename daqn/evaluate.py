@@ -37,12 +37,14 @@ class GreedyEpisodes:
     """Mean and std of the return of greedy episodes, one per seed, run side by side in `envs`.
 
     The same start seeds are used at every evaluation, so curves compare policies, not luck.
+    With `epsilon` > 0 each action is a uniformly random one with that probability (keras-rl's
+    test policy on Atari), drawn from a generator seeded like the episodes.
     """
 
-    def __init__(self, envs: gym.vector.VectorEnv, seeds: list[int]):
+    def __init__(self, envs: gym.vector.VectorEnv, seeds: list[int], epsilon: float = 0.0):
         if envs.num_envs != len(seeds):
             raise ValueError(f"{envs.num_envs} envs for {len(seeds)} episode seeds")
-        self.envs, self.seeds = envs, seeds
+        self.envs, self.seeds, self.epsilon = envs, seeds, epsilon
 
     @torch.no_grad()
     def __call__(self, qnet: nn.Module) -> dict[str, float]:
@@ -50,8 +52,13 @@ class GreedyEpisodes:
         obs, _ = self.envs.reset(seed=self.seeds)  # type: ignore[arg-type]  # gymnasium takes one seed per env
         returns = np.zeros(len(self.seeds))
         done = np.zeros(len(self.seeds), dtype=bool)
+        rng = np.random.default_rng(self.seeds)
+        n_actions = int(self.envs.single_action_space.n)  # type: ignore[attr-defined]
         while not done.all():
             actions = qnet(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
+            if self.epsilon > 0:
+                explore = rng.random(len(actions)) < self.epsilon
+                actions = np.where(explore, rng.integers(n_actions, size=len(actions)), actions)
             obs, reward, terminated, truncated, _ = self.envs.step(actions)
             returns += np.where(done, 0.0, reward)
             done |= terminated | truncated

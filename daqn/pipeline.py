@@ -110,7 +110,7 @@ def run(cfg: DictConfig) -> dict:
         for path in plugin.artifacts(out):
             run.log_artifact(path)
 
-        state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, cfg.seed)
+        state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, cfg.seed, plugin.frame_stack())
         evaluator = plugin.evaluator(cfg)
 
         def checkpoint(s: loop.TrainState) -> None:

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from daqn.dqn import replay
 from daqn.dqn.replay import ReplayMemory
 
 CPU = torch.device("cpu")
@@ -72,3 +73,57 @@ def test_state_dict_round_trip():
     b = restored.sample(8, np.random.default_rng(1), CPU)
     for field_a, field_b in zip(a, b, strict=True):
         torch.testing.assert_close(field_a, field_b)
+
+
+def stacked_episodes(lengths, stack=3):
+    """Transitions of episodes whose observation stacks the last `stack` frames, zero-padded at the start
+    (as gymnasium's FrameStackObservation shows them): [(obs, action, next_obs, terminal, ends_episode)]."""
+    transitions, value = [], 0
+    for episode, length in enumerate(lengths):
+        frames = []
+        for _ in range(length + 1):  # the final observation too
+            value += 1
+            frames.append(np.full((2, 2), value, np.uint8))
+
+        def stack_at(t, frames=frames):
+            picked = [frames[i] if i >= 0 else np.zeros((2, 2), np.uint8) for i in range(t - stack + 1, t + 1)]
+            return np.stack(picked, axis=-1)
+
+        for t in range(length):
+            ends = t == length - 1
+            transitions.append((stack_at(t), len(transitions), stack_at(t + 1), ends and episode % 2 == 0, ends))
+    return transitions
+
+
+@pytest.mark.parametrize("capacity, semantics", [(100, "keras_rl"), (100, "uniform"), (13, "keras_rl"), (13, "uniform")])
+def test_frame_replay_rebuilds_every_stack_and_next_stack_across_episode_starts(capacity, semantics):
+    memory = replay.make(capacity, (2, 2, 3), np.uint8, semantics, frame_stack=3)
+    assert isinstance(memory, replay.FrameReplay)
+    transitions = stacked_episodes([4, 1, 5, 2, 6, 3])
+    for obs, action, next_obs, terminal, ends in transitions:
+        memory.add(obs, action, 0.0, next_obs, terminal)
+        if ends:
+            memory.end_episode(next_obs, padding=semantics == "keras_rl")
+    truth = {action: (obs, next_obs, terminal) for obs, action, next_obs, terminal, _ in transitions}
+    rng, seen = np.random.default_rng(0), set()
+    for _ in range(200):
+        batch = memory.sample(8, rng, CPU)
+        for k, action in enumerate(batch.action.tolist()):
+            obs, next_obs, terminal = truth[action]
+            np.testing.assert_array_equal(batch.obs[k].numpy(), obs)
+            np.testing.assert_array_equal(batch.next_obs[k].numpy(), next_obs)
+            assert batch.terminal[k] == float(terminal)
+            seen.add(action)
+    # Everything stored can be drawn but the newest transition (its next frame comes with the next step)
+    # and, once the ring has wrapped, the oldest slots whose earlier frames were overwritten.
+    stored = [i for i in range(memory.size) if not memory.padding[memory._slots(np.array(i))]]
+    assert len(seen) >= len(stored) - 3 and max(seen) == len(transitions) - 1  # the last episode has ended
+
+
+def test_frame_replay_stores_a_frame_per_transition():
+    frames = replay.make(1000, (88, 88, 4), np.uint8, "uniform", frame_stack=4)
+    whole = replay.make(1000, (88, 88, 4), np.uint8, "uniform", frame_stack=0)
+    assert frames.nbytes / 1000 < 88 * 88 + 32  # one 88x88 frame and the transition's fields
+    assert whole.nbytes / frames.nbytes > 7  # against two whole 4-frame stacks per transition
+    with pytest.raises(ValueError, match="frame_stack=4 but observations have shape"):
+        replay.make(10, (4, 88, 88), np.uint8, "uniform", frame_stack=4)

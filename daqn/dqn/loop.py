@@ -20,7 +20,7 @@ from torch import nn
 from daqn import optim
 from daqn.dqn import learner
 from daqn.dqn.explore import Explorer
-from daqn.dqn.replay import ReplayMemory
+from daqn.dqn import replay as replays
 from daqn.nets import evaluating
 
 log = logging.getLogger(__name__)
@@ -31,7 +31,7 @@ class TrainState:
     qnet: nn.Module
     target: nn.Module
     optimizer: torch.optim.Optimizer
-    replay: ReplayMemory
+    replay: replays.Replay
     rng: np.random.Generator  # exploration and replay sampling
     step: int = 0  # DQN steps done (keras-rl's `step` of the next action)
     updates: int = 0  # gradient steps done
@@ -63,7 +63,10 @@ class TrainState:
         self.history = state["history"]
 
 
-def init_state(qnet: nn.Module, env: gym.Env, agent: DictConfig, semantics: DictConfig, seed: int) -> TrainState:
+def init_state(
+    qnet: nn.Module, env: gym.Env, agent: DictConfig, semantics: DictConfig, seed: int, frame_stack: int = 0
+) -> TrainState:
+    """A fresh training state; `frame_stack` > 1 stores stacked observations frame by frame (replay.FrameReplay)."""
     target = copy.deepcopy(qnet).eval()  # the target network only ever predicts
     target.requires_grad_(False)
     space = env.observation_space
@@ -72,7 +75,7 @@ def init_state(qnet: nn.Module, env: gym.Env, agent: DictConfig, semantics: Dict
         qnet=qnet,
         target=target,
         optimizer=optim.make(agent.optimizer, qnet.parameters(), agent.lr, where="agent"),
-        replay=ReplayMemory(agent.memory, space.shape, space.dtype, semantics.sampling),
+        replay=replays.make(agent.memory, space.shape, space.dtype, semantics.sampling, frame_stack),
         rng=np.random.default_rng(seed),
     )
 
@@ -151,8 +154,8 @@ def train(
             state.episodes += 1
             window["episode_reward"].append(episode_reward)
             episode_reward = 0.0
+            state.replay.end_episode(next_obs, padding=semantics.episode_end_update)
             if semantics.episode_end_update:
-                state.replay.add_padding()
                 backward(step + 1)
             next_obs, _ = env.reset()
         obs = next_obs

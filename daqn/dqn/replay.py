@@ -10,6 +10,10 @@ Padding entries are what keras-rl's post-episode `backward(0., terminal=False)` 
 take a slot of the capacity and are never returned. (keras-rl itself does not check the oldest
 entry of a full ring for padding, so about one draw in its capacity can be a junk transition;
 that quirk is not copied.)
+
+Two memories: `ReplayMemory` stores each transition's observation and next observation whole;
+`FrameReplay`, for observations that stack the last K frames (Atari), stores each frame once
+and rebuilds both stacks from indices, as keras-rl's SequentialMemory and DQN Zoo do.
 """
 
 from typing import NamedTuple
@@ -32,14 +36,16 @@ class Batch(NamedTuple):
     terminal: torch.Tensor  # float32: 1 = the target does not bootstrap
 
 
-class ReplayMemory:
-    def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, sampling: str = "uniform"):
+class Replay:
+    """The ring of slots both memories share: per-transition fields, padding, and the sampling rule."""
+
+    newest_sampled = True  # whether `uniform` may return the newest slot (its next state is stored with it)
+
+    def __init__(self, capacity: int, sampling: str):
         if sampling not in SAMPLING:
             raise ConfigError(f"semantics.sampling={sampling!r}; valid: {', '.join(SAMPLING)}")
         self.capacity = int(capacity)
         self.sampling = sampling
-        self.obs = np.zeros((self.capacity, *obs_shape), dtype=obs_dtype)
-        self.next_obs = np.zeros_like(self.obs)
         self.action = np.zeros(self.capacity, dtype=np.int64)
         self.reward = np.zeros(self.capacity, dtype=np.float32)
         self.terminal = np.zeros(self.capacity, dtype=np.float32)  # 1 = the target does not bootstrap
@@ -53,6 +59,62 @@ class ReplayMemory:
         self.size = min(self.size + 1, self.capacity)
         return i
 
+    def _slots(self, logical: np.ndarray) -> np.ndarray:
+        """Array slots of logical positions (0 = the oldest entry)."""
+        return (self.cursor - self.size + logical) % self.capacity
+
+    def _logical(self, batch_size: int, rng: np.random.Generator, low: int = 0) -> np.ndarray:
+        """Logical positions of a batch, in [low, size), by the sampling rule; never padding."""
+        newest_out = self.sampling == "keras_rl" or not self.newest_sampled
+        span = self.size - newest_out - low
+        if span < 1:
+            raise ValueError(f"the replay holds no transition to sample yet ({self.size} entries)")
+        if self.sampling == "keras_rl" and span >= batch_size:
+            logical = rng.choice(span, size=batch_size, replace=False)
+        else:  # keras-rl too falls back to drawing with replacement while the memory is small
+            logical = rng.integers(0, span, size=batch_size)
+        logical += low
+        while (bad := self.padding[self._slots(logical)]).any():
+            logical[bad] = low + rng.integers(0, span, size=int(bad.sum()))
+        return logical
+
+    def _batch(self, obs: np.ndarray, idx: np.ndarray, next_obs: np.ndarray, device: torch.device) -> Batch:
+        arrays = (obs, self.action[idx], self.reward[idx], next_obs, self.terminal[idx])
+        return Batch(*(torch.from_numpy(a).to(device) for a in arrays))
+
+    def __len__(self) -> int:
+        return self.size
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes the memory's arrays take at full capacity."""
+        return sum(a.nbytes for a in vars(self).values() if isinstance(a, np.ndarray))
+
+    _STORED: tuple[str, ...] = ("action", "reward", "terminal", "padding")
+
+    def state_dict(self) -> dict:
+        n = self.size
+        return {"capacity": self.capacity, "size": n, "cursor": self.cursor} | {
+            key: getattr(self, key)[:n].copy() for key in self._STORED
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["capacity"] != self.capacity:
+            raise ValueError(f"replay capacity {state['capacity']} in checkpoint, {self.capacity} in config")
+        n = self.size = state["size"]
+        self.cursor = state["cursor"]
+        for key in self._STORED:
+            getattr(self, key)[:n] = state[key]
+
+
+class ReplayMemory(Replay):
+    _STORED = (*Replay._STORED, "obs", "next_obs")
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, sampling: str = "uniform"):
+        super().__init__(capacity, sampling)
+        self.obs = np.zeros((self.capacity, *obs_shape), dtype=obs_dtype)
+        self.next_obs = np.zeros_like(self.obs)
+
     def add(self, obs, action: int, reward: float, next_obs, terminal: bool) -> None:
         i = self._advance()
         self.obs[i], self.action[i], self.reward[i] = obs, action, reward
@@ -61,46 +123,73 @@ class ReplayMemory:
     def add_padding(self) -> None:
         self.padding[self._advance()] = True
 
-    def _slots(self, logical: np.ndarray) -> np.ndarray:
-        """Array slots of logical positions (0 = the oldest entry)."""
-        return (self.cursor - self.size + logical) % self.capacity
-
-    def _indices(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
-        span = self.size - (self.sampling == "keras_rl")  # keras-rl: not the newest, its next state is not stored yet
-        if self.sampling == "keras_rl" and span >= batch_size:
-            logical = rng.choice(span, size=batch_size, replace=False)
-        else:  # keras-rl too falls back to drawing with replacement while the memory is small
-            logical = rng.integers(0, span, size=batch_size)
-        while (bad := self.padding[self._slots(logical)]).any():
-            logical[bad] = rng.integers(0, span, size=int(bad.sum()))
-        return self._slots(logical)
+    def end_episode(self, next_obs, padding: bool) -> None:
+        """An episode ended after the newest transition; `padding` stores keras-rl's padding entry."""
+        if padding:
+            self.add_padding()
 
     def sample(self, batch_size: int, rng: np.random.Generator, device: torch.device) -> Batch:
-        idx = self._indices(batch_size, rng)
-        arrays = (self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.terminal[idx])
-        return Batch(*(torch.from_numpy(a).to(device) for a in arrays))
+        idx = self._slots(self._logical(batch_size, rng))
+        return self._batch(self.obs[idx], idx, self.next_obs[idx], device)
 
-    def __len__(self) -> int:
-        return self.size
 
-    def state_dict(self) -> dict:
-        n = self.size
-        return {
-            "capacity": self.capacity,
-            "size": n,
-            "cursor": self.cursor,
-            "obs": self.obs[:n].copy(),
-            "next_obs": self.next_obs[:n].copy(),
-            "action": self.action[:n].copy(),
-            "reward": self.reward[:n].copy(),
-            "terminal": self.terminal[:n].copy(),
-            "padding": self.padding[:n].copy(),
-        }
+class FrameReplay(Replay):
+    """Observations (H, W, K) that stack the last K frames on the last axis, each frame stored once.
+
+    Slot i holds the newest frame of transition i's observation; its next observation is the stack
+    ending at slot i + 1, which is the next transition of the episode or, at an episode end, an
+    entry holding the final observation's frame (a padding entry: keras-rl's, under `keras_rl`).
+    Frames before an episode's first are zeros, as the env's zero-padded stack shows them.
+    """
+
+    newest_sampled = False  # the newest transition's next frame is not stored yet
+    _STORED = (*Replay._STORED, "frames", "start")
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, sampling: str = "uniform"):
+        super().__init__(capacity, sampling)
+        *frame_shape, self.stack = obs_shape
+        self.frames = np.zeros((self.capacity, *frame_shape), dtype=obs_dtype)
+        self.start = np.zeros(self.capacity, dtype=bool)  # the slot's transition is its episode's first
+        self._fresh = True  # the next transition starts an episode
+
+    def add(self, obs, action: int, reward: float, next_obs, terminal: bool) -> None:
+        i = self._advance()
+        self.frames[i], self.action[i], self.reward[i] = np.asarray(obs)[..., -1], action, reward
+        self.terminal[i], self.padding[i], self.start[i] = float(terminal), False, self._fresh
+        self._fresh = False
+
+    def end_episode(self, next_obs, padding: bool) -> None:
+        """The final observation's frame, which the episode's last transition needs as its next state."""
+        i = self._advance()
+        self.frames[i], self.padding[i], self.start[i] = np.asarray(next_obs)[..., -1], True, False
+        self._fresh = True
+
+    def _stacks(self, logical: np.ndarray) -> np.ndarray:
+        """The (B, H, W, K) observations ending at `logical`, zeros before each episode's first frame."""
+        back = logical[:, None] - (self.stack - 1) + np.arange(self.stack)  # (B, K), oldest frame first
+        slots = self._slots(back)
+        starts = self.start[slots]
+        # Frame j belongs to the episode unless an episode starts at a later frame j' <= the newest.
+        later_start = np.flip(np.logical_or.accumulate(np.flip(starts[:, 1:], 1), 1), 1)
+        keep = np.concatenate([~later_start, np.ones((len(logical), 1), bool)], 1) & (back >= 0)
+        frames = self.frames[slots] * keep[:, :, None, None].astype(self.frames.dtype)
+        return np.moveaxis(frames, 1, -1)
+
+    def sample(self, batch_size: int, rng: np.random.Generator, device: torch.device) -> Batch:
+        # Once the ring has wrapped, the oldest K - 1 slots' earlier frames are overwritten: not sampled.
+        low = self.stack - 1 if self.size == self.capacity else 0
+        logical = self._logical(batch_size, rng, low)
+        return self._batch(self._stacks(logical), self._slots(logical), self._stacks(logical + 1), device)
 
     def load_state_dict(self, state: dict) -> None:
-        if state["capacity"] != self.capacity:
-            raise ValueError(f"replay capacity {state['capacity']} in checkpoint, {self.capacity} in config")
-        n = self.size = state["size"]
-        self.cursor = state["cursor"]
-        for key in ("obs", "next_obs", "action", "reward", "terminal", "padding"):
-            getattr(self, key)[:n] = state[key]
+        super().load_state_dict(state)
+        self._fresh = True  # a resumed loop starts a new episode
+
+
+def make(capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, sampling: str, frame_stack: int) -> Replay:
+    """The memory for an env's observations: FrameReplay when they stack `frame_stack` > 1 frames."""
+    if frame_stack > 1:
+        if obs_shape[-1] != frame_stack:
+            raise ConfigError(f"env.frame_stack={frame_stack} but observations have shape {obs_shape} (stack last)")
+        return FrameReplay(capacity, obs_shape, obs_dtype, sampling)
+    return ReplayMemory(capacity, obs_shape, obs_dtype, sampling)

@@ -1,6 +1,7 @@
 """DAQN's environments: their gymnasium ids, and the plug-in through which the pipeline uses each.
 
-`import daqn.envs` (or `gym.register_envs(daqn.envs)`) registers the ids below with gymnasium;
+`import daqn.envs` (or `gym.register_envs(daqn.envs)`) registers the ids below with gymnasium (the
+modules behind them load only when an env is made);
 `gym.make("daqn/RockPaperScissors-v0")` then plays the game on the embedded image set.
 Adding an environment: a module here subclassing envs.plugin.EnvPlugin, a conf/env/<name>.yaml
 naming it (`env.plugin`), and, for a new gymnasium id, one line below.
@@ -16,6 +17,7 @@ from daqn.errors import ConfigError
 
 gym.register(id="daqn/CartPole-v1", entry_point="daqn.envs.cartpole:PaperCartPole", max_episode_steps=300)
 gym.register(id="daqn/RockPaperScissors-v0", entry_point="daqn.envs.rps:RockPaperScissorsEnv")
+gym.register(id="daqn/Breakout-v0", entry_point="daqn.envs.atari:Breakout")
 
 
 def plugin(env: DictConfig) -> EnvPlugin:

@@ -31,6 +31,10 @@ class EnvPlugin:
     def make_vec(self, num_envs: int) -> gym.vector.VectorEnv:
         return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="sync", **self.gym_kwargs())
 
+    def frame_stack(self) -> int:
+        """How many frames an observation stacks on its last axis (0: none): the replay stores frames once."""
+        return 0
+
     def check(self, cfg: DictConfig) -> None:
         """Refuse, before any work, a config this env cannot run (the whole config is given)."""
         valid = ["none", *self.env.corpora]

@@ -1,0 +1,7 @@
+# Auto-encoder for Breakout frames (paper Sec. III-B): MSE, SGD lr 0.01, 25 epochs.
+epochs: 25
+batch_size: 128              # the paper's run names show batch 128
+optimizer: sgd
+lr: 0.01
+augment: null                # no augmentation for game screens
+reuse: true                  # reuse a finished MLflow auto-encoder run with the same ae_key

@@ -1,0 +1,34 @@
+# @package _global_
+# Atari Breakout as the paper runs it (Kimura 2018, Sec. III-B); preprocessing as Mnih et al. 2015
+# and keras-rl's examples/dqn_atari.py (daqn/envs/atari.py).
+env:
+  name: atari
+  id: daqn/Breakout-v0           # BreakoutDeterministic-v4's emulator settings, preprocessed
+  plugin: daqn.envs.atari:Atari  # what the pipeline asks of this env (daqn/envs/plugin.py)
+  screen_size: 88                # paper: 88x88 (changed from Mnih's 84 for the auto-encoder)
+  frame_stack: 4                 # Mnih 2015: the last 4 frames; the replay stores each frame once
+  noop_max: 30                   # Mnih 2015: up to 30 no-op actions at the start of a game
+  terminal_on_life_loss: false   # keras-rl's example: a game ends at game over only
+  clip_rewards: true             # Mnih 2015: training rewards clipped to [-1, 1]; evaluation scores unclipped
+  max_episode_steps: 27000       # ours: 108k emulator frames (30 minutes), ALE v5's cap
+  corpora: [all]
+  corpus_samples: 100000         # paper: 100k frames of a random policy
+  collect_envs: 8                # vector envs that collect the random-policy corpus
+  network:
+    input_scale: 0.00392156862745098   # uint8 pixels -> [0, 1] (keras-rl: /255 per batch)
+    decoder_output: sigmoid
+    encoder:                     # Mnih 2015's conv stack; the decoder mirrors it with transposed convolutions
+      - {kind: conv, filters: 32, kernel: 8, stride: 4}    # 88 -> 21
+      - {kind: conv, filters: 64, kernel: 4, stride: 2}    # 21 -> 9 (one row dropped: the mirror restores it)
+      - {kind: conv, filters: 64, kernel: 3, stride: 1}    # 9 -> 7
+      - {kind: dense, units: 512}
+
+train:
+  steps: 1250000                 # paper: Breakout scores reported at 1.25M DQN steps
+  log_every: 1000
+  checkpoint_every: 50000
+
+eval:
+  every: 50000                   # ours: points of the score curve
+  episodes: 20                   # paper: 20 test episodes
+  epsilon: 0.05                  # keras-rl's example: epsilon 0.05 at test time

@@ -1,0 +1,32 @@
+# @package _global_
+# Breakout cut to fit a 2-core CPU: the same 88x88x4 input and Nature network as the full protocol,
+# with fewer pretraining frames, steps and test games. One job: about 10 minutes on one core.
+# To see any learning in 30k steps (the full protocol has 1.25M), a lost life ends a training
+# episode, exploration anneals over the first 15k steps and the target net syncs every 2k steps.
+# Use: python run.py preset=atari_small pretrain=all      (a study: python run.py sweeps=breakout_small -m)
+defaults:
+  - override /env: atari
+
+env:
+  corpus_samples: 20000        # ours (paper 100k)
+  terminal_on_life_loss: true  # ours: more terminal signal per frame; evaluation still plays whole games
+  max_episode_steps: 4500      # ours: caps a test game at 18k emulator frames (5 minutes)
+
+train:
+  steps: 30000
+  log_every: 500
+  checkpoint_every: 10000
+
+eval:
+  every: 5000
+  episodes: 10
+
+agent:
+  memory: 30000
+  warmup: 2000
+  target_update: 2000
+  exploration:
+    eps_steps: 15000
+
+autoencoder:
+  epochs: 5

@@ -1,0 +1,90 @@
+"""Atari Breakout as the paper runs it (Kimura 2018, Sec. III-B), preprocessed as Mnih et al. 2015
+and keras-rl's examples/dqn_atari.py, with gymnasium's own wrappers.
+
+`gym.make("daqn/Breakout-v0")` is the game the agent sees: BreakoutDeterministic-v4's emulator
+settings (every action repeated for 4 frames, no sticky actions, the minimal 4 actions), grey,
+resized to 88x88, the last 4 frames stacked on the last axis (zeros before an episode's first),
+uint8. The paper changed 84 to 88 for its auto-encoder. Its plug-in pretrains on random-policy
+frames, trains on rewards clipped to [-1, 1] and evaluates whole games with unclipped rewards.
+"""
+
+import gymnasium as gym
+import numpy as np
+from ale_py.env import AtariEnv
+from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation
+from omegaconf import DictConfig
+
+from daqn.envs.plugin import EnvPlugin
+from daqn.errors import number_in, positive_int
+from daqn.evaluate import GreedyEpisodes, episode_seeds
+
+
+class Breakout(gym.Env):
+    """Breakout with BreakoutDeterministic-v4's settings, preprocessed; observations (size, size, stack) uint8.
+
+    `max_episode_steps` caps a game at 4x that many emulator frames (108k: 30 minutes of play, as
+    ALE's v5 does); `clip_rewards` clips each reward to [-1, 1] (for training, as Mnih 2015).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 15}  # noqa: RUF012  (60 Hz / 4; gymnasium: per instance)
+
+    def __init__(
+        self,
+        screen_size: int = 88,
+        frame_stack: int = 4,
+        noop_max: int = 30,
+        terminal_on_life_loss: bool = False,
+        clip_rewards: bool = False,
+        max_episode_steps: int = 27_000,
+        render_mode: str | None = None,
+    ):
+        game = AtariEnv(game="breakout", frameskip=4, repeat_action_probability=0.0, full_action_space=False,
+                        max_num_frames_per_episode=4 * max_episode_steps, render_mode=render_mode)
+        # frame_skip=1: the emulator already repeats each action for 4 frames (the Deterministic env's way).
+        preprocessed = AtariPreprocessing(game, noop_max=noop_max, frame_skip=1, screen_size=screen_size,
+                                          terminal_on_life_loss=terminal_on_life_loss)
+        self._game = FrameStackObservation(preprocessed, frame_stack, padding_type="zero")
+        # Frames last: DAQN's image observations are (H, W, C); the replay keeps the newest frame of each.
+        self.observation_space = gym.spaces.Box(0, 255, (screen_size, screen_size, frame_stack), np.uint8)
+        self.action_space = game.action_space
+        self.clip_rewards, self.render_mode = clip_rewards, render_mode
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        stack, info = self._game.reset(seed=seed, options=options)
+        return np.moveaxis(stack, 0, -1), info
+
+    def step(self, action):
+        stack, reward, terminated, truncated, info = self._game.step(action)
+        reward = float(np.clip(reward, -1.0, 1.0)) if self.clip_rewards else float(reward)
+        return np.moveaxis(stack, 0, -1), reward, terminated, truncated, info
+
+    def render(self):
+        return self._game.render()
+
+    def close(self) -> None:
+        self._game.close()
+
+
+class Atari(EnvPlugin):
+    def gym_kwargs(self) -> dict:
+        """The game as evaluation and data collection see it: whole games, rewards as scored."""
+        return {"screen_size": self.env.screen_size, "frame_stack": self.env.frame_stack, "noop_max": self.env.noop_max,
+                "max_episode_steps": self.env.max_episode_steps}
+
+    def make(self) -> gym.Env:
+        """The training env: rewards clipped to [-1, 1] (Mnih 2015), a lost life as terminal if configured."""
+        return gym.make(self.env.id, clip_rewards=self.env.clip_rewards,
+                        terminal_on_life_loss=self.env.terminal_on_life_loss, **self.gym_kwargs())
+
+    def frame_stack(self) -> int:
+        return int(self.env.frame_stack)
+
+    def check_evaluation(self, evaluation: DictConfig) -> None:
+        positive_int(evaluation.episodes, "eval.episodes")
+        number_in(evaluation.epsilon, "eval.epsilon", 0.0, 1.0)
+
+    def evaluator(self, cfg: DictConfig) -> GreedyEpisodes:
+        """Whole games, unclipped, with keras-rl's test-time epsilon (a greedy agent can wait forever to serve)."""
+        seeds = episode_seeds(cfg.seed, cfg.eval.episodes, cfg.eval.seed_offset)
+        return GreedyEpisodes(self.make_vec(len(seeds)), seeds, epsilon=cfg.eval.epsilon)

@@ -1,0 +1,16 @@
+# @package _global_
+# The Breakout comparison on the reduced protocol that fits a 2-core CPU (preset atari_small), 3 seeds.
+# Run: python run.py sweeps=breakout_small -m        (random play, measured the same way: python -m daqn.random_play preset=atari_small)
+defaults:
+  - override /preset: atari_small
+  - override /hydra/launcher: joblib
+
+threads: 1
+
+hydra:
+  launcher:
+    n_jobs: 2
+  sweeper:
+    params:
+      arm: dqn,daqn_all,first_layer_all
+      seed: range(3)
