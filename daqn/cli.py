@@ -29,6 +29,7 @@ COMMANDS = (
     ("python -m daqn.preexperiment [overrides]", "RPS pre-experiment: paper Table I's networks as classifiers"),
     ("python -m daqn.probe [overrides]", "what each pretraining corpus gives the RPS encoder, without DQN"),
     ("python -m daqn.sheet [overrides]", "a contact sheet of the RPS image set"),
+    ("python -m daqn.random_play [overrides]", "a random policy scored by the env's own evaluator"),
     ("python -m daqn.camera capture|play ...", "the robot's camera: take labelled photos, play live"),
     ("python -m analysis.report [--sweep ID]", "the paper's figures and tables from MLflow"),
     ("python -m analysis.classifier", "the pre-experiment table from MLflow"),

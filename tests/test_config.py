@@ -66,7 +66,6 @@ def test_bad_values_are_rejected_before_work(override, message):
 
 
 SWEEPS = sorted(p.stem for p in (ROOT / "sweeps").glob("*.yaml"))
-NOT_YET = {"breakout_paper": "env=atari lands with the Atari issue"}
 
 
 def compose_sweep(name: str):
@@ -74,9 +73,7 @@ def compose_sweep(name: str):
         return compose(config_name="config", overrides=[f"sweeps={name}"], return_hydra_config=True)
 
 
-@pytest.mark.parametrize(
-    "name", [pytest.param(n, marks=pytest.mark.xfail(reason=NOT_YET[n], strict=True)) if n in NOT_YET else n for n in SWEEPS]
-)
+@pytest.mark.parametrize("name", SWEEPS)
 def test_every_sweep_file_composes_into_a_valid_sweep(name):
     cfg = compose_sweep(name)
     params = cfg.hydra.sweeper.params

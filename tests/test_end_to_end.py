@@ -20,14 +20,20 @@ JOBS = [  # (env, pretrain, transfer, expected method)
     ("rps", "background", "all", "daqn-background"),
     ("rps", "mnist", "all", "daqn-mnist"),
     ("rps", "background", "first", "first-layer-background"),
+    ("atari", "none", "all", "dqn"),
+    ("atari", "all", "first", "first-layer-all"),
 ]
-TINY_RPS = ["env.image_size=36", "env.images.count=80", "env.images.workers=1", "eval.trials=50", "agent.memory=64"]
-EVAL_METRIC = {"cartpole": "eval/reward", "rps": "eval/win_ratio"}
+TINY_ENV = {
+    "rps": ["env.image_size=36", "env.images.count=80", "env.images.workers=1", "eval.trials=50", "agent.memory=64"],
+    # Short games (400 emulator frames), a small replay and corpus: seconds, the full 88x88x4 network.
+    "atari": ["eval.episodes=2", "agent.memory=64", "env.max_episode_steps=100", "env.collect_envs=2"],
+}
+EVAL_METRIC = {"cartpole": "eval/reward", "rps": "eval/win_ratio", "atari": "eval/reward"}
 
 
 def tiny_run(store, *overrides):
     experiment = f"test-{uuid.uuid4().hex[:8]}"
-    extra = TINY_RPS if "env=rps" in overrides else []
+    extra = next((TINY_ENV[env] for env in TINY_ENV if f"env={env}" in overrides), [])
     cfg = make_cfg(*TINY, *extra, f"tracking.uri={store}", f"tracking.experiment={experiment}", *overrides)
     return pipeline.run(cfg), mlflow.MlflowClient(store)
 
@@ -167,6 +173,7 @@ def test_help_lists_groups_and_cfg_job_prints_resolved_config():
         "python -m daqn.preexperiment",
         "python -m daqn.probe",
         "python -m daqn.sheet",
+        "python -m daqn.random_play",
         "python -m daqn.camera",
         "python -m analysis.report",
     ):

@@ -6,11 +6,14 @@ import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from gymnasium.utils.env_checker import check_env
 
-from daqn import envs
+from daqn import envs, random_play
 from daqn.data import imageset, synthetic
+from daqn.dqn import replay
 from daqn.envs.plugin import EnvPlugin
+from daqn.random_play import UniformQ
 from tests.conftest import ROOT, make_cfg, options
 
 
@@ -112,3 +115,57 @@ def test_no_shared_module_names_an_env():
         text = path.read_text()
         for name in options("env"):
             assert f'== "{name}"' not in text and f"== '{name}'" not in text, f"{path} switches on env {name}"
+
+
+def test_breakout_is_the_deterministic_game_preprocessed_and_clipped_for_training_only():
+    plugin = envs.plugin(make_cfg("env=atari").env)
+    train, scored = plugin.make(), plugin.make_vec(1)
+    assert train.observation_space.shape == (88, 88, 4) and train.action_space.n == 4
+    game = train.unwrapped._game.unwrapped
+    assert (game._frameskip, game.unwrapped.ale.getFloat("repeat_action_probability")) == (4, 0.0)
+    obs, _ = train.reset(seed=0)
+    assert not obs[..., :3].any() and obs[..., 3].any()  # zeros before the first frame, as the replay rebuilds
+    assert train.unwrapped.clip_rewards and not scored.env_fns[0]().unwrapped.clip_rewards
+    assert plugin.frame_stack() == 4
+
+
+def test_frame_replay_rebuilds_what_breakout_showed(tmp_path):
+    env = envs.plugin(make_cfg("env=atari", "env.max_episode_steps=60").env).make()
+    memory = replay.make(500, (88, 88, 4), np.uint8, "uniform", frame_stack=4)
+    shown, rng = [], np.random.default_rng(0)
+    obs, _ = env.reset(seed=1)
+    for _ in range(150):  # two and a half capped games
+        action = int(rng.integers(4))
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        memory.add(obs, action, reward, next_obs, terminated)
+        shown.append((obs, next_obs))
+        if terminated or truncated:
+            memory.end_episode(next_obs, padding=False)
+            next_obs, _ = env.reset()
+        obs = next_obs
+    real = [p for p in range(memory.size - 1) if not memory.padding[p]]
+    assert len(real) == len(shown) - 1  # every transition but the newest, whose next frame is not stored yet
+    stacks, next_stacks = memory._stacks(np.array(real)), memory._stacks(np.array(real) + 1)
+    for k, (obs, next_obs) in enumerate(shown[:-1]):
+        np.testing.assert_array_equal(stacks[k], obs)
+        np.testing.assert_array_equal(next_stacks[k], next_obs)
+
+
+def test_random_play_scores_a_uniform_policy_with_the_envs_own_evaluator():
+    uniform = UniformQ(4, seed=0)
+    picks = uniform(torch.zeros(40_000, 1)).argmax(dim=1)
+    np.testing.assert_allclose(np.bincount(picks.numpy(), minlength=4) / 40_000, 0.25, atol=0.01)
+    cfg = make_cfg("eval.episodes=60")
+    metrics = random_play.run(cfg)
+    assert set(metrics) == {"eval/reward", "eval/reward_std"}
+    # The same game played by hand with uniform actions: the two means agree within their noise.
+    env, rng, returns = envs.plugin(cfg.env).make(), np.random.default_rng(1), []
+    for episode in range(60):
+        env.reset(seed=episode)
+        total, done = 0.0, False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(int(rng.integers(2)))
+            total, done = total + reward, terminated or truncated
+        returns.append(total)
+    noise = np.sqrt((metrics["eval/reward_std"] ** 2 + np.var(returns)) / 60)
+    assert abs(metrics["eval/reward"] - np.mean(returns)) < 4 * noise

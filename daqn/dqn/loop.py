@@ -19,8 +19,8 @@ from torch import nn
 
 from daqn import optim
 from daqn.dqn import learner
-from daqn.dqn.explore import Explorer
 from daqn.dqn import replay as replays
+from daqn.dqn.explore import Explorer
 from daqn.nets import evaluating
 
 log = logging.getLogger(__name__)

@@ -38,11 +38,18 @@ class Breakout(gym.Env):
         max_episode_steps: int = 27_000,
         render_mode: str | None = None,
     ):
-        game = AtariEnv(game="breakout", frameskip=4, repeat_action_probability=0.0, full_action_space=False,
-                        max_num_frames_per_episode=4 * max_episode_steps, render_mode=render_mode)
+        game = AtariEnv(
+            game="breakout",
+            frameskip=4,
+            repeat_action_probability=0.0,
+            full_action_space=False,
+            max_num_frames_per_episode=4 * max_episode_steps,
+            render_mode=render_mode,
+        )
         # frame_skip=1: the emulator already repeats each action for 4 frames (the Deterministic env's way).
-        preprocessed = AtariPreprocessing(game, noop_max=noop_max, frame_skip=1, screen_size=screen_size,
-                                          terminal_on_life_loss=terminal_on_life_loss)
+        preprocessed = AtariPreprocessing(
+            game, noop_max=noop_max, frame_skip=1, screen_size=screen_size, terminal_on_life_loss=terminal_on_life_loss
+        )
         self._game = FrameStackObservation(preprocessed, frame_stack, padding_type="zero")
         # Frames last: DAQN's image observations are (H, W, C); the replay keeps the newest frame of each.
         self.observation_space = gym.spaces.Box(0, 255, (screen_size, screen_size, frame_stack), np.uint8)
@@ -69,13 +76,21 @@ class Breakout(gym.Env):
 class Atari(EnvPlugin):
     def gym_kwargs(self) -> dict:
         """The game as evaluation and data collection see it: whole games, rewards as scored."""
-        return {"screen_size": self.env.screen_size, "frame_stack": self.env.frame_stack, "noop_max": self.env.noop_max,
-                "max_episode_steps": self.env.max_episode_steps}
+        return {
+            "screen_size": self.env.screen_size,
+            "frame_stack": self.env.frame_stack,
+            "noop_max": self.env.noop_max,
+            "max_episode_steps": self.env.max_episode_steps,
+        }
 
     def make(self) -> gym.Env:
         """The training env: rewards clipped to [-1, 1] (Mnih 2015), a lost life as terminal if configured."""
-        return gym.make(self.env.id, clip_rewards=self.env.clip_rewards,
-                        terminal_on_life_loss=self.env.terminal_on_life_loss, **self.gym_kwargs())
+        return gym.make(
+            self.env.id,
+            clip_rewards=self.env.clip_rewards,
+            terminal_on_life_loss=self.env.terminal_on_life_loss,
+            **self.gym_kwargs(),
+        )
 
     def frame_stack(self) -> int:
         return int(self.env.frame_stack)
