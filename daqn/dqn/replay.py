@@ -78,6 +78,16 @@ class Replay:
             logical[bad] = low + rng.integers(0, span, size=int(bad.sum()))
         return logical
 
+    def add(self, obs, action: int, reward: float, next_obs, terminal: bool) -> None:
+        raise NotImplementedError
+
+    def end_episode(self, next_obs, padding: bool) -> None:
+        """An episode ended after the newest transition; `padding` stores keras-rl's padding entry."""
+        raise NotImplementedError
+
+    def sample(self, batch_size: int, rng: np.random.Generator, device: torch.device) -> Batch:
+        raise NotImplementedError
+
     def _batch(self, obs: np.ndarray, idx: np.ndarray, next_obs: np.ndarray, device: torch.device) -> Batch:
         arrays = (obs, self.action[idx], self.reward[idx], next_obs, self.terminal[idx])
         return Batch(*(torch.from_numpy(a).to(device) for a in arrays))
@@ -124,7 +134,6 @@ class ReplayMemory(Replay):
         self.padding[self._advance()] = True
 
     def end_episode(self, next_obs, padding: bool) -> None:
-        """An episode ended after the newest transition; `padding` stores keras-rl's padding entry."""
         if padding:
             self.add_padding()
 

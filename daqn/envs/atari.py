@@ -8,6 +8,8 @@ uint8. The paper changed 84 to 88 for its auto-encoder. Its plug-in pretrains on
 frames, trains on rewards clipped to [-1, 1] and evaluates whole games with unclipped rewards.
 """
 
+from typing import Literal
+
 import gymnasium as gym
 import numpy as np
 from ale_py.env import AtariEnv
@@ -36,7 +38,7 @@ class Breakout(gym.Env):
         terminal_on_life_loss: bool = False,
         clip_rewards: bool = False,
         max_episode_steps: int = 27_000,
-        render_mode: str | None = None,
+        render_mode: Literal["rgb_array"] | None = None,
     ):
         game = AtariEnv(
             game="breakout",
@@ -63,7 +65,7 @@ class Breakout(gym.Env):
 
     def step(self, action):
         stack, reward, terminated, truncated, info = self._game.step(action)
-        reward = float(np.clip(reward, -1.0, 1.0)) if self.clip_rewards else float(reward)
+        reward = min(max(float(reward), -1.0), 1.0) if self.clip_rewards else float(reward)
         return np.moveaxis(stack, 0, -1), reward, terminated, truncated, info
 
     def render(self):
