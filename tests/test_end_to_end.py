@@ -8,7 +8,7 @@ import torch
 from mlflow.artifacts import list_artifacts
 
 from daqn import envs, pipeline
-from tests.conftest import ROOT, TINY, make_cfg
+from tests.conftest import ROOT, TINY, make_cfg, options
 
 JOBS = [  # (env, pretrain, transfer, expected method)
     ("cartpole", "none", "all", "dqn"),
@@ -158,15 +158,8 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
 def test_help_lists_groups_and_cfg_job_prints_resolved_config():
     helped = run_cli("--help", timeout=60)
     assert helped.returncode == 0
-    for group in (
-        "env: cartpole, rps",
-        "pretrain: all, background, mnist, none",
-        "transfer: all, first",
-        "tracking:",
-        "preset: rps_small",
-        "arm: daqn_all",
-    ):
-        assert group in helped.stdout
+    for group in ("env", "pretrain", "transfer", "tracking", "preset", "arm", "semantics"):
+        assert f"{group}: {', '.join(options(group))}" in helped.stdout
     sweeps = sorted(p.stem for p in (ROOT / "sweeps").glob("*.yaml"))
     assert f"Sweeps (sweeps=NAME -m): {', '.join(sweeps)}" in helped.stdout
     for command in (
