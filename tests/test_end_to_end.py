@@ -219,3 +219,33 @@ def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failin
     failures = [v for k, v in parent.data.tags.items() if k.startswith("failed_job.")]
     assert len(failures) == 3 and all("agent.lr=-1" in f and "positive number" in f for f in failures)  # … and are recorded
     assert parent.info.status == "FAILED"
+
+
+class RecordingClient:
+    """An MLflow client that records what reaches the store."""
+
+    def __init__(self):
+        self.batches = []
+
+    def create_run(self, experiment_id, run_name, tags):
+        return type("Created", (), {"info": type("Info", (), {"run_id": "r1"})})()
+
+    def log_batch(self, run_id, metrics=(), params=(), tags=()):
+        self.batches.append([(m.key, m.step) for m in metrics])
+
+
+def test_metrics_reach_the_store_at_every_evaluation_and_within_seconds(monkeypatch):
+    from daqn.tracking import runs
+
+    clock = [100.0]
+    monkeypatch.setattr(runs.time, "monotonic", lambda: clock[0])
+    client = RecordingClient()
+    run = runs.Run(client, "0", "r", {}, flush_seconds=5.0)
+    run.log_metrics({"train/loss": 1.0}, 10)
+    run.log_metrics({"train/loss": 0.9}, 20)
+    assert client.batches == []  # buffered
+    clock[0] += 5.0
+    run.log_metrics({"train/loss": 0.8}, 30)  # the buffer is 5 s old: written
+    assert client.batches == [[("train/loss", 10), ("train/loss", 20), ("train/loss", 30)]]
+    run.log_metrics({"eval/reward": 9.0}, 30)  # an evaluation: written at once
+    assert client.batches[-1] == [("eval/reward", 30)]

@@ -181,3 +181,17 @@ def test_acting_and_evaluation_run_in_eval_mode_and_updates_in_train_mode():
     # per step: act (eval); from step 4 on also the Double-DQN argmax (eval) and the loss forward (train)
     assert net.modes == [False] * 4 + [False, False, True] * 2
     assert not state.target.training
+
+
+def test_a_loss_that_stops_being_finite_stops_the_run_and_names_the_step(monkeypatch):
+    env = TimeLimit(Corridor(), 50)
+    state = make_state(env, agent(warmup=10))
+    real_update = learner.update
+
+    def blows_up_at_the_fifth(*args, **kwargs):
+        out = real_update(*args, **kwargs)
+        return out | {"loss": float("nan")} if state.updates == 4 else out
+
+    monkeypatch.setattr(learner, "update", blows_up_at_the_fifth)
+    with pytest.raises(FloatingPointError, match=r"the DQN loss became nan at step 15 \(update 5\)"):
+        train(state, env, agent(warmup=10), 40)

@@ -7,6 +7,7 @@ whether a time-limit end is stored as terminal.
 
 import copy
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -126,6 +127,11 @@ def train(
                 state.qnet, state.target, state.optimizer, batch, agent.gamma, agent.double_dqn, agent.delta_clip, agent.grad_clip
             )
             state.updates += 1
+            if not math.isfinite(out["loss"]):
+                raise FloatingPointError(
+                    f"the DQN loss became {out['loss']} at step {step} (update {state.updates}); "
+                    "lower agent.lr or set agent.grad_clip / agent.delta_clip"
+                )
             window["loss"].append(out["loss"])
             window["mean_q"].append(out["mean_q"])
             if not hard_every:

@@ -32,12 +32,21 @@ def flatten(cfg: DictConfig) -> dict[str, str]:
 
 
 class Run:
-    """One MLflow run with buffered metrics (one database write per flush, not per point)."""
+    """One MLflow run with buffered metrics: one database write per flush, not per point.
 
-    def __init__(self, client: mlflow.MlflowClient, experiment_id: str, name: str, tags: dict[str, str]):
+    The buffer is written at every evaluation (a point whose name starts with `eval/`), once it
+    is older than `flush_seconds`, and when it is full: a running job shows live curves, and a
+    crash loses at most those seconds of training metrics.
+    """
+
+    def __init__(
+        self, client: mlflow.MlflowClient, experiment_id: str, name: str, tags: dict[str, str], flush_seconds: float = 5.0
+    ):
         self.client = client
         self.id = client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
+        self.flush_seconds = flush_seconds
         self._metrics: list[Metric] = []
+        self._flushed_at = time.monotonic()
 
     def log_params(self, params: dict[str, str]) -> None:
         items = [Param(k, v) for k, v in params.items()]
@@ -47,13 +56,15 @@ class Run:
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
         now = int(time.time() * 1000)
         self._metrics += [Metric(k, float(v), now, int(step)) for k, v in metrics.items()]
-        if len(self._metrics) >= MAX_METRICS_PER_BATCH:
+        stale = time.monotonic() - self._flushed_at >= self.flush_seconds
+        if stale or len(self._metrics) >= MAX_METRICS_PER_BATCH or any(k.startswith("eval/") for k in metrics):
             self.flush()
 
     def flush(self) -> None:
         for i in range(0, len(self._metrics), MAX_METRICS_PER_BATCH):
             self.client.log_batch(self.id, metrics=self._metrics[i : i + MAX_METRICS_PER_BATCH])
         self._metrics = []
+        self._flushed_at = time.monotonic()
 
     def log_artifact(self, path: Path, folder: str | None = None) -> None:
         self.flush()
