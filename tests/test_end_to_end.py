@@ -1,5 +1,6 @@
 import subprocess
 import sys
+import time
 import uuid
 
 import mlflow
@@ -249,3 +250,30 @@ def test_metrics_reach_the_store_at_every_evaluation_and_within_seconds(monkeypa
     assert client.batches == [[("train/loss", 10), ("train/loss", 20), ("train/loss", 30)]]
     run.log_metrics({"eval/reward": 9.0}, 30)  # an evaluation: written at once
     assert client.batches[-1] == [("eval/reward", 30)]
+
+
+JOB_ON_A_NEW_STORE = """
+import sys, time
+from omegaconf import OmegaConf
+from daqn.tracking import runs, store
+start = float(sys.argv[2])
+while time.time() < start:  # every process reaches the new store at the same moment
+    time.sleep(0.01)
+tracking = OmegaConf.create({"uri": sys.argv[1], "artifacts": None, "experiment": "together"})
+client, experiment = store.client_for(tracking)
+runs.Run(client, experiment, "job", {}).end()
+"""
+
+
+def test_jobs_that_start_together_on_a_new_store_all_land(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    start = str(time.time() + 15)  # after every interpreter has imported MLflow
+    jobs = [
+        subprocess.Popen([sys.executable, "-c", JOB_ON_A_NEW_STORE, uri, start], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        for _ in range(6)
+    ]
+    errors = [job.communicate(timeout=120)[1] for job in jobs]
+    assert [job.returncode for job in jobs] == [0] * 6, "\n".join(errors)
+    client = mlflow.MlflowClient(uri)
+    runs = client.search_runs([client.get_experiment_by_name("together").experiment_id])
+    assert len(runs) == 6 and {r.info.status for r in runs} == {"FINISHED"}

@@ -1,6 +1,9 @@
 """Where runs are stored, and reading them back: the local SQLite store or a tracking server."""
 
+import fcntl
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import mlflow
@@ -26,16 +29,32 @@ def _artifact_location(tracking: DictConfig, uri: str) -> str | None:
     return None
 
 
+@contextmanager
+def _creating(uri: str) -> Iterator[None]:
+    """One process at a time creates a SQLite store's schema or an experiment in it: jobs that start
+    together on a new store would otherwise race MLflow's migrations and can leave it unopenable."""
+    if not uri.startswith("sqlite:///"):
+        yield
+        return
+    database = Path(uri.removeprefix("sqlite:///"))
+    database.parent.mkdir(parents=True, exist_ok=True)
+    with open(database.parent / f"{database.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
     """A client on the configured store and the id of the configured experiment (created if new)."""
     uri = tracking_uri(tracking.uri)
-    if uri.startswith("sqlite:///"):
-        Path(uri.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-    client = mlflow.MlflowClient(tracking_uri=uri)
-    experiment = client.get_experiment_by_name(tracking.experiment)
-    if experiment is not None:
-        return client, experiment.experiment_id
-    return client, client.create_experiment(tracking.experiment, artifact_location=_artifact_location(tracking, uri))
+    with _creating(uri):  # opening the store creates its tables if it is new
+        client = mlflow.MlflowClient(tracking_uri=uri)
+        experiment = client.get_experiment_by_name(tracking.experiment)
+        if experiment is not None:
+            return client, experiment.experiment_id
+        return client, client.create_experiment(tracking.experiment, artifact_location=_artifact_location(tracking, uri))
 
 
 def find_finished_run(tracking: DictConfig, tags: dict[str, str]) -> str | None:
