@@ -9,6 +9,7 @@ multirun it fails that job only, and the sweep's parent run records it.
 """
 
 import os
+import signal
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -57,11 +58,17 @@ def prepare_configs() -> None:
         OmegaConf.register_new_resolver("daqn_help", usage)
 
 
+def _stopped(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
 def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[], Any]:
     """A command-line entry point running `task` on the composed `config_name` config."""
 
     @hydra.main(version_base="1.3", config_path=str(paths.CONF), config_name=config_name)
     def main(cfg: DictConfig) -> Any:
+        # A scheduler's SIGTERM (preemption) unwinds like Ctrl-C: open runs end KILLED, not RUNNING forever.
+        signal.signal(signal.SIGTERM, _stopped)
         try:
             return task(cfg)
         except ConfigError as error:

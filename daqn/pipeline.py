@@ -39,6 +39,7 @@ def validate(cfg: DictConfig) -> EnvPlugin:
         positive_int(cfg.autoencoder.batch_size, "autoencoder.batch_size")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
+    store.check_reachable(cfg.tracking.uri)
     return env
 
 
@@ -114,7 +115,9 @@ def run(cfg: DictConfig) -> dict:
         evaluator = plugin.evaluator(cfg)
 
         def checkpoint(s: loop.TrainState) -> None:
-            torch.save(s.state_dict(), out / "checkpoint.pt")
+            # Written aside, then renamed: a crash mid-write leaves the previous checkpoint whole.
+            torch.save(s.state_dict(), out / "checkpoint.pt.partial")
+            (out / "checkpoint.pt.partial").replace(out / "checkpoint.pt")
 
         loop.train(
             state,

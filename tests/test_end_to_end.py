@@ -9,6 +9,7 @@ import torch
 from mlflow.artifacts import list_artifacts
 
 from daqn import envs, pipeline
+from daqn.errors import ConfigError
 from tests.conftest import ROOT, TINY, make_cfg, options
 
 JOBS = [  # (env, pretrain, transfer, expected method)
@@ -277,3 +278,37 @@ def test_jobs_that_start_together_on_a_new_store_all_land(tmp_path):
     client = mlflow.MlflowClient(uri)
     runs = client.search_runs([client.get_experiment_by_name("together").experiment_id])
     assert len(runs) == 6 and {r.info.status for r in runs} == {"FINISHED"}
+
+
+def test_an_unreachable_tracking_server_is_named_in_seconds_before_any_work():
+    start = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"tracking.uri=http://127.0.0.1:9 does not answer .* tracking=local"):
+        pipeline.validate(make_cfg("tracking=server", "tracking.uri=http://127.0.0.1:9"))
+    assert time.perf_counter() - start < 10
+
+
+def test_a_stopped_run_ends_killed_and_a_crashed_one_failed(store):
+    from daqn.tracking import runs
+
+    client, experiment = store_client(store, f"test-status-{uuid.uuid4().hex[:8]}")
+    with pytest.raises(KeyboardInterrupt), runs.Run(client, experiment, "stopped", {}) as stopped:
+        raise KeyboardInterrupt
+    with pytest.raises(RuntimeError), runs.Run(client, experiment, "crashed", {}) as crashed:
+        raise RuntimeError("boom")
+    assert [client.get_run(r.id).info.status for r in (stopped, crashed)] == ["KILLED", "FAILED"]
+
+
+def test_artifacts_folder_that_an_existing_experiment_ignores_is_refused(store, tmp_path):
+    experiment = f"test-artifacts-{uuid.uuid4().hex[:8]}"
+    store_client(store, experiment, artifacts=str(tmp_path / "first"))
+    store_client(store, experiment, artifacts=str(tmp_path / "first"))  # the same folder: fine
+    with pytest.raises(ConfigError, match="keeps its artifacts at .*first"):
+        store_client(store, experiment, artifacts=str(tmp_path / "second"))
+
+
+def store_client(uri, experiment, artifacts=None):
+    from omegaconf import OmegaConf
+
+    from daqn.tracking import store
+
+    return store.client_for(OmegaConf.create({"uri": uri, "artifacts": artifacts, "experiment": experiment}))

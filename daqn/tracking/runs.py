@@ -70,16 +70,21 @@ class Run:
         self.flush()
         self.client.log_artifact(self.id, str(path), folder)
 
-    def end(self, failed: bool = False) -> None:
+    def end(self, status: int = RunStatus.FINISHED) -> None:
         self.flush()
-        status = RunStatus.to_string(RunStatus.FAILED if failed else RunStatus.FINISHED)
-        self.client.set_terminated(self.id, status)
+        self.client.set_terminated(self.id, RunStatus.to_string(status))
 
     def __enter__(self) -> "Run":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        self.end(failed=exc_type is not None)
+        """FINISHED, KILLED when the user stopped it (Ctrl-C, SIGTERM), FAILED on any other error."""
+        if exc_type is None:
+            self.end(RunStatus.FINISHED)
+        elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
+            self.end(RunStatus.KILLED)
+        else:
+            self.end(RunStatus.FAILED)
 
 
 def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | None = None) -> Run:

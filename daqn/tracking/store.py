@@ -2,6 +2,8 @@
 
 import fcntl
 import os
+import urllib.error
+import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -10,6 +12,7 @@ import mlflow
 from omegaconf import DictConfig
 
 from daqn import paths
+from daqn.errors import ConfigError
 
 
 def tracking_uri(configured: str | None = None) -> str:
@@ -53,8 +56,30 @@ def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
         client = mlflow.MlflowClient(tracking_uri=uri)
         experiment = client.get_experiment_by_name(tracking.experiment)
         if experiment is not None:
+            wanted = _artifact_location(tracking, uri) if tracking.artifacts else None
+            if wanted and experiment.artifact_location.rstrip("/") != wanted.rstrip("/"):
+                raise ConfigError(
+                    f"tracking.artifacts={tracking.artifacts} but experiment {tracking.experiment!r} keeps its artifacts at "
+                    f"{experiment.artifact_location} (MLflow fixes it when an experiment is created); "
+                    "name a new tracking.experiment, or drop tracking.artifacts"
+                )
             return client, experiment.experiment_id
         return client, client.create_experiment(tracking.experiment, artifact_location=_artifact_location(tracking, uri))
+
+
+def check_reachable(configured: str | None, timeout: float = 5.0) -> None:
+    """A tracking server must answer within `timeout` seconds before any work (MLflow itself retries for minutes)."""
+    uri = tracking_uri(configured)
+    if not uri.startswith(("http://", "https://")):
+        return
+    try:
+        with urllib.request.urlopen(f"{uri.rstrip('/')}/health", timeout=timeout) as reply:
+            reply.read()
+    except (urllib.error.URLError, OSError, ValueError) as error:
+        reason = getattr(error, "reason", error)
+        raise ConfigError(
+            f"tracking.uri={uri} does not answer ({reason}); start the server (see the README) or use tracking=local"
+        ) from error
 
 
 def find_finished_run(tracking: DictConfig, tags: dict[str, str]) -> str | None:
