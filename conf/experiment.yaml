@@ -17,6 +17,7 @@ defaults:
   - sweeps: null           # a whole study from sweeps/: sweeps=cartpole_paper -m
 
 seed: 0
+resume: true               # the same command again continues an unfinished run from its last checkpoint and skips a finished one; false: always a new run
 device: cpu                # cpu | cuda | cuda:N
 threads: null              # torch intra-op threads; null = torch's default
 

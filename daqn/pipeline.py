@@ -1,11 +1,14 @@
 """One DAQN run, top to bottom: env -> Q-network -> (corpus -> auto-encoder -> transfer) -> DQN."""
 
+import hashlib
+import json
 import logging
 import tempfile
 from pathlib import Path
 
 import torch
 from hydra.core.hydra_config import HydraConfig
+from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import autoencoder, envs, optim, semantics, transfer
@@ -77,6 +80,35 @@ def pretrain(
     return {"pretrain_run_id": run_id, "pretrain_reused": str(bool(reused)).lower(), "transferred_layers": ",".join(copied)}
 
 
+def identity(cfg: DictConfig) -> dict:
+    """What a run is: its resolved config, less where it is tracked, how many threads compute it and whether it resumes."""
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(resolved, dict)
+    return {k: v for k, v in resolved.items() if k not in ("tracking", "threads", "resume")}
+
+
+def run_key(cfg: DictConfig) -> str:
+    """The tag by which the same command finds its own earlier run (`run_key`)."""
+    return hashlib.sha256(json.dumps(identity(cfg), sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def _checkpoint_of(previous, cfg: DictConfig, out: Path) -> dict | None:
+    """The last checkpoint of an unfinished run, checked against the config; None if it has none."""
+    try:
+        path = store.download(previous.info.run_id, "checkpoint.pt", out, cfg.tracking.uri)
+    except (MlflowException, OSError) as error:
+        log.warning("MLflow run %s has no checkpoint to resume from (%s); starting a new run", previous.info.run_id, error)
+        return None
+    saved = torch.load(path, map_location="cpu", weights_only=False)
+    current = identity(cfg)
+    differing = sorted(k for k in set(saved["config"]) | set(current) if saved["config"].get(k) != current.get(k))
+    if differing:
+        raise ConfigError(
+            f"the checkpoint of MLflow run {previous.info.run_id} differs from the config in: {', '.join(differing)}"
+        )
+    return saved
+
+
 def initial_qnetwork(cfg: DictConfig, env) -> QNetwork:
     """The Q-network before any transfer: the same for every method of a seed, so comparisons are paired."""
     torch.manual_seed(cfg.seed)
@@ -91,6 +123,12 @@ def run(cfg: DictConfig) -> dict:
     device = torch.device(cfg.device)
     out = _output_dir()
     method = naming.method_name(cfg.pretrain, cfg.transfer)
+    key = run_key(cfg)
+
+    previous = store.find_run(cfg.tracking, {"stage": "dqn", "run_key": key}, finished=False) if cfg.resume else None
+    if previous is not None and previous.info.status == "FINISHED":
+        return _already_finished(cfg, previous, method)
+    resumed = _checkpoint_of(previous, cfg, out) if previous is not None else None
 
     env = plugin.make()
     qnet = initial_qnetwork(cfg, env).to(device)
@@ -99,55 +137,67 @@ def run(cfg: DictConfig) -> dict:
     if cfg.pretrain.corpus != "none":
         AutoEncoder(cfg.env.network, obs_shape)  # reject a network the AE cannot mirror, too
 
-    lineage = pretrain(cfg, plugin, qnet, obs_shape, device, out) if cfg.pretrain.corpus != "none" else {}
-
-    tags = lineage | {"semantics": semantics.label(cfg.semantics)}
-    with runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags) as run:
-        run.log_params(runs.flatten(cfg) | {"overrides": " ".join(provenance.hydra_overrides())})
-        (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-        (out / "overrides.yaml").write_text(OmegaConf.to_yaml(provenance.hydra_overrides()))
-        run.log_artifact(out / "config.yaml")
-        run.log_artifact(out / "overrides.yaml")
-        for path in plugin.artifacts(out):
-            run.log_artifact(path)
+    if resumed is None:
+        lineage = pretrain(cfg, plugin, qnet, obs_shape, device, out) if cfg.pretrain.corpus != "none" else {}
+        tags = lineage | {"semantics": semantics.label(cfg.semantics), "run_key": key}
+        run = runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags)
+    else:  # the checkpoint holds the trained weights: no pretraining; frozen layers stay frozen
+        assert previous is not None
+        transfer.set_frozen(qnet.encoder, cfg.transfer.depth, cfg.transfer.freeze and cfg.pretrain.corpus != "none")
+        run = runs.Run.resume(store.client_for(cfg.tracking)[0], previous.info.run_id)
+    with run:
+        if resumed is None:
+            run.log_params(runs.flatten(cfg) | {"overrides": " ".join(provenance.hydra_overrides())})
+            (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+            (out / "overrides.yaml").write_text(OmegaConf.to_yaml(provenance.hydra_overrides()))
+            run.log_artifact(out / "config.yaml")
+            run.log_artifact(out / "overrides.yaml")
+            for path in plugin.artifacts(out):
+                run.log_artifact(path)
 
         state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, cfg.seed, plugin.frame_stack())
+        if resumed is not None:
+            state.load_state_dict(resumed["state"])
+            print(f"resuming MLflow run {run.id} from its checkpoint at DQN step {state.step}", flush=True)
         evaluator = plugin.evaluator(cfg)
 
         def checkpoint(s: loop.TrainState) -> None:
-            # Written aside, then renamed: a crash mid-write leaves the previous checkpoint whole.
-            torch.save(s.state_dict(), out / "checkpoint.pt.partial")
+            # Written aside, then renamed (a crash mid-write leaves the previous one whole); then uploaded,
+            # so that the same command can resume the run on any machine that reaches the store.
+            torch.save({"state": s.state_dict(), "config": identity(cfg)}, out / "checkpoint.pt.partial")
             (out / "checkpoint.pt.partial").replace(out / "checkpoint.pt")
+            run.log_artifact(out / "checkpoint.pt")
 
         loop.train(
-            state,
-            env,
-            cfg.agent,
-            cfg.semantics,
-            cfg.train.steps,
-            evaluator,
-            run.log_metrics,
-            eval_every=cfg.eval.every,
-            log_every=cfg.train.log_every,
-            seed=cfg.seed,
-            checkpoint=checkpoint,
-            checkpoint_every=cfg.train.checkpoint_every,
-        )
+            state, env, cfg.agent, cfg.semantics, cfg.train.steps, evaluator, run.log_metrics,
+            eval_every=cfg.eval.every, log_every=cfg.train.log_every, seed=cfg.seed,
+            checkpoint=checkpoint, checkpoint_every=cfg.train.checkpoint_every,
+        )  # fmt: skip
         for path in evaluator.artifacts(qnet, out):
             run.log_artifact(path)
         evaluator.close()
         env.close()
         run.log_artifact(save_policy(qnet, cfg.env.network, out / "qnetwork.pt"))
-        run.log_artifact(out / "checkpoint.pt")
 
     step, final = state.history[-1]
     uri = store.tracking_uri(cfg.tracking.uri)
     print(
         f"\n{method} seed {cfg.seed} on {cfg.env.name}: "
-        + ", ".join(f"{k}={v:.4g}" for k, v in final.items())
-        + f" at DQN step {step}\n"
+        + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
         f"MLflow run {run.id} in experiment {cfg.tracking.experiment}\n"
         f"Open it with: mlflow ui --backend-store-uri {uri}\n",
         flush=True,
-    )
+    )  # fmt: skip
     return {"run_id": run.id, "method": method, "step": step, **final}
+
+
+def _already_finished(cfg: DictConfig, previous, method: str) -> dict:
+    """The result of the finished run this config describes; the command does not run it again."""
+    final = {k: v for k, v in previous.data.metrics.items() if k.startswith("eval/")}
+    print(
+        f"\n{method} seed {cfg.seed} on {cfg.env.name} already finished as MLflow run {previous.info.run_id} "
+        f"in experiment {cfg.tracking.experiment}: " + ", ".join(f"{k}={v:.4g}" for k, v in final.items())
+        + "\nNot run again; resume=false runs it anew.\n",
+        flush=True,
+    )  # fmt: skip
+    return {"run_id": previous.info.run_id, "method": method, "step": cfg.train.steps, "already_finished": True, **final}

@@ -27,6 +27,12 @@ def copy(source: nn.Sequential, target: nn.Sequential, depth: int | str, freeze:
         raise ConfigError("auto-encoder and Q-network encoders differ; both must come from env.network")
     for i in layers:
         target[i].load_state_dict(source[i].state_dict())
-        for p in target[i].parameters():
-            p.requires_grad_(not freeze)
+    set_frozen(target, depth, freeze)
     return [f"encoder.{i}" for i in layers]
+
+
+def set_frozen(encoder: nn.Sequential, depth: int | str, freeze: bool) -> None:
+    """Whether the first `depth` weighted layers train (a resumed run re-applies what `copy` set)."""
+    for i in weighted_layers(encoder)[: resolve_depth(depth, encoder)]:
+        for p in encoder[i].parameters():
+            p.requires_grad_(not freeze)

@@ -1,3 +1,4 @@
+import random
 import subprocess
 import sys
 import time
@@ -312,3 +313,49 @@ def store_client(uri, experiment, artifacts=None):
     from daqn.tracking import store
 
     return store.client_for(OmegaConf.create({"uri": uri, "artifacts": artifacts, "experiment": experiment}))
+
+
+RESUMABLE = ["pretrain=none", "train.steps=3000", "train.log_every=50", "train.checkpoint_every=100", "eval.every=250",
+             "eval.episodes=5", "agent.batch_size=256"]  # fmt: skip
+
+
+def dqn_run(client, experiment):
+    found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'")
+    return found[0] if len(found) == 1 else None
+
+
+def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_history(store, tmp_path):
+    experiment, client = f"test-resume-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
+    command = [sys.executable, "run.py", *RESUMABLE, f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    kill_after = random.randrange(500, 2000)  # a random step, whatever the checkpoint cadence
+    job = subprocess.Popen(
+        [*command, f"hydra.run.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    seen = 0
+    while job.poll() is None and seen < kill_after:
+        run = client.get_experiment_by_name(experiment) and dqn_run(client, experiment)
+        if run is not None:
+            seen = max([m.step for m in client.get_metric_history(run.info.run_id, "train/updates")], default=0)
+        time.sleep(0.05)
+    job.kill()  # SIGKILL: no handler runs, the MLflow run stays RUNNING
+    assert job.wait() == -9, f"the job ended before step {kill_after}: {job.stderr.read().decode()[-2000:]}"
+    assert dqn_run(client, experiment).info.status == "RUNNING"
+
+    again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "resuming MLflow run" in again.stdout
+    resumed = dqn_run(client, experiment)  # still one run: the same one, finished
+    assert resumed is not None and resumed.info.status == "FINISHED"
+
+    whole = f"{experiment}-whole"
+    done = subprocess.run([*command[:-1], f"tracking.experiment={whole}", f"hydra.run.dir={tmp_path / 'c'}"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    uninterrupted = dqn_run(client, whole)
+    assert history(client, resumed.info.run_id) == history(client, uninterrupted.info.run_id)  # no gap, no repeat
+    print(f"killed after step {seen} (aimed at {kill_after}); resumed; histories equal")
+
+    finished_again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'd'}"], cwd=ROOT, capture_output=True, text=True,
+                                    timeout=300)  # fmt: skip
+    assert finished_again.returncode == 0 and "already finished as MLflow run " + resumed.info.run_id in finished_again.stdout
+    assert dqn_run(client, experiment) is not None  # not run a second time

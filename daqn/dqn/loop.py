@@ -11,6 +11,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -38,6 +39,9 @@ class TrainState:
     updates: int = 0  # gradient steps done
     episodes: int = 0
     history: list = field(default_factory=list)  # (step, metrics) of every evaluation
+    window: dict = field(default_factory=lambda: {"loss": [], "mean_q": [], "episode_reward": []})  # since the last log
+    checkpointed: int = 0  # the step of the last checkpoint
+    env_rng: Any = None  # the env's RNG at that checkpoint, an episode boundary: its next reset continues from it
 
     def state_dict(self) -> dict:
         return {
@@ -51,6 +55,9 @@ class TrainState:
             "updates": self.updates,
             "episodes": self.episodes,
             "history": self.history,
+            "window": self.window,
+            "checkpointed": self.checkpointed,
+            "env_rng": self.env_rng,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -61,7 +68,8 @@ class TrainState:
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
         self.step, self.updates, self.episodes = state["step"], state["updates"], state["episodes"]
-        self.history = state["history"]
+        self.history, self.window = state["history"], state["window"]
+        self.checkpointed, self.env_rng = state["checkpointed"], state["env_rng"]
 
 
 def init_state(
@@ -101,6 +109,10 @@ def train(
 ) -> TrainState:
     """Run DQN from `state.step` to `steps`; evaluate at 0, every `eval_every` and at the end.
 
+    Checkpoints are taken at the first episode boundary at or after every `checkpoint_every`
+    steps (for one-step games, exactly there): the env is between episodes, so its RNG is all of
+    its state, and a state resumed from a checkpoint continues exactly as the run would have.
+
     Training metrics are means over each `log_every` window (`train/episode_reward` over the
     episodes that ended in it), so one-step RPS episodes do not log a point per step.
 
@@ -132,21 +144,27 @@ def train(
                     f"the DQN loss became {out['loss']} at step {step} (update {state.updates}); "
                     "lower agent.lr or set agent.grad_clip / agent.delta_clip"
                 )
-            window["loss"].append(out["loss"])
-            window["mean_q"].append(out["mean_q"])
+            state.window["loss"].append(out["loss"])
+            state.window["mean_q"].append(out["mean_q"])
             if not hard_every:
                 learner.soft_update(state.target, state.qnet, float(agent.target_update))
         if hard_every and step % hard_every == 0:
             learner.hard_update(state.target, state.qnet)
 
+    obs: np.ndarray | None
     if state.step == 0:
         run_evaluation()
-    obs, _ = env.reset(seed=seed)
+        obs, _ = env.reset(seed=seed)
+    else:  # resumed at an episode boundary: the next reset draws what the run's next reset would have
+        env.unwrapped.np_random = np.random.Generator(np.random.PCG64())
+        env.unwrapped.np_random.bit_generator.state = state.env_rng
+        obs = None
     episode_reward = 0.0
-    window: dict[str, list[float]] = {"loss": [], "mean_q": [], "episode_reward": []}
     clock, clock_step = time.perf_counter(), state.step
     while state.step < steps:
         step = state.step
+        if obs is None:
+            obs, _ = env.reset()
         with torch.no_grad(), evaluating(state.qnet):
             q = state.qnet(torch.as_tensor(obs, device=device).unsqueeze(0))[0].cpu().numpy()
         action = explorer.act(q, step, state.rng)
@@ -156,20 +174,20 @@ def train(
         episode_reward += float(reward)
         backward(step)
 
+        obs = next_obs
         if terminated or truncated:
             state.episodes += 1
-            window["episode_reward"].append(episode_reward)
+            state.window["episode_reward"].append(episode_reward)
             episode_reward = 0.0
             state.replay.end_episode(next_obs, padding=semantics.episode_end_update)
             if semantics.episode_end_update:
                 backward(step + 1)
-            next_obs, _ = env.reset()
-        obs = next_obs
+            obs = None  # the next step starts with a reset
         state.step = step + 1
 
         if state.step % log_every == 0 or state.step == steps:
             elapsed = time.perf_counter() - clock
-            metrics = {f"train/{k}": float(np.mean(v)) for k, v in window.items() if v}
+            metrics = {f"train/{k}": float(np.mean(v)) for k, v in state.window.items() if v}
             metrics |= {
                 "train/exploration": explorer.value(state.step),
                 "train/episodes": state.episodes,
@@ -177,13 +195,16 @@ def train(
                 "perf/steps_per_sec": (state.step - clock_step) / max(elapsed, 1e-9),
             }
             log_metrics(metrics, state.step)
-            window = {k: [] for k in window}
+            state.window = {k: [] for k in state.window}
         if state.step % eval_every == 0 or state.step == steps:
             run_evaluation()
-        if checkpoint and checkpoint_every and state.step % checkpoint_every == 0 and state.step < steps:
+        due = checkpoint_every and state.step // checkpoint_every > state.checkpointed // checkpoint_every
+        if checkpoint and due and obs is None and state.step < steps:
+            state.checkpointed, state.env_rng = state.step, env.unwrapped.np_random.bit_generator.state
             checkpoint(state)
         if state.step % log_every == 0 or state.step % eval_every == 0:
             clock, clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
     if checkpoint:
+        state.checkpointed = state.step
         checkpoint(state)
     return state

@@ -40,13 +40,29 @@ class Run:
     """
 
     def __init__(
-        self, client: mlflow.MlflowClient, experiment_id: str, name: str, tags: dict[str, str], flush_seconds: float = 5.0
+        self,
+        client: mlflow.MlflowClient,
+        experiment_id: str,
+        name: str,
+        tags: dict[str, str],
+        flush_seconds: float = 5.0,
+        run_id: str | None = None,
     ):
         self.client = client
-        self.id = client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
+        self.id = run_id or client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
         self.flush_seconds = flush_seconds
         self._metrics: list[Metric] = []
         self._flushed_at = time.monotonic()
+        self._stored: dict[str, int] = {}  # per metric, the last step the store holds (a resumed run)
+
+    @classmethod
+    def resume(cls, client: mlflow.MlflowClient, run_id: str) -> "Run":
+        """The same run, RUNNING again; points the store already holds are not written twice."""
+        run = cls(client, "", "", {}, run_id=run_id)
+        for key in client.get_run(run_id).data.metrics:
+            run._stored[key] = max(m.step for m in client.get_metric_history(run_id, key))
+        client.update_run(run_id, status="RUNNING")
+        return run
 
     def log_params(self, params: dict[str, str]) -> None:
         items = [Param(k, v) for k, v in params.items()]
@@ -55,7 +71,7 @@ class Run:
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
         now = int(time.time() * 1000)
-        self._metrics += [Metric(k, float(v), now, int(step)) for k, v in metrics.items()]
+        self._metrics += [Metric(k, float(v), now, int(step)) for k, v in metrics.items() if step > self._stored.get(k, -1)]
         stale = time.monotonic() - self._flushed_at >= self.flush_seconds
         if stale or len(self._metrics) >= MAX_METRICS_PER_BATCH or any(k.startswith("eval/") for k in metrics):
             self.flush()

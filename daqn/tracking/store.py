@@ -9,6 +9,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import mlflow
+from mlflow.entities import Run
 from omegaconf import DictConfig
 
 from daqn import paths
@@ -82,12 +83,18 @@ def check_reachable(configured: str | None, timeout: float = 5.0) -> None:
         ) from error
 
 
+def find_run(tracking: DictConfig, tags: dict[str, str], finished: bool = True) -> Run | None:
+    """The newest run of the configured experiment carrying all `tags` (finished ones only, or any)."""
+    client, experiment_id = client_for(tracking)
+    conditions = [f"tags.{k} = '{v}'" for k, v in tags.items()] + (["attributes.status = 'FINISHED'"] if finished else [])
+    runs = client.search_runs([experiment_id], " and ".join(conditions), order_by=["attributes.start_time DESC"], max_results=1)
+    return runs[0] if runs else None
+
+
 def find_finished_run(tracking: DictConfig, tags: dict[str, str]) -> str | None:
     """Id of the newest finished run of the configured experiment carrying all `tags`, if any."""
-    client, experiment_id = client_for(tracking)
-    query = " and ".join([f"tags.{k} = '{v}'" for k, v in tags.items()] + ["attributes.status = 'FINISHED'"])
-    runs = client.search_runs([experiment_id], query, order_by=["attributes.start_time DESC"], max_results=1)
-    return runs[0].info.run_id if runs else None
+    run = find_run(tracking, tags)
+    return run.info.run_id if run else None
 
 
 def download(run_id: str, artifact: str, folder: Path | None, uri: str | None = None) -> Path:
