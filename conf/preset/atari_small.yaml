@@ -30,3 +30,5 @@ agent:
 
 autoencoder:
   epochs: 5
+  optimizer: adam              # ours: SGD lr 0.01 barely starts in 5 epochs of 20k frames (MSE 0.13, near a constant
+  lr: 0.001                    # grey picture); Adam (Keras' default lr) reconstructs the screen in that budget
