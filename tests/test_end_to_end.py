@@ -359,3 +359,17 @@ def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_hist
                                     timeout=300)  # fmt: skip
     assert finished_again.returncode == 0 and "already finished as MLflow run " + resumed.info.run_id in finished_again.stdout
     assert dqn_run(client, experiment) is not None  # not run a second time
+
+
+def test_eight_parallel_jobs_into_one_new_store_land_every_point(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"  # a store that does not exist yet
+    out = run_cli("-m", "pretrain=none", "seed=range(8)", "hydra/launcher=joblib", "hydra.launcher.n_jobs=8", "threads=1",
+                  "train.steps=100", "train.log_every=10", "eval.every=50", "eval.episodes=3", "agent.warmup=5",
+                  f"tracking.uri={uri}", "tracking.experiment=parallel", f"hydra.sweep.dir={tmp_path / 'sweep'}")  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    client = mlflow.MlflowClient(uri)
+    found = client.search_runs([client.get_experiment_by_name("parallel").experiment_id], "tags.stage = 'dqn'")
+    assert sorted(int(r.data.tags["seed"]) for r in found) == list(range(8)) and {r.info.status for r in found} == {"FINISHED"}
+    for run in found:  # every point of every job: 10 training windows, evaluations at 0, 50 and 100
+        assert [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")] == list(range(10, 101, 10))
+        assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == [0, 50, 100]
