@@ -43,6 +43,7 @@ def validate(cfg: DictConfig) -> EnvPlugin:
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
     store.check_reachable(cfg.tracking.uri)
+    store.check_writable(cfg.tracking)
     return env
 
 

@@ -373,3 +373,13 @@ def test_eight_parallel_jobs_into_one_new_store_land_every_point(tmp_path):
     for run in found:  # every point of every job: 10 training windows, evaluations at 0, 50 and 100
         assert [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")] == list(range(10, 101, 10))
         assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == [0, 50, 100]
+
+
+def test_an_unwritable_store_or_artifact_folder_is_refused_before_any_work(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")  # nothing can be written below a file, whoever runs the test
+    with pytest.raises(ConfigError, match="the MLflow store's folder .*a-file.* is not writable"):
+        pipeline.validate(make_cfg(f"tracking.uri=sqlite:///{blocker / 'mlflow.db'}"))
+    with pytest.raises(ConfigError, match=r"the artifact folder \(tracking.artifacts\) .*a-file.* is not writable"):
+        pipeline.validate(make_cfg(f"tracking.uri=sqlite:///{tmp_path / 'mlflow.db'}", f"tracking.artifacts={blocker / 'art'}"))
+    assert not (tmp_path / "mlflow.db").exists()  # refused before the store was even created

@@ -2,6 +2,7 @@
 
 import fcntl
 import os
+import tempfile
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
@@ -66,6 +67,26 @@ def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
                 )
             return client, experiment.experiment_id
         return client, client.create_experiment(tracking.experiment, artifact_location=_artifact_location(tracking, uri))
+
+
+def writable(folder: Path, what: str) -> None:
+    """Refuse, before any work, a folder this job will have to write to but cannot."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as error:
+        raise ConfigError(f"{what} {folder} is not writable ({error.strerror or error})") from error
+
+
+def check_writable(tracking: DictConfig) -> None:
+    """The local store's folder and the artifact folder must take files."""
+    uri = tracking_uri(tracking.uri)
+    if uri.startswith("sqlite:///"):
+        writable(Path(uri.removeprefix("sqlite:///")).parent, "the MLflow store's folder")
+    location = _artifact_location(tracking, uri)
+    if location and location.startswith("file://"):
+        writable(Path(location.removeprefix("file://")), "the artifact folder (tracking.artifacts)")
 
 
 def check_reachable(configured: str | None, timeout: float = 5.0) -> None:
