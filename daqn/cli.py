@@ -54,6 +54,10 @@ def usage() -> str:
 def prepare_configs() -> None:
     """What the configs need before Hydra reads them: the project root (searchpath) and the help text."""
     os.environ.setdefault("DAQN_ROOT", str(paths.ROOT))
+    # A tracking server that stops answering costs about half a minute, not MLflow's default of
+    # minutes of retries (7 retries, 120 s timeouts); set the variables to choose otherwise.
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "3")
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
     if not OmegaConf.has_resolver("daqn_help"):
         OmegaConf.register_new_resolver("daqn_help", usage)
 

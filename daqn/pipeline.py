@@ -118,11 +118,22 @@ def initial_qnetwork(cfg: DictConfig, env) -> QNetwork:
 
 
 def run(cfg: DictConfig) -> dict:
+    out = _output_dir()
+    try:
+        return _run(cfg, out)
+    except MlflowException as error:
+        kept = ", ".join(sorted(p.name for p in out.iterdir() if p.is_file())) or "nothing yet"
+        raise RuntimeError(
+            f"the MLflow store stopped accepting this job's data ({str(error)[:300]}). Its files are kept in {out} "
+            f"({kept}); once the store answers, the same command resumes from the last uploaded checkpoint"
+        ) from error
+
+
+def _run(cfg: DictConfig, out: Path) -> dict:
     plugin = validate(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     device = torch.device(cfg.device)
-    out = _output_dir()
     method = naming.method_name(cfg.pretrain, cfg.transfer)
     key = run_key(cfg)
 

@@ -383,3 +383,20 @@ def test_an_unwritable_store_or_artifact_folder_is_refused_before_any_work(tmp_p
     with pytest.raises(ConfigError, match=r"the artifact folder \(tracking.artifacts\) .*a-file.* is not writable"):
         pipeline.validate(make_cfg(f"tracking.uri=sqlite:///{tmp_path / 'mlflow.db'}", f"tracking.artifacts={blocker / 'art'}"))
     assert not (tmp_path / "mlflow.db").exists()  # refused before the store was even created
+
+
+def test_a_store_that_stops_answering_says_where_the_jobs_files_are(store, monkeypatch, tmp_path):
+    from mlflow.exceptions import MlflowException
+
+    from daqn.tracking import runs
+
+    def unreachable(self, path, folder=None):
+        raise MlflowException("API request to http://tracking:5000 failed: connection refused")
+
+    monkeypatch.setattr(runs.Run, "log_artifact", unreachable)
+    monkeypatch.setattr(pipeline, "_output_dir", lambda: tmp_path)
+    with pytest.raises(
+        RuntimeError, match=r"stopped accepting .* kept in .* \(autoencoder\.pt\).* resumes from the last uploaded"
+    ):
+        tiny_run(store)  # the first upload is the auto-encoder's weights
+    assert (tmp_path / "autoencoder.pt").stat().st_size > 0

@@ -214,3 +214,24 @@ def test_contact_sheet_has_a_row_per_class(tmp_path):
 
 def test_rps_registered_with_gymnasium():
     assert "daqn/RockPaperScissors-v0" in gym.registry
+
+
+def test_photos_a_folder_does_not_read_are_named_and_counts_are_logged(tmp_path, caplog):
+    root = tmp_path / "photos"
+    for name in ("rock", "paper", "scissors"):
+        for k in range(3):
+            write_photo(root / name / f"{k}.png", (1, 2, 3))
+    write_photo(root / "rock" / "nested" / "deep.png", (1, 2, 3))  # a sub-folder inside a class
+    (root / "paper" / "moving.gif").write_bytes(b"GIF89a")  # a format OpenCV does not read
+    write_photo(root / "lizard" / "0.png", (1, 2, 3))  # not a class of the game
+    (root / "notes.txt").write_text("taken at noon")
+    cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
+    with caplog.at_level("INFO", logger="daqn.data"):
+        image_set = imageset.load(cfg.env.images, 36)
+    assert len(image_set.labels) == 9
+    logged = caplog.text
+    assert "4 file(s) or folder(s) in" in logged and "not read" in logged
+    for skipped in ("rock/nested", "paper/moving.gif", "lizard", "notes.txt"):
+        assert skipped in logged
+    assert "rock: 2 train, 1 test" in logged and "background: 0 train, 0 test" in logged
+    assert image_set.counts() == {"rock": (2, 1), "paper": (2, 1), "scissors": (2, 1), "background": (0, 0)}
