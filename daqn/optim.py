@@ -1,5 +1,6 @@
 """Optimisers by name, shared by every trainer (DQN, auto-encoder, pre-experiment classifiers)."""
 
+import math
 from collections.abc import Callable, Iterable
 
 import torch
@@ -14,11 +15,11 @@ OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
 
 
 def check(name: str, lr: object, where: str) -> None:
-    """Refuse an unknown optimiser or a learning rate that is not a positive number; `where` names the config key."""
+    """Refuse an unknown optimiser or a learning rate that is not a positive, finite number; `where` names the config key."""
     if name not in OPTIMIZERS:
         raise ConfigError(f"{where}.optimizer={name!r}; valid: {', '.join(OPTIMIZERS)}")
-    if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not lr > 0:
-        raise ConfigError(f"{where}.lr={lr!r}; it must be a positive number")
+    if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr < math.inf:
+        raise ConfigError(f"{where}.lr={lr!r}; it must be a positive, finite number")
 
 
 def make(name: str, params: Iterable[torch.nn.Parameter], lr: float, where: str = "optimizer") -> torch.optim.Optimizer:

@@ -67,7 +67,7 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     artifacts = {a.path for a in list_artifacts(run_id=run.info.run_id, tracking_uri=store)}
     assert {"config.yaml", "overrides.yaml", "qnetwork.pt", "checkpoint.pt"} <= artifacts
     if env == "rps":
-        assert {"contact_sheet.png", "confusion.csv"} <= artifacts
+        assert {"contact_sheet.png", "confusion.csv", "image_counts.json"} <= artifacts
 
     if pretrain == "none":
         assert "pretrain_run_id" not in tags
@@ -220,7 +220,9 @@ def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failin
     assert len([r for r in runs if r.data.tags.get("stage") == "autoencoder"]) == 1  # … the refused jobs trained nothing …
     parent = next(r for r in runs if r.data.tags.get("stage") == "sweep")
     failures = [v for k, v in parent.data.tags.items() if k.startswith("failed_job.")]
-    assert len(failures) == 3 and all("agent.lr=-1" in f and "positive number" in f for f in failures)  # … and are recorded
+    assert len(failures) == 3 and all(
+        "agent.lr=-1" in f and "positive, finite number" in f for f in failures
+    )  # … and are recorded
     assert parent.info.status == "FAILED"
 
 

@@ -75,7 +75,7 @@ def test_soft_update_mixes_with_tau_and_hard_update_copies():
 def test_unknown_optimizer_and_bad_learning_rate_are_named():
     with pytest.raises(ConfigError, match="agent.optimizer='adagrad'; valid: adam, sgd, rmsprop"):
         optim.make("adagrad", TableQ([[0.0]]).parameters(), 0.1, where="agent")
-    with pytest.raises(ConfigError, match="autoencoder.lr=-1; it must be a positive number"):
+    with pytest.raises(ConfigError, match="autoencoder.lr=-1; it must be a positive, finite number"):
         optim.make("adam", TableQ([[0.0]]).parameters(), -1, where="autoencoder")
 
 

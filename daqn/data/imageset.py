@@ -42,6 +42,13 @@ class ImageSet:
     train: np.ndarray  # indices of the training split
     test: np.ndarray  # indices of the held-out split: never used for pretraining or DQN
 
+    def counts(self) -> dict[str, tuple[int, int]]:
+        """Images per class in the (train, test) splits."""
+        return {
+            c: (int((self.labels[self.train] == k).sum()), int((self.labels[self.test] == k).sum()))
+            for k, c in enumerate(CLASSES)
+        }
+
     def split(self, part: str, classes: tuple[str, ...] = CLASSES) -> tuple[np.ndarray, np.ndarray]:
         """(images, labels) of one split restricted to `classes`, in index order."""
         idx = split_indices(self.labels, getattr(self, part), classes)
@@ -88,16 +95,26 @@ def generated(images_cfg: DictConfig, size: int) -> tuple[np.ndarray, np.ndarray
 
 
 def load(images_cfg: DictConfig, size: int) -> ImageSet:
-    """The configured image set at `size` x `size`, with its train/test split."""
+    """The configured image set at `size` x `size`, with its train/test split (its counts logged)."""
     if images_cfg.path:
         arrays = photos.load(images_cfg.path, size, paths.cache(images_cfg.cache))
         images, labels = arrays["images"], arrays["labels"]
         if "is_test" in arrays:
-            return ImageSet(images, labels, np.flatnonzero(~arrays["is_test"]), np.flatnonzero(arrays["is_test"]))
+            image_set = ImageSet(images, labels, np.flatnonzero(~arrays["is_test"]), np.flatnonzero(arrays["is_test"]))
+        else:
+            image_set = ImageSet(images, labels, *stratified_split(labels, images_cfg.test_fraction, images_cfg.split_seed))
     else:
         images, labels = generated(images_cfg, size)
-    train, test = stratified_split(labels, images_cfg.test_fraction, images_cfg.split_seed)
-    return ImageSet(images, labels, train, test)
+        image_set = ImageSet(images, labels, *stratified_split(labels, images_cfg.test_fraction, images_cfg.split_seed))
+    source = images_cfg.path or "the embedded generated set"
+    log.info(
+        "image set %s at %dx%d: %s",
+        source,
+        size,
+        size,
+        "; ".join(f"{c}: {train} train, {test} test" for c, (train, test) in image_set.counts().items()),
+    )
+    return image_set
 
 
 @functools.lru_cache(maxsize=4)

@@ -5,6 +5,7 @@ explicit split). Any format OpenCV reads, any size: each photo is centre-cropped
 and resized. The pixels read are cached (data.cache), keyed by the folder's files.
 """
 
+import logging
 from pathlib import Path
 
 import cv2
@@ -13,6 +14,8 @@ import numpy as np
 from daqn.data.cache import cached_arrays
 from daqn.data.classes import CLASSES, HANDS
 from daqn.errors import ConfigError
+
+log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 
@@ -36,8 +39,9 @@ def read_image(path: Path, size: int) -> np.ndarray:
     return square_rgb(bgr, size)
 
 
-def class_files(folder: Path) -> dict[str, list[Path]]:
-    """Image files per class sub-folder; the hand classes are required, background optional."""
+def class_files(folder: Path, top: Path | None = None) -> tuple[dict[str, list[Path]], list[str]]:
+    """Image files per class sub-folder (the hand classes required, background optional), and every
+    entry that is not read, named relative to `top` with the reason."""
     if not folder.is_dir():
         raise ConfigError(f"image folder {folder} does not exist or is not a folder")
     missing = [c for c in HANDS if not (folder / c).is_dir()]
@@ -47,19 +51,40 @@ def class_files(folder: Path) -> dict[str, list[Path]]:
             f"image folder {folder} lacks class sub-folder(s) {', '.join(missing)}; "
             f"expected {', '.join(HANDS)} (and optionally background); found: {', '.join(found) or 'none'}"
         )
-    files = {}
+    top = top or folder
+    files: dict[str, list[Path]] = {}
+    skipped = [
+        f"{entry.relative_to(top)} (not a class: {', '.join(CLASSES)})"
+        for entry in sorted(folder.iterdir())
+        if entry.name not in CLASSES
+    ]
     for c in CLASSES:
-        if (folder / c).is_dir():
-            files[c] = sorted(p for p in (folder / c).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-            if not files[c]:
-                raise ConfigError(f"{folder / c} holds no images (looked for {', '.join(IMAGE_SUFFIXES)})")
-    return files
+        if not (folder / c).is_dir():
+            continue
+        files[c] = []
+        for entry in sorted((folder / c).iterdir()):
+            if entry.is_dir():
+                skipped.append(f"{entry.relative_to(top)} (a sub-folder: photos go directly in the class folder)")
+            elif entry.suffix.lower() not in IMAGE_SUFFIXES:
+                skipped.append(f"{entry.relative_to(top)} (not a format read here: {', '.join(IMAGE_SUFFIXES)})")
+            else:
+                files[c].append(entry)
+        if not files[c]:
+            raise ConfigError(f"{folder / c} holds no images (looked for {', '.join(IMAGE_SUFFIXES)})")
+    return files, skipped
+
+
+def report_skipped(folder: Path, skipped: list[str], shown: int = 10) -> None:
+    if skipped:
+        names = "; ".join(skipped[:shown]) + (f"; … and {len(skipped) - shown} more" if len(skipped) > shown else "")
+        log.warning("%d file(s) or folder(s) in %s not read: %s", len(skipped), folder, names)
 
 
 def read_folder(folder: Path, size: int) -> tuple[np.ndarray, np.ndarray]:
     """All photos of a class-folder layout: (N, size, size, 3) uint8 RGB and labels into CLASSES."""
     images, labels, bad = [], [], []
-    for c, paths in class_files(folder).items():
+    files, _ = class_files(folder)
+    for c, paths in files.items():
         for path in paths:
             try:
                 images.append(read_image(path, size))
@@ -83,6 +108,15 @@ def load(path: str | Path, size: int, cache: Path) -> dict[str, np.ndarray]:
     """`images` and `labels` of a photo folder, and for an explicit train/test split a boolean `is_test`."""
     folder = Path(path).expanduser().resolve()
     explicit = (folder / "train").is_dir() and (folder / "test").is_dir()
+    if explicit:
+        skipped = [
+            f"{entry.name} (not train/ or test/)" for entry in sorted(folder.iterdir()) if entry.name not in ("train", "test")
+        ]
+        for part in ("train", "test"):
+            skipped += class_files(folder / part, folder)[1]
+    else:
+        skipped = class_files(folder)[1]
+    report_skipped(folder, skipped)
     key = {"source": "folder", "path": str(folder), "size": size, "files": fingerprint(folder) if folder.is_dir() else []}
 
     def build() -> dict[str, np.ndarray]:

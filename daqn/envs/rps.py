@@ -6,6 +6,7 @@ a draw, -1 for a loss. Its plug-in pretrains on the game's images (all, or backg
 or on MNIST, and tests by the greedy win ratio on held-out hand images.
 """
 
+import json
 from pathlib import Path
 
 import gymnasium as gym
@@ -161,4 +162,8 @@ class RockPaperScissors(EnvPlugin):
         return WinRatio(self.image_set().split("test", HANDS), cfg.eval.trials, cfg.eval.seed_offset + cfg.seed)
 
     def artifacts(self, out: Path) -> list[Path]:
-        return [save_png(contact_sheet(self.image_set()), out / "contact_sheet.png")]
+        """The contact sheet, and how many images each class and split holds (`image_counts.json`)."""
+        image_set = self.image_set()
+        counts = out / "image_counts.json"
+        counts.write_text(json.dumps({c: {"train": n, "test": m} for c, (n, m) in image_set.counts().items()}, indent=1))
+        return [save_png(contact_sheet(image_set), out / "contact_sheet.png"), counts]
