@@ -1,7 +1,6 @@
-"""One DAQN run, top to bottom: env -> Q-network -> (corpus -> auto-encoder -> transfer) -> DQN."""
+"""One DAQN run, top to bottom: env -> Q-network -> (corpus -> auto-encoder -> transfer) -> DQN,
+or the continuation of that run after a crash (daqn.resume)."""
 
-import hashlib
-import json
 import logging
 import tempfile
 from pathlib import Path
@@ -11,7 +10,7 @@ from hydra.core.hydra_config import HydraConfig
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import autoencoder, envs, optim, semantics, transfer
+from daqn import autoencoder, envs, optim, resume, semantics, transfer
 from daqn.dqn import explore, loop
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, number_in, positive_int
@@ -81,35 +80,6 @@ def pretrain(
     return {"pretrain_run_id": run_id, "pretrain_reused": str(bool(reused)).lower(), "transferred_layers": ",".join(copied)}
 
 
-def identity(cfg: DictConfig) -> dict:
-    """What a run is: its resolved config, less where it is tracked, how many threads compute it and whether it resumes."""
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    assert isinstance(resolved, dict)
-    return {k: v for k, v in resolved.items() if k not in ("tracking", "threads", "resume")}
-
-
-def run_key(cfg: DictConfig) -> str:
-    """The tag by which the same command finds its own earlier run (`run_key`)."""
-    return hashlib.sha256(json.dumps(identity(cfg), sort_keys=True, default=str).encode()).hexdigest()[:20]
-
-
-def _checkpoint_of(previous, cfg: DictConfig, out: Path) -> dict | None:
-    """The last checkpoint of an unfinished run, checked against the config; None if it has none."""
-    try:
-        path = store.download(previous.info.run_id, "checkpoint.pt", out, cfg.tracking.uri)
-    except (MlflowException, OSError) as error:
-        log.warning("MLflow run %s has no checkpoint to resume from (%s); starting a new run", previous.info.run_id, error)
-        return None
-    saved = torch.load(path, map_location="cpu", weights_only=False)
-    current = identity(cfg)
-    differing = sorted(k for k in set(saved["config"]) | set(current) if saved["config"].get(k) != current.get(k))
-    if differing:
-        raise ConfigError(
-            f"the checkpoint of MLflow run {previous.info.run_id} differs from the config in: {', '.join(differing)}"
-        )
-    return saved
-
-
 def initial_qnetwork(cfg: DictConfig, env) -> QNetwork:
     """The Q-network before any transfer: the same for every method of a seed, so comparisons are paired."""
     torch.manual_seed(cfg.seed)
@@ -135,12 +105,12 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         torch.set_num_threads(cfg.threads)
     device = torch.device(cfg.device)
     method = naming.method_name(cfg.pretrain, cfg.transfer)
-    key = run_key(cfg)
+    key = resume.run_key(cfg)
 
-    previous = store.find_run(cfg.tracking, {"stage": "dqn", "run_key": key}, finished=False) if cfg.resume else None
+    previous = resume.previous_run(cfg, key)
     if previous is not None and previous.info.status == "FINISHED":
-        return _already_finished(cfg, previous, method)
-    resumed = _checkpoint_of(previous, cfg, out) if previous is not None else None
+        return resume.already_finished(cfg, previous, method)
+    resumed = resume.checkpoint_of(previous, cfg, out) if previous is not None else None
 
     env = plugin.make()
     qnet = initial_qnetwork(cfg, env).to(device)
@@ -174,11 +144,7 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         evaluator = plugin.evaluator(cfg)
 
         def checkpoint(s: loop.TrainState) -> None:
-            # Written aside, then renamed (a crash mid-write leaves the previous one whole); then uploaded,
-            # so that the same command can resume the run on any machine that reaches the store.
-            torch.save({"state": s.state_dict(), "config": identity(cfg)}, out / "checkpoint.pt.partial")
-            (out / "checkpoint.pt.partial").replace(out / "checkpoint.pt")
-            run.log_artifact(out / "checkpoint.pt")
+            resume.save_checkpoint(s, cfg, out, run)
 
         loop.train(
             state, env, cfg.agent, cfg.semantics, cfg.train.steps, evaluator, run.log_metrics,
@@ -201,15 +167,3 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         flush=True,
     )  # fmt: skip
     return {"run_id": run.id, "method": method, "step": step, **final}
-
-
-def _already_finished(cfg: DictConfig, previous, method: str) -> dict:
-    """The result of the finished run this config describes; the command does not run it again."""
-    final = {k: v for k, v in previous.data.metrics.items() if k.startswith("eval/")}
-    print(
-        f"\n{method} seed {cfg.seed} on {cfg.env.name} already finished as MLflow run {previous.info.run_id} "
-        f"in experiment {cfg.tracking.experiment}: " + ", ".join(f"{k}={v:.4g}" for k, v in final.items())
-        + "\nNot run again; resume=false runs it anew.\n",
-        flush=True,
-    )  # fmt: skip
-    return {"run_id": previous.info.run_id, "method": method, "step": cfg.train.steps, "already_finished": True, **final}
