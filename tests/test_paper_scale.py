@@ -5,7 +5,7 @@ import uuid
 import mlflow
 import pytest
 
-from daqn import pipeline
+from daqn import pipeline, random_play
 from tests.conftest import make_cfg
 
 pytestmark = pytest.mark.slow
@@ -33,3 +33,11 @@ def test_reduced_rps_protocol_beats_chance(store):
     )
     start, end = first_and_last(store, result, "eval/win_ratio")
     assert end > start + 0.1
+
+
+def test_reduced_breakout_protocol_beats_random_play(store):
+    """About 15 minutes on one core: daqn-all on `preset=atari_small` against a random policy scored the same way."""
+    cfg = make_cfg("preset=atari_small", "seed=0", f"tracking.uri={store}", f"tracking.experiment=slow-{uuid.uuid4().hex[:6]}")
+    result = pipeline.run(cfg)
+    floor = random_play.run(cfg)["eval/reward"]
+    assert result["eval/reward"] > 2 * floor
