@@ -169,3 +169,27 @@ def test_random_play_scores_a_uniform_policy_with_the_envs_own_evaluator():
         returns.append(total)
     noise = np.sqrt((metrics["eval/reward_std"] ** 2 + np.var(returns)) / 60)
     assert abs(metrics["eval/reward"] - np.mean(returns)) < 4 * noise
+
+
+def test_breakout_continues_its_randomness_from_a_saved_generator():
+    """What a checkpoint saves between games (env.unwrapped.np_random) decides the next games' random
+    no-op starts, seen in the emulator's frame count after each reset (the screen waits for a serve)."""
+
+    def starts(env, games):
+        frames = []
+        for _ in range(games):
+            env.reset()
+            frames.append(env.unwrapped._game.unwrapped.ale.getEpisodeFrameNumber())
+        return frames
+
+    cfg = make_cfg("env=atari", "env.max_episode_steps=30")
+    original = envs.plugin(cfg.env).make()
+    original.reset(seed=3)
+    saved = original.unwrapped.np_random.bit_generator.state
+    following = starts(original, 6)
+    assert len(set(following)) > 1  # the starts do vary
+    restored = envs.plugin(cfg.env).make()
+    restored.reset(seed=99)  # another game entirely, then the checkpoint's generator
+    restored.unwrapped.np_random = np.random.Generator(np.random.PCG64())
+    restored.unwrapped.np_random.bit_generator.state = saved
+    assert starts(restored, 6) == following

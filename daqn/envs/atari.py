@@ -58,6 +58,16 @@ class Breakout(gym.Env):
         self.action_space = game.action_space
         self.clip_rewards, self.render_mode = clip_rewards, render_mode
 
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The emulator env's generator (AtariPreprocessing draws the no-op starts from it): a checkpoint
+        that saves and restores `env.unwrapped.np_random` thereby resumes the game's randomness."""
+        return self._game.unwrapped.np_random
+
+    @np_random.setter
+    def np_random(self, generator: np.random.Generator) -> None:
+        self._game.unwrapped.np_random = generator
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         stack, info = self._game.reset(seed=seed, options=options)
