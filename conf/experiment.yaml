@@ -24,6 +24,7 @@ threads: null              # torch intra-op threads; null = torch's default
 train:                     # train.steps: set by the env's protocol
   log_every: 100           # DQN steps between training-metric points
   checkpoint_every: 0      # DQN steps between training-state checkpoints; 0 = only at the end
+  checkpoint_replay: true  # checkpoints carry the replay memory: a resumed run is exact (false: smaller uploads, refilled replay)
 
 eval:                      # eval.every: set by the env's protocol
   episodes: 100            # greedy test episodes, for envs evaluated by episodes (the default evaluator)

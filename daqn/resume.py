@@ -63,7 +63,7 @@ def save_checkpoint(state: loop.TrainState, cfg: DictConfig, out: Path, run: run
     """Written aside, then renamed (a crash mid-write leaves the previous one whole); then uploaded
     (replacing the last), so that the same command can resume the run on any machine that reaches the store."""
     partial = out / f"{CHECKPOINT}.partial"
-    torch.save({"state": state.state_dict(), "config": identity(cfg)}, partial)
+    torch.save({"state": state.state_dict(with_replay=cfg.train.checkpoint_replay), "config": identity(cfg)}, partial)
     partial.replace(out / CHECKPOINT)
     run.log_artifact(out / CHECKPOINT)
 

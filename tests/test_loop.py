@@ -195,3 +195,22 @@ def test_a_loss_that_stops_being_finite_stops_the_run_and_names_the_step(monkeyp
     monkeypatch.setattr(learner, "update", blows_up_at_the_fifth)
     with pytest.raises(FloatingPointError, match=r"the DQN loss became nan at step 15 \(update 5\)"):
         train(state, env, agent(warmup=10), 40)
+
+
+def test_a_checkpoint_without_its_replay_resumes_by_refilling_it():
+    env, cfg, saved = TimeLimit(Corridor(), 20), agent(warmup=5), []
+
+    def run(state, steps, checkpoint=None):
+        loop.train(state, env, cfg, STANDARD, steps, evaluate=lambda q: {"eval/x": 0.0}, log_metrics=lambda m, s: None,
+                   eval_every=steps, log_every=steps, seed=0, checkpoint=checkpoint, checkpoint_every=30)  # fmt: skip
+
+    state = make_state(env, cfg)
+    run(state, 60, checkpoint=lambda s: saved.append((s.state_dict(with_replay=False), len(s.replay))))
+    light, stored = saved[0]  # the first checkpoint, at an episode boundary past step 30
+    assert light["replay"] is None and stored > 0
+    resumed = make_state(env, cfg)
+    resumed.load_state_dict(light)
+    assert len(resumed.replay) == 0 and resumed.step == light["step"]
+    updates = resumed.updates
+    run(resumed, light["step"] + 20)  # the first step after resuming refills the replay; training goes on
+    assert len(resumed.replay) == 20 and resumed.updates == updates + 19  # one step waits for a second transition

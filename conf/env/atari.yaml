@@ -27,6 +27,7 @@ train:
   steps: 1250000                 # paper: Breakout scores reported at 1.25M DQN steps
   log_every: 1000
   checkpoint_every: 50000
+  checkpoint_replay: false       # ours: a full replay is 7.2 GiB; a resumed game refills it instead of uploading it each time
 
 eval:
   every: 50000                   # ours: points of the score curve

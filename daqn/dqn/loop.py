@@ -43,12 +43,13 @@ class TrainState:
     checkpointed: int = 0  # the step of the last checkpoint
     env_rng: Any = None  # the env's RNG at that checkpoint, an episode boundary: its next reset continues from it
 
-    def state_dict(self) -> dict:
+    def state_dict(self, with_replay: bool = True) -> dict:
+        """Everything to continue; without the replay, a resumed run refills it (and is no longer exact)."""
         return {
             "qnet": self.qnet.state_dict(),
             "target": self.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "replay": self.replay.state_dict(),
+            "replay": self.replay.state_dict() if with_replay else None,
             "rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
             "step": self.step,
@@ -64,7 +65,8 @@ class TrainState:
         self.qnet.load_state_dict(state["qnet"])
         self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])
-        self.replay.load_state_dict(state["replay"])
+        if state["replay"] is not None:
+            self.replay.load_state_dict(state["replay"])
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
         self.step, self.updates, self.episodes = state["step"], state["updates"], state["episodes"]
@@ -133,7 +135,8 @@ def train(
 
     def backward(step: int) -> None:
         """keras-rl's backward after storing: maybe a gradient step, then the target update."""
-        if step > agent.warmup and step % agent.train_interval == 0:
+        # A replay that holds no complete transition (refilling after a resume without it) waits.
+        if step > agent.warmup and step % agent.train_interval == 0 and len(state.replay) >= 2:
             batch = state.replay.sample(agent.batch_size, state.rng, device)
             out = learner.update(
                 state.qnet, state.target, state.optimizer, batch, agent.gamma, agent.double_dqn, agent.delta_clip, agent.grad_clip
