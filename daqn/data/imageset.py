@@ -96,16 +96,17 @@ def generated(images_cfg: DictConfig, size: int) -> tuple[np.ndarray, np.ndarray
 
 def load(images_cfg: DictConfig, size: int) -> ImageSet:
     """The configured image set at `size` x `size`, with its train/test split (its counts logged)."""
+    is_test = None  # an explicit split (train/ and test/ photo folders)
     if images_cfg.path:
         arrays = photos.load(images_cfg.path, size, paths.cache(images_cfg.cache))
-        images, labels = arrays["images"], arrays["labels"]
-        if "is_test" in arrays:
-            image_set = ImageSet(images, labels, np.flatnonzero(~arrays["is_test"]), np.flatnonzero(arrays["is_test"]))
-        else:
-            image_set = ImageSet(images, labels, *stratified_split(labels, images_cfg.test_fraction, images_cfg.split_seed))
+        images, labels, is_test = arrays["images"], arrays["labels"], arrays.get("is_test")
     else:
         images, labels = generated(images_cfg, size)
-        image_set = ImageSet(images, labels, *stratified_split(labels, images_cfg.test_fraction, images_cfg.split_seed))
+    if is_test is None:
+        train, test = stratified_split(labels, images_cfg.test_fraction, images_cfg.split_seed)
+    else:
+        train, test = np.flatnonzero(~is_test), np.flatnonzero(is_test)
+    image_set = ImageSet(images, labels, train, test)
     source = images_cfg.path or "the embedded generated set"
     log.info(
         "image set %s at %dx%d: %s",

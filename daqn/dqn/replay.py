@@ -148,39 +148,37 @@ class FrameReplay(Replay):
     Slot i holds the newest frame of transition i's observation; its next observation is the stack
     ending at slot i + 1, which is the next transition of the episode or, at an episode end, an
     entry holding the final observation's frame (a padding entry: keras-rl's, under `keras_rl`).
-    Frames before an episode's first are zeros, as the env's zero-padded stack shows them.
+    Those end entries are the only padding, so they also mark where episodes start: frames at or
+    before one belong to an earlier episode and read as zeros, as the env's zero-padded stack shows them.
     """
 
     newest_sampled = False  # the newest transition's next frame is not stored yet
-    _STORED = (*Replay._STORED, "frames", "start")
+    _STORED = (*Replay._STORED, "frames")
 
     def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, sampling: str = "uniform"):
         super().__init__(capacity, sampling)
         *frame_shape, self.stack = obs_shape
         self.frames = np.zeros((self.capacity, *frame_shape), dtype=obs_dtype)
-        self.start = np.zeros(self.capacity, dtype=bool)  # the slot's transition is its episode's first
-        self._fresh = True  # the next transition starts an episode
 
     def add(self, obs, action: int, reward: float, next_obs, terminal: bool) -> None:
         i = self._advance()
         self.frames[i], self.action[i], self.reward[i] = np.asarray(obs)[..., -1], action, reward
-        self.terminal[i], self.padding[i], self.start[i] = float(terminal), False, self._fresh
-        self._fresh = False
+        self.terminal[i], self.padding[i] = float(terminal), False
 
     def end_episode(self, next_obs, padding: bool) -> None:
         """The final observation's frame, which the episode's last transition needs as its next state."""
         i = self._advance()
-        self.frames[i], self.padding[i], self.start[i] = np.asarray(next_obs)[..., -1], True, False
-        self._fresh = True
+        self.frames[i], self.padding[i] = np.asarray(next_obs)[..., -1], True
 
     def _stacks(self, logical: np.ndarray) -> np.ndarray:
         """The (B, H, W, K) observations ending at `logical`, zeros before each episode's first frame."""
         back = logical[:, None] - (self.stack - 1) + np.arange(self.stack)  # (B, K), oldest frame first
         slots = self._slots(back)
-        starts = self.start[slots]
-        # Frame j belongs to the episode unless an episode starts at a later frame j' <= the newest.
-        later_start = np.flip(np.logical_or.accumulate(np.flip(starts[:, 1:], 1), 1), 1)
-        keep = np.concatenate([~later_start, np.ones((len(logical), 1), bool)], 1) & (back >= 0)
+        # Frame j belongs to the newest frame's episode unless an episode end lies at j or after it,
+        # before the newest (which may itself be its episode's end entry).
+        ended = self.padding[slots[:, :-1]]
+        ended_since = np.flip(np.logical_or.accumulate(np.flip(ended, 1), 1), 1)
+        keep = np.concatenate([~ended_since, np.ones((len(logical), 1), bool)], 1) & (back >= 0)
         frames = self.frames[slots] * keep[:, :, None, None].astype(self.frames.dtype)
         return np.moveaxis(frames, 1, -1)
 
@@ -189,10 +187,6 @@ class FrameReplay(Replay):
         low = self.stack - 1 if self.size == self.capacity else 0
         logical = self._logical(batch_size, rng, low)
         return self._batch(self._stacks(logical), self._slots(logical), self._stacks(logical + 1), device)
-
-    def load_state_dict(self, state: dict) -> None:
-        super().load_state_dict(state)
-        self._fresh = True  # a resumed loop starts a new episode
 
 
 def make(capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, sampling: str, frame_stack: int) -> Replay:
