@@ -193,3 +193,21 @@ def test_breakout_continues_its_randomness_from_a_saved_generator():
     restored.unwrapped.np_random = np.random.Generator(np.random.PCG64())
     restored.unwrapped.np_random.bit_generator.state = saved
     assert starts(restored, 6) == following
+
+
+def test_breakout_fire_on_reset_serves_the_ball():
+    """Standing still after a served reset loses a life; without the serve nothing happens at all."""
+
+    def steps_to_lose_a_life(fire: bool) -> int | None:
+        env = gym.make("daqn/Breakout-v0", fire_on_reset=fire, terminal_on_life_loss=True, max_episode_steps=300)
+        env.reset(seed=0)
+        for step in range(1, 301):
+            _, _, terminated, truncated, info = env.step(0)
+            if terminated:
+                return step if info["lives"] == 4 else None
+            if truncated:
+                return None
+        return None
+
+    assert steps_to_lose_a_life(fire=False) is None
+    assert steps_to_lose_a_life(fire=True) is not None

@@ -9,6 +9,7 @@ env:
   frame_stack: 4                 # Mnih 2015: the last 4 frames; the replay stores each frame once
   noop_max: 30                   # Mnih 2015: up to 30 no-op actions at the start of a game
   terminal_on_life_loss: false   # keras-rl's example: a game ends at game over only
+  fire_on_reset: false           # keras-rl's example: the agent learns to serve (Baselines' FireResetEnv serves for it)
   clip_rewards: true             # Mnih 2015: training rewards clipped to [-1, 1]; evaluation scores unclipped
   max_episode_steps: 27000       # ours: 108k emulator frames (30 minutes), ALE v5's cap
   corpora: [all]

@@ -25,7 +25,8 @@ class Breakout(gym.Env):
     """Breakout with BreakoutDeterministic-v4's settings, preprocessed; observations (size, size, stack) uint8.
 
     `max_episode_steps` caps a game at 4x that many emulator frames (108k: 30 minutes of play, as
-    ALE's v5 does); `clip_rewards` clips each reward to [-1, 1] (for training, as Mnih 2015).
+    ALE's v5 does); `clip_rewards` clips each reward to [-1, 1] (for training, as Mnih 2015);
+    `fire_on_reset` serves the ball at the start of each episode (OpenAI Baselines' FireResetEnv).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 15}  # noqa: RUF012  (60 Hz / 4; gymnasium: per instance)
@@ -37,6 +38,7 @@ class Breakout(gym.Env):
         noop_max: int = 30,
         terminal_on_life_loss: bool = False,
         clip_rewards: bool = False,
+        fire_on_reset: bool = False,
         max_episode_steps: int = 27_000,
         render_mode: Literal["rgb_array"] | None = None,
     ):
@@ -57,6 +59,7 @@ class Breakout(gym.Env):
         self.observation_space = gym.spaces.Box(0, 255, (screen_size, screen_size, frame_stack), np.uint8)
         self.action_space = game.action_space
         self.clip_rewards, self.render_mode = clip_rewards, render_mode
+        self._fire = game.get_action_meanings().index("FIRE") if fire_on_reset else None
 
     @property
     def np_random(self) -> np.random.Generator:
@@ -71,6 +74,12 @@ class Breakout(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         stack, info = self._game.reset(seed=seed, options=options)
+        while self._fire is not None:
+            # Serving scores nothing (Breakout's FIRE reward is 0); a game that ends on it starts again.
+            stack, _, terminated, truncated, info = self._game.step(self._fire)
+            if not (terminated or truncated):
+                break
+            stack, info = self._game.reset(options=options)
         return np.moveaxis(stack, 0, -1), info
 
     def step(self, action):
@@ -92,6 +101,7 @@ class Atari(EnvPlugin):
             "screen_size": self.env.screen_size,
             "frame_stack": self.env.frame_stack,
             "noop_max": self.env.noop_max,
+            "fire_on_reset": self.env.fire_on_reset,
             "max_episode_steps": self.env.max_episode_steps,
         }
 
