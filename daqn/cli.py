@@ -4,8 +4,9 @@ Two styles, one per kind of tool:
 - experiment tools read the experiment config (conf/) and take the same Hydra overrides as
   run.py: they are Hydra apps made by `hydra_app` (run.py, preexperiment, probe, sheet);
 - tools that read no experiment config (the camera, the analysis) use argparse.
-A config error in a single run prints one line (`error: ...`) and exits with status 2; in a
-multirun it fails that job only, and the sweep's parent run records it.
+A config error in a single run prints one line (`error: ...`) and exits with status 2, a store
+that stopped answering mid-run (the work is kept locally) with status 3; in a multirun either
+fails that job only, and the sweep's parent run records it.
 """
 
 import os
@@ -21,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from daqn import paths
 from daqn.errors import ConfigError
+from daqn.tracking.offline import StoreOutage
 
 COMMANDS = (
     ("python run.py [group=option ...] [key=value ...]", "one run (defaults: CartPole, daqn-all, seed 0)"),
@@ -32,6 +34,7 @@ COMMANDS = (
     ("python -m daqn.sheet [overrides]", "a contact sheet of the RPS image set"),
     ("python -m daqn.random_play [overrides]", "a random policy scored by the env's own evaluator"),
     ("python -m daqn.camera capture|play ...", "the robot's camera: take labelled photos, play live"),
+    ("python -m daqn.upload FOLDER", "send a run kept locally while its MLflow store was down"),
     ("python -m analysis.report [--sweep ID]", "the paper's figures and tables from MLflow"),
     ("python -m analysis.classifier", "the pre-experiment table from MLflow"),
     ("mlflow ui --backend-store-uri sqlite:///mlruns/mlflow.db", "browse the runs"),
@@ -75,11 +78,11 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
         signal.signal(signal.SIGTERM, _stopped)
         try:
             return task(cfg)
-        except ConfigError as error:
+        except (ConfigError, StoreOutage) as error:
             if HydraConfig.get().mode == RunMode.MULTIRUN:
                 raise
             print(f"error: {error}", file=sys.stderr, flush=True)
-            sys.exit(2)
+            sys.exit(2 if isinstance(error, ConfigError) else 3)
 
     def entry() -> Any:
         prepare_configs()

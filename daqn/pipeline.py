@@ -70,7 +70,7 @@ def pretrain(
     else:
         corpus = env.corpus(cfg.pretrain, cfg.seed)
         name = f"ae-{cfg.pretrain.corpus}-seed{cfg.seed}"
-        with runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key}) as run:
+        with runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key}, local=out) as run:
             run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
             ae = autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics, cfg.semantics.init)
             torch.save(ae.state_dict(), out / "autoencoder.pt")
@@ -122,11 +122,11 @@ def _run(cfg: DictConfig, out: Path) -> dict:
     if resumed is None:
         lineage = pretrain(cfg, plugin, qnet, obs_shape, device, out) if cfg.pretrain.corpus != "none" else {}
         tags = lineage | {"semantics": semantics.label(cfg.semantics), "run_key": key}
-        run = runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags)
+        run = runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags, local=out)
     else:  # the checkpoint holds the trained weights: no pretraining; frozen layers stay frozen
         assert previous is not None
         transfer.set_frozen(qnet.encoder, cfg.transfer.depth, cfg.transfer.freeze and cfg.pretrain.corpus != "none")
-        run = runs.Run.resume(store.client_for(cfg.tracking)[0], previous.info.run_id)
+        run = runs.Run.resume(store.client_for(cfg.tracking)[0], previous.info.run_id, local=out)
     with run:
         if resumed is None:
             run.log_params(runs.flatten(cfg) | {"overrides": " ".join(provenance.hydra_overrides())})

@@ -11,7 +11,7 @@ from mlflow.artifacts import list_artifacts
 
 from daqn import envs, pipeline
 from daqn.errors import ConfigError
-from tests.conftest import ROOT, TINY, make_cfg, options
+from tests.conftest import ROOT, TINY, free_port, make_cfg, mlflow_server, options
 
 JOBS = [  # (env, pretrain, transfer, expected method)
     ("cartpole", "none", "all", "dqn"),
@@ -387,18 +387,90 @@ def test_an_unwritable_store_or_artifact_folder_is_refused_before_any_work(tmp_p
     assert not (tmp_path / "mlflow.db").exists()  # refused before the store was even created
 
 
-def test_a_store_that_stops_answering_says_where_the_jobs_files_are(store, monkeypatch, tmp_path):
+def test_a_store_that_stops_answering_before_a_run_exists_says_where_the_jobs_files_are(store, monkeypatch, tmp_path):
     from mlflow.exceptions import MlflowException
 
-    from daqn.tracking import runs
-
-    def unreachable(self, path, folder=None):
+    def unreachable(self, *args, **kwargs):
         raise MlflowException("API request to http://tracking:5000 failed: connection refused")
 
-    monkeypatch.setattr(runs.Run, "log_artifact", unreachable)
     monkeypatch.setattr(pipeline, "_output_dir", lambda: tmp_path)
-    with pytest.raises(
-        RuntimeError, match=r"stopped accepting .* kept in .* \(autoencoder\.pt\).* resumes from the last uploaded"
-    ):
-        tiny_run(store)  # the first upload is the auto-encoder's weights
-    assert (tmp_path / "autoencoder.pt").stat().st_size > 0
+    monkeypatch.setattr(mlflow.MlflowClient, "create_run", unreachable)
+    with pytest.raises(RuntimeError, match=r"stopped accepting .* kept in .* resumes from the last uploaded"):
+        tiny_run(store, "pretrain=none")
+
+
+def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes_the_run(store, monkeypatch, tmp_path):
+    """The store refuses every write from the job's fourth metrics batch on: the job still trains to
+    the end, keeps the rest in a journal, and the upload makes the run what an uninterrupted one is."""
+    from mlflow.exceptions import MlflowException
+
+    from daqn import upload
+    from daqn.tracking.offline import StoreOutage
+
+    batches, original = [], mlflow.MlflowClient.log_batch
+
+    def failing_after_three(self, run_id, metrics=(), **kwargs):
+        batches.append(len(metrics))
+        if len([b for b in batches if b]) > 3:
+            raise MlflowException("API request to http://tracking:5000 failed: connection refused")
+        return original(self, run_id, metrics=metrics, **kwargs)
+
+    def refused(self, *args, **kwargs):
+        raise MlflowException("API request to http://tracking:5000 failed: connection refused")
+
+    overrides = ["pretrain=none", "train.steps=600", "train.log_every=50", "eval.every=200", "train.checkpoint_every=200"]
+    monkeypatch.setattr(pipeline, "_output_dir", lambda: tmp_path)
+    monkeypatch.setattr(mlflow.MlflowClient, "log_batch", failing_after_three)
+    monkeypatch.setattr(mlflow.MlflowClient, "set_terminated", refused)
+    with pytest.raises(StoreOutage, match=r"stopped answering during run .* python -m daqn.upload .*mlflow-offline-") as outage:
+        tiny_run(store, *overrides, "tracking.experiment=offline")
+    monkeypatch.undo()
+    client = mlflow.MlflowClient(store)
+    run_id = dqn_run(client, "offline").info.run_id
+    assert client.get_run(run_id).info.status == "RUNNING" and f"mlflow-offline-{run_id}" in str(outage.value)
+    journal = tmp_path / f"mlflow-offline-{run_id}"
+    assert {p.name for p in (journal / "artifacts").iterdir()} >= {"checkpoint.pt", "qnetwork.pt"}
+    assert (journal / "metrics.jsonl").read_text().count("eval/reward") >= 1  # the store missed evaluations
+
+    assert upload.main([str(tmp_path)]) == 0
+    assert upload.main([str(tmp_path)]) == 0  # a repeated upload adds nothing
+    assert client.get_run(run_id).info.status == "FINISHED"
+    assert {a.path for a in list_artifacts(run_id=run_id, tracking_uri=store)} >= {"checkpoint.pt", "qnetwork.pt", "config.yaml"}
+    result, _ = tiny_run(store, *overrides, "tracking.experiment=online")
+    assert history(client, run_id) == history(client, result["run_id"])
+
+
+def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_completes_the_run(tmp_path):
+    """A real `mlflow server`, killed while a job trains: the job trains on, ends with the upload command
+    (exit 3), and that command, once a server answers again, completes the run point for point."""
+    port, experiment = free_port(), "server-outage"
+    command = [sys.executable, "run.py", *RESUMABLE, "tracking=server", f"tracking.uri=http://127.0.0.1:{port}",
+               f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
+    with mlflow_server(tmp_path, port) as uri:
+        client = mlflow.MlflowClient(uri)
+        job = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        seen = 0
+        while job.poll() is None and seen < 500:
+            run = client.get_experiment_by_name(experiment) and dqn_run(client, experiment)
+            if run is not None:
+                seen = max([m.step for m in client.get_metric_history(run.info.run_id, "train/updates")], default=0)
+            time.sleep(0.1)
+        assert job.poll() is None, f"the job ended before the server went: {job.stderr.read()[-2000:]}"
+        run_id = run.info.run_id
+    killed = time.monotonic()
+    _, stderr = job.communicate(timeout=300)
+    print(f"server killed at step {seen}; the job ended {time.monotonic() - killed:.1f} s later")
+    assert job.returncode == 3, stderr[-3000:]
+    assert f"stopped answering during run {run_id}" in stderr and "python -m daqn.upload" in stderr
+    journal = stderr.split("python -m daqn.upload ")[1].split()[0]
+
+    with mlflow_server(tmp_path, port) as uri:  # the same store, back again
+        client = mlflow.MlflowClient(uri)
+        assert client.get_run(run_id).info.status == "RUNNING"
+        sent = subprocess.run([sys.executable, "-m", "daqn.upload", journal], cwd=ROOT, capture_output=True, text=True,
+                              timeout=300)  # fmt: skip
+        assert sent.returncode == 0 and f"run {run_id}: " in sent.stdout, sent.stdout + sent.stderr
+        assert client.get_run(run_id).info.status == "FINISHED"
+        steps = {k: [m.step for m in client.get_metric_history(run_id, k)] for k in ("train/loss", "eval/reward")}
+        assert steps == {"train/loss": list(range(50, 3001, 50)), "eval/reward": list(range(0, 3001, 250))}
+        assert {a.path for a in client.list_artifacts(run_id)} >= {"checkpoint.pt", "qnetwork.pt", "config.yaml"}

@@ -1,19 +1,27 @@
 """One MLflow run: the common tags, params within MLflow's limits, buffered metrics, artifacts.
 
 Every run carries the tags the analysis groups by (env, corpus, seed, stage; DQN runs also
-method, variant and transfer) and hangs under its sweep's parent run, if any.
+method, variant and transfer) and hangs under its sweep's parent run, if any. A run given a
+local folder outlives its store: from the first write the store refuses, it keeps what it logs
+in a journal there (daqn.tracking.offline) and never calls the store again.
 """
 
+import logging
 import time
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import mlflow
 from mlflow.entities import Metric, Param, RunStatus
+from mlflow.exceptions import MlflowException
 from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
 from omegaconf import DictConfig, OmegaConf
 
-from daqn.tracking import naming, provenance, store, sweep
+from daqn.tracking import naming, offline, provenance, store, sweep
+
+log = logging.getLogger(__name__)
 
 
 def flatten(cfg: DictConfig) -> dict[str, str]:
@@ -37,6 +45,9 @@ class Run:
     The buffer is written at every evaluation (a point whose name starts with `eval/`), once it
     is older than `flush_seconds`, and when it is full: a running job shows live curves, and a
     crash loses at most those seconds of training metrics.
+
+    With `local` (a folder), a write the store refuses (after MLflow's bounded retries) moves the
+    run to a journal in `local`: the job goes on, and ends with `offline.StoreOutage` naming it.
     """
 
     def __init__(
@@ -47,64 +58,123 @@ class Run:
         tags: dict[str, str],
         flush_seconds: float = 5.0,
         run_id: str | None = None,
+        local: Path | None = None,
     ):
         self.client = client
         self.id = run_id or client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
         self.flush_seconds = flush_seconds
+        self.local = local
+        self.journal: offline.Journal | None = None
         self._metrics: list[Metric] = []
         self._flushed_at = time.monotonic()
         self._stored: dict[str, int] = {}  # per metric, the last step the store holds (a resumed run)
 
     @classmethod
-    def resume(cls, client: mlflow.MlflowClient, run_id: str) -> "Run":
+    def resume(cls, client: mlflow.MlflowClient, run_id: str, local: Path | None = None) -> "Run":
         """The same run, RUNNING again; points the store already holds are not written twice."""
-        run = cls(client, "", "", {}, run_id=run_id)
+        run = cls(client, "", "", {}, run_id=run_id, local=local)
         for key in client.get_run(run_id).data.metrics:
             run._stored[key] = max(m.step for m in client.get_metric_history(run_id, key))
         client.update_run(run_id, status="RUNNING")
         return run
 
+    def _send(self, write: Callable[[], Any]) -> bool:
+        """Whether the store took `write`; a refusal moves the run to its journal (or raises, with no `local`)."""
+        if self.journal is not None:
+            return False
+        try:
+            write()
+            return True
+        except (MlflowException, OSError) as error:
+            if self.local is None:
+                raise
+            uri = self.client.tracking_uri
+            self.journal = offline.Journal.start(self.local / f"mlflow-offline-{self.id}", self.id, uri, repr(error))
+            log.warning("MLflow store %s refused a write (%s); run %s goes on into %s", uri, error, self.id, self.journal.folder)
+            return False
+
     def log_params(self, params: dict[str, str]) -> None:
         items = [Param(k, v) for k, v in params.items()]
         for i in range(0, len(items), MAX_PARAMS_TAGS_PER_BATCH):
-            self.client.log_batch(self.id, params=items[i : i + MAX_PARAMS_TAGS_PER_BATCH])
+            chunk = items[i : i + MAX_PARAMS_TAGS_PER_BATCH]
+            if not self._send(partial(self.client.log_batch, self.id, params=chunk)):
+                assert self.journal is not None
+                self.journal.log_params({p.key: p.value for p in items[i:]})
+                return
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
         now = int(time.time() * 1000)
-        self._metrics += [Metric(k, float(v), now, int(step)) for k, v in metrics.items() if step > self._stored.get(k, -1)]
+        self.log_points([Metric(k, float(v), now, int(step)) for k, v in metrics.items()])
         stale = time.monotonic() - self._flushed_at >= self.flush_seconds
         if stale or len(self._metrics) >= MAX_METRICS_PER_BATCH or any(k.startswith("eval/") for k in metrics):
             self.flush()
 
+    def log_points(self, points: list[Metric]) -> None:
+        """Buffer `points`, less those the store already holds (a resumed run, a repeated upload)."""
+        self._metrics += [m for m in points if m.step > self._stored.get(m.key, -1)]
+
     def flush(self) -> None:
         for i in range(0, len(self._metrics), MAX_METRICS_PER_BATCH):
-            self.client.log_batch(self.id, metrics=self._metrics[i : i + MAX_METRICS_PER_BATCH])
+            chunk = self._metrics[i : i + MAX_METRICS_PER_BATCH]
+            if not self._send(partial(self.client.log_batch, self.id, metrics=chunk)):
+                assert self.journal is not None
+                self.journal.log_metrics(self._metrics[i:])
+                break
         self._metrics = []
         self._flushed_at = time.monotonic()
 
     def log_artifact(self, path: Path, folder: str | None = None) -> None:
         self.flush()
-        self.client.log_artifact(self.id, str(path), folder)
+        if not self._send(partial(self.client.log_artifact, self.id, str(path), folder)):
+            assert self.journal is not None
+            self.journal.log_artifact(path, folder)
 
     def end(self, status: int = RunStatus.FINISHED) -> None:
         self.flush()
-        self.client.set_terminated(self.id, RunStatus.to_string(status))
+        if not self._send(partial(self.client.set_terminated, self.id, RunStatus.to_string(status))):
+            assert self.journal is not None
+            self.journal.end(RunStatus.to_string(status))
 
     def __enter__(self) -> "Run":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        """FINISHED, KILLED when the user stopped it (Ctrl-C, SIGTERM), FAILED on any other error."""
+        """FINISHED, KILLED when the user stopped it (Ctrl-C, SIGTERM), FAILED on any other error.
+        A run that went offline ends with `StoreOutage` (unless another error is on its way)."""
         if exc_type is None:
             self.end(RunStatus.FINISHED)
         elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
             self.end(RunStatus.KILLED)
         else:
             self.end(RunStatus.FAILED)
+        if self.journal is not None:
+            if exc_type is None:
+                raise offline.StoreOutage(self.journal.message())
+            log.error("%s", self.journal.message())
 
 
-def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | None = None) -> Run:
-    """A run in the configured experiment with the common tags, under the sweep's parent if any."""
+def upload(folder: Path, uri: str | None = None) -> tuple[str, int, int]:
+    """Send a journal to its run (in the store it names, or `uri`); return the run id and the
+    numbers of metric points and artifacts sent. Safe to repeat: stored points are skipped."""
+    journal = offline.Journal(folder)
+    record = journal.record
+    client = mlflow.MlflowClient(tracking_uri=uri or record["tracking_uri"])
+    run = Run.resume(client, record["run_id"])
+    run.log_params(journal.params())
+    run.log_points(journal.metrics())
+    points = len(run._metrics)
+    run.flush()
+    kept = journal.artifacts()
+    for path, artifact_folder in kept:
+        run.log_artifact(path, artifact_folder)
+    if record["status"] is not None:  # else the job stopped offline: left RUNNING, its command resumes it
+        client.set_terminated(run.id, record["status"])
+    return run.id, points, len(kept)
+
+
+def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | None = None, local: Path | None = None) -> Run:
+    """A run in the configured experiment with the common tags, under the sweep's parent if any;
+    with `local`, the folder that keeps its journal should the store stop answering."""
     client, experiment_id = store.client_for(cfg.tracking)
     job = sweep.job_context()
     base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage, "git_commit": provenance.git_commit()}
@@ -118,4 +188,4 @@ def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | Non
         base["sweep_id"] = job.sweep_id
     if job.parent:
         base["mlflow.parentRunId"] = job.parent
-    return Run(client, experiment_id, name, base | (tags or {}))
+    return Run(client, experiment_id, name, base | (tags or {}), local=local)

@@ -1,0 +1,40 @@
+"""Send what runs kept locally while their MLflow store did not answer: `python -m daqn.upload FOLDER ...`.
+
+A FOLDER is a journal (`mlflow-offline-<run id>`, named by the job's closing message) or any
+folder above some, such as a job's output folder or a whole sweep's.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from mlflow.exceptions import MlflowException
+
+from daqn.tracking import offline, runs
+
+
+def journals(folder: Path) -> list[Path]:
+    return [folder] if offline.is_journal(folder) else sorted(p.parent for p in folder.rglob(offline.RUN_FILE))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m daqn.upload", description=__doc__.splitlines()[0])
+    parser.add_argument("folders", nargs="+", type=Path, help="journal folders, or folders holding them")
+    parser.add_argument("--tracking-uri", help="the store to send to (default: the one each journal names)")
+    args = parser.parse_args(argv)
+    found = [journal for folder in args.folders for journal in journals(folder)]
+    if not found:
+        print(f"error: no run journal ({offline.RUN_FILE}) in {', '.join(map(str, args.folders))}", file=sys.stderr)
+        return 2
+    for journal in found:
+        try:
+            run_id, points, files = runs.upload(journal, args.tracking_uri)
+        except (MlflowException, OSError) as error:
+            print(f"error: {journal}: the store still refuses it ({str(error)[:300]}); nothing is lost, try again later")
+            return 1
+        print(f"run {run_id}: {points} metric points and {files} artifacts sent from {journal}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
