@@ -474,3 +474,22 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
         steps = {k: [m.step for m in client.get_metric_history(run_id, k)] for k in ("train/loss", "eval/reward")}
         assert steps == {"train/loss": list(range(50, 3001, 50)), "eval/reward": list(range(0, 3001, 250))}
         assert {a.path for a in client.list_artifacts(run_id)} >= {"checkpoint.pt", "qnetwork.pt", "config.yaml"}
+
+
+def test_the_sweep_parent_callback_outlives_a_store_that_went_away(monkeypatch, caplog):
+    from types import SimpleNamespace
+
+    from mlflow.exceptions import MlflowException
+
+    from daqn.tracking import store, sweep
+
+    def gone(*args, **kwargs):
+        raise MlflowException("API request to http://tracking:5000 failed: connection refused")
+
+    monkeypatch.setattr(sweep, "job_context", lambda: sweep.JobContext("multirun/x", "parent-id", []))
+    monkeypatch.setattr(store, "client_for", gone)
+    failed = SimpleNamespace(status=SimpleNamespace(name="FAILED"), _return_value=RuntimeError("boom"), overrides=["seed=1"])
+    sweep.SweepParentRun().on_job_end(make_cfg(), failed)
+    sweep.SweepParentRun._close(SimpleNamespace(get_run=gone), "parent-id")
+    assert "could not record the failed job on parent run parent-id" in caplog.text and "RuntimeError: boom" in caplog.text
+    assert "parent run parent-id left RUNNING" in caplog.text

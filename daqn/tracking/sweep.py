@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import mlflow
+from mlflow.exceptions import MlflowException
 from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
@@ -68,16 +69,23 @@ class SweepParentRun(Callback):
             return
         parent = job_context().parent
         if parent:
-            client, _ = store.client_for(config.tracking)
             # The public `return_value` re-raises the job's exception; `_return_value` holds it.
             error = f"{type(job_return._return_value).__name__}: {job_return._return_value}"
-            client.set_tag(
-                parent, f"failed_job.{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000]
-            )
+            try:
+                client, _ = store.client_for(config.tracking)
+                client.set_tag(
+                    parent, f"failed_job.{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000]
+                )
+            except (MlflowException, OSError) as outage:  # the store is gone: the other jobs still run
+                log.warning("could not record the failed job on parent run %s (%s): %s", parent, outage, error)
 
     @staticmethod
     def _close(client: mlflow.MlflowClient, run_id: str) -> None:
-        run = client.get_run(run_id)
+        try:
+            run = client.get_run(run_id)
+        except (MlflowException, OSError) as outage:
+            log.warning("parent run %s left RUNNING: its store does not answer (%s)", run_id, outage)
+            return
         if run.info.status == "RUNNING":
             failed = any(k.startswith("failed_job.") for k in run.data.tags)
             client.set_terminated(run_id, "FAILED" if failed else "FINISHED")
