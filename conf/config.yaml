@@ -1,7 +1,18 @@
 # python run.py: one DAQN run (or a sweep with -m) on the experiment config (experiment.yaml).
 defaults:
   - experiment
+  - override hydra/launcher: joblib   # a sweep's jobs in parallel here; ray, submitit_local, submitit_slurm elsewhere
   - _self_
+
+# What each job of a sweep asks of its launcher (conf/hydra/launcher/ maps these onto each one);
+# sweeps set them, the command line overrides them. Not part of a run's identity (resume).
+launch:
+  parallel: 1                  # joblib: jobs at a time on this machine; submitit: jobs of the array at a time
+  cpus: 1                      # cores per job (ray, submitit); `threads` sets torch's own count
+  gpus: 0                      # GPUs per job (ray, submitit); pair with device=cuda
+  mem_gb: 8                    # memory per job (ray, submitit)
+  timeout_min: 720             # submitit: wall-clock limit per job; a job that hits it is requeued and resumes
+  sweep: ${daqn_sweep_token:}  # drawn once per sweep, the same in all its jobs: how they find its parent run
 
 hydra:
   searchpath:

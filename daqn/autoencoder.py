@@ -90,7 +90,8 @@ def cache_key(cfg: DictConfig, data: dict) -> str:
     and the libraries that compute it."""
     identity = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"]), resolve=True)
     assert isinstance(identity, dict)
-    identity["autoencoder"].pop("reuse", None)
+    for how_it_is_found in ("reuse", "wait_minutes"):
+        identity["autoencoder"].pop(how_it_is_found, None)
     identity |= {
         "init": cfg.semantics.init,
         "data": data,

@@ -9,6 +9,7 @@ that stopped answering mid-run (the work is kept locally) with status 3; in a mu
 fails that job only, and the sweep's parent run records it.
 """
 
+import importlib
 import os
 import signal
 import sys
@@ -16,12 +17,15 @@ from collections.abc import Callable
 from typing import Any
 
 import hydra
+from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.plugins import Plugins
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import paths
 from daqn.errors import ConfigError
+from daqn.tracking import sweep
 from daqn.tracking.offline import StoreOutage
 
 COMMANDS = (
@@ -40,6 +44,38 @@ COMMANDS = (
     ("mlflow ui --backend-store-uri sqlite:///mlruns/mlflow.db", "browse the runs"),
 )
 MULTIRUN_FLAGS = ("-m", "--multirun")
+# Hydra's launcher plug-ins, their config schemas and the project extra that installs each; each
+# is registered again with LAUNCH's fields taken from the job's launch.* (conf/config.yaml).
+LAUNCHERS = {
+    "joblib": ("hydra_plugins.hydra_joblib_launcher.config:JobLibLauncherConf", None),
+    "ray": ("hydra_plugins.hydra_ray_launcher._config:RayLauncherConf", "ray"),
+    "submitit_local": ("hydra_plugins.hydra_submitit_launcher.config:LocalQueueConf", "slurm"),
+    "submitit_slurm": ("hydra_plugins.hydra_submitit_launcher.config:SlurmQueueConf", "slurm"),
+}
+_SUBMITIT = {
+    "cpus_per_task": "${launch.cpus}",
+    "gpus_per_node": "${launch.gpus}",
+    "mem_gb": "${launch.mem_gb}",
+    "timeout_min": "${launch.timeout_min}",
+}
+LAUNCH: dict[str, dict[str, Any]] = {
+    "joblib": {"n_jobs": "${launch.parallel}"},
+    # A task whose worker dies is retried by Ray (its default) and resumes from its checkpoint.
+    # object_store_memory: None, else the plug-in sets one, which Ray refuses when joining a running cluster.
+    "ray": {
+        "ray": {
+            "init": {"address": None, "object_store_memory": None},
+            "remote": {
+                "num_cpus": "${launch.cpus}",
+                "num_gpus": "${launch.gpus}",
+                "memory": "${daqn_gib_to_bytes:${launch.mem_gb}}",
+            },
+        }
+    },
+    "submitit_local": _SUBMITIT,
+    # A job that hits its time limit or is preempted is requeued (up to 3 times) and resumes.
+    "submitit_slurm": _SUBMITIT | {"array_parallelism": "${launch.parallel}", "max_num_timeout": 3},
+}
 
 
 def usage() -> str:
@@ -63,6 +99,33 @@ def prepare_configs() -> None:
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
     if not OmegaConf.has_resolver("daqn_help"):
         OmegaConf.register_new_resolver("daqn_help", usage)
+        OmegaConf.register_new_resolver("daqn_gib_to_bytes", lambda gib: int(float(gib) * 2**30))
+        OmegaConf.register_new_resolver("daqn_sweep_token", sweep.new_token, use_cache=True)
+    Plugins.instance()  # Hydra's plug-in scan registers the launchers' own configs: ours must come after
+    for name, (schema, _) in LAUNCHERS.items():
+        module, _, attribute = schema.partition(":")
+        try:
+            conf = getattr(importlib.import_module(module), attribute)
+        except ImportError:
+            continue  # not installed: choosing it is refused by `launcher_installed`
+        ConfigStore.instance().store(
+            group="hydra/launcher", name=name, node=OmegaConf.merge(OmegaConf.structured(conf), LAUNCH[name]), provider="daqn"
+        )
+
+
+def launcher_installed(args: list[str]) -> str | None:
+    """Why a chosen `hydra/launcher=NAME` cannot run here (its plug-in is not installed), or None."""
+    for arg in args:
+        if arg.startswith("hydra/launcher="):
+            name = arg.partition("=")[2]
+            if name not in LAUNCHERS:
+                return f"hydra/launcher={name}; valid: {', '.join(LAUNCHERS)}"
+            module, extra = LAUNCHERS[name][0].partition(":")[0], LAUNCHERS[name][1]
+            try:
+                importlib.import_module(module)
+            except ImportError:
+                return f"hydra/launcher={name} needs its plug-in: pip install -e '.[{extra}]'"
+    return None
 
 
 def _stopped(signum: int, frame: object) -> None:
@@ -89,7 +152,16 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
         # Hydra's argparse takes overrides as one positional list, so `a=1 -m seed=0,1` would fail;
         # moving the value-less multirun flag to the front lets users write it anywhere.
         args = sys.argv[1:]
+        refused = launcher_installed(args)
+        if refused:
+            print(f"error: {refused}", file=sys.stderr, flush=True)
+            sys.exit(2)
         sys.argv[1:] = [a for a in args if a in MULTIRUN_FLAGS] + [a for a in args if a not in MULTIRUN_FLAGS]
         return main()
 
     return entry
+
+
+# On import, not only in `entry`: a launcher's worker (Ray, submitit) unpickles a job's task
+# function, thereby imports this module, and composes the job's config with these in place.
+prepare_configs()

@@ -15,7 +15,7 @@ from daqn.dqn import explore, loop
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, number_in, positive_int
 from daqn.nets import AutoEncoder, QNetwork, initialise, save_policy
-from daqn.tracking import naming, provenance, runs, store
+from daqn.tracking import claim, naming, provenance, runs, store
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,7 @@ def validate(cfg: DictConfig) -> EnvPlugin:
         optim.check(cfg.autoencoder.optimizer, cfg.autoencoder.lr, "autoencoder")
         positive_int(cfg.autoencoder.epochs, "autoencoder.epochs")
         positive_int(cfg.autoencoder.batch_size, "autoencoder.batch_size")
+        number_in(cfg.autoencoder.wait_minutes, "autoencoder.wait_minutes", 0.0, 7 * 24 * 60.0)
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
     store.check_reachable(cfg.tracking.uri)
@@ -58,19 +59,29 @@ def pretrain(
     """Fit (or reuse) the auto-encoder, copy its encoder into `qnet`; return lineage tags for the DQN run.
 
     An auto-encoder with exactly the same corpus, network, settings and seed is found through
-    MLflow (tag `ae_key`) and reused, so sweeps on one tracking server train each one once.
+    MLflow (tag `ae_key`) and reused, so sweeps on one tracking server train each one once; a job
+    that needs one another job is training waits for it (daqn.tracking.claim).
     """
     key = autoencoder.cache_key(cfg, env.corpus_fingerprint(cfg.pretrain))
-    reused = store.find_finished_run(cfg.tracking, {"stage": "autoencoder", "ae_key": key}) if cfg.autoencoder.reuse else None
+    tags = {"stage": "autoencoder", "ae_key": key}
+    name = f"ae-{cfg.pretrain.corpus}-seed{cfg.seed}"
+
+    def start() -> runs.Run:
+        return runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key}, local=out)
+
+    if cfg.autoencoder.reuse:
+        reused, run = claim.finished_or_claimed(cfg.tracking, tags, start, cfg.autoencoder.wait_minutes, "auto-encoder")
+    else:
+        reused, run = None, start()
     ae: AutoEncoder
     if reused:
         ae = autoencoder.load(cfg.env.network, obs_shape, store.download(reused, "autoencoder.pt", out, cfg.tracking.uri), device)
         run_id = reused
         log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
     else:
-        corpus = env.corpus(cfg.pretrain, cfg.seed)
-        name = f"ae-{cfg.pretrain.corpus}-seed{cfg.seed}"
-        with runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key}, local=out) as run:
+        assert run is not None
+        with run:
+            corpus = env.corpus(cfg.pretrain, cfg.seed)
             run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
             ae = autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics, cfg.semantics.init)
             torch.save(ae.state_dict(), out / "autoencoder.pt")

@@ -26,10 +26,11 @@ CHECKPOINT = "checkpoint.pt"
 
 
 def identity(cfg: DictConfig) -> dict:
-    """What a run is: its resolved config, less where it is tracked, how many threads compute it and whether it resumes."""
+    """What a run is: its resolved config, less where it is tracked, how and where it is launched,
+    how many threads compute it and whether it resumes."""
     resolved = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(resolved, dict)
-    return {k: v for k, v in resolved.items() if k not in ("tracking", "threads", "resume")}
+    return {k: v for k, v in resolved.items() if k not in ("tracking", "launch", "threads", "resume")}
 
 
 def run_key(cfg: DictConfig) -> str:

@@ -2,13 +2,13 @@
 # Ablation: auto-encoder training length (the paper uses 25 epochs on CartPole).
 # Run: python run.py sweeps=ablation_ae_epochs -m
 defaults:
-  - override /hydra/launcher: joblib
 
 threads: 1
 
+launch:
+  parallel: 2
+
 hydra:
-  launcher:
-    n_jobs: 2
   sweeper:
     params:
       autoencoder.epochs: 1,5,25,100

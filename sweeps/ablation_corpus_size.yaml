@@ -2,13 +2,13 @@
 # Ablation: how many pretraining samples are enough (the paper uses 10k on CartPole).
 # Run: python run.py sweeps=ablation_corpus_size -m
 defaults:
-  - override /hydra/launcher: joblib
 
 threads: 1
 
+launch:
+  parallel: 2
+
 hydra:
-  launcher:
-    n_jobs: 2
   sweeper:
     params:
       pretrain.samples: 100,1000,10000,50000

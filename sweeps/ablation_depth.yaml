@@ -4,13 +4,13 @@
 # the 3 dense layers on CartPole, the 3 conv + 1 dense layers on RPS).
 # Run: python run.py sweeps=ablation_depth -m      (another env: add env=..., e.g. preset=rps_small)
 defaults:
-  - override /hydra/launcher: joblib
 
 threads: 1
 
+launch:
+  parallel: 2
+
 hydra:
-  launcher:
-    n_jobs: 2
   sweeper:
     params:
       transfer.depth: 0,1,2,all

@@ -3,11 +3,15 @@
 # Run: python run.py sweeps=breakout_paper -m        (on a GPU: add device=cuda; hours per job on a CPU)
 defaults:
   - override /env: atari
-  - override /hydra/launcher: joblib
+
+launch:
+  parallel: 1
+  cpus: 4
+  gpus: 1                      # device=cuda on a cluster node
+  mem_gb: 16                   # the 1M-transition replay is 7.2 GiB
+  timeout_min: 2880
 
 hydra:
-  launcher:
-    n_jobs: 1
   sweeper:
     params:
       arm: dqn,daqn_all,first_layer_all

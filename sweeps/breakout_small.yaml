@@ -3,13 +3,13 @@
 # Run: python run.py sweeps=breakout_small -m        (random play, measured the same way: python -m daqn.random_play preset=atari_small)
 defaults:
   - override /preset: atari_small
-  - override /hydra/launcher: joblib
 
 threads: 1
 
+launch:
+  parallel: 2
+
 hydra:
-  launcher:
-    n_jobs: 2
   sweeper:
     params:
       arm: dqn,daqn_all,first_layer_all

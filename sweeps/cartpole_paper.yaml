@@ -3,13 +3,13 @@
 # Run: python run.py sweeps=cartpole_paper -m
 defaults:
   - override /env: cartpole
-  - override /hydra/launcher: joblib
 
 threads: 1                   # one core per job; the joblib launcher runs one job per core
 
+launch:
+  parallel: 2
+
 hydra:
-  launcher:
-    n_jobs: 2
   sweeper:
     params:
       arm: dqn,daqn_all,first_layer_all

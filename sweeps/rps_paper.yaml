@@ -4,11 +4,13 @@
 # Run: python run.py sweeps=rps_paper -m
 defaults:
   - override /env: rps
-  - override /hydra/launcher: joblib
+
+launch:
+  parallel: 1                  # one job uses every core; raise it on a bigger machine
+  cpus: 4
+  timeout_min: 720
 
 hydra:
-  launcher:
-    n_jobs: 1                  # one job uses every core; raise it on a bigger machine
   sweeper:
     params:
       arm: dqn,daqn_all,daqn_background,daqn_mnist,first_layer_background

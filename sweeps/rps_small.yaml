@@ -3,13 +3,13 @@
 # Run: python run.py sweeps=rps_small -m
 defaults:
   - override /preset: rps_small
-  - override /hydra/launcher: joblib
 
 threads: 1
 
+launch:
+  parallel: 2
+
 hydra:
-  launcher:
-    n_jobs: 2
   sweeper:
     params:
       arm: dqn,daqn_all,daqn_background,daqn_mnist,first_layer_background

@@ -54,10 +54,11 @@ def free_port() -> int:
 
 
 @contextmanager
-def mlflow_server(folder: Path, port: int) -> Iterator[str]:
-    """A real `mlflow server` (SQLite in `folder`, artifacts served through it) on `port`; its URI."""
+def mlflow_server(folder: Path, port: int, backend: str | None = None) -> Iterator[str]:
+    """A real `mlflow server` on `port` (its store `backend`, else SQLite in `folder`; artifacts in
+    `folder`, served through it), as the README starts one; its URI."""
     command = [str(Path(sys.executable).parent / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(port),
-               "--workers", "1", "--backend-store-uri", f"sqlite:///{folder / 'mlflow.db'}",
+               "--workers", "1", "--backend-store-uri", backend or f"sqlite:///{folder / 'mlflow.db'}",
                "--artifacts-destination", str(folder / "artifacts")]  # fmt: skip
     with open(folder / f"server-{port}.log", "ab") as log:
         server = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)

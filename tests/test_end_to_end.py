@@ -486,7 +486,7 @@ def test_the_sweep_parent_callback_outlives_a_store_that_went_away(monkeypatch, 
     def gone(*args, **kwargs):
         raise MlflowException("API request to http://tracking:5000 failed: connection refused")
 
-    monkeypatch.setattr(sweep, "job_context", lambda: sweep.JobContext("multirun/x", "parent-id", []))
+    monkeypatch.setattr(sweep, "job_context", lambda cfg: sweep.JobContext("multirun/x", "parent-id", []))
     monkeypatch.setattr(store, "client_for", gone)
     failed = SimpleNamespace(status=SimpleNamespace(name="FAILED"), _return_value=RuntimeError("boom"), overrides=["seed=1"])
     sweep.SweepParentRun().on_job_end(make_cfg(), failed)

@@ -5,3 +5,4 @@ optimizer: adam
 lr: 0.001                    # ours: Keras' Adam default
 augment: null                # no augmentation for vector inputs
 reuse: true                  # reuse a finished MLflow auto-encoder run with the same ae_key
+wait_minutes: 60             # ours: how long to wait for another job training the same one (from its start)

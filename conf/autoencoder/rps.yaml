@@ -9,3 +9,4 @@ augment:
   rotate: 15                 # ours: degrees each way
   flip: true                 # horizontal flip with probability 0.5
 reuse: true                  # reuse a finished MLflow auto-encoder run with the same ae_key
+wait_minutes: 120            # ours: how long to wait for another job training the same one (from its start)

@@ -176,7 +176,7 @@ def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | Non
     """A run in the configured experiment with the common tags, under the sweep's parent if any;
     with `local`, the folder that keeps its journal should the store stop answering."""
     client, experiment_id = store.client_for(cfg.tracking)
-    job = sweep.job_context()
+    job = sweep.job_context(cfg)
     base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage, "git_commit": provenance.git_commit()}
     if "pretrain" in cfg:
         base["corpus"] = cfg.pretrain.corpus

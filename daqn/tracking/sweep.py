@@ -1,12 +1,16 @@
 """A Hydra multirun gets one parent MLflow run; every job's runs are its children.
 
-The callback writes the parent's id and the swept keys into the sweep folder; each job reads
-them back (`job_context`) to hang its runs under the parent and name its variant.
+The parent carries the sweep's token (`launch.sweep`: drawn once when the sweep starts, the same
+in every job's config, whichever launcher or machine runs it) and its swept keys; each job finds
+it through MLflow by that token (`job_context`) to hang its runs under it and name its variant.
+Nothing goes through the sweep folder, so jobs on machines without a shared disk find it too.
 """
 
 import atexit
+import functools
 import json
 import logging
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,8 +25,10 @@ from daqn.tracking import naming, provenance, store
 
 log = logging.getLogger(__name__)
 
-PARENT_RUN_FILE = "mlflow_parent_run_id"
-SWEPT_FILE = "swept_keys.json"
+
+def new_token() -> str:
+    """The `daqn_sweep_token` resolver (cached: one value per composed config, copied into its jobs')."""
+    return uuid.uuid4().hex
 
 
 @dataclass(frozen=True)
@@ -32,16 +38,25 @@ class JobContext:
     swept: list[str] = field(default_factory=list)  # the keys the sweep varies
 
 
-def job_context() -> JobContext:
+def job_context(cfg: DictConfig) -> JobContext:
     """This job's sweep, parent run and swept keys; empty outside a Hydra multirun."""
-    if not HydraConfig.initialized():
+    if not HydraConfig.initialized() or "launch" not in cfg:
         return JobContext()
     hc = HydraConfig.get()
     if hc.mode is None or hc.mode.name != "MULTIRUN":
         return JobContext()
-    marker, swept = Path(hc.sweep.dir) / PARENT_RUN_FILE, Path(hc.sweep.dir) / SWEPT_FILE
-    parent = marker.read_text().strip() if marker.exists() else None
-    return JobContext(str(hc.sweep.dir), parent, json.loads(swept.read_text()) if swept.exists() else [])
+    parent, swept = _parent_run(store.tracking_uri(cfg.tracking.uri), cfg.launch.sweep)
+    return JobContext(str(hc.sweep.dir), parent, swept)
+
+
+@functools.lru_cache(maxsize=8)
+def _parent_run(uri: str, token: str) -> tuple[str | None, list[str]]:
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    experiments = [e.experiment_id for e in client.search_experiments()]
+    found = client.search_runs(experiments, f"tags.stage = 'sweep' and tags.sweep_token = '{token}'", max_results=1)
+    if not found:
+        return None, []
+    return found[0].info.run_id, json.loads(found[0].data.tags.get("swept_keys", "[]"))
 
 
 class SweepParentRun(Callback):
@@ -53,13 +68,15 @@ class SweepParentRun(Callback):
         sweep_dir.mkdir(parents=True, exist_ok=True)
         client, experiment_id = store.client_for(config.tracking)
         overrides = " ".join(config.hydra.overrides.task)
-        run = client.create_run(
-            experiment_id,
-            run_name=f"sweep-{sweep_dir.name}",
-            tags={"stage": "sweep", "sweep_id": str(sweep_dir), "git_commit": provenance.git_commit(), "overrides": overrides},
-        )
-        (sweep_dir / PARENT_RUN_FILE).write_text(run.info.run_id)
-        (sweep_dir / SWEPT_FILE).write_text(json.dumps(naming.swept_keys(config)))
+        tags = {
+            "stage": "sweep",
+            "sweep_id": str(sweep_dir),
+            "sweep_token": config.launch.sweep,
+            "swept_keys": json.dumps(naming.swept_keys(config)),
+            "git_commit": provenance.git_commit(),
+            "overrides": overrides,
+        }
+        run = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags)
         # Hydra skips on_multirun_end when a job failed; the parent still gets closed at exit.
         atexit.register(self._close, client, run.info.run_id)
         log.info("MLflow parent run %s for sweep %s", run.info.run_id, sweep_dir)
@@ -67,7 +84,7 @@ class SweepParentRun(Callback):
     def on_job_end(self, config: DictConfig, job_return: Any, **kwargs: Any) -> None:
         if job_return.status.name != "FAILED":
             return
-        parent = job_context().parent
+        parent = job_context(config).parent
         if parent:
             # The public `return_value` re-raises the job's exception; `_return_value` holds it.
             error = f"{type(job_return._return_value).__name__}: {job_return._return_value}"

@@ -1,0 +1,198 @@
+"""Beyond one machine: Hydra's Ray and submitit launchers on real engines, runs in a real `mlflow
+server` (SQLite and PostgreSQL), and the auto-encoder that two jobs need at once trained once."""
+
+import logging
+import os
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import mlflow
+import pytest
+from omegaconf import OmegaConf
+
+from daqn import cli
+from tests.conftest import ROOT, free_port, make_cfg, mlflow_server
+
+TINY_SWEEP = ["-m", "pretrain=none", "train.steps=100", "train.log_every=10", "eval.every=50", "eval.episodes=2",
+              "agent.warmup=5", "threads=1", "launch.mem_gb=0.25"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("server")
+    with mlflow_server(folder, free_port()) as uri:
+        yield uri
+
+
+def sweep(server, tmp_path, experiment, *overrides, timeout=600):
+    """`python run.py -m ...` into `server`; the parent run and the DQN runs of `experiment`."""
+    command = [sys.executable, str(ROOT / "run.py"), *TINY_SWEEP, "tracking=server", f"tracking.uri={server}",
+               f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path / 'sweep'}", *overrides]  # fmt: skip
+    start = time.perf_counter()
+    done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=timeout)  # not the project folder
+    assert done.returncode == 0, (done.stdout + done.stderr)[-4000:]
+    client = mlflow.MlflowClient(server)
+    found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    parents = [r for r in found if r.data.tags.get("stage") == "sweep"]
+    print(f"{experiment}: {time.perf_counter() - start:.1f} s for the sweep command")
+    return parents, [r for r in found if r.data.tags.get("stage") == "dqn"], found
+
+
+def assert_one_parent_with(parents, jobs, seeds):
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    assert sorted(int(r.data.tags["seed"]) for r in jobs) == seeds
+    assert {r.info.status for r in jobs} == {"FINISHED"}
+    assert {r.data.tags["mlflow.parentRunId"] for r in jobs} == {parents[0].info.run_id}
+
+
+@pytest.mark.parametrize("launcher", sorted(cli.LAUNCHERS))
+def test_every_launcher_takes_each_jobs_resources_from_launch(launcher):
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("config", [f"hydra/launcher={launcher}", "launch.cpus=3", "launch.gpus=1", "launch.mem_gb=2",
+                                 "launch.timeout_min=90", "launch.parallel=5"], return_hydra_config=True)  # fmt: skip
+    given = OmegaConf.to_container(cfg.hydra.launcher, resolve=True)
+    expected = {
+        "joblib": {"n_jobs": 5},
+        "ray": {"ray": {"init": {"address": None, "object_store_memory": None},
+                        "remote": {"num_cpus": 3, "num_gpus": 1, "memory": 2 * 2**30}}},
+        "submitit_local": {"cpus_per_task": 3, "gpus_per_node": 1, "mem_gb": 2, "timeout_min": 90},
+        "submitit_slurm": {"cpus_per_task": 3, "gpus_per_node": 1, "mem_gb": 2, "timeout_min": 90, "array_parallelism": 5},
+    }[launcher]  # fmt: skip
+    assert {k: given[k] for k in expected} == expected
+
+
+def test_a_launcher_that_is_not_installed_is_named_with_its_extra(monkeypatch):
+    real_import = cli.importlib.import_module
+
+    def without_ray(name, *args):
+        if name.startswith("hydra_plugins.hydra_ray_launcher"):
+            raise ImportError(name)
+        return real_import(name, *args)
+
+    monkeypatch.setattr(cli.importlib, "import_module", without_ray)
+    assert (
+        cli.launcher_installed(["seed=1", "hydra/launcher=ray"])
+        == "hydra/launcher=ray needs its plug-in: pip install -e '.[ray]'"
+    )
+    assert cli.launcher_installed(["hydra/launcher=slurm"]).startswith("hydra/launcher=slurm; valid: joblib, ray")
+    assert cli.launcher_installed(["hydra/launcher=joblib"]) is None
+
+
+def test_launch_settings_are_not_part_of_a_runs_identity():
+    from daqn import resume
+
+    assert resume.run_key(make_cfg("launch.cpus=8", "launch.parallel=4")) == resume.run_key(make_cfg())
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """A real Ray cluster on this machine, started as a user would (`ray start --head`)."""
+    ray, port = str(Path(sys.executable).parent / "ray"), free_port()
+    env = os.environ | {"RAY_USAGE_STATS_ENABLED": "0"}
+    started = subprocess.run([ray, "start", "--head", f"--port={port}", "--num-cpus=4", "--include-dashboard=false",
+                              "--disable-usage-stats"], env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert started.returncode == 0, started.stdout + started.stderr
+    yield f"127.0.0.1:{port}"
+    subprocess.run([ray, "stop", "--force"], env=env, capture_output=True, timeout=300)
+
+
+def test_a_sweep_through_a_ray_cluster_lands_under_one_parent_in_the_server(server, ray_cluster, tmp_path):
+    parents, jobs, _ = sweep(server, tmp_path, "ray-sweep", "seed=range(4)", "hydra/launcher=ray",
+                             f"hydra.launcher.ray.init.address={ray_cluster}")  # fmt: skip
+    assert_one_parent_with(parents, jobs, [0, 1, 2, 3])
+    assert parents[0].data.tags["swept_keys"] == '["seed"]' and {r.data.tags["variant"] for r in jobs} == {"dqn"}
+
+
+def test_a_sweep_through_submitits_local_executor_lands_under_one_parent_in_the_server(server, tmp_path):
+    parents, jobs, _ = sweep(server, tmp_path, "submitit-sweep", "seed=0,1", "hydra/launcher=submitit_local")
+    assert_one_parent_with(parents, jobs, [0, 1])
+    assert any((tmp_path / "sweep" / ".submitit").iterdir())  # submitit ran them
+
+
+def test_two_jobs_needing_one_auto_encoder_through_the_server_train_it_once(server, tmp_path):
+    _, jobs, found = sweep(server, tmp_path, "ae-race", "pretrain=all", "transfer=all,first", "seed=0", "launch.parallel=2",
+                           "pretrain.samples=256", "autoencoder.epochs=30")  # fmt: skip
+    trained = [r for r in found if r.data.tags.get("stage") == "autoencoder" and r.info.status == "FINISHED"]
+    assert len(trained) == 1 and len(jobs) == 2
+    assert {r.data.tags["pretrain_run_id"] for r in jobs} == {trained[0].info.run_id}
+    assert sorted(r.data.tags["pretrain_reused"] for r in jobs) == ["false", "true"]
+    stood_down = [r for r in found if r.data.tags.get("stage") == "autoencoder" and r.info.status != "FINISHED"]
+    assert all(r.data.tags.get("superseded_by") == trained[0].info.run_id for r in stood_down)
+
+
+def test_a_job_runs_into_a_postgresql_backed_server(tmp_path):
+    psycopg2 = pytest.importorskip("psycopg2")
+    database = f"daqn_{uuid.uuid4().hex[:8]}"
+    try:
+        admin = psycopg2.connect(host="127.0.0.1", port=5432, dbname="test", user="postgres", connect_timeout=5)
+    except psycopg2.OperationalError as error:
+        pytest.skip(f"needs PostgreSQL on 127.0.0.1:5432 (trust auth, database `test`): {error}")
+    admin.autocommit = True
+    admin.cursor().execute(f"CREATE DATABASE {database}")
+    try:
+        backend = f"postgresql://postgres@127.0.0.1:5432/{database}"
+        with mlflow_server(tmp_path, free_port(), backend=backend) as uri:
+            parents, jobs, _ = sweep(uri, tmp_path, "postgres-sweep", "seed=0,1", "launch.parallel=2")
+            assert_one_parent_with(parents, jobs, [0, 1])
+            artifacts = {a.path for a in mlflow.MlflowClient(uri).list_artifacts(jobs[0].info.run_id)}
+            assert {"qnetwork.pt", "config.yaml"} <= artifacts  # served through the server: no shared folder
+    finally:
+        admin.cursor().execute(f"DROP DATABASE IF EXISTS {database} WITH (FORCE)")
+        admin.close()
+
+
+def claim_store(store):
+    from daqn.tracking import store as stores
+
+    tracking = OmegaConf.create({"uri": store, "experiment": f"claim-{uuid.uuid4().hex[:8]}", "artifacts": None})
+    client, experiment = stores.client_for(tracking)
+    return tracking, client, experiment
+
+
+def test_a_job_waits_for_the_auto_encoder_another_job_is_training(store, monkeypatch, caplog):
+    from daqn.tracking import claim
+
+    monkeypatch.setattr(claim, "POLL_SECONDS", 0.1)
+    caplog.set_level(logging.INFO, logger="daqn.tracking.claim")
+    tracking, client, experiment = claim_store(store)
+    tags = {"stage": "autoencoder", "ae_key": "k"}
+    other = client.create_run(experiment, tags=tags).info.run_id  # another job, still training
+    threading.Timer(1.0, client.set_terminated, (other, "FINISHED")).start()
+    started = []
+    assert claim.finished_or_claimed(tracking, tags, lambda: started.append(1), 60, "auto-encoder") == (other, None)
+    assert not started and f"waiting for MLflow run {other}" in caplog.text
+
+
+def test_of_two_jobs_that_claim_at_once_the_later_stands_down(store, monkeypatch):
+    from daqn.tracking import claim, runs
+
+    monkeypatch.setattr(claim, "POLL_SECONDS", 0.1)
+    tracking, client, experiment = claim_store(store)
+    tags, mine = {"stage": "autoencoder", "ae_key": "k"}, []
+
+    def start():  # the other job created its run a moment before this one did
+        earlier = client.create_run(experiment, tags=tags, start_time=int(time.time() * 1000) - 1000).info.run_id
+        threading.Timer(1.0, client.set_terminated, (earlier, "FINISHED")).start()
+        mine.append(runs.Run(client, experiment, "mine", tags))
+        return mine[0]
+
+    reused, run = claim.finished_or_claimed(tracking, tags, start, 60, "auto-encoder")
+    assert run is None and reused != mine[0].id
+    stood_down = client.get_run(mine[0].id)
+    assert stood_down.info.status == "KILLED" and stood_down.data.tags["superseded_by"] == reused
+
+
+def test_a_job_does_not_wait_for_a_claim_older_than_wait_minutes(store):
+    from daqn.tracking import claim, runs
+
+    tracking, client, experiment = claim_store(store)
+    tags = {"stage": "autoencoder", "ae_key": "k"}
+    client.create_run(experiment, tags=tags, start_time=int(time.time() * 1000) - 5 * 60_000)  # died 5 minutes ago
+    reused, run = claim.finished_or_claimed(tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 1, "auto-encoder")
+    assert reused is None and run is not None and client.get_run(run.id).info.status == "RUNNING"
