@@ -18,7 +18,7 @@ from daqn import cli
 from tests.conftest import ROOT, free_port, make_cfg, mlflow_server
 
 TINY_SWEEP = ["-m", "pretrain=none", "train.steps=100", "train.log_every=10", "eval.every=50", "eval.episodes=2",
-              "agent.warmup=5", "threads=1", "launch.mem_gb=0.25"]  # fmt: skip
+              "agent.warmup=5", "threads=1", "launch.mem_gb=1"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def test_a_job_runs_into_a_postgresql_backed_server(tmp_path):
     admin.autocommit = True
     admin.cursor().execute(f"CREATE DATABASE {database}")
     try:
-        backend = f"postgresql://postgres@127.0.0.1:5432/{database}"
+        backend = f"postgresql+psycopg2://postgres@127.0.0.1:5432/{database}"
         with mlflow_server(tmp_path, free_port(), backend=backend) as uri:
             parents, jobs, _ = sweep(uri, tmp_path, "postgres-sweep", "seed=0,1", "launch.parallel=2")
             assert_one_parent_with(parents, jobs, [0, 1])
