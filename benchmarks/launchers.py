@@ -41,7 +41,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args()
-XX
+    print("| launcher | sweep wall time (s) | mean job's own time (s) | overhead per job (s) |\n|---|---|---|---|")
     for launcher in LAUNCHERS:
         walls, own = [], []
         for _ in range(args.repeats):
