@@ -1,7 +1,6 @@
 # @package _global_
 # Ablation: auto-encoder training length (the paper uses 25 epochs on CartPole).
 # Run: python run.py sweeps=ablation_ae_epochs -m
-defaults:
 
 threads: 1
 

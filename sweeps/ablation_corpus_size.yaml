@@ -1,7 +1,6 @@
 # @package _global_
 # Ablation: how many pretraining samples are enough (the paper uses 10k on CartPole).
 # Run: python run.py sweeps=ablation_corpus_size -m
-defaults:
 
 threads: 1
 

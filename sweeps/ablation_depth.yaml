@@ -3,7 +3,6 @@
 # (0 = pretrained but nothing copied, 1 = Sandven's first layer, 2 = two layers, all = DAQN:
 # the 3 dense layers on CartPole, the 3 conv + 1 dense layers on RPS).
 # Run: python run.py sweeps=ablation_depth -m      (another env: add env=..., e.g. preset=rps_small)
-defaults:
 
 threads: 1
 

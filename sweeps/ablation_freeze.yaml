@@ -1,7 +1,6 @@
 # @package _global_
 # Ablation: keep the transferred encoder frozen, or fine-tune it with DQN (the paper fine-tunes).
 # Run: python run.py sweeps=ablation_freeze -m
-defaults:
 
 threads: 1
 
