@@ -94,12 +94,22 @@ def test_launch_settings_are_not_part_of_a_runs_identity():
 def ray_cluster():
     """A real Ray cluster on this machine, started as a user would (`ray start --head`)."""
     ray, port = str(Path(sys.executable).parent / "ray"), free_port()
-    env = os.environ | {"RAY_USAGE_STATS_ENABLED": "0"}
+    # A throwaway cluster without token auth, whatever ~/.ray/auth_token an earlier local ray.init() left.
+    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_MODE", "RAY_USAGE_STATS_ENABLED")}
+    os.environ.update(RAY_AUTH_MODE="disabled", RAY_USAGE_STATS_ENABLED="0")  # the sweep's driver inherits them
+    env = dict(os.environ)
     started = subprocess.run([ray, "start", "--head", f"--port={port}", "--num-cpus=4", "--include-dashboard=false",
                               "--disable-usage-stats"], env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert started.returncode == 0, started.stdout + started.stderr
-    yield f"127.0.0.1:{port}"
-    subprocess.run([ray, "stop", "--force"], env=env, capture_output=True, timeout=300)
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        subprocess.run([ray, "stop", "--force"], env=env, capture_output=True, timeout=300)
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 def test_a_sweep_through_a_ray_cluster_lands_under_one_parent_in_the_server(server, ray_cluster, tmp_path):
@@ -196,3 +206,29 @@ def test_a_job_does_not_wait_for_a_claim_older_than_wait_minutes(store):
     client.create_run(experiment, tags=tags, start_time=int(time.time() * 1000) - 5 * 60_000)  # died 5 minutes ago
     reused, run = claim.finished_or_claimed(tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 1, "auto-encoder")
     assert reused is None and run is not None and client.get_run(run.id).info.status == "RUNNING"
+
+
+def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
+    """kill -9, then the same command: the same run continues from the checkpoint the server holds."""
+    experiment = "server-resume"
+    command = [sys.executable, str(ROOT / "run.py"), "pretrain=none", "train.steps=2000", "train.log_every=50",
+               "train.checkpoint_every=100", "eval.every=500", "eval.episodes=3", "agent.batch_size=256", "tracking=server",
+               f"tracking.uri={server}", f"tracking.experiment={experiment}"]  # fmt: skip
+    job = subprocess.Popen([*command, f"hydra.run.dir={tmp_path / 'a'}"], cwd=tmp_path, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.PIPE)  # fmt: skip
+    client, seen, run = mlflow.MlflowClient(server), 0, None
+    while job.poll() is None and seen < 700:
+        found = client.get_experiment_by_name(experiment) and client.search_runs(
+            [client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'"
+        )
+        if found:
+            run = found[0]
+            seen = max([m.step for m in client.get_metric_history(run.info.run_id, "train/updates")], default=0)
+        time.sleep(0.1)
+    job.kill()
+    assert job.wait() == -9 and run is not None, job.stderr.read().decode()[-2000:]
+    again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=300)  # fmt: skip
+    assert again.returncode == 0 and f"resuming MLflow run {run.info.run_id}" in again.stdout, again.stderr[-3000:]
+    assert client.get_run(run.info.run_id).info.status == "FINISHED"
+    assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == [0, 500, 1000, 1500, 2000]
