@@ -1,0 +1,278 @@
+"""Where DAQN's time goes, against Stable-Baselines3 and a bare PyTorch loop, on this machine.
+
+    python -m benchmarks.speed [--repeats 3] [--only cartpole,conv,ae,latency,replay] [--threads 1]
+    python -m benchmarks.speed --only sweep [--sweep-seeds 50]      # the 150-job CartPole sweep (long)
+
+Every figure is a median over `--repeats` runs, with its range. The sections:
+  cartpole  DQN training throughput (steps/s), one gradient step per env step, matched settings
+            (the 3x16 network, Adam 1e-3, batch 32, soft target tau 0.01, gamma 0.99, eps-greedy,
+            no Double DQN): this project, SB3's DQN (the `test` extra), and a bare eager loop
+            (numpy ring buffer, fused Adam) written here as the floor
+  conv      one DQN step (act + sample + update) of the RPS network at 120x120 and 64x64 and the
+            Nature network at 88x88x4, batch 32: the project's step against the bare forward,
+            backward and optimiser step of the same network on a ready batch
+  ae        auto-encoder pretraining throughput (images/s): RPS with its augmentation, Atari
+  latency   one RPS decision at 120x120, as `python -m daqn.camera play` makes and times it
+  replay    bytes per stored Atari transition (FrameReplay)
+  sweep     wall time of `sweeps=cartpole_paper` with --sweep-seeds seeds per method
+"""
+
+import argparse
+import copy
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+from daqn import cli, envs, optim, paths, pipeline
+from daqn.dqn import learner, loop, replay
+from daqn.nets import QNetwork, evaluating
+
+SECTIONS = ("cartpole", "conv", "ae", "latency", "replay", "sweep")
+CARTPOLE_STEPS = 10_000
+MATCHED = ["env=cartpole", "pretrain=none", "semantics=standard", "agent.exploration.kind=eps_greedy", "agent.double_dqn=false",
+           "agent.exploration.eps_start=1.0", "agent.exploration.eps_end=0.05", "agent.exploration.eps_steps=1000",
+           "agent.warmup=100", "agent.delta_clip=1.0"]  # fmt: skip
+
+
+def config(*overrides: str) -> DictConfig:
+    cli.prepare_configs()
+    with initialize_config_dir(config_dir=str(paths.CONF), version_base="1.3"):
+        return compose(config_name="experiment", overrides=list(overrides))
+
+
+def timed(work: Callable[[], float], repeats: int) -> tuple[float, float, float]:
+    """Median, min and max of what `work` returns over `repeats` calls."""
+    values = [work() for _ in range(repeats)]
+    return statistics.median(values), min(values), max(values)
+
+
+def row(name: str, figure: tuple[float, float, float], unit: str, ratio: str = "") -> None:
+    median, low, high = figure
+    print(f"| {name} | {median:,.2f} {unit} | {low:,.2f}–{high:,.2f} | {ratio} |", flush=True)
+
+
+def project_cartpole() -> float:
+    cfg = config(*MATCHED)
+    plugin = envs.plugin(cfg.env)
+    env = plugin.make()
+    state = loop.init_state(pipeline.initial_qnetwork(cfg, env), env, cfg.agent, cfg.semantics, 0)
+    start = time.perf_counter()
+    loop.train(state, env, cfg.agent, cfg.semantics, CARTPOLE_STEPS, lambda q: {}, lambda m, s: None,
+               eval_every=10**9, log_every=1000, seed=0)  # fmt: skip
+    return CARTPOLE_STEPS / (time.perf_counter() - start)
+
+
+def sb3_cartpole() -> float:
+    import gymnasium as gym
+    from stable_baselines3 import DQN
+
+    model = DQN("MlpPolicy", gym.make("CartPole-v1"), learning_rate=1e-3, buffer_size=50_000, learning_starts=100,
+                batch_size=32, tau=0.01, gamma=0.99, train_freq=1, gradient_steps=1, target_update_interval=1,
+                exploration_fraction=0.1, exploration_final_eps=0.05, policy_kwargs={"net_arch": [16, 16, 16]},
+                device="cpu", seed=0)  # fmt: skip
+    start = time.perf_counter()
+    model.learn(total_timesteps=CARTPOLE_STEPS)
+    return CARTPOLE_STEPS / (time.perf_counter() - start)
+
+
+def bare_cartpole() -> float:
+    """The floor: the same algorithm in the fewest eager lines (numpy ring buffer, fused Adam)."""
+    import gymnasium as gym
+
+    env, rng = gym.make("CartPole-v1"), np.random.default_rng(0)
+    net = torch.nn.Sequential(torch.nn.Linear(4, 16), torch.nn.ReLU(), torch.nn.Linear(16, 16), torch.nn.ReLU(),
+                              torch.nn.Linear(16, 16), torch.nn.ReLU(), torch.nn.Linear(16, 2))  # fmt: skip
+    target = copy.deepcopy(net).requires_grad_(False)
+    adam = torch.optim.Adam(net.parameters(), lr=1e-3, fused=True)
+    size = 50_000
+    obs_buf, next_buf = np.zeros((size, 4), np.float32), np.zeros((size, 4), np.float32)
+    act_buf, rew_buf, done_buf = np.zeros(size, np.int64), np.zeros(size, np.float32), np.zeros(size, np.float32)
+    obs, _ = env.reset(seed=0)
+    start = time.perf_counter()
+    for step in range(CARTPOLE_STEPS):
+        eps = max(0.05, 1.0 - step * 0.95 / 1000)
+        if rng.random() < eps:
+            action = int(rng.integers(2))
+        else:
+            with torch.inference_mode():
+                action = int(net(torch.from_numpy(obs).unsqueeze(0)).argmax())
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        i = step % size
+        obs_buf[i], next_buf[i], act_buf[i], rew_buf[i], done_buf[i] = obs, next_obs, action, reward, terminated
+        obs = env.reset()[0] if terminated or truncated else next_obs
+        if step >= 100:
+            idx = rng.integers(min(step + 1, size), size=32)
+            o, a, r = torch.from_numpy(obs_buf[idx]), torch.from_numpy(act_buf[idx]), torch.from_numpy(rew_buf[idx])
+            with torch.no_grad():
+                y = r + 0.99 * (1 - torch.from_numpy(done_buf[idx])) * target(torch.from_numpy(next_buf[idx])).max(1).values
+            q = net(o).gather(1, a.unsqueeze(1)).squeeze(1)
+            loss = torch.nn.functional.smooth_l1_loss(q, y)
+            adam.zero_grad(set_to_none=True)
+            loss.backward()
+            adam.step()
+            with torch.no_grad():
+                torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), 0.01)
+    return CARTPOLE_STEPS / (time.perf_counter() - start)
+
+
+def cartpole(repeats: int) -> None:
+    ours, sb3, bare = (timed(f, repeats) for f in (project_cartpole, sb3_cartpole, bare_cartpole))
+    row("CartPole DQN: this project", ours, "steps/s", f"{ours[0] / sb3[0]:.2f}x SB3, {ours[0] / bare[0]:.2f}x bare")
+    row("CartPole DQN: Stable-Baselines3", sb3, "steps/s")
+    row("CartPole DQN: bare PyTorch loop", bare, "steps/s")
+
+
+CONV = {  # name: (overrides, observation shape, frame stack)
+    "RPS 120x120": (["env=rps", "env.image_size=120"], (120, 120, 3), 0),
+    "RPS 64x64": (["env=rps", "env.image_size=64"], (64, 64, 3), 0),
+    "Breakout 88x88x4": (["env=atari"], (88, 88, 4), 4),
+}
+
+
+def conv(repeats: int) -> None:
+    for name, (overrides, shape, stack) in CONV.items():
+        conv_case(name, overrides, shape, stack, repeats)
+
+
+def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats: int, calls: int = 50) -> None:
+    cfg = config(*overrides, "pretrain=none", "agent.batch_size=32")
+    n_actions = 4 if stack else 3
+    qnet = QNetwork(cfg.env.network, shape, n_actions)
+    target = copy.deepcopy(qnet).requires_grad_(False)
+    opt = optim.make(cfg.agent.optimizer, qnet.parameters(), cfg.agent.lr, where="agent")
+    memory = replay.make(1000, shape, np.dtype(np.uint8), "uniform", stack)
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (1001, *shape), dtype=np.uint8)
+    for i in range(1000):
+        memory.add(frames[i], int(rng.integers(n_actions)), 0.0, frames[i + 1], i % 200 == 199)
+    device = torch.device("cpu")
+
+    def full_step() -> float:
+        start = time.perf_counter()
+        for i in range(calls):
+            with torch.no_grad(), evaluating(qnet):
+                qnet(torch.as_tensor(frames[i], device=device).unsqueeze(0))
+            batch = memory.sample(32, rng, device)
+            learner.update(qnet, target, opt, batch, cfg.agent.gamma, cfg.agent.double_dqn, cfg.agent.delta_clip, None)
+        return (time.perf_counter() - start) / calls * 1000
+
+    ready = memory.sample(32, rng, device)
+
+    def bare_step() -> float:
+        start = time.perf_counter()
+        for _ in range(calls):
+            q = qnet(ready.obs).gather(1, ready.action.unsqueeze(1)).squeeze(1)
+            loss = torch.nn.functional.mse_loss(q, ready.reward)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        return (time.perf_counter() - start) / calls * 1000
+
+    ours, bare = timed(full_step, repeats), timed(bare_step, repeats)
+    row(f"conv DQN step, {name}: this project", ours, "ms", f"{ours[0] / bare[0] - 1:+.0%} over bare")
+    row(f"conv DQN step, {name}: bare fwd+bwd+step", bare, "ms")
+
+
+def ae(repeats: int) -> None:
+    for name, overrides, shape in (
+        ("RPS 120x120 (augmented)", ["env=rps"], (120, 120, 3)),
+        ("Atari 88x88x4", ["env=atari"], (88, 88, 4)),
+    ):
+        ae_case(name, overrides, shape, repeats)
+
+
+def ae_case(name: str, overrides: list[str], shape: tuple, repeats: int, images: int = 512) -> None:
+    from daqn import autoencoder
+
+    cfg = config(*overrides, "autoencoder.epochs=1")
+    corpus = np.random.default_rng(0).integers(0, 256, (images, *shape), dtype=np.uint8)
+
+    def fit() -> float:
+        start = time.perf_counter()
+        autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, 0, torch.device("cpu"), lambda m, s: None)
+        return images / (time.perf_counter() - start)
+
+    row(f"auto-encoder pretraining, {name}", timed(fit, repeats), "images/s")
+
+
+def latency(repeats: int, frames: int = 200) -> None:
+    import argparse as ap
+
+    import cv2
+
+    from daqn.camera.play import play
+    from daqn.nets import save_policy
+
+    cfg = config("env=rps")
+    with tempfile.TemporaryDirectory() as folder:
+        policy = save_policy(QNetwork(cfg.env.network, (120, 120, 3), 3), cfg.env.network, Path(folder) / "q.pt")
+        video = str(Path(folder) / "camera.avi")
+        writer = cv2.VideoWriter(video, cv2.VideoWriter.fourcc(*"MJPG"), 10, (640, 480))
+        rng = np.random.default_rng(0)
+        for _ in range(frames):
+            writer.write(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8))
+        writer.release()
+        args = ap.Namespace(model=str(policy), tracking_uri=None, source=video, max_frames=None, save=None)
+
+        def median_latency() -> float:
+            return float(np.median([ms for _, ms in play(args)[10:]]))  # past the first frames' warm-up
+
+        row(
+            "RPS decision latency, 120x120, batch 1 (camera play)",
+            timed(median_latency, repeats),
+            "ms",
+            "paper: 5.01 ms on a GTX Titan",
+        )
+
+
+def replay_bytes() -> None:
+    memory = replay.make(10_000, (88, 88, 4), np.dtype(np.uint8), "uniform", 4)
+    per = memory.nbytes() / 10_000
+    print(f"| Atari replay, bytes per transition | {per:,.0f} B | {per * 1e6 / 2**30:.2f} GiB per 1M | |", flush=True)
+
+
+def sweep(seeds: int) -> None:
+    with tempfile.TemporaryDirectory() as folder:
+        command = [sys.executable, str(paths.ROOT / "run.py"), "sweeps=cartpole_paper", "-m", f"seed=range({seeds})",
+                   f"tracking.uri=sqlite:///{folder}/mlflow.db", f"hydra.sweep.dir={folder}/sweep"]  # fmt: skip
+        start = time.perf_counter()
+        subprocess.run(command, check=True, capture_output=True)
+        wall = time.perf_counter() - start
+    print(f"| CartPole paper sweep, {3 * seeds} jobs | {wall / 60:.1f} min | one run | target: 6 min for 150 |", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--only", default="cartpole,conv,ae,latency,replay", help=f"comma list of: {', '.join(SECTIONS)}")
+    parser.add_argument("--sweep-seeds", type=int, default=50)
+    args = parser.parse_args()
+    chosen = args.only.split(",")
+    unknown = sorted(set(chosen) - set(SECTIONS))
+    if unknown:
+        parser.error(f"--only {','.join(unknown)}; valid: {', '.join(SECTIONS)}")
+    torch.set_num_threads(args.threads)
+    print(f"torch {torch.__version__}, {args.threads} thread(s), medians of {args.repeats}\n")
+    print("| measure | median | range | against |\n|---|---|---|---|")
+    run = {"cartpole": cartpole, "conv": conv, "ae": ae, "latency": latency}
+    for section in chosen:
+        if section == "replay":
+            replay_bytes()
+        elif section == "sweep":
+            sweep(args.sweep_seeds)
+        else:
+            run[section](args.repeats)
+
+
+if __name__ == "__main__":
+    main()
