@@ -39,7 +39,7 @@ from daqn.nets import QNetwork, evaluating
 SECTIONS = ("cartpole", "conv", "ae", "latency", "replay", "sweep")
 CARTPOLE_STEPS = 10_000
 MATCHED = ["env=cartpole", "pretrain=none", "semantics=standard", "agent.exploration.kind=eps_greedy", "agent.double_dqn=false",
-           "agent.exploration.eps_start=1.0", "agent.exploration.eps_end=0.05", "agent.exploration.eps_steps=1000",
+           "++agent.exploration.eps_start=1.0", "++agent.exploration.eps_end=0.05", "++agent.exploration.eps_steps=1000",
            "agent.warmup=100", "agent.delta_clip=1.0"]  # fmt: skip
 
 
@@ -131,7 +131,7 @@ def cartpole(repeats: int) -> None:
     row("CartPole DQN: bare PyTorch loop", bare, "steps/s")
 
 
-CONV = {  # name: (overrides, observation shape, frame stack)
+CONV = {  # name: (overrides, observation shape, frame stack); an RPS game is one step: every transition is terminal
     "RPS 120x120": (["env=rps", "env.image_size=120"], (120, 120, 3), 0),
     "RPS 64x64": (["env=rps", "env.image_size=64"], (64, 64, 3), 0),
     "Breakout 88x88x4": (["env=atari"], (88, 88, 4), 4),
@@ -153,7 +153,7 @@ def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (1001, *shape), dtype=np.uint8)
     for i in range(1000):
-        memory.add(frames[i], int(rng.integers(n_actions)), 0.0, frames[i + 1], i % 200 == 199)
+        memory.add(frames[i], int(rng.integers(n_actions)), 0.0, frames[i + 1], not stack or i % 200 == 199)
     device = torch.device("cpu")
 
     def full_step() -> float:
@@ -165,13 +165,21 @@ def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats
             learner.update(qnet, target, opt, batch, cfg.agent.gamma, cfg.agent.double_dqn, cfg.agent.delta_clip, None)
         return (time.perf_counter() - start) / calls * 1000
 
-    ready = memory.sample(32, rng, device)
+    ready, gamma = memory.sample(32, rng, device), cfg.agent.gamma
 
     def bare_step() -> float:
+        """The same arithmetic on a ready batch: the act forward, the Double DQN target, Huber loss, Adam."""
         start = time.perf_counter()
-        for _ in range(calls):
+        for i in range(calls):
+            with torch.inference_mode():
+                qnet(torch.from_numpy(frames[i]).unsqueeze(0))
+            with torch.no_grad():
+                y, live = ready.reward.clone(), ready.terminal == 0
+                if live.any():
+                    best = qnet(ready.next_obs[live]).argmax(1, keepdim=True)
+                    y[live] += gamma * target(ready.next_obs[live]).gather(1, best).squeeze(1)
             q = qnet(ready.obs).gather(1, ready.action.unsqueeze(1)).squeeze(1)
-            loss = torch.nn.functional.mse_loss(q, ready.reward)
+            loss = torch.nn.functional.huber_loss(q, y, delta=1.0)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -179,7 +187,7 @@ def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats
 
     ours, bare = timed(full_step, repeats), timed(bare_step, repeats)
     row(f"conv DQN step, {name}: this project", ours, "ms", f"{ours[0] / bare[0] - 1:+.0%} over bare")
-    row(f"conv DQN step, {name}: bare fwd+bwd+step", bare, "ms")
+    row(f"conv DQN step, {name}: bare (same arithmetic, ready batch)", bare, "ms")
 
 
 def ae(repeats: int) -> None:
@@ -236,7 +244,7 @@ def latency(repeats: int, frames: int = 200) -> None:
 
 def replay_bytes() -> None:
     memory = replay.make(10_000, (88, 88, 4), np.dtype(np.uint8), "uniform", 4)
-    per = memory.nbytes() / 10_000
+    per = memory.nbytes / 10_000
     print(f"| Atari replay, bytes per transition | {per:,.0f} B | {per * 1e6 / 2**30:.2f} GiB per 1M | |", flush=True)
 
 

@@ -7,6 +7,7 @@ encoder (dense -> dense, conv -> transposed conv, maxpool -> up-sampling, dropou
 encoder and a Q-network's encoder have identical layers and their weights can be copied.
 """
 
+import weakref
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -170,9 +171,29 @@ def initialise(module: M, scheme: str) -> M:
     return module
 
 
+# Layers that compute differently in training and eval mode; a network without them needs no switch.
+MODE_DEPENDENT = (
+    nn.modules.dropout._DropoutNd,
+    nn.modules.batchnorm._NormBase,
+    nn.RNNBase,
+    nn.MultiheadAttention,
+    nn.TransformerEncoderLayer,
+    nn.TransformerDecoderLayer,
+)
+_mode_dependent: "weakref.WeakKeyDictionary[nn.Module, bool]" = weakref.WeakKeyDictionary()
+
+
 @contextmanager
 def evaluating(module: nn.Module) -> Iterator[nn.Module]:
-    """`module` in eval mode (dropout off) for acting and evaluation, its previous mode restored after."""
+    """`module` in eval mode (dropout off) for acting and evaluation, its previous mode restored after.
+
+    A network with no mode-dependent layer is left as it is: the switch walks every submodule
+    twice, which on a small network costs more than acting itself."""
+    if module not in _mode_dependent:
+        _mode_dependent[module] = any(isinstance(m, MODE_DEPENDENT) for m in module.modules())
+    if not _mode_dependent[module]:
+        yield module
+        return
     was_training = module.training
     module.eval()
     try:

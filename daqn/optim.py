@@ -25,4 +25,7 @@ def check(name: str, lr: object, where: str) -> None:
 def make(name: str, params: Iterable[torch.nn.Parameter], lr: float, where: str = "optimizer") -> torch.optim.Optimizer:
     """The optimiser over the trainable parameters only (frozen transferred layers stay as copied)."""
     check(name, lr, where)
-    return OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr)
+    # foreach: one kernel per step over all tensors, not a Python loop over them (CPU's default);
+    # the same arithmetic: a run's metrics are bit for bit those of the per-tensor loop. (fused
+    # is faster still but rounds differently.)
+    return OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr, foreach=True)

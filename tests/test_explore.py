@@ -34,11 +34,11 @@ def test_eps_greedy_extremes_and_boltzmann_sampling_frequencies():
     rng = np.random.default_rng(0)
     q = np.array([0.0, 5.0, 1.0])
     greedy = Explorer(OmegaConf.create({"kind": "eps_greedy", "eps_start": 0.0, "eps_end": 0.0, "eps_steps": 1}))
-    assert {greedy.act(q, 0, rng) for _ in range(50)} == {1}
+    assert {greedy.act(lambda: q, 3, 0, rng) for _ in range(50)} == {1}
     random = Explorer(OmegaConf.create({"kind": "eps_greedy", "eps_start": 1.0, "eps_end": 1.0, "eps_steps": 1}))
-    assert {random.act(q, 0, rng) for _ in range(200)} == {0, 1, 2}
+    assert {random.act(lambda: q, 3, 0, rng) for _ in range(200)} == {0, 1, 2}
     boltz = Explorer(OmegaConf.create({"kind": "boltzmann", "tau": 2.0, "clip": [-500, 500]}))
-    counts = np.bincount([boltz.act(q, 0, rng) for _ in range(20_000)], minlength=3) / 20_000
+    counts = np.bincount([boltz.act(lambda: q, 3, 0, rng) for _ in range(20_000)], minlength=3) / 20_000
     np.testing.assert_allclose(counts, boltzmann_probabilities(q, 2.0, (-500, 500)), atol=0.02)
 
 

@@ -64,9 +64,9 @@ def test_update_moves_q_of_taken_action_towards_target():
 
 def test_soft_update_mixes_with_tau_and_hard_update_copies():
     online, target = TableQ([[4.0, 8.0]]), TableQ([[0.0, 0.0]])
-    learner.soft_update(target, online, 0.25)
+    learner.soft_update(list(target.parameters()), list(online.parameters()), 0.25)
     torch.testing.assert_close(target.table.data, torch.tensor([[1.0, 2.0]]))
-    learner.soft_update(target, online, 0.25)
+    learner.soft_update(list(target.parameters()), list(online.parameters()), 0.25)
     torch.testing.assert_close(target.table.data, torch.tensor([[1.75, 3.5]]))
     learner.hard_update(target, online)
     torch.testing.assert_close(target.table.data, online.table.data)

@@ -1,5 +1,6 @@
 """Exploration policies with keras-rl's semantics (rl/policy.py); the test policy is greedy."""
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,17 +41,25 @@ class Explorer:
 
     def __post_init__(self):
         check(self.cfg)
+        # Plain values: `act` runs every step, and a config lookup costs microseconds.
+        self.boltzmann = self.cfg.kind == "boltzmann"
+        if self.boltzmann:
+            self.tau, self.clip = float(self.cfg.tau), (float(self.cfg.clip[0]), float(self.cfg.clip[1]))
+        else:
+            self.schedule = (float(self.cfg.eps_start), float(self.cfg.eps_end), int(self.cfg.eps_steps))
 
     def value(self, step: int) -> float:
         """The exploration parameter at `step`: Boltzmann tau or epsilon."""
-        if self.cfg.kind == "boltzmann":
-            return float(self.cfg.tau)
-        return linear_schedule(self.cfg.eps_start, self.cfg.eps_end, self.cfg.eps_steps, step)
+        if self.boltzmann:
+            return self.tau
+        return linear_schedule(*self.schedule, step)
 
-    def act(self, q: np.ndarray, step: int, rng: np.random.Generator) -> int:
-        if self.cfg.kind == "boltzmann":
-            p = boltzmann_probabilities(q, self.cfg.tau, tuple(self.cfg.clip))
-            return int(rng.choice(len(q), p=p))
+    def act(self, q_values: Callable[[], np.ndarray], n_actions: int, step: int, rng: np.random.Generator) -> int:
+        """The action at `step`; `q_values` is called only when the choice needs them (not for an
+        epsilon-greedy random action, which then costs no forward pass)."""
+        if self.boltzmann:
+            p = boltzmann_probabilities(q_values(), self.tau, self.clip)
+            return int(rng.choice(n_actions, p=p))
         if rng.random() < self.value(step):
-            return int(rng.integers(len(q)))
-        return int(np.argmax(q))
+            return int(rng.integers(n_actions))
+        return int(np.argmax(q_values()))

@@ -50,7 +50,8 @@ def update(
     """
     with evaluating(online):
         y = td_target(batch, online, target, gamma, double_dqn)
-    online.train()
+    if not online.training:
+        online.train()
     q = online(batch.obs).gather(1, batch.action.unsqueeze(1)).squeeze(1)
     loss = huber(y - q, float(delta_clip)).mean()
     optimizer.zero_grad(set_to_none=True)
@@ -62,10 +63,10 @@ def update(
 
 
 @torch.no_grad()
-def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
-    """theta_target <- (1 - tau) * theta_target + tau * theta_online."""
-    for t, o in zip(target.parameters(), online.parameters(), strict=True):
-        t.lerp_(o, tau)
+def soft_update(target: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:
+    """theta_target <- (1 - tau) * theta_target + tau * theta_online over two networks' parameter
+    lists (listed once by the caller: walking a module for them costs more than the update)."""
+    torch._foreach_lerp_(target, online, tau)
 
 
 def hard_update(target: nn.Module, online: nn.Module) -> None:

@@ -11,6 +11,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import gymnasium as gym
@@ -125,6 +126,14 @@ def train(
     explorer = Explorer(agent.exploration)
     device = _device(state.qnet)
     hard_every = int(agent.target_update) if agent.target_update >= 1 else 0
+    # Plain values: a config lookup per step costs as much as a small network's forward pass.
+    warmup, train_interval, batch_size = int(agent.warmup), int(agent.train_interval), int(agent.batch_size)
+    gamma, double_dqn, delta_clip = float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip)
+    grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
+    tau = float(agent.target_update)
+    target_params: list[torch.Tensor] = list(state.target.parameters())
+    online_params: list[torch.Tensor] = list(state.qnet.parameters())
+    timelimit_terminal, episode_end_update = bool(semantics.timelimit_terminal), bool(semantics.episode_end_update)
 
     def run_evaluation():
         with evaluating(state.qnet):
@@ -136,11 +145,9 @@ def train(
     def backward(step: int) -> None:
         """keras-rl's backward after storing: maybe a gradient step, then the target update."""
         # A replay that holds no complete transition (refilling after a resume without it) waits.
-        if step > agent.warmup and step % agent.train_interval == 0 and len(state.replay) >= 2:
-            batch = state.replay.sample(agent.batch_size, state.rng, device)
-            out = learner.update(
-                state.qnet, state.target, state.optimizer, batch, agent.gamma, agent.double_dqn, agent.delta_clip, agent.grad_clip
-            )
+        if step > warmup and step % train_interval == 0 and len(state.replay) >= 2:
+            batch = state.replay.sample(batch_size, state.rng, device)
+            out = learner.update(state.qnet, state.target, state.optimizer, batch, gamma, double_dqn, delta_clip, grad_clip)
             state.updates += 1
             if not math.isfinite(out["loss"]):
                 raise FloatingPointError(
@@ -150,9 +157,16 @@ def train(
             state.window["loss"].append(out["loss"])
             state.window["mean_q"].append(out["mean_q"])
             if not hard_every:
-                learner.soft_update(state.target, state.qnet, float(agent.target_update))
+                learner.soft_update(target_params, online_params, tau)
         if hard_every and step % hard_every == 0:
             learner.hard_update(state.target, state.qnet)
+
+    n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
+
+    @torch.inference_mode()
+    def q_values(observation: np.ndarray) -> np.ndarray:
+        with evaluating(state.qnet):
+            return state.qnet(torch.as_tensor(observation, device=device).unsqueeze(0))[0].cpu().numpy()
 
     obs: np.ndarray | None
     if state.step == 0:
@@ -168,11 +182,9 @@ def train(
         step = state.step
         if obs is None:
             obs, _ = env.reset()
-        with torch.no_grad(), evaluating(state.qnet):
-            q = state.qnet(torch.as_tensor(obs, device=device).unsqueeze(0))[0].cpu().numpy()
-        action = explorer.act(q, step, state.rng)
+        action = explorer.act(partial(q_values, obs), n_actions, step, state.rng)
         next_obs, reward, terminated, truncated, _ = env.step(action)
-        terminal = terminated or (truncated and semantics.timelimit_terminal)
+        terminal = terminated or (truncated and timelimit_terminal)
         state.replay.add(obs, action, float(reward), next_obs, terminal)
         episode_reward += float(reward)
         backward(step)
@@ -182,8 +194,8 @@ def train(
             state.episodes += 1
             state.window["episode_reward"].append(episode_reward)
             episode_reward = 0.0
-            state.replay.end_episode(next_obs, padding=semantics.episode_end_update)
-            if semantics.episode_end_update:
+            state.replay.end_episode(next_obs, padding=episode_end_update)
+            if episode_end_update:
                 backward(step + 1)
             obs = None  # the next step starts with a reset
         state.step = step + 1
