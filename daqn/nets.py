@@ -157,6 +157,9 @@ class AutoEncoder(nn.Module):
         return self.decoder(self.encoder(x))
 
 
+_OURS = (Preprocess, QNetwork, AutoEncoder)  # their forward passes never read `self.training`
+
+
 def initialise(module: M, scheme: str) -> M:
     """`keras`: Glorot-uniform weights and zero biases, as Keras' Dense, Conv2D and Conv2DTranspose
     start (the paper's networks); `torch`: PyTorch's defaults, left as built. Uses torch's RNG."""
@@ -171,16 +174,11 @@ def initialise(module: M, scheme: str) -> M:
     return module
 
 
-# Layers that compute differently in training and eval mode; a network without them needs no switch.
-MODE_DEPENDENT = (
-    nn.modules.dropout._DropoutNd,
-    nn.modules.batchnorm._NormBase,
-    nn.RNNBase,
-    nn.MultiheadAttention,
-    nn.TransformerEncoderLayer,
-    nn.TransformerDecoderLayer,
-)
-_mode_dependent: "weakref.WeakKeyDictionary[nn.Module, bool]" = weakref.WeakKeyDictionary()
+# Layers known to compute the same in training and eval mode (by exact type: a subclass may read
+# `self.training`); a network of these alone needs no mode switch. Anything else is switched.
+MODE_FREE = frozenset({nn.Linear, nn.Conv2d, nn.ConvTranspose2d, nn.MaxPool2d, nn.Upsample, nn.ReLU, nn.Sigmoid,
+                       nn.Tanh, nn.Identity, nn.Flatten, nn.Unflatten, nn.Sequential})  # fmt: skip
+_mode_free: "weakref.WeakKeyDictionary[nn.Module, bool]" = weakref.WeakKeyDictionary()
 
 
 @contextmanager
@@ -189,9 +187,9 @@ def evaluating(module: nn.Module) -> Iterator[nn.Module]:
 
     A network with no mode-dependent layer is left as it is: the switch walks every submodule
     twice, which on a small network costs more than acting itself."""
-    if module not in _mode_dependent:
-        _mode_dependent[module] = any(isinstance(m, MODE_DEPENDENT) for m in module.modules())
-    if not _mode_dependent[module]:
+    if module not in _mode_free:
+        _mode_free[module] = all(type(m) in MODE_FREE or type(m) in _OURS for m in module.modules())
+    if _mode_free[module]:
         yield module
         return
     was_training = module.training

@@ -6,6 +6,7 @@ from omegaconf import OmegaConf
 
 from daqn.errors import ConfigError
 from daqn.nets import AutoEncoder, QNetwork, initialise
+from tests.conftest import make_cfg
 
 NATURE_CNN = [
     {"kind": "conv", "filters": 8, "kernel": 8, "stride": 4},
@@ -87,3 +88,16 @@ def test_torch_init_keeps_pytorch_defaults_and_bad_scheme_is_named():
     assert torch.equal(layer.weight, before) and layer.bias.any()
     with pytest.raises(ConfigError, match="semantics.init='he'; valid: keras, torch"):
         initialise(layer, "he")
+
+
+def test_evaluating_switches_only_networks_whose_layers_depend_on_the_mode():
+    from daqn.nets import evaluating
+
+    cfg = make_cfg("env=rps")
+    plain = QNetwork(cfg.env.network, (120, 120, 3), 3)
+    with evaluating(plain):
+        assert plain.training  # conv, pool, dense, ReLU: the same either way, so no walk over its modules
+    dropout = torch.nn.Sequential(torch.nn.Linear(4, 4), torch.nn.Dropout(0.5))
+    with evaluating(dropout):
+        assert not dropout.training and not dropout[1].training
+    assert dropout.training
