@@ -137,7 +137,7 @@ def _run(cfg: DictConfig, out: Path) -> dict:
     else:  # the checkpoint holds the trained weights: no pretraining; frozen layers stay frozen
         assert previous is not None
         transfer.set_frozen(qnet.encoder, cfg.transfer.depth, cfg.transfer.freeze and cfg.pretrain.corpus != "none")
-        run = runs.Run.resume(store.client_for(cfg.tracking)[0], previous.info.run_id, local=out)
+        run = runs.Run.resume(store.client_for(cfg.tracking)[0], previous.info.run_id, local=out, log_file=runs.job_log())
     with run:
         if resumed is None:
             run.log_params(runs.flatten(cfg) | {"overrides": " ".join(provenance.hydra_overrides())})

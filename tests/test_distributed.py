@@ -151,7 +151,7 @@ def test_a_job_runs_into_a_postgresql_backed_server(tmp_path):
             parents, jobs, _ = sweep(uri, tmp_path, "postgres-sweep", "seed=0,1", "launch.parallel=2")
             assert_one_parent_with(parents, jobs, [0, 1])
             artifacts = {a.path for a in mlflow.MlflowClient(uri).list_artifacts(jobs[0].info.run_id)}
-            assert {"qnetwork.pt", "config.yaml"} <= artifacts  # served through the server: no shared folder
+            assert {"qnetwork.pt", "config.yaml", "run.log"} <= artifacts  # served through the server: no shared folder
     finally:
         admin.cursor().execute(f"DROP DATABASE IF EXISTS {database} WITH (FORCE)")
         admin.close()

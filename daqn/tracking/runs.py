@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import mlflow
+from hydra.core.hydra_config import HydraConfig
 from mlflow.entities import Metric, Param, RunStatus
 from mlflow.exceptions import MlflowException
 from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
@@ -59,20 +60,21 @@ class Run:
         flush_seconds: float = 5.0,
         run_id: str | None = None,
         local: Path | None = None,
+        log_file: Path | None = None,
     ):
         self.client = client
         self.id = run_id or client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
         self.flush_seconds = flush_seconds
-        self.local = local
+        self.local, self.log_file = local, log_file
         self.journal: offline.Journal | None = None
         self._metrics: list[Metric] = []
         self._flushed_at = time.monotonic()
         self._stored: dict[str, int] = {}  # per metric, the last step the store holds (a resumed run)
 
     @classmethod
-    def resume(cls, client: mlflow.MlflowClient, run_id: str, local: Path | None = None) -> "Run":
+    def resume(cls, client: mlflow.MlflowClient, run_id: str, local: Path | None = None, log_file: Path | None = None) -> "Run":
         """The same run, RUNNING again; points the store already holds are not written twice."""
-        run = cls(client, "", "", {}, run_id=run_id, local=local)
+        run = cls(client, "", "", {}, run_id=run_id, local=local, log_file=log_file)
         for key in client.get_run(run_id).data.metrics:
             run._stored[key] = max(m.step for m in client.get_metric_history(run_id, key))
         client.update_run(run_id, status="RUNNING")
@@ -140,7 +142,10 @@ class Run:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         """FINISHED, KILLED when the user stopped it (Ctrl-C, SIGTERM), FAILED on any other error.
-        A run that went offline ends with `StoreOutage` (unless another error is on its way)."""
+        A run that went offline ends with `StoreOutage` (unless another error is on its way).
+        The job's log goes with it, whatever the outcome: a failed run's log is where to look."""
+        if self.log_file is not None and self.log_file.is_file():
+            self.log_artifact(self.log_file)
         if exc_type is None:
             self.end(RunStatus.FINISHED)
         elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
@@ -172,9 +177,18 @@ def upload(folder: Path, uri: str | None = None) -> tuple[str, int, int]:
     return run.id, points, len(kept)
 
 
+def job_log() -> Path | None:
+    """This Hydra job's log file (`run.log` in its output folder), outside a Hydra job None."""
+    if not HydraConfig.initialized():
+        return None
+    hydra = HydraConfig.get()
+    return Path(hydra.runtime.output_dir) / f"{hydra.job.name}.log"
+
+
 def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | None = None, local: Path | None = None) -> Run:
     """A run in the configured experiment with the common tags, under the sweep's parent if any;
-    with `local`, the folder that keeps its journal should the store stop answering."""
+    with `local`, the folder that keeps its journal should the store stop answering. The job's
+    log is uploaded with it when it ends."""
     client, experiment_id = store.client_for(cfg.tracking)
     job = sweep.job_context(cfg)
     base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage, "git_commit": provenance.git_commit()}
@@ -188,4 +202,4 @@ def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | Non
         base["sweep_id"] = job.sweep_id
     if job.parent:
         base["mlflow.parentRunId"] = job.parent
-    return Run(client, experiment_id, name, base | (tags or {}), local=local)
+    return Run(client, experiment_id, name, base | (tags or {}), local=local, log_file=job_log())
