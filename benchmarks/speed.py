@@ -32,7 +32,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
-from daqn import cli, envs, optim, paths, pipeline
+import daqn.cli  # noqa: F401  (prepares the configs on import)
+from daqn import envs, optim, paths, pipeline
 from daqn.dqn import learner, loop, replay
 from daqn.nets import QNetwork, evaluating
 
@@ -44,7 +45,6 @@ MATCHED = ["env=cartpole", "pretrain=none", "semantics=standard", "agent.explora
 
 
 def config(*overrides: str) -> DictConfig:
-    cli.prepare_configs()
     with initialize_config_dir(config_dir=str(paths.CONF), version_base="1.3"):
         return compose(config_name="experiment", overrides=list(overrides))
 

@@ -148,7 +148,6 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
             sys.exit(2 if isinstance(error, ConfigError) else 3)
 
     def entry() -> Any:
-        prepare_configs()
         # Hydra's argparse takes overrides as one positional list, so `a=1 -m seed=0,1` would fail;
         # moving the value-less multirun flag to the front lets users write it anywhere.
         args = sys.argv[1:]

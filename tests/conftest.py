@@ -13,9 +13,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
-from daqn.cli import prepare_configs
+import daqn.cli  # noqa: F401  (prepares the configs on import, as for every command)
 
-prepare_configs()  # as every command does before Hydra reads conf/
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
 

@@ -26,10 +26,7 @@ POLL_SECONDS = 5.0
 def _claims(tracking: DictConfig, tags: dict[str, str], wait_minutes: float) -> tuple[str | None, list[StoredRun]]:
     """From one look at the store (no gap for a run to finish unseen): the newest finished run
     carrying `tags`, and the RUNNING ones started within `wait_minutes`, oldest first."""
-    client, experiment_id = store.client_for(tracking)
-    found = client.search_runs(
-        [experiment_id], " and ".join(f"tags.{k} = '{v}'" for k, v in tags.items()), order_by=["attributes.start_time DESC"]
-    )
+    found = store.runs_with(tracking, tags)
     finished = next((r.info.run_id for r in found if r.info.status == "FINISHED"), None)
     since = (time.time() - 60 * wait_minutes) * 1000
     live = [r for r in found if r.info.status == "RUNNING" and r.info.start_time >= since]
@@ -52,10 +49,8 @@ def finished_or_claimed(
             time.sleep(POLL_SECONDS)
             continue
         run = start()
-        mine = run.client.get_run(run.id)
-        done, live = _claims(tracking, tags, wait_minutes)
-        earlier = [r.info.run_id for r in live if (r.info.start_time, r.info.run_id) < (mine.info.start_time, run.id)]
-        winner = done or (earlier[0] if earlier else None)
+        done, live = _claims(tracking, tags, wait_minutes)  # oldest first: ours is among them
+        winner = done or (live[0].info.run_id if live and live[0].info.run_id != run.id else None)
         if winner is None:
             return None, run
         run.client.set_tag(run.id, "superseded_by", winner)  # then reuse it, or wait for it

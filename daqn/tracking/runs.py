@@ -80,28 +80,32 @@ class Run:
         client.update_run(run_id, status="RUNNING")
         return run
 
-    def _send(self, write: Callable[[], Any]) -> bool:
-        """Whether the store took `write`; a refusal moves the run to its journal (or raises, with no `local`)."""
-        if self.journal is not None:
-            return False
-        try:
-            write()
-            return True
-        except (MlflowException, OSError) as error:
-            if self.local is None:
-                raise
-            uri = self.client.tracking_uri
-            self.journal = offline.Journal.start(self.local / f"mlflow-offline-{self.id}", self.id, uri, repr(error))
-            log.warning("MLflow store %s refused a write (%s); run %s goes on into %s", uri, error, self.id, self.journal.folder)
-            return False
+    def _send(self, write: Callable[[], Any], keep: Callable[[offline.Journal], None]) -> bool:
+        """`write` to the store; once it refuses (or raises, with no `local`), `keep` in the journal instead.
+        Whether the store took it."""
+        if self.journal is None:
+            try:
+                write()
+                return True
+            except (MlflowException, OSError) as error:
+                if self.local is None:
+                    raise
+                uri = self.client.tracking_uri
+                self.journal = offline.Journal.start(self.local / f"mlflow-offline-{self.id}", self.id, uri, repr(error))
+                log.warning(
+                    "MLflow store %s refused a write (%s); run %s goes on into %s", uri, error, self.id, self.journal.folder
+                )
+        keep(self.journal)
+        return False
 
     def log_params(self, params: dict[str, str]) -> None:
         items = [Param(k, v) for k, v in params.items()]
         for i in range(0, len(items), MAX_PARAMS_TAGS_PER_BATCH):
             chunk = items[i : i + MAX_PARAMS_TAGS_PER_BATCH]
-            if not self._send(partial(self.client.log_batch, self.id, params=chunk)):
-                assert self.journal is not None
-                self.journal.log_params({p.key: p.value for p in items[i:]})
+            rest = {p.key: p.value for p in items[i:]}
+            if not self._send(
+                partial(self.client.log_batch, self.id, params=chunk), partial(offline.Journal.log_params, params=rest)
+            ):
                 return
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
@@ -117,25 +121,22 @@ class Run:
 
     def flush(self) -> None:
         for i in range(0, len(self._metrics), MAX_METRICS_PER_BATCH):
-            chunk = self._metrics[i : i + MAX_METRICS_PER_BATCH]
-            if not self._send(partial(self.client.log_batch, self.id, metrics=chunk)):
-                assert self.journal is not None
-                self.journal.log_metrics(self._metrics[i:])
+            chunk, rest = self._metrics[i : i + MAX_METRICS_PER_BATCH], self._metrics[i:]
+            if not self._send(
+                partial(self.client.log_batch, self.id, metrics=chunk), partial(offline.Journal.log_metrics, metrics=rest)
+            ):
                 break
         self._metrics = []
         self._flushed_at = time.monotonic()
 
     def log_artifact(self, path: Path, folder: str | None = None) -> None:
         self.flush()
-        if not self._send(partial(self.client.log_artifact, self.id, str(path), folder)):
-            assert self.journal is not None
-            self.journal.log_artifact(path, folder)
+        self._send(partial(self.client.log_artifact, self.id, str(path), folder), lambda j: j.log_artifact(path, folder))
 
     def end(self, status: int = RunStatus.FINISHED) -> None:
         self.flush()
-        if not self._send(partial(self.client.set_terminated, self.id, RunStatus.to_string(status))):
-            assert self.journal is not None
-            self.journal.end(RunStatus.to_string(status))
+        name = RunStatus.to_string(status)
+        self._send(partial(self.client.set_terminated, self.id, name), lambda j: j.end(name))
 
     def __enter__(self) -> "Run":
         return self

@@ -104,11 +104,18 @@ def check_reachable(configured: str | None, timeout: float = 5.0) -> None:
         ) from error
 
 
-def find_run(tracking: DictConfig, tags: dict[str, str], finished: bool = True) -> Run | None:
-    """The newest run of the configured experiment carrying all `tags` (finished ones only, or any)."""
+def runs_with(tracking: DictConfig, tags: dict[str, str], finished: bool = False, most: int = 1000) -> list[Run]:
+    """Runs of the configured experiment carrying all `tags` (finished ones only, or any), newest first."""
     client, experiment_id = client_for(tracking)
     conditions = [f"tags.{k} = '{v}'" for k, v in tags.items()] + (["attributes.status = 'FINISHED'"] if finished else [])
-    runs = client.search_runs([experiment_id], " and ".join(conditions), order_by=["attributes.start_time DESC"], max_results=1)
+    return client.search_runs(
+        [experiment_id], " and ".join(conditions), order_by=["attributes.start_time DESC"], max_results=most
+    )
+
+
+def find_run(tracking: DictConfig, tags: dict[str, str], finished: bool = True) -> Run | None:
+    """The newest run of the configured experiment carrying all `tags` (finished ones only, or any)."""
+    runs = runs_with(tracking, tags, finished, most=1)
     return runs[0] if runs else None
 
 
