@@ -3,12 +3,14 @@
 python -m analysis.report --experiment daqn-cartpole [--sweep-id ID | --parent RUN_ID]
                           [--metric eval/reward] [--at-step 3000] [--threshold 190] --out reports/cartpole
 
-Writes curves.png/.pdf, results.md/.csv (and logs them to the sweep's parent run when the
-selection names one).
+Writes curves.png/.pdf, results.md/.csv (and logs them, with per-method summary metrics, to the
+sweep's parent run when the selection names one). A sweep does this itself when it ends.
 """
 
 import argparse
 import math
+import re
+import time
 from pathlib import Path
 
 import matplotlib
@@ -18,6 +20,7 @@ import matplotlib.pyplot as plt
 import mlflow
 import numpy as np
 import pandas as pd
+from mlflow.entities import Metric
 
 from analysis import frame as frames
 from analysis import stats
@@ -66,7 +69,8 @@ def _fmt(value: float, low: float, high: float, digits: int) -> str:
 def results_table(
     tables: dict[str, pd.DataFrame], env: str | None, metric: str, at_step: int | None, threshold: float | None
 ) -> pd.DataFrame:
-    paper_metric, paper_step, paper = REPORTED.get(env, (None, None, {}))
+    reported: tuple[str | None, int | None, dict[str, float]] = (None, None, {})
+    paper_metric, paper_step, paper = REPORTED.get(env or "", reported)
     baseline = tables.get(BASELINE)
     rows = []
     for variant in _order(tables):
@@ -133,6 +137,61 @@ def parent_run(runs: list, parent: str | None) -> str | None:
     return parents.pop() if len(parents) == 1 else None
 
 
+def metric_name(text: str) -> str:
+    """`text` within MLflow's metric-name characters (a variant's brackets and commas are not)."""
+    return re.sub(r"[^\w./\- ]", "_", text)
+
+
+def report(
+    client: mlflow.MlflowClient,
+    experiments: list[str],
+    out: Path,
+    selection: dict,
+    metric: str | None = None,
+    at_step: int | None = None,
+    threshold: float | None = None,
+    title: str | None = None,
+    parent: str | None = None,
+) -> pd.DataFrame:
+    """Figures and tables of the selected DQN runs in `out`; logged, with per-method summary metrics,
+    to the sweep's parent run (`parent`, or the one parent the runs share)."""
+    runs = frames.search(client, experiments, **selection)
+    if not runs:
+        raise SystemExit("no DQN runs match the selection")
+    envs = {r.data.tags.get("env") for r in runs} - {None}
+    env = envs.pop() if len(envs) == 1 else None
+    metric = metric or DEFAULT_METRIC.get(env or "", "eval/reward")
+    data = frames.load(client.tracking_uri, experiments, metrics=[metric], **selection)
+    tables = stats.curves(data, metric)
+    if not tables:
+        logged = sorted({k for r in runs for k in r.data.metrics})
+        raise SystemExit(f"the selected finished runs logged no {metric}; they have: {', '.join(logged)}")
+
+    out.mkdir(parents=True, exist_ok=True)
+    results = results_table(tables, env, metric, at_step, threshold)
+    (out / "results.csv").write_text(results.to_csv(index=False))
+    (out / "results.md").write_text(markdown(results, metric, threshold))
+    data.to_csv(out / "runs.csv", index=False)
+    figures = plot_curves(tables, metric, title or f"{env or ', '.join(experiments)}: {metric}", out)
+    print(markdown(results, metric, threshold))
+    print(f"figures and tables in {out}/")
+
+    parent = parent_run(runs, parent)
+    if parent:
+        for path in [*figures, out / "results.md", out / "results.csv"]:
+            client.log_artifact(parent, str(path), "analysis")
+        summary: dict[str, float] = {}
+        for row in results.to_dict("records"):
+            name = metric_name(row["method"])
+            summary |= {f"{name}/{metric}": row["mean"], f"{name}/iqm": row["iqm"], f"{name}/seeds": row["seeds"]}
+            if not math.isnan(row.get("p_improve", math.nan)):
+                summary[f"{name}/p_improve"] = row["p_improve"]
+        step = int(results["step"].max())
+        client.log_batch(parent, metrics=[Metric(k, float(v), int(time.time() * 1000), step) for k, v in summary.items()])
+        print(f"logged to the sweep's parent run {parent}")
+    return results
+
+
 def main(argv: list[str] | None = None) -> pd.DataFrame:
     parser = argparse.ArgumentParser(prog="python -m analysis.report", description=__doc__.splitlines()[0])
     parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
@@ -146,38 +205,11 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     parser.add_argument("--out", required=True, help="folder for the figure and tables")
     parser.add_argument("--tracking-uri", default=None)
     args = parser.parse_args(argv)
-
-    uri = default_uri(args.tracking_uri)
-    client = mlflow.MlflowClient(uri)
+    client = mlflow.MlflowClient(default_uri(args.tracking_uri))
     selection = {"sweep_id": args.sweep_id, "parent": args.parent, "filter_string": args.filter}
-    runs = frames.search(client, args.experiment, **selection)
-    if not runs:
-        raise SystemExit("no DQN runs match the selection")
-    envs = {r.data.tags.get("env") for r in runs} - {None}
-    env = envs.pop() if len(envs) == 1 else None
-    metric = args.metric or DEFAULT_METRIC.get(env, "eval/reward")
-    data = frames.load(uri, args.experiment, metrics=[metric], **selection)
-    tables = stats.curves(data, metric)
-    if not tables:
-        logged = sorted({k for r in runs for k in r.data.metrics})
-        raise SystemExit(f"the selected finished runs logged no {metric}; they have: {', '.join(logged)}")
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    results = results_table(tables, env, metric, args.at_step, args.threshold)
-    (out / "results.csv").write_text(results.to_csv(index=False))
-    (out / "results.md").write_text(markdown(results, metric, args.threshold))
-    data.to_csv(out / "runs.csv", index=False)
-    figures = plot_curves(tables, metric, args.title or f"{env or ', '.join(args.experiment)}: {metric}", out)
-    print(markdown(results, metric, args.threshold))
-    print(f"figures and tables in {out}/")
-
-    parent = parent_run(runs, args.parent)
-    if parent:
-        for path in [*figures, out / "results.md", out / "results.csv"]:
-            client.log_artifact(parent, str(path), "analysis")
-        print(f"logged to the sweep's parent run {parent}")
-    return results
+    return report(
+        client, args.experiment, Path(args.out), selection, args.metric, args.at_step, args.threshold, args.title, args.parent
+    )
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from daqn import optim
 from daqn.nets import AutoEncoder, initialise
+from daqn.terminal import Progress
 
 PACKAGE = Path(__file__).resolve().parent
 # The code a trained auto-encoder depends on: its training, the networks and optimisers, the data and the envs.
@@ -57,20 +58,37 @@ def fit(
         optimizer = optim.make(ae_cfg.optimizer, ae.parameters(), ae_cfg.lr, where="autoencoder")
         data = torch.from_numpy(corpus)
         order = torch.Generator().manual_seed(seed)
-        for epoch in range(1, ae_cfg.epochs + 1):
-            losses = []
-            for idx in torch.randperm(len(data), generator=order).split(ae_cfg.batch_size):
-                x = ae.preprocess(data[idx].to(device))
-                if ae_cfg.augment:
-                    x = augment(x, ae_cfg.augment, order)
-                loss = torch.nn.functional.mse_loss(ae(x), x)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                losses.append(loss.item())
-            log_metrics({"ae/loss": float(np.mean(losses))}, epoch)
-            log.info("auto-encoder epoch %d/%d: loss %.5g", epoch, ae_cfg.epochs, np.mean(losses))
+        batches = math.ceil(len(data) / ae_cfg.batch_size)
+        with Progress(ae_cfg.epochs * batches, "auto-encoder", "batches") as progress:
+            for epoch in range(1, ae_cfg.epochs + 1):
+                losses = []
+                for idx in torch.randperm(len(data), generator=order).split(ae_cfg.batch_size):
+                    x = ae.preprocess(data[idx].to(device))
+                    if ae_cfg.augment:
+                        x = augment(x, ae_cfg.augment, order)
+                    loss = torch.nn.functional.mse_loss(ae(x), x)
+                    optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    optimizer.step()
+                    losses.append(loss.item())
+                    progress.advance()
+                log_metrics({"ae/loss": float(np.mean(losses))}, epoch)
+                log.info("auto-encoder epoch %d/%d: loss %.5g", epoch, ae_cfg.epochs, np.mean(losses))
     return ae
+
+
+@torch.no_grad()
+def reconstruction_grid(ae: AutoEncoder, observations: np.ndarray, device: torch.device, scale: int = 2) -> np.ndarray:
+    """Inputs (top row) over their reconstructions (bottom row), as one RGB uint8 image; a stacked
+    observation (Atari) shows its newest frame."""
+    x = ae.preprocess(torch.from_numpy(np.ascontiguousarray(observations)).to(device))
+    rows = []
+    for batch in (x, ae(x)):
+        frames = batch if batch.shape[1] == 3 else batch[:, -1:].expand(-1, 3, -1, -1)
+        pixels = (frames.clamp(0, 1) * 255).round().to(torch.uint8).permute(0, 2, 3, 1).cpu().numpy()
+        rows.append(np.concatenate(list(pixels), axis=1))
+    grid = np.concatenate(rows, axis=0)
+    return cv2.resize(grid, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
 
 
 @functools.cache
@@ -81,6 +99,13 @@ def code_digest() -> str:
     for path in sorted(p for pattern in CODE for p in PACKAGE.glob(pattern)):
         digest.update(str(path.relative_to(PACKAGE)).encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
+
+
+def corpus_key(cfg: DictConfig, data: dict) -> str:
+    """What determines the corpus: the env, the corpus settings, the seed and `data` (corpus_fingerprint).
+    Its MLflow data set's digest, and part of the auto-encoder's key."""
+    identity = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["env", "pretrain", "seed"]), resolve=True)
+    return hashlib.sha256(json.dumps([identity, data], sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def cache_key(cfg: DictConfig, data: dict) -> str:
@@ -95,6 +120,7 @@ def cache_key(cfg: DictConfig, data: dict) -> str:
     identity |= {
         "init": cfg.semantics.init,
         "data": data,
+        "corpus": corpus_key(cfg, data),
         "code": code_digest(),
         "libraries": {
             "torch": torch.__version__,

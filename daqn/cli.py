@@ -23,7 +23,7 @@ from hydra.core.plugins import Plugins
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import paths
+from daqn import paths, terminal
 from daqn.errors import ConfigError
 from daqn.tracking import sweep
 from daqn.tracking.offline import StoreOutage
@@ -139,6 +139,8 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
     def main(cfg: DictConfig) -> Any:
         # A scheduler's SIGTERM (preemption) unwinds like Ctrl-C: open runs end KILLED, not RUNNING forever.
         signal.signal(signal.SIGTERM, _stopped)
+        if HydraConfig.get().mode == RunMode.MULTIRUN:  # parallel jobs share the terminal
+            terminal.label_lines(f"job #{HydraConfig.get().job.num}")
         try:
             return task(cfg)
         except (ConfigError, StoreOutage) as error:

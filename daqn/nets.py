@@ -232,3 +232,14 @@ def load_policy(path: Path) -> QNetwork:
     qnet = QNetwork(OmegaConf.create(saved["network"]), saved["obs_shape"], saved["n_actions"])
     qnet.load_state_dict(saved["state_dict"])
     return qnet.eval()
+
+
+class GreedyPolicy(nn.Module):
+    """What a logged model computes: observations as the env gives them (N, *obs_shape) -> greedy actions (N,)."""
+
+    def __init__(self, qnet: QNetwork):
+        super().__init__()
+        self.qnet = qnet
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.qnet(obs).argmax(dim=1)

@@ -1,21 +1,24 @@
 """One DAQN run, top to bottom: env -> Q-network -> (corpus -> auto-encoder -> transfer) -> DQN,
 or the continuation of that run after a crash (daqn.resume)."""
 
+import dataclasses
 import logging
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import autoencoder, envs, optim, resume, semantics, transfer
+from daqn.data.contact_sheet import save_png
 from daqn.dqn import explore, loop
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, number_in, positive_int
 from daqn.nets import AutoEncoder, QNetwork, initialise, save_policy
-from daqn.tracking import claim, naming, provenance, runs, store
+from daqn.tracking import claim, datasets, models, naming, provenance, runs, store, ui
 
 log = logging.getLogger(__name__)
 
@@ -55,19 +58,34 @@ def _output_dir() -> Path:
 
 def pretrain(
     cfg: DictConfig, env: EnvPlugin, qnet: QNetwork, obs_shape: tuple, device: torch.device, out: Path
-) -> dict[str, str]:
-    """Fit (or reuse) the auto-encoder, copy its encoder into `qnet`; return lineage tags for the DQN run.
+) -> tuple[dict[str, str], datasets.Record]:
+    """Fit (or reuse) the auto-encoder, copy its encoder into `qnet`; return lineage tags for the
+    DQN run and the corpus's data set record.
 
     An auto-encoder with exactly the same corpus, network, settings and seed is found through
     MLflow (tag `ae_key`) and reused, so sweeps on one tracking server train each one once; a job
     that needs one another job is training waits for it (daqn.tracking.claim).
     """
-    key = autoencoder.cache_key(cfg, env.corpus_fingerprint(cfg.pretrain))
+    fingerprint = env.corpus_fingerprint(cfg.pretrain)
+    key = autoencoder.cache_key(cfg, fingerprint)
+    corpus_data = datasets.Record(
+        f"{cfg.env.name}-{cfg.pretrain.corpus}", autoencoder.corpus_key(cfg, fingerprint), env.corpus_source(cfg.pretrain)
+    )
     tags = {"stage": "autoencoder", "ae_key": key}
     name = f"ae-{cfg.pretrain.corpus}-seed{cfg.seed}"
 
+    def describe(run_id: str, experiment_id: str) -> dict[str, str]:
+        used_by = ui.experiment_link(experiment_id, searchFilter=f"tags.pretrain_run_id = '{run_id}'")
+        return {
+            "auto-encoder": f"corpus **{cfg.pretrain.corpus}** of {cfg.env.name}, seed {cfg.seed}, "
+            f"{cfg.autoencoder.epochs} epochs; reuse key `{key}`",
+            "data": f"`{corpus_data.name}` ({corpus_data.source}), digest `{corpus_data.digest}`",
+            "reconstructions": "`reconstructions.png`: inputs (top) over their reconstructions (bottom)",
+            "used by": f"[the DQN runs that took its encoder]({used_by})",
+        }
+
     def start() -> runs.Run:
-        return runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key}, local=out)
+        return runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key}, local=out, describe=describe)
 
     if cfg.autoencoder.reuse:
         reused, run = claim.finished_or_claimed(cfg.tracking, tags, start, cfg.autoencoder.wait_minutes, "auto-encoder")
@@ -82,13 +100,40 @@ def pretrain(
         assert run is not None
         with run:
             corpus = env.corpus(cfg.pretrain, cfg.seed)
+            corpus_data = dataclasses.replace(corpus_data, profile={"samples": len(corpus), "shape": list(corpus.shape[1:])})
+            run.log_inputs([corpus_data])
             run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
             ae = autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics, cfg.semantics.init)
             torch.save(ae.state_dict(), out / "autoencoder.pt")
             run.log_artifact(out / "autoencoder.pt")
+            shown = env.reconstruction_inputs(corpus)
+            if shown is not None:
+                run.log_artifact(save_png(autoencoder.reconstruction_grid(ae, shown, device), out / "reconstructions.png"))
         run_id = run.id
     copied = transfer.copy(ae.encoder, qnet.encoder, cfg.transfer.depth, cfg.transfer.freeze)
-    return {"pretrain_run_id": run_id, "pretrain_reused": str(bool(reused)).lower(), "transferred_layers": ",".join(copied)}
+    lineage = {"pretrain_run_id": run_id, "pretrain_reused": str(bool(reused)).lower(), "transferred_layers": ",".join(copied)}
+    return lineage, dataclasses.replace(corpus_data, context="pretraining")
+
+
+def describe_dqn(cfg: DictConfig, method: str, lineage: dict[str, str], data: list[datasets.Record]):
+    """The DQN run's description: what it is, where its encoder and data come from, where its model is."""
+
+    def describe(run_id: str, experiment_id: str) -> dict[str, str]:
+        items = {"run": f"**{method}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
+        if lineage:
+            reused = " (reused)" if lineage["pretrain_reused"] == "true" else ""
+            items["encoder"] = (
+                f"from [its auto-encoder run]({ui.run_link(experiment_id, lineage['pretrain_run_id'])}){reused}; "
+                f"layers copied: {lineage['transferred_layers']}"
+            )
+        else:
+            items["encoder"] = "randomly initialised (no pretraining)"
+        items["data"] = ", ".join(f"`{d.name}` ({d.context}, digest `{d.digest}`)" for d in data) or "the env itself"
+        items["model"] = f"`{models.MODEL_NAME}` under Models: `runs:/{run_id}/{models.MODEL_NAME}`"
+        items["compare"] = f"[all methods side by side]({ui.experiment_link(experiment_id, viewStateShareKey=ui.VIEW_KEY)})"
+        return items
+
+    return describe
 
 
 def initial_qnetwork(cfg: DictConfig, env) -> QNetwork:
@@ -130,14 +175,22 @@ def _run(cfg: DictConfig, out: Path) -> dict:
     if cfg.pretrain.corpus != "none":
         AutoEncoder(cfg.env.network, obs_shape)  # reject a network the AE cannot mirror, too
 
+    data = plugin.data_sets()
     if resumed is None:
-        lineage = pretrain(cfg, plugin, qnet, obs_shape, device, out) if cfg.pretrain.corpus != "none" else {}
+        lineage: dict[str, str] = {}
+        if cfg.pretrain.corpus != "none":
+            lineage, corpus_data = pretrain(cfg, plugin, qnet, obs_shape, device, out)
+            data.append(corpus_data)
         tags = lineage | {"semantics": semantics.label(cfg.semantics), "run_key": key}
-        run = runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags, local=out)
+        describe = describe_dqn(cfg, method, lineage, data)
+        run = runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags, local=out, describe=describe)
     else:  # the checkpoint holds the trained weights: no pretraining; frozen layers stay frozen
         assert previous is not None
         transfer.set_frozen(qnet.encoder, cfg.transfer.depth, cfg.transfer.freeze and cfg.pretrain.corpus != "none")
-        run = runs.Run.resume(store.client_for(cfg.tracking)[0], previous.info.run_id, local=out, log_file=runs.job_log())
+        run = runs.Run.resume(
+            store.client_for(cfg.tracking)[0], previous.info.run_id, local=out, log_file=runs.job_log(),
+            system_metrics=runs.system_metrics(cfg.tracking),
+        )  # fmt: skip
     with run:
         if resumed is None:
             run.log_params(runs.flatten(cfg) | {"overrides": " ".join(provenance.hydra_overrides())})
@@ -145,6 +198,8 @@ def _run(cfg: DictConfig, out: Path) -> dict:
             (out / "overrides.yaml").write_text(OmegaConf.to_yaml(provenance.hydra_overrides()))
             run.log_artifact(out / "config.yaml")
             run.log_artifact(out / "overrides.yaml")
+            if data:
+                run.log_inputs(data)
             for path in plugin.artifacts(out):
                 run.log_artifact(path)
 
@@ -165,16 +220,22 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         for path in evaluator.artifacts(qnet, out):
             run.log_artifact(path)
         evaluator.close()
+        examples = np.stack([env.reset(seed=cfg.seed + i)[0] for i in range(2)])
+        actions = plugin.action_names(env)
         env.close()
         run.log_artifact(save_policy(qnet, cfg.env.network, out / "qnetwork.pt"))
+        run.log_policy(qnet.cpu(), examples, actions)
 
     step, final = state.history[-1]
     uri = store.tracking_uri(cfg.tracking.uri)
+    experiment_id = store.client_for(cfg.tracking)[1]
+    page = ui.run_link(experiment_id, run.id)
+    where = ui.absolute(page, uri) or f"mlflow ui --backend-store-uri {uri}, then http://127.0.0.1:5000/{page}"
     print(
         f"\n{method} seed {cfg.seed} on {cfg.env.name}: "
         + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
-        f"MLflow run {run.id} in experiment {cfg.tracking.experiment}\n"
-        f"Open it with: mlflow ui --backend-store-uri {uri}\n",
+        f"MLflow run {run.id} in experiment {cfg.tracking.experiment}; its model: runs:/{run.id}/{models.MODEL_NAME}\n"
+        f"Open it with: {where}\n",
         flush=True,
     )  # fmt: skip
     return {"run_id": run.id, "method": method, "step": step, **final}

@@ -3,6 +3,7 @@
 # and keras-rl's examples/dqn_atari.py (daqn/envs/atari.py).
 env:
   name: atari
+  headline_metric: eval/reward   # what the paper reports; the MLflow comparison view shows it
   id: daqn/Breakout-v0           # BreakoutDeterministic-v4's emulator settings, preprocessed
   plugin: daqn.envs.atari:Atari  # what the pipeline asks of this env (daqn/envs/plugin.py)
   screen_size: 88                # paper: 88x88 (changed from Mnih's 84 for the auto-encoder)

@@ -2,6 +2,7 @@
 # CartPole as the paper runs it (Kimura 2018, Sec. III-A).
 env:
   name: cartpole
+  headline_metric: eval/reward   # what the paper reports; the MLflow comparison view shows it
   id: daqn/CartPole-v1
   plugin: daqn.envs.cartpole:CartPole   # what the pipeline asks of this env (daqn/envs/plugin.py)
   # The paper's "> 15 deg" is the wording of gym's web page at the time; gym's CartPole code, which

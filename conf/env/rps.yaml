@@ -2,6 +2,7 @@
 # Rock-paper-scissors camera game as the paper runs it (Kimura 2018, Sec. III-C).
 env:
   name: rps
+  headline_metric: eval/win_ratio   # what the paper reports; the MLflow comparison view shows it
   id: daqn/RockPaperScissors-v0
   plugin: daqn.envs.rps:RockPaperScissors   # what the pipeline asks of this env (daqn/envs/plugin.py)
   image_size: 120              # paper: images cropped to 120x120 colour

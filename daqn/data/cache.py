@@ -10,10 +10,14 @@ from pathlib import Path
 import numpy as np
 
 
+def digest(key: dict) -> str:
+    """The name of `key`'s cache entry, less its source: also the data set's digest in MLflow."""
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def cached_arrays(folder: Path, key: dict, build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """The arrays `build()` returns, stored once per `key` under `folder`; `images` comes back memory-mapped."""
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    entry = folder / f"{key['source']}-{digest}"
+    entry = folder / f"{key['source']}-{digest(key)}"
     if not entry.exists():
         arrays = build()
         folder.mkdir(parents=True, exist_ok=True)

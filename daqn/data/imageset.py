@@ -9,13 +9,14 @@ import functools
 import logging
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import paths
 from daqn.data import photos, synthetic
-from daqn.data.cache import cached_arrays
+from daqn.data.cache import cached_arrays, digest
 from daqn.data.classes import CLASSES, HANDS
 
 log = logging.getLogger(__name__)
@@ -41,6 +42,8 @@ class ImageSet:
     labels: np.ndarray  # (N,) int64 index into CLASSES
     train: np.ndarray  # indices of the training split
     test: np.ndarray  # indices of the held-out split: never used for pretraining or DQN
+    source: str = "arrays"  # the photo folder, or the embedded generated set
+    digest: str = ""  # its disk cache entry's key digest (data.cache.digest)
 
     def counts(self) -> dict[str, tuple[int, int]]:
         """Images per class in the (train, test) splits."""
@@ -72,9 +75,8 @@ def stratified_split(labels: np.ndarray, test_fraction: float, seed: int) -> tup
     return np.sort(np.concatenate(train)), np.sort(np.concatenate(test))
 
 
-def generated(images_cfg: DictConfig, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """The embedded set at `size`, generated once and cached."""
-    key = {
+def generated_key(images_cfg: DictConfig, size: int) -> dict:
+    return {
         "source": "generated",
         "count": images_cfg.count,
         "size": size,
@@ -82,6 +84,11 @@ def generated(images_cfg: DictConfig, size: int) -> tuple[np.ndarray, np.ndarray
         "mid_change": images_cfg.mid_change,
         "version": synthetic.VERSION,
     }
+
+
+def generated(images_cfg: DictConfig, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The embedded set at `size`, generated once and cached."""
+    key = generated_key(images_cfg, size)
 
     def build() -> dict[str, np.ndarray]:
         start = time.perf_counter()
@@ -106,8 +113,12 @@ def load(images_cfg: DictConfig, size: int) -> ImageSet:
         train, test = stratified_split(labels, images_cfg.test_fraction, images_cfg.split_seed)
     else:
         train, test = np.flatnonzero(~is_test), np.flatnonzero(is_test)
-    image_set = ImageSet(images, labels, train, test)
     source = images_cfg.path or "the embedded generated set"
+    if images_cfg.path:
+        key = photos.cache_key(Path(images_cfg.path).expanduser().resolve(), size)
+    else:
+        key = generated_key(images_cfg, size)
+    image_set = ImageSet(images, labels, train, test, source, digest(key))
     log.info(
         "image set %s at %dx%d: %s",
         source,

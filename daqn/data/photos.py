@@ -104,6 +104,11 @@ def fingerprint(folder: Path) -> list[tuple[str, int, int]]:
     ]
 
 
+def cache_key(folder: Path, size: int) -> dict:
+    """What a folder's images at `size` are read from: its path and every file's name, size and time."""
+    return {"source": "folder", "path": str(folder), "size": size, "files": fingerprint(folder) if folder.is_dir() else []}
+
+
 def load(path: str | Path, size: int, cache: Path) -> dict[str, np.ndarray]:
     """`images` and `labels` of a photo folder, and for an explicit train/test split a boolean `is_test`."""
     folder = Path(path).expanduser().resolve()
@@ -117,7 +122,7 @@ def load(path: str | Path, size: int, cache: Path) -> dict[str, np.ndarray]:
     else:
         skipped = class_files(folder)[1]
     report_skipped(folder, skipped)
-    key = {"source": "folder", "path": str(folder), "size": size, "files": fingerprint(folder) if folder.is_dir() else []}
+    key = cache_key(folder, size)
 
     def build() -> dict[str, np.ndarray]:
         if not explicit:

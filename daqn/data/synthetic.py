@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from daqn.data.classes import CLASSES, HANDS
+from daqn.terminal import Progress
 
 # Finger extension (thumb, index, middle, ring, little): 1 = straight, 0 = curled into the palm.
 GESTURES = {
@@ -275,9 +276,15 @@ def generate(count: int, size: int, seed: int, workers: int = 2, mid_change: flo
     """`count` images (N, size, size, 3) uint8 and their labels; the same for any `workers`."""
     chunk = 2000
     jobs = [(seed, s, min(s + chunk, count), size, mid_change) for s in range(0, count, chunk)]
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            parts = list(pool.map(_render_chunk, jobs))
-    else:
-        parts = [_render_chunk(job) for job in jobs]
+    parts = []
+    with Progress(count, "generating hand images", "images") as progress:
+        if workers > 1 and len(jobs) > 1:
+            with ProcessPoolExecutor(workers) as pool:
+                for part in pool.map(_render_chunk, jobs):
+                    parts.append(part)
+                    progress.advance(len(part))
+        else:
+            for job in jobs:
+                parts.append(_render_chunk(job))
+                progress.advance(len(parts[-1]))
     return np.concatenate(parts), labels_for(count)

@@ -25,6 +25,7 @@ from daqn.dqn import learner
 from daqn.dqn import replay as replays
 from daqn.dqn.explore import Explorer
 from daqn.nets import evaluating
+from daqn.terminal import Progress
 
 log = logging.getLogger(__name__)
 
@@ -178,47 +179,49 @@ def train(
         obs = None
     episode_reward = 0.0
     clock, clock_step = time.perf_counter(), state.step
-    while state.step < steps:
-        step = state.step
-        if obs is None:
-            obs, _ = env.reset()
-        action = explorer.act(partial(q_values, obs), n_actions, step, state.rng)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        terminal = terminated or (truncated and timelimit_terminal)
-        state.replay.add(obs, action, float(reward), next_obs, terminal)
-        episode_reward += float(reward)
-        backward(step)
+    with Progress(steps, "DQN training", "steps", start=state.step) as progress:
+        while state.step < steps:
+            step = state.step
+            if obs is None:
+                obs, _ = env.reset()
+            action = explorer.act(partial(q_values, obs), n_actions, step, state.rng)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            terminal = terminated or (truncated and timelimit_terminal)
+            state.replay.add(obs, action, float(reward), next_obs, terminal)
+            episode_reward += float(reward)
+            backward(step)
 
-        obs = next_obs
-        if terminated or truncated:
-            state.episodes += 1
-            state.window["episode_reward"].append(episode_reward)
-            episode_reward = 0.0
-            state.replay.end_episode(next_obs, padding=episode_end_update)
-            if episode_end_update:
-                backward(step + 1)
-            obs = None  # the next step starts with a reset
-        state.step = step + 1
+            obs = next_obs
+            if terminated or truncated:
+                state.episodes += 1
+                state.window["episode_reward"].append(episode_reward)
+                episode_reward = 0.0
+                state.replay.end_episode(next_obs, padding=episode_end_update)
+                if episode_end_update:
+                    backward(step + 1)
+                obs = None  # the next step starts with a reset
+            state.step = step + 1
+            progress.advance()
 
-        if state.step % log_every == 0 or state.step == steps:
-            elapsed = time.perf_counter() - clock
-            metrics = {f"train/{k}": float(np.mean(v)) for k, v in state.window.items() if v}
-            metrics |= {
-                "train/exploration": explorer.value(state.step),
-                "train/episodes": state.episodes,
-                "train/updates": state.updates,
-                "perf/steps_per_sec": (state.step - clock_step) / max(elapsed, 1e-9),
-            }
-            log_metrics(metrics, state.step)
-            state.window = {k: [] for k in state.window}
-        if state.step % eval_every == 0 or state.step == steps:
-            run_evaluation()
-        due = checkpoint_every and state.step // checkpoint_every > state.checkpointed // checkpoint_every
-        if checkpoint and due and obs is None and state.step < steps:
-            state.checkpointed, state.env_rng = state.step, env.unwrapped.np_random.bit_generator.state
-            checkpoint(state)
-        if state.step % log_every == 0 or state.step % eval_every == 0:
-            clock, clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
+            if state.step % log_every == 0 or state.step == steps:
+                elapsed = time.perf_counter() - clock
+                metrics = {f"train/{k}": float(np.mean(v)) for k, v in state.window.items() if v}
+                metrics |= {
+                    "train/exploration": explorer.value(state.step),
+                    "train/episodes": state.episodes,
+                    "train/updates": state.updates,
+                    "perf/steps_per_sec": (state.step - clock_step) / max(elapsed, 1e-9),
+                }
+                log_metrics(metrics, state.step)
+                state.window = {k: [] for k in state.window}
+            if state.step % eval_every == 0 or state.step == steps:
+                run_evaluation()
+            due = checkpoint_every and state.step // checkpoint_every > state.checkpointed // checkpoint_every
+            if checkpoint and due and obs is None and state.step < steps:
+                state.checkpointed, state.env_rng = state.step, env.unwrapped.np_random.bit_generator.state
+                checkpoint(state)
+            if state.step % log_every == 0 or state.step % eval_every == 0:
+                clock, clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
     if checkpoint:
         state.checkpointed = state.step
         checkpoint(state)

@@ -26,3 +26,6 @@ class PaperCartPole(CartPoleEnv):
 class CartPole(EnvPlugin):
     def gym_kwargs(self) -> dict:
         return {"angle_limit_deg": self.env.angle_limit_deg, "max_episode_steps": self.env.max_episode_steps}
+
+    def action_names(self, env) -> list[str]:
+        return ["push left", "push right"]

@@ -15,6 +15,7 @@ from omegaconf import DictConfig
 from daqn.data.rollouts import random_policy_observations
 from daqn.errors import ConfigError, positive_int
 from daqn.evaluate import Evaluator, GreedyEpisodes, episode_seeds
+from daqn.tracking import datasets
 
 
 class EnvPlugin:
@@ -61,6 +62,23 @@ class EnvPlugin:
         """What the corpus is read from beyond the config (files, generator versions), for the AE reuse key.
         Observations of the env itself need none: its code and config say it all."""
         return {}
+
+    def action_names(self, env: gym.Env) -> list[str]:
+        """What each action means (a logged model's metadata), by the env's own names where it has them."""
+        meanings = getattr(env.unwrapped, "get_action_meanings", None)
+        return list(meanings()) if meanings else [str(a) for a in range(env.action_space.n)]  # type: ignore[attr-defined]
+
+    def corpus_source(self, pretrain: DictConfig) -> str:
+        """Where `pretrain.corpus` comes from: a path, or how it is made (its MLflow data set's source)."""
+        return f"random-policy steps of {self.env.id}"
+
+    def data_sets(self) -> list[datasets.Record]:
+        """The env's own data (an image set), recorded as inputs of its DQN runs."""
+        return []
+
+    def reconstruction_inputs(self, corpus: np.ndarray) -> np.ndarray | None:
+        """Observations whose reconstructions the auto-encoder run shows as an image grid (images only)."""
+        return corpus[:8] if corpus.ndim == 4 else None
 
     def evaluator(self, cfg: DictConfig) -> Evaluator:
         seeds = episode_seeds(cfg.seed, cfg.eval.episodes, cfg.eval.seed_offset)

@@ -20,6 +20,7 @@ from daqn.data.contact_sheet import contact_sheet, save_png
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, positive_int
 from daqn.nets import greedy_actions
+from daqn.tracking import datasets
 
 
 def outcome(opponent: np.ndarray | int, chosen: np.ndarray | int) -> np.ndarray:
@@ -157,6 +158,27 @@ class RockPaperScissors(EnvPlugin):
             folder = Path(self.env.images.path).expanduser().resolve()
             return {"photos": photos.fingerprint(folder) if folder.is_dir() else []}
         return {"generator_version": synthetic.VERSION}
+
+    def action_names(self, env: gym.Env) -> list[str]:
+        return list(HANDS)
+
+    def corpus_source(self, pretrain: DictConfig) -> str:
+        if pretrain.corpus == "mnist":
+            return str(mnist.location(pretrain.file))
+        classes = "every class" if pretrain.corpus == "all" else "background"
+        return f"{self.image_set().source}: training split, {classes}"
+
+    def data_sets(self) -> list[datasets.Record]:
+        image_set = self.image_set()
+        counts = {c: {"train": n, "test": m} for c, (n, m) in image_set.counts().items()}
+        shape = list(image_set.images.shape[1:])
+        return [datasets.Record("rps-images", image_set.digest, image_set.source, {"counts": counts, "shape": shape})]
+
+    def reconstruction_inputs(self, corpus: np.ndarray) -> np.ndarray:
+        """Two held-out test images of each class (the auto-encoder never saw them)."""
+        image_set = self.image_set()
+        picked = [image_set.test[image_set.labels[image_set.test] == c][:2] for c in range(len(CLASSES))]
+        return np.asarray(image_set.images[np.concatenate(picked)])
 
     def evaluator(self, cfg: DictConfig) -> WinRatio:
         return WinRatio(self.image_set().split("test", HANDS), cfg.eval.trials, cfg.eval.seed_offset + cfg.seed)

@@ -32,8 +32,15 @@ def variant_name(method: str, swept: list[str], overrides: list[str]) -> str:
     return f"{method}[{','.join(sorted(values))}]" if values else method
 
 
-def swept_keys(config: DictConfig) -> list[str]:
-    """Keys a multirun sweeps over: comma lists, ranges and choices, on the command line or in `hydra.sweeper.params`."""
+def sweep_overrides(config: DictConfig, swept_only: bool = True) -> dict[str, str]:
+    """What a multirun sweeps over (or, with `swept_only=False`, every override it was given),
+    key -> values as written: comma lists, ranges and choices, on the command line or in
+    `hydra.sweeper.params`."""
     params = config.hydra.sweeper.get("params") or {}
     overrides = list(config.hydra.overrides.task) + [f"{k}={v}" for k, v in params.items()]
-    return sorted({o.key_or_group for o in OverridesParser.create().parse_overrides(overrides) if o.is_sweep_override()})
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    return {o.key_or_group: str(o.input_line).partition("=")[2] for o in parsed if o.is_sweep_override() or not swept_only}
+
+
+def swept_keys(config: DictConfig) -> list[str]:
+    return sorted(sweep_overrides(config))

@@ -2,7 +2,7 @@
 
 A run whose store stops answering mid-way (a tracking server gone, a database locked for good)
 does not stop or wait: `runs.Run` writes from then on into a journal folder (`run.json`,
-`params.json`, `metrics.jsonl`, `artifacts/`) and the job ends with a message naming it.
+`params.json`, `tags.json`, `metrics.jsonl`, `artifacts/`) and the job ends with a message naming it.
 `python -m daqn.upload FOLDER` sends the journal to the same run once the store answers again:
 points the store already holds are skipped, so an upload that is cut off can simply be repeated.
 """
@@ -13,7 +13,7 @@ from pathlib import Path
 
 from mlflow.entities import Metric
 
-RUN_FILE, PARAMS_FILE, METRICS_FILE, ARTIFACTS = "run.json", "params.json", "metrics.jsonl", "artifacts"
+RUN_FILE, PARAMS_FILE, TAGS_FILE, METRICS_FILE, ARTIFACTS = "run.json", "params.json", "tags.json", "metrics.jsonl", "artifacts"
 
 
 class StoreOutage(RuntimeError):
@@ -42,10 +42,20 @@ class Journal:
     def record(self) -> dict:
         return json.loads((self.folder / RUN_FILE).read_text())
 
-    def log_params(self, params: dict[str, str]) -> None:
-        path = self.folder / PARAMS_FILE
+    def _update(self, name: str, values: dict[str, str]) -> None:
+        path = self.folder / name
         kept = json.loads(path.read_text()) if path.exists() else {}
-        path.write_text(json.dumps(kept | params, indent=1))
+        path.write_text(json.dumps(kept | values, indent=1))
+
+    def _read(self, name: str) -> dict[str, str]:
+        path = self.folder / name
+        return json.loads(path.read_text()) if path.exists() else {}
+
+    def log_params(self, params: dict[str, str]) -> None:
+        self._update(PARAMS_FILE, params)
+
+    def set_tags(self, tags: dict[str, str]) -> None:
+        self._update(TAGS_FILE, tags)
 
     def log_metrics(self, metrics: list[Metric]) -> None:
         with open(self.folder / METRICS_FILE, "a") as lines:
@@ -62,8 +72,10 @@ class Journal:
         self._write_run(self.record | {"status": status})
 
     def params(self) -> dict[str, str]:
-        path = self.folder / PARAMS_FILE
-        return json.loads(path.read_text()) if path.exists() else {}
+        return self._read(PARAMS_FILE)
+
+    def tags(self) -> dict[str, str]:
+        return self._read(TAGS_FILE)
 
     def metrics(self) -> list[Metric]:
         path = self.folder / METRICS_FILE

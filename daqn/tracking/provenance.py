@@ -1,12 +1,18 @@
-"""Where a run comes from: the code's git commit and the command-line overrides that made its config."""
+"""Where a run comes from: the code's git commit, the command that ran and the overrides that made its config."""
 
+import functools
 import subprocess
+import sys
+from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
+from mlflow.tracking.context.registry import resolve_tags
+from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
 
 from daqn import paths
 
 
+@functools.cache
 def git_commit() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=paths.ROOT, capture_output=True, text=True, check=True)
@@ -17,3 +23,15 @@ def git_commit() -> str:
 
 def hydra_overrides() -> list[str]:
     return list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+
+
+def source_tags() -> dict[str, str]:
+    """MLflow's own source fields (user, source type and name, git commit), which its UI shows:
+    the entry script relative to the project (`run.py`), and the project's commit, whichever
+    worker process (Ray, submitit) the job runs in."""
+    tags = resolve_tags()
+    script = Path(sys.argv[0]).resolve()
+    if script.is_file():
+        tags[MLFLOW_SOURCE_NAME] = str(script.relative_to(paths.ROOT)) if script.is_relative_to(paths.ROOT) else str(script)
+    tags[MLFLOW_GIT_COMMIT] = git_commit()
+    return tags

@@ -14,13 +14,17 @@ from pathlib import Path
 from typing import Any
 
 import mlflow
+import numpy as np
 from hydra.core.hydra_config import HydraConfig
-from mlflow.entities import Metric, Param, RunStatus
+from mlflow.entities import Metric, Param, RunStatus, RunTag
 from mlflow.exceptions import MlflowException
+from mlflow.system_metrics.system_metrics_monitor import SystemMetricsMonitor
+from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
 from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
 from omegaconf import DictConfig, OmegaConf
 
-from daqn.tracking import naming, offline, provenance, store, sweep
+from daqn.nets import QNetwork
+from daqn.tracking import datasets, models, naming, offline, provenance, store, sweep, ui
 
 log = logging.getLogger(__name__)
 
@@ -61,9 +65,16 @@ class Run:
         run_id: str | None = None,
         local: Path | None = None,
         log_file: Path | None = None,
+        system_metrics: float | None = None,
     ):
         self.client = client
         self.id = run_id or client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
+        self.monitor: SystemMetricsMonitor | None = None
+        if system_metrics:  # MLflow's own sampler (CPU, memory, disk, network, GPU), as `system/*` metrics
+            self.monitor = SystemMetricsMonitor(
+                self.id, sampling_interval=system_metrics, resume_logging=run_id is not None, tracking_uri=client.tracking_uri
+            )
+            self.monitor.start()
         self.flush_seconds = flush_seconds
         self.local, self.log_file = local, log_file
         self.journal: offline.Journal | None = None
@@ -72,12 +83,20 @@ class Run:
         self._stored: dict[str, int] = {}  # per metric, the last step the store holds (a resumed run)
 
     @classmethod
-    def resume(cls, client: mlflow.MlflowClient, run_id: str, local: Path | None = None, log_file: Path | None = None) -> "Run":
+    def resume(
+        cls,
+        client: mlflow.MlflowClient,
+        run_id: str,
+        local: Path | None = None,
+        log_file: Path | None = None,
+        system_metrics: float | None = None,
+    ) -> "Run":
         """The same run, RUNNING again; points the store already holds are not written twice."""
-        run = cls(client, "", "", {}, run_id=run_id, local=local, log_file=log_file)
-        for key in client.get_run(run_id).data.metrics:
-            run._stored[key] = max(m.step for m in client.get_metric_history(run_id, key))
         client.update_run(run_id, status="RUNNING")
+        run = cls(client, "", "", {}, run_id=run_id, local=local, log_file=log_file, system_metrics=system_metrics)
+        for key in client.get_run(run_id).data.metrics:
+            if not key.startswith("system/"):  # the sampler keeps its own steps
+                run._stored[key] = max(m.step for m in client.get_metric_history(run_id, key))
         return run
 
     def _send(self, write: Callable[[], Any], keep: Callable[[offline.Journal], None]) -> bool:
@@ -108,6 +127,24 @@ class Run:
             ):
                 return
 
+    def set_tags(self, tags: dict[str, str]) -> None:
+        items = [RunTag(k, v) for k, v in tags.items()]
+        self._send(partial(self.client.log_batch, self.id, tags=items), partial(offline.Journal.set_tags, tags=tags))
+
+    def log_inputs(self, records: list[datasets.Record]) -> None:
+        """Data sets the run read (its Dataset column); a run gone offline names them in its description."""
+        self._send(
+            partial(self.client.log_inputs, self.id, [r.as_input() for r in records]),
+            lambda journal: None,  # not kept offline: the run's params (its config) still say what they were
+        )
+
+    def log_policy(self, qnet: QNetwork, examples: np.ndarray, action_names: list[str]) -> None:
+        """The greedy policy as the run's MLflow model (daqn.tracking.models); offline, qnetwork.pt stands for it."""
+        self.flush()
+        experiment_id = self.client.get_run(self.id).info.experiment_id if self.journal is None else ""
+        write = partial(models.log_policy, self.client.tracking_uri, experiment_id, self.id, qnet, examples, action_names)
+        self._send(write, lambda journal: None)
+
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
         now = int(time.time() * 1000)
         self.log_points([Metric(k, float(v), now, int(step)) for k, v in metrics.items()])
@@ -134,6 +171,8 @@ class Run:
         self._send(partial(self.client.log_artifact, self.id, str(path), folder), lambda j: j.log_artifact(path, folder))
 
     def end(self, status: int = RunStatus.FINISHED) -> None:
+        if self.monitor is not None:
+            self.monitor.finish()
         self.flush()
         name = RunStatus.to_string(status)
         self._send(partial(self.client.set_terminated, self.id, name), lambda j: j.end(name))
@@ -167,6 +206,7 @@ def upload(folder: Path, uri: str | None = None) -> tuple[str, int, int]:
     client = mlflow.MlflowClient(tracking_uri=uri or record["tracking_uri"])
     run = Run.resume(client, record["run_id"])
     run.log_params(journal.params())
+    run.set_tags(journal.tags())
     run.log_points(journal.metrics())
     points = len(run._metrics)
     run.flush()
@@ -186,13 +226,22 @@ def job_log() -> Path | None:
     return Path(hydra.runtime.output_dir) / f"{hydra.job.name}.log"
 
 
-def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | None = None, local: Path | None = None) -> Run:
-    """A run in the configured experiment with the common tags, under the sweep's parent if any;
-    with `local`, the folder that keeps its journal should the store stop answering. The job's
-    log is uploaded with it when it ends."""
+def start_run(
+    cfg: DictConfig,
+    stage: str,
+    name: str,
+    tags: dict[str, str] | None = None,
+    local: Path | None = None,
+    describe: Callable[[str, str], dict[str, str]] | None = None,
+) -> Run:
+    """A run in the configured experiment with the common tags and MLflow's source fields, under
+    the sweep's parent if any. Its description is `describe(run id, experiment id)` (label:
+    markdown), with the sweep, overrides and code added. With `local`, the folder that keeps its
+    journal should the store stop answering. The job's log is uploaded with it when it ends."""
     client, experiment_id = store.client_for(cfg.tracking)
+    ui.present_experiment(client.tracking_uri, experiment_id, cfg.env.headline_metric)
     job = sweep.job_context(cfg)
-    base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage, "git_commit": provenance.git_commit()}
+    base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage} | provenance.source_tags()
     if "pretrain" in cfg:
         base["corpus"] = cfg.pretrain.corpus
     if stage == "dqn":  # an auto-encoder run serves every method that reuses it: it carries no method
@@ -203,4 +252,25 @@ def start_run(cfg: DictConfig, stage: str, name: str, tags: dict[str, str] | Non
         base["sweep_id"] = job.sweep_id
     if job.parent:
         base["mlflow.parentRunId"] = job.parent
-    return Run(client, experiment_id, name, base | (tags or {}), local=local, log_file=job_log())
+    run = Run(
+        client,
+        experiment_id,
+        name,
+        base | (tags or {}),
+        local=local,
+        log_file=job_log(),
+        system_metrics=system_metrics(cfg.tracking),
+    )
+    overrides = " ".join(provenance.hydra_overrides())
+    notes = (describe(run.id, experiment_id) if describe else {}) | {
+        "sweep": f"[its parent run]({ui.run_link(experiment_id, job.parent)})" if job.parent else "",
+        "overrides": f"`{overrides}`" if overrides else "none (the defaults)",
+        "code": f"`{base[MLFLOW_SOURCE_NAME]}` at commit `{base[MLFLOW_GIT_COMMIT][:12]}`",
+    }
+    run.set_tags({ui.DESCRIPTION: ui.markdown_list(notes)})
+    return run
+
+
+def system_metrics(tracking: DictConfig) -> float | None:
+    """Seconds between MLflow's system metrics samples, None when they are off (`tracking.system_metrics`)."""
+    return float(tracking.system_metrics_every) if tracking.get("system_metrics") else None

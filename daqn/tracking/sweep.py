@@ -18,10 +18,12 @@ from typing import Any
 import mlflow
 from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
+from mlflow.entities import Param, RunTag
 from mlflow.exceptions import MlflowException
+from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
 from omegaconf import DictConfig
 
-from daqn.tracking import naming, provenance, store
+from daqn.tracking import naming, provenance, store, ui
 
 log = logging.getLogger(__name__)
 
@@ -67,19 +69,39 @@ class SweepParentRun(Callback):
         sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
         client, experiment_id = store.client_for(config.tracking)
+        ui.present_experiment(client.tracking_uri, experiment_id, config.env.headline_metric)
         overrides = " ".join(config.hydra.overrides.task)
+        swept = naming.sweep_overrides(config)
         tags = {
             "stage": "sweep",
             "sweep_id": str(sweep_dir),
             "sweep_token": config.launch.sweep,
-            "swept_keys": json.dumps(naming.swept_keys(config)),
-            "git_commit": provenance.git_commit(),
+            "swept_keys": json.dumps(sorted(swept)),
             "overrides": overrides,
-        }
-        run = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags)
-        # Hydra skips on_multirun_end when a job failed; the parent still gets closed at exit.
-        atexit.register(self._close, client, run.info.run_id)
-        log.info("MLflow parent run %s for sweep %s", run.info.run_id, sweep_dir)
+        } | provenance.source_tags()
+        run_id = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags).info.run_id
+        params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in naming.sweep_overrides(config, swept_only=False).items()]
+        client.log_batch(
+            run_id, params=params, tags=[RunTag(ui.DESCRIPTION, self.description(config, swept, experiment_id, run_id))]
+        )
+        # Hydra skips on_multirun_end when a job failed; the parent still gets its report and is closed at exit.
+        atexit.register(self._close, client, run_id, config.tracking.experiment, sweep_dir / "analysis")
+        log.info("MLflow parent run %s for sweep %s", run_id, sweep_dir)
+
+    @staticmethod
+    def description(config: DictConfig, swept: dict[str, str], experiment_id: str, run_id: str) -> str:
+        children = ui.experiment_link(experiment_id, searchFilter=f"tags.mlflow.parentRunId = '{run_id}'")
+        fixed = " ".join(o for o in config.hydra.overrides.task if o.partition("=")[0] not in swept)
+        return f"A sweep on **{config.env.name}**.\n\n" + ui.markdown_list(
+            {
+                "compared": ", ".join(f"`{k}` over {v}" for k, v in swept.items()) or "one configuration",
+                "fixed": f"`{fixed}`" if fixed else "the defaults",
+                "runs": f"[its jobs' runs]({children}), DQN and auto-encoder",
+                "analysis": "the learning curves and the results table (`analysis/`) and per-method summary metrics, "
+                "logged when the sweep ends; again with `python -m analysis.report --experiment "
+                f"{config.tracking.experiment} --parent {run_id} --out DIR`",
+            }
+        )
 
     def on_job_end(self, config: DictConfig, job_return: Any, **kwargs: Any) -> None:
         if job_return.status.name != "FAILED":
@@ -97,12 +119,19 @@ class SweepParentRun(Callback):
                 log.warning("could not record the failed job on parent run %s (%s): %s", parent, outage, error)
 
     @staticmethod
-    def _close(client: mlflow.MlflowClient, run_id: str) -> None:
+    def _close(client: mlflow.MlflowClient, run_id: str, experiment: str, out: Path) -> None:
         try:
             run = client.get_run(run_id)
         except (MlflowException, OSError) as outage:
             log.warning("parent run %s left RUNNING: its store does not answer (%s)", run_id, outage)
             return
-        if run.info.status == "RUNNING":
-            failed = any(k.startswith("failed_job.") for k in run.data.tags)
-            client.set_terminated(run_id, "FAILED" if failed else "FINISHED")
+        if run.info.status != "RUNNING":
+            return
+        try:
+            from analysis.report import report  # the project's analysis, beside run.py
+
+            report(client, [experiment], out, {"parent": run_id}, parent=run_id)
+        except (ImportError, SystemExit, MlflowException, OSError, ValueError) as error:
+            log.warning("no analysis for sweep parent run %s: %s", run_id, error)
+        failed = any(k.startswith("failed_job.") for k in run.data.tags)
+        client.set_terminated(run_id, "FAILED" if failed else "FINISHED")
