@@ -1,16 +1,22 @@
+import json
 import random
 import subprocess
 import sys
 import time
 import uuid
+from pathlib import Path
 
+import cv2
 import mlflow
+import numpy as np
 import pytest
 import torch
 from mlflow.artifacts import list_artifacts
 
 from daqn import envs, pipeline
 from daqn.errors import ConfigError
+from daqn.nets import greedy_actions, load_policy
+from daqn.tracking import models, provenance, ui
 from tests.conftest import ROOT, TINY, free_port, make_cfg, mlflow_server, options
 
 JOBS = [  # (env, pretrain, transfer, expected method)
@@ -58,7 +64,16 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     assert run.info.run_name == f"{method}-seed3" and run.info.status == "FINISHED"
     tags = run.data.tags
     assert [tags[k] for k in ("method", "env", "corpus", "seed", "stage")] == [method, env, pretrain, "3", "dqn"]
-    assert len(tags["git_commit"]) in (40, len("unknown"))
+    # MLflow's own fields: where it comes from, what it read, what it produced, in words with links
+    assert tags["mlflow.source.git.commit"] == provenance.git_commit() and tags["mlflow.source.name"]
+    description = tags[ui.DESCRIPTION]
+    assert f"**{method}**, seed 3, on {env}" in description and "runs:/" + run.info.run_id + "/policy" in description
+    inputs = {d.dataset.name: (d.dataset.digest, d.tags[0].value) for d in run.inputs.dataset_inputs}
+    plugin = envs.plugin(make_cfg(f"env={env}", *cache, *TINY_ENV.get(env, [])).env)
+    assert inputs == {d.name: (d.digest, "training") for d in plugin.data_sets()} | (
+        {} if pretrain == "none" else {f"{env}-{pretrain}": (inputs[f"{env}-{pretrain}"][0], "pretraining")}
+    )
+    assert_policy_model_serves_the_trained_network(client, store, run.info.run_id, plugin, tmp_path)
     assert run.data.params["train.steps"] == "40" and "agent.lr" in run.data.params
     evals = client.get_metric_history(run.info.run_id, EVAL_METRIC[env])
     assert [m.step for m in evals] == [0, 20, 40]
@@ -75,6 +90,35 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     ae_run = client.get_run(tags["pretrain_run_id"])
     assert ae_run.data.tags["stage"] == "autoencoder" and ae_run.info.status == "FINISHED"
     assert [m.step for m in client.get_metric_history(ae_run.info.run_id, "ae/loss")] == [1, 2]
+    # lineage both ways: the DQN run links to its auto-encoder, which links to the runs that used it
+    experiment_id = run.info.experiment_id
+    assert f"({ui.run_link(experiment_id, ae_run.info.run_id)})" in description
+    used_by = ui.experiment_link(experiment_id, searchFilter=f"tags.pretrain_run_id = '{ae_run.info.run_id}'")
+    assert f"({used_by})" in ae_run.data.tags[ui.DESCRIPTION]
+    assert [(d.dataset.name, d.dataset.digest) for d in ae_run.inputs.dataset_inputs] == [
+        (f"{env}-{pretrain}", inputs[f"{env}-{pretrain}"][0])
+    ]
+    ae_artifacts = {a.path for a in client.list_artifacts(ae_run.info.run_id)}
+    if env == "cartpole":  # vector observations: no picture to show
+        assert "reconstructions.png" not in ae_artifacts
+        return
+    grid = cv2.imread(client.download_artifacts(ae_run.info.run_id, "reconstructions.png", str(tmp_path / "grid")))
+    side = plugin.make().observation_space.shape[0] * 2  # two rows (inputs, reconstructions), shown at twice the size
+    assert grid.shape == (2 * side, 8 * side, 3) and not np.array_equal(grid[:side], grid[side:])
+
+
+def assert_policy_model_serves_the_trained_network(client, store, run_id, plugin, tmp_path):
+    """The run's MLflow model (runs:/ and models:/ alike) picks the trained Q-network's greedy actions."""
+    env = plugin.make()
+    observations = np.stack([env.reset(seed=s)[0] for s in range(4)])
+    trained = load_policy(Path(client.download_artifacts(run_id, "qnetwork.pt", str(tmp_path / "q"))))
+    mlflow.set_tracking_uri(store)
+    model_ids = [m.model_id for m in client.get_run(run_id).outputs.model_outputs]
+    assert len(model_ids) == 1
+    for uri in (f"runs:/{run_id}/{models.MODEL_NAME}", f"models:/{model_ids[0]}"):
+        served = mlflow.pyfunc.load_model(uri)
+        assert served.predict(observations).tolist() == greedy_actions(trained, observations).tolist()
+        assert served.metadata.metadata["actions"] == plugin.action_names(env)
 
 
 def test_transferred_layers_tag_matches_depth(store):
@@ -156,6 +200,36 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
     assert {r.data.tags["sweep_id"] for r in children} == {parents[0].data.tags["sweep_id"]}
     assert "Open it with: mlflow ui --backend-store-uri" in out.stdout
+    # every line a job writes says which job wrote it
+    job_lines = [line for line in out.stdout.splitlines() if "DQN step 40" in line]
+    assert sorted(line.partition("]")[0] for line in job_lines) == ["[job #0", "[job #1", "[job #2", "[job #3"]
+
+    # the parent carries the study: overrides as params, a description, the analysis, per-method summaries
+    parent = parents[0]
+    assert parent.data.params["seed"] == "0,1" and parent.data.params["semantics"] == "keras_rl,standard"
+    assert parent.data.params["train.steps"] == "40"
+    assert "`seed` over 0,1, `semantics` over keras_rl,standard" in parent.data.tags[ui.DESCRIPTION]
+    assert {a.path for a in client.list_artifacts(parent.info.run_id, "analysis")} >= {
+        "analysis/curves.png",
+        "analysis/results.md",
+        "analysis/results.csv",
+    }
+    for variant in ("dqn_semantics_keras_rl_", "dqn_semantics_standard_"):
+        assert parent.data.metrics[f"{variant}/seeds"] == 2
+        finals = [r.data.metrics["eval/reward"] for r in children if ui_variant(r) == variant]
+        assert parent.data.metrics[f"{variant}/eval/reward"] == pytest.approx(np.mean(finals))
+    # the experiment opens as a runs table, with a saved view comparing methods, linked from its description
+    experiment = client.get_experiment(parent.info.experiment_id)
+    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
+    view = json.loads(experiment.tags[ui.VIEW_TAG])
+    assert view["searchFilter"] == "tags.stage = 'dqn'" and "metrics.`eval/reward`" in view["selectedColumns"]
+    assert ui.experiment_link(experiment.experiment_id, viewStateShareKey=ui.VIEW_KEY) in experiment.tags[ui.DESCRIPTION]
+
+
+def ui_variant(run):
+    from analysis.report import metric_name
+
+    return metric_name(run.data.tags["variant"])
 
 
 def test_help_lists_groups_and_cfg_job_prints_resolved_config():
@@ -490,6 +564,6 @@ def test_the_sweep_parent_callback_outlives_a_store_that_went_away(monkeypatch, 
     monkeypatch.setattr(store, "client_for", gone)
     failed = SimpleNamespace(status=SimpleNamespace(name="FAILED"), _return_value=RuntimeError("boom"), overrides=["seed=1"])
     sweep.SweepParentRun().on_job_end(make_cfg(), failed)
-    sweep.SweepParentRun._close(SimpleNamespace(get_run=gone), "parent-id")
+    sweep.SweepParentRun._close(SimpleNamespace(get_run=gone), "parent-id", "daqn-cartpole", Path("unused"))
     assert "could not record the failed job on parent run parent-id" in caplog.text and "RuntimeError: boom" in caplog.text
     assert "parent run parent-id left RUNNING" in caplog.text

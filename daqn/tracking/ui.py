@@ -1,10 +1,12 @@
 """How our experiments and runs read in MLflow's UI: what a reviewer sees first, and links to click.
 
-- An experiment opens on its runs table (tag `mlflow.experimentKind`; MLflow 3.18 otherwise
-  guesses GenAI and shows "Send your first trace"), and carries a description and a saved view
+- An experiment is of the runs-table kind (tag `mlflow.experimentKind`), and carries a description and a saved view
   (`mlflow.sharedViewState.<key>`, the UI's own "share view" record) that shows the DQN runs
   grouped by method with method, seed, stage and the headline metric as columns. MLflow's UI
-  has no server-side default columns: the view is one click from the experiment's description.
+  has no server-side default columns, and 3.18 opens an experiment in the workflow the browser
+  last chose (GenAI, "Send your first trace", until the user switches to "Model training"): the
+  links we write and print name the Model training workflow, and the view is one click from the
+  experiment's description.
 - Auto-encoder runs stay in the experiment (the DQN runs' lineage, auto-encoder reuse and the
   analysis read one experiment; the UI nests a sweep's runs only within one), tagged
   `stage=autoencoder`: the view hides them, and `tags.stage = 'dqn'` does it by hand.
@@ -42,9 +44,12 @@ def comparison_view(headline: str) -> dict:
 
 
 def experiment_link(experiment_id: str, **query: str) -> str:
-    """The experiment's runs table (a hash route of the UI), with `query` (searchFilter, viewStateShareKey)."""
-    suffix = f"?{urllib.parse.urlencode(query, quote_via=urllib.parse.quote)}" if query else ""
-    return f"#/experiments/{experiment_id}/runs{suffix}"
+    """The experiment's runs table (a hash route of the UI), with `query` (searchFilter, viewStateShareKey).
+
+    It names the "Model training" workflow: MLflow 3.18 opens an experiment in the workflow the
+    browser last chose, GenAI unless the user switched, whatever the experiment's kind."""
+    query = {"workflowType": "machine_learning"} | query
+    return f"#/experiments/{experiment_id}/runs?{urllib.parse.urlencode(query, quote_via=urllib.parse.quote)}"
 
 
 def run_link(experiment_id: str, run_id: str) -> str:
