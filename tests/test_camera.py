@@ -114,3 +114,23 @@ def test_sheet_command_writes_a_png(tmp_path):
     assert f"contact sheet written to {path}" in done.stdout
     picture = cv2.imread(str(path))
     assert picture.shape == (4 * 36, 90 + 2 * 36, 3)
+
+
+def test_play_takes_the_runs_and_models_uris_of_a_logged_policy(store, tmp_path):
+    import mlflow
+
+    from daqn.tracking import models
+
+    network = make_cfg("env=rps").env.network
+    qnet = QNetwork(network, (36, 36, 3), 3).eval()
+    client = mlflow.MlflowClient(store)
+    experiment_id = client.create_experiment(f"camera-{time.time_ns()}")
+    run_id = client.create_run(experiment_id).info.run_id
+    frames, _ = synthetic.generate(4, 36, seed=2, workers=1)
+    model_uri = models.log_policy(store, experiment_id, run_id, qnet, np.asarray(frames[:2]), list(HANDS))
+    video = write_video(tmp_path / "live.avi", list(frames))
+    expected = [HANDS[int(qnet(torch.from_numpy(square_rgb(cv2.cvtColor(f, cv2.COLOR_RGB2BGR), 36))[None]).argmax())]
+                for f in read_frames(video)]  # fmt: skip
+    for uri in (f"runs:/{run_id}/{models.MODEL_NAME}", model_uri):
+        decisions = camera(["play", "--model", uri, "--source", str(video), "--tracking-uri", store])
+        assert [hand for hand, _ in decisions] == expected

@@ -567,3 +567,10 @@ def test_the_sweep_parent_callback_outlives_a_store_that_went_away(monkeypatch, 
     sweep.SweepParentRun._close(SimpleNamespace(get_run=gone), "parent-id", "daqn-cartpole", Path("unused"))
     assert "could not record the failed job on parent run parent-id" in caplog.text and "RuntimeError: boom" in caplog.text
     assert "parent run parent-id left RUNNING" in caplog.text
+
+
+def test_system_metrics_are_one_switch_away(store):
+    sampled, client = tiny_run(store, "pretrain=none", "tracking.system_metrics=true", "tracking.system_metrics_every=0.1")
+    plain, _ = tiny_run(store, "pretrain=none")
+    assert "system/cpu_utilization_percentage" in client.get_run(sampled["run_id"]).data.metrics
+    assert not any(k.startswith("system/") for k in client.get_run(plain["run_id"]).data.metrics)

@@ -1,5 +1,5 @@
 """python -m daqn.camera capture --source 0 --out photos/     labelled photos into rock/ paper/ scissors/ background/
-python -m daqn.camera play --model RUN_ID --source 0        a trained policy picks its hand for every live frame
+python -m daqn.camera play --model runs:/RUN_ID/policy --source 0   a trained policy picks its hand for every live frame
 
 A source is a camera index, a video file or a stream URL (anything cv2.VideoCapture opens).
 """
@@ -29,7 +29,11 @@ def parser() -> argparse.ArgumentParser:
     cap.add_argument("--interval", type=float, default=0.1, help="seconds between frames")
     cap.set_defaults(run=capture)
     ply = commands.add_parser("play", help="a trained policy picks its hand on live frames")
-    ply.add_argument("--model", required=True, help="an MLflow run id (its qnetwork.pt) or a qnetwork.pt file")
+    ply.add_argument(
+        "--model",
+        required=True,
+        help="an MLflow model URI (runs:/RUN_ID/policy, models:/MODEL_ID), a DQN run id or a qnetwork.pt file",
+    )
     ply.add_argument("--source", default="0")
     ply.add_argument("--tracking-uri", default=None, help="MLflow store of the run (default: $MLFLOW_TRACKING_URI or mlruns/)")
     ply.add_argument("--save", default=None, help="write the frames with the chosen hand overlaid to this .avi")
