@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CACHE := .cache/daqn
 MNIST := $(CACHE)/mnist.pkl.gz
 
-.PHONY: setup run lint test test-slow clean
+.PHONY: setup run lint test test-slow browser browser-check clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,9 +32,20 @@ lint: setup
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
-# The checks and the fast suite (CI runs exactly this); paper-scale checks are marked slow.
-test: lint
+# Debian's Chromium for the browser check (Playwright drives it; nothing is downloaded at run time).
+# Where it cannot be installed (no root, no apt), the check says so and is skipped.
+browser:
+	@command -v chromium >/dev/null || apt-get install -y -q chromium >/dev/null 2>&1 \
+	  || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1) \
+	  || echo "chromium could not be installed here: the browser check will be skipped"
+
+# The checks and the fast suite (CI runs exactly this, the browser check included); paper-scale checks are marked slow.
+test: lint browser
 	$(BIN)/python -m pytest -q $(ARGS)
+
+# What a reviewer sees in MLflow's UI, in headless Chromium: a tiny sweep on a real server (about a minute).
+browser-check: setup browser
+	$(BIN)/python -m pytest -q -m browser $(ARGS)
 
 test-slow: setup
 	$(BIN)/python -m pytest -q -m slow $(ARGS)

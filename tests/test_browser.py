@@ -1,0 +1,130 @@
+"""What a reviewer sees of a study in MLflow's own UI, in a real headless browser.
+
+A tiny CartPole sweep (two methods, two seeds) goes to a real `mlflow server`; Debian's Chromium,
+driven by Playwright for Python, then opens the experiment, its method comparison view, a DQN
+run, the auto-encoder run it links to, and the sweep parent's analysis figure. Screenshots go to
+$DAQN_BROWSER_SHOTS (default: the test's temporary folder). `make browser-check` runs this alone.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import mlflow
+import pytest
+
+from tests.conftest import ROOT, TINY, free_port, mlflow_server
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+playwright = pytest.importorskip(
+    "playwright.sync_api", reason="the browser check needs Playwright for Python: pip install -e '.[test]'"
+)
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(CHROMIUM is None, reason="the browser check needs Chromium: apt-get install -y chromium"),
+]
+LOAD_MS = 60_000  # the UI's first load on a busy 2-core machine
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """A server holding a finished two-method, two-seed sweep; its URI and the runs by name."""
+    folder = tmp_path_factory.mktemp("browser")
+    with mlflow_server(folder, free_port()) as uri:
+        command = [sys.executable, "run.py", "-m", "tracking=server", f"tracking.uri={uri}", "pretrain=none,all",
+                   "seed=0,1", *TINY, f"hydra.sweep.dir={folder / 'sweep'}"]  # fmt: skip
+        out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0, out.stderr[-3000:]
+        client = mlflow.MlflowClient(uri)
+        experiment = client.get_experiment_by_name("daqn-cartpole")
+        runs = {r.info.run_name: r for r in client.search_runs([experiment.experiment_id])}
+        yield uri, experiment.experiment_id, runs
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with playwright.sync_playwright() as driver:
+        chromium = driver.chromium.launch(
+            executable_path=CHROMIUM,
+            args=["--headless", "--no-sandbox", "--disable-background-networking", "--disable-component-update"],
+        )
+        yield chromium
+        chromium.close()
+
+
+@pytest.fixture()
+def page(browser, request):
+    context = browser.new_context(viewport={"width": 1600, "height": 1000})
+    page = context.new_page()
+    page.set_default_timeout(LOAD_MS)
+    page.shots = Path(os.environ.get("DAQN_BROWSER_SHOTS") or request.config._tmp_path_factory.getbasetemp())
+    page.shots.mkdir(parents=True, exist_ok=True)
+    yield page
+    page.screenshot(path=str(page.shots / f"{request.node.name}.png"))
+    context.close()
+
+
+def follow(page, link: str):
+    """Click a description's link: MLflow's markdown opens links in a new tab; that tab, loaded."""
+    with page.context.expect_page() as opened:
+        page.get_by_role("link", name=link).first.click()
+    tab = opened.value
+    tab.set_default_timeout(LOAD_MS)
+    return tab
+
+
+def test_the_experiment_opens_on_its_runs_and_its_description_links_the_method_comparison(study, page):
+    uri, experiment_id, runs = study
+    sweep = next(name for name in runs if name.startswith("sweep-"))
+    page.goto(f"{uri}/#/experiments/{experiment_id}/runs?workflowType=machine_learning")
+    page.get_by_text(sweep).wait_for()  # the runs table, not "Send your first trace"
+    assert page.get_by_text("Send your first trace").count() == 0
+    view = follow(page, "Methods side by side")
+    view.get_by_text("Group: daqn-all").wait_for()
+    view.screenshot(path=str(page.shots / "comparison_view.png"))
+    table = view.inner_text("body")
+    assert "Group: dqn" in table
+    for column in ("method", "seed", "stage", "eval/reward", "Models"):
+        assert column in table
+    assert "ae-all-seed0" not in table  # auto-encoder runs are filtered out of the comparison
+
+
+def test_a_dqn_run_shows_its_lineage_source_data_and_model_and_links_to_its_auto_encoder(study, page):
+    uri, experiment_id, runs = study
+    run = runs["daqn-all-seed0"]
+    page.goto(f"{uri}/#/experiments/{experiment_id}/runs/{run.info.run_id}")
+    page.get_by_text("Description").first.wait_for()
+    overview = page.inner_text("body")
+    assert "run.py" in overview  # MLflow's own Source field
+    assert "cartpole-all" in overview and "Pretraining" in overview  # the corpus, as a data set
+    assert "daqn-all" in overview and "runs:/" + run.info.run_id + "/policy" in overview
+    auto_encoder = follow(page, "its auto-encoder run")
+    auto_encoder.get_by_text("ae-all-seed0").first.wait_for()
+    assert run.data.tags["pretrain_run_id"] in auto_encoder.url
+    auto_encoder.get_by_role("link", name="the DQN runs that took its encoder").wait_for()
+    auto_encoder.screenshot(path=str(page.shots / "auto_encoder_run.png"))
+
+
+def test_a_run_shows_its_learning_curve(study, page):
+    uri, experiment_id, runs = study
+    page.goto(f"{uri}/#/experiments/{experiment_id}/runs/{runs['dqn-seed1'].info.run_id}/model-metrics")
+    page.get_by_text("dqn-seed1 (eval/reward)").first.wait_for()
+    assert "reward" in page.inner_text("body")
+
+
+def test_the_sweep_parent_holds_the_studys_figure_table_and_summaries(study, page):
+    uri, experiment_id, runs = study
+    parent = next(r for name, r in runs.items() if name.startswith("sweep-"))
+    assert {"dqn/eval/reward", "daqn-all/eval/reward", "daqn-all/p_improve"} <= set(parent.data.metrics)
+    page.goto(f"{uri}/#/experiments/{experiment_id}/runs/{parent.info.run_id}")
+    page.get_by_text("A sweep on").first.wait_for()
+    assert "over none,all" in page.inner_text("body")
+    page.goto(f"{uri}/#/experiments/{experiment_id}/runs/{parent.info.run_id}/artifacts")
+    page.get_by_text("analysis", exact=True).first.click()
+    page.get_by_text("curves.png").first.click()
+    page.locator("img[src^='blob:']").first.wait_for()  # the figure itself, fetched through the server
+    page.get_by_text("results.md").first.click()
+    page.get_by_text("P(improve over dqn)").first.wait_for()
+    assert parent.data.params["pretrain"] == "none,all" and parent.data.params["train.steps"] == "40"
