@@ -73,6 +73,8 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     assert inputs == {d.name: (d.digest, "training") for d in plugin.data_sets()} | (
         {} if pretrain == "none" else {f"{env}-{pretrain}": (inputs[f"{env}-{pretrain}"][0], "pretraining")}
     )
+    if env == "rps":  # the image set's digest names its disk cache entry
+        assert (tmp_path / f"generated-{inputs['rps-images'][0]}").is_dir()
     assert_policy_model_serves_the_trained_network(client, store, run.info.run_id, plugin, tmp_path)
     assert run.data.params["train.steps"] == "40" and "agent.lr" in run.data.params
     evals = client.get_metric_history(run.info.run_id, EVAL_METRIC[env])
