@@ -140,12 +140,11 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
         # A scheduler's SIGTERM (preemption) unwinds like Ctrl-C: open runs end KILLED, not RUNNING forever.
         signal.signal(signal.SIGTERM, _stopped)
         if HydraConfig.get().mode == RunMode.MULTIRUN:  # parallel jobs share the terminal
-            terminal.label_lines(f"job #{HydraConfig.get().job.num}")
+            with terminal.labelled(f"job #{HydraConfig.get().job.num}"):
+                return task(cfg)
         try:
             return task(cfg)
         except (ConfigError, StoreOutage) as error:
-            if HydraConfig.get().mode == RunMode.MULTIRUN:
-                raise
             print(f"error: {error}", file=sys.stderr, flush=True)
             sys.exit(2 if isinstance(error, ConfigError) else 3)
 

@@ -14,6 +14,9 @@ OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
 }
 
 
+FUSED = {"adam", "sgd"}
+
+
 def check(name: str, lr: object, where: str) -> None:
     """Refuse an unknown optimiser or a learning rate that is not a positive, finite number; `where` names the config key."""
     if name not in OPTIMIZERS:
@@ -25,7 +28,8 @@ def check(name: str, lr: object, where: str) -> None:
 def make(name: str, params: Iterable[torch.nn.Parameter], lr: float, where: str = "optimizer") -> torch.optim.Optimizer:
     """The optimiser over the trainable parameters only (frozen transferred layers stay as copied)."""
     check(name, lr, where)
-    # foreach: one kernel per step over all tensors, not a Python loop over them (CPU's default);
-    # the same arithmetic: a run's metrics are bit for bit those of the per-tensor loop. (fused
-    # is faster still but rounds differently.)
-    return OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr, foreach=True)
+    # One kernel per step over all tensors, not a Python loop over them (CPU's default): fused where
+    # PyTorch has it (Adam, SGD; a third of foreach's time on a small network, rounding in the last
+    # bits differently), else foreach (the loop's arithmetic, bit for bit).
+    kernel = {"fused": True} if name in FUSED else {"foreach": True}
+    return OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr, **kernel)

@@ -3,7 +3,7 @@
 - `Progress`: on a terminal, one tqdm bar with rate and ETA; elsewhere (a log file, a pipe, a
   sweep's parallel jobs, whose bars would garble each other) a log line with the same figures
   every `every_seconds`. Counting is a few integer operations per step, so a DQN step pays nothing.
-- `label_lines(label)`: in a multirun, every line the job writes (logging, prints, MLflow's own
+- `labelled(label)`: in a multirun, every line the job writes (logging, prints, MLflow's own
   messages) starts with `[job #N]`, as Hydra numbers the jobs when it launches them.
 """
 
@@ -11,6 +11,8 @@ import io
 import logging
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from types import TracebackType
 from typing import TextIO
 
@@ -34,7 +36,7 @@ class Progress:
         self._start = start
         self._bar: tqdm | None = None
         self._redirect = logging_redirect_tqdm()  # log lines print above the bar, not through it
-        if not _labels and sys.stderr.isatty():
+        if not any(stream.prefix for stream in _labels) and sys.stderr.isatty():
             self._bar = tqdm(total=total, initial=start, desc=what, unit=f" {unit}", dynamic_ncols=True)
 
     def advance(self, n: int = 1) -> None:
@@ -107,20 +109,26 @@ class _Prefixed(io.TextIOBase):
         return self.stream.fileno()
 
 
-def label_lines(label: str) -> None:
-    """Prefix every line this process writes with `[label]` from now on: stdout, stderr and the
+@contextmanager
+def labelled(label: str) -> Iterator[None]:
+    """Within it, every line this process writes starts with `[label]`: stdout, stderr and the
     logging handlers that write to them (Hydra's, MLflow's), which hold the streams they were made
-    with. Called again (jobs one after another in one process), it changes the label."""
-    if _labels:
+    with. Jobs run one after another in one process (a sequential sweep) each get their own label;
+    what the process writes between and after them (the sweep's report) is unlabelled."""
+    if not _labels:
+        originals = {id(sys.stdout): sys.stdout, id(sys.stderr): sys.stderr}
+        replaced = {key: _Prefixed(stream, "") for key, stream in originals.items()}
+        _labels.extend(replaced.values())
+        sys.stdout, sys.stderr = replaced[id(sys.stdout)], replaced[id(sys.stderr)]
+        loggers = [logging.getLogger(), *(logging.getLogger(name) for name in logging.root.manager.loggerDict)]
+        for logger in loggers:
+            for handler in logger.handlers:
+                if isinstance(handler, logging.StreamHandler) and id(handler.stream) in replaced:
+                    handler.setStream(replaced[id(handler.stream)])
+    for stream in _labels:
+        stream.prefix = f"[{label}] "
+    try:
+        yield
+    finally:
         for stream in _labels:
-            stream.prefix = f"[{label}] "
-        return
-    originals = {id(sys.stdout): sys.stdout, id(sys.stderr): sys.stderr}
-    replaced = {key: _Prefixed(stream, f"[{label}] ") for key, stream in originals.items()}
-    _labels.extend(replaced.values())
-    sys.stdout, sys.stderr = replaced[id(sys.stdout)], replaced[id(sys.stderr)]
-    loggers = [logging.getLogger(), *(logging.getLogger(name) for name in logging.root.manager.loggerDict)]
-    for logger in loggers:
-        for handler in logger.handlers:
-            if isinstance(handler, logging.StreamHandler) and id(handler.stream) in replaced:
-                handler.setStream(replaced[id(handler.stream)])
+            stream.prefix = ""

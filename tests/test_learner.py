@@ -47,10 +47,15 @@ def test_terminal_transitions_do_not_bootstrap():
     torch.testing.assert_close(y, torch.tensor([1.0, -1.0 + 0.9 * 2.0]))
 
 
-def test_huber_inf_is_half_square_and_finite_delta_is_linear_beyond():
-    x = torch.tensor([-3.0, -0.5, 0.0, 0.5, 3.0])
-    torch.testing.assert_close(learner.huber(x, math.inf), 0.5 * x.square())
-    torch.testing.assert_close(learner.huber(x, 1.0), torch.tensor([2.5, 0.125, 0.0, 0.125, 2.5]))
+def test_loss_is_half_square_with_inf_delta_and_linear_beyond_a_finite_one():
+    def loss(table, delta):  # TD errors of 3 and -0.5 (rewards 1 and -1, terminal, Q of the taken actions -2 and -0.5)
+        online, target = TableQ(table), TableQ([[0.0, 0.0], [0.0, 0.0]])
+        opt = torch.optim.SGD(online.parameters(), lr=0.0)
+        return learner.update(online, target, opt, batch([1.0, 1.0]), 0.9, False, delta, None)["loss"]
+
+    table = [[-2.0, -0.5], [0.0, 0.0]]
+    assert loss(table, math.inf) == pytest.approx((0.5 * 3.0**2 + 0.5 * 0.5**2) / 2)
+    assert loss(table, 1.0) == pytest.approx(((3.0 - 0.5) + 0.5 * 0.5**2) / 2)
 
 
 def test_update_moves_q_of_taken_action_towards_target():

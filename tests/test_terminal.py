@@ -41,9 +41,12 @@ def test_every_line_of_a_labelled_job_says_which_job_wrote_it():
     script = (
         "import logging, sys; logging.basicConfig(level=logging.INFO, stream=sys.stdout)\n"
         "from daqn import terminal\n"
-        "terminal.label_lines('job #2'); print('printed'); logging.info('logged'); print('two\\nlines', file=sys.stderr)\n"
-        "terminal.label_lines('job #3'); print('next job')\n"
+        "with terminal.labelled('job #2'):\n"
+        "    print('printed'); logging.info('logged'); print('two\\nlines', file=sys.stderr)\n"
+        "with terminal.labelled('job #3'):\n"
+        "    print('next job')\n"
+        "print('the sweep again')\n"
     )
     out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=True)
-    assert out.stdout.splitlines() == ["[job #2] printed", "[job #2] INFO:root:logged", "[job #3] next job"]
+    assert out.stdout.splitlines() == ["[job #2] printed", "[job #2] INFO:root:logged", "[job #3] next job", "the sweep again"]
     assert out.stderr.splitlines() == ["[job #2] two", "[job #2] lines"]

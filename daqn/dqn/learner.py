@@ -5,8 +5,6 @@ target  y = r + gamma * (1 - terminal) * Q_target(s', a*)
 loss    Huber(y - Q(s, a)) with threshold delta_clip; delta_clip = inf gives 0.5 * x^2
 """
 
-import math
-
 import torch
 from torch import nn
 
@@ -14,24 +12,19 @@ from daqn.dqn.replay import Batch
 from daqn.nets import evaluating
 
 
-def huber(x: torch.Tensor, delta: float) -> torch.Tensor:
-    if math.isinf(delta):
-        return 0.5 * x.square()
-    absolute = x.abs()
-    return torch.where(absolute < delta, 0.5 * x.square(), delta * (absolute - 0.5 * delta))
-
-
 @torch.no_grad()
 def td_target(batch: Batch, online: nn.Module, target: nn.Module, gamma: float, double_dqn: bool) -> torch.Tensor:
-    y = batch.reward.clone()
     live = batch.terminal == 0  # only these bootstrap; a batch of terminals (RPS) needs no forward pass
     if not live.any():
-        return y
-    next_obs = batch.next_obs[live]
-    next_q = target(next_obs)
-    best = (online(next_obs) if double_dqn else next_q).argmax(dim=1, keepdim=True)
-    y[live] += gamma * next_q.gather(1, best).squeeze(1)
-    return y
+        return batch.reward.clone()
+    # The whole batch through the target (a masked subset costs more in indexing than its rows
+    # in compute); the terminal rows' bootstrap is then dropped, not multiplied by zero (inf * 0).
+    next_q = target(batch.next_obs)
+    if double_dqn:
+        bootstrap = next_q.gather(1, online(batch.next_obs).argmax(dim=1, keepdim=True)).squeeze(1)
+    else:
+        bootstrap = next_q.max(dim=1).values
+    return torch.where(live, batch.reward + gamma * bootstrap, batch.reward)
 
 
 def update(
@@ -53,7 +46,8 @@ def update(
     if not online.training:
         online.train()
     q = online(batch.obs).gather(1, batch.action.unsqueeze(1)).squeeze(1)
-    loss = huber(y - q, float(delta_clip)).mean()
+    # PyTorch's Huber kernel (one op forward and back): the mean over the batch; inf gives 0.5 * x^2
+    loss = nn.functional.huber_loss(q, y, delta=float(delta_clip))
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     if grad_clip is not None:
