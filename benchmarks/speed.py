@@ -249,13 +249,25 @@ def replay_bytes() -> None:
 
 
 def sweep(seeds: int) -> None:
+    """The sweep's wall time, and where its jobs' time went (each DQN run's `time/<stage>` metrics, summed)."""
+    import mlflow
+
+    from daqn import stopwatch
+
     with tempfile.TemporaryDirectory() as folder:
+        store = f"sqlite:///{folder}/mlflow.db"
         command = [sys.executable, str(paths.ROOT / "run.py"), "sweeps=cartpole_paper", "-m", f"seed=range({seeds})",
-                   f"tracking.uri=sqlite:///{folder}/mlflow.db", f"hydra.sweep.dir={folder}/sweep"]  # fmt: skip
+                   f"tracking.uri={store}", f"hydra.sweep.dir={folder}/sweep"]  # fmt: skip
         start = time.perf_counter()
         subprocess.run(command, check=True, capture_output=True)
         wall = time.perf_counter() - start
+        client = mlflow.MlflowClient(store)
+        runs = client.search_runs([e.experiment_id for e in client.search_experiments()], "tags.stage = 'dqn'")
+        spent = {name: sum(r.data.metrics.get(f"time/{name}", 0.0) for r in runs) for name in stopwatch.STAGES}
     print(f"| CartPole paper sweep, {3 * seeds} jobs | {wall / 60:.1f} min | one run | target: 6 min for 150 |", flush=True)
+    total = sum(spent.values())
+    print(f"| its jobs' time, summed over {len(runs)} jobs | {total:.0f} s | "
+          + ", ".join(f"{name} {value / total:.0%}" for name, value in spent.items()) + " | |", flush=True)  # fmt: skip
 
 
 def main() -> None:

@@ -12,7 +12,7 @@ from hydra.core.hydra_config import HydraConfig
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import autoencoder, envs, optim, resume, semantics, transfer
+from daqn import autoencoder, envs, optim, resume, semantics, stopwatch, transfer
 from daqn.data.contact_sheet import save_png
 from daqn.dqn import explore, loop
 from daqn.envs.plugin import EnvPlugin
@@ -99,11 +99,15 @@ def pretrain(
     else:
         assert run is not None
         with run:
-            corpus = env.corpus(cfg.pretrain, cfg.seed)
+            with stopwatch.stage("data"):
+                corpus = env.corpus(cfg.pretrain, cfg.seed)
             corpus_data = dataclasses.replace(corpus_data, profile={"samples": len(corpus), "shape": list(corpus.shape[1:])})
             run.log_inputs([corpus_data])
             run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
-            ae = autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics, cfg.semantics.init)
+            with stopwatch.stage("auto-encoder"):
+                ae = autoencoder.fit(
+                    cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics, cfg.semantics.init
+                )
             torch.save(ae.state_dict(), out / "autoencoder.pt")
             run.log_artifact(out / "autoencoder.pt")
             shown = env.reconstruction_inputs(corpus)
@@ -144,6 +148,7 @@ def initial_qnetwork(cfg: DictConfig, env) -> QNetwork:
 
 
 def run(cfg: DictConfig) -> dict:
+    stopwatch.start_job()
     out = _output_dir()
     try:
         return _run(cfg, out)
@@ -212,11 +217,12 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         def checkpoint(s: loop.TrainState) -> None:
             resume.save_checkpoint(s, cfg, out, run)
 
-        loop.train(
-            state, env, cfg.agent, cfg.semantics, cfg.train.steps, evaluator, run.log_metrics,
-            eval_every=cfg.eval.every, log_every=cfg.train.log_every, seed=cfg.seed,
-            checkpoint=checkpoint, checkpoint_every=cfg.train.checkpoint_every,
-        )  # fmt: skip
+        with stopwatch.stage("DQN"):
+            loop.train(
+                state, env, cfg.agent, cfg.semantics, cfg.train.steps, evaluator, run.log_metrics,
+                eval_every=cfg.eval.every, log_every=cfg.train.log_every, seed=cfg.seed,
+                checkpoint=checkpoint, checkpoint_every=cfg.train.checkpoint_every,
+            )  # fmt: skip
         for path in evaluator.artifacts(qnet, out):
             run.log_artifact(path)
         evaluator.close()
@@ -225,6 +231,9 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         env.close()
         run.log_artifact(save_policy(qnet, cfg.env.network, out / "qnetwork.pt"))
         run.log_policy(qnet.cpu(), examples, actions)
+        seconds = stopwatch.spent()
+        run.log_metrics({f"time/{stage}": value for stage, value in seconds.items()}, state.step)
+        log.info("%s", stopwatch.line(seconds))
 
     step, final = state.history[-1]
     uri = store.tracking_uri(cfg.tracking.uri)

@@ -20,7 +20,7 @@ import torch
 from omegaconf import DictConfig
 from torch import nn
 
-from daqn import optim
+from daqn import optim, stopwatch
 from daqn.dqn import learner
 from daqn.dqn import replay as replays
 from daqn.dqn.explore import Explorer
@@ -137,7 +137,7 @@ def train(
     timelimit_terminal, episode_end_update = bool(semantics.timelimit_terminal), bool(semantics.episode_end_update)
 
     def run_evaluation():
-        with evaluating(state.qnet):
+        with evaluating(state.qnet), stopwatch.stage("evaluation"):
             metrics = evaluate(state.qnet)
         state.history.append((state.step, metrics))
         log_metrics(metrics, state.step)

@@ -23,6 +23,7 @@ from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
 from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
 from omegaconf import DictConfig, OmegaConf
 
+from daqn import stopwatch
 from daqn.nets import QNetwork
 from daqn.tracking import datasets, models, naming, offline, provenance, store, sweep, ui
 
@@ -104,7 +105,8 @@ class Run:
         Whether the store took it."""
         if self.journal is None:
             try:
-                write()
+                with stopwatch.stage("tracking"):
+                    write()
                 return True
             except (MlflowException, OSError) as error:
                 if self.local is None:
@@ -238,9 +240,10 @@ def start_run(
     the sweep's parent if any. Its description is `describe(run id, experiment id)` (label:
     markdown), with the sweep, overrides and code added. With `local`, the folder that keeps its
     journal should the store stop answering. The job's log is uploaded with it when it ends."""
-    client, experiment_id = store.client_for(cfg.tracking)
-    ui.present_experiment(client.tracking_uri, experiment_id, cfg.env.headline_metric)
-    job = sweep.job_context(cfg)
+    with stopwatch.stage("tracking"):
+        client, experiment_id = store.client_for(cfg.tracking)
+        ui.present_experiment(client.tracking_uri, experiment_id, cfg.env.headline_metric)
+        job = sweep.job_context(cfg)
     base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage} | provenance.source_tags()
     if "pretrain" in cfg:
         base["corpus"] = cfg.pretrain.corpus
