@@ -249,7 +249,7 @@ def replay_bytes() -> None:
 
 
 def sweep(seeds: int) -> None:
-    """The sweep's wall time, and where its jobs' time went (each DQN run's `time/<stage>` metrics, summed)."""
+    """The sweep's wall time, and where its jobs' time went (each DQN run's `perf/time/<stage>` metrics, summed)."""
     import mlflow
 
     from daqn import stopwatch
@@ -263,7 +263,7 @@ def sweep(seeds: int) -> None:
         wall = time.perf_counter() - start
         client = mlflow.MlflowClient(store)
         runs = client.search_runs([e.experiment_id for e in client.search_experiments()], "tags.stage = 'dqn'")
-        spent = {name: sum(r.data.metrics.get(f"time/{name}", 0.0) for r in runs) for name in stopwatch.STAGES}
+        spent = {name: sum(r.data.metrics.get(f"perf/time/{name}", 0.0) for r in runs) for name in stopwatch.STAGES}
     print(f"| CartPole paper sweep, {3 * seeds} jobs | {wall / 60:.1f} min | one run | target: 6 min for 150 |", flush=True)
     total = sum(spent.values())
     print(f"| its jobs' time, summed over {len(runs)} jobs | {total:.0f} s | "

@@ -232,7 +232,7 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         run.log_artifact(save_policy(qnet, cfg.env.network, out / "qnetwork.pt"))
         run.log_policy(qnet.cpu(), examples, actions)
         seconds = stopwatch.spent()
-        run.log_metrics({f"time/{stage}": value for stage, value in seconds.items()}, state.step)
+        run.log_metrics({f"perf/time/{stage}": value for stage, value in seconds.items()}, state.step)
         log.info("%s", stopwatch.line(seconds))
 
     step, final = state.history[-1]

@@ -2,7 +2,7 @@
 tracking), each counted exclusively: a stage entered inside another (an evaluation inside DQN
 training, an MLflow write inside either) pauses the outer one; `other` is the rest of the job
 (building the env and networks, checkpoints, the final artifacts). The DQN run logs them as
-`time/<stage>` metrics and the job prints them in one line.
+`perf/time/<stage>` metrics and the job prints them in one line.
 """
 
 import time

@@ -81,7 +81,7 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     assert [m.step for m in evals] == [0, 20, 40]
     assert result[EVAL_METRIC[env]] == evals[-1].value
     assert {"train/loss", "train/mean_q", "train/exploration", "perf/steps_per_sec"} <= set(run.data.metrics)
-    assert {f"time/{stage}" for stage in stopwatch.STAGES} <= set(run.data.metrics)  # where the job's time went
+    assert {f"perf/time/{stage}" for stage in stopwatch.STAGES} <= set(run.data.metrics)  # where the job's time went
     artifacts = {a.path for a in list_artifacts(run_id=run.info.run_id, tracking_uri=store)}
     assert {"config.yaml", "overrides.yaml", "qnetwork.pt", "checkpoint.pt"} <= artifacts
     if env == "rps":
