@@ -66,11 +66,7 @@ def fit(
                     x = ae.preprocess(data[idx].to(device))
                     if ae_cfg.augment:
                         x = augment(x, ae_cfg.augment, order)
-                    loss = torch.nn.functional.mse_loss(ae(x), x)
-                    optimizer.zero_grad(set_to_none=True)
-                    loss.backward()
-                    optimizer.step()
-                    losses.append(loss.item())
+                    losses.append(optim.descend(optimizer, torch.nn.functional.mse_loss(ae(x), x)))
                     progress.advance()
                 log_metrics({"ae/loss": float(np.mean(losses))}, epoch)
                 log.info("auto-encoder epoch %d/%d: loss %.5g", epoch, ae_cfg.epochs, np.mean(losses))

@@ -33,3 +33,11 @@ def make(name: str, params: Iterable[torch.nn.Parameter], lr: float, where: str 
     # bits differently), else foreach (the loop's arithmetic, bit for bit).
     kernel = {"fused": True} if name in FUSED else {"foreach": True}
     return OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr, **kernel)
+
+
+def descend(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> float:
+    """One gradient step on `loss` (gradients reset first); the loss's value."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return loss.item()

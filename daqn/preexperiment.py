@@ -41,11 +41,7 @@ def train_classifier(spec: list, cfg: DictConfig, image_set: imageset.ImageSet, 
         for idx in torch.randperm(len(train_y), generator=order).split(cfg.classifier.batch_size):
             x = torch.from_numpy(train_x[idx.numpy()]).to(device)
             y = train_y[idx].to(device)
-            loss = torch.nn.functional.cross_entropy(model(x), y)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            losses.append(loss.item())
+            losses.append(optim.descend(optimizer, torch.nn.functional.cross_entropy(model(x), y)))
         model.eval()
         accuracy = 100.0 * float(np.mean(greedy_actions(model, test_x) == np.asarray(test_y)))
         log_metrics({"train/loss": float(np.mean(losses)), "test/accuracy": accuracy}, epoch)
