@@ -76,11 +76,12 @@ def pretrain(
 
     def describe(run_id: str, experiment_id: str) -> dict[str, str]:
         used_by = ui.experiment_link(experiment_id, searchFilter=f"tags.pretrain_run_id = '{run_id}'")
+        images = len(obs_shape) == 3  # vector observations get no picture
         return {
             "auto-encoder": f"corpus **{cfg.pretrain.corpus}** of {cfg.env.name}, seed {cfg.seed}, "
             f"{cfg.autoencoder.epochs} epochs; reuse key `{key}`",
             "data": f"`{corpus_data.name}` ({corpus_data.source}), digest `{corpus_data.digest}`",
-            "reconstructions": "`reconstructions.png`: inputs (top) over their reconstructions (bottom)",
+            "reconstructions": "`reconstructions.png`: inputs (top) over their reconstructions (bottom)" if images else "",
             "used by": f"[the DQN runs that took its encoder]({used_by})",
         }
 

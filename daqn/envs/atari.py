@@ -61,6 +61,10 @@ class Breakout(gym.Env):
         self.clip_rewards, self.render_mode = clip_rewards, render_mode
         self._fire = game.get_action_meanings().index("FIRE") if fire_on_reset else None
 
+    def get_action_meanings(self) -> list[str]:
+        """ALE's names of the actions (NOOP, FIRE, RIGHT, LEFT), as its own env gives them."""
+        return self._game.unwrapped.get_action_meanings()  # type: ignore[attr-defined]
+
     @property
     def np_random(self) -> np.random.Generator:
         """The emulator env's generator (AtariPreprocessing draws the no-op starts from it): a checkpoint
