@@ -1,8 +1,10 @@
 # python run.py: one DAQN run (or a sweep with -m) on the experiment config (experiment.yaml).
+# _self_ first: what this file sets (launch.*, hydra.*) are defaults that the experiment's groups,
+# sweeps/ above all (launch.parallel, hydra.sweeper.params), override.
 defaults:
+  - _self_
   - experiment
   - override hydra/launcher: joblib   # a sweep's jobs in parallel here; ray, submitit_local, submitit_slurm elsewhere
-  - _self_
 
 # What each job of a sweep asks of its launcher (conf/hydra/launcher/ maps these onto each one);
 # sweeps set them, the command line overrides them. Not part of a run's identity (resume).

@@ -5,8 +5,9 @@ import sys
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import MissingConfigException
+from omegaconf import OmegaConf
 
-from daqn import pipeline
+from daqn import paths, pipeline
 from daqn.errors import ConfigError
 from tests.conftest import CONF, ROOT, make_cfg, options
 
@@ -80,6 +81,8 @@ def test_every_sweep_file_composes_into_a_valid_sweep(name):
     params = cfg.hydra.sweeper.params
     assert params and "seed" in params  # every study is repeated over seeds
     assert cfg.hydra.launcher._target_.endswith("JoblibLauncher")
+    # what the sweep file asks of the launcher reaches it (the base config's defaults do not win)
+    assert cfg.hydra.launcher.n_jobs == OmegaConf.load(paths.SWEEPS / f"{name}.yaml").launch.parallel
     for arm in str(params.get("arm", "")).split(","):  # every arm it names exists and validates on its env
         if arm:
             with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
