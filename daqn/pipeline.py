@@ -238,8 +238,7 @@ def _run(cfg: DictConfig, out: Path) -> dict:
 
     step, final = state.history[-1]
     uri = store.tracking_uri(cfg.tracking.uri)
-    experiment_id = store.client_for(cfg.tracking)[1]
-    page = ui.run_link(experiment_id, run.id)
+    page = ui.run_link(run.experiment_id, run.id)
     where = ui.absolute(page, uri) or f"mlflow ui --backend-store-uri {uri}, then http://127.0.0.1:5000/{page}"
     print(
         f"\n{method} seed {cfg.seed} on {cfg.env.name}: "

@@ -35,9 +35,9 @@ class Progress:
         self._started = self._logged = time.monotonic()
         self._start = start
         self._bar: tqdm | None = None
-        self._redirect = logging_redirect_tqdm()  # log lines print above the bar, not through it
         if not any(stream.prefix for stream in _labels) and sys.stderr.isatty():
             self._bar = tqdm(total=total, initial=start, desc=what, unit=f" {unit}", dynamic_ncols=True)
+            self._redirect = logging_redirect_tqdm()  # log lines print above the bar, not through it
 
     def advance(self, n: int = 1) -> None:
         self.done += n

@@ -152,12 +152,12 @@ def test_ablation_variants_of_one_method_stay_apart(tmp_path):
 def test_variant_label_comes_from_what_the_sweep_varies():
     from hydra import compose, initialize_config_dir
 
-    from daqn.tracking.naming import swept_keys, variant_name
+    from daqn.tracking.naming import sweep_overrides, variant_name
     from tests.conftest import CONF
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="config", overrides=["sweeps=ablation_corpus_size"], return_hydra_config=True)
-    swept = swept_keys(cfg)
+    swept = sorted(sweep_overrides(cfg))
     assert swept == ["pretrain.samples", "seed"]
     job = ["sweeps=ablation_corpus_size", "threads=1", "pretrain.samples=100", "seed=3"]
     assert variant_name("daqn-all", swept, job) == "daqn-all[pretrain.samples=100]"

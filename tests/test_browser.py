@@ -84,11 +84,10 @@ def test_the_experiment_opens_on_its_runs_and_its_description_links_the_method_c
     view = follow(page, "Methods side by side")
     view.get_by_text("Group: daqn-all").wait_for()
     view.screenshot(path=str(page.shots / "comparison_view.png"))
-    table = view.inner_text("body")
-    assert "Group: dqn" in table
-    for column in ("method", "seed", "stage", "eval/reward", "Models"):
-        assert column in table
-    assert "ae-all-seed0" not in table  # auto-encoder runs are filtered out of the comparison
+    view.get_by_text("Group: dqn").wait_for()
+    for column in ("method", "seed", "stage", "eval/reward", "Models"):  # headers, not the description's words
+        view.get_by_text(column, exact=True).first.wait_for()
+    assert "ae-all-seed0" not in view.inner_text("body")  # auto-encoder runs are filtered out of the comparison
 
 
 def test_a_dqn_run_shows_its_lineage_source_data_and_model_and_links_to_its_auto_encoder(study, page):

@@ -40,7 +40,3 @@ def sweep_overrides(config: DictConfig, swept_only: bool = True) -> dict[str, st
     overrides = list(config.hydra.overrides.task) + [f"{k}={v}" for k, v in params.items()]
     parsed = OverridesParser.create().parse_overrides(overrides)
     return {o.key_or_group: str(o.input_line).partition("=")[2] for o in parsed if o.is_sweep_override() or not swept_only}
-
-
-def swept_keys(config: DictConfig) -> list[str]:
-    return sorted(sweep_overrides(config))

@@ -68,7 +68,7 @@ class Run:
         log_file: Path | None = None,
         system_metrics: float | None = None,
     ):
-        self.client = client
+        self.client, self.experiment_id = client, experiment_id
         self.id = run_id or client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
         self.monitor: SystemMetricsMonitor | None = None
         if system_metrics:  # MLflow's own sampler (CPU, memory, disk, network, GPU), as `system/*` metrics
@@ -94,8 +94,10 @@ class Run:
     ) -> "Run":
         """The same run, RUNNING again; points the store already holds are not written twice."""
         client.update_run(run_id, status="RUNNING")
-        run = cls(client, "", "", {}, run_id=run_id, local=local, log_file=log_file, system_metrics=system_metrics)
-        for key in client.get_run(run_id).data.metrics:
+        stored = client.get_run(run_id)
+        run = cls(client, stored.info.experiment_id, "", {}, run_id=run_id, local=local, log_file=log_file,
+                  system_metrics=system_metrics)  # fmt: skip
+        for key in stored.data.metrics:
             if not key.startswith("system/"):  # the sampler keeps its own steps
                 run._stored[key] = max(m.step for m in client.get_metric_history(run_id, key))
         return run
@@ -143,8 +145,7 @@ class Run:
     def log_policy(self, qnet: QNetwork, examples: np.ndarray, action_names: list[str]) -> None:
         """The greedy policy as the run's MLflow model (daqn.tracking.models); offline, qnetwork.pt stands for it."""
         self.flush()
-        experiment_id = self.client.get_run(self.id).info.experiment_id if self.journal is None else ""
-        write = partial(models.log_policy, self.client.tracking_uri, experiment_id, self.id, qnet, examples, action_names)
+        write = partial(models.log_policy, self.client.tracking_uri, self.experiment_id, self.id, qnet, examples, action_names)
         self._send(write, lambda journal: None)
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:

@@ -119,12 +119,6 @@ def find_run(tracking: DictConfig, tags: dict[str, str], finished: bool = True) 
     return runs[0] if runs else None
 
 
-def find_finished_run(tracking: DictConfig, tags: dict[str, str]) -> str | None:
-    """Id of the newest finished run of the configured experiment carrying all `tags`, if any."""
-    run = find_run(tracking, tags)
-    return run.info.run_id if run else None
-
-
 def download(run_id: str, artifact: str, folder: Path | None, uri: str | None = None) -> Path:
     """One artifact of a run, fetched into `folder` (a temporary one if None) from the store `uri` names."""
     return Path(
