@@ -44,6 +44,30 @@ def test_episodes_are_truncated_at_max_episode_steps():
     assert isinstance(envs.plugin(make_cfg().env).make_vec(2), gym.vector.VectorEnv)
 
 
+@pytest.mark.parametrize("num_envs, seed, angle", [(1, 0, 12), (9, 3, 15)])
+def test_cartpoles_as_one_array_return_what_separate_envs_return(num_envs, seed, angle):
+    """The plug-in's vector CartPole (evaluation, corpus) against a SyncVectorEnv of the single env,
+    through many time limits, failures and restarts: every output the same, value and type."""
+    kwargs = {"angle_limit_deg": angle, "max_episode_steps": 40}
+    cfg = make_cfg(*(f"env.{key}={value}" for key, value in kwargs.items()))
+    fast = envs.plugin(cfg.env).make_vec(num_envs)
+    separate = gym.make_vec("daqn/CartPole-v1", num_envs=num_envs, vectorization_mode="sync", **kwargs)
+    assert type(fast).__name__ == "PaperCartPoleVector" and fast.observation_space == separate.observation_space
+    first = [fast.reset(seed=seed)[0], separate.reset(seed=seed)[0]]
+    np.testing.assert_array_equal(*first)
+    actions = np.random.default_rng(seed).integers(2, size=(600, num_envs))
+    failures = truncations = 0
+    for action in actions:
+        outputs = separate.step(action)[:4]
+        for a, b in zip(fast.step(action)[:4], outputs):
+            assert a.dtype == b.dtype
+            np.testing.assert_array_equal(a, b)
+        failures, truncations = failures + outputs[2].sum(), truncations + outputs[3].sum()
+    assert failures > num_envs and truncations > 0
+    lists = [env.reset(seed=list(range(seed, seed + num_envs)))[0] for env in (fast, separate)]
+    np.testing.assert_array_equal(*lists)
+
+
 DAQN_IDS = sorted(i for i in gym.registry if i.startswith("daqn/"))
 
 

@@ -15,7 +15,12 @@ from omegaconf import DictConfig
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 
-gym.register(id="daqn/CartPole-v1", entry_point="daqn.envs.cartpole:PaperCartPole", max_episode_steps=300)
+gym.register(
+    id="daqn/CartPole-v1",
+    entry_point="daqn.envs.cartpole:PaperCartPole",
+    vector_entry_point="daqn.envs.cartpole:PaperCartPoleVector",
+    max_episode_steps=300,
+)
 gym.register(id="daqn/RockPaperScissors-v0", entry_point="daqn.envs.rps:RockPaperScissorsEnv")
 gym.register(id="daqn/Breakout-v0", entry_point="daqn.envs.atari:Breakout")
 
