@@ -125,8 +125,16 @@ def bare_cartpole() -> float:
 
 
 def cartpole(repeats: int) -> None:
-    ours, sb3, bare = (timed(f, repeats) for f in (project_cartpole, sb3_cartpole, bare_cartpole))
-    row("CartPole DQN: this project", ours, "steps/s", f"{ours[0] / sb3[0]:.2f}x SB3, {ours[0] / bare[0]:.2f}x bare")
+    # Rounds of all three rather than three blocks of repeats: this shared machine's speed drifts
+    # by tens of percent over minutes, and a ratio should compare runs made side by side.
+    rounds = [[f() for f in (project_cartpole, sb3_cartpole, bare_cartpole)] for _ in range(repeats)]
+    ours, sb3, bare = ((statistics.median(v), min(v), max(v)) for v in zip(*rounds, strict=True))
+
+    def ratio(other: int, name: str) -> str:
+        within = [r[0] / r[other] for r in rounds]
+        return f"{statistics.median(within):.2f}x {name} ({min(within):.2f}–{max(within):.2f} by round)"
+
+    row("CartPole DQN: this project", ours, "steps/s", f"{ratio(1, 'SB3')}, {ratio(2, 'bare')}")
     row("CartPole DQN: Stable-Baselines3", sb3, "steps/s")
     row("CartPole DQN: bare PyTorch loop", bare, "steps/s")
 

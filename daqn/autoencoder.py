@@ -15,12 +15,13 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import optim
+from daqn.dense import DenseChain, reconstruction_step
 from daqn.nets import AutoEncoder, initialise
 from daqn.terminal import Progress
 
 PACKAGE = Path(__file__).resolve().parent
 # The code a trained auto-encoder depends on: its training, the networks and optimisers, the data and the envs.
-CODE = ("autoencoder.py", "nets.py", "optim.py", "data/*.py", "envs/*.py")
+CODE = ("autoencoder.py", "nets.py", "dense.py", "optim.py", "data/*.py", "envs/*.py")
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +57,7 @@ def fit(
         torch.manual_seed(seed)
         ae = initialise(AutoEncoder(network, corpus.shape[1:]), init).to(device)
         optimizer = optim.make(ae_cfg.optimizer, ae.parameters(), ae_cfg.lr, where="autoencoder")
+        chain = DenseChain.of(ae)  # dense layers only: backpropagation written out, the same numbers faster
         data = torch.from_numpy(corpus)
         order = torch.Generator().manual_seed(seed)
         batches = math.ceil(len(data) / ae_cfg.batch_size)
@@ -66,7 +68,10 @@ def fit(
                     x = ae.preprocess(data[idx].to(device))
                     if ae_cfg.augment:
                         x = augment(x, ae_cfg.augment, order)
-                    losses.append(optim.descend(optimizer, torch.nn.functional.mse_loss(ae(x), x)))
+                    if chain is not None:
+                        losses.append(reconstruction_step(chain, optimizer, x))
+                    else:
+                        losses.append(optim.descend(optimizer, torch.nn.functional.mse_loss(ae(x), x)))
                     progress.advance()
                 log_metrics({"ae/loss": float(np.mean(losses))}, epoch)
                 log.info("auto-encoder epoch %d/%d: loss %.5g", epoch, ae_cfg.epochs, np.mean(losses))

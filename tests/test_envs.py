@@ -59,7 +59,7 @@ def test_cartpoles_as_one_array_return_what_separate_envs_return(num_envs, seed,
     failures = truncations = 0
     for action in actions:
         outputs = separate.step(action)[:4]
-        for a, b in zip(fast.step(action)[:4], outputs):
+        for a, b in zip(fast.step(action)[:4], outputs, strict=True):
             assert a.dtype == b.dtype
             np.testing.assert_array_equal(a, b)
         failures, truncations = failures + outputs[2].sum(), truncations + outputs[3].sum()

@@ -186,13 +186,18 @@ def test_acting_and_evaluation_run_in_eval_mode_and_updates_in_train_mode():
 def test_a_loss_that_stops_being_finite_stops_the_run_and_names_the_step(monkeypatch):
     env = TimeLimit(Corridor(), 50)
     state = make_state(env, agent(warmup=10))
-    real_update = learner.update
+    real_updater = learner.updater
 
-    def blows_up_at_the_fifth(*args, **kwargs):
-        out = real_update(*args, **kwargs)
-        return out | {"loss": float("nan")} if state.updates == 4 else out
+    def blowing_up_at_the_fifth(*args, **kwargs):
+        update = real_updater(*args, **kwargs)
 
-    monkeypatch.setattr(learner, "update", blows_up_at_the_fifth)
+        def blows_up_at_the_fifth(batch):
+            out = update(batch)
+            return out | {"loss": float("nan")} if state.updates == 4 else out
+
+        return blows_up_at_the_fifth
+
+    monkeypatch.setattr(learner, "updater", blowing_up_at_the_fifth)
     with pytest.raises(FloatingPointError, match=r"the DQN loss became nan at step 15 \(update 5\)"):
         train(state, env, agent(warmup=10), 40)
 

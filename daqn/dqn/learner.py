@@ -3,17 +3,25 @@
 target  y = r + gamma * (1 - terminal) * Q_target(s', a*)
         a* = argmax_a Q_online(s', a)   with Double DQN, else argmax_a Q_target(s', a)
 loss    Huber(y - Q(s, a)) with threshold delta_clip; delta_clip = inf gives 0.5 * x^2
+
+Networks of dense layers alone take the same step with backpropagation written out (daqn.dense):
+the same numbers at about half the time of autograd's.
 """
+
+from collections.abc import Callable
 
 import torch
 from torch import nn
 
+from daqn.dense import DenseChain, huber_gradient
 from daqn.dqn.replay import Batch
 from daqn.nets import evaluating
 
+Update = Callable[[Batch], dict[str, float]]
+
 
 @torch.no_grad()
-def td_target(batch: Batch, online: nn.Module, target: nn.Module, gamma: float, double_dqn: bool) -> torch.Tensor:
+def td_target(batch: Batch, online: Callable, target: Callable, gamma: float, double_dqn: bool) -> torch.Tensor:
     live = batch.terminal == 0  # only these bootstrap; a batch of terminals (RPS) needs no forward pass
     if not live.any():
         return batch.reward.clone()
@@ -54,6 +62,49 @@ def update(
         nn.utils.clip_grad_norm_(online.parameters(), grad_clip)
     optimizer.step()
     return {"loss": loss.item(), "mean_q": q.mean().item()}
+
+
+@torch.no_grad()
+def dense_update(
+    online: DenseChain,
+    target: DenseChain,
+    optimizer: torch.optim.Optimizer,
+    batch: Batch,
+    gamma: float,
+    double_dqn: bool,
+    delta_clip: float,
+    grad_clip: float | None,
+) -> dict[str, float]:
+    """`update` for dense networks, kernel for kernel what autograd runs (no dropout to switch off)."""
+    y = td_target(batch, online, target, gamma, double_dqn)
+    outputs = online.forward(online.input(batch.obs))
+    index = batch.action.unsqueeze(1)
+    q = outputs[-1].gather(1, index).squeeze(1)
+    loss = nn.functional.huber_loss(q, y, delta=float(delta_clip))
+    grad_q = huber_gradient(q, y, float(delta_clip))
+    grad = torch.zeros_like(outputs[-1]).scatter_add_(1, index, grad_q.unsqueeze(1))  # gather's backward
+    online.gradients(outputs, grad)
+    if grad_clip is not None:
+        nn.utils.clip_grad_norm_(online.params, grad_clip)
+    optimizer.step()
+    return {"loss": loss.item(), "mean_q": q.mean().item()}
+
+
+def updater(
+    online: nn.Module,
+    target: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    gamma: float,
+    double_dqn: bool,
+    delta_clip: float,
+    grad_clip: float | None,
+) -> Update:
+    """The update step for these networks: `dense_update` where both are dense chains, else `update`."""
+    online_chain, target_chain = DenseChain.of(online), DenseChain.of(target)
+    if online_chain is not None and target_chain is not None:
+        chains = online_chain, target_chain
+        return lambda batch: dense_update(*chains, optimizer, batch, gamma, double_dqn, delta_clip, grad_clip)
+    return lambda batch: update(online, target, optimizer, batch, gamma, double_dqn, delta_clip, grad_clip)
 
 
 @torch.no_grad()

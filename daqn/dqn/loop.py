@@ -21,6 +21,7 @@ from omegaconf import DictConfig
 from torch import nn
 
 from daqn import optim, stopwatch
+from daqn.dense import DenseChain
 from daqn.dqn import learner
 from daqn.dqn import replay as replays
 from daqn.dqn.explore import Explorer
@@ -135,6 +136,7 @@ def train(
     target_params: list[torch.Tensor] = list(state.target.parameters())
     online_params: list[torch.Tensor] = list(state.qnet.parameters())
     timelimit_terminal, episode_end_update = bool(semantics.timelimit_terminal), bool(semantics.episode_end_update)
+    update = learner.updater(state.qnet, state.target, state.optimizer, gamma, double_dqn, delta_clip, grad_clip)
 
     def run_evaluation():
         with evaluating(state.qnet), stopwatch.stage("evaluation"):
@@ -148,7 +150,7 @@ def train(
         # A replay that holds no complete transition (refilling after a resume without it) waits.
         if step > warmup and step % train_interval == 0 and len(state.replay) >= 2:
             batch = state.replay.sample(batch_size, state.rng, device)
-            out = learner.update(state.qnet, state.target, state.optimizer, batch, gamma, double_dqn, delta_clip, grad_clip)
+            out = update(batch)
             state.updates += 1
             if not math.isfinite(out["loss"]):
                 raise FloatingPointError(
@@ -164,10 +166,12 @@ def train(
 
     n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
 
+    acting = DenseChain.of(state.qnet) or state.qnet  # a dense chain's forward skips the module calls
+
     @torch.inference_mode()
     def q_values(observation: np.ndarray) -> np.ndarray:
         with evaluating(state.qnet):
-            return state.qnet(torch.as_tensor(observation, device=device).unsqueeze(0))[0].cpu().numpy()
+            return acting(torch.as_tensor(observation, device=device).unsqueeze(0))[0].cpu().numpy()
 
     obs: np.ndarray | None
     if state.step == 0:

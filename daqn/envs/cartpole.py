@@ -53,18 +53,21 @@ class PaperCartPoleVector(CartPoleVectorEnv):
         if len(seeds) != self.num_envs:
             raise ValueError(f"{len(seeds)} seeds for {self.num_envs} envs")
         self.generators = [seeding.np_random(s)[0] for s in seeds]
-        self.state = np.stack([self._start_state(i) for i in range(self.num_envs)], axis=1)
+        state = np.stack([self._start_state(i) for i in range(self.num_envs)], axis=1)
+        self.state = state  # type: ignore[assignment]  # gymnasium annotates it None
         self.steps = np.zeros(self.num_envs, dtype=np.int32)
         self.prev_done = np.zeros(self.num_envs, dtype=np.bool_)
-        return self.state.T.astype(np.float32), {}
+        return state.T.astype(np.float32), {}
 
     def step(self, action):
         restarting = np.flatnonzero(self.prev_done)
         obs, reward, terminated, truncated, info = super().step(action)
+        state = self.state
+        assert state is not None, "reset first"  # the parent's step asserts it too
         # The parent restarted these envs from its shared generator; each starts from its own instead.
         for i in restarting:
-            self.state[:, i] = self._start_state(i)
-        obs[restarting] = self.state[:, restarting].T.astype(np.float32)
+            state[:, i] = self._start_state(int(i))
+        obs[restarting] = state[:, restarting].T.astype(np.float32)
         return obs, reward.astype(np.float64), terminated, truncated, info  # float64 as SyncVectorEnv's
 
     def _start_state(self, i: int) -> np.ndarray:

@@ -1,0 +1,128 @@
+"""Backpropagation written out for networks made only of dense layers (CartPole's).
+
+On a 3x16 network autograd's bookkeeping (graph nodes, hooks, grad accumulation) costs more than
+its arithmetic: half of a DQN update's time. A `DenseChain` runs the same kernels autograd would,
+in the same order with the same operands: `linear` forward; the expressions of `huber_loss_backward`
+and `mse_loss_backward`, `gather`'s scatter-add, `threshold_backward`'s for ReLU, `sigmoid_backward`,
+and the two matrix products and the bias sum of `addmm`'s backward. Its gradients are therefore autograd's bit for
+bit (tests/test_dense.py checks it), and a step through the optimiser is the one it would take.
+
+A network is a chain when it is `Preprocess` (vector observations) followed by Linear layers
+with ReLU, Sigmoid or no activation: `DenseChain.of` returns None for anything else (convolutions,
+dropout, ...), which keeps autograd.
+"""
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from daqn.nets import AutoEncoder, Preprocess, QNetwork
+
+
+@dataclass(frozen=True)
+class Layer:
+    linear: nn.Linear
+    activation: str  # "relu", "sigmoid" or "identity"
+
+
+def _layers(modules: Iterator[nn.Module]) -> list[Layer] | None:
+    """Linear layers each followed by at most one activation, as nets.py builds them; None otherwise."""
+    layers: list[Layer] = []
+    for module in modules:
+        if type(module) is nn.Sequential:
+            inner = _layers(iter(module))
+            if inner is None:
+                return None
+            layers += inner
+        elif type(module) is nn.Linear:
+            layers.append(Layer(module, "identity"))
+        elif type(module) in (nn.ReLU, nn.Sigmoid, nn.Identity):
+            if type(module) is nn.Identity:
+                continue
+            if not layers or layers[-1].activation != "identity":
+                return None
+            layers[-1] = Layer(layers[-1].linear, "relu" if type(module) is nn.ReLU else "sigmoid")
+        else:
+            return None
+    return layers
+
+
+class DenseChain:
+    """A network as its dense layers; callable like the network (no graph is recorded)."""
+
+    def __init__(self, preprocess: Preprocess, layers: list[Layer]):
+        self.scale = preprocess.scale
+        self.layers = layers
+        self.params = [p for layer in layers for p in (layer.linear.weight, layer.linear.bias)]
+        # Autograd computes no gradient below the lowest trainable parameter (frozen layers copied from an AE).
+        trainable = [i for i, layer in enumerate(layers) if layer.linear.weight.requires_grad]
+        self.lowest = min(trainable, default=len(layers))
+
+    @classmethod
+    def of(cls, network: nn.Module) -> "DenseChain | None":
+        """The chain of a Q-network or auto-encoder of dense layers, or None if it has any other part."""
+        if type(network) is QNetwork and not network.preprocess.image:
+            layers = _layers(iter([network.encoder, network.head]))
+        elif type(network) is AutoEncoder and not network.preprocess.image:
+            layers = _layers(iter([network.encoder, network.decoder]))
+        else:
+            return None
+        if not layers or any(layer.linear.bias is None for layer in layers):
+            return None
+        return cls(network.preprocess, layers)
+
+    def input(self, obs: torch.Tensor) -> torch.Tensor:
+        """What `Preprocess` makes of vector observations."""
+        x = obs.float()
+        return x * self.scale if self.scale != 1.0 else x
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """The input and every layer's output (after its activation), the last one the network's.
+        Call it, and `gradients`, under no_grad: the parameters require gradients, and no graph is wanted."""
+        outputs = [x]
+        for layer in self.layers:
+            z = F.linear(outputs[-1], layer.linear.weight, layer.linear.bias)
+            outputs.append(
+                torch.relu(z) if layer.activation == "relu" else torch.sigmoid(z) if layer.activation == "sigmoid" else z
+            )
+        return outputs
+
+    @torch.no_grad()
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.forward(self.input(obs))[-1]
+
+    def gradients(self, outputs: list[torch.Tensor], grad: torch.Tensor) -> None:
+        """Set `.grad` of every trainable parameter, given `grad`, the loss's gradient at the last output."""
+        for i in reversed(range(self.lowest, len(self.layers))):
+            layer, out = self.layers[i], outputs[i + 1]
+            if layer.activation == "relu":
+                grad = torch.where(out > 0, grad, 0.0)  # threshold_backward's values, without an aten call's dispatch
+            elif layer.activation == "sigmoid":
+                grad = torch.ops.aten.sigmoid_backward(grad, out)
+            weight, bias = layer.linear.weight, layer.linear.bias
+            if weight.requires_grad:
+                # addmm(bias, x, weight.t())'s backward: weight.t() is column-major, so autograd takes grad.t() @ x.
+                weight.grad = grad.t().mm(outputs[i])
+                bias.grad = grad.sum(0)
+            if i > self.lowest:
+                grad = grad.mm(weight)
+
+
+def huber_gradient(q: torch.Tensor, y: torch.Tensor, delta: float) -> torch.Tensor:
+    """d mean(Huber_delta(q - y)) / dq; delta = inf is 0.5 * x^2. huber_loss_backward's expression
+    (x clipped to +-delta, times 1/N in the tensor's dtype) without an aten call's dispatch."""
+    return torch.clamp(q - y, -delta, delta) * (1.0 / q.numel())
+
+
+def reconstruction_step(chain: DenseChain, optimizer: torch.optim.Optimizer, x: torch.Tensor) -> float:
+    """One auto-encoder step on the MSE of reconstructing `x` (already preprocessed); the loss's value.
+    mse_loss_backward's expression: (prediction - x) times 2/N in the tensor's dtype."""
+    with torch.no_grad():
+        outputs = chain.forward(x)
+        loss = F.mse_loss(outputs[-1], x)
+        chain.gradients(outputs, (outputs[-1] - x) * (2.0 / x.numel()))
+    optimizer.step()
+    return loss.item()
