@@ -12,7 +12,7 @@ with ReLU, Sigmoid or no activation: `DenseChain.of` returns None for anything e
 dropout, ...), which keeps autograd.
 """
 
-from collections.abc import Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import torch
@@ -24,28 +24,29 @@ from daqn.nets import AutoEncoder, Preprocess, QNetwork
 
 @dataclass(frozen=True)
 class Layer:
-    linear: nn.Linear
+    weight: torch.Tensor  # the module's own parameters: load_state_dict and optimisers update them in place
+    bias: torch.Tensor
     activation: str  # "relu", "sigmoid" or "identity"
 
 
-def _layers(modules: Iterator[nn.Module]) -> list[Layer] | None:
+ACTIVATIONS = {nn.ReLU: "relu", nn.Sigmoid: "sigmoid"}
+
+
+def _layers(modules: Iterable[nn.Module]) -> list[Layer] | None:
     """Linear layers each followed by at most one activation, as nets.py builds them; None otherwise."""
     layers: list[Layer] = []
     for module in modules:
-        if type(module) is nn.Sequential:
-            inner = _layers(iter(module))
+        kind = type(module)
+        if isinstance(module, nn.Sequential) and kind is nn.Sequential:
+            inner = _layers(module)
             if inner is None:
                 return None
             layers += inner
-        elif type(module) is nn.Linear:
-            layers.append(Layer(module, "identity"))
-        elif type(module) in (nn.ReLU, nn.Sigmoid, nn.Identity):
-            if type(module) is nn.Identity:
-                continue
-            if not layers or layers[-1].activation != "identity":
-                return None
-            layers[-1] = Layer(layers[-1].linear, "relu" if type(module) is nn.ReLU else "sigmoid")
-        else:
+        elif isinstance(module, nn.Linear) and kind is nn.Linear and module.bias is not None:
+            layers.append(Layer(module.weight, module.bias, "identity"))
+        elif kind in ACTIVATIONS and layers and layers[-1].activation == "identity":
+            layers[-1] = Layer(layers[-1].weight, layers[-1].bias, ACTIVATIONS[kind])
+        elif kind is not nn.Identity:
             return None
     return layers
 
@@ -56,23 +57,21 @@ class DenseChain:
     def __init__(self, preprocess: Preprocess, layers: list[Layer]):
         self.scale = preprocess.scale
         self.layers = layers
-        self.params = [p for layer in layers for p in (layer.linear.weight, layer.linear.bias)]
+        self.params = [p for layer in layers for p in (layer.weight, layer.bias)]
         # Autograd computes no gradient below the lowest trainable parameter (frozen layers copied from an AE).
-        trainable = [i for i, layer in enumerate(layers) if layer.linear.weight.requires_grad]
+        trainable = [i for i, layer in enumerate(layers) if layer.weight.requires_grad]
         self.lowest = min(trainable, default=len(layers))
 
     @classmethod
     def of(cls, network: nn.Module) -> "DenseChain | None":
         """The chain of a Q-network or auto-encoder of dense layers, or None if it has any other part."""
         if type(network) is QNetwork and not network.preprocess.image:
-            layers = _layers(iter([network.encoder, network.head]))
+            layers = _layers([network.encoder, network.head])
         elif type(network) is AutoEncoder and not network.preprocess.image:
-            layers = _layers(iter([network.encoder, network.decoder]))
+            layers = _layers([network.encoder, network.decoder])
         else:
             return None
-        if not layers or any(layer.linear.bias is None for layer in layers):
-            return None
-        return cls(network.preprocess, layers)
+        return cls(network.preprocess, layers) if layers else None
 
     def input(self, obs: torch.Tensor) -> torch.Tensor:
         """What `Preprocess` makes of vector observations."""
@@ -84,7 +83,7 @@ class DenseChain:
         Call it, and `gradients`, under no_grad: the parameters require gradients, and no graph is wanted."""
         outputs = [x]
         for layer in self.layers:
-            z = F.linear(outputs[-1], layer.linear.weight, layer.linear.bias)
+            z = F.linear(outputs[-1], layer.weight, layer.bias)
             outputs.append(
                 torch.relu(z) if layer.activation == "relu" else torch.sigmoid(z) if layer.activation == "sigmoid" else z
             )
@@ -102,13 +101,12 @@ class DenseChain:
                 grad = torch.where(out > 0, grad, 0.0)  # threshold_backward's values, without an aten call's dispatch
             elif layer.activation == "sigmoid":
                 grad = torch.ops.aten.sigmoid_backward(grad, out)
-            weight, bias = layer.linear.weight, layer.linear.bias
-            if weight.requires_grad:
+            if layer.weight.requires_grad:
                 # addmm(bias, x, weight.t())'s backward: weight.t() is column-major, so autograd takes grad.t() @ x.
-                weight.grad = grad.t().mm(outputs[i])
-                bias.grad = grad.sum(0)
+                layer.weight.grad = grad.t().mm(outputs[i])
+                layer.bias.grad = grad.sum(0)
             if i > self.lowest:
-                grad = grad.mm(weight)
+                grad = grad.mm(layer.weight)
 
 
 def huber_gradient(q: torch.Tensor, y: torch.Tensor, delta: float) -> torch.Tensor:
