@@ -14,6 +14,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from daqn.dense import DenseChain
+
 
 class Evaluator(Protocol):
     """Scores a Q-network's greedy policy; `eval/reward` is the headline metric of every env."""
@@ -54,8 +56,9 @@ class GreedyEpisodes:
         done = np.zeros(len(self.seeds), dtype=bool)
         rng = np.random.default_rng(self.seeds)
         n_actions = int(self.envs.single_action_space.n)  # type: ignore[attr-defined]
+        forward = DenseChain.of(qnet) or qnet  # a dense chain's forward skips the module calls
         while not done.all():
-            actions = qnet(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
+            actions = forward(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
             if self.epsilon > 0:
                 explore = rng.random(len(actions)) < self.epsilon
                 actions = np.where(explore, rng.integers(n_actions, size=len(actions)), actions)

@@ -57,7 +57,8 @@ def test_the_dense_dqn_update_equals_autograds_bit_for_bit(
     moved = False
     for step, batch in enumerate(batches(40, batch_size, torch.Generator().manual_seed(1))):
         before = [p.clone() for p in fast.parameters()]
-        assert update(batch) == learner.update(slow, targets[1], optimisers[1], batch, *settings)
+        fast_out, slow_out = update(batch), learner.update(slow, targets[1], optimisers[1], batch, *settings)
+        assert all(torch.equal(fast_out[key], slow_out[key]) for key in ("loss", "mean_q"))
         for p, q in zip(fast.parameters(), slow.parameters(), strict=True):
             assert torch.equal(p, q)
         moved |= any(not torch.equal(p, b) for p, b in zip(fast.parameters(), before, strict=True))

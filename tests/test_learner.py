@@ -51,7 +51,7 @@ def test_loss_is_half_square_with_inf_delta_and_linear_beyond_a_finite_one():
     def loss(table, delta):  # TD errors of 3 and -0.5 (rewards 1 and -1, terminal, Q of the taken actions -2 and -0.5)
         online, target = TableQ(table), TableQ([[0.0, 0.0], [0.0, 0.0]])
         opt = torch.optim.SGD(online.parameters(), lr=0.0)
-        return learner.update(online, target, opt, batch([1.0, 1.0]), 0.9, False, delta, None)["loss"]
+        return learner.update(online, target, opt, batch([1.0, 1.0]), 0.9, False, delta, None)["loss"].item()
 
     table = [[-2.0, -0.5], [0.0, 0.0]]
     assert loss(table, math.inf) == pytest.approx((0.5 * 3.0**2 + 0.5 * 0.5**2) / 2)
@@ -62,7 +62,7 @@ def test_update_moves_q_of_taken_action_towards_target():
     online, target = TableQ([[0.0, 0.0], [0.0, 0.0]]), TableQ([[0.0, 0.0], [0.0, 0.0]])
     opt = torch.optim.SGD(online.parameters(), lr=1.0)
     out = learner.update(online, target, opt, batch([0.0, 0.0]), gamma=0.0, double_dqn=True, delta_clip=math.inf, grad_clip=None)
-    assert out["loss"] == pytest.approx(0.5 * (1.0 + 1.0) / 2)
+    assert out["loss"].item() == pytest.approx(0.5 * (1.0 + 1.0) / 2)
     # d/dq mean(0.5 (y - q)^2) = -(y - q) / 2 per sample
     torch.testing.assert_close(online.table.data[0], torch.tensor([0.5, -0.5]))
 

@@ -193,7 +193,7 @@ def test_a_loss_that_stops_being_finite_stops_the_run_and_names_the_step(monkeyp
 
         def blows_up_at_the_fifth(batch):
             out = update(batch)
-            return out | {"loss": float("nan")} if state.updates == 4 else out
+            return out | {"loss": torch.tensor(float("nan"))} if state.updates == 4 else out
 
         return blows_up_at_the_fifth
 

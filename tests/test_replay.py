@@ -32,6 +32,17 @@ def test_ring_buffer_overwrites_oldest_and_keeps_dtype():
     torch.testing.assert_close(batch.terminal, (batch.action == 4).float())
 
 
+def test_a_batch_says_on_the_host_whether_any_of_its_transitions_bootstraps():
+    memory, rng = ReplayMemory(10, (1,), np.float32), np.random.default_rng(0)
+    for _ in range(4):
+        memory.add(np.zeros(1), 0, 1.0, np.zeros(1), terminal=True)  # one-step games (RPS)
+    assert not memory.sample(8, rng, CPU).bootstraps  # the target's forward pass is skipped
+    memory.add(np.zeros(1), 0, 1.0, np.zeros(1), terminal=False)
+    batches = [memory.sample(8, rng, CPU) for _ in range(20)]
+    assert all(b.bootstraps == bool((b.terminal == 0).any()) for b in batches)
+    assert any(b.bootstraps for b in batches)
+
+
 @pytest.mark.parametrize("capacity, n", [(100, 60), (40, 130)])  # partly filled, and wrapped around
 def test_keras_rl_sampling_is_without_replacement_and_never_the_newest(capacity, n):
     memory, rng = filled(capacity, n, "keras_rl"), np.random.default_rng(0)

@@ -17,14 +17,14 @@ from daqn.dense import DenseChain, huber_gradient
 from daqn.dqn.replay import Batch
 from daqn.nets import evaluating
 
-Update = Callable[[Batch], dict[str, float]]
+Update = Callable[[Batch], dict[str, torch.Tensor]]
 
 
 @torch.no_grad()
 def td_target(batch: Batch, online: Callable, target: Callable, gamma: float, double_dqn: bool) -> torch.Tensor:
-    live = batch.terminal == 0  # only these bootstrap; a batch of terminals (RPS) needs no forward pass
-    if not live.any():
+    if not batch.bootstraps:  # a batch of terminals (RPS) needs no forward pass
         return batch.reward.clone()
+    live = batch.terminal == 0
     # The whole batch through the target (a masked subset costs more in indexing than its rows
     # in compute); the terminal rows' bootstrap is then dropped, not multiplied by zero (inf * 0).
     next_q = target(batch.next_obs)
@@ -44,8 +44,9 @@ def update(
     double_dqn: bool,
     delta_clip: float,
     grad_clip: float | None,
-) -> dict[str, float]:
-    """One gradient step on a sampled batch; returns the loss and mean Q of the taken actions.
+) -> dict[str, torch.Tensor]:
+    """One gradient step on a sampled batch; returns the loss and mean Q of the taken actions, as
+    tensors on the batch's device (reading them would wait for the device: the loop reads them per log window).
 
     As in Keras, targets are predicted in inference mode and the loss in training mode (dropout).
     """
@@ -61,7 +62,7 @@ def update(
     if grad_clip is not None:
         nn.utils.clip_grad_norm_(online.parameters(), grad_clip)
     optimizer.step()
-    return {"loss": loss.item(), "mean_q": q.mean().item()}
+    return {"loss": loss.detach(), "mean_q": q.detach().mean()}
 
 
 @torch.no_grad()
@@ -74,7 +75,7 @@ def dense_update(
     double_dqn: bool,
     delta_clip: float,
     grad_clip: float | None,
-) -> dict[str, float]:
+) -> dict[str, torch.Tensor]:
     """`update` for dense networks, kernel for kernel what autograd runs (no dropout to switch off)."""
     y = td_target(batch, online, target, gamma, double_dqn)
     outputs = online.forward(online.input(batch.obs))
@@ -87,7 +88,7 @@ def dense_update(
     if grad_clip is not None:
         nn.utils.clip_grad_norm_(online.params, grad_clip)
     optimizer.step()
-    return {"loss": loss.item(), "mean_q": q.mean().item()}
+    return {"loss": loss, "mean_q": q.mean()}
 
 
 def updater(

@@ -138,7 +138,26 @@ def train(
     timelimit_terminal, episode_end_update = bool(semantics.timelimit_terminal), bool(semantics.episode_end_update)
     update = learner.updater(state.qnet, state.target, state.optimizer, gamma, double_dqn, delta_clip, grad_clip)
 
+    pending: list[tuple[int, int, dict[str, torch.Tensor]]] = []  # (step, update, losses) not read from the device yet
+
+    def settle() -> None:
+        """Read the pending losses into the window: one wait for the device per window, not one per
+        update. A loss that is not finite stops the run, naming the step and update it came from."""
+        if not pending:
+            return
+        losses, mean_q = (torch.stack([out[key] for _, _, out in pending]).tolist() for key in ("loss", "mean_q"))
+        for (step, update, _), loss in zip(pending, losses, strict=True):
+            if not math.isfinite(loss):
+                raise FloatingPointError(
+                    f"the DQN loss became {loss} at step {step} (update {update}); "
+                    "lower agent.lr or set agent.grad_clip / agent.delta_clip"
+                )
+        state.window["loss"] += losses
+        state.window["mean_q"] += mean_q
+        pending.clear()
+
     def run_evaluation():
+        settle()  # no evaluation of a network whose loss already diverged
         with evaluating(state.qnet), stopwatch.stage("evaluation"):
             metrics = evaluate(state.qnet)
         state.history.append((state.step, metrics))
@@ -152,13 +171,7 @@ def train(
             batch = state.replay.sample(batch_size, state.rng, device)
             out = update(batch)
             state.updates += 1
-            if not math.isfinite(out["loss"]):
-                raise FloatingPointError(
-                    f"the DQN loss became {out['loss']} at step {step} (update {state.updates}); "
-                    "lower agent.lr or set agent.grad_clip / agent.delta_clip"
-                )
-            state.window["loss"].append(out["loss"])
-            state.window["mean_q"].append(out["mean_q"])
+            pending.append((step, state.updates, out))
             if not hard_every:
                 learner.soft_update(target_params, online_params, tau)
         if hard_every and step % hard_every == 0:
@@ -208,6 +221,7 @@ def train(
             progress.advance()
 
             if state.step % log_every == 0 or state.step == steps:
+                settle()
                 elapsed = time.perf_counter() - clock
                 metrics = {f"train/{k}": float(np.mean(v)) for k, v in state.window.items() if v}
                 metrics |= {
@@ -222,10 +236,12 @@ def train(
                 run_evaluation()
             due = checkpoint_every and state.step // checkpoint_every > state.checkpointed // checkpoint_every
             if checkpoint and due and obs is None and state.step < steps:
+                settle()  # a checkpoint holds numbers, and only of a run that has not diverged
                 state.checkpointed, state.env_rng = state.step, env.unwrapped.np_random.bit_generator.state
                 checkpoint(state)
             if state.step % log_every == 0 or state.step % eval_every == 0:
                 clock, clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
+    settle()
     if checkpoint:
         state.checkpointed = state.step
         checkpoint(state)

@@ -34,6 +34,7 @@ class Batch(NamedTuple):
     reward: torch.Tensor  # float32
     next_obs: torch.Tensor
     terminal: torch.Tensor  # float32: 1 = the target does not bootstrap
+    bootstraps: bool = True  # whether any row bootstraps, known on the host (asking the device would wait for it)
 
 
 class Replay:
@@ -89,8 +90,11 @@ class Replay:
         raise NotImplementedError
 
     def _batch(self, obs: np.ndarray, idx: np.ndarray, next_obs: np.ndarray, device: torch.device) -> Batch:
-        arrays = (obs, self.action[idx], self.reward[idx], next_obs, self.terminal[idx])
-        return Batch(*(torch.from_numpy(a).to(device) for a in arrays))
+        terminal = self.terminal[idx]
+        obs_t, action, reward, next_obs_t, terminal_t = (
+            torch.from_numpy(a).to(device) for a in (obs, self.action[idx], self.reward[idx], next_obs, terminal)
+        )
+        return Batch(obs_t, action, reward, next_obs_t, terminal_t, bootstraps=bool((terminal == 0).any()))
 
     def __len__(self) -> int:
         return self.size
