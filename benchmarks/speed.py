@@ -55,6 +55,17 @@ def timed(work: Callable[[], float], repeats: int) -> tuple[float, float, float]
     return statistics.median(values), min(values), max(values)
 
 
+def summaries(rounds: list[list[float]]) -> list[tuple[float, float, float]]:
+    """Median, min and max of each measure over rounds (one value of every measure per round)."""
+    return [(statistics.median(v), min(v), max(v)) for v in zip(*rounds, strict=True)]
+
+
+def interleaved(works: list[Callable[[], float]], repeats: int) -> list[tuple[float, float, float]]:
+    """`timed` for measures to be compared: rounds of all of them rather than blocks of repeats, as
+    this shared machine's speed drifts by tens of percent over minutes."""
+    return summaries([[work() for work in works] for _ in range(repeats)])
+
+
 def row(name: str, figure: tuple[float, float, float], unit: str, ratio: str = "") -> None:
     median, low, high = figure
     print(f"| {name} | {median:,.2f} {unit} | {low:,.2f}–{high:,.2f} | {ratio} |", flush=True)
@@ -125,10 +136,9 @@ def bare_cartpole() -> float:
 
 
 def cartpole(repeats: int) -> None:
-    # Rounds of all three rather than three blocks of repeats: this shared machine's speed drifts
-    # by tens of percent over minutes, and a ratio should compare runs made side by side.
+    # The ratios within each round too: runs made side by side.
     rounds = [[f() for f in (project_cartpole, sb3_cartpole, bare_cartpole)] for _ in range(repeats)]
-    ours, sb3, bare = ((statistics.median(v), min(v), max(v)) for v in zip(*rounds, strict=True))
+    ours, sb3, bare = summaries(rounds)
 
     def ratio(other: int, name: str) -> str:
         within = [r[0] / r[other] for r in rounds]
@@ -193,7 +203,7 @@ def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats
             opt.step()
         return (time.perf_counter() - start) / calls * 1000
 
-    ours, bare = timed(full_step, repeats), timed(bare_step, repeats)
+    ours, bare = interleaved([full_step, bare_step], repeats)
     row(f"conv DQN step, {name}: this project", ours, "ms", f"{ours[0] / bare[0] - 1:+.0%} over bare")
     row(f"conv DQN step, {name}: bare (same arithmetic, ready batch)", bare, "ms")
 

@@ -36,7 +36,8 @@ def test_a_batch_says_on_the_host_whether_any_of_its_transitions_bootstraps():
     memory, rng = ReplayMemory(10, (1,), np.float32), np.random.default_rng(0)
     for _ in range(4):
         memory.add(np.zeros(1), 0, 1.0, np.zeros(1), terminal=True)  # one-step games (RPS)
-    assert not memory.sample(8, rng, CPU).bootstraps  # the target's forward pass is skipped
+    terminal_only = memory.sample(8, rng, CPU)
+    assert not terminal_only.bootstraps and terminal_only.next_obs is None  # no target forward, no next stacks to gather
     memory.add(np.zeros(1), 0, 1.0, np.zeros(1), terminal=False)
     batches = [memory.sample(8, rng, CPU) for _ in range(20)]
     assert all(b.bootstraps == bool((b.terminal == 0).any()) for b in batches)

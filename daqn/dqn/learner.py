@@ -24,6 +24,7 @@ Update = Callable[[Batch], dict[str, torch.Tensor]]
 def td_target(batch: Batch, online: Callable, target: Callable, gamma: float, double_dqn: bool) -> torch.Tensor:
     if not batch.bootstraps:  # a batch of terminals (RPS) needs no forward pass
         return batch.reward.clone()
+    assert batch.next_obs is not None, "a batch that bootstraps carries its next observations"
     live = batch.terminal == 0
     # The whole batch through the target (a masked subset costs more in indexing than its rows
     # in compute); the terminal rows' bootstrap is then dropped, not multiplied by zero (inf * 0).

@@ -16,6 +16,7 @@ Two memories: `ReplayMemory` stores each transition's observation and next obser
 and rebuilds both stacks from indices, as keras-rl's SequentialMemory and DQN Zoo do.
 """
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -32,7 +33,7 @@ class Batch(NamedTuple):
     obs: torch.Tensor  # observations, in their stored dtype
     action: torch.Tensor  # int64
     reward: torch.Tensor  # float32
-    next_obs: torch.Tensor
+    next_obs: torch.Tensor | None  # None when no row bootstraps (one-step games): nothing would read it
     terminal: torch.Tensor  # float32: 1 = the target does not bootstrap
     bootstraps: bool = True  # whether any row bootstraps, known on the host (asking the device would wait for it)
 
@@ -89,12 +90,15 @@ class Replay:
     def sample(self, batch_size: int, rng: np.random.Generator, device: torch.device) -> Batch:
         raise NotImplementedError
 
-    def _batch(self, obs: np.ndarray, idx: np.ndarray, next_obs: np.ndarray, device: torch.device) -> Batch:
+    def _batch(self, obs: np.ndarray, idx: np.ndarray, next_obs: Callable[[], np.ndarray], device: torch.device) -> Batch:
+        """The batch of slots `idx`; `next_obs` gathers their next observations, if any row bootstraps."""
         terminal = self.terminal[idx]
-        obs_t, action, reward, next_obs_t, terminal_t = (
-            torch.from_numpy(a).to(device) for a in (obs, self.action[idx], self.reward[idx], next_obs, terminal)
+        bootstraps = bool((terminal == 0).any())
+        obs_t, action, reward, terminal_t = (
+            torch.from_numpy(a).to(device) for a in (obs, self.action[idx], self.reward[idx], terminal)
         )
-        return Batch(obs_t, action, reward, next_obs_t, terminal_t, bootstraps=bool((terminal == 0).any()))
+        next_obs_t = torch.from_numpy(next_obs()).to(device) if bootstraps else None
+        return Batch(obs_t, action, reward, next_obs_t, terminal_t, bootstraps=bootstraps)
 
     def __len__(self) -> int:
         return self.size
@@ -143,7 +147,7 @@ class ReplayMemory(Replay):
 
     def sample(self, batch_size: int, rng: np.random.Generator, device: torch.device) -> Batch:
         idx = self._slots(self._logical(batch_size, rng))
-        return self._batch(self.obs[idx], idx, self.next_obs[idx], device)
+        return self._batch(self.obs[idx], idx, lambda: self.next_obs[idx], device)
 
 
 class FrameReplay(Replay):
@@ -190,7 +194,7 @@ class FrameReplay(Replay):
         # Once the ring has wrapped, the oldest K - 1 slots' earlier frames are overwritten: not sampled.
         low = self.stack - 1 if self.size == self.capacity else 0
         logical = self._logical(batch_size, rng, low)
-        return self._batch(self._stacks(logical), self._slots(logical), self._stacks(logical + 1), device)
+        return self._batch(self._stacks(logical), self._slots(logical), lambda: self._stacks(logical + 1), device)
 
 
 def make(capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, sampling: str, frame_stack: int) -> Replay:
