@@ -5,7 +5,7 @@ target  y = r + gamma * (1 - terminal) * Q_target(s', a*)
 loss    Huber(y - Q(s, a)) with threshold delta_clip; delta_clip = inf gives 0.5 * x^2
 
 Networks of dense layers alone take the same step with backpropagation written out (daqn.dense):
-the same numbers at about half the time of autograd's.
+the same numbers in about 60% of autograd's time.
 """
 
 from collections.abc import Callable

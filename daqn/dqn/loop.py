@@ -146,10 +146,10 @@ def train(
         if not pending:
             return
         losses, mean_q = (torch.stack([out[key] for _, _, out in pending]).tolist() for key in ("loss", "mean_q"))
-        for (step, update, _), loss in zip(pending, losses, strict=True):
+        for (step, number, _), loss in zip(pending, losses, strict=True):
             if not math.isfinite(loss):
                 raise FloatingPointError(
-                    f"the DQN loss became {loss} at step {step} (update {update}); "
+                    f"the DQN loss became {loss} at step {step} (update {number}); "
                     "lower agent.lr or set agent.grad_clip / agent.delta_clip"
                 )
         state.window["loss"] += losses
