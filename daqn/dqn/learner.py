@@ -66,32 +66,6 @@ def update(
     return {"loss": loss.detach(), "mean_q": q.detach().mean()}
 
 
-@torch.no_grad()
-def dense_update(
-    online: DenseChain,
-    target: DenseChain,
-    optimizer: torch.optim.Optimizer,
-    batch: Batch,
-    gamma: float,
-    double_dqn: bool,
-    delta_clip: float,
-    grad_clip: float | None,
-) -> dict[str, torch.Tensor]:
-    """`update` for dense networks, kernel for kernel what autograd runs (no dropout to switch off)."""
-    y = td_target(batch, online, target, gamma, double_dqn)
-    outputs = online.forward(online.input(batch.obs))
-    index = batch.action.unsqueeze(1)
-    q = outputs[-1].gather(1, index).squeeze(1)
-    loss = nn.functional.huber_loss(q, y, delta=float(delta_clip))
-    grad_q = huber_gradient(q, y, float(delta_clip))
-    grad = torch.zeros_like(outputs[-1]).scatter_add_(1, index, grad_q.unsqueeze(1))  # gather's backward
-    online.gradients(outputs, grad)
-    if grad_clip is not None:
-        nn.utils.clip_grad_norm_(online.params, grad_clip)
-    optimizer.step()
-    return {"loss": loss, "mean_q": q.mean()}
-
-
 def updater(
     online: nn.Module,
     target: nn.Module,
@@ -101,12 +75,28 @@ def updater(
     delta_clip: float,
     grad_clip: float | None,
 ) -> Update:
-    """The update step for these networks: `dense_update` where both are dense chains, else `update`."""
+    """The update step for these networks: `update`, or where both are dense chains the same step
+    kernel for kernel as autograd runs it (daqn.dense; no dropout to switch off)."""
     online_chain, target_chain = DenseChain.of(online), DenseChain.of(target)
-    if online_chain is not None and target_chain is not None:
-        chains = online_chain, target_chain
-        return lambda batch: dense_update(*chains, optimizer, batch, gamma, double_dqn, delta_clip, grad_clip)
-    return lambda batch: update(online, target, optimizer, batch, gamma, double_dqn, delta_clip, grad_clip)
+    if online_chain is None or target_chain is None:
+        return lambda batch: update(online, target, optimizer, batch, gamma, double_dqn, delta_clip, grad_clip)
+    chain, delta = online_chain, float(delta_clip)
+
+    @torch.no_grad()
+    def dense_update(batch: Batch) -> dict[str, torch.Tensor]:
+        y = td_target(batch, chain, target_chain, gamma, double_dqn)
+        outputs = chain.forward(chain.input(batch.obs))
+        index = batch.action.unsqueeze(1)
+        q = outputs[-1].gather(1, index).squeeze(1)
+        loss = nn.functional.huber_loss(q, y, delta=delta)
+        grad_q = huber_gradient(q, y, delta).unsqueeze(1)
+        chain.gradients(outputs, torch.zeros_like(outputs[-1]).scatter_add_(1, index, grad_q))  # gather's backward first
+        if grad_clip is not None:
+            nn.utils.clip_grad_norm_(chain.params, grad_clip)
+        optimizer.step()
+        return {"loss": loss, "mean_q": q.mean()}
+
+    return dense_update
 
 
 @torch.no_grad()

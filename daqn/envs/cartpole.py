@@ -44,7 +44,7 @@ class PaperCartPoleVector(CartPoleVectorEnv):
         self.theta_threshold_radians = _failure_angle(angle_limit_deg)
         self.single_observation_space = _observation_space(angle_limit_deg, self.x_threshold)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self.generators = [seeding.np_random()[0] for _ in range(num_envs)]
+        self.generators: list[np.random.Generator] = []  # one per env, made by reset (the parent asserts a reset first)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         if options:
