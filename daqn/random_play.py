@@ -1,8 +1,10 @@
-"""The score of a uniformly random policy, measured exactly as a run's evaluation measures its agent.
+"""The scores of policies that ignore what they see, measured exactly as a run's evaluation measures its agent.
 
 python -m daqn.random_play [env=... | preset=...] [seed=0,1,2 via -m]
-The env's own evaluator (the same episodes, trials and caps as seed k's runs) plays a policy
-whose Q values are uniform noise: the floor a trained agent must clear.
+The env's own evaluator (the same episodes, trials and caps as seed k's runs) plays a uniformly
+random policy and each action held throughout. The best of them is the floor a trained agent must
+clear: in Breakout's test games holding LEFT scores about 10 points where random play scores 1,
+so a score near 10 says nothing about learning on its own.
 """
 
 import torch
@@ -11,6 +13,8 @@ from torch import nn
 
 from daqn import envs
 from daqn.cli import hydra_app
+
+RANDOM = "random"
 
 
 class UniformQ(nn.Module):
@@ -26,16 +30,39 @@ class UniformQ(nn.Module):
         return torch.rand(len(obs), self.n_actions, generator=self.generator)
 
 
-def run(cfg: DictConfig) -> dict[str, float]:
+class ConstantQ(nn.Module):
+    """Q values that put one action first for every observation: the policy that always plays it."""
+
+    def __init__(self, n_actions: int, action: int):
+        super().__init__()
+        self.q = nn.Parameter(nn.functional.one_hot(torch.tensor(action), n_actions).float(), requires_grad=False)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.q.expand(len(obs), -1)
+
+
+def run(cfg: DictConfig) -> dict[str, dict[str, float]]:
+    """The evaluator's metrics for the random policy (key "random") and for each action held (by its name)."""
     plugin = envs.plugin(cfg.env)
     plugin.check_evaluation(cfg.eval)
     env = plugin.make()
-    evaluator = plugin.evaluator(cfg)
-    metrics = evaluator(UniformQ(int(env.action_space.n), cfg.seed))  # type: ignore[attr-defined]
-    evaluator.close()
+    n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
+    policies: dict[str, nn.Module] = {RANDOM: UniformQ(n_actions, cfg.seed)}
+    policies |= {name: ConstantQ(n_actions, a) for a, name in enumerate(plugin.action_names(env))}
     env.close()
-    print(f"random play on {cfg.env.name}, seed {cfg.seed}: " + ", ".join(f"{k}={v:.4g}" for k, v in metrics.items()), flush=True)
-    return metrics
+    evaluator = plugin.evaluator(cfg)
+    scores = {}
+    for name, policy in policies.items():
+        scores[name] = evaluator(policy)
+        shown = ", ".join(f"{k}={v:.4g}" for k, v in scores[name].items())
+        print(f"{name} on {cfg.env.name}, seed {cfg.seed}: {shown}", flush=True)
+    evaluator.close()
+    return scores
+
+
+def floor(scores: dict[str, dict[str, float]], metric: str) -> float:
+    """The best score among the policies that ignore their input."""
+    return max(metrics[metric] for metrics in scores.values())
 
 
 main = hydra_app("config", run)

@@ -9,7 +9,7 @@ import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
 
-from daqn import envs, random_play
+from daqn import envs, evaluate, random_play
 from daqn.data import imageset, synthetic
 from daqn.dqn import replay
 from daqn.envs.plugin import EnvPlugin
@@ -180,7 +180,9 @@ def test_random_play_scores_a_uniform_policy_with_the_envs_own_evaluator():
     picks = uniform(torch.zeros(40_000, 1)).argmax(dim=1)
     np.testing.assert_allclose(np.bincount(picks.numpy(), minlength=4) / 40_000, 0.25, atol=0.01)
     cfg = make_cfg("eval.episodes=60")
-    metrics = random_play.run(cfg)
+    scores = random_play.run(cfg)
+    assert set(scores) == {"random", "push left", "push right"}
+    metrics = scores["random"]
     assert set(metrics) == {"eval/reward", "eval/reward_std"}
     # The same game played by hand with uniform actions: the two means agree within their noise.
     env, rng, returns = envs.plugin(cfg.env).make(), np.random.default_rng(1), []
@@ -193,6 +195,24 @@ def test_random_play_scores_a_uniform_policy_with_the_envs_own_evaluator():
         returns.append(total)
     noise = np.sqrt((metrics["eval/reward_std"] ** 2 + np.var(returns)) / 60)
     assert abs(metrics["eval/reward"] - np.mean(returns)) < 4 * noise
+    assert random_play.floor(scores, "eval/reward") == max(m["eval/reward"] for m in scores.values())
+
+
+def test_random_play_holds_each_action_as_the_evaluator_plays_it():
+    """A held action scores what the game gives for pushing one way all episode, on the evaluator's seeds."""
+    cfg = make_cfg("eval.episodes=5")
+    scores = random_play.run(cfg)
+    env = envs.plugin(cfg.env).make()
+    for action, name in enumerate(["push left", "push right"]):
+        held = []
+        for seed in evaluate.episode_seeds(cfg.seed, cfg.eval.episodes, cfg.eval.seed_offset):
+            env.reset(seed=seed)
+            total, done = 0.0, False
+            while not done:
+                _, reward, terminated, truncated, _ = env.step(action)
+                total, done = total + reward, terminated or truncated
+            held.append(total)
+        assert scores[name]["eval/reward"] == pytest.approx(np.mean(held))
 
 
 def test_breakout_continues_its_randomness_from_a_saved_generator():
@@ -235,3 +255,24 @@ def test_breakout_fire_on_reset_serves_the_ball():
 
     assert steps_to_lose_a_life(fire=False) is None
     assert steps_to_lose_a_life(fire=True) is not None
+
+
+def test_breakout_life_loss_ends_the_episode_not_the_game():
+    """With terminal_on_life_loss each life is an episode of one game: a reset after a lost life goes on
+    with the same game (fewer lives, the emulator's frame count running on); after game over it restarts."""
+    env = gym.make("daqn/Breakout-v0", fire_on_reset=True, terminal_on_life_loss=True, max_episode_steps=5000)
+    ale = env.unwrapped._game.unwrapped.ale
+    _, info = env.reset(seed=0)
+    lives, frame = [info["lives"]], ale.getEpisodeFrameNumber()
+    while True:
+        terminated = truncated = False
+        while not (terminated or truncated):
+            _, _, terminated, truncated, info = env.step(0)  # standing still loses every serve
+        assert terminated and not truncated
+        _, info = env.reset()
+        if info["lives"] == 5:
+            break
+        assert info["lives"] == lives[-1] - 1 and ale.getEpisodeFrameNumber() > frame  # the same game, going on
+        lives.append(info["lives"])
+        frame = ale.getEpisodeFrameNumber()
+    assert lives == [5, 4, 3, 2, 1] and ale.getEpisodeFrameNumber() < frame  # game over: a new game

@@ -21,6 +21,41 @@ from daqn.errors import number_in, positive_int
 from daqn.evaluate import GreedyEpisodes, episode_seeds
 
 
+class EpisodicLife(gym.Wrapper):
+    """A lost life ends the episode but not the game (Mnih 2015; Baselines' EpisodicLifeEnv): the next
+    reset goes on with the same game by one no-op step, and restarts it only after game over, a time
+    limit or a seeded reset. gymnasium's `AtariPreprocessing(terminal_on_life_loss=True)` restarts the
+    game at every reset instead, so an agent trained on it only ever plays a game's first life: with
+    the reduced preset one scored 2-4 in the first life of a test game and nothing in lives 2-5.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._lives, self._game_over = 0, True
+
+    def _ale_lives(self) -> int:
+        return self.env.unwrapped.ale.lives()  # type: ignore[attr-defined]
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._game_over = terminated or truncated
+        lives = self._ale_lives()
+        # lives > 0: some games sit at 0 lives for frames before game over; only that ends them
+        terminated = terminated or 0 < lives < self._lives
+        self._lives = lives
+        return obs, reward, terminated, truncated, info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if self._game_over or seed is not None:
+            obs, info = self.env.reset(seed=seed, options=options)
+        else:
+            obs, _, terminated, truncated, info = self.env.step(0)  # NOOP: the game goes on
+            if terminated or truncated:
+                obs, info = self.env.reset(options=options)
+        self._lives, self._game_over = self._ale_lives(), False
+        return obs, info
+
+
 class Breakout(gym.Env):
     """Breakout with BreakoutDeterministic-v4's settings, preprocessed; observations (size, size, stack) uint8.
 
@@ -51,9 +86,10 @@ class Breakout(gym.Env):
             render_mode=render_mode,
         )
         # frame_skip=1: the emulator already repeats each action for 4 frames (the Deterministic env's way).
-        preprocessed = AtariPreprocessing(
-            game, noop_max=noop_max, frame_skip=1, screen_size=screen_size, terminal_on_life_loss=terminal_on_life_loss
-        )
+        preprocessed: gym.Env = AtariPreprocessing(game, noop_max=noop_max, frame_skip=1, screen_size=screen_size)
+        if terminal_on_life_loss:
+            preprocessed = EpisodicLife(preprocessed)
+        # Zeros before an episode's first frame, a continued game's episodes included (as FrameReplay rebuilds them)
         self._game = FrameStackObservation(preprocessed, frame_stack, padding_type="zero")
         # Frames last: DAQN's image observations are (H, W, C); the replay keeps the newest frame of each.
         self.observation_space = gym.spaces.Box(0, 255, (screen_size, screen_size, frame_stack), np.uint8)
