@@ -60,11 +60,6 @@ def run(cfg: DictConfig) -> dict[str, dict[str, float]]:
     return scores
 
 
-def floor(scores: dict[str, dict[str, float]], metric: str) -> float:
-    """The best score among the policies that ignore their input."""
-    return max(metrics[metric] for metrics in scores.values())
-
-
 main = hydra_app("config", run)
 
 if __name__ == "__main__":

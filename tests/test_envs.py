@@ -195,7 +195,6 @@ def test_random_play_scores_a_uniform_policy_with_the_envs_own_evaluator():
         returns.append(total)
     noise = np.sqrt((metrics["eval/reward_std"] ** 2 + np.var(returns)) / 60)
     assert abs(metrics["eval/reward"] - np.mean(returns)) < 4 * noise
-    assert random_play.floor(scores, "eval/reward") == max(m["eval/reward"] for m in scores.values())
 
 
 def test_random_play_holds_each_action_as_the_evaluator_plays_it():

@@ -1,19 +1,21 @@
 # @package _global_
 # Breakout cut to fit a 2-core CPU: the same 88x88x4 input and Nature network as the full protocol,
-# with fewer pretraining frames, steps and test games. One job: about 10 minutes on one core.
-# To see any learning in 30k steps (the full protocol has 1.25M), a lost life ends a training
-# episode, exploration anneals over the first 15k steps and the target net syncs every 2k steps.
+# with fewer pretraining frames, steps and test games. One job: about 15-20 minutes on one core.
+# To see learning in 50k steps (the full protocol has 1.25M), a lost life ends a training episode
+# (the game goes on), exploration anneals over the first 15k steps and the target net syncs every
+# 250 steps: each sync is one Bellman backup, and at 2k steps a 30k-step run made 15 of them,
+# too few to carry a brick's reward back to the paddle's move (mean Q stayed near 0.05).
 # Use: python run.py preset=atari_small pretrain=all      (a study: python run.py sweeps=breakout_small -m)
 defaults:
   - override /env: atari
 
 env:
   corpus_samples: 20000        # ours (paper 100k)
-  terminal_on_life_loss: true  # ours: more terminal signal per frame; evaluation still plays whole games
+  terminal_on_life_loss: true  # Mnih 2015's (keras-rl's example has none): more terminal signal; test games stay whole
   max_episode_steps: 4500      # ours: caps a test game at 18k emulator frames (5 minutes)
 
 train:
-  steps: 30000
+  steps: 50000
   log_every: 500
   checkpoint_every: 10000
 
@@ -22,9 +24,9 @@ eval:
   episodes: 10
 
 agent:
-  memory: 30000
+  memory: 50000
   warmup: 2000
-  target_update: 2000
+  target_update: 250
   exploration:
     eps_steps: 15000
 
