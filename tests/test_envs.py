@@ -268,6 +268,7 @@ def test_breakout_life_loss_ends_the_episode_not_the_game():
         while not (terminated or truncated):
             _, _, terminated, truncated, info = env.step(0)  # standing still loses every serve
         assert terminated and not truncated
+        assert info["game_over"] == (lives[-1] == 1)  # what a checkpoint waits for
         _, info = env.reset()
         if info["lives"] == 5:
             break

@@ -219,3 +219,30 @@ def test_a_checkpoint_without_its_replay_resumes_by_refilling_it():
     updates = resumed.updates
     run(resumed, light["step"] + 20)  # the first step after resuming refills the replay; training goes on
     assert len(resumed.replay) == 20 and resumed.updates == updates + 19  # one step waits for a second transition
+
+
+class Lives(gym.Env):
+    """Episodes of 10 steps, each one life of a game of three (info "game_over" as daqn.envs.atari.EpisodicLife says it)."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self):
+        self.t = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(4, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        ended = self.t % 10 == 0
+        return np.full(4, self.t, np.float32), 0.0, ended, False, {"game_over": ended and self.t % 30 == 0}
+
+
+def test_checkpoints_wait_for_an_episode_that_ends_the_game():
+    env, cfg, saved = Lives(), agent(warmup=5), []
+    state = make_state(env, cfg)
+    loop.train(state, env, cfg, STANDARD, 100, evaluate=lambda q: {"eval/x": 0.0}, log_metrics=lambda m, s: None,
+               eval_every=100, log_every=100, seed=0, checkpoint=lambda s: saved.append(s.step), checkpoint_every=15)  # fmt: skip
+    assert saved == [30, 60, 90, 100]  # not at 20, 40, 50, 70, 80: lives of a game that goes on; 100: the end

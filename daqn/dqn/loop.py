@@ -195,6 +195,9 @@ def train(
         env.unwrapped.np_random.bit_generator.state = state.env_rng
         obs = None
     episode_reward = 0.0
+    # An episode may be one life of a longer game (info "game_over": False, daqn.envs.atari.EpisodicLife):
+    # a resumed run's fresh env starts a new game, so checkpoints wait for an episode that ends the game.
+    restartable = True
     clock, clock_step = time.perf_counter(), state.step
     with Progress(steps, "DQN training", "steps", start=state.step) as progress:
         while state.step < steps:
@@ -202,7 +205,7 @@ def train(
             if obs is None:
                 obs, _ = env.reset()
             action = explorer.act(partial(q_values, obs), n_actions, step, state.rng)
-            next_obs, reward, terminated, truncated, _ = env.step(action)
+            next_obs, reward, terminated, truncated, info = env.step(action)
             terminal = terminated or (truncated and timelimit_terminal)
             state.replay.add(obs, action, float(reward), next_obs, terminal)
             episode_reward += float(reward)
@@ -217,6 +220,7 @@ def train(
                 if episode_end_update:
                     backward(step + 1)
                 obs = None  # the next step starts with a reset
+                restartable = info.get("game_over", True)
             state.step = step + 1
             progress.advance()
 
@@ -235,7 +239,7 @@ def train(
             if state.step % eval_every == 0 or state.step == steps:
                 run_evaluation()
             due = checkpoint_every and state.step // checkpoint_every > state.checkpointed // checkpoint_every
-            if checkpoint and due and obs is None and state.step < steps:
+            if checkpoint and due and obs is None and restartable and state.step < steps:
                 settle()  # a checkpoint holds numbers, and only of a run that has not diverged
                 state.checkpointed, state.env_rng = state.step, env.unwrapped.np_random.bit_generator.state
                 checkpoint(state)

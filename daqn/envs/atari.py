@@ -27,6 +27,8 @@ class EpisodicLife(gym.Wrapper):
     limit or a seeded reset. gymnasium's `AtariPreprocessing(terminal_on_life_loss=True)` restarts the
     game at every reset instead, so an agent trained on it only ever plays a game's first life: with
     the reduced preset one scored 2-4 in the first life of a test game and nothing in lives 2-5.
+    Each step's info says `game_over`: only there does a fresh env's reset continue the run exactly
+    (the DQN loop checkpoints at such an episode end).
     """
 
     def __init__(self, env: gym.Env):
@@ -43,7 +45,7 @@ class EpisodicLife(gym.Wrapper):
         # lives > 0: some games sit at 0 lives for frames before game over; only that ends them
         terminated = terminated or 0 < lives < self._lives
         self._lives = lives
-        return obs, reward, terminated, truncated, info
+        return obs, reward, terminated, truncated, info | {"game_over": self._game_over}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if self._game_over or seed is not None:
