@@ -221,23 +221,18 @@ def test_a_checkpoint_without_its_replay_resumes_by_refilling_it():
     assert len(resumed.replay) == 20 and resumed.updates == updates + 19  # one step waits for a second transition
 
 
-class Lives(gym.Env):
+class Lives(Corridor):
     """Episodes of 10 steps, each one life of a game of three (info "game_over" as daqn.envs.atari.EpisodicLife says it)."""
 
-    observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
-    action_space = gym.spaces.Discrete(2)
-
     def __init__(self):
-        self.t = 0
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(4, np.float32), {}
+        super().__init__(terminate_at=10)
+        self.lives = 3
 
     def step(self, action):
-        self.t += 1
-        ended = self.t % 10 == 0
-        return np.full(4, self.t, np.float32), 0.0, ended, False, {"game_over": ended and self.t % 30 == 0}
+        obs, reward, terminated, truncated, _ = super().step(action)
+        if terminated:
+            self.lives = self.lives - 1 or 3
+        return obs, reward, terminated, truncated, {"game_over": terminated and self.lives == 3}
 
 
 def test_checkpoints_wait_for_an_episode_that_ends_the_game():

@@ -63,7 +63,8 @@ class Breakout(gym.Env):
 
     `max_episode_steps` caps a game at 4x that many emulator frames (108k: 30 minutes of play, as
     ALE's v5 does); `clip_rewards` clips each reward to [-1, 1] (for training, as Mnih 2015);
-    `fire_on_reset` serves the ball at the start of each episode (OpenAI Baselines' FireResetEnv).
+    `fire_on_reset` serves the ball at the start of each episode (OpenAI Baselines' FireResetEnv);
+    `terminal_on_life_loss` makes each life an episode of a game that goes on (EpisodicLife).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 15}  # noqa: RUF012  (60 Hz / 4; gymnasium: per instance)
