@@ -12,4 +12,5 @@ REPORTED = {
 }
 # RPS pre-experiment, Table I: test accuracy (%) after 80 epochs.
 CLASSIFIER_ACCURACY = {"i": 95.7, "ii": 97.2, "iii": 97.8, "iv": 97.6, "v": 97.1}
-DEFAULT_METRIC = {"cartpole": "eval/reward", "atari": "eval/reward", "rps": "eval/win_ratio"}
+# env -> (metric, level a policy reaches by chance): RPS's uniform random hand wins a third of the rounds.
+CHANCE = {"rps": ("eval/win_ratio", 1 / 3)}

@@ -1,145 +1,118 @@
-"""Redraw the paper's comparison from MLflow: learning curves and the results table.
+"""Redraw the paper's comparison from MLflow: the verdict, the results table, learning curves and
+rliable-style aggregates.
 
-python -m analysis.report --experiment daqn-cartpole [--sweep-id ID | --parent RUN_ID]
+python -m analysis.report --experiment daqn-cartpole [--parent RUN_ID | --sweep-id DIR] [--protocol P]
                           [--metric eval/reward] [--at-step 3000] [--threshold 190] --out reports/cartpole
 
-Writes curves.png/.pdf, results.md/.csv (and logs them, with per-method summary metrics, to the
-sweep's parent run when the selection names one). A sweep does this itself when it ends.
+Each replicate (variant, protocol, seed) counts once, as its newest finished run, and protocols are
+never averaged together: a sweep's report (`--parent`) has one section per protocol; any other
+selection that spans several is refused, naming them (`--protocol` picks one). Without a dqn arm,
+the experiment's dqn runs of the same protocol and seeds are the baseline, named as such.
+Writes verdict.md, results.md/.csv, runs.csv, curves and aggregates (.png/.pdf) to `--out`; with
+`--parent` it also logs them, with rounded summary metrics and the verdict as the description's
+opening, to that sweep's parent run. A sweep does this itself when it ends.
 """
 
 import argparse
-import math
-import re
 import time
+from collections import Counter
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import mlflow
-import numpy as np
 import pandas as pd
 from mlflow.entities import Metric
 
+from analysis import figures, stats, verdict
 from analysis import frame as frames
-from analysis import stats
-from analysis.paper import DEFAULT_METRIC, REPORTED
+from analysis.verdict import BASELINE, Study
+from daqn.tracking import ui
 from daqn.tracking.store import tracking_uri as default_uri
+from daqn.tracking.sweep import VERDICT_END
 
-BASELINE = "dqn"
-
-
-def _order(variants) -> list[str]:
-    return sorted(variants, key=lambda v: (method_of(v) != BASELINE, v))
-
-
-def method_of(variant: str) -> str:
-    """`daqn-all[autoencoder.epochs=5]` -> `daqn-all`."""
-    return variant.partition("[")[0]
+DEFAULT_METRIC = "eval/reward"  # for runs that predate the logged env.headline_metric
+# Params that say what a method is, not which protocol it ran: left out when protocols are told apart.
+METHOD_PARAMS = ("seed", "overrides", "pretrain.", "transfer.", "autoencoder.")
 
 
-def plot_curves(tables: dict[str, pd.DataFrame], metric: str, title: str, out: Path) -> list[Path]:
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for variant in _order(tables):
-        table = tables[variant]
-        mean, low, high = stats.curve_band(table)
-        steps = table.columns.to_numpy(float)
-        ax.plot(steps, mean, label=f"{variant} (n={len(table)})")
-        ax.fill_between(steps, low, high, alpha=0.2)
-    ax.set_xlabel("DQN training steps")
-    ax.set_ylabel(metric)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    paths = [out / "curves.png", out / "curves.pdf"]
-    for path in paths:
-        fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return paths
+def headline(runs: list) -> str:
+    """The metric the runs' env reports (their `env.headline_metric` param)."""
+    found = Counter(r.data.params.get("env.headline_metric", DEFAULT_METRIC) for r in runs)
+    return found.most_common(1)[0][0]
 
 
-def _fmt(value: float, low: float, high: float, digits: int) -> str:
-    if not np.isfinite(value):
-        return "not reached"
-    return f"{value:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+def _protocol_params(run) -> dict[str, str]:
+    return {k: v for k, v in run.data.params.items() if not k.startswith(METHOD_PARAMS)}
 
 
-def results_table(
-    tables: dict[str, pd.DataFrame], env: str | None, metric: str, at_step: int | None, threshold: float | None
-) -> pd.DataFrame:
-    reported: tuple[str | None, int | None, dict[str, float]] = (None, None, {})
-    paper_metric, paper_step, paper = REPORTED.get(env or "", reported)
-    baseline = tables.get(BASELINE)
-    rows = []
-    for variant in _order(tables):
-        table = tables[variant]
-        step, values = stats.value_at(table, at_step)
-        mean, low, high = stats.mean_ci(values)
-        row = {
-            "method": variant,
-            "seeds": len(values),
-            "step": step,
-            "mean": mean,
-            "ci_low": low,
-            "ci_high": high,
-            "iqm": stats.iqm(values),
-        }
-        if baseline is not None and variant != BASELINE:
-            _, base_values = stats.value_at(baseline, step)
-            row["p_improve"], row["p_improve_low"], row["p_improve_high"] = stats.probability_of_improvement_ci(
-                values, base_values
-            )
-        if threshold is not None:
-            row["steps_to_threshold"], row["steps_low"], row["steps_high"] = stats.steps_to_ci(table, threshold)
-            if baseline is not None:
-                row["speedup"], row["speedup_low"], row["speedup_high"] = stats.speedup_ci(baseline, table, threshold)
-        if paper_metric == metric and method_of(variant) in paper:
-            row["paper"] = paper[method_of(variant)]
-            row["paper_step"] = paper_step
-        rows.append(row)
-    return pd.DataFrame(rows)
+def protocols_line(groups: dict[str, list]) -> str:
+    """The protocols found, each with how many runs it has and the values that set it apart."""
+    params = {p: _protocol_params(runs[0]) for p, runs in groups.items()}
+    keys = set().union(*params.values())
+    differing = sorted(k for k in keys if len({params[p].get(k) for p in params}) > 1)
+    parts = []
+    for protocol, runs in sorted(groups.items(), key=lambda item: -len(item[1])):
+        shown = ", ".join(f"{k}={params[protocol].get(k, 'unset')}" for k in differing[:4]) or "the same params"
+        parts.append(f"{protocol[:8]} ({len(runs)} run{'s' if len(runs) != 1 else ''}: {shown})")
+    return "; ".join(parts)
 
 
-def markdown(results: pd.DataFrame, metric: str, threshold: float | None) -> str:
-    digits = 3 if results["mean"].abs().max() <= 1.5 else 1
-    header = ["method", "seeds", f"{metric} @ step (mean [95% CI])", "IQM", "P(improve over dqn)"]
-    if threshold is not None:
-        header += [f"steps to {threshold:g} [95% CI]", "speed-up vs dqn"]
-    header += ["paper"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for r in results.to_dict("records"):
-        cells = [
-            r["method"],
-            str(r["seeds"]),
-            f"{_fmt(r['mean'], r['ci_low'], r['ci_high'], digits)} @ {r['step']}",
-            f"{r['iqm']:.{digits}f}",
-            _fmt(r["p_improve"], r["p_improve_low"], r["p_improve_high"], 2)
-            if not math.isnan(r.get("p_improve", math.nan))
-            else "–",
-        ]
-        if threshold is not None:
-            cells.append(_fmt(r["steps_to_threshold"], r["steps_low"], r["steps_high"], 0))
-            speed = r.get("speedup", math.nan)
-            cells.append(_fmt(speed, r["speedup_low"], r["speedup_high"], 2) if not math.isnan(speed) else "–")
-        paper = r.get("paper", math.nan)
-        cells.append(f"{paper:g} @ {int(r['paper_step'])}" if not math.isnan(paper) else "–")
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+def baseline_command(run, seeds: list[int]) -> str:
+    """The command that adds dqn runs of `run`'s protocol for `seeds`."""
+    kept = [
+        o
+        for o in run.data.params.get("overrides", "").split()
+        if o.partition("=")[0].lstrip("+~") not in ("seed", "arm", "pretrain", "transfer", "transfer.depth", "transfer.freeze")
+    ]
+    return " ".join(["python run.py", *kept, "pretrain=none", "-m", f"seed={','.join(map(str, sorted(seeds)))}"])
 
 
-def parent_run(runs: list, parent: str | None) -> str | None:
-    """The one sweep parent run of the selected runs, if there is exactly one."""
-    if parent:
-        return parent
-    parents = {r.data.tags.get("mlflow.parentRunId") for r in runs} - {None}
-    return parents.pop() if len(parents) == 1 else None
+def baseline_runs(client, experiments: list[str], protocol: str, runs: list) -> tuple[list, str]:
+    """When a study has no dqn arm: the experiment's dqn runs of its protocol and seeds, and a note naming them."""
+    seeds = sorted({int(r.data.tags.get("seed", -1)) for r in runs})
+    found = frames.search(client, experiments, protocol=protocol, filter_string=f"tags.method = '{BASELINE}'")
+    chosen = [r for r in frames.replicates(found).runs if int(r.data.tags.get("seed", -1)) in seeds]
+    if not chosen:
+        return [], (
+            f"this study has no {BASELINE} runs and the experiment none of its protocol and seeds; add them with: "
+            f"`{baseline_command(runs[0], seeds)}`"
+        )
+    named = ", ".join(f"seed {r.data.tags.get('seed')}: {r.info.run_id}" for r in chosen)
+    return chosen, f"the {BASELINE} baseline comes from outside this study, the experiment's runs of the same protocol ({named})"
 
 
-def metric_name(text: str) -> str:
-    """`text` within MLflow's metric-name characters (a variant's brackets and commas are not)."""
-    return re.sub(r"[^\w./\- ]", "_", text)
+def study(client, experiments, protocol, runs, notes, metric, at_step, threshold) -> tuple[Study, pd.DataFrame]:
+    """One protocol's comparison and the metric histories behind it."""
+    notes = list(notes)
+    if all(frames.variant_of(r) != BASELINE for r in runs):
+        extra, note = baseline_runs(client, experiments, protocol, runs)
+        runs, notes = runs + extra, [*notes, note]
+    data = frames.histories(client, runs, [metric])
+    tables = stats.curves(data, metric)
+    if not tables:
+        logged = sorted({k for r in runs for k in r.data.metrics})
+        raise SystemExit(f"the selected finished runs logged no {metric}; they have: {', '.join(logged)}")
+    envs = {r.data.tags.get("env") for r in runs} - {None}
+    step = verdict.table_step(tables, at_step)
+    level, how = verdict.threshold_for(tables, step, threshold)
+    found = Study(protocol, envs.pop() if len(envs) == 1 else None, metric, tables, step, level, how, notes=notes)
+    found.results = verdict.compare(found)
+    return found, data
+
+
+def write_to_parent(client: mlflow.MlflowClient, parent: str, studies: list[Study], files: list[Path], text: str) -> None:
+    """The analysis files under `analysis/`, rounded summary metrics, and the verdict as the
+    opening of the parent's description (what the sweep compared follows it)."""
+    for path in files:
+        client.log_artifact(parent, str(path), "analysis")
+    now = int(time.time() * 1000)
+    metrics = []
+    for s in studies:
+        prefix = f"{s.protocol[:8]}/" if len(studies) > 1 else ""
+        metrics += [Metric(k, v, now, s.step) for k, v in verdict.summary_metrics(s, prefix).items()]
+    client.log_batch(parent, metrics=metrics)
+    description = client.get_run(parent).data.tags.get(ui.DESCRIPTION, "")
+    compared = description.split(VERDICT_END, 1)[-1].lstrip("\n")
+    client.set_tag(parent, ui.DESCRIPTION, f"{text}\n{VERDICT_END}\n\n{compared}")
 
 
 def report(
@@ -152,64 +125,71 @@ def report(
     threshold: float | None = None,
     title: str | None = None,
     parent: str | None = None,
-) -> pd.DataFrame:
-    """Figures and tables of the selected DQN runs in `out`; logged, with per-method summary metrics,
-    to the sweep's parent run (`parent`, or the one parent the runs share)."""
-    runs = frames.search(client, experiments, **selection)
-    if not runs:
+) -> tuple[pd.DataFrame, str]:
+    """The verdict, tables and figures of the selected DQN runs in `out` (and, with `parent`, in that
+    sweep's parent run); the results table and the verdict text."""
+    found = frames.search(client, experiments, **selection)
+    if not found:
         raise SystemExit("no DQN runs match the selection")
-    envs = {r.data.tags.get("env") for r in runs} - {None}
-    env = envs.pop() if len(envs) == 1 else None
-    metric = metric or DEFAULT_METRIC.get(env or "", "eval/reward")
-    data = frames.load(client.tracking_uri, experiments, metrics=[metric], **selection)
-    tables = stats.curves(data, metric)
-    if not tables:
-        logged = sorted({k for r in runs for k in r.data.metrics})
-        raise SystemExit(f"the selected finished runs logged no {metric}; they have: {', '.join(logged)}")
-
+    chosen = frames.replicates(found)
+    if not chosen.runs:
+        raise SystemExit(f"none of the {len(found)} selected DQN runs finished")
+    groups: dict[str, list] = {}
+    for run in chosen.runs:
+        groups.setdefault(frames.protocol_of(run), []).append(run)
+    if len(groups) > 1 and parent is None:
+        raise SystemExit(
+            f"the selection mixes {len(groups)} protocols, which are never averaged together: {protocols_line(groups)}; "
+            "choose one with --protocol"
+        )
+    metric = metric or headline(chosen.runs)
     out.mkdir(parents=True, exist_ok=True)
-    results = results_table(tables, env, metric, at_step, threshold)
+    studies, histories, files = [], [], []
+    for protocol, runs in sorted(groups.items(), key=lambda item: -len(item[1])):
+        notes = [n for n in chosen.notes if f"(protocol {protocol[:8]})" in n]
+        found_study, data = study(client, experiments, protocol, runs, notes, metric, at_step, threshold)
+        studies.append(found_study)
+        histories.append(data)
+        stem = "" if len(groups) == 1 else f"-{protocol[:8]}"
+        files += figures.curves(found_study, out, f"curves{stem}", title)
+        files += figures.aggregates(found_study, out, f"aggregates{stem}")
+    several = f"_{len(groups)} protocols, each compared on its own: {protocols_line(groups)}_\n\n" if len(groups) > 1 else ""
+    text = several + "\n".join(verdict.block(s) for s in studies)
+    tables = "\n".join(verdict.markdown_table(s) for s in studies)
+    results = pd.concat([s.results for s in studies], ignore_index=True)
+    (out / "verdict.md").write_text(text)
+    (out / "results.md").write_text(text + "\n" + tables)
     (out / "results.csv").write_text(results.to_csv(index=False))
-    (out / "results.md").write_text(markdown(results, metric, threshold))
-    data.to_csv(out / "runs.csv", index=False)
-    figures = plot_curves(tables, metric, title or f"{env or ', '.join(experiments)}: {metric}", out)
-    print(markdown(results, metric, threshold))
+    pd.concat(histories, ignore_index=True).to_csv(out / "runs.csv", index=False)
+    files += [out / "verdict.md", out / "results.md", out / "results.csv"]
+    print(text + "\n" + tables)
     print(f"figures and tables in {out}/")
-
-    parent = parent_run(runs, parent)
     if parent:
-        for path in [*figures, out / "results.md", out / "results.csv"]:
-            client.log_artifact(parent, str(path), "analysis")
-        summary: dict[str, float] = {}
-        for row in results.to_dict("records"):
-            name = metric_name(row["method"])
-            summary |= {f"{name}/{metric}": row["mean"], f"{name}/iqm": row["iqm"], f"{name}/seeds": row["seeds"]}
-            if not math.isnan(row.get("p_improve", math.nan)):
-                summary[f"{name}/p_improve"] = row["p_improve"]
-        step = int(results["step"].max())
-        client.log_batch(parent, metrics=[Metric(k, float(v), int(time.time() * 1000), step) for k, v in summary.items()])
+        write_to_parent(client, parent, studies, files, text)
         print(f"logged to the sweep's parent run {parent}")
-    return results
+    return results, text
 
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:
     parser = argparse.ArgumentParser(prog="python -m analysis.report", description=__doc__.splitlines()[0])
     parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
-    parser.add_argument("--sweep-id", default=None)
-    parser.add_argument("--parent", default=None, help="a sweep's parent run id")
+    parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs, and the analysis is logged to it")
+    parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")
+    parser.add_argument("--protocol", default=None, help="one protocol (tag protocol) of a selection that spans several")
     parser.add_argument("--filter", default=None, help="extra MLflow filter, e.g. \"tags.corpus = 'all'\"")
-    parser.add_argument("--metric", default=None, help="default: eval/reward, or eval/win_ratio for rps")
-    parser.add_argument("--at-step", type=int, default=None, help="step of the table (default: the last)")
-    parser.add_argument("--threshold", type=float, default=None, help="report steps to reach this value")
+    parser.add_argument("--metric", default=None, help="default: the env's headline metric (its runs' env.headline_metric)")
+    parser.add_argument("--at-step", type=int, default=None, help="step of the table (default: the last all variants logged)")
+    parser.add_argument("--threshold", type=float, default=None, help="default: 90%% of the best variant's mean at that step")
     parser.add_argument("--title", default=None)
-    parser.add_argument("--out", required=True, help="folder for the figure and tables")
+    parser.add_argument("--out", required=True, help="folder for the figures and tables")
     parser.add_argument("--tracking-uri", default=None)
     args = parser.parse_args(argv)
     client = mlflow.MlflowClient(default_uri(args.tracking_uri))
-    selection = {"sweep_id": args.sweep_id, "parent": args.parent, "filter_string": args.filter}
-    return report(
+    selection = {"sweep_id": args.sweep_id, "parent": args.parent, "filter_string": args.filter, "protocol": args.protocol}
+    results, _ = report(
         client, args.experiment, Path(args.out), selection, args.metric, args.at_step, args.threshold, args.title, args.parent
     )
+    return results
 
 
 if __name__ == "__main__":

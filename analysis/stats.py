@@ -24,6 +24,7 @@ def _interval(data: tuple, statistic, seed: int) -> tuple[float, float]:
         return point, point
     with warnings.catch_warnings():  # all-equal resamples are expected (e.g. every seed reaches a threshold together)
         warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        warnings.simplefilter("ignore", RuntimeWarning)  # resamples that never reach a threshold are inf
         result = stats.bootstrap(
             data,
             statistic,
@@ -63,14 +64,15 @@ def probability_of_improvement_ci(x, y, seed: int = 0) -> tuple[float, float, fl
 
 
 def curves(frame: pd.DataFrame, metric: str) -> dict[str, pd.DataFrame]:
-    """variant -> (seeds x steps) table of `metric`, on the steps every run of that variant logged.
+    """variant -> (seeds x steps) table of `metric` indexed by seed, on the steps every run of that
+    variant logged (one run per seed: frame.replicates drops reruns first).
 
     A variant is a method plus what its sweep varies besides it (`daqn-all[autoencoder.epochs=5]`),
     so ablations of one method stay apart.
     """
     out = {}
     for variant, part in frame[frame.metric == metric].groupby("variant"):
-        table = part.pivot_table(index="run", columns="step", values="value", aggfunc="last")
+        table = part.pivot_table(index="seed", columns="step", values="value", aggfunc="last")
         out[variant] = table.dropna(axis=1)
     return out
 
@@ -96,11 +98,22 @@ def curve_band(table: pd.DataFrame, seed: int = 0) -> tuple[np.ndarray, np.ndarr
     return mean, np.where(np.isnan(low), mean, low), np.where(np.isnan(high), mean, high)
 
 
+STEPS_TO_METHOD = "the first crossing of the mean curve over seeds, linear between evaluations"
+
+
 def steps_to(table: pd.DataFrame, threshold: float) -> float:
-    """First DQN step at which the mean curve over seeds reaches `threshold` (inf if it never does)."""
+    """DQN step at which the mean curve over seeds first reaches `threshold` (STEPS_TO_METHOD; inf
+    if it never does): read between evaluation points, so the grid does not round a speed-up."""
     mean = table.to_numpy(float).mean(axis=0)
+    steps = table.columns.to_numpy(float)
     reached = np.flatnonzero(mean >= threshold)
-    return float(table.columns[reached[0]]) if len(reached) else np.inf
+    if not len(reached):
+        return np.inf
+    i = reached[0]
+    if i == 0:
+        return float(steps[0])
+    fraction = (threshold - mean[i - 1]) / (mean[i] - mean[i - 1])
+    return float(steps[i - 1] + fraction * (steps[i] - steps[i - 1]))
 
 
 def _rows(table: pd.DataFrame):
@@ -114,24 +127,59 @@ def steps_to_ci(table: pd.DataFrame, threshold: float, seed: int = 0) -> tuple[f
     return steps_to(table, threshold), low, high
 
 
-def speedup_ci(baseline: pd.DataFrame, method: pd.DataFrame, threshold: float, seed: int = 0) -> tuple[float, float, float]:
-    """steps_to(baseline) / steps_to(method) with a bootstrap interval (nan where either never gets there)."""
+def paired(baseline: pd.DataFrame, method: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The two tables on the seeds and steps both have, rows in the same seed order: the seeds of a
+    study share their evaluation episodes and starting Q-network, so comparisons pair by seed."""
+    seeds = baseline.index.intersection(method.index)
+    steps = baseline.columns.intersection(method.columns)
+    return baseline.loc[seeds, steps], method.loc[seeds, steps]
 
-    def ratio(a, b):
-        steps_a, steps_b = steps_to(_rows(baseline)(a), threshold), steps_to(_rows(method)(b), threshold)
+
+def speedup_ci(baseline: pd.DataFrame, method: pd.DataFrame, threshold: float, seed: int = 0) -> tuple[float, float, float]:
+    """steps_to(baseline) / steps_to(method) over the seeds both ran, with a paired bootstrap interval
+    (seeds resampled together; nan where either never gets there)."""
+    baseline, method = paired(baseline, method)
+
+    def ratio(i):
+        steps_a, steps_b = steps_to(_rows(baseline)(i), threshold), steps_to(_rows(method)(i), threshold)
         return steps_a / steps_b if np.isfinite(steps_a) and np.isfinite(steps_b) and steps_b > 0 else np.nan
 
-    point = ratio(np.arange(len(baseline)), np.arange(len(method)))
+    point = ratio(np.arange(len(baseline)))
     if np.isnan(point):
         return point, np.nan, np.nan
-    low, high = _interval((np.arange(len(baseline)), np.arange(len(method))), ratio, seed)
+    low, high = _interval((np.arange(len(baseline)),), ratio, seed)
     return point, low, high
 
 
-def value_at(table: pd.DataFrame, step: int | None) -> tuple[int, np.ndarray]:
-    """Each seed's value at `step` (default: the last step all seeds logged)."""
+def paired_difference_ci(baseline: pd.Series, method: pd.Series, seed: int = 0) -> tuple[float, float, float, int]:
+    """Mean over the seeds both ran of (method - baseline), its 95% bootstrap interval and the number of pairs."""
+    seeds = baseline.index.intersection(method.index)
+    difference = method.loc[seeds].to_numpy(float) - baseline.loc[seeds].to_numpy(float)
+    if not len(difference):
+        return np.nan, np.nan, np.nan, 0
+    return (*mean_ci(difference, seed), len(difference))
+
+
+def iqm_ci(values, seed: int = 0) -> tuple[float, float, float]:
+    """IQM over seeds with its percentile bootstrap interval (rliable's point estimate and interval)."""
+    values = np.asarray(values, dtype=float)
+    low, high = _interval((values,), iqm, seed)
+    return iqm(values), low, high
+
+
+def value_at(table: pd.DataFrame, step: int | None) -> tuple[int, pd.Series]:
+    """Each seed's value at `step` (default: the last step all seeds logged), indexed by seed."""
     if step is None:
         step = int(table.columns.max())
     if step not in table.columns:
         raise SystemExit(f"no evaluation at step {step}; logged steps: {list(table.columns)[:10]} …")
-    return step, table[step].to_numpy(float)
+    return step, table[step].astype(float)
+
+
+def decimals(spread: float, value: float = 0.0) -> int:
+    """Decimals that `spread` (an interval's half-width, a standard error) supports: two significant
+    digits of it; without a spread, three significant digits of `value`."""
+    scale = spread if np.isfinite(spread) and spread > 0 else abs(value) / 10
+    if not np.isfinite(scale) or scale <= 0:
+        return 0
+    return max(0, 1 - int(np.floor(np.log10(scale))))

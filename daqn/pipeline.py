@@ -18,7 +18,7 @@ from daqn.dqn import explore, loop
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, number_in, positive_int
 from daqn.nets import AutoEncoder, QNetwork, initialise, save_policy
-from daqn.tracking import claim, datasets, models, naming, provenance, runs, store, ui
+from daqn.tracking import claim, datasets, models, naming, provenance, runs, store, sweep, ui
 
 log = logging.getLogger(__name__)
 
@@ -120,7 +120,7 @@ def pretrain(
     return lineage, dataclasses.replace(corpus_data, context="pretraining")
 
 
-def describe_dqn(cfg: DictConfig, method: str, lineage: dict[str, str], data: list[datasets.Record]):
+def describe_dqn(cfg: DictConfig, method: str, model: str, lineage: dict[str, str], data: list[datasets.Record]):
     """The DQN run's description: what it is, where its encoder and data come from, where its model is."""
 
     def describe(run_id: str, experiment_id: str) -> dict[str, str]:
@@ -134,7 +134,7 @@ def describe_dqn(cfg: DictConfig, method: str, lineage: dict[str, str], data: li
         else:
             items["encoder"] = "randomly initialised (no pretraining)"
         items["data"] = ", ".join(f"`{d.name}` ({d.context}, digest `{d.digest}`)" for d in data) or "the env itself"
-        items["model"] = f"`{models.MODEL_NAME}` under Models: `runs:/{run_id}/{models.MODEL_NAME}`"
+        items["model"] = f"`{model}` under Models: `runs:/{run_id}/{model}`"
         items["compare"] = f"[all methods side by side]({ui.experiment_link(experiment_id, viewStateShareKey=ui.VIEW_KEY)})"
         return items
 
@@ -167,12 +167,15 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         torch.set_num_threads(cfg.threads)
     device = torch.device(cfg.device)
     method = naming.method_name(cfg.pretrain, cfg.transfer)
-    key = resume.run_key(cfg)
+    model = models.model_name(naming.variant_name(method, sweep.job_context(cfg).swept, provenance.hydra_overrides()), cfg.seed)
+    data_fingerprint = plugin.data_fingerprint(cfg.pretrain)
+    key = resume.run_key(cfg, data_fingerprint)
 
     previous = resume.previous_run(cfg, key)
     if previous is not None and previous.info.status == "FINISHED":
+        sweep.enroll(cfg, previous.info.run_id, "reused")
         return resume.already_finished(cfg, previous, method)
-    resumed = resume.checkpoint_of(previous, cfg, out) if previous is not None else None
+    resumed = resume.checkpoint_of(previous, cfg, data_fingerprint, out) if previous is not None else None
 
     env = plugin.make()
     qnet = initial_qnetwork(cfg, env).to(device)
@@ -187,8 +190,12 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         if cfg.pretrain.corpus != "none":
             lineage, corpus_data = pretrain(cfg, plugin, qnet, obs_shape, device, out)
             data.append(corpus_data)
-        tags = lineage | {"semantics": semantics.label(cfg.semantics), "run_key": key}
-        describe = describe_dqn(cfg, method, lineage, data)
+        tags = lineage | {
+            "semantics": semantics.label(cfg.semantics),
+            "run_key": key,
+            "protocol": resume.protocol_key(cfg, data_fingerprint),
+        }
+        describe = describe_dqn(cfg, method, model, lineage, data)
         run = runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags, local=out, describe=describe)
     else:  # the checkpoint holds the trained weights: no pretraining; frozen layers stay frozen
         assert previous is not None
@@ -197,6 +204,7 @@ def _run(cfg: DictConfig, out: Path) -> dict:
             store.client_for(cfg.tracking)[0], previous.info.run_id, local=out, log_file=runs.job_log(),
             system_metrics=runs.system_metrics(cfg.tracking),
         )  # fmt: skip
+    sweep.enroll(cfg, run.id, "ran" if resumed is None else "resumed")
     with run:
         if resumed is None:
             run.log_params(runs.flatten(cfg) | {"overrides": " ".join(provenance.hydra_overrides())})
@@ -216,7 +224,7 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         evaluator = plugin.evaluator(cfg)
 
         def checkpoint(s: loop.TrainState) -> None:
-            resume.save_checkpoint(s, cfg, out, run)
+            resume.save_checkpoint(s, cfg, data_fingerprint, out, run)
 
         with stopwatch.stage("DQN"):
             loop.train(
@@ -231,19 +239,19 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         actions = plugin.action_names(env)
         env.close()
         run.log_artifact(save_policy(qnet, cfg.env.network, out / "qnetwork.pt"))
-        run.log_policy(qnet.cpu(), examples, actions)
+        run.log_policy(qnet.cpu(), examples, actions, model, state.history[-1][0])
         seconds = stopwatch.spent()
         run.log_metrics({f"perf/time/{stage}": value for stage, value in seconds.items()}, state.step)
         log.info("%s", stopwatch.line(seconds))
+    resume.mark_newest(cfg, key, run.id)
 
     step, final = state.history[-1]
     uri = store.tracking_uri(cfg.tracking.uri)
-    page = ui.run_link(run.experiment_id, run.id)
-    where = ui.absolute(page, uri) or f"mlflow ui --backend-store-uri {uri}, then http://127.0.0.1:5000/{page}"
+    where = ui.where(ui.run_link(run.experiment_id, run.id), uri)
     print(
         f"\n{method} seed {cfg.seed} on {cfg.env.name}: "
         + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
-        f"MLflow run {run.id} in experiment {cfg.tracking.experiment}; its model: runs:/{run.id}/{models.MODEL_NAME}\n"
+        f"MLflow run {run.id} in experiment {cfg.tracking.experiment}; its model: runs:/{run.id}/{model}\n"
         f"Open it with: {where}\n",
         flush=True,
     )  # fmt: skip

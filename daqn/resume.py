@@ -1,9 +1,15 @@
 """Finding a command's own earlier run, and continuing it: nothing is lost on a crash, nothing runs twice.
 
-A DQN run is tagged `run_key`, a hash of its resolved config less where it is tracked, its thread
-count and the `resume` switch. Running the same command again finds that run: a finished one is
-reported, not repeated; an unfinished one (crashed, killed, preempted) continues from the
-`checkpoint.pt` it last uploaded, in the same MLflow run.
+A DQN run is tagged `run_key`, a hash of its resolved config (less where it is tracked, its thread
+count and the `resume` switch) and of the data it reads beyond the config (the photo folder's files,
+the MNIST file's digest, the image generator's version). Running the same command again finds that
+run: a finished one is reported, not repeated; an unfinished one (crashed, killed, preempted)
+continues from the `checkpoint.pt` it last uploaded, in the same MLflow run. A changed photo
+folder is another run.
+
+It is also tagged `protocol`: the same hash less the seed and the method's own choices (what it
+pretrains on, how it transfers, its auto-encoder) and less the corpus's data. Runs of one protocol
+are the replicates a comparison may pair; the analysis never averages across protocols.
 """
 
 import hashlib
@@ -25,17 +31,40 @@ log = logging.getLogger(__name__)
 CHECKPOINT = "checkpoint.pt"
 
 
-def identity(cfg: DictConfig) -> dict:
+# Config sections that say how a run is launched and recorded, not what it computes.
+NOT_IDENTITY = ("tracking", "launch", "threads", "resume")
+# What a method chooses (naming.method_name reads pretrain and transfer), and the seed: a protocol leaves them out.
+METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
+
+
+def identity(cfg: DictConfig, data: dict) -> dict:
     """What a run is: its resolved config, less where it is tracked, how and where it is launched,
-    how many threads compute it and whether it resumes."""
+    how many threads compute it and whether it resumes; and `data` (EnvPlugin.data_fingerprint)."""
     resolved = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(resolved, dict)
-    return {k: v for k, v in resolved.items() if k not in ("tracking", "launch", "threads", "resume")}
+    return {k: v for k, v in resolved.items() if k not in NOT_IDENTITY} | {"data": data}
 
 
-def run_key(cfg: DictConfig) -> str:
-    """The tag by which the same command finds its own earlier run."""
-    return hashlib.sha256(json.dumps(identity(cfg), sort_keys=True, default=str).encode()).hexdigest()[:20]
+def _digest(value: object) -> str:
+    return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def run_key(cfg: DictConfig, data: dict) -> str:
+    """The tag by which the same command finds its own earlier run (one replicate: method, protocol and seed)."""
+    return _digest(identity(cfg, data))
+
+
+def protocol(cfg: DictConfig, data: dict) -> dict:
+    """What every method of a comparison must share: the identity less the seed, the method's own
+    choices and the pretraining corpus's data (the env's own data stays)."""
+    shared = {k: v for k, v in identity(cfg, data).items() if k not in METHOD_SECTIONS}
+    shared["data"] = {k: v for k, v in data.items() if k != "corpus"}
+    return shared
+
+
+def protocol_key(cfg: DictConfig, data: dict) -> str:
+    """The `protocol` tag: runs that carry the same one differ only in method and seed."""
+    return _digest(protocol(cfg, data))
 
 
 def previous_run(cfg: DictConfig, key: str) -> StoredRun | None:
@@ -43,7 +72,17 @@ def previous_run(cfg: DictConfig, key: str) -> StoredRun | None:
     return store.find_run(cfg.tracking, {"stage": "dqn", "run_key": key}, finished=False) if cfg.resume else None
 
 
-def checkpoint_of(previous: StoredRun, cfg: DictConfig, out: Path) -> dict | None:
+def mark_newest(cfg: DictConfig, key: str, run_id: str) -> None:
+    """Tag a run that just finished `replicate=newest`, and its finished elders of the same config and
+    seed (a `resume=false` rerun) `replicate=superseded`: a replicate counts once, in MLflow's views too."""
+    client, _ = store.client_for(cfg.tracking)
+    for elder in store.runs_with(cfg.tracking, {"stage": "dqn", "run_key": key}, finished=True):
+        if elder.info.run_id != run_id and elder.data.tags.get("replicate") != "superseded":
+            client.set_tag(elder.info.run_id, "replicate", "superseded")
+    client.set_tag(run_id, "replicate", "newest")
+
+
+def checkpoint_of(previous: StoredRun, cfg: DictConfig, data: dict, out: Path) -> dict | None:
     """The last checkpoint of an unfinished run, checked against the config; None if it uploaded none."""
     try:
         path = store.download(previous.info.run_id, CHECKPOINT, out, cfg.tracking.uri)
@@ -51,7 +90,7 @@ def checkpoint_of(previous: StoredRun, cfg: DictConfig, out: Path) -> dict | Non
         log.warning("MLflow run %s has no checkpoint to resume from (%s); starting a new run", previous.info.run_id, error)
         return None
     saved = torch.load(path, map_location="cpu", weights_only=False)
-    current = identity(cfg)
+    current = identity(cfg, data)
     differing = sorted(k for k in set(saved["config"]) | set(current) if saved["config"].get(k) != current.get(k))
     if differing:
         raise ConfigError(
@@ -60,11 +99,11 @@ def checkpoint_of(previous: StoredRun, cfg: DictConfig, out: Path) -> dict | Non
     return saved
 
 
-def save_checkpoint(state: loop.TrainState, cfg: DictConfig, out: Path, run: runs.Run) -> None:
+def save_checkpoint(state: loop.TrainState, cfg: DictConfig, data: dict, out: Path, run: runs.Run) -> None:
     """Written aside, then renamed (a crash mid-write leaves the previous one whole); then uploaded
     (replacing the last), so that the same command can resume the run on any machine that reaches the store."""
     partial = out / f"{CHECKPOINT}.partial"
-    torch.save({"state": state.state_dict(with_replay=cfg.train.checkpoint_replay), "config": identity(cfg)}, partial)
+    torch.save({"state": state.state_dict(with_replay=cfg.train.checkpoint_replay), "config": identity(cfg, data)}, partial)
     partial.replace(out / CHECKPOINT)
     run.log_artifact(out / CHECKPOINT)
 

@@ -1,14 +1,32 @@
+import time
+
 import mlflow
 import numpy as np
 import pytest
 from mlflow.artifacts import list_artifacts
 from scipy import stats as scipy_stats
 
-from analysis import frame, report, stats
+from analysis import frame, report, stats, verdict
+from daqn.tracking import sweep, ui
 
 STEPS = [0, 100, 200]
 SHAPES = {"dqn": [0.0, 50.0, 100.0], "daqn-all": [0.0, 100.0, 150.0]}  # per-step base value
 SEEDS = 5
+
+
+PROTOCOL = "p" * 20
+
+
+def add_run(client, experiment, method, seed, values, steps=STEPS, protocol=PROTOCOL, parent=None, **tags):
+    """A finished DQN run with `values` at `steps`, a member of sweep `parent` if given."""
+    tags = {"stage": "dqn", "method": method, "env": "cartpole", "seed": str(seed), "protocol": protocol} | tags
+    if parent:
+        tags[sweep.member_tag(parent)] = "member"
+    run = client.create_run(experiment, run_name=f"{method}-seed{seed}", tags=tags).info.run_id
+    for step, value in zip(steps, values, strict=True):
+        client.log_metric(run, "eval/reward", value, step=step)
+    client.set_terminated(run)
+    return run
 
 
 @pytest.fixture(scope="module")
@@ -20,18 +38,7 @@ def synthetic_store(tmp_path_factory):
     parent = client.create_run(experiment, run_name="sweep", tags={"stage": "sweep"}).info.run_id
     for method, base in SHAPES.items():
         for seed in range(SEEDS):
-            tags = {
-                "stage": "dqn",
-                "method": method,
-                "env": "cartpole",
-                "seed": str(seed),
-                "sweep_id": "s1",
-                "mlflow.parentRunId": parent,
-            }
-            run = client.create_run(experiment, run_name=f"{method}-seed{seed}", tags=tags).info.run_id
-            for step, value in zip(STEPS, base, strict=False):
-                client.log_metric(run, "eval/reward", value + seed, step=step)
-            client.set_terminated(run)
+            add_run(client, experiment, method, seed, [b + seed for b in base], parent=parent, sweep_id="s1")
     failed = client.create_run(
         experiment, tags={"stage": "dqn", "method": "dqn", "env": "cartpole", "seed": "9", "sweep_id": "s1"}
     )
@@ -67,32 +74,109 @@ def test_interval_statistics(synthetic_store):
     assert point == pytest.approx(np.mean([(x > y) + 0.5 * (x == y) for x in values + 2 for y in values]))
     assert 0 < low < point < high <= 1
     assert stats.probability_of_improvement(values, values) == pytest.approx(0.5)
+    # paired by seed: each seed of daqn-all is 50 above the same seed of dqn, whatever the spread between seeds
+    assert stats.paired_difference_ci(values, better) == (50.0, 50.0, 50.0, SEEDS)
 
 
-def test_steps_to_threshold_and_speedup(synthetic_store):
+def test_steps_to_threshold_are_read_between_evaluations_and_speedups_pair_seeds(synthetic_store):
     uri, _ = synthetic_store
     tables = stats.curves(frame.load(uri, ["daqn-cartpole"]), "eval/reward")
-    # mean curves: dqn 2, 52, 102; daqn 2, 102, 152 -> 99 is reached at 200 and 100
-    assert stats.steps_to_ci(tables["dqn"], 99.0)[0] == 200
-    assert stats.steps_to_ci(tables["daqn-all"], 99.0)[0] == 100
-    assert stats.speedup_ci(tables["dqn"], tables["daqn-all"], 99.0) == (2.0, 2.0, 2.0)
+    # mean curves over seeds (base + 2): dqn 2, 52, 102; daqn 2, 102, 152; 99 lies between two evaluations of each
+    dqn_steps = 100 + (99 - 52) / (102 - 52) * 100
+    daqn_steps = 0 + (99 - 2) / (102 - 2) * 100
+    assert stats.steps_to_ci(tables["dqn"], 99.0)[0] == pytest.approx(dqn_steps)
+    assert stats.steps_to_ci(tables["daqn-all"], 99.0)[0] == pytest.approx(daqn_steps)
+    assert stats.speedup_ci(tables["dqn"], tables["daqn-all"], 99.0)[0] == pytest.approx(dqn_steps / daqn_steps)
     assert stats.steps_to(tables["dqn"], 1e9) == np.inf
     assert np.isnan(stats.speedup_ci(tables["dqn"], tables["daqn-all"], 1e9)[0])
 
 
-def test_report_writes_figures_and_tables_and_logs_them_to_the_parent(synthetic_store, tmp_path):
+def test_numbers_are_rounded_to_what_the_interval_supports():
+    assert stats.decimals(12.0) == 0 and stats.decimals(0.04) == 3 and stats.decimals(1.5) == 1
+    assert stats.decimals(float("nan"), 210.5) == 0 and stats.decimals(float("nan"), 0.93) == 3
+    assert verdict.interval(235.17000000000002, 220.4, 249.9, 10) == "235 [220, 250]"
+    assert verdict.interval(235.17000000000002, 220.4, 249.9, 3) == "235"  # too few seeds: no interval
+
+
+def test_report_of_a_sweep_gives_the_verdict_first_and_logs_it_to_the_parent(synthetic_store, tmp_path):
     uri, parent = synthetic_store
     results = report.main(
-        ["--experiment", "daqn-cartpole", "--sweep-id", "s1", "--threshold", "99", "--out", str(tmp_path), "--tracking-uri", uri]
+        ["--experiment", "daqn-cartpole", "--parent", parent, "--threshold", "99", "--out", str(tmp_path), "--tracking-uri", uri]
     )
-    assert {p.name for p in tmp_path.iterdir()} >= {"curves.png", "curves.pdf", "results.md", "results.csv", "runs.csv"}
-    by_method = results.set_index("method")
-    assert by_method.loc["daqn-all", "speedup"] == 2.0
-    assert by_method.loc["dqn", "paper"] == 176.8  # the paper's number sits beside ours
+    assert {p.name for p in tmp_path.iterdir()} >= {
+        "curves.png", "curves.pdf", "aggregates.png", "verdict.md", "results.md", "results.csv", "runs.csv"
+    }  # fmt: skip
+    by_variant = results.set_index("variant")
+    assert by_variant.loc["daqn-all", "speedup"] == pytest.approx((100 + 47 / 50 * 100) / 97)
+    assert by_variant.loc["daqn-all", "diff"] == 50.0 and by_variant.loc["daqn-all", "pairs"] == SEEDS
+    assert by_variant.loc["dqn", "paper"] == 176.8  # the paper's number sits beside ours
+    text = (tmp_path / "verdict.md").read_text()
+    assert "daqn-all vs dqn: +50.0 [50.0, 50.0] reward at step 200 over 5 seeds: better than dqn" in text
     table = (tmp_path / "results.md").read_text()
     assert "| daqn-all | 5 |" in table and "189.6 @ 3000" in table
     logged = {a.path for a in list_artifacts(run_id=parent, artifact_path="analysis", tracking_uri=uri)}
-    assert "analysis/curves.png" in logged and "analysis/results.md" in logged
+    assert {"analysis/curves.png", "analysis/aggregates.png", "analysis/results.md"} <= logged
+    stored = mlflow.MlflowClient(uri).get_run(parent).data
+    assert stored.tags[ui.DESCRIPTION].startswith("**Verdict**") and stored.metrics["daqn-all/seeds"] == SEEDS
+    assert stored.metrics["daqn-all/eval/reward"] == round(np.mean([150 + s for s in range(SEEDS)]), 0)
+
+
+def test_an_experiment_wide_report_writes_nothing_into_a_sweep(synthetic_store, tmp_path):
+    uri, parent = synthetic_store
+    before = mlflow.MlflowClient(uri).get_run(parent).data
+    report.main(["--experiment", "daqn-cartpole", "--out", str(tmp_path), "--tracking-uri", uri])
+    after = mlflow.MlflowClient(uri).get_run(parent).data
+    assert (after.tags, after.metrics) == (before.tags, before.metrics)
+    assert (tmp_path / "verdict.md").is_file()
+
+
+@pytest.fixture
+def fresh_store(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = mlflow.MlflowClient(uri)
+    experiment = client.create_experiment("daqn-cartpole")
+    parent = client.create_run(experiment, run_name="sweep", tags={"stage": "sweep"}).info.run_id
+    return uri, client, experiment, parent
+
+
+def test_a_rerun_seed_counts_once_and_the_report_says_which_it_used(fresh_store, tmp_path):
+    _, client, experiment, parent = fresh_store
+    for seed in range(2):
+        add_run(client, experiment, "dqn", seed, [10.0 + seed], steps=[100], parent=parent)
+        add_run(client, experiment, "daqn-all", seed, [20.0 + seed], steps=[100], parent=parent)
+    time.sleep(0.01)
+    newest = add_run(client, experiment, "dqn", 1, [30.0], steps=[100], parent=parent)  # resume=false ran seed 1 again
+    results, text = report.report(client, ["daqn-cartpole"], tmp_path, {"parent": parent})
+    by_variant = results.set_index("variant")
+    assert by_variant.loc["dqn", "seeds"] == 2 and by_variant.loc["dqn", "mean"] == np.mean([10.0, 30.0])
+    assert f"dqn seed 1 ran 2 times (protocol {PROTOCOL[:8]}); the newest, {newest}, is used" in text
+    assert "too few seeds for an interval" in text and "[" not in text.split("\n")[1]
+
+
+def test_protocols_are_never_averaged_together(fresh_store, tmp_path):
+    _, client, experiment, parent = fresh_store
+    for seed in range(2):
+        add_run(client, experiment, "dqn", seed, [100.0], steps=[500], parent=parent)
+    smoke = add_run(client, experiment, "dqn", 0, [1.0], steps=[300], protocol="q" * 20)
+    client.log_param(smoke, "train.steps", "300")
+    with pytest.raises(SystemExit, match=r"mixes 2 protocols.*pppppppp \(2 runs.*qqqqqqqq \(1 run: train.steps=300.*--protocol"):
+        report.report(client, ["daqn-cartpole"], tmp_path, {})
+    results, _ = report.report(client, ["daqn-cartpole"], tmp_path, {"protocol": PROTOCOL})
+    assert results.set_index("variant").loc["dqn", "mean"] == 100.0  # the smoke test's 1.0 is not in it
+
+
+def test_a_study_without_dqn_takes_the_experiments_dqn_runs_of_its_protocol_or_says_how_to_add_them(fresh_store, tmp_path):
+    _, client, experiment, parent = fresh_store
+    for seed in range(2):
+        run = add_run(client, experiment, "daqn-background", seed, [0.9], steps=[500], parent=parent)
+        client.log_param(run, "overrides", f"env=rps preset=rps_small pretrain=background seed={seed}")
+    _, text = report.report(client, ["daqn-cartpole"], tmp_path, {"parent": parent})
+    assert "`python run.py env=rps preset=rps_small pretrain=none -m seed=0,1`" in text
+    baseline = [add_run(client, experiment, "dqn", seed, [0.8], steps=[500]) for seed in range(2)]
+    add_run(client, experiment, "dqn", 0, [0.1], steps=[500], protocol="q" * 20)  # another protocol: not a baseline
+    results, text = report.report(client, ["daqn-cartpole"], tmp_path, {"parent": parent})
+    assert results.set_index("variant").loc["daqn-background", "diff"] == pytest.approx(0.1)
+    assert f"seed 0: {baseline[0]}" in text and "from outside this study" in text
 
 
 def test_preexperiment_runs_feed_the_classifier_table(tmp_path):
@@ -143,7 +227,7 @@ def test_ablation_variants_of_one_method_stay_apart(tmp_path):
             client.log_metric(run, "eval/reward", value + seed, step=3000)
             client.set_terminated(run)
     results = report.main(["--experiment", "daqn-cartpole", "--out", str(tmp_path / "out"), "--tracking-uri", uri])
-    by_variant = results.set_index("method")
+    by_variant = results.set_index("variant")
     assert by_variant.loc["daqn-all[pretrain.samples=100]", "mean"] == 11.0
     assert by_variant.loc["daqn-all[pretrain.samples=10000]", "mean"] == 91.0
     assert by_variant.loc["daqn-all[pretrain.samples=100]", "paper"] == 189.6  # the method's paper number

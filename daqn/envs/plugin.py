@@ -63,6 +63,16 @@ class EnvPlugin:
         Observations of the env itself need none: its code and config say it all."""
         return {}
 
+    def env_fingerprint(self) -> dict:
+        """What the env itself reads beyond the config (an image set's files or generator version)."""
+        return {}
+
+    def data_fingerprint(self, pretrain: DictConfig) -> dict:
+        """Everything a run reads beyond its config, part of its identity (daqn.resume): the env's
+        own data and, when it pretrains, its corpus's (`corpus`, which its protocol leaves out)."""
+        corpus = {"corpus": self.corpus_fingerprint(pretrain)} if pretrain.corpus != "none" else {}
+        return {"env": self.env_fingerprint()} | corpus
+
     def action_names(self, env: gym.Env) -> list[str]:
         """What each action means (a logged model's metadata), by the env's own names where it has them."""
         meanings = getattr(env.unwrapped, "get_action_meanings", None)

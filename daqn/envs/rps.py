@@ -150,14 +150,18 @@ class RockPaperScissors(EnvPlugin):
             raise ConfigError(f"pretrain={pretrain.corpus}: the image set has no training images of {', '.join(classes)}")
         return subset(images, pretrain.samples, seed)
 
-    def corpus_fingerprint(self, pretrain: DictConfig) -> dict:
-        """The MNIST file's content, the photo folder's files, or the image generator's version."""
-        if pretrain.corpus == "mnist":
-            return {"mnist_sha256": mnist.digest(mnist.location(pretrain.file))}
+    def env_fingerprint(self) -> dict:
+        """The photo folder's files, or the image generator's version."""
         if self.env.images.path:
             folder = Path(self.env.images.path).expanduser().resolve()
             return {"photos": photos.fingerprint(folder) if folder.is_dir() else []}
         return {"generator_version": synthetic.VERSION}
+
+    def corpus_fingerprint(self, pretrain: DictConfig) -> dict:
+        """The MNIST file's content, else the image set's (env_fingerprint)."""
+        if pretrain.corpus == "mnist":
+            return {"mnist_sha256": mnist.digest(mnist.location(pretrain.file))}
+        return self.env_fingerprint()
 
     def action_names(self, env: gym.Env) -> list[str]:
         return list(HANDS)

@@ -1,12 +1,15 @@
 """Trained Q-networks as MLflow models, and back: by MLflow URI, run id or qnetwork.pt file.
 
-A DQN run logs its greedy policy with `mlflow.pytorch.log_model` (name `policy`, with a
-signature and an input example): it is listed under the run's and the experiment's Models,
+A DQN run logs its greedy policy with `mlflow.pytorch.log_model`, named after its variant and
+seed (`daqn-all-seed3`: the Models list tells them apart), at the step of its final evaluation
+(so the model's page shows the final metrics), with a signature and an input example: it is
+listed under the run's and the experiment's Models,
 can be registered and served, and `mlflow.pyfunc.load_model(uri).predict(observations)`
 returns the actions (for RPS the hands: 0 rock, 1 paper, 2 scissors, named in its metadata).
 """
 
 import logging
+import re
 from pathlib import Path
 
 import mlflow
@@ -17,7 +20,6 @@ from mlflow.models import infer_signature
 from daqn.nets import GreedyPolicy, QNetwork, load_policy
 from daqn.tracking import store
 
-MODEL_NAME = "policy"
 URI_SCHEMES = ("runs:/", "models:/")
 
 
@@ -32,10 +34,22 @@ class _OwnPickles(logging.Filter):
 logging.getLogger("mlflow.pytorch").addFilter(_OwnPickles())
 
 
+def model_name(variant: str, seed: int) -> str:
+    """The logged model's name: `daqn-all-seed3`, a variant's swept values within MLflow's name characters."""
+    return re.sub(r"[^\w.\-]+", "_", f"{variant}-seed{seed}").replace("_-", "-")
+
+
 def log_policy(
-    tracking_uri: str, experiment_id: str, run_id: str, qnet: QNetwork, examples: np.ndarray, action_names: list[str]
+    tracking_uri: str,
+    experiment_id: str,
+    run_id: str,
+    qnet: QNetwork,
+    examples: np.ndarray,
+    action_names: list[str],
+    name: str,
+    step: int,
 ) -> str:
-    """Log `qnet`'s greedy policy as the run's MLflow model; its URI (`models:/<id>`)."""
+    """Log `qnet`'s greedy policy as the run's MLflow model `name`, with the run's metrics at `step`; its URI."""
     policy = GreedyPolicy(qnet).eval()
     with torch.no_grad():
         actions = policy(torch.from_numpy(np.ascontiguousarray(examples))).numpy()
@@ -44,8 +58,9 @@ def log_policy(
     mlflow.set_experiment(experiment_id=experiment_id)
     info = mlflow.pytorch.log_model(
         policy,
-        name=MODEL_NAME,
+        name=name,
         run_id=run_id,
+        step=step,
         signature=infer_signature(examples, actions),
         input_example=examples[:1],
         serialization_format="pickle",
@@ -56,7 +71,7 @@ def log_policy(
 
 
 def fetch_policy(model: str, tracking_uri: str | None = None) -> QNetwork:
-    """`model` is an MLflow model URI (`runs:/<run id>/policy`, `models:/<model id>`,
+    """`model` is an MLflow model URI (`runs:/<run id>/<model name>`, `models:/<model id>`,
     `models:/<registered name>/<version>`), a qnetwork.pt file, or the id of a DQN run."""
     if model.startswith(URI_SCHEMES):
         mlflow.set_tracking_uri(store.tracking_uri(tracking_uri))

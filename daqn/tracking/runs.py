@@ -142,10 +142,13 @@ class Run:
             lambda journal: None,  # not kept offline: the run's params (its config) still say what they were
         )
 
-    def log_policy(self, qnet: QNetwork, examples: np.ndarray, action_names: list[str]) -> None:
-        """The greedy policy as the run's MLflow model (daqn.tracking.models); offline, qnetwork.pt stands for it."""
+    def log_policy(self, qnet: QNetwork, examples: np.ndarray, action_names: list[str], name: str, step: int) -> None:
+        """The greedy policy as the run's MLflow model `name`, carrying the metrics logged at `step`
+        (daqn.tracking.models); offline, qnetwork.pt stands for it."""
         self.flush()
-        write = partial(models.log_policy, self.client.tracking_uri, self.experiment_id, self.id, qnet, examples, action_names)
+        write = partial(
+            models.log_policy, self.client.tracking_uri, self.experiment_id, self.id, qnet, examples, action_names, name, step
+        )
         self._send(write, lambda journal: None)
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:

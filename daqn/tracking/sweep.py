@@ -27,6 +27,8 @@ from daqn.tracking import naming, provenance, store, ui
 
 log = logging.getLogger(__name__)
 
+VERDICT_END = "<!-- end of the verdict -->"  # what precedes it in a parent's description is the analysis's verdict
+
 
 def new_token() -> str:
     """The `daqn_sweep_token` resolver (cached: one value per composed config, copied into its jobs')."""
@@ -61,6 +63,29 @@ def _parent_run(uri: str, token: str) -> tuple[str | None, list[str]]:
     return found[0].info.run_id, json.loads(found[0].data.tags.get("swept_keys", "[]"))
 
 
+def member_tag(parent: str) -> str:
+    """The tag a sweep's parent `parent` puts on each of its jobs' DQN runs, whichever sweep ran them."""
+    return f"sweep.{parent}"
+
+
+def member_filter(parent: str) -> str:
+    """An MLflow filter for exactly the DQN runs of the sweep whose parent run is `parent`."""
+    return f"tags.`{member_tag(parent)}` = 'member'"
+
+
+def enroll(cfg: DictConfig, run_id: str, how: str) -> None:
+    """Make DQN run `run_id` (this job's, `how`: ran, resumed or reused from an earlier run) a
+    member of this job's sweep: the parent lists it (tag `job.<n>`), the run carries the sweep's
+    member tag. A reused run is thereby in every sweep that asked for it, and a sweep's analysis
+    covers exactly its jobs, not only the runs it created."""
+    job = job_context(cfg)
+    if not job.parent:
+        return
+    client, _ = store.client_for(cfg.tracking)
+    client.set_tag(job.parent, f"job.{HydraConfig.get().job.num}", f"{run_id} {how}")
+    client.set_tag(run_id, member_tag(job.parent), "member")
+
+
 class SweepParentRun(Callback):
     """A failed job is recorded on the parent (tag `failed_job.<n>` with its overrides) while the
     other jobs go on; the parent ends FAILED if any job failed, FINISHED otherwise."""
@@ -90,17 +115,24 @@ class SweepParentRun(Callback):
 
     @staticmethod
     def description(config: DictConfig, swept: dict[str, str], experiment_id: str, run_id: str) -> str:
-        children = ui.experiment_link(experiment_id, searchFilter=f"tags.mlflow.parentRunId = '{run_id}'")
+        members = ui.experiment_link(experiment_id, searchFilter=member_filter(run_id))
         fixed = " ".join(o for o in config.hydra.overrides.task if o.partition("=")[0] not in swept)
-        return f"A sweep on **{config.env.name}**.\n\n" + ui.markdown_list(
-            {
-                "compared": ", ".join(f"`{k}` over {v}" for k, v in swept.items()) or "one configuration",
-                "fixed": f"`{fixed}`" if fixed else "the defaults",
-                "runs": f"[its jobs' runs]({children}), DQN and auto-encoder",
-                "analysis": "the learning curves and the results table (`analysis/`) and per-method summary metrics, "
-                "logged when the sweep ends; again with `python -m analysis.report --experiment "
-                f"{config.tracking.experiment} --parent {run_id} --out DIR`",
-            }
+        opening = f"_The verdict is written here when the sweep ends._\n{VERDICT_END}\n\n"
+        return (
+            opening
+            + f"A sweep on **{config.env.name}**.\n\n"
+            + (
+                ui.markdown_list(
+                    {
+                        "compared": ", ".join(f"`{k}` over {v}" for k, v in swept.items()) or "one configuration",
+                        "fixed": f"`{fixed}`" if fixed else "the defaults",
+                        "runs": f"[its jobs' DQN runs]({members}): those it ran, resumed or found finished and reused",
+                        "analysis": "the verdict, the results table, learning curves and aggregates (`analysis/`) and "
+                        "per-variant summary metrics, logged when the sweep ends; again with `python -m analysis.report "
+                        f"--experiment {config.tracking.experiment} --parent {run_id} --out DIR`",
+                    }
+                )
+            )
         )
 
     def on_job_end(self, config: DictConfig, job_return: Any, **kwargs: Any) -> None:
@@ -130,7 +162,9 @@ class SweepParentRun(Callback):
         try:
             from analysis.report import report  # the project's analysis, beside run.py
 
-            report(client, [experiment], out, {"parent": run_id}, parent=run_id)
+            _, text = report(client, [experiment], out, {"parent": run_id}, parent=run_id)
+            page = ui.run_link(run.info.experiment_id, run_id)
+            print(f"\n{text}\nThe sweep's parent run: {ui.where(page, client.tracking_uri)}\n", flush=True)
         except (ImportError, SystemExit, MlflowException, OSError, ValueError) as error:
             log.warning("no analysis for sweep parent run %s: %s", run_id, error)
         failed = any(k.startswith("failed_job.") for k in run.data.tags)

@@ -27,17 +27,21 @@ VIEW_TAG = f"mlflow.sharedViewState.{VIEW_KEY}"
 
 
 def comparison_view(headline: str) -> dict:
-    """The UI state of the method comparison: DQN runs only, grouped by method (averaged over seeds)."""
+    """The UI state of the method comparison: finished DQN runs, the newest of each replicate (a
+    rerun seed counts once), grouped by protocol, then variant (averaged over seeds): protocols never mix."""
     return {
-        "searchFilter": "tags.stage = 'dqn'",
+        "searchFilter": "tags.stage = 'dqn' and tags.replicate = 'newest'",
         "orderByKey": "attributes.start_time",
         "orderByAsc": False,
         "selectedColumns": [
-            *(f"tags.`{tag}`" for tag in ("method", "variant", "seed", "stage")),
+            *(f"tags.`{tag}`" for tag in ("protocol", "variant", "seed", "stage")),
             f"metrics.`{headline}`",
             "attributes.`Models`",
         ],
-        "groupBy": {"aggregateFunction": "average", "groupByKeys": [{"mode": "tag", "groupByData": "method"}]},
+        "groupBy": {
+            "aggregateFunction": "average",
+            "groupByKeys": [{"mode": "tag", "groupByData": "protocol"}, {"mode": "tag", "groupByData": "variant"}],
+        },
         "groupsExpanded": {},
         "runListHidden": False,
     }
@@ -53,7 +57,8 @@ def experiment_link(experiment_id: str, **query: str) -> str:
 
 
 def run_link(experiment_id: str, run_id: str) -> str:
-    return f"#/experiments/{experiment_id}/runs/{run_id}"
+    """A run's page, in the "Model training" workflow (see experiment_link)."""
+    return f"#/experiments/{experiment_id}/runs/{run_id}?workflowType=machine_learning"
 
 
 def absolute(link: str, tracking_uri: str) -> str | None:
@@ -63,13 +68,19 @@ def absolute(link: str, tracking_uri: str) -> str | None:
     return None
 
 
+def where(link: str, tracking_uri: str) -> str:
+    """How to open `link`: its address on a server, else the `mlflow ui` command and the address it serves."""
+    return absolute(link, tracking_uri) or f"mlflow ui --backend-store-uri {tracking_uri}, then http://127.0.0.1:5000/{link}"
+
+
 def experiment_description(name: str, experiment_id: str, headline: str) -> str:
     view = experiment_link(experiment_id, viewStateShareKey=VIEW_KEY)
     return (
         f"DAQN runs on **{name}**: plain DQN, DAQN (the whole pretrained encoder) and the first-layer transfer, "
         f"per pretraining corpus and seed.\n\n"
-        f"- **[Methods side by side]({view})**: the DQN runs grouped by method, with seed, variant and "
-        f"`{headline}` (the headline metric) as columns.\n"
+        f"- **[Methods side by side]({view})**: the finished DQN runs, the newest of each seed, grouped by "
+        f"protocol (tag `protocol`: every setting but the seed and the method) and variant, with `{headline}` "
+        "(the headline metric) as a column. A sweep's own verdict is in its parent run's description.\n"
         "- A sweep is one parent run (`sweep-…`): its description says what it compared; its artifacts "
         "hold the analysis figures and table (`analysis/`).\n"
         "- Auto-encoder runs are tagged `stage = autoencoder`; the filter `tags.stage = 'dqn'` hides them.\n"

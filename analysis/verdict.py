@@ -1,0 +1,202 @@
+"""The answer of a study, per variant against the baseline (dqn): the paired difference at the
+table's step, P(improvement), steps to a threshold and the speed-up, each with a 95% bootstrap
+interval and rounded to what the seeds support; and one sentence per variant that says it.
+
+With fewer than MIN_SEEDS seeds an interval would mean little: the means are given, no interval.
+"""
+
+import math
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from analysis import stats, words
+from analysis.paper import REPORTED
+
+BASELINE = "dqn"
+MIN_SEEDS = 5
+RELATIVE_THRESHOLD = 0.9  # default threshold: this share of the best variant's mean at the table's step
+
+
+def method_of(variant: str) -> str:
+    """`daqn-all[autoencoder.epochs=5]` -> `daqn-all`."""
+    return variant.partition("[")[0]
+
+
+def order(variants) -> list[str]:
+    return sorted(variants, key=lambda v: (v != BASELINE, v))
+
+
+@dataclass
+class Study:
+    """One protocol's variants, compared with its baseline."""
+
+    protocol: str
+    env: str | None
+    metric: str
+    tables: dict[str, pd.DataFrame]  # variant -> (seed x step)
+    step: int
+    threshold: float | None
+    threshold_how: str
+    results: pd.DataFrame = field(default_factory=pd.DataFrame)
+    notes: list[str] = field(default_factory=list)  # replicates dropped, where the baseline came from
+
+
+def table_step(tables: dict[str, pd.DataFrame], at_step: int | None) -> int:
+    """`at_step`, else the last step every variant logged."""
+    if at_step is not None:
+        return at_step
+    common = set.intersection(*(set(t.columns) for t in tables.values()))
+    if not common:
+        raise SystemExit("the variants share no evaluation step: pass --at-step")
+    return int(max(common))
+
+
+def threshold_for(tables: dict[str, pd.DataFrame], step: int, threshold: float | None) -> tuple[float | None, str]:
+    """The threshold of 'steps to', and how it was chosen."""
+    if threshold is not None:
+        return threshold, "given"
+    best = max(stats.value_at(t, step)[1].mean() for t in tables.values())
+    if not np.isfinite(best) or best <= 0:
+        return None, "none (the best mean is not positive)"
+    return RELATIVE_THRESHOLD * best, f"{RELATIVE_THRESHOLD:.0%} of the best variant's mean at step {step}"
+
+
+def compare(study: Study) -> pd.DataFrame:
+    """One row per variant: its seeds' mean and IQM at the study's step; against the baseline the
+    paired difference, P(improvement) and the speed-up to the threshold, with intervals."""
+    paper_metric, paper_step, paper = REPORTED.get(study.env or "", (None, None, {}))
+    baseline = study.tables.get(BASELINE)
+    rows = []
+    for variant in order(study.tables):
+        table = study.tables[variant]
+        _, values = stats.value_at(table, study.step)
+        row = {"variant": variant, "protocol": study.protocol, "seeds": len(values), "step": study.step}
+        row["mean"], row["ci_low"], row["ci_high"] = stats.mean_ci(values)
+        row["iqm"], row["iqm_low"], row["iqm_high"] = stats.iqm_ci(values)
+        if study.threshold is not None:
+            row["steps_to"], row["steps_low"], row["steps_high"] = stats.steps_to_ci(table, study.threshold)
+        if baseline is not None and variant != BASELINE:
+            _, base = stats.value_at(baseline, study.step)
+            row["baseline_mean"] = base.loc[base.index.intersection(values.index)].mean()
+            row["diff"], row["diff_low"], row["diff_high"], row["pairs"] = stats.paired_difference_ci(base, values)
+            row["p_improve"], row["p_low"], row["p_high"] = stats.probability_of_improvement_ci(values, base)
+            if study.threshold is not None:
+                row["speedup"], row["speedup_low"], row["speedup_high"] = stats.speedup_ci(baseline, table, study.threshold)
+        if paper_metric == study.metric and method_of(variant) in paper:
+            row["paper"], row["paper_step"] = paper[method_of(variant)], paper_step
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _number(value: float, digits: int, signed: bool = False) -> str:
+    text = f"{value:+.{digits}f}" if signed else f"{value:.{digits}f}"
+    return text.replace("-", "−")
+
+
+def interval(value: float, low: float, high: float, n: int, signed: bool = False) -> str:
+    """`value [low, high]` rounded to the interval's width; with too few seeds the value alone."""
+    if not np.isfinite(value):
+        return "not reached" if value == np.inf else "–"
+    if n < MIN_SEEDS or not (np.isfinite(low) and np.isfinite(high)):
+        return _number(value, stats.decimals(math.nan, value), signed)
+    digits = stats.decimals((high - low) / 2, value)
+    return f"{_number(value, digits, signed)} [{_number(low, digits)}, {_number(high, digits)}]"
+
+
+def _get(row: dict, key: str) -> float:
+    value = row.get(key, math.nan)
+    return math.nan if value is None or (isinstance(value, float) and math.isnan(value)) else float(value)
+
+
+def sentence(row: dict, metric: str) -> str:
+    """One variant's answer, e.g.
+    `daqn-all vs dqn: +4.1 [−8.0, 15.9] reward at step 3000 over 10 seeds: no detectable difference`."""
+    pairs = int(_get(row, "pairs")) if not math.isnan(_get(row, "pairs")) else 0
+    head = f"{row['variant']} vs {BASELINE}: "
+    unit = f"{words.in_sentence(metric)} at step {row['step']} over {pairs} seed{'s' if pairs != 1 else ''}"
+    diff, low, high = _get(row, "diff"), _get(row, "diff_low"), _get(row, "diff_high")
+    if pairs < MIN_SEEDS:
+        digits = stats.decimals(math.nan, max(abs(row["mean"]), abs(_get(row, "baseline_mean"))))
+        means = f"{_number(row['mean'], digits)} vs {_number(_get(row, 'baseline_mean'), digits)} ({_number(diff, digits, True)})"
+        return f"{head}{means} {unit}: too few seeds for an interval"
+    if low > 0:
+        judgement = f"better than {BASELINE}"
+    elif high < 0:
+        judgement = f"worse than {BASELINE}"
+    else:
+        judgement = "no detectable difference"
+    text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}"
+    speedup = _get(row, "speedup")
+    if np.isfinite(speedup):
+        text += f"; {interval(speedup, _get(row, 'speedup_low'), _get(row, 'speedup_high'), pairs)}× as fast to the threshold"
+    return text
+
+
+def block(study: Study) -> str:
+    """The verdict as markdown: a line per variant against the baseline, then how it was read."""
+    rows = study.results.to_dict("records")
+    lines = [sentence(r, study.metric) for r in rows if r["variant"] != BASELINE and "diff" in r and not math.isnan(r["diff"])]
+    if BASELINE not in study.tables:
+        lines = [f"no {BASELINE} runs of this protocol to compare with"]
+    header = f"**Verdict** on {words.env_name(study.env)}, `{study.metric}` (protocol `{study.protocol[:8]}`):"
+    how = [
+        "differences are paired by seed (the seeds share their test episodes and starting Q-network); "
+        "intervals are 95% bootstrap intervals over seeds, given from 5 seeds on",
+    ]
+    if study.threshold is not None:
+        digits = stats.decimals(math.nan, study.threshold)
+        how.append(f"threshold {_number(study.threshold, digits)} ({study.threshold_how}); steps to it: {stats.STEPS_TO_METHOD}")
+    return "\n".join([header, *(f"- {line}" for line in lines), "", *(f"_{line}_  " for line in how + study.notes)]) + "\n"
+
+
+def markdown_table(study: Study) -> str:
+    """The results table with short headers (MLflow's artifact view cuts long ones), defined below it."""
+    threshold = "" if study.threshold is None else _number(study.threshold, stats.decimals(math.nan, study.threshold))
+    header = ["variant", "seeds", "mean", "IQM", f"Δ vs {BASELINE}", "P(improve)", f"steps to {threshold}", "speed-up", "paper"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in study.results.to_dict("records"):
+        n = int(r["seeds"])
+        pairs = int(_get(r, "pairs")) if not math.isnan(_get(r, "pairs")) else 0
+        paper = _get(r, "paper")
+        cells = [
+            r["variant"],
+            str(n),
+            interval(r["mean"], r["ci_low"], r["ci_high"], n),
+            interval(r["iqm"], r["iqm_low"], r["iqm_high"], n),
+            interval(_get(r, "diff"), _get(r, "diff_low"), _get(r, "diff_high"), pairs, signed=True),
+            interval(_get(r, "p_improve"), _get(r, "p_low"), _get(r, "p_high"), pairs),
+            interval(_get(r, "steps_to"), _get(r, "steps_low"), _get(r, "steps_high"), n) if threshold else "–",
+            interval(_get(r, "speedup"), _get(r, "speedup_low"), _get(r, "speedup_high"), pairs),
+            f"{paper:g} @ {int(r['paper_step'])}" if not math.isnan(paper) else "–",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    legend = (
+        f"\n`{study.metric}` at step {study.step}. mean, IQM (interquartile mean): over seeds. Δ: paired difference "
+        f"from {BASELINE} over the seeds both ran. P(improve): probability that a seed of the variant beats one of "
+        f"{BASELINE}. speed-up: {BASELINE}'s steps to the threshold over the variant's. [a, b]: 95% bootstrap "
+        f"interval, from {MIN_SEEDS} seeds on. paper: the paper's value at its step.\n"
+    )
+    return "\n".join(lines) + "\n" + legend
+
+
+def summary_metrics(study: Study, prefix: str = "") -> dict[str, float]:
+    """Per variant: mean, IQM, paired difference and P(improvement), rounded; and `<variant>/seeds`."""
+    out: dict[str, float] = {}
+    for r in study.results.to_dict("records"):
+        name = prefix + metric_name(r["variant"])
+        digits = stats.decimals((r["ci_high"] - r["ci_low"]) / 2 if r["seeds"] >= MIN_SEEDS else math.nan, r["mean"])
+        out[f"{name}/{study.metric}"] = round(float(r["mean"]), digits)
+        out[f"{name}/iqm"] = round(float(r["iqm"]), digits)
+        out[f"{name}/seeds"] = float(r["seeds"])
+        if not math.isnan(_get(r, "diff")):
+            out[f"{name}/diff_vs_{BASELINE}"] = round(_get(r, "diff"), digits)
+            out[f"{name}/p_improve"] = round(_get(r, "p_improve"), 2)
+    return out
+
+
+def metric_name(text: str) -> str:
+    """`text` within MLflow's metric-name characters (a variant's brackets and commas are not)."""
+    return re.sub(r"[^\w./\- ]", "_", text)
