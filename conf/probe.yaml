@@ -13,3 +13,8 @@ probe:
 hydra:
   job:
     name: probe
+  help:   # the tool's own usage, not the 100-odd lines of the experiment config (--cfg job prints those)
+    template: |
+      python -m daqn.probe [overrides]: what each pretraining corpus gives the RPS encoder, measured without DQN.
+      Its own settings: probe.out (probe.md, filters.png), probe.corpora=[none,all,background,mnist]. Everything else as for run.py (preset=rps_small, ...).
+      Print the resolved config with --cfg job; the defaults tree with --info defaults.

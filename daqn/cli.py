@@ -17,6 +17,7 @@ from collections.abc import Callable
 from typing import Any
 
 import hydra
+import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.plugins import Plugins
@@ -39,7 +40,7 @@ COMMANDS = (
     ("python -m daqn.random_play [overrides]", "a random policy scored by the env's own evaluator"),
     ("python -m daqn.camera capture|play ...", "the robot's camera: take labelled photos, play live"),
     ("python -m daqn.upload FOLDER", "send a run kept locally while its MLflow store was down"),
-    ("python -m analysis.report [--sweep ID]", "the paper's figures and tables from MLflow"),
+    ("python -m analysis.report --experiment NAME [--parent RUN_ID]", "the verdict, figures and tables from MLflow"),
     ("python -m analysis.classifier", "the pre-experiment table from MLflow"),
     ("mlflow ui --backend-store-uri sqlite:///mlruns/mlflow.db", "browse the runs"),
 )
@@ -100,6 +101,7 @@ def prepare_configs() -> None:
     if not OmegaConf.has_resolver("daqn_help"):
         OmegaConf.register_new_resolver("daqn_help", usage)
         OmegaConf.register_new_resolver("daqn_gib_to_bytes", lambda gib: int(float(gib) * 2**30))
+        OmegaConf.register_new_resolver("daqn_cores", paths.cores)
         OmegaConf.register_new_resolver("daqn_sweep_token", sweep.new_token, use_cache=True)
     Plugins.instance()  # Hydra's plug-in scan registers the launchers' own configs: ours must come after
     for name, (schema, _) in LAUNCHERS.items():
@@ -128,6 +130,14 @@ def launcher_installed(args: list[str]) -> str | None:
     return None
 
 
+def share_cores(cfg: DictConfig) -> None:
+    """Jobs of a sweep that run side by side here split the cores, unless `threads` says otherwise:
+    torch's default (every core per job) would make them fight over each one."""
+    parallel = cfg.get("launch", {}).get("parallel", 1)
+    if cfg.get("threads") is None and parallel > 1:
+        torch.set_num_threads(max(1, paths.cores() // parallel))
+
+
 def _stopped(signum: int, frame: object) -> None:
     raise SystemExit(128 + signum)
 
@@ -140,6 +150,7 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
         # A scheduler's SIGTERM (preemption) unwinds like Ctrl-C: open runs end KILLED, not RUNNING forever.
         signal.signal(signal.SIGTERM, _stopped)
         if HydraConfig.get().mode == RunMode.MULTIRUN:  # parallel jobs share the terminal
+            share_cores(cfg)
             with terminal.labelled(f"job #{HydraConfig.get().job.num}"):
                 return task(cfg)
         try:

@@ -11,3 +11,8 @@ SWEEPS = ROOT / "sweeps"
 def cache(configured: str | None = None) -> Path:
     """`configured`, else $DAQN_CACHE, else <project>/.cache/daqn (where `make setup` puts MNIST)."""
     return Path(configured or os.environ.get("DAQN_CACHE") or ROOT / ".cache" / "daqn").expanduser()
+
+
+def cores() -> int:
+    """The CPU cores this process may use (its affinity, as a scheduler or container sets it)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

@@ -127,10 +127,30 @@ def test_play_takes_the_runs_and_models_uris_of_a_logged_policy(store, tmp_path)
     experiment_id = client.create_experiment(f"camera-{time.time_ns()}")
     run_id = client.create_run(experiment_id).info.run_id
     frames, _ = synthetic.generate(4, 36, seed=2, workers=1)
-    model_uri = models.log_policy(store, experiment_id, run_id, qnet, np.asarray(frames[:2]), list(HANDS))
+    model_uri = models.log_policy(store, experiment_id, run_id, qnet, np.asarray(frames[:2]), list(HANDS), "dqn-seed0", 0)
     video = write_video(tmp_path / "live.avi", list(frames))
     expected = [HANDS[int(qnet(torch.from_numpy(square_rgb(cv2.cvtColor(f, cv2.COLOR_RGB2BGR), 36))[None]).argmax())]
                 for f in read_frames(video)]  # fmt: skip
-    for uri in (f"runs:/{run_id}/{models.MODEL_NAME}", model_uri):
+    for uri in (f"runs:/{run_id}/dqn-seed0", model_uri):
         decisions = camera(["play", "--model", uri, "--source", str(video), "--tracking-uri", store])
         assert [hand for hand, _ in decisions] == expected
+    # a folder of photos is a source too, read in name order; the overlay fits a 36-px frame
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(photos / f"{i:02d}.png"), cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    (photos / "notes.txt").write_text("not a photo")
+    saved = tmp_path / "played.avi"
+    decisions = camera(["play", "--model", model_uri, "--source", str(photos), "--tracking-uri", store, "--save", str(saved)])
+    from_folder = [HANDS[int(qnet(torch.from_numpy(square_rgb(cv2.imread(str(p)), 36))[None]).argmax())]
+                   for p in sorted(photos.glob("*.png"))]  # fmt: skip
+    assert [hand for hand, _ in decisions] == from_folder and saved.is_file()
+
+
+def test_the_play_overlay_fits_a_small_frame():
+    from daqn.camera.play import overlay
+
+    frame = np.zeros((120, 120, 3), np.uint8)
+    overlay(frame, "scissors 12.3 ms")
+    green = np.flatnonzero(frame[:, :, 1].max(axis=0))
+    assert green.size and green.max() < 120 - 2  # the text ends inside the frame, not cut at its edge

@@ -1,7 +1,7 @@
 """python -m daqn.camera capture --source 0 --out photos/     labelled photos into rock/ paper/ scissors/ background/
-python -m daqn.camera play --model runs:/RUN_ID/policy --source 0   a trained policy picks its hand for every live frame
+python -m daqn.camera play --model runs:/RUN_ID/MODEL --source 0   a trained policy picks its hand for every live frame
 
-A source is a camera index, a video file or a stream URL (anything cv2.VideoCapture opens).
+A source is a camera index, a video file, a stream URL (anything cv2.VideoCapture opens) or a folder of photos.
 """
 
 import argparse
@@ -32,9 +32,9 @@ def parser() -> argparse.ArgumentParser:
     ply.add_argument(
         "--model",
         required=True,
-        help="an MLflow model URI (runs:/RUN_ID/policy, models:/MODEL_ID), a DQN run id or a qnetwork.pt file",
+        help="an MLflow model URI (runs:/RUN_ID/MODEL_NAME, e.g. daqn-all-seed0; models:/MODEL_ID), a DQN run id or a qnetwork.pt file",
     )
-    ply.add_argument("--source", default="0")
+    ply.add_argument("--source", default="0", help="camera index, video file, URL or a folder of photos (default 0)")
     ply.add_argument("--tracking-uri", default=None, help="MLflow store of the run (default: $MLFLOW_TRACKING_URI or mlruns/)")
     ply.add_argument("--save", default=None, help="write the frames with the chosen hand overlaid to this .avi")
     ply.add_argument("--max-frames", type=int, default=None)

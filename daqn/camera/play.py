@@ -13,6 +13,18 @@ from daqn.data.photos import square_rgb
 from daqn.tracking.models import fetch_policy
 
 
+def overlay(frame: np.ndarray, text: str) -> None:
+    """`text` in the frame's top-left corner, scaled to fit its width (a 120-px camera crop too)."""
+    width = frame.shape[1]
+    scale, thickness = 0.7, 2
+    (text_width, text_height), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)
+    if text_width > width - 8:
+        scale *= (width - 8) / text_width
+        thickness = 1
+        text_height = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)[0][1]
+    cv2.putText(frame, text, (4, 4 + text_height), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 255, 0), thickness)
+
+
 @torch.no_grad()
 def play(args: argparse.Namespace) -> list[tuple[str, float]]:
     """The chosen hand and latency per frame, printed as they come; optionally an annotated video."""
@@ -32,7 +44,7 @@ def play(args: argparse.Namespace) -> list[tuple[str, float]]:
         decisions.append((hand, latency_ms))
         print(f"frame {len(decisions)}: robot plays {hand} ({latency_ms:.2f} ms)", flush=True)
         if args.save:
-            cv2.putText(frame, f"{hand} {latency_ms:.1f} ms", (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 255, 0), 2)
+            overlay(frame, f"{hand} {latency_ms:.1f} ms")
             if writer is None:
                 h, w = frame.shape[:2]
                 writer = cv2.VideoWriter(args.save, cv2.VideoWriter.fourcc(*"MJPG"), 10, (w, h))
