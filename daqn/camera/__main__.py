@@ -32,7 +32,7 @@ def parser() -> argparse.ArgumentParser:
     ply.add_argument(
         "--model",
         required=True,
-        help="an MLflow model URI (runs:/RUN_ID/MODEL_NAME, e.g. daqn-all-seed0; models:/MODEL_ID), a DQN run id or a qnetwork.pt file",
+        help="an MLflow model URI (runs:/RUN_ID/NAME, e.g. NAME daqn-all-seed0; models:/ID), a DQN run id or a qnetwork.pt",
     )
     ply.add_argument("--source", default="0", help="camera index, video file, URL or a folder of photos (default 0)")
     ply.add_argument("--tracking-uri", default=None, help="MLflow store of the run (default: $MLFLOW_TRACKING_URI or mlruns/)")
