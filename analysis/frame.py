@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import mlflow
 import pandas as pd
 
-from daqn.tracking.sweep import member_filter
+from daqn.tracking.sweep import member_filter, variant_tag
 
 COLUMNS = ["run", "method", "variant", "env", "seed", "sweep_id", "protocol", "step", "metric", "value"]
 UNTAGGED = "untagged"
@@ -59,8 +59,10 @@ def search(
             return runs
 
 
-def variant_of(run) -> str:
-    return run.data.tags.get("variant", run.data.tags.get("method"))
+def variant_of(run, parent: str | None = None) -> str:
+    """The run's variant: as sweep `parent` labels its members, else as the sweep that ran it did."""
+    tags = run.data.tags
+    return tags.get(variant_tag(parent) if parent else "variant") or tags.get("variant", tags.get("method"))
 
 
 def protocol_of(run) -> str:
@@ -73,11 +75,12 @@ class Replicates:
     notes: list[str]  # a line per replicate that ran more than once
 
 
-def replicates(runs: list) -> Replicates:
-    """The finished runs, one per (variant, protocol, seed): the newest; a note names each one dropped."""
+def replicates(runs: list, parent: str | None = None) -> Replicates:
+    """The finished runs, one per (variant, protocol, seed): the newest; a note names each one dropped.
+    Variants are labelled as sweep `parent` labels them, if given."""
     newest: dict[tuple, list] = {}
     for run in sorted((r for r in runs if r.info.status == "FINISHED"), key=lambda r: r.info.start_time, reverse=True):
-        key = (variant_of(run), protocol_of(run), int(run.data.tags.get("seed", -1)))
+        key = (variant_of(run, parent), protocol_of(run), int(run.data.tags.get("seed", -1)))
         newest.setdefault(key, []).append(run)
     notes = [
         f"{variant} seed {seed} ran {len(found)} times (protocol {protocol[:8]}); the newest, {found[0].info.run_id}, is used"
@@ -87,8 +90,11 @@ def replicates(runs: list) -> Replicates:
     return Replicates([found[0] for found in newest.values()], notes)
 
 
-def histories(client: mlflow.MlflowClient, runs: list, metrics: list[str] | None = None) -> pd.DataFrame:
-    """Metric histories of `runs` (default: every metric they logged), one row per point."""
+def histories(
+    client: mlflow.MlflowClient, runs: list, metrics: list[str] | None = None, parent: str | None = None
+) -> pd.DataFrame:
+    """Metric histories of `runs` (default: every metric they logged), one row per point; variants
+    as sweep `parent` labels them, if given."""
     rows = []
     for run in runs:
         tags = run.data.tags
@@ -98,7 +104,7 @@ def histories(client: mlflow.MlflowClient, runs: list, metrics: list[str] | None
                     (
                         run.info.run_id,
                         tags.get("method"),
-                        variant_of(run),
+                        variant_of(run, parent),
                         tags.get("env"),
                         int(tags.get("seed", -1)),
                         tags.get("sweep_id"),
@@ -114,4 +120,5 @@ def histories(client: mlflow.MlflowClient, runs: list, metrics: list[str] | None
 def load(tracking_uri: str, experiments: list[str], metrics: list[str] | None = None, **selection) -> pd.DataFrame:
     """Metric histories of the selected runs' replicates (finished runs only, the newest of each)."""
     client = mlflow.MlflowClient(tracking_uri)
-    return histories(client, replicates(search(client, experiments, **selection)).runs, metrics)
+    parent = selection.get("parent")
+    return histories(client, replicates(search(client, experiments, **selection), parent).runs, metrics, parent)

@@ -80,13 +80,14 @@ def baseline_runs(client, experiments: list[str], protocol: str, runs: list) -> 
     return chosen, f"the {BASELINE} baseline comes from outside this study, the experiment's runs of the same protocol ({named})"
 
 
-def study(client, experiments, protocol, runs, notes, metric, at_step, threshold) -> tuple[Study, pd.DataFrame]:
-    """One protocol's comparison and the metric histories behind it."""
+def study(client, experiments, protocol, runs, notes, metric, at_step, threshold, scope) -> tuple[Study, pd.DataFrame]:
+    """One protocol's comparison and the metric histories behind it (variants as sweep `scope` labels them)."""
     notes = list(notes)
-    if all(frames.variant_of(r) != BASELINE for r in runs):
+    data = frames.histories(client, runs, [metric], scope)
+    if not verdict.has_baseline(set(data.variant)):
         extra, note = baseline_runs(client, experiments, protocol, runs)
-        runs, notes = runs + extra, [*notes, note]
-    data = frames.histories(client, runs, [metric])
+        data = pd.concat([data, frames.histories(client, extra, [metric])], ignore_index=True)
+        notes.append(note)
     tables = stats.curves(data, metric)
     if not tables:
         logged = sorted({k for r in runs for k in r.data.metrics})
@@ -105,10 +106,11 @@ def write_to_parent(client: mlflow.MlflowClient, parent: str, studies: list[Stud
     for path in files:
         client.log_artifact(parent, str(path), "analysis")
     now = int(time.time() * 1000)
+    seen = Counter(v for s in studies for v in s.tables)
+    repeated = {v for v, n in seen.items() if n > 1}
     metrics = []
     for s in studies:
-        prefix = f"{s.protocol[:8]}/" if len(studies) > 1 else ""
-        metrics += [Metric(k, v, now, s.step) for k, v in verdict.summary_metrics(s, prefix).items()]
+        metrics += [Metric(k, v, now, s.step) for k, v in verdict.summary_metrics(s, repeated).items()]
     client.log_batch(parent, metrics=metrics)
     description = client.get_run(parent).data.tags.get(ui.DESCRIPTION, "")
     compared = description.split(VERDICT_END, 1)[-1].lstrip("\n")
@@ -131,7 +133,8 @@ def report(
     found = frames.search(client, experiments, **selection)
     if not found:
         raise SystemExit("no DQN runs match the selection")
-    chosen = frames.replicates(found)
+    scope = selection.get("parent")  # a sweep labels its members' variants
+    chosen = frames.replicates(found, scope)
     if not chosen.runs:
         raise SystemExit(f"none of the {len(found)} selected DQN runs finished")
     groups: dict[str, list] = {}
@@ -147,7 +150,7 @@ def report(
     studies, histories, files = [], [], []
     for protocol, runs in sorted(groups.items(), key=lambda item: -len(item[1])):
         notes = [n for n in chosen.notes if f"(protocol {protocol[:8]})" in n]
-        found_study, data = study(client, experiments, protocol, runs, notes, metric, at_step, threshold)
+        found_study, data = study(client, experiments, protocol, runs, notes, metric, at_step, threshold, scope)
         studies.append(found_study)
         histories.append(data)
         stem = "" if len(groups) == 1 else f"-{protocol[:8]}"

@@ -26,7 +26,23 @@ def method_of(variant: str) -> str:
 
 
 def order(variants) -> list[str]:
-    return sorted(variants, key=lambda v: (v != BASELINE, v))
+    return sorted(variants, key=lambda v: (method_of(v) != BASELINE, v))
+
+
+def baseline_of(variant: str, variants) -> str | None:
+    """The dqn variant `variant` is compared with: the one with the same swept values
+    (`dqn[agent.lr=0.1]` for `daqn-all[agent.lr=0.1]`), else the study's only dqn variant."""
+    if method_of(variant) == BASELINE:
+        return None
+    same = BASELINE + variant[len(method_of(variant)) :]
+    candidates = [v for v in variants if method_of(v) == BASELINE]
+    if same in candidates:
+        return same
+    return candidates[0] if len(candidates) == 1 else None
+
+
+def has_baseline(variants) -> bool:
+    return any(method_of(v) == BASELINE for v in variants)
 
 
 @dataclass
@@ -68,17 +84,19 @@ def compare(study: Study) -> pd.DataFrame:
     """One row per variant: its seeds' mean and IQM at the study's step; against the baseline the
     paired difference, P(improvement) and the speed-up to the threshold, with intervals."""
     paper_metric, paper_step, paper = REPORTED.get(study.env or "", (None, None, {}))
-    baseline = study.tables.get(BASELINE)
     rows = []
     for variant in order(study.tables):
         table = study.tables[variant]
+        against = baseline_of(variant, study.tables)
+        baseline = study.tables[against] if against else None
         _, values = stats.value_at(table, study.step)
         row = {"variant": variant, "protocol": study.protocol, "seeds": len(values), "step": study.step}
         row["mean"], row["ci_low"], row["ci_high"] = stats.mean_ci(values)
         row["iqm"], row["iqm_low"], row["iqm_high"] = stats.iqm_ci(values)
         if study.threshold is not None:
             row["steps_to"], row["steps_low"], row["steps_high"] = stats.steps_to_ci(table, study.threshold)
-        if baseline is not None and variant != BASELINE:
+        if baseline is not None:
+            row["baseline"] = against
             _, base = stats.value_at(baseline, study.step)
             row["baseline_mean"] = base.loc[base.index.intersection(values.index)].mean()
             row["diff"], row["diff_low"], row["diff_high"], row["pairs"] = stats.paired_difference_ci(base, values)
@@ -115,7 +133,7 @@ def sentence(row: dict, metric: str) -> str:
     """One variant's answer, e.g.
     `daqn-all vs dqn: +4.1 [−8.0, 15.9] reward at step 3000 over 10 seeds: no detectable difference`."""
     pairs = int(_get(row, "pairs")) if not math.isnan(_get(row, "pairs")) else 0
-    head = f"{row['variant']} vs {BASELINE}: "
+    head = f"{row['variant']} vs {row['baseline']}: "
     unit = f"{words.in_sentence(metric)} at step {row['step']} over {pairs} seed{'s' if pairs != 1 else ''}"
     diff, low, high = _get(row, "diff"), _get(row, "diff_low"), _get(row, "diff_high")
     if pairs < MIN_SEEDS:
@@ -123,9 +141,9 @@ def sentence(row: dict, metric: str) -> str:
         means = f"{_number(row['mean'], digits)} vs {_number(_get(row, 'baseline_mean'), digits)} ({_number(diff, digits, True)})"
         return f"{head}{means} {unit}: too few seeds for an interval"
     if low > 0:
-        judgement = f"better than {BASELINE}"
+        judgement = f"better than {row['baseline']}"
     elif high < 0:
-        judgement = f"worse than {BASELINE}"
+        judgement = f"worse than {row['baseline']}"
     else:
         judgement = "no detectable difference"
     text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}"
@@ -138,9 +156,11 @@ def sentence(row: dict, metric: str) -> str:
 def block(study: Study) -> str:
     """The verdict as markdown: a line per variant against the baseline, then how it was read."""
     rows = study.results.to_dict("records")
-    lines = [sentence(r, study.metric) for r in rows if r["variant"] != BASELINE and "diff" in r and not math.isnan(r["diff"])]
-    if BASELINE not in study.tables:
+    lines = [sentence(r, study.metric) for r in rows if isinstance(r.get("baseline"), str)]
+    if not has_baseline(study.tables):
         lines = [f"no {BASELINE} runs of this protocol to compare with"]
+    elif not lines:
+        lines = [f"only {BASELINE} ran: nothing to compare with it"]
     header = f"**Verdict** on {words.env_name(study.env)}, `{study.metric}` (protocol `{study.protocol[:8]}`):"
     how = [
         "differences are paired by seed (the seeds share their test episodes and starting Q-network); "
@@ -182,11 +202,12 @@ def markdown_table(study: Study) -> str:
     return "\n".join(lines) + "\n" + legend
 
 
-def summary_metrics(study: Study, prefix: str = "") -> dict[str, float]:
-    """Per variant: mean, IQM, paired difference and P(improvement), rounded; and `<variant>/seeds`."""
+def summary_metrics(study: Study, prefixed: frozenset[str] | set[str] = frozenset()) -> dict[str, float]:
+    """Per variant: mean, IQM, paired difference and P(improvement), rounded; and `<variant>/seeds`.
+    Variants in `prefixed` (found in several protocols) are named `<protocol>/<variant>`."""
     out: dict[str, float] = {}
     for r in study.results.to_dict("records"):
-        name = prefix + metric_name(r["variant"])
+        name = (f"{study.protocol[:8]}/" if r["variant"] in prefixed else "") + metric_name(r["variant"])
         digits = stats.decimals((r["ci_high"] - r["ci_low"]) / 2 if r["seeds"] >= MIN_SEEDS else math.nan, r["mean"])
         out[f"{name}/{study.metric}"] = round(float(r["mean"]), digits)
         out[f"{name}/iqm"] = round(float(r["iqm"]), digits)

@@ -18,6 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
+from daqn import safe_load
 from daqn.errors import ConfigError
 
 LAYER_KINDS = ("dense", "conv", "maxpool", "dropout", "flatten")
@@ -228,7 +229,7 @@ def save_policy(qnet: QNetwork, network: DictConfig, path: Path) -> Path:
 
 
 def load_policy(path: Path) -> QNetwork:
-    saved = torch.load(path, map_location="cpu", weights_only=False)
+    saved = safe_load.load(path, "Q-network (qnetwork.pt)")
     qnet = QNetwork(OmegaConf.create(saved["network"]), saved["obs_shape"], saved["n_actions"])
     qnet.load_state_dict(saved["state_dict"])
     return qnet.eval()

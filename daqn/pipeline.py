@@ -167,13 +167,14 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         torch.set_num_threads(cfg.threads)
     device = torch.device(cfg.device)
     method = naming.method_name(cfg.pretrain, cfg.transfer)
-    model = models.model_name(naming.variant_name(method, sweep.job_context(cfg).swept, provenance.hydra_overrides()), cfg.seed)
+    variant = naming.variant_name(method, sweep.job_context(cfg).swept, provenance.hydra_overrides())
+    model = models.model_name(variant, cfg.seed)
     data_fingerprint = plugin.data_fingerprint(cfg.pretrain)
     key = resume.run_key(cfg, data_fingerprint)
 
     previous = resume.previous_run(cfg, key)
     if previous is not None and previous.info.status == "FINISHED":
-        sweep.enroll(cfg, previous.info.run_id, "reused")
+        sweep.enroll(cfg, previous.info.run_id, "reused", variant)
         return resume.already_finished(cfg, previous, method)
     resumed = resume.checkpoint_of(previous, cfg, data_fingerprint, out) if previous is not None else None
 
@@ -204,7 +205,7 @@ def _run(cfg: DictConfig, out: Path) -> dict:
             store.client_for(cfg.tracking)[0], previous.info.run_id, local=out, log_file=runs.job_log(),
             system_metrics=runs.system_metrics(cfg.tracking),
         )  # fmt: skip
-    sweep.enroll(cfg, run.id, "ran" if resumed is None else "resumed")
+    sweep.enroll(cfg, run.id, "ran" if resumed is None else "resumed", variant)
     with run:
         if resumed is None:
             run.log_params(runs.flatten(cfg) | {"overrides": " ".join(provenance.hydra_overrides())})

@@ -22,6 +22,7 @@ from mlflow.entities import Run as StoredRun
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
+from daqn import safe_load
 from daqn.dqn import loop
 from daqn.errors import ConfigError
 from daqn.tracking import runs, store
@@ -89,7 +90,7 @@ def checkpoint_of(previous: StoredRun, cfg: DictConfig, data: dict, out: Path) -
     except (MlflowException, OSError) as error:
         log.warning("MLflow run %s has no checkpoint to resume from (%s); starting a new run", previous.info.run_id, error)
         return None
-    saved = torch.load(path, map_location="cpu", weights_only=False)
+    saved = safe_load.load(path, "checkpoint")
     current = identity(cfg, data)
     differing = sorted(k for k in set(saved["config"]) | set(current) if saved["config"].get(k) != current.get(k))
     if differing:

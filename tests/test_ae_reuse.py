@@ -40,7 +40,7 @@ def test_key_follows_the_contents_of_a_photo_folder(tmp_path):
 
 
 def test_key_follows_the_mnist_file(tmp_path):
-    copy = tmp_path / "mnist.pkl.gz"
+    copy = tmp_path / "mnist.npz"
     shutil.copy(mnist.location(None), copy)
     corpus = [*SMALL, "pretrain=mnist", f"pretrain.file={copy}"]
     before = key(*corpus)

@@ -7,6 +7,7 @@ $DAQN_BROWSER_SHOTS (default: the test's temporary folder). `make browser-check`
 """
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -82,10 +83,11 @@ def test_the_experiment_opens_on_its_runs_and_its_description_links_the_method_c
     page.get_by_text(sweep).wait_for()  # the runs table, not "Send your first trace"
     assert page.get_by_text("Send your first trace").count() == 0
     view = follow(page, "Methods side by side")
-    view.get_by_text("Group: daqn-all").wait_for()
+    # one group per (protocol, variant): the label names both
+    view.get_by_text(re.compile(r"Group: protocol.*variant.*daqn-all")).first.wait_for()
     view.screenshot(path=str(page.shots / "comparison_view.png"))
-    view.get_by_text("Group: dqn").wait_for()
-    for column in ("method", "seed", "stage", "eval/reward", "Models"):  # headers, not the description's words
+    view.get_by_text(re.compile(r"Group: protocol.*variant.*dqn")).first.wait_for()
+    for column in ("protocol", "variant", "seed", "stage", "eval/reward", "Models"):  # headers, not the description's words
         view.get_by_text(column, exact=True).first.wait_for()
     assert "ae-all-seed0" not in view.inner_text("body")  # auto-encoder runs are filtered out of the comparison
 
@@ -98,7 +100,7 @@ def test_a_dqn_run_shows_its_lineage_source_data_and_model_and_links_to_its_auto
     overview = page.inner_text("body")
     assert "run.py" in overview  # MLflow's own Source field
     assert "cartpole-all" in overview and "Pretraining" in overview  # the corpus, as a data set
-    assert "daqn-all" in overview and "runs:/" + run.info.run_id + "/policy" in overview
+    assert "daqn-all" in overview and f"runs:/{run.info.run_id}/daqn-all-seed0" in overview
     auto_encoder = follow(page, "its auto-encoder run")
     auto_encoder.get_by_text("ae-all-seed0").first.wait_for()
     assert run.data.tags["pretrain_run_id"] in auto_encoder.url
@@ -119,11 +121,13 @@ def test_the_sweep_parent_holds_the_studys_figure_table_and_summaries(study, pag
     assert {"dqn/eval/reward", "daqn-all/eval/reward", "daqn-all/p_improve"} <= set(parent.data.metrics)
     page.goto(f"{uri}/#/experiments/{experiment_id}/runs/{parent.info.run_id}")
     page.get_by_text("A sweep on").first.wait_for()
-    assert "over none,all" in page.inner_text("body")
+    body = page.inner_text("body")
+    assert "over none,all" in body and "Verdict" in body and "daqn-all vs dqn" in body  # the answer first
+    assert body.index("daqn-all vs dqn") < body.index("A sweep on")
     page.goto(f"{uri}/#/experiments/{experiment_id}/runs/{parent.info.run_id}/artifacts")
     page.get_by_text("analysis", exact=True).first.click()
     page.get_by_text("curves.png").first.click()
     page.locator("img[src^='blob:']").first.wait_for()  # the figure itself, fetched through the server
     page.get_by_text("results.md").first.click()
-    page.get_by_text("P(improve over dqn)").first.wait_for()
+    page.get_by_text("P(improve)").first.wait_for()
     assert parent.data.params["pretrain"] == "none,all" and parent.data.params["train.steps"] == "40"

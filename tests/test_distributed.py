@@ -87,7 +87,9 @@ def test_a_launcher_that_is_not_installed_is_named_with_its_extra(monkeypatch):
 def test_launch_settings_are_not_part_of_a_runs_identity():
     from daqn import resume
 
-    assert resume.run_key(make_cfg("launch.cpus=8", "launch.parallel=4")) == resume.run_key(make_cfg())
+    data = {"env": {}}
+    assert resume.run_key(make_cfg("launch.cpus=8", "launch.parallel=4"), data) == resume.run_key(make_cfg(), data)
+    assert resume.protocol_key(make_cfg("launch.parallel=4"), data) == resume.protocol_key(make_cfg(), data)
 
 
 @pytest.fixture(scope="module")

@@ -13,10 +13,11 @@ import pytest
 import torch
 from mlflow.artifacts import list_artifacts
 
+from analysis import stats, verdict
 from daqn import envs, pipeline, stopwatch
 from daqn.errors import ConfigError
 from daqn.nets import greedy_actions, load_policy
-from daqn.tracking import models, provenance, ui
+from daqn.tracking import models, provenance, sweep, ui
 from tests.conftest import ROOT, TINY, free_port, make_cfg, mlflow_server, options
 
 JOBS = [  # (env, pretrain, transfer, expected method)
@@ -67,7 +68,8 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     # MLflow's own fields: where it comes from, what it read, what it produced, in words with links
     assert tags["mlflow.source.git.commit"] == provenance.git_commit() and tags["mlflow.source.name"]
     description = tags[ui.DESCRIPTION]
-    assert f"**{method}**, seed 3, on {env}" in description and "runs:/" + run.info.run_id + "/policy" in description
+    assert f"**{method}**, seed 3, on {env}" in description and f"runs:/{run.info.run_id}/{method}-seed3" in description
+    assert tags["protocol"] and tags["run_key"] and tags["replicate"] == "newest"
     inputs = {d.dataset.name: (d.dataset.digest, d.tags[0].value) for d in run.inputs.dataset_inputs}
     plugin = envs.plugin(make_cfg(f"env={env}", *cache, *TINY_ENV.get(env, [])).env)
     assert inputs == {d.name: (d.digest, "training") for d in plugin.data_sets()} | (
@@ -75,7 +77,7 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     )
     if env == "rps":  # the image set's digest names its disk cache entry
         assert (tmp_path / f"generated-{inputs['rps-images'][0]}").is_dir()
-    assert_policy_model_serves_the_trained_network(client, store, run.info.run_id, plugin, tmp_path)
+    assert_policy_model_serves_the_trained_network(client, store, run, plugin, tmp_path)
     assert run.data.params["train.steps"] == "40" and "agent.lr" in run.data.params
     evals = client.get_metric_history(run.info.run_id, EVAL_METRIC[env])
     assert [m.step for m in evals] == [0, 20, 40]
@@ -110,15 +112,21 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     assert grid.shape == (2 * side, 8 * side, 3) and not np.array_equal(grid[:side], grid[side:])
 
 
-def assert_policy_model_serves_the_trained_network(client, store, run_id, plugin, tmp_path):
-    """The run's MLflow model (runs:/ and models:/ alike) picks the trained Q-network's greedy actions."""
+def assert_policy_model_serves_the_trained_network(client, store, run, plugin, tmp_path):
+    """The run's MLflow model (runs:/ and models:/ alike), named after its variant and seed, picks
+    the trained Q-network's greedy actions and carries the run's final metrics."""
     env = plugin.make()
     observations = np.stack([env.reset(seed=s)[0] for s in range(4)])
+    run_id = run.info.run_id
     trained = load_policy(Path(client.download_artifacts(run_id, "qnetwork.pt", str(tmp_path / "q"))))
     mlflow.set_tracking_uri(store)
     model_ids = [m.model_id for m in client.get_run(run_id).outputs.model_outputs]
     assert len(model_ids) == 1
-    for uri in (f"runs:/{run_id}/{models.MODEL_NAME}", f"models:/{model_ids[0]}"):
+    logged = client.get_logged_model(model_ids[0])
+    assert logged.name == models.model_name(run.data.tags["variant"], int(run.data.tags["seed"]))
+    finals = {m.key: m.value for m in logged.metrics or [] if m.key.startswith("eval/")}
+    assert finals and finals == {k: v for k, v in run.data.metrics.items() if k.startswith("eval/")}
+    for uri in (f"runs:/{run_id}/{logged.name}", f"models:/{model_ids[0]}"):
         served = mlflow.pyfunc.load_model(uri)
         assert served.predict(observations).tolist() == greedy_actions(trained, observations).tolist()
         assert served.metadata.metadata["actions"] == plugin.action_names(env)
@@ -175,64 +183,63 @@ def run_cli(*args, timeout=300):
     return subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
-def test_multirun_sweep_puts_every_job_under_one_parent_run(store, tmp_path):
+def test_multirun_sweep_puts_every_job_under_one_parent_run_and_counts_the_jobs_it_reused(store, tmp_path):
     experiment = f"test-sweep-{uuid.uuid4().hex[:8]}"
-    out = run_cli(
-        "env=cartpole",
-        "pretrain=none",
-        "-m",
-        "seed=0,1",
-        "semantics=keras_rl,standard",
-        *TINY,
-        f"tracking.uri={store}",
-        f"tracking.experiment={experiment}",
-        f"hydra.sweep.dir={tmp_path}",
-    )
+    common = ["env=cartpole", "pretrain=none", *TINY, f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    earlier = run_cli(*common, "seed=0", "semantics=keras_rl", f"hydra.run.dir={tmp_path / 'single'}")
+    assert earlier.returncode == 0, earlier.stderr[-3000:]
+    out = run_cli(*common, "-m", "seed=0,1", "semantics=keras_rl,standard", f"hydra.sweep.dir={tmp_path}")
     assert out.returncode == 0, out.stderr[-3000:]
+    assert "already finished" in out.stdout  # the earlier job: found, not run again
     client = mlflow.MlflowClient(store)
     runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
     parents = [r for r in runs if r.data.tags.get("stage") == "sweep"]
     children = [r for r in runs if r.data.tags.get("stage") == "dqn"]
     assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    parent = parents[0]
     assert sorted(r.info.run_name for r in children) == ["dqn-seed0", "dqn-seed0", "dqn-seed1", "dqn-seed1"]
+    # every job's run is a member, the reused one too, labelled as this sweep labels its variant
+    member, label = sweep.member_tag(parent.info.run_id), sweep.variant_tag(parent.info.run_id)
+    assert all(r.data.tags.get(member) == "member" for r in children)
+    assert sorted(r.data.tags[label] for r in children) == sorted(["dqn[semantics=keras_rl]", "dqn[semantics=standard]"] * 2)
+    jobs = sorted(v.split()[1] for k, v in parent.data.tags.items() if k.startswith("job."))
+    assert jobs == ["ran", "ran", "ran", "reused"]
     # the method stays derived; what the sweep varies besides seeds labels the variant the analysis groups by
     assert {r.data.tags["method"] for r in children} == {"dqn"}
-    assert sorted((r.data.tags["variant"], r.data.tags["semantics"]) for r in children) == sorted(
-        [("dqn[semantics=keras_rl]", "keras_rl"), ("dqn[semantics=standard]", "standard")] * 2
-    )
-    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
-    assert {r.data.tags["sweep_id"] for r in children} == {parents[0].data.tags["sweep_id"]}
-    assert "Open it with: mlflow ui --backend-store-uri" in out.stdout
+    ran_here = [r for r in children if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id]
+    assert len(ran_here) == 3 and {r.data.tags["sweep_id"] for r in ran_here} == {parent.data.tags["sweep_id"]}
+    assert "Open it with: mlflow ui --backend-store-uri" in out.stdout and "workflowType=machine_learning" in out.stdout
     # every line a job writes says which job wrote it
     job_lines = [line for line in out.stdout.splitlines() if "DQN step 40" in line]
-    assert sorted(line.partition("]")[0] for line in job_lines) == ["[job #0", "[job #1", "[job #2", "[job #3"]
+    assert len(job_lines) == 3 and all(line.startswith("[job #") for line in job_lines)
 
-    # the parent carries the study: overrides as params, a description, the analysis, per-method summaries
-    parent = parents[0]
+    # the parent carries the study: the verdict first, overrides as params, the analysis, per-variant summaries
     assert parent.data.params["seed"] == "0,1" and parent.data.params["semantics"] == "keras_rl,standard"
     assert parent.data.params["train.steps"] == "40"
-    assert "`seed` over 0,1, `semantics` over keras_rl,standard" in parent.data.tags[ui.DESCRIPTION]
+    description = parent.data.tags[ui.DESCRIPTION]
+    assert description.startswith("_2 protocols, each compared on its own") and "**Verdict**" in description
+    assert "`seed` over 0,1, `semantics` over keras_rl,standard" in description
     assert {a.path for a in client.list_artifacts(parent.info.run_id, "analysis")} >= {
-        "analysis/curves.png",
+        "analysis/curves-" + children[0].data.tags["protocol"][:8] + ".png",
+        "analysis/verdict.md",
         "analysis/results.md",
         "analysis/results.csv",
     }
-    for variant in ("dqn_semantics_keras_rl_", "dqn_semantics_standard_"):
-        assert parent.data.metrics[f"{variant}/seeds"] == 2
-        finals = [r.data.metrics["eval/reward"] for r in children if ui_variant(r) == variant]
-        assert parent.data.metrics[f"{variant}/eval/reward"] == pytest.approx(np.mean(finals))
+    for variant in ("dqn[semantics=keras_rl]", "dqn[semantics=standard]"):
+        name = verdict.metric_name(variant)
+        assert parent.data.metrics[f"{name}/seeds"] == 2  # the reused seed counts
+        finals = [r.data.metrics["eval/reward"] for r in children if r.data.tags[label] == variant]
+        rounded = round(np.mean(finals), stats.decimals(float("nan"), np.mean(finals)))  # 2 seeds: no interval
+        assert parent.data.metrics[f"{name}/eval/reward"] == pytest.approx(rounded)
+    assert "The sweep's parent run:" in out.stdout and "**Verdict**" in out.stdout
     # the experiment opens as a runs table, with a saved view comparing methods, linked from its description
     experiment = client.get_experiment(parent.info.experiment_id)
     assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
     view = json.loads(experiment.tags[ui.VIEW_TAG])
-    assert view["searchFilter"] == "tags.stage = 'dqn'" and "metrics.`eval/reward`" in view["selectedColumns"]
+    assert view["searchFilter"] == "tags.stage = 'dqn' and tags.replicate = 'newest'"
+    assert [key["groupByData"] for key in view["groupBy"]["groupByKeys"]] == ["protocol", "variant"]
+    assert "metrics.`eval/reward`" in view["selectedColumns"]
     assert ui.experiment_link(experiment.experiment_id, viewStateShareKey=ui.VIEW_KEY) in experiment.tags[ui.DESCRIPTION]
-
-
-def ui_variant(run):
-    from analysis.report import metric_name
-
-    return metric_name(run.data.tags["variant"])
 
 
 def test_help_lists_groups_and_cfg_job_prints_resolved_config():

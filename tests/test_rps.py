@@ -235,3 +235,29 @@ def test_photos_a_folder_does_not_read_are_named_and_counts_are_logged(tmp_path,
         assert skipped in logged
     assert "rock: 2 train, 1 test" in logged and "background: 0 train, 0 test" in logged
     assert image_set.counts() == {"rock": (2, 1), "paper": (2, 1), "scissors": (2, 1), "background": (0, 0)}
+
+
+def test_a_changed_photo_folder_is_another_run_and_the_same_folder_the_same_one(tmp_path):
+    from daqn import resume
+
+    root = tmp_path / "photos"
+    for c, name in enumerate(["rock", "paper", "scissors", "background"]):
+        for k in range(4):
+            write_photo(root / name / f"{k}.png", (40 * c, 80, 200))
+    cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}", "pretrain=background")
+    plugin = envs.plugin(cfg.env)
+
+    def keys():
+        data = plugin.data_fingerprint(cfg.pretrain)
+        return resume.run_key(cfg, data), resume.protocol_key(cfg, data)
+
+    before = keys()
+    assert keys() == before  # found again by the same command: resume and "already finished" still work
+    for k in range(8):
+        write_photo(root / "background" / f"new{k}.png", (9, 9, 9))
+    run_key, protocol = keys()
+    assert run_key != before[0] and protocol != before[1]  # the env's own images changed: another protocol too
+    # the method's choices are not the protocol: dqn and daqn-background of one folder are compared
+    dqn = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}", "pretrain=none", "seed=4")
+    assert resume.protocol_key(dqn, plugin.data_fingerprint(dqn.pretrain)) == protocol
+    assert resume.run_key(dqn, plugin.data_fingerprint(dqn.pretrain)) != run_key

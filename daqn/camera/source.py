@@ -18,7 +18,7 @@ class PhotoFolder:
             raise SystemExit(f"folder {folder} holds no photos ({', '.join(IMAGE_SUFFIXES)})")
         self.position = 0
 
-    def read(self) -> tuple[bool, np.ndarray | None]:
+    def read(self) -> tuple[bool, np.ndarray]:
         while self.position < len(self.files):
             path = self.files[self.position]
             self.position += 1
@@ -26,7 +26,7 @@ class PhotoFolder:
             if frame is not None:
                 return True, frame
             print(f"skipped {path}: not a readable image", flush=True)
-        return False, None
+        return False, np.empty((0, 0, 3), np.uint8)
 
     def release(self) -> None:
         self.position = len(self.files)

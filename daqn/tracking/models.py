@@ -35,8 +35,9 @@ logging.getLogger("mlflow.pytorch").addFilter(_OwnPickles())
 
 
 def model_name(variant: str, seed: int) -> str:
-    """The logged model's name: `daqn-all-seed3`, a variant's swept values within MLflow's name characters."""
-    return re.sub(r"[^\w.\-]+", "_", f"{variant}-seed{seed}").replace("_-", "-")
+    """The logged model's name: `daqn-all-seed3`; a variant's swept values within MLflow's model-name
+    characters (no `.`, `/`, `:`, `%` or quotes): `daqn-all[agent.lr=0.001]` -> `daqn-all_agent_lr_0_001-seed3`."""
+    return re.sub(r"[^\w\-]+", "_", variant).strip("_") + f"-seed{seed}"
 
 
 def log_policy(

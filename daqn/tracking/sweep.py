@@ -73,17 +73,23 @@ def member_filter(parent: str) -> str:
     return f"tags.`{member_tag(parent)}` = 'member'"
 
 
-def enroll(cfg: DictConfig, run_id: str, how: str) -> None:
+def variant_tag(parent: str) -> str:
+    """The tag that holds a member run's variant as the sweep of parent `parent` labels it
+    (a run reused from elsewhere carries the label of the sweep that ran it in `variant`)."""
+    return f"variant.{parent}"
+
+
+def enroll(cfg: DictConfig, run_id: str, how: str, variant: str) -> None:
     """Make DQN run `run_id` (this job's, `how`: ran, resumed or reused from an earlier run) a
-    member of this job's sweep: the parent lists it (tag `job.<n>`), the run carries the sweep's
-    member tag. A reused run is thereby in every sweep that asked for it, and a sweep's analysis
-    covers exactly its jobs, not only the runs it created."""
+    member of this job's sweep, as `variant`: the parent lists it (tag `job.<n>`), the run carries
+    the sweep's member and variant tags. A reused run is thereby in every sweep that asked for it,
+    and a sweep's analysis covers exactly its jobs, not only the runs it created."""
     job = job_context(cfg)
     if not job.parent:
         return
     client, _ = store.client_for(cfg.tracking)
     client.set_tag(job.parent, f"job.{HydraConfig.get().job.num}", f"{run_id} {how}")
-    client.set_tag(run_id, member_tag(job.parent), "member")
+    client.log_batch(run_id, tags=[RunTag(member_tag(job.parent), "member"), RunTag(variant_tag(job.parent), variant)])
 
 
 class SweepParentRun(Callback):
