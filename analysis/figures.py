@@ -32,13 +32,18 @@ def curves(study: Study, out: Path, stem: str, title: str | None = None) -> list
         table = study.tables[variant]
         mean, low, high = stats.curve_band(table)
         steps = table.columns.to_numpy(float)
-        (line,) = ax.plot(steps, mean, label=f"{variant} ({len(table)} seeds)")
+        (line,) = ax.plot(steps, mean, label=f"{variant} (mean of {len(table)} seeds)")
         colours[variant] = line.get_color()
-        if len(table) >= 2:
+        if len(table) >= MIN_SEEDS:
             ax.fill_between(steps, low, high, alpha=0.18, color=line.get_color(), linewidth=0)
+        else:  # too few seeds for an interval: the seeds themselves
+            ax.plot(steps, table.to_numpy(float).T, color=line.get_color(), alpha=0.3, linewidth=0.8)
     counts = sorted({len(t) for t in study.tables.values()})
-    band = f"95% bootstrap CI of the mean over {'/'.join(map(str, counts))} seeds"
-    ax.fill_between([], [], [], color="grey", alpha=0.18, label=band)
+    if max(counts) >= MIN_SEEDS:
+        band = f"95% bootstrap CI of the mean over {'/'.join(map(str, counts))} seeds"
+        ax.fill_between([], [], [], color="grey", alpha=0.18, label=band)
+    if min(counts) < MIN_SEEDS:
+        ax.plot([], [], color="grey", alpha=0.3, linewidth=0.8, label=f"each seed (under {MIN_SEEDS}: no interval)")
     for row in study.results.to_dict("records"):
         paper_step = row.get("paper_step")
         if paper_step is not None and np.isfinite(paper_step) and paper_step <= 1.05 * last:
@@ -81,6 +86,7 @@ def aggregates(study: Study, out: Path, stem: str) -> list[Path]:
     right.axvline(0.5, color="grey", linestyle="--", linewidth=1)
     right.set_xlim(0, 1)
     left.set_yticks(y, variants)
+    left.set_ylim(-0.6, len(rows) - 0.4)
     fig.suptitle(
         f"{words.env_name(study.env)}: bars are 95% bootstrap intervals over seeds (from {MIN_SEEDS} seeds on)", fontsize=9
     )

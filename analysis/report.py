@@ -127,9 +127,10 @@ def report(
     threshold: float | None = None,
     title: str | None = None,
     parent: str | None = None,
+    echo: bool = True,
 ) -> tuple[pd.DataFrame, str]:
     """The verdict, tables and figures of the selected DQN runs in `out` (and, with `parent`, in that
-    sweep's parent run); the results table and the verdict text."""
+    sweep's parent run), printed if `echo`; the results table and the verdict text."""
     found = frames.search(client, experiments, **selection)
     if not found:
         raise SystemExit("no DQN runs match the selection")
@@ -165,11 +166,10 @@ def report(
     (out / "results.csv").write_text(results.to_csv(index=False))
     pd.concat(histories, ignore_index=True).to_csv(out / "runs.csv", index=False)
     files += [out / "verdict.md", out / "results.md", out / "results.csv"]
-    print(text + "\n" + tables)
-    print(f"figures and tables in {out}/")
+    if echo:
+        print(text + "\n" + tables + f"\nfigures and tables in {out}/", flush=True)
     if parent:
         write_to_parent(client, parent, studies, files, text)
-        print(f"logged to the sweep's parent run {parent}")
     return results, text
 
 

@@ -137,9 +137,9 @@ def sentence(row: dict, metric: str) -> str:
     unit = f"{words.in_sentence(metric)} at step {row['step']} over {pairs} seed{'s' if pairs != 1 else ''}"
     diff, low, high = _get(row, "diff"), _get(row, "diff_low"), _get(row, "diff_high")
     if pairs < MIN_SEEDS:
-        digits = stats.decimals(math.nan, max(abs(row["mean"]), abs(_get(row, "baseline_mean"))))
-        means = f"{_number(row['mean'], digits)} vs {_number(_get(row, 'baseline_mean'), digits)} ({_number(diff, digits, True)})"
-        return f"{head}{means} {unit}: too few seeds for an interval"
+        mean, base = row["mean"], _get(row, "baseline_mean")
+        means = f"{interval(mean, math.nan, math.nan, pairs)} vs {interval(base, math.nan, math.nan, pairs)}"
+        return f"{head}{means} ({interval(diff, math.nan, math.nan, pairs, signed=True)}) {unit}: too few seeds for an interval"
     if low > 0:
         judgement = f"better than {row['baseline']}"
     elif high < 0:

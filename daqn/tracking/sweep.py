@@ -168,9 +168,9 @@ class SweepParentRun(Callback):
         try:
             from analysis.report import report  # the project's analysis, beside run.py
 
-            _, text = report(client, [experiment], out, {"parent": run_id}, parent=run_id)
-            page = ui.run_link(run.info.experiment_id, run_id)
-            print(f"\n{text}\nThe sweep's parent run: {ui.where(page, client.tracking_uri)}\n", flush=True)
+            _, text = report(client, [experiment], out, {"parent": run_id}, parent=run_id, echo=False)
+            page = ui.where(ui.run_link(run.info.experiment_id, run_id), client.tracking_uri)
+            print(f"\n{text}\nThe table, figures and this verdict: {out}/ and the sweep's parent run, {page}\n", flush=True)
         except (ImportError, SystemExit, MlflowException, OSError, ValueError) as error:
             log.warning("no analysis for sweep parent run %s: %s", run_id, error)
         failed = any(k.startswith("failed_job.") for k in run.data.tags)
