@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from daqn import optim, safe_load
 from daqn.dense import DenseChain, reconstruction_step
+from daqn.errors import ConfigError, number_in
 from daqn.nets import AutoEncoder, initialise
 from daqn.terminal import Progress
 
@@ -24,6 +25,22 @@ PACKAGE = Path(__file__).resolve().parent
 CODE = ("autoencoder.py", "nets.py", "dense.py", "optim.py", "data/*.py", "envs/*.py")
 
 log = logging.getLogger(__name__)
+
+
+AUGMENTS = ("shift", "rotate", "flip")
+
+
+def check_augment(aug: object) -> None:
+    """`autoencoder.augment` is null or a section of shift (a fraction), rotate (degrees) and flip (true/false)."""
+    if aug is None:
+        return
+    if not isinstance(aug, DictConfig) or set(aug) - set(AUGMENTS):
+        shown = aug if not isinstance(aug, DictConfig) else ", ".join(sorted(set(aug) - set(AUGMENTS)))
+        raise ConfigError(f"autoencoder.augment={shown}; it must be null or a section with {', '.join(AUGMENTS)}")
+    number_in(aug.get("shift", 0), "autoencoder.augment.shift", 0.0, 1.0)
+    number_in(aug.get("rotate", 0), "autoencoder.augment.rotate", 0.0, 180.0)
+    if not isinstance(aug.get("flip", False), bool):
+        raise ConfigError(f"autoencoder.augment.flip={aug.flip!r}; it must be true or false")
 
 
 def augment(x: torch.Tensor, aug: DictConfig, generator: torch.Generator) -> torch.Tensor:

@@ -9,8 +9,10 @@ that stopped answering mid-run (the work is kept locally) with status 3; in a mu
 fails that job only, and the sweep's parent run records it.
 """
 
+import difflib
 import importlib
 import os
+import re
 import signal
 import sys
 from collections.abc import Callable
@@ -18,11 +20,14 @@ from typing import Any
 
 import hydra
 import torch
+from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.plugins import Plugins
+from hydra.errors import HydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from daqn import paths, terminal
 from daqn.errors import ConfigError
@@ -168,9 +173,46 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
             print(f"error: {refused}", file=sys.stderr, flush=True)
             sys.exit(2)
         sys.argv[1:] = [a for a in args if a in MULTIRUN_FLAGS] + [a for a in args if a not in MULTIRUN_FLAGS]
-        return main()
+        full_trace = os.environ.get("HYDRA_FULL_ERROR") == "1"
+        os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra then raises its config errors here instead of printing them
+        try:
+            return main()
+        except (HydraException, OmegaConfBaseException) as error:
+            if full_trace:
+                raise
+            print(f"error: {config_error_line(error)} (HYDRA_FULL_ERROR=1 for the full trace)", file=sys.stderr, flush=True)
+            sys.exit(2)
 
     return entry
+
+
+def config_error_line(error: BaseException) -> str:
+    """Hydra's message for a bad override or choice, in one line naming the key and the valid options."""
+    text = str(error)
+    missing = re.search(r"Could not find '([^']+)/([^']+)'", text)
+    if missing:
+        group, option = missing.groups()
+        options = re.findall(r"^\t(\S+)$", text.split("Config search path")[0], flags=re.MULTILINE)
+        return f"{group}={option}: no such option" + (f"; valid: {', '.join(options)}" if options else "")
+    unknown = re.search(r"Could not override '([^']+)'", text)
+    if unknown:
+        key = unknown.group(1)
+        near = difflib.get_close_matches(key, known_keys(key), n=3, cutoff=0.75)
+        return f"{key} is not a setting" + (f"; nearest: {', '.join(near)}" if near else "") + f" (a new key: +{key}=...)"
+    cause = error.__cause__ or error
+    return " ".join(str(cause).split("\n")[0:1]) or type(error).__name__
+
+
+def known_keys(key: str) -> list[str]:
+    """The experiment config's dotted keys in the section of `key` (its defaults), for "nearest" hints."""
+    with initialize_config_dir(config_dir=str(paths.CONF), version_base="1.3"):
+        config = OmegaConf.to_container(compose("config"), resolve=False)
+    section = key.rpartition(".")[0]
+    node: Any = config
+    for part in section.split(".") if section else []:
+        node = node.get(part, {}) if isinstance(node, dict) else {}
+    prefix = f"{section}." if section else ""
+    return [prefix + k for k in node] if isinstance(node, dict) else []
 
 
 # On import, not only in `entry`: a launcher's worker (Ray, submitit) unpickles a job's task

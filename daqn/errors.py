@@ -17,3 +17,27 @@ def number_in(value: object, key: str, low: float, high: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
         raise ConfigError(f"{key}={value!r}; it must be a number from {low} to {high}")
     return float(value)
+
+
+def non_negative_int(value: object, key: str) -> int:
+    """`value` if it is a whole number of at least 0, else a ConfigError naming `key`."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ConfigError(f"{key}={value!r}; it must be a whole number of at least 0")
+    return value
+
+
+def boolean(value: object, key: str) -> bool:
+    """`value` if it is true or false (not `no`, `maybe` or 0), else a ConfigError naming `key`."""
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key}={value!r}; it must be true or false")
+    return value
+
+
+def positive_number(value: object, key: str, none: str | None = None) -> float | None:
+    """`value` if it is a number above 0 (infinity included), else a ConfigError naming `key`;
+    with `none` (what null means), null is accepted too."""
+    if value is None and none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise ConfigError(f"{key}={value!r}; it must be a positive number" + (f", or null ({none})" if none else ""))
+    return float(value)

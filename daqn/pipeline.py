@@ -12,30 +12,49 @@ from hydra.core.hydra_config import HydraConfig
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import autoencoder, envs, optim, resume, semantics, stopwatch, transfer
+from daqn import autoencoder, config_check, envs, optim, resume, semantics, stopwatch, transfer
 from daqn.data.contact_sheet import save_png
 from daqn.dqn import explore, loop
 from daqn.envs.plugin import EnvPlugin
-from daqn.errors import ConfigError, number_in, positive_int
+from daqn.errors import ConfigError, boolean, non_negative_int, number_in, positive_int, positive_number
 from daqn.nets import AutoEncoder, QNetwork, initialise, save_policy
 from daqn.tracking import claim, datasets, models, naming, provenance, runs, store, sweep, ui
 
 log = logging.getLogger(__name__)
 
 
-def validate(cfg: DictConfig) -> EnvPlugin:
-    """Fail before any work on a config that cannot run, naming the valid choices; return the env's plug-in."""
+def validate(cfg: DictConfig, reference: DictConfig | None = None) -> EnvPlugin:
+    """Fail before any work on a config that cannot run, naming the valid choices; return the env's plug-in.
+    `reference`: the config the same group choices compose to (daqn.config_check), inside a Hydra job its own."""
+    config_check.check(cfg, reference if reference is not None else config_check.reference())
     env = envs.plugin(cfg.env)
     env.check(cfg)
     semantics.check(cfg.semantics)
+    non_negative_int(cfg.seed, "seed")
+    if cfg.threads is not None:
+        positive_int(cfg.threads, "threads")
+    boolean(cfg.resume, "resume")
     positive_int(cfg.train.steps, "train.steps")
     positive_int(cfg.train.log_every, "train.log_every")
+    non_negative_int(cfg.train.checkpoint_every, "train.checkpoint_every")
+    boolean(cfg.train.checkpoint_replay, "train.checkpoint_replay")
+    non_negative_int(cfg.eval.seed_offset, "eval.seed_offset")
+    for key in ("max_episode_steps", "collect_envs"):
+        if key in cfg.env:
+            positive_int(cfg.env[key], f"env.{key}")
     agent = cfg.agent
     optim.check(agent.optimizer, agent.lr, "agent")
     explore.check(agent.exploration)
     number_in(agent.gamma, "agent.gamma", 0.0, 1.0)
     positive_int(agent.memory, "agent.memory")
     positive_int(agent.batch_size, "agent.batch_size")
+    positive_int(agent.train_interval, "agent.train_interval")
+    non_negative_int(agent.warmup, "agent.warmup")
+    boolean(agent.double_dqn, "agent.double_dqn")
+    # keras-rl: target_update >= 1 copies every that many steps, < 1 is a soft update's rate; 0 never updates
+    positive_number(agent.target_update, "agent.target_update")
+    positive_number(agent.delta_clip, "agent.delta_clip")
+    positive_number(agent.grad_clip, "agent.grad_clip", none="no clipping")
     if agent.batch_size > agent.memory:
         raise ConfigError(f"agent.batch_size={agent.batch_size} must be at most agent.memory={agent.memory}")
     if cfg.pretrain.corpus != "none":
@@ -43,6 +62,7 @@ def validate(cfg: DictConfig) -> EnvPlugin:
         positive_int(cfg.autoencoder.epochs, "autoencoder.epochs")
         positive_int(cfg.autoencoder.batch_size, "autoencoder.batch_size")
         number_in(cfg.autoencoder.wait_minutes, "autoencoder.wait_minutes", 0.0, 7 * 24 * 60.0)
+        autoencoder.check_augment(cfg.autoencoder.augment)
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
     store.check_reachable(cfg.tracking.uri)
@@ -154,6 +174,8 @@ def run(cfg: DictConfig) -> dict:
     try:
         return _run(cfg, out)
     except MlflowException as error:
+        if not store.is_outage(error):
+            raise
         kept = ", ".join(sorted(p.name for p in out.iterdir() if p.is_file())) or "nothing yet"
         raise RuntimeError(
             f"the MLflow store stopped accepting this job's data ({str(error)[:300]}). Its files are kept in {out} "
@@ -177,6 +199,8 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         sweep.enroll(cfg, previous.info.run_id, "reused", variant)
         return resume.already_finished(cfg, previous, method)
     resumed = resume.checkpoint_of(previous, cfg, data_fingerprint, out) if previous is not None else None
+    if previous is not None and resumed is None:
+        resume.close_orphan(cfg, previous)
 
     env = plugin.make()
     qnet = initial_qnetwork(cfg, env).to(device)

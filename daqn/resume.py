@@ -74,13 +74,16 @@ def previous_run(cfg: DictConfig, key: str) -> StoredRun | None:
 
 
 def mark_newest(cfg: DictConfig, key: str, run_id: str) -> None:
-    """Tag a run that just finished `replicate=newest`, and its finished elders of the same config and
-    seed (a `resume=false` rerun) `replicate=superseded`: a replicate counts once, in MLflow's views too."""
+    """A run of this config that just finished is its replicate's newest (store.mark_newest)."""
+    client, experiment_id = store.client_for(cfg.tracking)
+    store.mark_newest(client, experiment_id, run_id, key)
+
+
+def close_orphan(cfg: DictConfig, previous: StoredRun) -> None:
+    """An unfinished run with no checkpoint to continue from ends KILLED (not RUNNING forever); the job starts anew."""
     client, _ = store.client_for(cfg.tracking)
-    for elder in store.runs_with(cfg.tracking, {"stage": "dqn", "run_key": key}, finished=True):
-        if elder.info.run_id != run_id and elder.data.tags.get("replicate") != "superseded":
-            client.set_tag(elder.info.run_id, "replicate", "superseded")
-    client.set_tag(run_id, "replicate", "newest")
+    client.set_terminated(previous.info.run_id, "KILLED")
+    log.warning("MLflow run %s stopped before its first checkpoint: marked KILLED; this job starts anew", previous.info.run_id)
 
 
 def checkpoint_of(previous: StoredRun, cfg: DictConfig, data: dict, out: Path) -> dict | None:

@@ -53,14 +53,19 @@ def free_port() -> int:
 
 
 @contextmanager
-def mlflow_server(folder: Path, port: int, backend: str | None = None) -> Iterator[str]:
+def mlflow_server(folder: Path, port: int, backend: str | None = None, app: str | None = None, env=None) -> Iterator[str]:
     """A real `mlflow server` on `port` (its store `backend`, else SQLite in `folder`; artifacts in
-    `folder`, served through it), as the README starts one; its URI."""
+    `folder`, served through it; the app `app`, e.g. basic-auth, with `env` added), as the README
+    starts one; its URI."""
     command = [str(Path(sys.executable).parent / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(port),
                "--workers", "1", "--backend-store-uri", backend or f"sqlite:///{folder / 'mlflow.db'}",
                "--artifacts-destination", str(folder / "artifacts")]  # fmt: skip
+    if app:
+        command += ["--app-name", app]
     with open(folder / f"server-{port}.log", "ab") as log:
-        server = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        server = subprocess.Popen(
+            command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, env=os.environ | (env or {})
+        )
     uri = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 120

@@ -107,3 +107,45 @@ def test_optional_bundles_need_no_plus():
     cfg = make_cfg("preset=rps_small", "arm=first_layer_background")
     assert (cfg.env.name, cfg.env.image_size, cfg.pretrain.corpus, cfg.transfer.depth) == ("rps", 64, "background", 1)
     assert make_cfg().get("preset") is None and make_cfg().get("sweeps") is None
+
+
+def _knobs(cfg) -> dict:
+    """Every numeric and boolean key of a composed config (Hydra's own settings aside), with its value."""
+    flat = {}
+
+    def walk(node, prefix):
+        for key, value in node.items():
+            name = f"{prefix}{key}"
+            if isinstance(value, dict):
+                walk(value, f"{name}.")
+            elif isinstance(value, (bool, int, float)):
+                flat[name] = value
+
+    walk(OmegaConf.to_container(cfg, resolve=True), "")
+    return flat
+
+
+@pytest.mark.parametrize("env", options("env"))
+def test_every_numeric_and_boolean_knob_refuses_a_bad_value_before_any_work(env):
+    reference = make_cfg(f"env={env}")
+    knobs = _knobs(reference)
+    assert len(knobs) >= 40 and {"seed", "resume", "agent.lr", "train.checkpoint_every"} <= set(knobs)  # the whole config
+    for key, value in knobs.items():
+        bad = "maybe" if isinstance(value, bool) else -1
+        with pytest.raises(ConfigError, match=rf"^{key}=.*; it must"):
+            pipeline.validate(make_cfg(f"env={env}", f"{key}={bad}"), reference)
+    for key in ("threads", "agent.grad_clip"):  # null by default: no type to hold them to, their own rules
+        with pytest.raises(ConfigError, match=rf"^{key}=-1"):
+            pipeline.validate(make_cfg(f"env={env}", f"{key}=-1"), reference)
+    with pytest.raises(ConfigError, match="^foo is not a setting"):
+        pipeline.validate(make_cfg(f"env={env}", "+foo=1"), reference)
+
+
+def test_hydras_own_config_errors_are_one_line_with_status_2():
+    for args, line in [
+        (["agent.lrr=0.1"], "error: agent.lrr is not a setting; nearest: agent.lr"),
+        (["env=foo"], "error: env=foo: no such option; valid: atari, cartpole, rps"),
+        (["seed=abc"], "error: seed='abc'; it must be a number"),
+    ]:
+        out = subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and out.stderr.strip().startswith(line) and "\n" not in out.stderr.strip(), out.stderr

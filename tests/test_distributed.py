@@ -234,3 +234,35 @@ def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
     assert again.returncode == 0 and f"resuming MLflow run {run.info.run_id}" in again.stdout, again.stderr[-3000:]
     assert client.get_run(run.info.run_id).info.status == "FINISHED"
     assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == [0, 500, 1000, 1500, 2000]
+
+
+def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job_with_its_credentials(tmp_path):
+    import urllib.error
+    import urllib.request
+
+    ini = tmp_path / "auth.ini"
+    ini.write_text(
+        "[mlflow]\ndefault_permission = READ\n"
+        f"database_uri = sqlite:///{tmp_path / 'auth.db'}\nadmin_username = admin\n"
+        "authorization_function = mlflow.server.auth:authenticate_request_basic_auth\n"
+    )
+    secrets = {"MLFLOW_AUTH_CONFIG_PATH": str(ini), "MLFLOW_AUTH_ADMIN_PASSWORD": "a-long-test-password",
+               "MLFLOW_FLASK_SERVER_SECRET_KEY": uuid.uuid4().hex}  # fmt: skip
+    with mlflow_server(tmp_path, free_port(), app="basic-auth", env=secrets) as uri:
+        with pytest.raises(urllib.error.HTTPError) as refused:  # no credentials: no runs
+            urllib.request.urlopen(f"{uri}/api/2.0/mlflow/experiments/search?max_results=1", timeout=30)
+        assert refused.value.code == 401
+        credentials = {"MLFLOW_TRACKING_USERNAME": "admin", "MLFLOW_TRACKING_PASSWORD": "a-long-test-password"}
+        command = [sys.executable, str(ROOT / "run.py"), "pretrain=none", "train.steps=60", "eval.every=30",
+                   "eval.episodes=2", "agent.warmup=5", "tracking=server", f"tracking.uri={uri}",
+                   "tracking.experiment=team", f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
+        job = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300, env=os.environ | credentials)
+        assert job.returncode == 0, job.stderr[-3000:]
+        os.environ.update(credentials)
+        try:
+            client = mlflow.MlflowClient(uri)
+            runs = client.search_runs([client.get_experiment_by_name("team").experiment_id], "tags.stage = 'dqn'")
+        finally:
+            for key in credentials:
+                os.environ.pop(key)
+        assert [r.info.status for r in runs] == ["FINISHED"]

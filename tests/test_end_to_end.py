@@ -148,6 +148,23 @@ def test_semantics_tag_names_the_preset_and_any_option_flipped_from_it(store):
     assert {t["method"] for t in tags} == {"daqn-all"} and {t["variant"] for t in tags} == {"daqn-all"}  # not a sweep
 
 
+def test_a_seed_run_again_with_resume_false_supersedes_the_older_run_and_counts_once(store, tmp_path):
+    from analysis import report
+
+    experiment = f"test-rerun-{uuid.uuid4().hex[:8]}"
+    where = [*TINY, "pretrain=none", f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    first = pipeline.run(make_cfg(*where, "seed=1"))
+    again = pipeline.run(make_cfg(*where, "seed=1"))
+    assert again["already_finished"] and again["run_id"] == first["run_id"]  # the same command: found, not rerun
+    rerun = pipeline.run(make_cfg(*where, "seed=1", "resume=false"))
+    client = mlflow.MlflowClient(store)
+    old, new = client.get_run(first["run_id"]).data.tags, client.get_run(rerun["run_id"]).data.tags
+    assert (old["replicate"], new["replicate"]) == ("superseded", "newest") and old["protocol"] == new["protocol"]
+    results, text = report.report(client, [experiment], tmp_path, {})
+    assert results.set_index("variant").loc["dqn", "seeds"] == 1
+    assert f"dqn seed 1 ran 2 times (protocol {new['protocol'][:8]}); the newest, {rerun['run_id']}, is used" in text
+
+
 @pytest.mark.parametrize("env", ["cartpole", "rps"])
 def test_same_seed_same_config_gives_identical_metric_history(store, tmp_path, env):
     extra = [f"env={env}", f"env.images.cache={tmp_path}"] if env == "rps" else []
@@ -305,7 +322,7 @@ def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failin
     parent = next(r for r in runs if r.data.tags.get("stage") == "sweep")
     failures = [v for k, v in parent.data.tags.items() if k.startswith("failed_job.")]
     assert len(failures) == 3 and all(
-        "agent.lr=-1" in f and "positive, finite number" in f for f in failures
+        "agent.lr=-1" in f and "it must not be negative" in f for f in failures
     )  # … and are recorded
     assert parent.info.status == "FAILED"
 

@@ -111,7 +111,7 @@ class Run:
                     write()
                 return True
             except (MlflowException, OSError) as error:
-                if self.local is None:
+                if self.local is None or not store.is_outage(error):
                     raise
                 uri = self.client.tracking_uri
                 self.journal = offline.Journal.start(self.local / f"mlflow-offline-{self.id}", self.id, uri, repr(error))
@@ -221,6 +221,9 @@ def upload(folder: Path, uri: str | None = None) -> tuple[str, int, int]:
         run.log_artifact(path, artifact_folder)
     if record["status"] is not None:  # else the job stopped offline: left RUNNING, its command resumes it
         client.set_terminated(run.id, record["status"])
+        key = client.get_run(run.id).data.tags.get("run_key")
+        if record["status"] == "FINISHED" and key:
+            store.mark_newest(client, run.experiment_id, run.id, key)
     return run.id, points, len(kept)
 
 

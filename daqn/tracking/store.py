@@ -11,10 +11,24 @@ from pathlib import Path
 
 import mlflow
 from mlflow.entities import Run
+from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig
 
 from daqn import paths
 from daqn.errors import ConfigError
+
+# MLflow's answers that a request was wrong (a bad name, a missing run), not that the store failed.
+REFUSALS = frozenset(
+    {"INVALID_PARAMETER_VALUE", "RESOURCE_ALREADY_EXISTS", "RESOURCE_DOES_NOT_EXIST", "INVALID_STATE", "BAD_REQUEST",
+     "PERMISSION_DENIED", "UNAUTHENTICATED"}
+)  # fmt: skip
+
+
+def is_outage(error: BaseException) -> bool:
+    """Whether `error` says the store is unreachable or failing (go offline, say so), not that it refused a request."""
+    if isinstance(error, MlflowException):
+        return error.error_code not in REFUSALS
+    return isinstance(error, OSError)
 
 
 def tracking_uri(configured: str | None = None) -> str:
@@ -35,9 +49,10 @@ def _artifact_location(tracking: DictConfig, uri: str) -> str | None:
 
 
 @contextmanager
-def _creating(uri: str) -> Iterator[None]:
-    """One process at a time creates a SQLite store's schema or an experiment in it: jobs that start
-    together on a new store would otherwise race MLflow's migrations and can leave it unopenable."""
+def exclusive(uri: str) -> Iterator[None]:
+    """One process at a time makes a first-use write to a SQLite store (its schema, an experiment, an
+    experiment's tags): jobs that start together on a new store would otherwise race MLflow's
+    check-then-insert and fail (UNIQUE constraint) or leave it unopenable. A server serialises itself."""
     if not uri.startswith("sqlite:///"):
         yield
         return
@@ -54,7 +69,7 @@ def _creating(uri: str) -> Iterator[None]:
 def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
     """A client on the configured store and the id of the configured experiment (created if new)."""
     uri = tracking_uri(tracking.uri)
-    with _creating(uri):  # opening the store creates its tables if it is new
+    with exclusive(uri):  # opening the store creates its tables if it is new
         client = mlflow.MlflowClient(tracking_uri=uri)
         experiment = client.get_experiment_by_name(tracking.experiment)
         if experiment is not None:
@@ -126,3 +141,16 @@ def download(run_id: str, artifact: str, folder: Path | None, uri: str | None = 
             run_id=run_id, artifact_path=artifact, dst_path=str(folder) if folder else None, tracking_uri=tracking_uri(uri)
         )
     )
+
+
+def mark_newest(client: mlflow.MlflowClient, experiment_id: str, run_id: str, run_key: str) -> None:
+    """Tag finished DQN run `run_id` `replicate=newest`, and its finished elders of the same `run_key`
+    (the same config and seed, run again with `resume=false`) `replicate=superseded`: a replicate
+    counts once, in MLflow's comparison view as in the analysis."""
+    elders = client.search_runs(
+        [experiment_id], f"tags.stage = 'dqn' and tags.run_key = '{run_key}' and attributes.status = 'FINISHED'"
+    )
+    for elder in elders:
+        if elder.info.run_id != run_id and elder.data.tags.get("replicate") != "superseded":
+            client.set_tag(elder.info.run_id, "replicate", "superseded")
+    client.set_tag(run_id, "replicate", "newest")

@@ -20,6 +20,8 @@ import urllib.parse
 
 import mlflow
 
+from daqn.tracking import store
+
 EXPERIMENT_KIND = "custom_model_development"  # the runs-table kind in MLflow 3.18's UI
 DESCRIPTION = "mlflow.note.content"  # MLflow's own description field, experiments' and runs'
 VIEW_KEY = "daqn-methods"
@@ -89,17 +91,19 @@ def experiment_description(name: str, experiment_id: str, headline: str) -> str:
 
 @functools.lru_cache(maxsize=32)
 def present_experiment(tracking_uri: str, experiment_id: str, headline: str) -> None:
-    """Give the experiment our kind, description and comparison view, where it lacks them (once per process)."""
+    """Give the experiment our kind, description and comparison view, where it lacks them (once per
+    process; the look and the writes under the store's lock, so jobs starting together write each once)."""
     client = mlflow.MlflowClient(tracking_uri)
-    experiment = client.get_experiment(experiment_id)
-    wanted = {
-        "mlflow.experimentKind": EXPERIMENT_KIND,
-        DESCRIPTION: experiment_description(experiment.name, experiment_id, headline),
-        VIEW_TAG: json.dumps(comparison_view(headline)),
-    }
-    for key, value in wanted.items():
-        if key not in experiment.tags:  # a description or view the user edited stays theirs
-            client.set_experiment_tag(experiment_id, key, value)
+    with store.exclusive(tracking_uri):
+        experiment = client.get_experiment(experiment_id)
+        wanted = {
+            "mlflow.experimentKind": EXPERIMENT_KIND,
+            DESCRIPTION: experiment_description(experiment.name, experiment_id, headline),
+            VIEW_TAG: json.dumps(comparison_view(headline)),
+        }
+        for key, value in wanted.items():
+            if key not in experiment.tags:  # a description or view the user edited stays theirs
+                client.set_experiment_tag(experiment_id, key, value)
 
 
 def markdown_list(items: dict[str, str]) -> str:

@@ -1,0 +1,85 @@
+"""Every knob checked before any work, against the config the same choices compose to with no
+value overrides (the reference): a value keeps its reference's type (a boolean stays a boolean:
+`maybe` or `no` is refused; a number stays a number), numbers are finite unless the reference is
+infinite, and never negative where the reference is not; a key the reference lacks (`+foo=1`) is
+refused. Rules a type cannot say (at least 1, a choice among names) are the stages' own checks.
+"""
+
+import difflib
+import math
+from typing import Any
+
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from daqn import paths
+from daqn.errors import ConfigError
+
+NOT_CHECKED = ("hydra",)  # Hydra's own settings
+
+
+def reference() -> DictConfig | None:
+    """The config this Hydra job's group choices compose to with no value overrides (None outside one)."""
+    if not HydraConfig.initialized():
+        return None
+    hydra = HydraConfig.get()
+    choices = [f"{group}={option}" for group, option in hydra.runtime.choices.items() if option and not group.startswith("hydra")]
+    if GlobalHydra.instance().is_initialized():
+        return compose(hydra.job.config_name, overrides=choices)
+    with initialize_config_dir(config_dir=str(paths.CONF), version_base="1.3"):
+        return compose(hydra.job.config_name, overrides=choices)
+
+
+def _leaves(node: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(node, dict):
+        out: dict[str, Any] = {}
+        for key, value in node.items():
+            out |= _leaves(value, f"{prefix}.{key}" if prefix else str(key))
+        return out
+    return {prefix: node}
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _refusal(key: str, value: Any, expected: Any) -> str | None:
+    """Why `value` cannot stand where the reference holds `expected` (None: it can)."""
+    if expected is None or isinstance(expected, list):
+        return None  # no type to hold it to; lists (network specs) are checked by the networks
+    if isinstance(expected, bool):
+        return None if isinstance(value, bool) else "it must be true or false"
+    if _is_number(expected):
+        if not _is_number(value):
+            return "it must be a number"
+        if isinstance(expected, int) and not isinstance(value, int):
+            return "it must be a whole number"
+        if math.isnan(value) or (math.isinf(value) and not math.isinf(expected)):
+            return "it must be a finite number"
+        if value < 0 <= expected:
+            return "it must not be negative"
+        return None
+    if isinstance(expected, str) and not isinstance(value, str):
+        return "it must be a string"
+    return None
+
+
+def check(cfg: DictConfig, against: DictConfig | None) -> None:
+    """Refuse the first value of `cfg` that `against` (the reference) says cannot be, in one line."""
+    if against is None:
+        return
+    given = _leaves(OmegaConf.to_container(cfg, resolve=True))
+    expected = _leaves(OmegaConf.to_container(against, resolve=True))
+    for key, value in given.items():
+        if key.startswith(NOT_CHECKED):
+            continue
+        if key not in expected:
+            if any(k.startswith(f"{key}.") or key.startswith(f"{k}.") for k in expected):
+                continue  # a section set as a whole (e.g. autoencoder.augment=null), or one set where none was
+            near = difflib.get_close_matches(key, list(expected), n=3)
+            raise ConfigError(f"{key} is not a setting" + (f"; nearest: {', '.join(near)}" if near else ""))
+        reason = _refusal(key, value, expected[key])
+        if reason:
+            raise ConfigError(f"{key}={value!r}; {reason}")
