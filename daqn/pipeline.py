@@ -7,6 +7,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import psutil
 import torch
 from hydra.core.hydra_config import HydraConfig
 from mlflow.exceptions import MlflowException
@@ -15,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from daqn import autoencoder, config_check, envs, optim, resume, semantics, stopwatch, transfer
 from daqn.data.contact_sheet import save_png
 from daqn.dqn import explore, loop
+from daqn.dqn import replay as replays
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, boolean, non_negative_int, number_in, positive_int, positive_number
 from daqn.nets import AutoEncoder, QNetwork, initialise, save_policy
@@ -106,7 +108,7 @@ def pretrain(
         }
 
     def start() -> runs.Run:
-        return runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key}, local=out, describe=describe)
+        return runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key} | claim.claimant(), local=out, describe=describe)
 
     if cfg.autoencoder.reuse:
         reused, run = claim.finished_or_claimed(cfg.tracking, tags, start, cfg.autoencoder.wait_minutes, "auto-encoder")
@@ -119,7 +121,7 @@ def pretrain(
         log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
     else:
         assert run is not None
-        with run:
+        with run, claim.Heartbeat(run):
             with stopwatch.stage("data"):
                 corpus = env.corpus(cfg.pretrain, cfg.seed)
             corpus_data = dataclasses.replace(corpus_data, profile={"samples": len(corpus), "shape": list(corpus.shape[1:])})
@@ -203,6 +205,9 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         resume.close_orphan(cfg, previous)
 
     env = plugin.make()
+    space = env.observation_space
+    assert space.shape is not None and space.dtype is not None
+    replays.check_fits(cfg.agent.memory, space.shape, space.dtype, plugin.frame_stack(), psutil.virtual_memory().available)
     qnet = initial_qnetwork(cfg, env).to(device)
     transfer.resolve_depth(cfg.transfer.depth, qnet.encoder)  # reject a bad depth before any work
     obs_shape = tuple(qnet.obs_shape)
@@ -219,6 +224,7 @@ def _run(cfg: DictConfig, out: Path) -> dict:
             "semantics": semantics.label(cfg.semantics),
             "run_key": key,
             "protocol": resume.protocol_key(cfg, data_fingerprint),
+            "job_folder": str(out),  # where a verified copy of its checkpoint is, should the store's be damaged
         }
         describe = describe_dqn(cfg, method, model, lineage, data)
         run = runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags, local=out, describe=describe)

@@ -12,6 +12,7 @@ pretrains on, how it transfers, its auto-encoder) and less the corpus's data. Ru
 are the replicates a comparison may pair; the analysis never averages across protocols.
 """
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -25,11 +26,11 @@ from omegaconf import DictConfig, OmegaConf
 from daqn import safe_load
 from daqn.dqn import loop
 from daqn.errors import ConfigError
-from daqn.tracking import runs, store
+from daqn.tracking import manifest, runs, store
 
 log = logging.getLogger(__name__)
 
-CHECKPOINT = "checkpoint.pt"
+CHECKPOINT, MANIFEST = manifest.CHECKPOINT, manifest.MANIFEST
 
 
 # Config sections that say how a run is launched and recorded, not what it computes.
@@ -86,30 +87,69 @@ def close_orphan(cfg: DictConfig, previous: StoredRun) -> None:
     log.warning("MLflow run %s stopped before its first checkpoint: marked KILLED; this job starts anew", previous.info.run_id)
 
 
-def checkpoint_of(previous: StoredRun, cfg: DictConfig, data: dict, out: Path) -> dict | None:
-    """The last checkpoint of an unfinished run, checked against the config; None if it uploaded none."""
-    try:
-        path = store.download(previous.info.run_id, CHECKPOINT, out, cfg.tracking.uri)
-    except (MlflowException, OSError) as error:
-        log.warning("MLflow run %s has no checkpoint to resume from (%s); starting a new run", previous.info.run_id, error)
+def _verified(checkpoint: Path) -> dict | None:
+    """The checkpoint's contents if its manifest's checksum matches (or, written before manifests, if it
+    loads); None if it is damaged: cut short, emptied or changed."""
+    written = checkpoint.with_name(MANIFEST)
+    if not checkpoint.is_file():
         return None
-    saved = safe_load.load(path, "checkpoint")
+    if written.is_file():
+        try:
+            expected = json.loads(written.read_text())["sha256"]
+        except (ValueError, KeyError, TypeError):
+            return None
+        if manifest.file_digest(checkpoint) != expected:
+            return None
+    try:
+        return safe_load.load(checkpoint, "checkpoint")
+    except safe_load.UnreadableFile:
+        return None
+
+
+def checkpoint_of(previous: StoredRun, cfg: DictConfig, data: dict, out: Path) -> dict | None:
+    """The last checkpoint of an unfinished run, verified against its checksum and checked against the
+    config; None if it uploaded none. A damaged copy in the store gives way to the copy in the run's
+    job folder (tag `job_folder`) when that one verifies; with neither, the run ends FAILED and the
+    error names both and what to do."""
+    run_id = previous.info.run_id
+    try:
+        path = store.download(run_id, CHECKPOINT, out, cfg.tracking.uri)
+    except (MlflowException, OSError) as error:
+        log.warning("MLflow run %s has no checkpoint to resume from (%s); starting a new run", run_id, error)
+        return None
+    with contextlib.suppress(MlflowException, OSError):  # none: a checkpoint from before manifests, verified by loading it
+        store.download(run_id, MANIFEST, out, cfg.tracking.uri)
+    saved = _verified(path)
+    folder = previous.data.tags.get("job_folder")
+    if saved is None and folder:
+        saved = _verified(Path(folder) / CHECKPOINT)
+        if saved is not None:
+            log.warning("the checkpoint of MLflow run %s in the store is damaged; resuming from %s", run_id, folder)
+    if saved is None:
+        client, _ = store.client_for(cfg.tracking)
+        client.set_tag(run_id, "unresumable", "its checkpoint is damaged")
+        client.set_terminated(run_id, "FAILED")
+        raise ConfigError(
+            f"the checkpoint of MLflow run {run_id} is damaged (checksum or contents) in the store"
+            + (f" and in its job folder {folder}" if folder else "")
+            + "; the run is marked FAILED: run the same command again to start it anew"
+        )
     current = identity(cfg, data)
     differing = sorted(k for k in set(saved["config"]) | set(current) if saved["config"].get(k) != current.get(k))
     if differing:
-        raise ConfigError(
-            f"the checkpoint of MLflow run {previous.info.run_id} differs from the config in: {', '.join(differing)}"
-        )
+        raise ConfigError(f"the checkpoint of MLflow run {run_id} differs from the config in: {', '.join(differing)}")
     return saved
 
 
 def save_checkpoint(state: loop.TrainState, cfg: DictConfig, data: dict, out: Path, run: runs.Run) -> None:
-    """Written aside, then renamed (a crash mid-write leaves the previous one whole); then uploaded
-    (replacing the last), so that the same command can resume the run on any machine that reaches the store."""
+    """Written aside, then renamed (a crash mid-write leaves the previous one whole), with its manifest
+    (step, checksum); then both uploaded (replacing the last), so that the same command can resume
+    the run on any machine that reaches the store."""
     partial = out / f"{CHECKPOINT}.partial"
     torch.save({"state": state.state_dict(with_replay=cfg.train.checkpoint_replay), "config": identity(cfg, data)}, partial)
     partial.replace(out / CHECKPOINT)
     run.log_artifact(out / CHECKPOINT)
+    run.log_artifact(manifest.write(out / CHECKPOINT, state.step))
 
 
 def already_finished(cfg: DictConfig, previous: StoredRun, method: str) -> dict:

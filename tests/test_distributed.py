@@ -200,14 +200,38 @@ def test_of_two_jobs_that_claim_at_once_the_later_stands_down(store, monkeypatch
     assert stood_down.info.status == "KILLED" and stood_down.data.tags["superseded_by"] == reused
 
 
-def test_a_job_does_not_wait_for_a_claim_older_than_wait_minutes(store):
+def test_a_claim_that_stopped_beating_is_marked_killed_and_taken_over_at_once(store):
     from daqn.tracking import claim, runs
 
     tracking, client, experiment = claim_store(store)
     tags = {"stage": "autoencoder", "ae_key": "k"}
-    client.create_run(experiment, tags=tags, start_time=int(time.time() * 1000) - 5 * 60_000)  # died 5 minutes ago
-    reused, run = claim.finished_or_claimed(tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 1, "auto-encoder")
+    ten_minutes_ago = int(time.time() * 1000) - 10 * 60_000
+    dead = client.create_run(experiment, tags=tags | {claim.HEARTBEAT: str(ten_minutes_ago + 60_000)}, start_time=ten_minutes_ago)
+    start = time.monotonic()
+    reused, run = claim.finished_or_claimed(
+        tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "auto-encoder"
+    )
+    assert time.monotonic() - start < claim.POLL_SECONDS  # not an hour's wait for its own dead claim
     assert reused is None and run is not None and client.get_run(run.id).info.status == "RUNNING"
+    stale = client.get_run(dead.info.run_id)
+    assert stale.info.status == "KILLED" and "no heartbeat for 540 s" in stale.data.tags["stale_claim"]
+
+
+def test_a_claim_that_beats_is_waited_for_however_long_it_trains(store, monkeypatch):
+    from daqn.tracking import claim, runs
+
+    monkeypatch.setattr(claim, "POLL_SECONDS", 0.1)
+    monkeypatch.setattr(claim, "HEARTBEAT_SECONDS", 0.2)
+    tracking, client, experiment = claim_store(store)
+    tags = {"stage": "autoencoder", "ae_key": "k"}
+    other = runs.Run(client, experiment, "other", tags)  # started long ago (beyond STALE_SECONDS), still beating
+    client.update_run(other.id, "RUNNING")
+    monkeypatch.setattr(claim, "STALE_SECONDS", 1.0)
+    with claim.Heartbeat(other):
+        time.sleep(1.5)  # older than STALE_SECONDS by its start, alive by its beats
+        threading.Timer(0.5, client.set_terminated, (other.id, "FINISHED")).start()
+        reused, run = claim.finished_or_claimed(tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "x")
+    assert (reused, run) == (other.id, None)
 
 
 def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
@@ -266,3 +290,17 @@ def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job
             for key in credentials:
                 os.environ.pop(key)
         assert [r.info.status for r in runs] == ["FINISHED"]
+
+
+def test_a_claim_whose_process_on_this_host_is_gone_is_taken_over_without_waiting_for_its_beats(store):
+    from daqn.tracking import claim, runs
+
+    tracking, client, experiment = claim_store(store)
+    tags = {"stage": "autoencoder", "ae_key": "k"}
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # a process id that no longer runs: a job killed with -9
+    host = claim.claimant()[claim.CLAIMANT].rpartition(":")[0]
+    dead = client.create_run(experiment, tags=tags | {claim.CLAIMANT: f"{host}:{gone.pid}"})  # started just now
+    reused, run = claim.finished_or_claimed(tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "x")
+    assert reused is None and run is not None
+    assert client.get_run(dead.info.run_id).data.tags["stale_claim"] == "its process on this host is gone"

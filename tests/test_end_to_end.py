@@ -535,10 +535,68 @@ def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes
 
     assert upload.main([str(tmp_path)]) == 0
     assert upload.main([str(tmp_path)]) == 0  # a repeated upload adds nothing
-    assert client.get_run(run_id).info.status == "FINISHED"
+    uploaded = client.get_run(run_id)
+    assert uploaded.info.status == "FINISHED" and len(uploaded.outputs.model_outputs) == 1  # the policy model too
     assert {a.path for a in list_artifacts(run_id=run_id, tracking_uri=store)} >= {"checkpoint.pt", "qnetwork.pt", "config.yaml"}
     result, _ = tiny_run(store, *overrides, "tracking.experiment=online")
     assert history(client, run_id) == history(client, result["run_id"])
+
+
+def test_a_stale_journal_never_moves_a_finished_run_back_nor_replaces_its_newer_checkpoint(store, tmp_path):
+    """A job went offline and was killed; a rerun finished the run; the old journal is uploaded later."""
+    from daqn import upload
+    from daqn.tracking import manifest
+    from daqn.tracking.offline import Journal
+
+    client = mlflow.MlflowClient(store)
+    experiment = client.create_experiment(f"stale-{uuid.uuid4().hex[:8]}")
+    run_id = client.create_run(experiment, tags={"stage": "dqn"}).info.run_id
+    final = tmp_path / "final"
+    final.mkdir()
+    (final / manifest.CHECKPOINT).write_bytes(b"the final checkpoint")
+    for path in (final / manifest.CHECKPOINT, manifest.write(final / manifest.CHECKPOINT, 600)):
+        client.log_artifact(run_id, str(path))
+    client.log_metric(run_id, "eval/reward", 50.0, step=600)
+    client.set_terminated(run_id, "FINISHED")
+
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / manifest.CHECKPOINT).write_bytes(b"an older checkpoint")
+    journal = Journal.start(tmp_path / f"mlflow-offline-{run_id}", run_id, store, "connection refused")
+    for path in (old / manifest.CHECKPOINT, manifest.write(old / manifest.CHECKPOINT, 200)):
+        journal.log_artifact(path, None)
+    journal.log_metrics([mlflow.entities.Metric("eval/reward", 20.0, 0, 200)])  # before the rerun's points: its own
+    assert upload.main([str(journal.folder)]) == 0
+    after = client.get_run(run_id)
+    assert after.info.status == "FINISHED"
+    assert (
+        Path(client.download_artifacts(run_id, manifest.CHECKPOINT, str(tmp_path / "d"))).read_bytes() == b"the final checkpoint"
+    )
+    assert [(m.step, m.value) for m in client.get_metric_history(run_id, "eval/reward")] == [(600, 50.0)]
+
+
+def test_a_damaged_checkpoint_in_the_store_gives_way_to_the_job_folders_copy_or_fails_the_run_in_one_line(store, tmp_path):
+    from daqn import resume
+    from daqn.tracking import manifest
+
+    cfg = make_cfg(*TINY, f"tracking.uri={store}", "tracking.experiment=damaged")
+    client = mlflow.MlflowClient(store)
+    experiment = client.get_experiment_by_name("damaged") or client.get_experiment(client.create_experiment("damaged"))
+    job = tmp_path / "job"
+    job.mkdir()
+    torch.save({"state": {"step": 7}, "config": resume.identity(cfg, {})}, job / manifest.CHECKPOINT)
+    manifest.write(job / manifest.CHECKPOINT, 7)
+    previous = client.create_run(experiment.experiment_id, tags={"stage": "dqn", "job_folder": str(job)})
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    (damaged / manifest.CHECKPOINT).write_bytes((job / manifest.CHECKPOINT).read_bytes()[:100])  # cut short in the store
+    client.log_artifact(previous.info.run_id, str(damaged / manifest.CHECKPOINT))
+    client.log_artifact(previous.info.run_id, str(job / manifest.MANIFEST))
+    assert resume.checkpoint_of(previous, cfg, {}, tmp_path / "a")["state"]["step"] == 7  # the job folder's verified copy
+    (job / manifest.CHECKPOINT).write_bytes(b"")  # and now that one is emptied too
+    with pytest.raises(ConfigError, match=r"is damaged .* in the store and in its job folder .*marked FAILED") as refused:
+        resume.checkpoint_of(previous, cfg, {}, tmp_path / "b")
+    assert "\n" not in str(refused.value) and client.get_run(previous.info.run_id).info.status == "FAILED"
 
 
 def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_completes_the_run(tmp_path):

@@ -4,6 +4,7 @@ import torch
 
 from daqn.dqn import replay
 from daqn.dqn.replay import ReplayMemory
+from daqn.errors import ConfigError
 
 CPU = torch.device("cpu")
 
@@ -139,3 +140,15 @@ def test_frame_replay_stores_a_frame_per_transition():
     assert whole.nbytes / frames.nbytes > 7  # against two whole 4-frame stacks per transition
     with pytest.raises(ValueError, match="frame_stack=4 but observations have shape"):
         replay.make(10, (4, 88, 88), np.uint8, "uniform", frame_stack=4)
+
+
+def test_a_memory_that_cannot_fit_is_refused_with_its_size():
+    from daqn.dqn.replay import bytes_per_transition, check_fits
+
+    frames = bytes_per_transition((88, 88, 4), np.dtype(np.uint8), 4)
+    assert frames == 88 * 88 + 17 and bytes_per_transition((4,), np.dtype(np.float32), 0) == 2 * 16 + 17
+    check_fits(1000, (88, 88, 4), np.dtype(np.uint8), 4, available=1000 * frames)
+    with pytest.raises(
+        ConfigError, match=r"agent.memory=1001 needs .* \(7,761 bytes per transition\).* at most agent.memory=1,000"
+    ):
+        check_fits(1001, (88, 88, 4), np.dtype(np.uint8), 4, available=1000 * frames)

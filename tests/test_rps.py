@@ -1,3 +1,6 @@
+import os
+import re
+
 import cv2
 import gymnasium as gym
 import numpy as np
@@ -46,6 +49,17 @@ def test_generated_set_is_cached_and_split_stratified(tmp_path):
     np.testing.assert_array_equal(first.images, again.images)
     assert set(first.train).isdisjoint(first.test) and len(first.train) + len(first.test) == 80
     assert np.bincount(first.labels[first.test]).tolist() == [2, 2, 2, 2]  # 10% of 20 per class
+
+
+def test_a_damaged_image_cache_entry_is_detected_by_its_digest_and_rebuilt(tmp_path, caplog):
+    cfg = rps_cfg(tmp_path)
+    first = np.array(imageset.load(cfg.env.images, 36).images)
+    (entry,) = (tmp_path / "cache").iterdir()
+    images = entry / "images.npy"
+    images.write_bytes(images.read_bytes()[: images.stat().st_size // 2])  # cut short, as a full disk leaves it
+    rebuilt = imageset.load(cfg.env.images, 36)
+    np.testing.assert_array_equal(rebuilt.images, first)
+    assert "is damaged" in caplog.text and any(p.name.startswith(f"{entry.name}.damaged-") for p in entry.parent.iterdir())
 
 
 def test_rps_env_passes_checker_and_pays_by_the_rules(tmp_path):
@@ -261,3 +275,30 @@ def test_a_changed_photo_folder_is_another_run_and_the_same_folder_the_same_one(
     dqn = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}", "pretrain=none", "seed=4")
     assert resume.protocol_key(dqn, plugin.data_fingerprint(dqn.pretrain)) == protocol
     assert resume.run_key(dqn, plugin.data_fingerprint(dqn.pretrain)) != run_key
+
+
+@pytest.mark.parametrize("plant, message", [
+    (lambda p: os.mkfifo(p), "is not a regular file"),  # reading it would wait forever
+    (lambda p: p.symlink_to(p.name), "cannot be read (Too many levels of symbolic links)"),
+])  # fmt: skip
+def test_a_photo_folder_with_a_fifo_or_a_looping_link_is_refused_in_one_line(tmp_path, plant, message):
+    root = tmp_path / "photos"
+    for c, name in enumerate(["rock", "paper", "scissors"]):
+        for k in range(4):
+            write_photo(root / name / f"{k}.png", (40 * c, 80, 200))
+    plant(root / "paper" / "odd.png")
+    cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
+    with pytest.raises(ConfigError, match=rf"^{root / 'paper' / 'odd.png'} {re.escape(message)}"):
+        envs.plugin(cfg.env).check(cfg)
+
+
+def test_a_photo_set_without_test_hands_is_refused_before_any_run(tmp_path):
+    root = tmp_path / "photos"
+    for name in ["rock", "paper", "scissors"]:
+        for k in range(3):
+            write_photo(root / "train" / name / f"{k}.png", (10 * k, 80, 200))
+    for name in ["rock", "paper"]:
+        write_photo(root / "test" / name / "0.png", (5, 80, 200))
+    cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
+    with pytest.raises(ConfigError, match=r"photos/test lacks class sub-folder\(s\) scissors"):  # at validation, not in a run
+        envs.plugin(cfg.env).check(cfg)

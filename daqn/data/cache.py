@@ -1,13 +1,22 @@
-"""A disk cache of named arrays, keyed by everything that changes their content."""
+"""A disk cache of named arrays, keyed by everything that changes their content.
+
+Each entry keeps the SHA-256 of every array file (`digests.json`): an entry that was cut short,
+emptied or changed on disk is detected when it is read, set aside and built again.
+"""
 
 import hashlib
 import json
+import logging
 import shutil
 import tempfile
+import uuid
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+log = logging.getLogger(__name__)
+DIGESTS = "digests.json"
 
 
 def digest(key: dict) -> str:
@@ -15,19 +24,45 @@ def digest(key: dict) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def _file_digest(path: Path) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _intact(entry: Path) -> bool:
+    """Whether every array file of `entry` is the one written (its digest matches)."""
+    try:
+        expected = json.loads((entry / DIGESTS).read_text())
+        found = {p.name for p in entry.glob("*.npy")}
+        return found == set(expected) and all(_file_digest(entry / name) == sha for name, sha in expected.items())
+    except (OSError, ValueError):
+        return False
+
+
+def _write(folder: Path, entry: Path, key: dict, arrays: dict[str, np.ndarray]) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    # Written aside, then renamed into place: a crash or a parallel job never sees half an entry.
+    staging = Path(tempfile.mkdtemp(prefix=entry.name + ".", dir=folder))
+    for name, array in arrays.items():
+        np.save(staging / f"{name}.npy", array)
+    (staging / "key.json").write_text(json.dumps(key, indent=1))
+    (staging / DIGESTS).write_text(json.dumps({p.name: _file_digest(p) for p in sorted(staging.glob("*.npy"))}, indent=1))
+    try:
+        staging.rename(entry)
+    except OSError:  # another job finished the same entry first
+        shutil.rmtree(staging)
+
+
 def cached_arrays(folder: Path, key: dict, build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """The arrays `build()` returns, stored once per `key` under `folder`; `images` comes back memory-mapped."""
     entry = folder / f"{key['source']}-{digest(key)}"
+    if entry.exists() and not (entry / DIGESTS).exists():  # written before entries kept digests: adopted as it is
+        (entry / DIGESTS).write_text(json.dumps({p.name: _file_digest(p) for p in sorted(entry.glob("*.npy"))}, indent=1))
+    if entry.exists() and not _intact(entry):
+        damaged = entry.with_name(f"{entry.name}.damaged-{uuid.uuid4().hex[:8]}")
+        log.warning("image cache entry %s is damaged (its files do not match their digests): set aside as %s, rebuilding",
+                    entry, damaged.name)  # fmt: skip
+        entry.rename(damaged)
     if not entry.exists():
-        arrays = build()
-        folder.mkdir(parents=True, exist_ok=True)
-        # Written aside, then renamed into place: a crash or a parallel job never sees half an entry.
-        staging = Path(tempfile.mkdtemp(prefix=entry.name + ".", dir=folder))
-        for name, array in arrays.items():
-            np.save(staging / f"{name}.npy", array)
-        (staging / "key.json").write_text(json.dumps(key, indent=1))
-        try:
-            staging.rename(entry)
-        except OSError:  # another job finished the same entry first
-            shutil.rmtree(staging)
+        _write(folder, entry, key, build())
     return {p.stem: np.load(p, mmap_mode="r" if p.stem == "images" else None) for p in entry.glob("*.npy")}

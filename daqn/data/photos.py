@@ -6,6 +6,7 @@ and resized. The pixels read are cached (data.cache), keyed by the folder's file
 """
 
 import logging
+import stat
 from pathlib import Path
 
 import cv2
@@ -63,6 +64,8 @@ def class_files(folder: Path, top: Path | None = None) -> tuple[dict[str, list[P
             continue
         files[c] = []
         for entry in sorted((folder / c).iterdir()):
+            if entry.suffix.lower() in IMAGE_SUFFIXES:
+                regular_file(entry)
             if entry.is_dir():
                 skipped.append(f"{entry.relative_to(top)} (a sub-folder: photos go directly in the class folder)")
             elif entry.suffix.lower() not in IMAGE_SUFFIXES:
@@ -72,6 +75,18 @@ def class_files(folder: Path, top: Path | None = None) -> tuple[dict[str, list[P
         if not files[c]:
             raise ConfigError(f"{folder / c} holds no images (looked for {', '.join(IMAGE_SUFFIXES)})")
     return files, skipped
+
+
+def regular_file(path: Path) -> Path:
+    """`path` if it is a readable regular file; a looping or dangling link, a FIFO, a socket or a
+    device named like a photo is refused in one line (reading a FIFO would wait forever)."""
+    try:
+        mode = path.stat().st_mode  # follows links: a looping one raises ELOOP
+    except OSError as error:
+        raise ConfigError(f"{path} cannot be read ({error.strerror}): remove it, or point the link at a photo") from error
+    if not stat.S_ISREG(mode):
+        raise ConfigError(f"{path} is not a regular file (a FIFO, socket or device named like a photo): remove it")
+    return path
 
 
 def report_skipped(folder: Path, skipped: list[str], shown: int = 10) -> None:

@@ -204,3 +204,20 @@ def make(capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, samplin
             raise ConfigError(f"env.frame_stack={frame_stack} but observations have shape {obs_shape} (stack last)")
         return FrameReplay(capacity, obs_shape, obs_dtype, sampling)
     return ReplayMemory(capacity, obs_shape, obs_dtype, sampling)
+
+
+def bytes_per_transition(obs_shape: tuple[int, ...], obs_dtype: np.dtype, frame_stack: int) -> int:
+    """What `make` stores per slot: the observations (twice, or one frame of a stack) and the fields."""
+    item = np.dtype(obs_dtype).itemsize
+    observations = 2 * int(np.prod(obs_shape)) * item if frame_stack <= 1 else int(np.prod(obs_shape[:-1])) * item
+    return observations + 8 + 4 + 4 + 1  # action int64, reward and terminal float32, padding bool
+
+
+def check_fits(capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, frame_stack: int, available: int) -> None:
+    """Refuse a memory of `capacity` slots that needs more than `available` bytes, naming the sizes."""
+    per = bytes_per_transition(obs_shape, obs_dtype, frame_stack)
+    if capacity * per > available:
+        raise ConfigError(
+            f"agent.memory={capacity} needs about {capacity * per / 2**30:.1f} GiB ({per:,} bytes per transition); "
+            f"this machine has {available / 2**30:.1f} GiB available: at most agent.memory={available // per:,}"
+        )

@@ -133,6 +133,10 @@ class RockPaperScissors(EnvPlugin):
     def check(self, cfg: DictConfig) -> None:
         super().check(cfg)
         positive_int(self.env.image_size, "env.image_size")
+        if cfg.pretrain.corpus == "mnist":  # a corrupt or foreign file is refused now, not inside the auto-encoder's run
+            mnist.load_digits(mnist.location(cfg.pretrain.file))
+        if self.env.images.path:  # a user's folder is read (and refused, if it must be) before any run exists
+            self.image_set()
 
     def check_evaluation(self, evaluation: DictConfig) -> None:
         positive_int(evaluation.trials, "eval.trials")

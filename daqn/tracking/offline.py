@@ -11,9 +11,11 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 from mlflow.entities import Metric
 
 RUN_FILE, PARAMS_FILE, TAGS_FILE, METRICS_FILE, ARTIFACTS = "run.json", "params.json", "tags.json", "metrics.jsonl", "artifacts"
+POLICY_FILE, POLICY_META = "policy_examples.npz", "policy.json"  # the policy model, logged on upload
 
 
 class StoreOutage(RuntimeError):
@@ -67,6 +69,18 @@ class Journal:
         target = self.folder / ARTIFACTS / (folder or "")
         target.mkdir(parents=True, exist_ok=True)
         shutil.copy2(path, target / path.name)
+
+    def keep_policy(self, examples: np.ndarray, action_names: list[str], name: str, step: int) -> None:
+        """What the upload needs to log the policy model (beside qnetwork.pt): its examples and names."""
+        np.savez(self.folder / POLICY_FILE, examples=examples)
+        self._update(POLICY_META, {"actions": action_names, "name": name, "step": step})  # type: ignore[dict-item]
+
+    def policy(self) -> tuple[np.ndarray, list[str], str, int] | None:
+        if not (self.folder / POLICY_FILE).is_file():
+            return None
+        meta = self._read(POLICY_META)
+        with np.load(self.folder / POLICY_FILE, allow_pickle=False) as kept:
+            return kept["examples"], list(meta["actions"]), str(meta["name"]), int(meta["step"])
 
     def end(self, status: str) -> None:
         self._write_run(self.record | {"status": status})

@@ -24,8 +24,8 @@ from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH,
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import stopwatch
-from daqn.nets import QNetwork
-from daqn.tracking import datasets, models, naming, offline, provenance, store, sweep, ui
+from daqn.nets import QNetwork, load_policy
+from daqn.tracking import datasets, manifest, models, naming, offline, provenance, store, sweep, ui
 
 log = logging.getLogger(__name__)
 
@@ -91,9 +91,11 @@ class Run:
         local: Path | None = None,
         log_file: Path | None = None,
         system_metrics: float | None = None,
+        reopen: bool = True,
     ) -> "Run":
-        """The same run, RUNNING again; points the store already holds are not written twice."""
-        client.update_run(run_id, status="RUNNING")
+        """The same run, RUNNING again (unless not `reopen`); points the store already holds are not written twice."""
+        if reopen:
+            client.update_run(run_id, status="RUNNING")
         stored = client.get_run(run_id)
         run = cls(client, stored.info.experiment_id, "", {}, run_id=run_id, local=local, log_file=log_file,
                   system_metrics=system_metrics)  # fmt: skip
@@ -149,7 +151,7 @@ class Run:
         write = partial(
             models.log_policy, self.client.tracking_uri, self.experiment_id, self.id, qnet, examples, action_names, name, step
         )
-        self._send(write, lambda journal: None)
+        self._send(write, lambda journal: journal.keep_policy(examples, action_names, name, step))
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
         now = int(time.time() * 1000)
@@ -204,27 +206,59 @@ class Run:
             log.error("%s", self.journal.message())
 
 
+TERMINAL = ("FINISHED", "FAILED", "KILLED")
+
+
 def upload(folder: Path, uri: str | None = None) -> tuple[str, int, int]:
     """Send a journal to its run (in the store it names, or `uri`); return the run id and the
-    numbers of metric points and artifacts sent. Safe to repeat: stored points are skipped."""
+    numbers of metric points and artifacts sent. Safe to repeat, and safe when stale: it only adds
+    what the store lacks (points, params, files), never moves a status back (a run a rerun finished
+    stays FINISHED), never replaces a newer checkpoint (by its manifest's step), and logs the policy
+    model a finished run could not log offline."""
     journal = offline.Journal(folder)
     record = journal.record
     client = mlflow.MlflowClient(tracking_uri=uri or record["tracking_uri"])
-    run = Run.resume(client, record["run_id"])
-    run.log_params(journal.params())
-    run.set_tags(journal.tags())
+    stored = client.get_run(record["run_id"])
+    ended = stored.info.status in TERMINAL
+    run = Run.resume(client, record["run_id"], reopen=not ended and record["status"] is not None)
+    run.log_params({k: v for k, v in journal.params().items() if k not in stored.data.params})
+    run.set_tags({k: v for k, v in journal.tags().items() if k not in stored.data.tags})
     run.log_points(journal.metrics())
     points = len(run._metrics)
     run.flush()
-    kept = journal.artifacts()
-    for path, artifact_folder in kept:
+    present = {a.path for a in client.list_artifacts(run.id)}
+    sent = 0
+    for path, artifact_folder in journal.artifacts():
+        name = f"{artifact_folder}/{path.name}" if artifact_folder else path.name
+        if path.name in (manifest.CHECKPOINT, manifest.MANIFEST):
+            if manifest.step_of(path.with_name(manifest.MANIFEST)) <= _stored_checkpoint_step(client, run.id):
+                continue  # the store's checkpoint is as new or newer: a rerun went on from it
+        elif ended and name in present:
+            continue
         run.log_artifact(path, artifact_folder)
-    if record["status"] is not None:  # else the job stopped offline: left RUNNING, its command resumes it
+        sent += 1
+    policy = journal.policy()
+    if policy is not None and record["status"] == "FINISHED" and not (stored.outputs and stored.outputs.model_outputs):
+        qnetwork = next((p for p, _ in journal.artifacts() if p.name == "qnetwork.pt"), None)
+        if qnetwork is not None:
+            examples, actions, name, step = policy
+            models.log_policy(
+                client.tracking_uri, run.experiment_id, run.id, load_policy(qnetwork), examples, actions, name, step
+            )
+    if record["status"] is not None and not ended:  # else it stopped offline: left RUNNING, its command resumes it
         client.set_terminated(run.id, record["status"])
-        key = client.get_run(run.id).data.tags.get("run_key")
+        key = stored.data.tags.get("run_key")
         if record["status"] == "FINISHED" and key:
             store.mark_newest(client, run.experiment_id, run.id, key)
-    return run.id, points, len(kept)
+    return run.id, points, sent
+
+
+def _stored_checkpoint_step(client: mlflow.MlflowClient, run_id: str) -> int:
+    """The step of the checkpoint the store holds for `run_id`, by its manifest (-1 for none)."""
+    try:
+        return manifest.step_of(Path(client.download_artifacts(run_id, manifest.MANIFEST)))
+    except (MlflowException, OSError):
+        return -1
 
 
 def job_log() -> Path | None:
