@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import optim, safe_load
+from daqn import optim, torchfile
 from daqn.dense import DenseChain, reconstruction_step
 from daqn.errors import ConfigError, number_in
 from daqn.nets import AutoEncoder, initialise
@@ -152,5 +152,5 @@ def cache_key(cfg: DictConfig, data: dict) -> str:
 
 def load(network: DictConfig, obs_shape: tuple, path: Path, device: torch.device) -> AutoEncoder:
     ae = AutoEncoder(network, obs_shape).to(device)
-    ae.load_state_dict(safe_load.load(path, "auto-encoder (autoencoder.pt)"))
+    ae.load_state_dict(torchfile.load(path, "auto-encoder (autoencoder.pt)"))
     return ae

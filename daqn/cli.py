@@ -15,6 +15,8 @@ import os
 import re
 import signal
 import sys
+import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -31,6 +33,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from daqn import paths, terminal
 from daqn.errors import ConfigError
+from daqn.torchfile import UnwritableFile
 from daqn.tracking import sweep
 from daqn.tracking.offline import StoreOutage
 
@@ -143,6 +146,22 @@ def share_cores(cfg: DictConfig) -> None:
         torch.set_num_threads(max(1, paths.cores() // parallel))
 
 
+def stop_with_parent(every: float = 2.0) -> None:
+    """A sweep's job stops (as after a scheduler's SIGTERM: its runs end KILLED, resumable) when the
+    process that launched it dies: joblib's workers would otherwise train on, unseen, after a
+    `kill -9` of the sweep, and the rerun that adopts the sweep would race them."""
+    if any(t.name == "stop-with-parent" for t in threading.enumerate()):
+        return  # a worker that runs several jobs watches once
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="stop-with-parent", daemon=True).start()
+
+
 def _stopped(signum: int, frame: object) -> None:
     raise SystemExit(128 + signum)
 
@@ -156,11 +175,12 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
         signal.signal(signal.SIGTERM, _stopped)
         if HydraConfig.get().mode == RunMode.MULTIRUN:  # parallel jobs share the terminal
             share_cores(cfg)
+            stop_with_parent()
             with terminal.labelled(f"job #{HydraConfig.get().job.num}"):
                 return task(cfg)
         try:
             return task(cfg)
-        except (ConfigError, StoreOutage) as error:
+        except (ConfigError, StoreOutage, UnwritableFile) as error:
             print(f"error: {error}", file=sys.stderr, flush=True)
             sys.exit(2 if isinstance(error, ConfigError) else 3)
 

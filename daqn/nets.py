@@ -18,7 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from daqn import safe_load
+from daqn import torchfile
 from daqn.errors import ConfigError
 
 LAYER_KINDS = ("dense", "conv", "maxpool", "dropout", "flatten")
@@ -216,7 +216,7 @@ def greedy_actions(qnet: nn.Module, observations: Sequence[np.ndarray] | np.ndar
 
 def save_policy(qnet: QNetwork, network: DictConfig, path: Path) -> Path:
     """A Q-network with what it takes to rebuild it (network spec, observation shape, actions)."""
-    torch.save(
+    torchfile.save(
         {
             "state_dict": qnet.state_dict(),
             "network": OmegaConf.to_container(network, resolve=True),
@@ -224,23 +224,13 @@ def save_policy(qnet: QNetwork, network: DictConfig, path: Path) -> Path:
             "n_actions": qnet.head.out_features,
         },
         path,
+        "Q-network",
     )
     return path
 
 
 def load_policy(path: Path) -> QNetwork:
-    saved = safe_load.load(path, "Q-network (qnetwork.pt)")
+    saved = torchfile.load(path, "Q-network (qnetwork.pt)")
     qnet = QNetwork(OmegaConf.create(saved["network"]), saved["obs_shape"], saved["n_actions"])
     qnet.load_state_dict(saved["state_dict"])
     return qnet.eval()
-
-
-class GreedyPolicy(nn.Module):
-    """What a logged model computes: observations as the env gives them (N, *obs_shape) -> greedy actions (N,)."""
-
-    def __init__(self, qnet: QNetwork):
-        super().__init__()
-        self.qnet = qnet
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.qnet(obs).argmax(dim=1)

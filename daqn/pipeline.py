@@ -13,7 +13,7 @@ from hydra.core.hydra_config import HydraConfig
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import autoencoder, config_check, envs, optim, resume, semantics, stopwatch, transfer
+from daqn import autoencoder, config_check, envs, optim, resume, semantics, stopwatch, torchfile, transfer
 from daqn.data.contact_sheet import save_png
 from daqn.dqn import explore, loop
 from daqn.dqn import replay as replays
@@ -131,7 +131,7 @@ def pretrain(
                 ae = autoencoder.fit(
                     cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics, cfg.semantics.init
                 )
-            torch.save(ae.state_dict(), out / "autoencoder.pt")
+            torchfile.save(ae.state_dict(), out / "autoencoder.pt", "auto-encoder")
             run.log_artifact(out / "autoencoder.pt")
             shown = env.reconstruction_inputs(corpus)
             if shown is not None:
@@ -269,8 +269,9 @@ def _run(cfg: DictConfig, out: Path) -> dict:
         examples = np.stack([env.reset(seed=cfg.seed + i)[0] for i in range(2)])
         actions = plugin.action_names(env)
         env.close()
-        run.log_artifact(save_policy(qnet, cfg.env.network, out / "qnetwork.pt"))
-        run.log_policy(qnet.cpu(), examples, actions, model, state.history[-1][0])
+        weights = save_policy(qnet, cfg.env.network, out / "qnetwork.pt")
+        run.log_artifact(weights)
+        run.log_policy(qnet.cpu(), examples, actions, model, state.history[-1][0], weights)
         seconds = stopwatch.spent()
         run.log_metrics({f"perf/time/{stage}": value for stage, value in seconds.items()}, state.step)
         log.info("%s", stopwatch.line(seconds))

@@ -18,12 +18,11 @@ import json
 import logging
 from pathlib import Path
 
-import torch
 from mlflow.entities import Run as StoredRun
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import safe_load
+from daqn import torchfile
 from daqn.dqn import loop
 from daqn.errors import ConfigError
 from daqn.tracking import manifest, runs, store
@@ -101,8 +100,8 @@ def _verified(checkpoint: Path) -> dict | None:
         if manifest.file_digest(checkpoint) != expected:
             return None
     try:
-        return safe_load.load(checkpoint, "checkpoint")
-    except safe_load.UnreadableFile:
+        return torchfile.load(checkpoint, "checkpoint")
+    except torchfile.UnreadableFile:
         return None
 
 
@@ -146,7 +145,8 @@ def save_checkpoint(state: loop.TrainState, cfg: DictConfig, data: dict, out: Pa
     (step, checksum); then both uploaded (replacing the last), so that the same command can resume
     the run on any machine that reaches the store."""
     partial = out / f"{CHECKPOINT}.partial"
-    torch.save({"state": state.state_dict(with_replay=cfg.train.checkpoint_replay), "config": identity(cfg, data)}, partial)
+    state_and_config = {"state": state.state_dict(with_replay=cfg.train.checkpoint_replay), "config": identity(cfg, data)}
+    torchfile.save(state_and_config, partial, "checkpoint")
     partial.replace(out / CHECKPOINT)
     run.log_artifact(out / CHECKPOINT)
     run.log_artifact(manifest.write(out / CHECKPOINT, state.step))

@@ -127,7 +127,10 @@ def test_play_takes_the_runs_and_models_uris_of_a_logged_policy(store, tmp_path)
     experiment_id = client.create_experiment(f"camera-{time.time_ns()}")
     run_id = client.create_run(experiment_id).info.run_id
     frames, _ = synthetic.generate(4, 36, seed=2, workers=1)
-    model_uri = models.log_policy(store, experiment_id, run_id, qnet, np.asarray(frames[:2]), list(HANDS), "dqn-seed0", 0)
+    weights = save_policy(qnet, network, tmp_path / "qnetwork.pt")
+    model_uri = models.log_policy(
+        store, experiment_id, run_id, qnet, np.asarray(frames[:2]), list(HANDS), "dqn-seed0", 0, weights
+    )
     video = write_video(tmp_path / "live.avi", list(frames))
     expected = [HANDS[int(qnet(torch.from_numpy(square_rgb(cv2.cvtColor(f, cv2.COLOR_RGB2BGR), 36))[None]).argmax())]
                 for f in read_frames(video)]  # fmt: skip

@@ -659,3 +659,42 @@ def test_system_metrics_are_one_switch_away(store):
     plain, _ = tiny_run(store, "pretrain=none")
     assert "system/cpu_utilization_percentage" in client.get_run(sampled["run_id"]).data.metrics
     assert not any(k.startswith("system/") for k in client.get_run(plain["run_id"]).data.metrics)
+
+
+def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the_parent(store, tmp_path):
+    experiment = f"test-adopt-{uuid.uuid4().hex[:8]}"
+    client = mlflow.MlflowClient(store)
+    command = [sys.executable, "run.py", "-m", "env=cartpole", "pretrain=none", "seed=0,1", "launch.parallel=2", "threads=1",
+               "train.steps=15000", "train.log_every=50", "eval.every=15000", "eval.episodes=2",
+               f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
+    sweep_job = subprocess.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        found = client.get_experiment_by_name(experiment) and client.search_runs(
+            [client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'"
+        )
+        if found and len(found) == 2 and all("train/loss" in r.data.metrics for r in found):
+            break
+        time.sleep(0.5)
+    sweep_job.kill()  # kill -9 of the sweep: its joblib workers must not train on
+    sweep_job.wait()
+    experiment_id = client.get_experiment_by_name(experiment).experiment_id
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(
+        r.info.status == "RUNNING" for r in client.search_runs([experiment_id], "tags.stage = 'dqn'")
+    ):
+        time.sleep(0.5)
+    assert {r.info.status for r in client.search_runs([experiment_id], "tags.stage = 'dqn'")} == {"KILLED"}
+
+    parents = client.search_runs([experiment_id], "tags.stage = 'sweep'")
+    assert len(parents) == 1 and parents[0].info.status == "RUNNING"  # as the kill left it
+
+    again = subprocess.run([*command, f"hydra.sweep.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
+                           timeout=300)  # fmt: skip
+    assert again.returncode == 0, again.stderr[-3000:]
+    parents = client.search_runs([experiment_id], "tags.stage = 'sweep'")
+    assert [p.info.run_id for p in parents] == [parents[0].info.run_id] and parents[0].info.status == "FINISHED"
+    assert parents[0].data.metrics["dqn/seeds"] == 2  # the whole analysis, on the adopted parent
+    finished = client.search_runs([experiment_id], "tags.stage = 'dqn' and attributes.status = 'FINISHED'")
+    assert len(finished) == 2 and all(r.data.tags[sweep.member_tag(parents[0].info.run_id)] == "member" for r in finished)

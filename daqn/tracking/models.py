@@ -1,37 +1,35 @@
 """Trained Q-networks as MLflow models, and back: by MLflow URI, run id or qnetwork.pt file.
 
-A DQN run logs its greedy policy with `mlflow.pytorch.log_model`, named after its variant and
-seed (`daqn-all-seed3`: the Models list tells them apart), at the step of its final evaluation
-(so the model's page shows the final metrics), with a signature and an input example: it is
-listed under the run's and the experiment's Models,
-can be registered and served, and `mlflow.pyfunc.load_model(uri).predict(observations)`
-returns the actions (for RPS the hands: 0 rock, 1 paper, 2 scissors, named in its metadata).
+A DQN run logs its greedy policy as an MLflow model from code (daqn/tracking/policy_model.py is
+the model; its weights are the artifact `qnetwork`, a qnetwork.pt loaded with weights only), named
+after its variant and seed (`daqn-all-seed3`: the Models list tells them apart), at the step of its
+final evaluation (so the model's page shows the final metrics), with a signature and an input
+example. It is listed under the run's and the experiment's Models, can be registered and served,
+and `mlflow.pyfunc.load_model(uri).predict(observations)` returns the actions (for RPS the hands:
+0 rock, 1 paper, 2 scissors, named in its metadata).
+
+Why from code rather than a pickled module (MLflow's default for PyTorch) or `torch.export`: a
+pickle runs whatever code a planted file names when it is loaded; an exported program fixes the
+batch size of its example (a policy could not serve a batch) unless every network declares its
+dynamic dimensions. Our own loader (`fetch_policy`, e.g. for the camera) does not even run the
+stored model file: it reads the `qnetwork` artifact with weights only.
 """
 
-import logging
 import re
+import warnings
 from pathlib import Path
 
 import mlflow
 import numpy as np
 import torch
-from mlflow.models import infer_signature
+from mlflow.models import Model, infer_signature
 
-from daqn.nets import GreedyPolicy, QNetwork, load_policy
+from daqn.nets import QNetwork, greedy_actions, load_policy
 from daqn.tracking import store
 
 URI_SCHEMES = ("runs:/", "models:/")
-
-
-class _OwnPickles(logging.Filter):
-    """MLflow warns at every pickled PyTorch model; ours hold our own classes, loaded by our code
-    (its safe `pt2` format fixes the batch size of the example, so a policy could not serve a batch)."""
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        return "Pickle or CloudPickle" not in record.getMessage()
-
-
-logging.getLogger("mlflow.pytorch").addFilter(_OwnPickles())
+MODEL_CODE = Path(__file__).with_name("policy_model.py")
+WEIGHTS = "qnetwork"  # the model's artifact: a qnetwork.pt
 
 
 def model_name(variant: str, seed: int) -> str:
@@ -49,37 +47,43 @@ def log_policy(
     action_names: list[str],
     name: str,
     step: int,
+    weights: Path,
 ) -> str:
-    """Log `qnet`'s greedy policy as the run's MLflow model `name`, with the run's metrics at `step`; its URI."""
-    policy = GreedyPolicy(qnet).eval()
-    with torch.no_grad():
-        actions = policy(torch.from_numpy(np.ascontiguousarray(examples))).numpy()
+    """Log `qnet`'s greedy policy (its weights saved at `weights`, a qnetwork.pt) as the run's MLflow
+    model `name`, with the run's metrics at `step`; its URI."""
+    actions = greedy_actions(qnet, examples)
     # MLflow's model logging reads the fluent (process-wide) store and experiment, not a client's.
     mlflow.set_tracking_uri(tracking_uri)
     mlflow.set_experiment(experiment_id=experiment_id)
-    info = mlflow.pytorch.log_model(
-        policy,
-        name=name,
-        run_id=run_id,
-        step=step,
-        signature=infer_signature(examples, actions),
-        input_example=examples[:1],
-        serialization_format="pickle",
-        pip_requirements=[f"torch=={torch.__version__}", f"numpy=={np.__version__}", f"mlflow=={mlflow.__version__}"],
-        metadata={"actions": action_names, "observation_shape": list(qnet.obs_shape)},
-    )
+    with warnings.catch_warnings():  # MLflow asks for type hints it validates lists and frames with; ours are arrays
+        warnings.filterwarnings("ignore", message=".*type hints to the `predict` method")
+        info = Model.log(  # what mlflow.pyfunc.log_model calls, which takes no run id
+            artifact_path=None,
+            flavor=mlflow.pyfunc,
+            name=name,
+            python_model=str(MODEL_CODE),
+            artifacts={WEIGHTS: str(weights)},
+            run_id=run_id,
+            step=step,
+            signature=infer_signature(examples, actions),
+            input_example=examples[:1],
+            pip_requirements=[f"torch=={torch.__version__}", f"numpy=={np.__version__}", f"mlflow=={mlflow.__version__}", "daqn"],
+            metadata={"actions": action_names, "observation_shape": list(qnet.obs_shape)},
+        )
     return info.model_uri
 
 
 def fetch_policy(model: str, tracking_uri: str | None = None) -> QNetwork:
     """`model` is an MLflow model URI (`runs:/<run id>/<model name>`, `models:/<model id>`,
-    `models:/<registered name>/<version>`), a qnetwork.pt file, or the id of a DQN run."""
+    `models:/<registered name>/<version>`), a qnetwork.pt file, or the id of a DQN run. A model's
+    weights are read with weights only; its stored code is not run."""
     if model.startswith(URI_SCHEMES):
         mlflow.set_tracking_uri(store.tracking_uri(tracking_uri))
-        loaded = mlflow.pytorch.load_model(model, map_location="cpu")
-        if not isinstance(loaded, GreedyPolicy):
-            raise ValueError(f"{model} holds a {type(loaded).__name__}, not a DAQN policy")
-        return loaded.qnet.eval()
+        folder = Path(mlflow.artifacts.download_artifacts(artifact_uri=model))
+        found = sorted(folder.rglob("qnetwork.pt"))
+        if not found:
+            raise ValueError(f"{model} holds no qnetwork.pt: not a DAQN policy model")
+        return load_policy(found[0])
     path = Path(model)
     if not path.is_file():
         path = store.download(model, "qnetwork.pt", None, tracking_uri)

@@ -144,13 +144,16 @@ class Run:
             lambda journal: None,  # not kept offline: the run's params (its config) still say what they were
         )
 
-    def log_policy(self, qnet: QNetwork, examples: np.ndarray, action_names: list[str], name: str, step: int) -> None:
-        """The greedy policy as the run's MLflow model `name`, carrying the metrics logged at `step`
-        (daqn.tracking.models); offline, qnetwork.pt stands for it."""
+    def log_policy(
+        self, qnet: QNetwork, examples: np.ndarray, action_names: list[str], name: str, step: int, weights: Path
+    ) -> None:
+        """The greedy policy (its weights at `weights`) as the run's MLflow model `name`, carrying the
+        metrics logged at `step` (daqn.tracking.models); offline, the upload logs it."""
         self.flush()
         write = partial(
-            models.log_policy, self.client.tracking_uri, self.experiment_id, self.id, qnet, examples, action_names, name, step
-        )
+            models.log_policy, self.client.tracking_uri, self.experiment_id, self.id, qnet, examples, action_names, name, step,
+            weights,
+        )  # fmt: skip
         self._send(write, lambda journal: journal.keep_policy(examples, action_names, name, step))
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
@@ -242,9 +245,8 @@ def upload(folder: Path, uri: str | None = None) -> tuple[str, int, int]:
         qnetwork = next((p for p, _ in journal.artifacts() if p.name == "qnetwork.pt"), None)
         if qnetwork is not None:
             examples, actions, name, step = policy
-            models.log_policy(
-                client.tracking_uri, run.experiment_id, run.id, load_policy(qnetwork), examples, actions, name, step
-            )
+            qnet = load_policy(qnetwork)
+            models.log_policy(client.tracking_uri, run.experiment_id, run.id, qnet, examples, actions, name, step, qnetwork)
     if record["status"] is not None and not ended:  # else it stopped offline: left RUNNING, its command resumes it
         client.set_terminated(run.id, record["status"])
         key = stored.data.tags.get("run_key")

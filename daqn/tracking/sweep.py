@@ -8,6 +8,7 @@ Nothing goes through the sweep folder, so jobs on machines without a shared disk
 
 import atexit
 import functools
+import hashlib
 import json
 import logging
 import uuid
@@ -92,6 +93,23 @@ def enroll(cfg: DictConfig, run_id: str, how: str, variant: str) -> None:
     client.log_batch(run_id, tags=[RunTag(member_tag(job.parent), "member"), RunTag(variant_tag(job.parent), variant)])
 
 
+def sweep_key(given: dict[str, str]) -> str:
+    """A sweep's identity: what it was given, less how it is launched (hydra.*, launch.*)."""
+    study = {k: v for k, v in given.items() if not k.startswith(("hydra.", "hydra/", "launch."))}
+    return hashlib.sha256(json.dumps(study, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def adoptable(client: mlflow.MlflowClient, experiment_id: str, key: str):
+    """The newest parent run of the sweep `key` names, in whatever state a kill left it, or None."""
+    found = client.search_runs(
+        [experiment_id],
+        f"tags.stage = 'sweep' and tags.sweep_key = '{key}'",
+        order_by=["attributes.start_time DESC"],
+        max_results=1,
+    )
+    return found[0] if found else None
+
+
 class SweepParentRun(Callback):
     """A failed job is recorded on the parent (tag `failed_job.<n>` with its overrides) while the
     other jobs go on; the parent ends FAILED if any job failed, FINISHED otherwise."""
@@ -110,11 +128,24 @@ class SweepParentRun(Callback):
             "swept_keys": json.dumps(sorted(swept)),
             "overrides": overrides,
         } | provenance.source_tags()
-        run_id = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags).info.run_id
-        params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in naming.sweep_overrides(config, swept_only=False).items()]
-        client.log_batch(
-            run_id, params=params, tags=[RunTag(ui.DESCRIPTION, self.description(config, swept, experiment_id, run_id))]
-        )
+        given = naming.sweep_overrides(config, swept_only=False)
+        tags["sweep_key"] = sweep_key(given)
+        adopted = adoptable(client, experiment_id, tags["sweep_key"])
+        if adopted is None:
+            run_id = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags).info.run_id
+            params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in given.items()]
+            description = RunTag(ui.DESCRIPTION, self.description(config, swept, experiment_id, run_id))
+            client.log_batch(run_id, params=params, tags=[description])
+        else:  # the same sweep again (after a kill, say): its parent goes on, its jobs resume or are reused
+            run_id = adopted.info.run_id
+            for key in adopted.data.tags:
+                if key.startswith("failed_job."):  # this launch records its own failures
+                    client.delete_tag(run_id, key)
+            client.log_batch(run_id, tags=[RunTag(k, v) for k, v in tags.items()])
+            client.update_run(run_id, status="RUNNING")
+            _parent_run.cache_clear()
+            log.info("adopting MLflow parent run %s of the same sweep (launched before as %s)", run_id,
+                     adopted.data.tags.get("sweep_id"))  # fmt: skip
         # Hydra skips on_multirun_end when a job failed; the parent still gets its report and is closed at exit.
         atexit.register(self._close, client, run_id, config.tracking.experiment, sweep_dir / "analysis")
         log.info("MLflow parent run %s for sweep %s", run_id, sweep_dir)

@@ -3,13 +3,14 @@
 import gzip
 import os
 import pickle
+from pathlib import Path
 
 import mlflow
 import numpy as np
 import pytest
 import torch
 
-from daqn import autoencoder, resume, safe_load
+from daqn import autoencoder, resume, torchfile
 from daqn.data import mnist
 from daqn.errors import ConfigError
 from daqn.nets import QNetwork, load_policy, save_policy
@@ -39,13 +40,13 @@ def plant(path, marker, wrap=lambda p: {"state_dict": p}):
 
 
 def test_a_qnetwork_with_a_payload_is_refused_and_inert(tmp_path, marker):
-    with pytest.raises(safe_load.UnreadableFile, match=r"qnetwork.pt is not a Q-network .* nothing in it ran"):
+    with pytest.raises(torchfile.UnreadableFile, match=r"qnetwork.pt is not a Q-network .* nothing in it ran"):
         load_policy(plant(tmp_path / "qnetwork.pt", marker))
 
 
 def test_an_auto_encoder_with_a_payload_is_refused_and_inert(tmp_path, marker):
     cfg = make_cfg()
-    with pytest.raises(safe_load.UnreadableFile, match="autoencoder.pt is not an? auto-encoder"):
+    with pytest.raises(torchfile.UnreadableFile, match="autoencoder.pt is not an? auto-encoder"):
         autoencoder.load(cfg.env.network, (4,), plant(tmp_path / "autoencoder.pt", marker, lambda p: p), torch.device("cpu"))
 
 
@@ -55,7 +56,7 @@ def test_a_checkpoint_with_a_payload_in_a_running_runs_store_is_refused_and_iner
     experiment = client.get_experiment_by_name("planted") or client.get_experiment(client.create_experiment("planted"))
     previous = client.create_run(experiment.experiment_id, tags={"stage": "dqn"})
     client.log_artifact(previous.info.run_id, str(plant(tmp_path / resume.CHECKPOINT, marker, lambda p: {"state": p})))
-    with pytest.raises(ConfigError, match="checkpoint.pt is not a checkpoint DAQN wrote"):
+    with pytest.raises(ConfigError, match="the checkpoint of MLflow run .* is damaged .*marked FAILED"):
         resume.checkpoint_of(previous, cfg, {}, tmp_path / "job")
 
 
@@ -63,7 +64,7 @@ def test_a_truncated_checkpoint_is_refused_in_one_line(tmp_path):
     qnet = QNetwork(make_cfg().env.network, (4,), 2)
     whole = save_policy(qnet, make_cfg().env.network, tmp_path / "qnetwork.pt").read_bytes()
     (tmp_path / "qnetwork.pt").write_bytes(whole[: len(whole) // 2])
-    with pytest.raises(safe_load.UnreadableFile) as refused:
+    with pytest.raises(torchfile.UnreadableFile) as refused:
         load_policy(tmp_path / "qnetwork.pt")
     assert "\n" not in str(refused.value)
 
@@ -72,7 +73,7 @@ def test_what_we_write_still_loads_numpy_state_included(tmp_path):
     rng = np.random.default_rng(3)
     state = {"rng": rng.bit_generator.state, "frames": np.zeros((2, 3), np.uint8), "step": np.int64(7), "t": torch.ones(2)}
     torch.save(state, tmp_path / "state.pt")
-    loaded = safe_load.load(tmp_path / "state.pt", "checkpoint")
+    loaded = torchfile.load(tmp_path / "state.pt", "checkpoint")
     assert loaded["rng"] == state["rng"] and loaded["step"] == 7 and loaded["frames"].dtype == np.uint8
 
 
@@ -95,3 +96,30 @@ def test_a_corrupt_mnist_npz_is_refused_in_one_line(tmp_path):
     np.savez(bad, train_x=np.full((3, 784), 7.0))
     with pytest.raises(ConfigError, match=r"digits in \[0, 1\]"):
         mnist.load_digits(bad)
+
+
+def test_a_policy_model_in_the_store_with_a_payload_for_weights_is_refused_and_inert(store, tmp_path, marker):
+    from daqn.tracking import models
+
+    network = make_cfg().env.network
+    qnet = QNetwork(network, (4,), 2)
+    client = mlflow.MlflowClient(store)
+    experiment = client.create_experiment(f"planted-model-{os.getpid()}-{id(tmp_path)}")
+    run_id = client.create_run(experiment).info.run_id
+    planted = plant(tmp_path / "qnetwork.pt", marker)
+    examples = np.zeros((2, 4), np.float32)
+    uri = models.log_policy(store, experiment, run_id, qnet, examples, ["left", "right"], "dqn-seed0", 0, planted)
+    with pytest.raises(torchfile.UnreadableFile, match="qnetwork.pt is not a Q-network"):
+        models.fetch_policy(uri, store)
+
+
+def test_a_full_disk_is_said_in_one_line_and_leaves_no_half_file(tmp_path, monkeypatch):
+    def full(obj, path):
+        Path(path).write_bytes(b"half")
+        raise RuntimeError("[enforce fail at inline_container.cc:664] . unexpected pos 64 vs 0\nbasic_ios::clear: iostream error")
+
+    monkeypatch.setattr(torch, "save", full)
+    message = r"could not write the checkpoint .* MiB free there: free some space"
+    with pytest.raises(torchfile.UnwritableFile, match=message) as refused:
+        torchfile.save({"a": 1}, tmp_path / "checkpoint.pt", "checkpoint")
+    assert "\n" not in str(refused.value) and not (tmp_path / "checkpoint.pt").exists()

@@ -1,0 +1,23 @@
+"""The policy as an MLflow model from code (MLflow's "models from code"): this file is the model,
+and the trained weights are the artifact `qnetwork`, a qnetwork.pt read with weights only
+(daqn.nets.load_policy). Nothing is unpickled: MLflow loads this file and calls `load_context`.
+`predict(observations)` returns the greedy actions, as the env's action indices."""
+
+import mlflow
+import numpy as np
+import torch
+from mlflow.pyfunc import PythonModel
+
+from daqn.nets import load_policy
+
+
+class GreedyPolicyModel(PythonModel):
+    def load_context(self, context) -> None:
+        self.qnet = load_policy(context.artifacts["qnetwork"])
+
+    def predict(self, context, model_input, params=None) -> np.ndarray:
+        with torch.no_grad():
+            return self.qnet(torch.as_tensor(np.ascontiguousarray(model_input))).argmax(dim=1).numpy()
+
+
+mlflow.models.set_model(GreedyPolicyModel())
