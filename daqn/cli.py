@@ -146,7 +146,7 @@ def share_cores(cfg: DictConfig) -> None:
         torch.set_num_threads(max(1, paths.cores() // parallel))
 
 
-def stop_with_parent(every: float = 2.0) -> None:
+def stop_with_parent(every: float = 2.0, grace: float = 10.0) -> None:
     """A sweep's job stops (as after a scheduler's SIGTERM: its runs end KILLED, resumable) when the
     process that launched it dies: joblib's workers would otherwise train on, unseen, after a
     `kill -9` of the sweep, and the rerun that adopts the sweep would race them."""
@@ -157,7 +157,9 @@ def stop_with_parent(every: float = 2.0) -> None:
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(every)
-        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGTERM)  # the job's runs end KILLED
+        time.sleep(grace)
+        os._exit(128 + signal.SIGTERM)  # and the worker goes, whatever its pool does after the job
 
     threading.Thread(target=watch, name="stop-with-parent", daemon=True).start()
 

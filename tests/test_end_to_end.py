@@ -661,6 +661,25 @@ def test_system_metrics_are_one_switch_away(store):
     assert not any(k.startswith("system/") for k in client.get_run(plain["run_id"]).data.metrics)
 
 
+def workers_of(pid: int) -> list[int]:
+    """The joblib worker processes a sweep (process `pid`) launched."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if f"\nPPid:\t{pid}\n" in (proc / "status").read_text() and b"LokyProcess" in (proc / "cmdline").read_bytes():
+                found.append(int(proc.name))
+        except OSError:
+            continue
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+
+
 def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the_parent(store, tmp_path):
     experiment = f"test-adopt-{uuid.uuid4().hex[:8]}"
     client = mlflow.MlflowClient(store)
@@ -677,6 +696,8 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
         if found and len(found) == 2 and all("train/loss" in r.data.metrics for r in found):
             break
         time.sleep(0.5)
+    workers = workers_of(sweep_job.pid)
+    assert len(workers) == 2
     sweep_job.kill()  # kill -9 of the sweep: its joblib workers must not train on
     sweep_job.wait()
     experiment_id = client.get_experiment_by_name(experiment).experiment_id
@@ -686,6 +707,10 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
     ):
         time.sleep(0.5)
     assert {r.info.status for r in client.search_runs([experiment_id], "tags.stage = 'dqn'")} == {"KILLED"}
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(map(alive, workers)):
+        time.sleep(0.5)
+    assert not any(map(alive, workers))  # the workers themselves are gone, not only their runs
 
     parents = client.search_runs([experiment_id], "tags.stage = 'sweep'")
     assert len(parents) == 1 and parents[0].info.status == "RUNNING"  # as the kill left it
