@@ -73,13 +73,13 @@ def aggregates(study: Study, out: Path, stem: str) -> list[Path]:
         (left, "iqm", "iqm_low", "iqm_high", f"IQM of {words.in_sentence(study.metric)} at step {study.step}"),
         (right, "p_improve", "p_low", "p_high", f"P(variant > {BASELINE})"),
     ):
-        for yi, r in zip(y, rows, strict=True):
+        for k, (yi, r) in enumerate(zip(y, rows, strict=True)):
             value = r.get(key, np.nan)
             if value is None or not np.isfinite(value):
                 continue
             lo, hi = r[low], r[high]
-            if r["seeds"] >= MIN_SEEDS:
-                axis.plot([lo, hi], [yi, yi], linewidth=6, alpha=0.35, solid_capstyle="butt")
+            if r["seeds"] >= MIN_SEEDS and np.isfinite(lo) and np.isfinite(hi):  # a variant keeps its curve's colour
+                axis.plot([lo, hi], [yi, yi], linewidth=6, alpha=0.35, solid_capstyle="butt", color=f"C{k}")
             axis.plot([value], [yi], "k|", markersize=14)
         axis.set_xlabel(label)
         axis.grid(axis="x", alpha=0.3)

@@ -36,8 +36,8 @@ def _interval(data: tuple, statistic, seed: int) -> tuple[float, float]:
             rng=np.random.default_rng(seed),
         )
     low, high = result.confidence_interval
-    if np.isnan(low) or np.isnan(high):  # a degenerate sample (e.g. all seeds equal)
-        return point, point
+    if np.isnan(low) or np.isnan(high):  # resamples where the statistic is undefined (a threshold never reached)
+        return np.nan, np.nan
     return float(low), float(high)
 
 

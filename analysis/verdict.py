@@ -147,9 +147,11 @@ def sentence(row: dict, metric: str) -> str:
     else:
         judgement = "no detectable difference"
     text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}"
-    speedup = _get(row, "speedup")
+    speedup, fast_low, fast_high = _get(row, "speedup"), _get(row, "speedup_low"), _get(row, "speedup_high")
     if np.isfinite(speedup):
-        text += f"; {interval(speedup, _get(row, 'speedup_low'), _get(row, 'speedup_high'), pairs)}× as fast to the threshold"
+        text += f"; {interval(speedup, fast_low, fast_high, pairs)}× as fast to the threshold"
+        if not (np.isfinite(fast_low) and np.isfinite(fast_high)):
+            text += " (no interval: in some resamples of the seeds one of them never reaches it)"
     return text
 
 

@@ -75,7 +75,7 @@ def _claims(tracking: DictConfig, tags: dict[str, str], wait_minutes: float) -> 
             why = f"no heartbeat for {silent:.0f} s" if silent > STALE_SECONDS else "its process on this host is gone"
             client.set_tag(run.info.run_id, "stale_claim", why)
             client.set_terminated(run.info.run_id, "KILLED")
-            log.warning("MLflow run %s stopped beating (its job is gone): marked KILLED, taking over", run.info.run_id)
+            log.warning("MLflow run %s is a dead claim (%s): marked KILLED, taking over", run.info.run_id, why)
         elif run.info.start_time >= since:
             live.append(run)
     return finished, sorted(live, key=lambda r: (r.info.start_time, r.info.run_id))
