@@ -1,5 +1,7 @@
-"""Where DAQN keeps things, whatever the working directory: its configs and sweeps, the data cache, the local store."""
+"""Where DAQN keeps things, whatever the working directory: its configs and sweeps, the data cache, the local store;
+and the one way a kept file is fingerprinted."""
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -16,3 +18,9 @@ def cache(configured: str | None = None) -> Path:
 def cores() -> int:
     """The CPU cores this process may use (its affinity, as a scheduler or container sets it)."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes (read in chunks): how a kept file is known to be the one written."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()

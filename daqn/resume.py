@@ -25,6 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from daqn import torchfile
 from daqn.dqn import loop
 from daqn.errors import ConfigError
+from daqn.paths import file_sha256
 from daqn.tracking import manifest, runs, store
 
 log = logging.getLogger(__name__)
@@ -97,7 +98,7 @@ def _verified(checkpoint: Path) -> dict | None:
             expected = json.loads(written.read_text())["sha256"]
         except (ValueError, KeyError, TypeError):
             return None
-        if manifest.file_digest(checkpoint) != expected:
+        if file_sha256(checkpoint) != expected:
             return None
     try:
         return torchfile.load(checkpoint, "checkpoint")

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from daqn.paths import file_sha256
+
 log = logging.getLogger(__name__)
 DIGESTS = "digests.json"
 
@@ -24,17 +26,12 @@ def digest(key: dict) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def _file_digest(path: Path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
-
-
 def _intact(entry: Path) -> bool:
     """Whether every array file of `entry` is the one written (its digest matches)."""
     try:
         expected = json.loads((entry / DIGESTS).read_text())
         found = {p.name for p in entry.glob("*.npy")}
-        return found == set(expected) and all(_file_digest(entry / name) == sha for name, sha in expected.items())
+        return found == set(expected) and all(file_sha256(entry / name) == sha for name, sha in expected.items())
     except (OSError, ValueError):
         return False
 
@@ -46,7 +43,7 @@ def _write(folder: Path, entry: Path, key: dict, arrays: dict[str, np.ndarray]) 
     for name, array in arrays.items():
         np.save(staging / f"{name}.npy", array)
     (staging / "key.json").write_text(json.dumps(key, indent=1))
-    (staging / DIGESTS).write_text(json.dumps({p.name: _file_digest(p) for p in sorted(staging.glob("*.npy"))}, indent=1))
+    (staging / DIGESTS).write_text(json.dumps({p.name: file_sha256(p) for p in sorted(staging.glob("*.npy"))}, indent=1))
     try:
         staging.rename(entry)
     except OSError:  # another job finished the same entry first
@@ -57,7 +54,7 @@ def cached_arrays(folder: Path, key: dict, build: Callable[[], dict[str, np.ndar
     """The arrays `build()` returns, stored once per `key` under `folder`; `images` comes back memory-mapped."""
     entry = folder / f"{key['source']}-{digest(key)}"
     if entry.exists() and not (entry / DIGESTS).exists():  # written before entries kept digests: adopted as it is
-        (entry / DIGESTS).write_text(json.dumps({p.name: _file_digest(p) for p in sorted(entry.glob("*.npy"))}, indent=1))
+        (entry / DIGESTS).write_text(json.dumps({p.name: file_sha256(p) for p in sorted(entry.glob("*.npy"))}, indent=1))
     if entry.exists() and not _intact(entry):
         damaged = entry.with_name(f"{entry.name}.damaged-{uuid.uuid4().hex[:8]}")
         log.warning("image cache entry %s is damaged (its files do not match their digests): set aside as %s, rebuilding",

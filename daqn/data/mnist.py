@@ -12,7 +12,6 @@ python -m daqn.data.mnist SRC.pkl.gz DST.npz     the conversion `make setup` run
 """
 
 import gzip
-import hashlib
 import pickle
 import sys
 import zipfile
@@ -45,8 +44,7 @@ def _existing(path: str | Path) -> Path:
 
 def digest(path: str | Path) -> str:
     """SHA-256 of the file: a changed copy means a different corpus."""
-    with open(_existing(path), "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
+    return paths.file_sha256(_existing(path))
 
 
 # The globals the pinned file's arrays unpickle through, and nothing else.

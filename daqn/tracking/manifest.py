@@ -2,17 +2,13 @@
 so that a damaged copy is known before it is read (daqn.resume) and an older one never replaces a
 newer (daqn.tracking.runs.upload)."""
 
-import hashlib
 import json
 from pathlib import Path
 
+from daqn.paths import file_sha256
+
 CHECKPOINT = "checkpoint.pt"
 MANIFEST = "checkpoint.json"
-
-
-def file_digest(path: Path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def write(checkpoint: Path, step: int) -> Path:
@@ -20,7 +16,7 @@ def write(checkpoint: Path, step: int) -> Path:
     before it is read and an older one never replaces a newer (daqn.tracking.runs.upload)."""
     manifest = checkpoint.with_name(MANIFEST)
     partial = manifest.with_name(f"{MANIFEST}.partial")
-    partial.write_text(json.dumps({"step": step, "sha256": file_digest(checkpoint)}))
+    partial.write_text(json.dumps({"step": step, "sha256": file_sha256(checkpoint)}))
     partial.replace(manifest)
     return manifest
 
