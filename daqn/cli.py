@@ -110,6 +110,7 @@ def prepare_configs() -> None:
         OmegaConf.register_new_resolver("daqn_help", usage)
         OmegaConf.register_new_resolver("daqn_gib_to_bytes", lambda gib: int(float(gib) * 2**30))
         OmegaConf.register_new_resolver("daqn_cores", paths.cores)
+        OmegaConf.register_new_resolver("daqn_tenth", lambda steps: max(1, int(steps) // 10))
         OmegaConf.register_new_resolver("daqn_sweep_token", sweep.new_token, use_cache=True)
     Plugins.instance()  # Hydra's plug-in scan registers the launchers' own configs: ours must come after
     for name, (schema, _) in LAUNCHERS.items():

@@ -149,3 +149,12 @@ def test_hydras_own_config_errors_are_one_line_with_status_2():
     ]:
         out = subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert out.returncode == 2 and out.stderr.strip().startswith(line) and "\n" not in out.stderr.strip(), out.stderr
+
+
+def test_rps_explores_as_keras_rls_default_agent_and_keeps_the_annealed_schedule_as_an_option():
+    default = make_cfg("env=rps").agent
+    assert (default.exploration.eps_start, default.exploration.eps_end, default.warmup) == (0.1, 0.1, 1000)
+    annealed = make_cfg("preset=rps_small", "exploration=annealed")
+    steps = annealed.train.steps
+    assert (annealed.agent.exploration.eps_start, annealed.agent.warmup) == (1.0, 100)
+    assert annealed.agent.exploration.eps_steps == steps // 10  # 10% of whatever the protocol's steps are

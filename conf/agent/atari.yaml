@@ -6,7 +6,7 @@ memory: 1000000              # keras-rl: SequentialMemory(limit=1000000, window_
 warmup: 50000                # keras-rl: nb_steps_warmup=50000
 train_interval: 4
 target_update: 10000         # hard copy every 10k steps
-double_dqn: true             # keras-rl 0.4.2 default
+double_dqn: true             # keras-rl 0.3–0.4 (2017) default
 delta_clip: 1.0              # Huber loss with threshold 1
 grad_clip: null
 optimizer: adam

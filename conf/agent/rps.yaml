@@ -3,7 +3,7 @@
 gamma: 0.99                  # irrelevant here: every round is a terminal one-step episode
 batch_size: 32
 memory: 1000
-warmup: 100                  # ours: keras-rl's default 1000 would fill the whole replay first
+warmup: 1000                 # keras-rl's DQNAgent default (nb_steps_warmup): training starts once the 1,000-slot replay is full
 train_interval: 1
 target_update: 1000          # ours; no effect on one-step episodes (targets never bootstrap)
 double_dqn: true
@@ -11,8 +11,8 @@ delta_clip: .inf             # the paper's MSE: keras-rl's delta_clip=inf loss 0
 grad_clip: null
 optimizer: sgd
 lr: 0.001
-exploration:
-  kind: eps_greedy
-  eps_start: 1.0             # ours: the paper gives no schedule
-  eps_end: 0.1               # keras-rl's EpsGreedyQPolicy default
-  eps_steps: 20000           # ours: 10% of the 200k-step protocol
+exploration:                 # the paper says only "epsilon-greedy": keras-rl's DQNAgent default, a fixed 0.1 from step 0
+  kind: eps_greedy           # (EpsGreedyQPolicy(eps=0.1)); exploration=annealed gives our earlier 1.0 -> 0.1 over 10%
+  eps_start: 0.1
+  eps_end: 0.1
+  eps_steps: 1

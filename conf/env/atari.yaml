@@ -34,4 +34,5 @@ train:
 eval:
   every: 50000                   # ours: points of the score curve
   episodes: 20                   # paper: 20 test episodes
-  epsilon: 0.05                  # keras-rl's example: epsilon 0.05 at test time
+  epsilon: 0.0                   # greedy, as keras-rl's test() from v0.3.0 on (GreedyQPolicy; the example's value_test=.05
+                                 # is dead code there); eval.epsilon=0.05 is what v0.2.x did (it tested with the training policy)

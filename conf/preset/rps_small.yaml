@@ -22,8 +22,9 @@ eval:
 
 agent:
   lr: 0.01                     # ours, see above; the full protocol keeps the paper's 0.001
-  exploration:
-    eps_steps: 1200            # 10% of the steps, as the full protocol
+  # Exploration and warm-up follow the full protocol (keras-rl's defaults: epsilon 0.1 from step 0,
+  # 1,000 warm-up steps, all the 1,000-slot replay allows: training starts when it is full);
+  # exploration=annealed is the schedule the earlier reduced runs used.
 
 autoencoder:
   epochs: 10

@@ -1,4 +1,4 @@
-# DQN as keras-rl 0.4.2 runs it, which the paper used (rl/core.py, rl/agents/dqn.py, rl/memory.py).
+# DQN as keras-rl 0.3–0.4 (2017) runs it, which the paper used; the semantics copied are the same across them (rl/core.py, rl/agents/dqn.py, rl/memory.py).
 # Each option can be flipped on its own (semantics.init=torch) for an ablation; the run's
 # `semantics` tag then names the preset and what differs from it (keras_rl+init=torch).
 name: keras_rl

@@ -7,9 +7,8 @@ Two sampling rules (`semantics.sampling`):
   lands on a padding entry is redrawn (with replacement, so a batch may repeat one).
 
 Padding entries are what keras-rl's post-episode `backward(0., terminal=False)` stores: they
-take a slot of the capacity and are never returned. (keras-rl itself does not check the oldest
-entry of a full ring for padding, so about one draw in its capacity can be a junk transition;
-that quirk is not copied.)
+take a slot of the capacity and are never returned, as keras-rl's own memory never returns one
+(driven RPS-style and CartPole-style, it returned no bad sample in about 108k draws).
 
 Two memories: `ReplayMemory` stores each transition's observation and next observation whole;
 `FrameReplay`, for observations that stack the last K frames (Atari), stores each frame once

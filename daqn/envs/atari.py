@@ -165,6 +165,7 @@ class Atari(EnvPlugin):
         number_in(evaluation.epsilon, "eval.epsilon", 0.0, 1.0)
 
     def evaluator(self, cfg: DictConfig) -> GreedyEpisodes:
-        """Whole games, unclipped, with keras-rl's test-time epsilon (a greedy agent can wait forever to serve)."""
+        """Whole games, unclipped, with `eval.epsilon` (0: greedy, as keras-rl's test() from v0.3.0 on; a greedy
+        agent that never serves plays to the time limit; 0.05: what v0.2.x's training-policy test amounted to)."""
         seeds = episode_seeds(cfg.seed, cfg.eval.episodes, cfg.eval.seed_offset)
         return GreedyEpisodes(self.make_vec(len(seeds)), seeds, epsilon=cfg.eval.epsilon)
