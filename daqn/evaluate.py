@@ -40,19 +40,22 @@ class GreedyEpisodes:
 
     The same start seeds are used at every evaluation, so curves compare policies, not luck.
     With `epsilon` > 0 each action is a uniformly random one with that probability (keras-rl's
-    test policy on Atari), drawn from a generator seeded like the episodes.
+    v0.2.x test policy on Atari), drawn from a generator seeded like the episodes.
+    With `clipped_reward`, `eval/reward` sums the rewards clipped to [-1, 1], as keras-rl's test()
+    summed them after the Atari example's processor (Breakout: bricks broken, the paper's unit),
+    and `eval/score` sums the game's own points beside it.
     """
 
-    def __init__(self, envs: gym.vector.VectorEnv, seeds: list[int], epsilon: float = 0.0):
+    def __init__(self, envs: gym.vector.VectorEnv, seeds: list[int], epsilon: float = 0.0, clipped_reward: bool = False):
         if envs.num_envs != len(seeds):
             raise ValueError(f"{envs.num_envs} envs for {len(seeds)} episode seeds")
-        self.envs, self.seeds, self.epsilon = envs, seeds, epsilon
+        self.envs, self.seeds, self.epsilon, self.clipped_reward = envs, seeds, epsilon, clipped_reward
 
     @torch.no_grad()
     def __call__(self, qnet: nn.Module) -> dict[str, float]:
         device = next(qnet.parameters()).device
         obs, _ = self.envs.reset(seed=self.seeds)  # type: ignore[arg-type]  # gymnasium takes one seed per env
-        returns = np.zeros(len(self.seeds))
+        returns, clipped = np.zeros(len(self.seeds)), np.zeros(len(self.seeds))
         done = np.zeros(len(self.seeds), dtype=bool)
         rng = np.random.default_rng(self.seeds)
         n_actions = int(self.envs.single_action_space.n)  # type: ignore[attr-defined]
@@ -64,7 +67,15 @@ class GreedyEpisodes:
                 actions = np.where(explore, rng.integers(n_actions, size=len(actions)), actions)
             obs, reward, terminated, truncated, _ = self.envs.step(actions)
             returns += np.where(done, 0.0, reward)
+            clipped += np.where(done, 0.0, np.clip(reward, -1.0, 1.0))
             done |= terminated | truncated
+        if self.clipped_reward:
+            return {
+                "eval/reward": float(clipped.mean()),
+                "eval/reward_std": float(clipped.std()),
+                "eval/score": float(returns.mean()),
+                "eval/score_std": float(returns.std()),
+            }
         return {"eval/reward": float(returns.mean()), "eval/reward_std": float(returns.std())}
 
     def artifacts(self, qnet: nn.Module, out: Path) -> list[Path]:

@@ -276,3 +276,29 @@ def test_breakout_life_loss_ends_the_episode_not_the_game():
         lives.append(info["lives"])
         frame = ale.getEpisodeFrameNumber()
     assert lives == [5, 4, 3, 2, 1] and ale.getEpisodeFrameNumber() < frame  # game over: a new game
+
+
+class PointsGame(gym.Env):
+    """Three steps paying `points` each (a brick is 1, 4 or 7 points in Breakout), then game over."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, (2,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+    points = (1.0, 4.0, 7.0)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.zeros(2, np.float32), self.points[self.t - 1], self.t == 3, False, {}
+
+
+def test_breakout_is_scored_in_bricks_as_the_paper_and_in_game_points_beside_it():
+    qnet = torch.nn.Linear(2, 2)
+    vector = gym.vector.SyncVectorEnv([PointsGame, PointsGame])
+    scored = evaluate.GreedyEpisodes(vector, [0, 1], clipped_reward=True)(qnet)
+    assert (scored["eval/reward"], scored["eval/score"]) == (3.0, 12.0)  # three bricks, 1 + 4 + 7 points
+    plain = evaluate.GreedyEpisodes(gym.vector.SyncVectorEnv([PointsGame, PointsGame]), [0, 1])(qnet)
+    assert plain == {"eval/reward": 12.0, "eval/reward_std": 0.0}  # other envs: their own reward, as before

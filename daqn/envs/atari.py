@@ -165,7 +165,8 @@ class Atari(EnvPlugin):
         number_in(evaluation.epsilon, "eval.epsilon", 0.0, 1.0)
 
     def evaluator(self, cfg: DictConfig) -> GreedyEpisodes:
-        """Whole games, unclipped, with `eval.epsilon` (0: greedy, as keras-rl's test() from v0.3.0 on; a greedy
-        agent that never serves plays to the time limit; 0.05: what v0.2.x's training-policy test amounted to)."""
+        """Whole games with `eval.epsilon` (0: greedy, as keras-rl's test() from v0.3.0 on; a greedy agent that
+        never serves plays to the time limit; 0.05: what v0.2.x's training-policy test amounted to), scored
+        as bricks broken (`eval/reward`, the paper's unit) and in game points (`eval/score`)."""
         seeds = episode_seeds(cfg.seed, cfg.eval.episodes, cfg.eval.seed_offset)
-        return GreedyEpisodes(self.make_vec(len(seeds)), seeds, epsilon=cfg.eval.epsilon)
+        return GreedyEpisodes(self.make_vec(len(seeds)), seeds, epsilon=cfg.eval.epsilon, clipped_reward=True)
