@@ -3,7 +3,8 @@
 A spec is a list of layers: {kind: dense, units}, {kind: conv, filters, kernel, stride, padding},
 {kind: maxpool, size}, {kind: dropout, p}, {kind: flatten} (added automatically before the first dense layer on
 image inputs). Every weighted layer carries a ReLU, as in the paper. The decoder mirrors the
-encoder (dense -> dense, conv -> transposed conv, maxpool -> up-sampling, dropout -> nothing), so an auto-encoder's
+encoder (dense -> dense, conv -> transposed conv, or with `decoder: upsample` nearest up-sampling then a conv,
+maxpool -> up-sampling, dropout -> nothing), so an auto-encoder's
 encoder and a Q-network's encoder have identical layers and their weights can be copied.
 """
 
@@ -23,6 +24,7 @@ from daqn.errors import ConfigError
 
 LAYER_KINDS = ("dense", "conv", "maxpool", "dropout", "flatten")
 DECODER_OUTPUTS = ("linear", "sigmoid")
+DECODERS = ("transposed", "upsample")
 INITS = ("keras", "torch")
 M = TypeVar("M", bound=nn.Module)
 
@@ -90,7 +92,7 @@ def build_encoder(specs: Sequence[DictConfig], in_shape: tuple[int, ...]) -> tup
     return nn.Sequential(*layers), shapes
 
 
-def _mirror(layer: nn.Module, in_shape: tuple, out_shape: tuple, last: bool, output: str) -> nn.Module:
+def _mirror(layer: nn.Module, in_shape: tuple, out_shape: tuple, last: bool, output: str, decoder: str) -> nn.Module:
     """The decoder layer that maps `out_shape` back to `in_shape`."""
     activation = (nn.Identity() if output == "linear" else nn.Sigmoid()) if last else nn.ReLU()
     if isinstance(layer, nn.Flatten):
@@ -103,6 +105,9 @@ def _mirror(layer: nn.Module, in_shape: tuple, out_shape: tuple, last: bool, out
     if isinstance(inner, nn.Linear):
         return nn.Sequential(nn.Linear(inner.out_features, inner.in_features), activation)
     assert isinstance(inner, nn.Conv2d), f"no mirror for {inner}"
+    if decoder == "upsample":  # Keras' UpSampling2D (nearest) to the layer's input size, then a same-padded conv
+        conv_back = nn.Conv2d(inner.out_channels, inner.in_channels, inner.kernel_size, padding="same")  # type: ignore[arg-type]
+        return nn.Sequential(nn.Upsample(size=in_shape[1:], mode="nearest"), conv_back, activation)
     # Conv2d stores 2-tuples (and we build no string padding); torch's stubs type them more loosely.
     conv = nn.ConvTranspose2d(inner.out_channels, inner.in_channels, inner.kernel_size, inner.stride, inner.padding)  # type: ignore[arg-type]
     # Strided convolutions lose rows/columns; output_padding restores the exact input size.
@@ -111,13 +116,18 @@ def _mirror(layer: nn.Module, in_shape: tuple, out_shape: tuple, last: bool, out
     return nn.Sequential(conv, activation)
 
 
-def build_decoder(encoder: nn.Sequential, shapes: list[tuple], output: str) -> nn.Sequential:
+def build_decoder(encoder: nn.Sequential, shapes: list[tuple], output: str, decoder: str = "transposed") -> nn.Sequential:
+    """The encoder's mirror. `decoder`: how a convolution is undone, `transposed` (a transposed
+    convolution) or `upsample` (nearest up-sampling, then a convolution: the paper's run names'
+    reading, Keras' UpSampling2D)."""
     if output not in DECODER_OUTPUTS:
         raise ConfigError(f"env.network.decoder_output={output!r}; valid: {', '.join(DECODER_OUTPUTS)}")
+    if decoder not in DECODERS:
+        raise ConfigError(f"env.network.decoder={decoder!r}; valid: {', '.join(DECODERS)}")
     layers = list(encoder)
     last_weighted = min(weighted_layers(encoder))
     mirrored = [
-        _mirror(layers[i], shapes[i], shapes[i + 1], last=(i == last_weighted), output=output)
+        _mirror(layers[i], shapes[i], shapes[i + 1], last=(i == last_weighted), output=output, decoder=decoder)
         for i in reversed(range(len(layers)))
     ]
     return nn.Sequential(*mirrored)
@@ -151,7 +161,7 @@ class AutoEncoder(nn.Module):
         self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape))
         if len(shapes[-1]) != 1:
             raise ConfigError(f"the encoder must end in a flat layer for the Q head, got shape {shapes[-1]}")
-        self.decoder = build_decoder(self.encoder, shapes, network.decoder_output)
+        self.decoder = build_decoder(self.encoder, shapes, network.decoder_output, network.get("decoder", "transposed"))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Reconstruction of an already preprocessed input."""

@@ -101,3 +101,16 @@ def test_evaluating_switches_only_networks_whose_layers_depend_on_the_mode():
     with evaluating(dropout):
         assert not dropout.training and not dropout[1].training
     assert dropout.training
+
+
+def test_the_up_sampling_decoder_mirrors_the_same_encoder_back_to_the_input_size():
+    from torch import nn
+
+    shapes = []
+    for decoder in ("transposed", "upsample"):
+        network = make_cfg("env=atari", f"env.network.decoder={decoder}").env.network
+        ae = AutoEncoder(network, (88, 88, 4))
+        kinds = {type(m) for m in ae.decoder.modules()}
+        assert (nn.ConvTranspose2d in kinds) == (decoder == "transposed") and (nn.Upsample in kinds) == (decoder == "upsample")
+        shapes.append((tuple(ae(torch.rand(2, 4, 88, 88)).shape), [p.shape for p in ae.encoder.parameters()]))
+    assert shapes[0] == shapes[1] and shapes[0][0] == (2, 4, 88, 88)  # same encoder (transfer unchanged), same output

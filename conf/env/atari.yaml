@@ -19,7 +19,11 @@ env:
   network:
     input_scale: 0.00392156862745098   # uint8 pixels -> [0, 1] (keras-rl: /255 per batch)
     decoder_output: sigmoid
-    encoder:                     # Mnih 2015's conv stack; the decoder mirrors it with transposed convolutions
+    # How the decoder undoes a convolution. The paper's run name (dense, reshape, 3 x (up-sample, conv), conv) reads
+    # as `upsample` (Keras' UpSampling2D, nearest, then a conv), which is why 84 became 88; ours is `transposed`
+    # (a transposed convolution per layer, exact sizes restored), the mirror every env shares.
+    decoder: transposed
+    encoder:                     # Mnih 2015's conv stack; the decoder mirrors it
       - {kind: conv, filters: 32, kernel: 8, stride: 4}    # 88 -> 21
       - {kind: conv, filters: 64, kernel: 4, stride: 2}    # 21 -> 9 (one row dropped: the mirror restores it)
       - {kind: conv, filters: 64, kernel: 3, stride: 1}    # 9 -> 7

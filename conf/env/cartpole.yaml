@@ -16,6 +16,7 @@ env:
   network:
     input_scale: 1.0         # observations are fed as they are
     decoder_output: linear   # reconstruct raw (unbounded) observations
+    decoder: transposed        # how the decoder undoes a convolution: transposed | upsample (see conf/env/atari.yaml)
     encoder:                 # paper Fig. 2: three hidden ReLU layers; 16 units as keras-rl's example
       - {kind: dense, units: 16}
       - {kind: dense, units: 16}

@@ -20,6 +20,7 @@ env:
   network:
     input_scale: 0.00392156862745098   # uint8 pixels -> [0, 1]
     decoder_output: sigmoid
+    decoder: transposed        # how the decoder undoes a convolution: transposed | upsample (see conf/env/atari.yaml)
     encoder:                   # paper's network iii: conv-max-conv-conv-max-fc; sizes are ours (not given)
       - {kind: conv, filters: 16, kernel: 5, stride: 2, padding: 2}   # ours: stride 2 keeps 120x120 affordable
       - {kind: maxpool, size: 2}
