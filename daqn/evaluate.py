@@ -6,6 +6,7 @@ evaluates on its own block of episode seeds, disjoint from every other seed's an
 for every method of that seed, so methods stay paired.
 """
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
@@ -35,8 +36,12 @@ def episode_seeds(seed: int, episodes: int, offset: int) -> list[int]:
     return list(range(start, start + episodes))
 
 
+CHUNK = 100  # episodes played side by side at most: any eval.episodes fits in memory, 100 at a time
+
+
 class GreedyEpisodes:
-    """Mean and std of the return of greedy episodes, one per seed, run side by side in `envs`.
+    """Mean and std of the return of greedy episodes, one per seed, run side by side in vector envs
+    of at most `chunk` envs (`make_vec(n)` makes one of n; one is made per size and kept).
 
     The same start seeds are used at every evaluation, so curves compare policies, not luck.
     With `epsilon` > 0 each action is a uniformly random one with that probability (keras-rl's
@@ -46,29 +51,48 @@ class GreedyEpisodes:
     and `eval/score` sums the game's own points beside it.
     """
 
-    def __init__(self, envs: gym.vector.VectorEnv, seeds: list[int], epsilon: float = 0.0, clipped_reward: bool = False):
-        if envs.num_envs != len(seeds):
-            raise ValueError(f"{envs.num_envs} envs for {len(seeds)} episode seeds")
-        self.envs, self.seeds, self.epsilon, self.clipped_reward = envs, seeds, epsilon, clipped_reward
+    def __init__(
+        self,
+        make_vec: Callable[[int], gym.vector.VectorEnv],
+        seeds: list[int],
+        epsilon: float = 0.0,
+        clipped_reward: bool = False,
+        chunk: int = CHUNK,
+    ):
+        self.make_vec, self.seeds, self.epsilon, self.clipped_reward = make_vec, seeds, epsilon, clipped_reward
+        self.chunks = [seeds[i : i + chunk] for i in range(0, len(seeds), chunk)]
+        self.vectors: dict[int, gym.vector.VectorEnv] = {}
 
-    @torch.no_grad()
-    def __call__(self, qnet: nn.Module) -> dict[str, float]:
+    def _vector(self, size: int) -> gym.vector.VectorEnv:
+        if size not in self.vectors:
+            self.vectors[size] = self.make_vec(size)
+        return self.vectors[size]
+
+    def _play(self, qnet: nn.Module, seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """The returns of the episodes started from `seeds`, as played and with rewards clipped to [-1, 1]."""
+        envs = self._vector(len(seeds))
         device = next(qnet.parameters()).device
-        obs, _ = self.envs.reset(seed=self.seeds)  # type: ignore[arg-type]  # gymnasium takes one seed per env
-        returns, clipped = np.zeros(len(self.seeds)), np.zeros(len(self.seeds))
-        done = np.zeros(len(self.seeds), dtype=bool)
-        rng = np.random.default_rng(self.seeds)
-        n_actions = int(self.envs.single_action_space.n)  # type: ignore[attr-defined]
+        obs, _ = envs.reset(seed=seeds)  # type: ignore[arg-type]  # gymnasium takes one seed per env
+        returns, clipped = np.zeros(len(seeds)), np.zeros(len(seeds))
+        done = np.zeros(len(seeds), dtype=bool)
+        rng = np.random.default_rng(seeds)
+        n_actions = int(envs.single_action_space.n)  # type: ignore[attr-defined]
         forward = DenseChain.of(qnet) or qnet  # a dense chain's forward skips the module calls
         while not done.all():
             actions = forward(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
             if self.epsilon > 0:
                 explore = rng.random(len(actions)) < self.epsilon
                 actions = np.where(explore, rng.integers(n_actions, size=len(actions)), actions)
-            obs, reward, terminated, truncated, _ = self.envs.step(actions)
+            obs, reward, terminated, truncated, _ = envs.step(actions)
             returns += np.where(done, 0.0, reward)
             clipped += np.where(done, 0.0, np.clip(reward, -1.0, 1.0))
             done |= terminated | truncated
+        return returns, clipped
+
+    @torch.no_grad()
+    def __call__(self, qnet: nn.Module) -> dict[str, float]:
+        played = [self._play(qnet, chunk) for chunk in self.chunks]
+        returns, clipped = (np.concatenate(parts) for parts in zip(*played, strict=True))
         if self.clipped_reward:
             return {
                 "eval/reward": float(clipped.mean()),
@@ -82,4 +106,5 @@ class GreedyEpisodes:
         return []
 
     def close(self) -> None:
-        self.envs.close()
+        for envs in self.vectors.values():
+            envs.close()

@@ -297,8 +297,26 @@ class PointsGame(gym.Env):
 
 def test_breakout_is_scored_in_bricks_as_the_paper_and_in_game_points_beside_it():
     qnet = torch.nn.Linear(2, 2)
-    vector = gym.vector.SyncVectorEnv([PointsGame, PointsGame])
+    vector = lambda n: gym.vector.SyncVectorEnv([PointsGame] * n)
     scored = evaluate.GreedyEpisodes(vector, [0, 1], clipped_reward=True)(qnet)
     assert (scored["eval/reward"], scored["eval/score"]) == (3.0, 12.0)  # three bricks, 1 + 4 + 7 points
-    plain = evaluate.GreedyEpisodes(gym.vector.SyncVectorEnv([PointsGame, PointsGame]), [0, 1])(qnet)
+    plain = evaluate.GreedyEpisodes(vector, [0, 1])(qnet)
     assert plain == {"eval/reward": 12.0, "eval/reward_std": 0.0}  # other envs: their own reward, as before
+
+
+def test_any_number_of_test_episodes_plays_a_bounded_number_at_a_time_with_the_same_scores():
+    plugin = envs.plugin(make_cfg().env)
+    torch.manual_seed(0)
+    qnet = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ReLU(), torch.nn.Linear(8, 2))
+    seeds = evaluate.episode_seeds(0, 250, 10_000)
+    made = []
+
+    def counted(n):
+        made.append(n)
+        return plugin.make_vec(n)
+
+    chunked = evaluate.GreedyEpisodes(counted, seeds, chunk=100)
+    assert chunked(qnet) == evaluate.GreedyEpisodes(plugin.make_vec, seeds, chunk=250)(qnet)
+    assert sorted(made) == [50, 100]  # 100, 100 and 50 episodes: two vector envs, never 250 at once
+    chunked(qnet)
+    assert sorted(made) == [50, 100]  # kept for the next evaluation

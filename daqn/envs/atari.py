@@ -169,4 +169,4 @@ class Atari(EnvPlugin):
         never serves plays to the time limit; 0.05: what v0.2.x's training-policy test amounted to), scored
         as bricks broken (`eval/reward`, the paper's unit) and in game points (`eval/score`)."""
         seeds = episode_seeds(cfg.seed, cfg.eval.episodes, cfg.eval.seed_offset)
-        return GreedyEpisodes(self.make_vec(len(seeds)), seeds, epsilon=cfg.eval.epsilon, clipped_reward=True)
+        return GreedyEpisodes(self.make_vec, seeds, epsilon=cfg.eval.epsilon, clipped_reward=True)

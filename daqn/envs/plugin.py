@@ -92,7 +92,7 @@ class EnvPlugin:
 
     def evaluator(self, cfg: DictConfig) -> Evaluator:
         seeds = episode_seeds(cfg.seed, cfg.eval.episodes, cfg.eval.seed_offset)
-        return GreedyEpisodes(self.make_vec(len(seeds)), seeds)
+        return GreedyEpisodes(self.make_vec, seeds)
 
     def artifacts(self, out: Path) -> list[Path]:
         """Files that show what the agent sees (written to `out`), logged with the DQN run."""
