@@ -51,7 +51,10 @@ def test_probe_command_measures_every_corpus_and_writes_its_report(tmp_path):
             ],
         )
         HydraConfig.instance().set_config(cfg)  # what a Hydra app sets before calling its task
-        results = probe.run(cfg)
+        try:
+            results = probe.run(cfg)
+        finally:
+            HydraConfig.instance().cfg = None  # no stale job state for the in-process jobs of later tests
     assert set(results) == {"none", "background", "mnist", "pixels"}
     assert all(0 <= r["probe_acc"] <= 1 and r["recon_mse"] > 0 for k, r in results.items() if k != "pixels")
     assert results["mnist"]["feature_norm"] > 0 and 0 <= results["pixels"]["skin_scene"] <= 1

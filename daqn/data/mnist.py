@@ -11,6 +11,7 @@ arrays and nothing else.
 python -m daqn.data.mnist SRC.pkl.gz DST.npz     the conversion `make setup` runs
 """
 
+import functools
 import gzip
 import pickle
 import sys
@@ -90,10 +91,20 @@ def _from_npz(path: Path) -> np.ndarray:
 
 
 def load_digits(path: str | Path) -> np.ndarray:
-    """The 50k training digits as (N, 28, 28) float32 in [0, 1)."""
+    """The 50k training digits as (N, 28, 28) float32 in [0, 1) (read-only: shared by every caller)."""
     path = _existing(path)
-    digits = _from_pinned_pickle(path) if path.name.endswith((".pkl.gz", ".pkl")) else _from_npz(path)
-    return digits.reshape(-1, 28, 28)
+    stat = path.stat()
+    return _read_digits(str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=2)
+def _read_digits(path: str, size: int, mtime_ns: int) -> np.ndarray:
+    """Read once per file version (`size`, `mtime_ns`): validation and the corpus ask for the same digits."""
+    source = Path(path)
+    digits = _from_pinned_pickle(source) if source.name.endswith((".pkl.gz", ".pkl")) else _from_npz(source)
+    digits = digits.reshape(-1, 28, 28)
+    digits.flags.writeable = False
+    return digits
 
 
 def convert(source: Path, target: Path) -> Path:

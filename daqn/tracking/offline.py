@@ -73,12 +73,12 @@ class Journal:
     def keep_policy(self, examples: np.ndarray, action_names: list[str], name: str, step: int) -> None:
         """What the upload needs to log the policy model (beside qnetwork.pt): its examples and names."""
         np.savez(self.folder / POLICY_FILE, examples=examples)
-        self._update(POLICY_META, {"actions": action_names, "name": name, "step": step})  # type: ignore[dict-item]
+        (self.folder / POLICY_META).write_text(json.dumps({"actions": action_names, "name": name, "step": step}))
 
     def policy(self) -> tuple[np.ndarray, list[str], str, int] | None:
         if not (self.folder / POLICY_FILE).is_file():
             return None
-        meta = self._read(POLICY_META)
+        meta = json.loads((self.folder / POLICY_META).read_text())
         with np.load(self.folder / POLICY_FILE, allow_pickle=False) as kept:
             return kept["examples"], list(meta["actions"]), str(meta["name"]), int(meta["step"])
 
