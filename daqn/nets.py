@@ -1,6 +1,7 @@
 """Encoder, mirrored decoder and Q-network, built from the layer specs in `env.network`.
 
-A spec is a list of layers: {kind: dense, units}, {kind: conv, filters, kernel, stride, padding},
+A spec is a list of layers: {kind: dense, units}, {kind: conv, filters, kernel, stride, padding (pixels,
+`valid` or `same` as Keras; the network's `padding` by default)},
 {kind: maxpool, size}, {kind: dropout, p}, {kind: flatten} (added automatically before the first dense layer on
 image inputs). Every weighted layer carries a ReLU, as in the paper. The decoder mirrors the
 encoder (dense -> dense, conv -> transposed conv, or with `decoder: upsample` nearest up-sampling then a conv,
@@ -25,6 +26,7 @@ from daqn.errors import ConfigError
 LAYER_KINDS = ("dense", "conv", "maxpool", "dropout", "flatten")
 DECODER_OUTPUTS = ("linear", "sigmoid")
 DECODERS = ("transposed", "upsample")
+PADDINGS = ("valid", "same")
 INITS = ("keras", "torch")
 M = TypeVar("M", bound=nn.Module)
 
@@ -52,7 +54,14 @@ def input_shape(obs_shape: Sequence[int]) -> tuple[int, ...]:
     return tuple(obs_shape)
 
 
-def _layer(spec: DictConfig, in_shape: tuple[int, ...]) -> nn.Module:
+def _same_padding(size: int, kernel: int, stride: int) -> tuple[int, int]:
+    """Keras' `padding="same"`: the output is ceil(size / stride); the padding needed for that is
+    split with the odd pixel after (bottom, right). Torch's own "same" allows stride 1 only."""
+    total = max((-(-size // stride) - 1) * stride + kernel - size, 0)
+    return total // 2, total - total // 2
+
+
+def _layer(spec: DictConfig, in_shape: tuple[int, ...], default_padding: int | str = "valid") -> nn.Module:
     kind = spec.kind
     if kind == "dense":
         if len(in_shape) != 1:
@@ -61,8 +70,19 @@ def _layer(spec: DictConfig, in_shape: tuple[int, ...]) -> nn.Module:
     if kind == "conv":
         if len(in_shape) != 3:
             raise ConfigError(f"conv layer needs an image input (C, H, W), got shape {in_shape}")
-        conv = nn.Conv2d(in_shape[0], spec.filters, spec.kernel, spec.get("stride", 1), spec.get("padding", 0))
-        return nn.Sequential(conv, nn.ReLU())
+        stride = spec.get("stride", 1)
+        padding = spec.get("padding", default_padding)
+        if padding == "valid":
+            padding = 0
+        if padding != "same":
+            return nn.Sequential(nn.Conv2d(in_shape[0], spec.filters, spec.kernel, stride, padding), nn.ReLU())
+        (top, bottom), (left, right) = (_same_padding(n, spec.kernel, stride) for n in in_shape[1:])
+        conv = nn.Conv2d(in_shape[0], spec.filters, spec.kernel, stride, (top, left))
+        if (top, left) == (bottom, right):
+            return nn.Sequential(conv, nn.ReLU())
+        # Keras/TF put the odd pixel at the bottom and right; Conv2d's padding is symmetric.
+        conv.padding = (0, 0)
+        return nn.Sequential(nn.ZeroPad2d((left, right, top, bottom)), conv, nn.ReLU())
     if kind == "maxpool":
         return nn.MaxPool2d(spec.size)
     if kind == "dropout":
@@ -77,15 +97,20 @@ def _out_shape(module: nn.Module, in_shape: tuple[int, ...]) -> tuple[int, ...]:
         return tuple(module(torch.zeros(1, *in_shape)).shape[1:])
 
 
-def build_encoder(specs: Sequence[DictConfig], in_shape: tuple[int, ...]) -> tuple[nn.Sequential, list[tuple]]:
-    """The encoder and the shape entering each of its layers (plus the output shape last)."""
+def build_encoder(
+    specs: Sequence[DictConfig], in_shape: tuple[int, ...], padding: int | str = "valid"
+) -> tuple[nn.Sequential, list[tuple]]:
+    """The encoder and the shape entering each of its layers (plus the output shape last).
+    `padding` is the convolutions' default (`valid`, `same` as Keras, or pixels); a layer's own wins."""
+    if not (padding in PADDINGS or isinstance(padding, int)):
+        raise ConfigError(f"env.network.padding={padding!r}; valid: {', '.join(PADDINGS)} or a number of pixels")
     layers: list[nn.Module] = []
     shapes = [in_shape]
     for spec in specs:
         if spec.kind == "dense" and len(shapes[-1]) > 1:
             layers.append(nn.Flatten())
             shapes.append(_out_shape(layers[-1], shapes[-1]))
-        layers.append(_layer(spec, shapes[-1]))
+        layers.append(_layer(spec, shapes[-1], padding))
         shapes.append(_out_shape(layers[-1], shapes[-1]))
     if not weighted_layers(nn.Sequential(*layers)):
         raise ConfigError("env.network.encoder has no weighted layer (dense or conv)")
@@ -101,7 +126,7 @@ def _mirror(layer: nn.Module, in_shape: tuple, out_shape: tuple, last: bool, out
         return nn.Identity()
     if isinstance(layer, nn.MaxPool2d):
         return nn.Upsample(size=in_shape[1:], mode="nearest")
-    inner = next(iter(layer.children()))  # the weighted module of a (module, ReLU) pair
+    inner = next(m for m in layer.children() if isinstance(m, (nn.Linear, nn.Conv2d)))  # (pad,) module, ReLU
     if isinstance(inner, nn.Linear):
         return nn.Sequential(nn.Linear(inner.out_features, inner.in_features), activation)
     assert isinstance(inner, nn.Conv2d), f"no mirror for {inner}"
@@ -110,10 +135,30 @@ def _mirror(layer: nn.Module, in_shape: tuple, out_shape: tuple, last: bool, out
         return nn.Sequential(nn.Upsample(size=in_shape[1:], mode="nearest"), conv_back, activation)
     # Conv2d stores 2-tuples (and we build no string padding); torch's stubs type them more loosely.
     conv = nn.ConvTranspose2d(inner.out_channels, inner.in_channels, inner.kernel_size, inner.stride, inner.padding)  # type: ignore[arg-type]
+    pad = next((m for m in layer.children() if isinstance(m, nn.ZeroPad2d)), None)
+    if pad is not None:  # undo the padded input, then cut the padding away
+        left, _, top, _ = pad.padding
+        padded = _out_shape(pad, in_shape)
+        conv.output_padding = _size_gap(padded, _out_shape(conv, out_shape))
+        return nn.Sequential(conv, Crop(top, left, in_shape[1:]), activation)
     # Strided convolutions lose rows/columns; output_padding restores the exact input size.
-    natural = _out_shape(conv, out_shape)
-    conv.output_padding = (in_shape[1] - natural[1], in_shape[2] - natural[2])
+    conv.output_padding = _size_gap(in_shape, _out_shape(conv, out_shape))
     return nn.Sequential(conv, activation)
+
+
+def _size_gap(wanted: tuple, natural: tuple) -> tuple[int, int]:
+    return wanted[1] - natural[1], wanted[2] - natural[2]
+
+
+class Crop(nn.Module):
+    """The window of `size` at (top, left): a transposed convolution's output less its input's padding."""
+
+    def __init__(self, top: int, left: int, size: Sequence[int]):
+        super().__init__()
+        self.top, self.left, self.size = top, left, tuple(size)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x[..., self.top : self.top + self.size[0], self.left : self.left + self.size[1]]
 
 
 def build_decoder(encoder: nn.Sequential, shapes: list[tuple], output: str, decoder: str = "transposed") -> nn.Sequential:
@@ -145,7 +190,7 @@ class QNetwork(nn.Module):
         super().__init__()
         self.obs_shape = tuple(obs_shape)
         self.preprocess = Preprocess(obs_shape, network.input_scale)
-        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape))
+        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape), network.get("padding", "valid"))
         self.head = nn.Linear(shapes[-1][0], n_actions)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -158,7 +203,7 @@ class AutoEncoder(nn.Module):
     def __init__(self, network: DictConfig, obs_shape: Sequence[int]):
         super().__init__()
         self.preprocess = Preprocess(obs_shape, network.input_scale)
-        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape))
+        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape), network.get("padding", "valid"))
         if len(shapes[-1]) != 1:
             raise ConfigError(f"the encoder must end in a flat layer for the Q head, got shape {shapes[-1]}")
         self.decoder = build_decoder(self.encoder, shapes, network.decoder_output, network.get("decoder", "transposed"))
@@ -168,7 +213,7 @@ class AutoEncoder(nn.Module):
         return self.decoder(self.encoder(x))
 
 
-_OURS = (Preprocess, QNetwork, AutoEncoder)  # their forward passes never read `self.training`
+_OURS = (Preprocess, QNetwork, AutoEncoder, Crop)  # their forward passes never read `self.training`
 
 
 def initialise(module: M, scheme: str) -> M:
@@ -188,7 +233,7 @@ def initialise(module: M, scheme: str) -> M:
 # Layers known to compute the same in training and eval mode (by exact type: a subclass may read
 # `self.training`); a network of these alone needs no mode switch. Anything else is switched.
 MODE_FREE = frozenset({nn.Linear, nn.Conv2d, nn.ConvTranspose2d, nn.MaxPool2d, nn.Upsample, nn.ReLU, nn.Sigmoid,
-                       nn.Tanh, nn.Identity, nn.Flatten, nn.Unflatten, nn.Sequential})  # fmt: skip
+                       nn.Tanh, nn.Identity, nn.Flatten, nn.Unflatten, nn.Sequential, nn.ZeroPad2d})  # fmt: skip
 _mode_free: "weakref.WeakKeyDictionary[nn.Module, bool]" = weakref.WeakKeyDictionary()
 
 

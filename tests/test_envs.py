@@ -51,7 +51,7 @@ def test_cartpoles_as_one_array_return_what_separate_envs_return(num_envs, seed,
     kwargs = {"angle_limit_deg": angle, "max_episode_steps": 40}
     cfg = make_cfg(*(f"env.{key}={value}" for key, value in kwargs.items()))
     fast = envs.plugin(cfg.env).make_vec(num_envs)
-    separate = gym.make_vec("daqn/CartPole-v1", num_envs=num_envs, vectorization_mode="sync", **kwargs)
+    separate = gym.make_vec("daqn/CartPole300-v1", num_envs=num_envs, vectorization_mode="sync", **kwargs)
     assert type(fast).__name__ == "PaperCartPoleVector" and fast.observation_space == separate.observation_space
     first = [fast.reset(seed=seed)[0], separate.reset(seed=seed)[0]]
     np.testing.assert_array_equal(*first)

@@ -114,3 +114,22 @@ def test_the_up_sampling_decoder_mirrors_the_same_encoder_back_to_the_input_size
         assert (nn.ConvTranspose2d in kinds) == (decoder == "transposed") and (nn.Upsample in kinds) == (decoder == "upsample")
         shapes.append((tuple(ae(torch.rand(2, 4, 88, 88)).shape), [p.shape for p in ae.encoder.parameters()]))
     assert shapes[0] == shapes[1] and shapes[0][0] == (2, 4, 88, 88)  # same encoder (transfer unchanged), same output
+
+
+def test_same_padding_keeps_keras_sizes_and_both_decoders_restore_the_input():
+    from daqn.nets import build_encoder
+
+    atari = make_cfg("env=atari", "env.network.padding=same").env.network
+    _, shapes = build_encoder(atari.encoder, (4, 88, 88), atari.padding)
+    assert [s[1:] for s in shapes[1:4]] == [(22, 22), (11, 11), (11, 11)]  # ceil(size / stride), as Keras
+    # An odd size needs Keras' odd pixel at the bottom/right; both decoders still give the input back.
+    for decoder in ("transposed", "upsample"):
+        network = make_cfg("env=atari", "env.network.padding=same", f"env.network.decoder={decoder}").env.network
+        ae = AutoEncoder(network, (87, 85, 4))
+        assert tuple(ae(torch.rand(2, 4, 87, 85)).shape) == (2, 4, 87, 85)
+        qnet = QNetwork(network, (87, 85, 4), 4)
+        qnet.encoder.load_state_dict(ae.encoder.state_dict())  # the same layers: transfer copies them
+        padded = ae.encoder[0][0](torch.ones(1, 4, 87, 85))
+        assert padded.shape[-2:] == (87 + 5, 85 + 7) and padded[0, 0, -3:, -4:].sum() == 0  # 2 rows/3 cols after
+    with pytest.raises(ConfigError, match="env.network.padding='wide'; valid: valid, same"):
+        QNetwork(make_cfg("env=atari", "env.network.padding=wide").env.network, (88, 88, 4), 4)

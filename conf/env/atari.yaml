@@ -23,6 +23,11 @@ env:
     # as `upsample` (Keras' UpSampling2D, nearest, then a conv), which is why 84 became 88; ours is `transposed`
     # (a transposed convolution per layer, exact sizes restored), the mirror every env shares.
     decoder: transposed
+    # The encoder's convolutions: `valid` (no padding, Mnih's and keras-rl's example: 88 -> 21 -> 9 -> 7) or `same`
+    # (Keras' padding="same": 88 -> 22 -> 11 -> 11, so three x2 up-samplings from 11x11 give back 88 exactly, the
+    # other half of the run-name reading above). Default `valid`: the paper says it uses Mnih's network unchanged
+    # (Sec. III-B), and `same` widens the dense layer's input from 3,136 to 7,744 for plain DQN too.
+    padding: valid
     encoder:                     # Mnih 2015's conv stack; the decoder mirrors it
       - {kind: conv, filters: 32, kernel: 8, stride: 4}    # 88 -> 21
       - {kind: conv, filters: 64, kernel: 4, stride: 2}    # 21 -> 9 (one row dropped: the mirror restores it)

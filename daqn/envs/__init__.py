@@ -15,8 +15,9 @@ from omegaconf import DictConfig
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 
+# The cap is in the name: CartPole-v1 (the dynamics) stops at 500, the paper's CartPole at 300.
 gym.register(
-    id="daqn/CartPole-v1",
+    id="daqn/CartPole300-v1",
     entry_point="daqn.envs.cartpole:PaperCartPole",
     vector_entry_point="daqn.envs.cartpole:PaperCartPoleVector",
     max_episode_steps=300,
