@@ -25,9 +25,9 @@ from mlflow.entities import Metric
 from analysis import figures, stats, verdict
 from analysis import frame as frames
 from analysis.verdict import BASELINE, Study
+from daqn.study.sweep_run import VERDICT_END
 from daqn.tracking import ui
 from daqn.tracking.store import tracking_uri as default_uri
-from daqn.tracking.sweep import VERDICT_END
 
 DEFAULT_METRIC = "eval/reward"  # for runs that predate the logged env.headline_metric
 # Params that say what a method is, not which protocol it ran: left out when protocols are told apart.
@@ -115,6 +115,13 @@ def write_to_parent(client: mlflow.MlflowClient, parent: str, studies: list[Stud
     description = client.get_run(parent).data.tags.get(ui.DESCRIPTION, "")
     compared = description.split(VERDICT_END, 1)[-1].lstrip("\n")
     client.set_tag(parent, ui.DESCRIPTION, f"{text}\n{VERDICT_END}\n\n{compared}")
+
+
+def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out: Path) -> str:
+    """A sweep's own report when it ends (conf/config.yaml gives it to daqn.study.sweep_run.SweepParentRun):
+    the verdict on its member runs, written to `out` and its parent run; the verdict's text."""
+    _, text = report(client, [experiment], out, {"parent": parent}, parent=parent, echo=False)
+    return text
 
 
 def report(

@@ -77,10 +77,16 @@ def differences(before: dict, after: dict) -> list[str]:
             for key in sorted(runs_b[run].keys() | runs_a[run].keys()):
                 history_b, history_a = runs_b[run].get(key), runs_a[run].get(key)
                 if history_b != history_a:
-                    first = next((b, a) for b, a in zip(history_b or [[]], history_a or [[]]) if b != a) if (
-                        history_b and history_a) else (history_b, history_a)  # fmt: skip
-                    found.append(f"{job}/{run}/{key}: first difference {first[0]} -> {first[1]}")
+                    was, now = _first_difference(history_b or [], history_a or [])
+                    found.append(f"{job}/{run}/{key}: first difference {was} -> {now}")
     return found
+
+
+def _first_difference(before: list, after: list) -> tuple:
+    for was, now in zip(before, after, strict=False):
+        if was != now:
+            return was, now
+    return f"{len(before)} points", f"{len(after)} points"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -75,10 +75,11 @@ def project_cartpole() -> float:
     cfg = config(*MATCHED)
     plugin = envs.plugin(cfg.env)
     env = plugin.make()
-    state = loop.init_state(pipeline.initial_qnetwork(cfg, env), env, cfg.agent, cfg.semantics, 0)
+    qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, env)
+    state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, 0)
     start = time.perf_counter()
-    loop.train(state, env, cfg.agent, cfg.semantics, CARTPOLE_STEPS, lambda q: {}, lambda m, s: None,
-               eval_every=10**9, log_every=1000, seed=0)  # fmt: skip
+    schedule = loop.Schedule(CARTPOLE_STEPS, eval_every=10**9, log_every=1000)
+    loop.train(state, env, cfg.agent, cfg.semantics, schedule, lambda q: {}, lambda m, s: None, seed=0)
     return CARTPOLE_STEPS / (time.perf_counter() - start)
 
 
@@ -236,7 +237,7 @@ def latency(repeats: int, frames: int = 200) -> None:
     import cv2
 
     from daqn.camera.play import play
-    from daqn.nets import save_policy
+    from daqn.policy.files import save_policy
 
     cfg = config("env=rps")
     with tempfile.TemporaryDirectory() as folder:

@@ -24,7 +24,10 @@ hydra:
     chdir: false
   callbacks:
     sweep_parent_run:
-      _target_: daqn.tracking.sweep.SweepParentRun
+      _target_: daqn.study.sweep_run.SweepParentRun
+      report:                  # the sweep's verdict, table and figures, when it ends (analysis/report.py)
+        _target_: analysis.report.sweep_report
+        _partial_: true
   help:
     app_name: DAQN
     header: ${daqn_help:}

@@ -1,11 +1,23 @@
-"""One DAQN run, top to bottom: env -> Q-network -> (corpus -> auto-encoder -> transfer) -> DQN,
-or the continuation of that run after a crash (daqn.resume)."""
+"""One DAQN job, top to bottom (`run`):
+
+    plan       the config resolved once: env plug-in, corpus, names, identity
+    (a finished run of the same config is reported, not run again)
+    build      the game, the Q-network every method of a seed starts from, the transfer
+    pretrain   corpus -> auto-encoder (or one reused) -> its encoder copied into the Q-network
+    open       the DQN run (a new one, its inputs recorded; or the crashed one continued from its checkpoint)
+    train      DQN, evaluated and checkpointed as it goes
+    finish     the trained policy, its files and model, the stage times; the summary printed
+
+Names: `plugin` is the env's plug-in (daqn.envs.plugin), `game` the gymnasium env it makes, and
+`cfg.env` the config section; `run` is the MLflow run.
+"""
 
 import dataclasses
 import logging
 import tempfile
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import psutil
 import torch
@@ -13,38 +25,76 @@ from hydra.core.hydra_config import HydraConfig
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import autoencoder, config_check, envs, optim, resume, semantics, stopwatch, torchfile, transfer
+from daqn import autoencoder, config_check, envs, optim, resume, semantics, stopwatch, torchfile
+from daqn.corpora import Corpus
+from daqn.data import datasets
 from daqn.data.contact_sheet import save_png
 from daqn.dqn import explore, loop
 from daqn.dqn import replay as replays
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, boolean, non_negative_int, number_in, positive_int, positive_number
-from daqn.nets import AutoEncoder, QNetwork, initialise, save_policy
-from daqn.tracking import claim, datasets, models, naming, provenance, runs, store, sweep, ui
+from daqn.nets import AutoEncoder, QNetwork, initialise
+from daqn.policy import mlflow_model
+from daqn.policy.files import save_policy
+from daqn.study import record
+from daqn.study.naming import Names
+from daqn.tracking import claim, provenance, runs, store, sweep, ui
+from daqn.transfer import Transfer
 
 log = logging.getLogger(__name__)
 
 
-def validate(cfg: DictConfig, reference: DictConfig | None = None) -> EnvPlugin:
-    """Fail before any work on a config that cannot run, naming the valid choices; return the env's plug-in.
-    `reference`: the config the same group choices compose to (daqn.config_check), inside a Hydra job its own."""
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One job's config resolved once into what its stages use."""
+
+    cfg: DictConfig
+    plugin: EnvPlugin
+    corpus: Corpus
+    names: Names
+    data: dict  # what it reads beyond its config (resume.data_fingerprint): part of its identity
+    key: str  # its identity (resume.run_key): how the same command finds this run again
+    out: Path  # its folder: files before they are logged, the journal if the store stops answering
+    device: torch.device
+
+
+def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvPlugin, Corpus]:
+    """Fail before any work on a config that cannot run, naming the valid choices; return the env's
+    plug-in and the corpus. `reference`: the config the same group choices compose to
+    (daqn.config_check), inside a Hydra job its own."""
     config_check.check(cfg, reference if reference is not None else config_check.reference())
-    env = envs.plugin(cfg.env)
-    env.check(cfg)
+    plugin = envs.plugin(cfg.env)
+    corpus = Corpus.of(cfg.pretrain)
+    corpus.check(plugin)
+    plugin.check(cfg.eval)
     semantics.check(cfg.semantics)
     non_negative_int(cfg.seed, "seed")
     if cfg.threads is not None:
         positive_int(cfg.threads, "threads")
     boolean(cfg.resume, "resume")
-    positive_int(cfg.train.steps, "train.steps")
-    positive_int(cfg.train.log_every, "train.log_every")
-    non_negative_int(cfg.train.checkpoint_every, "train.checkpoint_every")
-    boolean(cfg.train.checkpoint_replay, "train.checkpoint_replay")
-    non_negative_int(cfg.eval.seed_offset, "eval.seed_offset")
+    _check_training(cfg.train, cfg.eval)
+    _check_agent(cfg.agent)
+    if corpus.pretrains:
+        _check_autoencoder(cfg.autoencoder)
     for key in ("max_episode_steps", "collect_envs"):
         if key in cfg.env:
             positive_int(cfg.env[key], f"env.{key}")
-    agent = cfg.agent
+    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
+    store.check_reachable(cfg.tracking.uri)
+    store.check_writable(cfg.tracking)
+    return plugin, corpus
+
+
+def _check_training(train: DictConfig, evaluation: DictConfig) -> None:
+    positive_int(train.steps, "train.steps")
+    positive_int(train.log_every, "train.log_every")
+    non_negative_int(train.checkpoint_every, "train.checkpoint_every")
+    boolean(train.checkpoint_replay, "train.checkpoint_replay")
+    non_negative_int(evaluation.seed_offset, "eval.seed_offset")
+
+
+def _check_agent(agent: DictConfig) -> None:
     optim.check(agent.optimizer, agent.lr, "agent")
     explore.check(agent.exploration)
     number_in(agent.gamma, "agent.gamma", 0.0, 1.0)
@@ -59,17 +109,14 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> EnvPlugin:
     positive_number(agent.grad_clip, "agent.grad_clip", none="no clipping")
     if agent.batch_size > agent.memory:
         raise ConfigError(f"agent.batch_size={agent.batch_size} must be at most agent.memory={agent.memory}")
-    if cfg.pretrain.corpus != "none":
-        optim.check(cfg.autoencoder.optimizer, cfg.autoencoder.lr, "autoencoder")
-        positive_int(cfg.autoencoder.epochs, "autoencoder.epochs")
-        positive_int(cfg.autoencoder.batch_size, "autoencoder.batch_size")
-        number_in(cfg.autoencoder.wait_minutes, "autoencoder.wait_minutes", 0.0, 7 * 24 * 60.0)
-        autoencoder.check_augment(cfg.autoencoder.augment)
-    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
-    store.check_reachable(cfg.tracking.uri)
-    store.check_writable(cfg.tracking)
-    return env
+
+
+def _check_autoencoder(ae: DictConfig) -> None:
+    optim.check(ae.optimizer, ae.lr, "autoencoder")
+    positive_int(ae.epochs, "autoencoder.epochs")
+    positive_int(ae.batch_size, "autoencoder.batch_size")
+    number_in(ae.wait_minutes, "autoencoder.wait_minutes", 0.0, 7 * 24 * 60.0)
+    autoencoder.check_augment(ae.augment)
 
 
 def _output_dir() -> Path:
@@ -78,9 +125,39 @@ def _output_dir() -> Path:
     return Path(tempfile.mkdtemp(prefix="daqn-"))
 
 
-def pretrain(
-    cfg: DictConfig, env: EnvPlugin, qnet: QNetwork, obs_shape: tuple, device: torch.device, out: Path
-) -> tuple[dict[str, str], datasets.Record]:
+def plan(cfg: DictConfig, out: Path) -> Job:
+    plugin, corpus = validate(cfg)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    swept = sweep.job_context(cfg).swept
+    names = Names.of(corpus.name, cfg.transfer.depth, cfg.seed, swept, provenance.hydra_overrides())
+    data = resume.data_fingerprint(plugin, corpus)
+    return Job(cfg, plugin, corpus, names, data, resume.run_key(cfg, data), out, torch.device(cfg.device))
+
+
+def initial_qnetwork(network: DictConfig, init: str, seed: int, game: gym.Env) -> QNetwork:
+    """The Q-network before any transfer: the same for every method of a seed, so comparisons are paired."""
+    torch.manual_seed(seed)
+    qnet = QNetwork(network, game.observation_space.shape, game.action_space.n)  # type: ignore[arg-type, attr-defined]
+    return initialise(qnet, init)
+
+
+def build(job: Job) -> tuple[gym.Env, QNetwork, Transfer]:
+    """The game, the initial Q-network and the transfer resolved against it; a replay memory that
+    cannot fit, a bad depth or a network the auto-encoder cannot mirror is refused before any work."""
+    cfg = job.cfg
+    game = job.plugin.make()
+    space = game.observation_space
+    assert space.shape is not None and space.dtype is not None
+    replays.check_fits(cfg.agent.memory, space.shape, space.dtype, job.plugin.frame_stack(), psutil.virtual_memory().available)
+    qnet = initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, game).to(job.device)
+    transfer = Transfer.of(cfg.transfer, qnet.encoder)
+    if job.corpus.pretrains:
+        AutoEncoder(cfg.env.network, qnet.obs_shape)
+    return game, qnet, transfer
+
+
+def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, str], datasets.Record]:
     """Fit (or reuse) the auto-encoder, copy its encoder into `qnet`; return lineage tags for the
     DQN run and the corpus's data set record.
 
@@ -88,93 +165,201 @@ def pretrain(
     MLflow (tag `ae_key`) and reused, so sweeps on one tracking server train each one once; a job
     that needs one another job is training waits for it (daqn.tracking.claim).
     """
-    fingerprint = env.corpus_fingerprint(cfg.pretrain)
+    cfg, corpus = job.cfg, job.corpus
+    fingerprint = corpus.fingerprint(job.plugin)
     key = autoencoder.cache_key(cfg, fingerprint)
     corpus_data = datasets.Record(
-        f"{cfg.env.name}-{cfg.pretrain.corpus}", autoencoder.corpus_key(cfg, fingerprint), env.corpus_source(cfg.pretrain)
+        f"{cfg.env.name}-{corpus.name}", autoencoder.corpus_key(cfg, fingerprint), corpus.source(job.plugin)
     )
-    tags = {"stage": "autoencoder", "ae_key": key}
-    name = f"ae-{cfg.pretrain.corpus}-seed{cfg.seed}"
-
-    def describe(run_id: str, experiment_id: str) -> dict[str, str]:
-        used_by = ui.experiment_link(experiment_id, searchFilter=f"tags.pretrain_run_id = '{run_id}'")
-        images = len(obs_shape) == 3  # vector observations get no picture
-        return {
-            "auto-encoder": f"corpus **{cfg.pretrain.corpus}** of {cfg.env.name}, seed {cfg.seed}, "
-            f"{cfg.autoencoder.epochs} epochs; reuse key `{key}`",
-            "data": f"`{corpus_data.name}` ({corpus_data.source}), digest `{corpus_data.digest}`",
-            "reconstructions": "`reconstructions.png`: inputs (top) over their reconstructions (bottom)" if images else "",
-            "used by": f"[the DQN runs that took its encoder]({used_by})",
-        }
 
     def start() -> runs.Run:
-        return runs.start_run(cfg, "autoencoder", name, tags={"ae_key": key} | claim.claimant(), local=out, describe=describe)
+        run = record.start(cfg, "autoencoder", f"ae-{corpus.name}-seed{cfg.seed}", {"ae_key": key} | claim.claimant(), job.out)
+        record.describe(run, cfg, _autoencoder_notes(job, run, key, corpus_data, len(qnet.obs_shape) == 3))
+        return run
 
     if cfg.autoencoder.reuse:
-        reused, run = claim.finished_or_claimed(cfg.tracking, tags, start, cfg.autoencoder.wait_minutes, "auto-encoder")
+        wanted = {"stage": "autoencoder", "ae_key": key}
+        reused, run = claim.finished_or_claimed(cfg.tracking, wanted, start, cfg.autoencoder.wait_minutes, "auto-encoder")
     else:
         reused, run = None, start()
-    ae: AutoEncoder
     if reused:
-        ae = autoencoder.load(cfg.env.network, obs_shape, store.download(reused, "autoencoder.pt", out, cfg.tracking.uri), device)
-        run_id = reused
+        weights = store.download(reused, "autoencoder.pt", job.out, cfg.tracking.uri)
+        ae = autoencoder.load(cfg.env.network, qnet.obs_shape, weights, job.device)
         log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
     else:
         assert run is not None
-        with run, claim.Heartbeat(run):
-            with stopwatch.stage("data"):
-                corpus = env.corpus(cfg.pretrain, cfg.seed)
-            corpus_data = dataclasses.replace(corpus_data, profile={"samples": len(corpus), "shape": list(corpus.shape[1:])})
-            run.log_inputs([corpus_data])
-            run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
-            with stopwatch.stage("auto-encoder"):
-                ae = autoencoder.fit(
-                    cfg.env.network, corpus, cfg.autoencoder, cfg.seed, device, run.log_metrics, cfg.semantics.init
-                )
-            torchfile.save(ae.state_dict(), out / "autoencoder.pt", "auto-encoder")
-            run.log_artifact(out / "autoencoder.pt")
-            shown = env.reconstruction_inputs(corpus)
-            if shown is not None:
-                run.log_artifact(save_png(autoencoder.reconstruction_grid(ae, shown, device), out / "reconstructions.png"))
-        run_id = run.id
-    copied = transfer.copy(ae.encoder, qnet.encoder, cfg.transfer.depth, cfg.transfer.freeze)
-    lineage = {"pretrain_run_id": run_id, "pretrain_reused": str(bool(reused)).lower(), "transferred_layers": ",".join(copied)}
+        ae, corpus_data = _fit_autoencoder(job, run, corpus_data)
+    copied = transfer.copy(ae.encoder, qnet.encoder)
+    lineage = {
+        "pretrain_run_id": reused or run.id,  # type: ignore[union-attr]
+        "pretrain_reused": str(bool(reused)).lower(),
+        "transferred_layers": ",".join(copied),
+    }
     return lineage, dataclasses.replace(corpus_data, context="pretraining")
 
 
-def describe_dqn(cfg: DictConfig, method: str, model: str, lineage: dict[str, str], data: list[datasets.Record]):
-    """The DQN run's description: what it is, where its encoder and data come from, where its model is."""
-
-    def describe(run_id: str, experiment_id: str) -> dict[str, str]:
-        items = {"run": f"**{method}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
-        if lineage:
-            reused = " (reused)" if lineage["pretrain_reused"] == "true" else ""
-            items["encoder"] = (
-                f"from [its auto-encoder run]({ui.run_link(experiment_id, lineage['pretrain_run_id'])}){reused}; "
-                f"layers copied: {lineage['transferred_layers']}"
+def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[AutoEncoder, datasets.Record]:
+    """Train the auto-encoder in its own MLflow run: its corpus, params, loss curve, weights and reconstructions."""
+    cfg = job.cfg
+    with run, claim.Heartbeat(run):
+        with stopwatch.stage("data"):
+            observations = job.corpus.observations(job.plugin, cfg.seed)
+        profile = {"samples": len(observations), "shape": list(observations.shape[1:])}
+        corpus_data = dataclasses.replace(corpus_data, profile=profile)
+        run.log_inputs([corpus_data])
+        run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
+        with stopwatch.stage("auto-encoder"):
+            ae = autoencoder.fit(
+                cfg.env.network, observations, cfg.autoencoder, cfg.seed, job.device, run.log_metrics, cfg.semantics.init
             )
-        else:
-            items["encoder"] = "randomly initialised (no pretraining)"
-        items["data"] = ", ".join(f"`{d.name}` ({d.context}, digest `{d.digest}`)" for d in data) or "the env itself"
-        items["model"] = f"`{model}` under Models: `runs:/{run_id}/{model}`"
-        items["compare"] = f"[all methods side by side]({ui.experiment_link(experiment_id, viewStateShareKey=ui.VIEW_KEY)})"
-        return items
+        torchfile.save(ae.state_dict(), job.out / "autoencoder.pt", "auto-encoder")
+        run.log_artifact(job.out / "autoencoder.pt")
+        shown = job.plugin.reconstruction_inputs(observations)
+        if shown is not None:
+            grid = autoencoder.reconstruction_grid(ae, shown, job.device)
+            run.log_artifact(save_png(grid, job.out / "reconstructions.png"))
+    return ae, corpus_data
 
-    return describe
+
+def _autoencoder_notes(job: Job, run: runs.Run, key: str, corpus_data: datasets.Record, images: bool) -> dict[str, str]:
+    cfg = job.cfg
+    used_by = ui.experiment_link(run.experiment_id, searchFilter=f"tags.pretrain_run_id = '{run.id}'")
+    return {
+        "auto-encoder": f"corpus **{job.corpus.name}** of {cfg.env.name}, seed {cfg.seed}, "
+        f"{cfg.autoencoder.epochs} epochs; reuse key `{key}`",
+        "data": f"`{corpus_data.name}` ({corpus_data.source}), digest `{corpus_data.digest}`",
+        "reconstructions": "`reconstructions.png`: inputs (top) over their reconstructions (bottom)" if images else "",
+        "used by": f"[the DQN runs that took its encoder]({used_by})",
+    }
 
 
-def initial_qnetwork(cfg: DictConfig, env) -> QNetwork:
-    """The Q-network before any transfer: the same for every method of a seed, so comparisons are paired."""
-    torch.manual_seed(cfg.seed)
-    qnet = QNetwork(cfg.env.network, env.observation_space.shape, env.action_space.n)
-    return initialise(qnet, cfg.semantics.init)
+def _dqn_notes(job: Job, run: runs.Run, lineage: dict[str, str], data: list[datasets.Record]) -> dict[str, str]:
+    """The DQN run's description: what it is, where its encoder and data come from, where its model is."""
+    cfg, names = job.cfg, job.names
+    items = {"run": f"**{names.method}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
+    if lineage:
+        reused = " (reused)" if lineage["pretrain_reused"] == "true" else ""
+        items["encoder"] = (
+            f"from [its auto-encoder run]({ui.run_link(run.experiment_id, lineage['pretrain_run_id'])}){reused}; "
+            f"layers copied: {lineage['transferred_layers']}"
+        )
+    else:
+        items["encoder"] = "randomly initialised (no pretraining)"
+    items["data"] = ", ".join(f"`{d.name}` ({d.context}, digest `{d.digest}`)" for d in data) or "the env itself"
+    items["model"] = f"`{names.model}` under Models: `runs:/{run.id}/{names.model}`"
+    view = ui.experiment_link(run.experiment_id, viewStateShareKey=record.VIEW_KEY)
+    items["compare"] = f"[all methods side by side]({view})"
+    return items
+
+
+def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run, list[datasets.Record]]:
+    """Pretrain (when the method does), then the DQN run with its lineage, identity and description;
+    the data sets it reads."""
+    cfg = job.cfg
+    data = job.plugin.data_sets()
+    lineage: dict[str, str] = {}
+    if job.corpus.pretrains:
+        lineage, corpus_data = pretrain(job, qnet, transfer)
+        data.append(corpus_data)
+    tags = lineage | {
+        "semantics": semantics.label(cfg.semantics),
+        "run_key": job.key,
+        "protocol": resume.protocol_key(cfg, job.data),
+        "job_folder": str(job.out),  # where a verified copy of its checkpoint is, should the store's be damaged
+    }
+    run = record.start(cfg, "dqn", f"{job.names.method}-seed{cfg.seed}", tags, job.out, names=job.names)
+    record.describe(run, cfg, _dqn_notes(job, run, lineage, data))
+    return run, data
+
+
+def record_inputs(job: Job, run: runs.Run, data: list[datasets.Record]) -> None:
+    """A new run's params, resolved config and overrides, data sets, and the files that show what the agent sees."""
+    cfg = job.cfg
+    overrides = provenance.hydra_overrides()
+    run.log_params(runs.flatten(cfg) | {"overrides": " ".join(overrides)})
+    (job.out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    (job.out / "overrides.yaml").write_text(OmegaConf.to_yaml(overrides))
+    run.log_artifact(job.out / "config.yaml")
+    run.log_artifact(job.out / "overrides.yaml")
+    if data:
+        run.log_inputs(data)
+    for path in job.plugin.artifacts(job.out):
+        run.log_artifact(path)
+
+
+def reopen_run(job: Job, previous_id: str, qnet: QNetwork, transfer: Transfer) -> runs.Run:
+    """The crashed run, RUNNING again; the checkpoint holds the trained weights (no pretraining), and
+    frozen layers stay frozen."""
+    transfer.set_frozen(qnet.encoder, transfer.freeze and job.corpus.pretrains)
+    client, _ = store.client_for(job.cfg.tracking)
+    system_metrics = runs.system_metrics(job.cfg.tracking)
+    return runs.Run.resume(client, previous_id, local=job.out, log_file=runs.job_log(), system_metrics=system_metrics)
+
+
+def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict | None) -> loop.TrainState:
+    """DQN from the start or from the checkpoint `resumed`, evaluated every `eval.every` steps and
+    checkpointed every `train.checkpoint_every`; the evaluator's files are logged at the end."""
+    cfg = job.cfg
+    state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, cfg.seed, job.plugin.frame_stack())
+    if resumed is not None:
+        state.load_state_dict(resumed["state"])
+        print(f"resuming MLflow run {run.id} from its checkpoint at DQN step {state.step}", flush=True)
+    evaluator = job.plugin.evaluator(cfg.eval, cfg.seed)
+
+    def checkpoint(s: loop.TrainState) -> None:
+        resume.save_checkpoint(s, cfg, job.data, job.out, run)
+
+    schedule = loop.Schedule(cfg.train.steps, cfg.eval.every, cfg.train.log_every, cfg.train.checkpoint_every)
+    with stopwatch.stage("DQN"):
+        loop.train(state, game, cfg.agent, cfg.semantics, schedule, evaluator, run.log_metrics, cfg.seed, checkpoint)
+    for path in evaluator.artifacts(qnet, job.out):
+        run.log_artifact(path)
+    evaluator.close()
+    return state
+
+
+def finish(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, state: loop.TrainState) -> None:
+    """The trained policy: its weights, its MLflow model (at the final evaluation's step, so the model's
+    page shows the final metrics), and where the job's time went."""
+    cfg, model = job.cfg, job.names.model
+    examples = np.stack([game.reset(seed=cfg.seed + i)[0] for i in range(2)])
+    actions = job.plugin.action_names(game)
+    game.close()
+    weights = save_policy(qnet, cfg.env.network, job.out / "qnetwork.pt")
+    run.log_artifact(weights)
+    policy, step = qnet.cpu(), state.history[-1][0]
+    run.log_model(
+        lambda: mlflow_model.log_policy(
+            run.client.tracking_uri, run.experiment_id, run.id, policy, examples, actions, model, step, weights
+        ),
+        lambda journal: journal.keep_policy(examples, actions, model, step),
+    )
+    seconds = stopwatch.spent()
+    run.log_metrics({f"perf/time/{stage}": value for stage, value in seconds.items()}, state.step)
+    log.info("%s", stopwatch.line(seconds))
+
+
+def summary(job: Job, run: runs.Run, state: loop.TrainState) -> dict:
+    """The job's result, printed with where to see it."""
+    cfg, names = job.cfg, job.names
+    step, final = state.history[-1]
+    where = ui.where(ui.run_link(run.experiment_id, run.id), store.tracking_uri(cfg.tracking.uri))
+    print(
+        f"\n{names.method} seed {cfg.seed} on {cfg.env.name}: "
+        + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
+        f"MLflow run {run.id} in experiment {cfg.tracking.experiment}; its model: runs:/{run.id}/{names.model}\n"
+        f"Open it with: {where}\n",
+        flush=True,
+    )  # fmt: skip
+    return {"run_id": run.id, "method": names.method, "step": step, **final}
 
 
 def run(cfg: DictConfig) -> dict:
+    """The Hydra task: one job. A store that stops answering mid-job loses nothing (see the message)."""
     stopwatch.start_job()
     out = _output_dir()
     try:
-        return _run(cfg, out)
+        return _job(cfg, out)
     except MlflowException as error:
         if not store.is_outage(error):
             raise
@@ -185,106 +370,27 @@ def run(cfg: DictConfig) -> dict:
         ) from error
 
 
-def _run(cfg: DictConfig, out: Path) -> dict:
-    plugin = validate(cfg)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    device = torch.device(cfg.device)
-    method = naming.method_name(cfg.pretrain, cfg.transfer)
-    variant = naming.variant_name(method, sweep.job_context(cfg).swept, provenance.hydra_overrides())
-    model = models.model_name(variant, cfg.seed)
-    data_fingerprint = plugin.data_fingerprint(cfg.pretrain)
-    key = resume.run_key(cfg, data_fingerprint)
-
-    previous = resume.previous_run(cfg, key)
+def _job(cfg: DictConfig, out: Path) -> dict:
+    job = plan(cfg, out)
+    previous = resume.previous_run(cfg.tracking, cfg.resume, job.key)
     if previous is not None and previous.info.status == "FINISHED":
-        sweep.enroll(cfg, previous.info.run_id, "reused", variant)
-        return resume.already_finished(cfg, previous, method)
-    resumed = resume.checkpoint_of(previous, cfg, data_fingerprint, out) if previous is not None else None
+        sweep.enroll(cfg, previous.info.run_id, "reused", job.names.variant)
+        return resume.already_finished(cfg, previous, job.names.method)
+    resumed = resume.checkpoint_of(previous, cfg, job.data, out) if previous is not None else None
     if previous is not None and resumed is None:
-        resume.close_orphan(cfg, previous)
+        resume.close_orphan(cfg.tracking, previous)
 
-    env = plugin.make()
-    space = env.observation_space
-    assert space.shape is not None and space.dtype is not None
-    replays.check_fits(cfg.agent.memory, space.shape, space.dtype, plugin.frame_stack(), psutil.virtual_memory().available)
-    qnet = initial_qnetwork(cfg, env).to(device)
-    transfer.resolve_depth(cfg.transfer.depth, qnet.encoder)  # reject a bad depth before any work
-    obs_shape = tuple(qnet.obs_shape)
-    if cfg.pretrain.corpus != "none":
-        AutoEncoder(cfg.env.network, obs_shape)  # reject a network the AE cannot mirror, too
-
-    data = plugin.data_sets()
+    game, qnet, transfer = build(job)
     if resumed is None:
-        lineage: dict[str, str] = {}
-        if cfg.pretrain.corpus != "none":
-            lineage, corpus_data = pretrain(cfg, plugin, qnet, obs_shape, device, out)
-            data.append(corpus_data)
-        tags = lineage | {
-            "semantics": semantics.label(cfg.semantics),
-            "run_key": key,
-            "protocol": resume.protocol_key(cfg, data_fingerprint),
-            "job_folder": str(out),  # where a verified copy of its checkpoint is, should the store's be damaged
-        }
-        describe = describe_dqn(cfg, method, model, lineage, data)
-        run = runs.start_run(cfg, "dqn", f"{method}-seed{cfg.seed}", tags=tags, local=out, describe=describe)
-    else:  # the checkpoint holds the trained weights: no pretraining; frozen layers stay frozen
+        run, data = open_new_run(job, qnet, transfer)
+    else:
         assert previous is not None
-        transfer.set_frozen(qnet.encoder, cfg.transfer.depth, cfg.transfer.freeze and cfg.pretrain.corpus != "none")
-        run = runs.Run.resume(
-            store.client_for(cfg.tracking)[0], previous.info.run_id, local=out, log_file=runs.job_log(),
-            system_metrics=runs.system_metrics(cfg.tracking),
-        )  # fmt: skip
-    sweep.enroll(cfg, run.id, "ran" if resumed is None else "resumed", variant)
+        run = reopen_run(job, previous.info.run_id, qnet, transfer)
+    sweep.enroll(cfg, run.id, "ran" if resumed is None else "resumed", job.names.variant)
     with run:
         if resumed is None:
-            run.log_params(runs.flatten(cfg) | {"overrides": " ".join(provenance.hydra_overrides())})
-            (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-            (out / "overrides.yaml").write_text(OmegaConf.to_yaml(provenance.hydra_overrides()))
-            run.log_artifact(out / "config.yaml")
-            run.log_artifact(out / "overrides.yaml")
-            if data:
-                run.log_inputs(data)
-            for path in plugin.artifacts(out):
-                run.log_artifact(path)
-
-        state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, cfg.seed, plugin.frame_stack())
-        if resumed is not None:
-            state.load_state_dict(resumed["state"])
-            print(f"resuming MLflow run {run.id} from its checkpoint at DQN step {state.step}", flush=True)
-        evaluator = plugin.evaluator(cfg)
-
-        def checkpoint(s: loop.TrainState) -> None:
-            resume.save_checkpoint(s, cfg, data_fingerprint, out, run)
-
-        with stopwatch.stage("DQN"):
-            loop.train(
-                state, env, cfg.agent, cfg.semantics, cfg.train.steps, evaluator, run.log_metrics,
-                eval_every=cfg.eval.every, log_every=cfg.train.log_every, seed=cfg.seed,
-                checkpoint=checkpoint, checkpoint_every=cfg.train.checkpoint_every,
-            )  # fmt: skip
-        for path in evaluator.artifacts(qnet, out):
-            run.log_artifact(path)
-        evaluator.close()
-        examples = np.stack([env.reset(seed=cfg.seed + i)[0] for i in range(2)])
-        actions = plugin.action_names(env)
-        env.close()
-        weights = save_policy(qnet, cfg.env.network, out / "qnetwork.pt")
-        run.log_artifact(weights)
-        run.log_policy(qnet.cpu(), examples, actions, model, state.history[-1][0], weights)
-        seconds = stopwatch.spent()
-        run.log_metrics({f"perf/time/{stage}": value for stage, value in seconds.items()}, state.step)
-        log.info("%s", stopwatch.line(seconds))
-    resume.mark_newest(cfg, key, run.id)
-
-    step, final = state.history[-1]
-    uri = store.tracking_uri(cfg.tracking.uri)
-    where = ui.where(ui.run_link(run.experiment_id, run.id), uri)
-    print(
-        f"\n{method} seed {cfg.seed} on {cfg.env.name}: "
-        + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
-        f"MLflow run {run.id} in experiment {cfg.tracking.experiment}; its model: runs:/{run.id}/{model}\n"
-        f"Open it with: {where}\n",
-        flush=True,
-    )  # fmt: skip
-    return {"run_id": run.id, "method": method, "step": step, **final}
+            record_inputs(job, run, data)
+        state = train(job, run, game, qnet, resumed)
+        finish(job, run, game, qnet, state)
+    resume.mark_newest(cfg.tracking, job.key, run.id)
+    return summary(job, run, state)

@@ -16,7 +16,9 @@ from daqn.cli import hydra_app
 from daqn.data import imageset
 from daqn.data.classes import CLASSES
 from daqn.errors import ConfigError, positive_int
-from daqn.nets import QNetwork, greedy_actions
+from daqn.nets import QNetwork
+from daqn.policy.files import greedy_actions
+from daqn.study import record
 from daqn.tracking import runs
 
 log = logging.getLogger(__name__)
@@ -70,7 +72,7 @@ def run(cfg: DictConfig) -> dict[str, list[float]]:
     for name in cfg.classifier.networks:
         for trial in range(cfg.classifier.trials):
             tags = {"network": name, "trial": str(trial)}
-            with runs.start_run(cfg, "classifier", f"net-{name}-trial{trial}", tags) as run:
+            with record.start(cfg, "classifier", f"net-{name}-trial{trial}", tags) as run:
                 run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "classifier", "seed"])))
                 accuracy = train_classifier(cfg.classifier.specs[name], cfg, image_set, cfg.seed + trial, run.log_metrics)
             results.setdefault(name, []).append(accuracy)

@@ -30,13 +30,12 @@ from omegaconf import DictConfig
 
 from daqn import autoencoder, envs
 from daqn.cli import hydra_app
+from daqn.corpora import Corpus
 from daqn.data import imageset, synthetic
 from daqn.data.classes import HANDS
 from daqn.data.contact_sheet import save_png
 from daqn.errors import ConfigError
 from daqn.nets import AutoEncoder, initialise
-
-CORPORA = ("none", "all", "background", "mnist")
 
 
 @torch.no_grad()
@@ -72,7 +71,7 @@ def trained_autoencoder(cfg: DictConfig, corpus: str) -> AutoEncoder:
     if corpus == "none":
         torch.manual_seed(cfg.seed)
         return initialise(AutoEncoder(cfg.env.network, shape), cfg.semantics.init)
-    data = envs.plugin(cfg.env).corpus(cfg.pretrain, cfg.seed)
+    data = Corpus.of(cfg.pretrain).observations(envs.plugin(cfg.env), cfg.seed)
     print(f"  training the auto-encoder on {len(data)} {corpus} images for {cfg.autoencoder.epochs} epochs", flush=True)
     return autoencoder.fit(
         cfg.env.network, data, cfg.autoencoder, cfg.seed, torch.device("cpu"), lambda m, s: None, cfg.semantics.init
@@ -152,9 +151,9 @@ def for_corpus(corpus: str) -> DictConfig:
 
 
 def run(probe_cfg: DictConfig) -> dict[str, dict[str, float]]:
-    chosen = list(probe_cfg.probe.corpora)
-    if unknown := sorted(set(chosen) - set(CORPORA)):
-        raise ConfigError(f"probe.corpora has {', '.join(unknown)}; valid: {', '.join(CORPORA)}")
+    chosen, offered = list(probe_cfg.probe.corpora), ["none", *probe_cfg.env.corpora]  # what the env can pretrain on
+    if unknown := sorted(set(chosen) - set(offered)):
+        raise ConfigError(f"probe.corpora has {', '.join(unknown)}; valid: {', '.join(offered)}")
     out = Path(probe_cfg.probe.out)
     out.mkdir(parents=True, exist_ok=True)
 

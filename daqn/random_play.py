@@ -50,7 +50,7 @@ def run(cfg: DictConfig) -> dict[str, dict[str, float]]:
     policies: dict[str, nn.Module] = {RANDOM: UniformQ(n_actions, cfg.seed)}
     policies |= {name: ConstantQ(n_actions, a) for a, name in enumerate(plugin.action_names(env))}
     env.close()
-    evaluator = plugin.evaluator(cfg)
+    evaluator = plugin.evaluator(cfg.eval, cfg.seed)
     scores = {}
     for name, policy in policies.items():
         scores[name] = evaluator(policy)

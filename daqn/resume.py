@@ -23,7 +23,9 @@ from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import torchfile
+from daqn.corpora import Corpus
 from daqn.dqn import loop
+from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 from daqn.paths import file_sha256
 from daqn.tracking import manifest, runs, store
@@ -41,7 +43,7 @@ METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
 
 def identity(cfg: DictConfig, data: dict) -> dict:
     """What a run is: its resolved config, less where it is tracked, how and where it is launched,
-    how many threads compute it and whether it resumes; and `data` (EnvPlugin.data_fingerprint)."""
+    how many threads compute it and whether it resumes; and `data` (data_fingerprint)."""
     resolved = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(resolved, dict)
     return {k: v for k, v in resolved.items() if k not in NOT_IDENTITY} | {"data": data}
@@ -69,20 +71,27 @@ def protocol_key(cfg: DictConfig, data: dict) -> str:
     return _digest(protocol(cfg, data))
 
 
-def previous_run(cfg: DictConfig, key: str) -> StoredRun | None:
+def data_fingerprint(plugin: EnvPlugin, corpus: Corpus) -> dict:
+    """Everything a run reads beyond its config, part of its identity: the env's own data and, when it
+    pretrains, its corpus's (`corpus`, which its protocol leaves out)."""
+    pretraining = {"corpus": corpus.fingerprint(plugin)} if corpus.pretrains else {}
+    return {"env": plugin.env_fingerprint()} | pretraining
+
+
+def previous_run(tracking: DictConfig, resume: bool, key: str) -> StoredRun | None:
     """The newest DQN run of this config, whatever its status (None with `resume=false`)."""
-    return store.find_run(cfg.tracking, {"stage": "dqn", "run_key": key}, finished=False) if cfg.resume else None
+    return store.find_run(tracking, {"stage": "dqn", "run_key": key}, finished=False) if resume else None
 
 
-def mark_newest(cfg: DictConfig, key: str, run_id: str) -> None:
+def mark_newest(tracking: DictConfig, key: str, run_id: str) -> None:
     """A run of this config that just finished is its replicate's newest (store.mark_newest)."""
-    client, experiment_id = store.client_for(cfg.tracking)
+    client, experiment_id = store.client_for(tracking)
     store.mark_newest(client, experiment_id, run_id, key)
 
 
-def close_orphan(cfg: DictConfig, previous: StoredRun) -> None:
+def close_orphan(tracking: DictConfig, previous: StoredRun) -> None:
     """An unfinished run with no checkpoint to continue from ends KILLED (not RUNNING forever); the job starts anew."""
-    client, _ = store.client_for(cfg.tracking)
+    client, _ = store.client_for(tracking)
     client.set_terminated(previous.info.run_id, "KILLED")
     log.warning("MLflow run %s stopped before its first checkpoint: marked KILLED; this job starts anew", previous.info.run_id)
 

@@ -9,7 +9,7 @@ from omegaconf import DictConfig, OmegaConf
 from daqn import paths
 from daqn.dqn.replay import SAMPLING
 from daqn.errors import ConfigError
-from daqn.nets import INITS
+from daqn.nets.networks import INITS
 
 PRESETS = paths.CONF / "semantics"
 OPTIONS = {"episode_end_update": (True, False), "timelimit_terminal": (True, False), "sampling": SAMPLING, "init": INITS}

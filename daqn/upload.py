@@ -10,6 +10,7 @@ from pathlib import Path
 
 from mlflow.exceptions import MlflowException
 
+from daqn.policy import mlflow_model
 from daqn.tracking import offline, runs
 
 
@@ -28,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for journal in found:
         try:
-            run_id, points, files = runs.upload(journal, args.tracking_uri)
+            run_id, points, files = runs.upload(journal, args.tracking_uri, model=mlflow_model.log_kept_policy)
         except (MlflowException, OSError) as error:
             print(f"error: {journal}: the store still refuses it ({str(error)[:300]}); nothing is lost, try again later")
             return 1

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from daqn import autoencoder, envs, pipeline
+from daqn.corpora import Corpus
 from daqn.data import mnist, synthetic
 from tests.conftest import ROOT, TINY, make_cfg
 from tests.test_rps import SMALL, write_photo
@@ -15,7 +16,7 @@ from tests.test_rps import SMALL, write_photo
 
 def key(*overrides):
     cfg = make_cfg(*overrides)
-    return autoencoder.cache_key(cfg, envs.plugin(cfg.env).corpus_fingerprint(cfg.pretrain))
+    return autoencoder.cache_key(cfg, Corpus.of(cfg.pretrain).fingerprint(envs.plugin(cfg.env)))
 
 
 def test_key_is_stable_and_ignores_only_the_reuse_switch():

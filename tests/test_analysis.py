@@ -236,7 +236,7 @@ def test_ablation_variants_of_one_method_stay_apart(tmp_path):
 def test_variant_label_comes_from_what_the_sweep_varies():
     from hydra import compose, initialize_config_dir
 
-    from daqn.tracking.naming import sweep_overrides, variant_name
+    from daqn.study.naming import sweep_overrides, variant_name
     from tests.conftest import CONF
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):

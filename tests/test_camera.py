@@ -11,7 +11,8 @@ from daqn.camera.__main__ import main as camera
 from daqn.data import imageset, synthetic
 from daqn.data.classes import HANDS
 from daqn.data.photos import square_rgb
-from daqn.nets import QNetwork, save_policy
+from daqn.nets import QNetwork
+from daqn.policy.files import save_policy
 from tests.conftest import make_cfg
 
 
@@ -119,7 +120,7 @@ def test_sheet_command_writes_a_png(tmp_path):
 def test_play_takes_the_runs_and_models_uris_of_a_logged_policy(store, tmp_path):
     import mlflow
 
-    from daqn.tracking import models
+    from daqn.policy import mlflow_model as models
 
     network = make_cfg("env=rps").env.network
     qnet = QNetwork(network, (36, 36, 3), 3).eval()

@@ -16,8 +16,9 @@ from mlflow.artifacts import list_artifacts
 from analysis import stats, verdict
 from daqn import envs, pipeline, stopwatch
 from daqn.errors import ConfigError
-from daqn.nets import greedy_actions, load_policy
-from daqn.tracking import models, provenance, sweep, ui
+from daqn.policy.files import greedy_actions, load_policy
+from daqn.study import naming, record, sweep_run
+from daqn.tracking import provenance, sweep, ui
 from tests.conftest import ROOT, TINY, free_port, make_cfg, mlflow_server, options
 
 JOBS = [  # (env, pretrain, transfer, expected method)
@@ -123,7 +124,7 @@ def assert_policy_model_serves_the_trained_network(client, store, run, plugin, t
     model_ids = [m.model_id for m in client.get_run(run_id).outputs.model_outputs]
     assert len(model_ids) == 1
     logged = client.get_logged_model(model_ids[0])
-    assert logged.name == models.model_name(run.data.tags["variant"], int(run.data.tags["seed"]))
+    assert logged.name == naming.model_name(run.data.tags["variant"], int(run.data.tags["seed"]))
     finals = {m.key: m.value for m in logged.metrics or [] if m.key.startswith("eval/")}
     assert finals and finals == {k: v for k, v in run.data.metrics.items() if k.startswith("eval/")}
     for uri in (f"runs:/{run_id}/{logged.name}", f"models:/{model_ids[0]}"):
@@ -184,7 +185,8 @@ def test_frozen_transfer_keeps_the_copied_weights_through_training(store, tmp_pa
     tags = client.get_run(result["run_id"]).data.tags
     trained = artifact(client, result["run_id"], "qnetwork.pt", tmp_path / "q")["state_dict"]
     pretrained = artifact(client, tags["pretrain_run_id"], "autoencoder.pt", tmp_path / "ae")
-    start = pipeline.initial_qnetwork(make_cfg(*TINY), envs.plugin(make_cfg().env).make()).state_dict()
+    tiny = make_cfg(*TINY)
+    start = pipeline.initial_qnetwork(tiny.env.network, tiny.semantics.init, tiny.seed, envs.plugin(tiny.env).make()).state_dict()
     for name in ("encoder.0.0.weight", "encoder.0.0.bias"):  # the copied first layer: as the auto-encoder left it
         torch.testing.assert_close(trained[name], pretrained[name])
     assert client.get_run(result["run_id"]).data.metrics["train/updates"] > 0
@@ -252,11 +254,11 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run_and_counts_the_jobs_
     # the experiment opens as a runs table, with a saved view comparing methods, linked from its description
     experiment = client.get_experiment(parent.info.experiment_id)
     assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
-    view = json.loads(experiment.tags[ui.VIEW_TAG])
+    view = json.loads(experiment.tags[ui.view_tag(record.VIEW_KEY)])
     assert view["searchFilter"] == "tags.stage = 'dqn' and tags.replicate = 'newest'"
     assert [key["groupByData"] for key in view["groupBy"]["groupByKeys"]] == ["protocol", "variant"]
     assert "metrics.`eval/reward`" in view["selectedColumns"]
-    assert ui.experiment_link(experiment.experiment_id, viewStateShareKey=ui.VIEW_KEY) in experiment.tags[ui.DESCRIPTION]
+    assert ui.experiment_link(experiment.experiment_id, viewStateShareKey=record.VIEW_KEY) in experiment.tags[ui.DESCRIPTION]
 
 
 def test_help_lists_groups_and_cfg_job_prints_resolved_config():
@@ -648,8 +650,8 @@ def test_the_sweep_parent_callback_outlives_a_store_that_went_away(monkeypatch, 
     monkeypatch.setattr(sweep, "job_context", lambda cfg: sweep.JobContext("multirun/x", "parent-id", []))
     monkeypatch.setattr(store, "client_for", gone)
     failed = SimpleNamespace(status=SimpleNamespace(name="FAILED"), _return_value=RuntimeError("boom"), overrides=["seed=1"])
-    sweep.SweepParentRun().on_job_end(make_cfg(), failed)
-    sweep.SweepParentRun._close(SimpleNamespace(get_run=gone), "parent-id", "daqn-cartpole", Path("unused"))
+    sweep_run.SweepParentRun().on_job_end(make_cfg(), failed)
+    sweep_run.SweepParentRun._close(SimpleNamespace(get_run=gone), "parent-id", "daqn-cartpole", Path("unused"))
     assert "could not record the failed job on parent run parent-id" in caplog.text and "RuntimeError: boom" in caplog.text
     assert "parent run parent-id left RUNNING" in caplog.text
 

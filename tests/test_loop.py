@@ -50,11 +50,9 @@ def train(state, env, agent_cfg, steps, log_every=None, semantics=STANDARD):
         env,
         agent_cfg,
         semantics,
-        steps,
+        loop.Schedule(steps, eval_every=steps, log_every=log_every or steps),
         evaluate=lambda q: {"eval/x": 0.0},
         log_metrics=lambda m, s: logged.append((s, m)),
-        eval_every=steps,
-        log_every=log_every or steps,
         seed=0,
     )
     return logged
@@ -176,7 +174,7 @@ def test_acting_and_evaluation_run_in_eval_mode_and_updates_in_train_mode():
         evaluated_in_training_mode.append(qnet.training)
         return {}
 
-    loop.train(state, env, cfg, STANDARD, 6, evaluate=evaluate, log_metrics=lambda m, s: None, eval_every=6, log_every=6, seed=0)
+    loop.train(state, env, cfg, STANDARD, loop.Schedule(6, 6, 6), evaluate=evaluate, log_metrics=lambda m, s: None, seed=0)
     assert evaluated_in_training_mode == [False, False]  # at step 0 and at the end
     # per step: act (eval); from step 4 on also the Double-DQN argmax (eval) and the loss forward (train)
     assert net.modes == [False] * 4 + [False, False, True] * 2
@@ -206,8 +204,8 @@ def test_a_checkpoint_without_its_replay_resumes_by_refilling_it():
     env, cfg, saved = TimeLimit(Corridor(), 20), agent(warmup=5), []
 
     def run(state, steps, checkpoint=None):
-        loop.train(state, env, cfg, STANDARD, steps, evaluate=lambda q: {"eval/x": 0.0}, log_metrics=lambda m, s: None,
-                   eval_every=steps, log_every=steps, seed=0, checkpoint=checkpoint, checkpoint_every=30)  # fmt: skip
+        loop.train(state, env, cfg, STANDARD, loop.Schedule(steps, steps, steps, checkpoint_every=30),
+                   evaluate=lambda q: {"eval/x": 0.0}, log_metrics=lambda m, s: None, seed=0, checkpoint=checkpoint)  # fmt: skip
 
     state = make_state(env, cfg)
     run(state, 60, checkpoint=lambda s: saved.append((s.state_dict(with_replay=False), len(s.replay))))
@@ -238,6 +236,6 @@ class Lives(Corridor):
 def test_checkpoints_wait_for_an_episode_that_ends_the_game():
     env, cfg, saved = Lives(), agent(warmup=5), []
     state = make_state(env, cfg)
-    loop.train(state, env, cfg, STANDARD, 100, evaluate=lambda q: {"eval/x": 0.0}, log_metrics=lambda m, s: None,
-               eval_every=100, log_every=100, seed=0, checkpoint=lambda s: saved.append(s.step), checkpoint_every=15)  # fmt: skip
+    loop.train(state, env, cfg, STANDARD, loop.Schedule(100, 100, 100, checkpoint_every=15), evaluate=lambda q: {"eval/x": 0.0},
+               log_metrics=lambda m, s: None, seed=0, checkpoint=lambda s: saved.append(s.step))  # fmt: skip
     assert saved == [30, 60, 90, 100]  # not at 20, 40, 50, 70, 80: lives of a game that goes on; 100: the end

@@ -53,7 +53,7 @@ def test_bad_specs_name_valid_choices():
 
 
 def test_saved_policy_rebuilds_the_same_q_values(tmp_path):
-    from daqn.nets import load_policy, save_policy
+    from daqn.policy.files import load_policy, save_policy
 
     qnet = QNetwork(network(POOLED), (64, 64, 3), 3)
     restored = load_policy(save_policy(qnet, network(POOLED), tmp_path / "q.pt"))

@@ -18,7 +18,7 @@ def test_every_training_seed_evaluates_on_its_own_disjoint_block():
 
 def evaluation_seeds(*overrides):
     cfg = make_cfg(*overrides)
-    return envs.plugin(cfg.env).evaluator(cfg).seeds
+    return envs.plugin(cfg.env).evaluator(cfg.eval, cfg.seed).seeds
 
 
 def test_every_method_of_a_seed_evaluates_on_the_same_episodes():
@@ -33,7 +33,7 @@ def test_every_method_of_a_seed_evaluates_on_the_same_episodes():
 def test_every_method_of_a_seed_starts_from_the_same_q_network():
     def initial(*overrides):
         cfg = make_cfg(*overrides)
-        return pipeline.initial_qnetwork(cfg, envs.plugin(cfg.env).make()).state_dict()
+        return pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, envs.plugin(cfg.env).make()).state_dict()
 
     dqn, daqn, first = initial("pretrain=none", "seed=2"), initial("pretrain=all", "seed=2"), initial("transfer=first", "seed=2")
     for key in dqn:

@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env
 from omegaconf import OmegaConf
 
 from daqn import envs
+from daqn.corpora import Corpus
 from daqn.data import imageset, mnist, synthetic
 from daqn.data.classes import HANDS
 from daqn.data.contact_sheet import contact_sheet
@@ -133,7 +134,7 @@ def test_win_ratio_and_confusion_of_a_constant_policy(tmp_path):
 def test_evaluation_plays_held_out_hands_only(tmp_path):
     cfg = rps_cfg(tmp_path)
     image_set = imageset.for_env(cfg.env)
-    evaluator = envs.plugin(cfg.env).evaluator(cfg)
+    evaluator = envs.plugin(cfg.env).evaluator(cfg.eval, cfg.seed)
     flat = lambda images: {np.asarray(image).tobytes() for image in images}
     test_hands, test_labels = image_set.split("test", HANDS)
     assert flat(evaluator.images) <= flat(test_hands)  # every evaluated image is a held-out hand …
@@ -146,17 +147,17 @@ def test_evaluation_plays_held_out_hands_only(tmp_path):
 def test_image_corpora_use_training_images_of_their_classes_only(tmp_path, corpus, classes):
     cfg = rps_cfg(tmp_path, f"pretrain={corpus}", "pretrain.samples=1000")
     image_set = imageset.for_env(cfg.env)
-    corpus_images = envs.plugin(cfg.env).corpus(cfg.pretrain, seed=0)
+    corpus_images = Corpus.of(cfg.pretrain).observations(envs.plugin(cfg.env), seed=0)
     train_of_classes = image_set.train[np.isin(image_set.labels[image_set.train], list(classes))]
     assert len(corpus_images) == len(train_of_classes)
     np.testing.assert_array_equal(corpus_images, image_set.images[train_of_classes])
-    capped = envs.plugin(cfg.env).corpus(OmegaConf.merge(cfg.pretrain, {"samples": 5}), seed=0)
+    capped = Corpus.of(OmegaConf.merge(cfg.pretrain, {"samples": 5})).observations(envs.plugin(cfg.env), seed=0)
     assert len(capped) == 5
 
 
 def test_mnist_corpus_is_resized_rgb_from_the_bundled_file(tmp_path):
     cfg = rps_cfg(tmp_path, "pretrain=mnist", "pretrain.samples=16")
-    digits = envs.plugin(cfg.env).corpus(cfg.pretrain, seed=0)
+    digits = Corpus.of(cfg.pretrain).observations(envs.plugin(cfg.env), seed=0)
     assert digits.shape == (16, 36, 36, 3) and digits.dtype == np.uint8
     np.testing.assert_array_equal(digits[..., 0], digits[..., 2])
     assert digits.max() > 200 and digits.min() == 0
@@ -262,7 +263,7 @@ def test_a_changed_photo_folder_is_another_run_and_the_same_folder_the_same_one(
     plugin = envs.plugin(cfg.env)
 
     def keys():
-        data = plugin.data_fingerprint(cfg.pretrain)
+        data = resume.data_fingerprint(plugin, Corpus.of(cfg.pretrain))
         return resume.run_key(cfg, data), resume.protocol_key(cfg, data)
 
     before = keys()
@@ -273,8 +274,8 @@ def test_a_changed_photo_folder_is_another_run_and_the_same_folder_the_same_one(
     assert run_key != before[0] and protocol != before[1]  # the env's own images changed: another protocol too
     # the method's choices are not the protocol: dqn and daqn-background of one folder are compared
     dqn = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}", "pretrain=none", "seed=4")
-    assert resume.protocol_key(dqn, plugin.data_fingerprint(dqn.pretrain)) == protocol
-    assert resume.run_key(dqn, plugin.data_fingerprint(dqn.pretrain)) != run_key
+    assert resume.protocol_key(dqn, resume.data_fingerprint(plugin, Corpus.of(dqn.pretrain))) == protocol
+    assert resume.run_key(dqn, resume.data_fingerprint(plugin, Corpus.of(dqn.pretrain))) != run_key
 
 
 @pytest.mark.parametrize("plant, message", [
@@ -289,7 +290,7 @@ def test_a_photo_folder_with_a_fifo_or_a_looping_link_is_refused_in_one_line(tmp
     plant(root / "paper" / "odd.png")
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
     with pytest.raises(ConfigError, match=rf"^{root / 'paper' / 'odd.png'} {re.escape(message)}"):
-        envs.plugin(cfg.env).check(cfg)
+        envs.plugin(cfg.env).check(cfg.eval)
 
 
 def test_a_photo_set_without_test_hands_is_refused_before_any_run(tmp_path):
@@ -301,4 +302,4 @@ def test_a_photo_set_without_test_hands_is_refused_before_any_run(tmp_path):
         write_photo(root / "test" / name / "0.png", (5, 80, 200))
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
     with pytest.raises(ConfigError, match=r"photos/test lacks class sub-folder\(s\) scissors"):  # at validation, not in a run
-        envs.plugin(cfg.env).check(cfg)
+        envs.plugin(cfg.env).check(cfg.eval)

@@ -13,7 +13,8 @@ import torch
 from daqn import autoencoder, resume, torchfile
 from daqn.data import mnist
 from daqn.errors import ConfigError
-from daqn.nets import QNetwork, load_policy, save_policy
+from daqn.nets import QNetwork
+from daqn.policy.files import load_policy, save_policy
 from tests.conftest import make_cfg
 
 
@@ -99,7 +100,7 @@ def test_a_corrupt_mnist_npz_is_refused_in_one_line(tmp_path):
 
 
 def test_a_policy_model_in_the_store_with_a_payload_for_weights_is_refused_and_inert(store, tmp_path, marker):
-    from daqn.tracking import models
+    from daqn.policy import mlflow_model as models
 
     network = make_cfg().env.network
     qnet = QNetwork(network, (4,), 2)

@@ -2,7 +2,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from daqn import transfer
+from daqn.transfer import Transfer
 from daqn.errors import ConfigError
 from daqn.nets import AutoEncoder, QNetwork, weighted_layers
 from tests.conftest import make_cfg
@@ -15,6 +15,10 @@ def pair(network):
     return ae, QNetwork(network, (4,), 2)
 
 
+def transfer(depth, freeze=False):
+    return OmegaConf.create({"depth": depth, "freeze": freeze})
+
+
 def snapshot(module):
     return {k: v.clone() for k, v in module.state_dict().items()}
 
@@ -23,7 +27,7 @@ def snapshot(module):
 def test_copies_exactly_the_first_depth_layers_and_never_the_head(depth, copied):
     ae, qnet = pair(make_cfg().env.network)
     before = snapshot(qnet)
-    names = transfer.copy(ae.encoder, qnet.encoder, depth)
+    names = Transfer.of(transfer(depth), qnet.encoder).copy(ae.encoder, qnet.encoder)
     assert names == [f"encoder.{i}" for i in copied]
     after = qnet.state_dict()
     source = ae.encoder.state_dict()
@@ -54,13 +58,13 @@ def test_conv_encoder_counts_only_weighted_layers():
     ae = AutoEncoder(network, (8, 8, 3))
     qnet = QNetwork(network, (8, 8, 3), 3)
     assert weighted_layers(qnet.encoder) == [0, 2, 4]  # conv, conv, dense (pool and flatten carry no weights)
-    assert transfer.copy(ae.encoder, qnet.encoder, 2) == ["encoder.0", "encoder.2"]
+    assert Transfer.of(transfer(2), qnet.encoder).copy(ae.encoder, qnet.encoder) == ["encoder.0", "encoder.2"]
     assert not torch.equal(qnet.encoder[4][0].weight, ae.encoder[4][0].weight)
 
 
 def test_freeze_stops_gradients_of_copied_layers_only():
     ae, qnet = pair(make_cfg().env.network)
-    transfer.copy(ae.encoder, qnet.encoder, 1, freeze=True)
+    Transfer.of(transfer(1, freeze=True), qnet.encoder).copy(ae.encoder, qnet.encoder)
     assert not any(p.requires_grad for p in qnet.encoder[0].parameters())
     assert all(p.requires_grad for p in qnet.encoder[1].parameters())
     assert all(p.requires_grad for p in qnet.head.parameters())
@@ -70,4 +74,4 @@ def test_freeze_stops_gradients_of_copied_layers_only():
 def test_bad_depth_names_the_valid_range(depth):
     ae, qnet = pair(make_cfg().env.network)
     with pytest.raises(ConfigError, match=r"'all' or an integer 0\.\.3"):
-        transfer.copy(ae.encoder, qnet.encoder, depth)
+        Transfer.of(transfer(depth), qnet.encoder)

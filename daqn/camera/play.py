@@ -10,7 +10,7 @@ import torch
 from daqn.camera.source import open_source
 from daqn.data.classes import HANDS
 from daqn.data.photos import square_rgb
-from daqn.tracking.models import fetch_policy
+from daqn.policy.mlflow_model import fetch_policy
 
 
 def overlay(frame: np.ndarray, text: str) -> None:

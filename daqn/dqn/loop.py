@@ -1,8 +1,11 @@
-"""The DQN training loop. Everything a run needs to continue lives in one TrainState.
+"""The DQN training loop, CleanRL-style: one loop reads act -> step the env -> store -> learn ->
+(episode end) -> log / evaluate / checkpoint, each a small named piece below. Everything a run
+needs to continue lives in one TrainState.
 
-`semantics` (conf/semantics/) chooses between keras-rl's loop, which the paper ran, and the
-standard one: whether an episode end adds a padding entry and one more training step, and
-whether a time-limit end is stored as terminal.
+`semantics` (conf/semantics/: which loop a run reproduces) chooses between keras-rl's loop, which
+the paper ran, and the standard one: whether an episode end adds a padding entry and one more
+learning step, and whether a time-limit end is stored as terminal. Both switches are read in
+`train`, where the loop uses them.
 """
 
 import copy
@@ -94,8 +97,120 @@ def init_state(
     )
 
 
-def _device(module: nn.Module) -> torch.device:
-    return next(module.parameters()).device
+@dataclass(frozen=True)
+class Schedule:
+    """When things happen, in DQN steps: the run's length, evaluations, log windows, checkpoints (0: none)."""
+
+    steps: int
+    eval_every: int
+    log_every: int
+    checkpoint_every: int = 0
+
+
+class Learner:
+    """The learning side of a step, keras-rl's `backward()` after a transition is stored: a gradient
+    step when one is due, then the target network's sync. Losses stay on the device until `settle`
+    reads them (one wait per log window, not one per update)."""
+
+    def __init__(self, state: TrainState, agent: DictConfig):
+        self.state = state
+        self.device = next(state.qnet.parameters()).device
+        # Plain values: a config lookup per step costs as much as a small network's forward pass.
+        self.warmup, self.train_interval = int(agent.warmup), int(agent.train_interval)
+        self.batch_size = int(agent.batch_size)
+        self.hard_every = int(agent.target_update) if agent.target_update >= 1 else 0
+        self.tau = float(agent.target_update)
+        self.target_params: list[torch.Tensor] = list(state.target.parameters())
+        self.online_params: list[torch.Tensor] = list(state.qnet.parameters())
+        grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
+        self.update = learner.updater(
+            state.qnet, state.target, state.optimizer, float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip),
+            grad_clip,
+        )  # fmt: skip
+        self.pending: list[tuple[int, int, dict[str, torch.Tensor]]] = []  # (step, update, losses) still on the device
+
+    def learn(self, step: int) -> None:
+        """At keras-rl's step `step`: a gradient step if step > warmup and step % train_interval == 0
+        (a replay without a complete transition, refilling after a resume without it, waits), then the
+        hard target copy every `target_update` steps, or the soft one after every gradient step."""
+        state = self.state
+        if step > self.warmup and step % self.train_interval == 0 and len(state.replay) >= 2:
+            batch = state.replay.sample(self.batch_size, state.rng, self.device)
+            losses = self.update(batch)
+            state.updates += 1
+            self.pending.append((step, state.updates, losses))
+            if not self.hard_every:
+                learner.soft_update(self.target_params, self.online_params, self.tau)
+        if self.hard_every and step % self.hard_every == 0:
+            learner.hard_update(state.target, state.qnet)
+
+    def settle(self) -> None:
+        """Read the pending losses into the log window. A loss that is not finite stops the run,
+        naming the step and update it came from."""
+        if not self.pending:
+            return
+        losses, mean_q = (torch.stack([out[key] for _, _, out in self.pending]).tolist() for key in ("loss", "mean_q"))
+        for (step, number, _), loss in zip(self.pending, losses, strict=True):
+            if not math.isfinite(loss):
+                raise FloatingPointError(
+                    f"the DQN loss became {loss} at step {step} (update {number}); "
+                    "lower agent.lr or set agent.grad_clip / agent.delta_clip"
+                )
+        self.state.window["loss"] += losses
+        self.state.window["mean_q"] += mean_q
+        self.pending.clear()
+
+
+class Actor:
+    """The behaviour policy: the explorer's choice over the online network's Q values."""
+
+    def __init__(self, state: TrainState, agent: DictConfig, n_actions: int):
+        self.state, self.n_actions = state, n_actions
+        self.explorer = Explorer(agent.exploration)
+        self.device = next(state.qnet.parameters()).device
+        self.network = DenseChain.of(state.qnet) or state.qnet  # a dense chain's forward skips the module calls
+
+    @torch.inference_mode()
+    def q_values(self, observation: np.ndarray) -> np.ndarray:
+        with evaluating(self.state.qnet):
+            return self.network(torch.as_tensor(observation, device=self.device).unsqueeze(0))[0].cpu().numpy()
+
+    def act(self, observation: np.ndarray, step: int) -> int:
+        return self.explorer.act(partial(self.q_values, observation), self.n_actions, step, self.state.rng)
+
+
+def evaluate_now(state: TrainState, learn: Learner, evaluate: Callable[[nn.Module], dict], log_metrics, steps: int) -> None:
+    """Test the network as it is (in eval mode) and log the metrics at this step."""
+    learn.settle()  # no evaluation of a network whose loss already diverged
+    with evaluating(state.qnet), stopwatch.stage("evaluation"):
+        metrics = evaluate(state.qnet)
+    state.history.append((state.step, metrics))
+    log_metrics(metrics, state.step)
+    log.info("step %d/%d: %s", state.step, steps, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
+
+
+def log_window(state: TrainState, learn: Learner, actor: Actor, log_metrics, steps_per_sec: float) -> None:
+    """Means over the window since the last log (`train/episode_reward` over the episodes that ended in it)."""
+    learn.settle()
+    metrics = {f"train/{k}": float(np.mean(v)) for k, v in state.window.items() if v}
+    metrics |= {
+        "train/exploration": actor.explorer.value(state.step),
+        "train/episodes": state.episodes,
+        "train/updates": state.updates,
+        "perf/steps_per_sec": steps_per_sec,
+    }
+    log_metrics(metrics, state.step)
+    state.window = {k: [] for k in state.window}
+
+
+def first_observation(state: TrainState, env: gym.Env, seed: int) -> np.ndarray | None:
+    """A fresh run's first observation; a resumed one (at an episode boundary) gets None, and the
+    env's RNG back, so its next reset draws what the run's next reset would have."""
+    if state.step == 0:
+        return env.reset(seed=seed)[0]
+    env.unwrapped.np_random = np.random.Generator(np.random.PCG64())
+    env.unwrapped.np_random.bit_generator.state = state.env_rng
+    return None
 
 
 def train(
@@ -103,149 +218,67 @@ def train(
     env: gym.Env,
     agent: DictConfig,
     semantics: DictConfig,
-    steps: int,
+    schedule: Schedule,
     evaluate: Callable[[nn.Module], dict],
     log_metrics: Callable[[dict, int], None],
-    eval_every: int,
-    log_every: int,
     seed: int,
     checkpoint: Callable[[TrainState], None] | None = None,
-    checkpoint_every: int = 0,
 ) -> TrainState:
-    """Run DQN from `state.step` to `steps`; evaluate at 0, every `eval_every` and at the end.
+    """Run DQN from `state.step` to `schedule.steps`; evaluate at 0, every `eval_every` and at the end.
 
     Checkpoints are taken at the first episode boundary at or after every `checkpoint_every`
     steps (for one-step games, exactly there): the env is between episodes, so its RNG is all of
     its state, and a state resumed from a checkpoint continues exactly as the run would have.
+    An episode may be one life of a longer game (info "game_over": False, daqn.envs.atari.EpisodicLife):
+    a resumed run's fresh env starts a new game, so checkpoints wait for an episode that ends the game.
 
-    Training metrics are means over each `log_every` window (`train/episode_reward` over the
-    episodes that ended in it), so one-step RPS episodes do not log a point per step.
-
-    A training step at keras-rl's `step` k happens when k > warmup and k % train_interval == 0;
-    with `semantics.episode_end_update` an episode end runs one more at k + 1 (keras-rl's
-    post-episode backward, after its step counter moved on), after storing a padding entry.
+    Training metrics are means over each `log_every` window, so one-step RPS episodes do not log a
+    point per step.
     """
-    explorer = Explorer(agent.exploration)
-    device = _device(state.qnet)
-    hard_every = int(agent.target_update) if agent.target_update >= 1 else 0
-    # Plain values: a config lookup per step costs as much as a small network's forward pass.
-    warmup, train_interval, batch_size = int(agent.warmup), int(agent.train_interval), int(agent.batch_size)
-    gamma, double_dqn, delta_clip = float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip)
-    grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
-    tau = float(agent.target_update)
-    target_params: list[torch.Tensor] = list(state.target.parameters())
-    online_params: list[torch.Tensor] = list(state.qnet.parameters())
+    steps = schedule.steps
     timelimit_terminal, episode_end_update = bool(semantics.timelimit_terminal), bool(semantics.episode_end_update)
-    update = learner.updater(state.qnet, state.target, state.optimizer, gamma, double_dqn, delta_clip, grad_clip)
-
-    pending: list[tuple[int, int, dict[str, torch.Tensor]]] = []  # (step, update, losses) not read from the device yet
-
-    def settle() -> None:
-        """Read the pending losses into the window: one wait for the device per window, not one per
-        update. A loss that is not finite stops the run, naming the step and update it came from."""
-        if not pending:
-            return
-        losses, mean_q = (torch.stack([out[key] for _, _, out in pending]).tolist() for key in ("loss", "mean_q"))
-        for (step, number, _), loss in zip(pending, losses, strict=True):
-            if not math.isfinite(loss):
-                raise FloatingPointError(
-                    f"the DQN loss became {loss} at step {step} (update {number}); "
-                    "lower agent.lr or set agent.grad_clip / agent.delta_clip"
-                )
-        state.window["loss"] += losses
-        state.window["mean_q"] += mean_q
-        pending.clear()
-
-    def run_evaluation():
-        settle()  # no evaluation of a network whose loss already diverged
-        with evaluating(state.qnet), stopwatch.stage("evaluation"):
-            metrics = evaluate(state.qnet)
-        state.history.append((state.step, metrics))
-        log_metrics(metrics, state.step)
-        log.info("step %d/%d: %s", state.step, steps, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
-
-    def backward(step: int) -> None:
-        """keras-rl's backward after storing: maybe a gradient step, then the target update."""
-        # A replay that holds no complete transition (refilling after a resume without it) waits.
-        if step > warmup and step % train_interval == 0 and len(state.replay) >= 2:
-            batch = state.replay.sample(batch_size, state.rng, device)
-            out = update(batch)
-            state.updates += 1
-            pending.append((step, state.updates, out))
-            if not hard_every:
-                learner.soft_update(target_params, online_params, tau)
-        if hard_every and step % hard_every == 0:
-            learner.hard_update(state.target, state.qnet)
-
-    n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
-
-    acting = DenseChain.of(state.qnet) or state.qnet  # a dense chain's forward skips the module calls
-
-    @torch.inference_mode()
-    def q_values(observation: np.ndarray) -> np.ndarray:
-        with evaluating(state.qnet):
-            return acting(torch.as_tensor(observation, device=device).unsqueeze(0))[0].cpu().numpy()
-
-    obs: np.ndarray | None
+    learn, actor = Learner(state, agent), Actor(state, agent, int(env.action_space.n))  # type: ignore[attr-defined]
     if state.step == 0:
-        run_evaluation()
-        obs, _ = env.reset(seed=seed)
-    else:  # resumed at an episode boundary: the next reset draws what the run's next reset would have
-        env.unwrapped.np_random = np.random.Generator(np.random.PCG64())
-        env.unwrapped.np_random.bit_generator.state = state.env_rng
-        obs = None
-    episode_reward = 0.0
-    # An episode may be one life of a longer game (info "game_over": False, daqn.envs.atari.EpisodicLife):
-    # a resumed run's fresh env starts a new game, so checkpoints wait for an episode that ends the game.
-    restartable = True
+        evaluate_now(state, learn, evaluate, log_metrics, steps)
+    obs = first_observation(state, env, seed)
+    episode_reward, restartable = 0.0, True
     clock, clock_step = time.perf_counter(), state.step
     with Progress(steps, "DQN training", "steps", start=state.step) as progress:
         while state.step < steps:
             step = state.step
             if obs is None:
                 obs, _ = env.reset()
-            action = explorer.act(partial(q_values, obs), n_actions, step, state.rng)
+            action = actor.act(obs, step)
             next_obs, reward, terminated, truncated, info = env.step(action)
-            terminal = terminated or (truncated and timelimit_terminal)
-            state.replay.add(obs, action, float(reward), next_obs, terminal)
+            state.replay.add(obs, action, float(reward), next_obs, terminated or (truncated and timelimit_terminal))
             episode_reward += float(reward)
-            backward(step)
-
+            learn.learn(step)
             obs = next_obs
             if terminated or truncated:
                 state.episodes += 1
                 state.window["episode_reward"].append(episode_reward)
                 episode_reward = 0.0
                 state.replay.end_episode(next_obs, padding=episode_end_update)
-                if episode_end_update:
-                    backward(step + 1)
+                if episode_end_update:  # keras-rl's post-episode backward(), after its step counter moved on
+                    learn.learn(step + 1)
                 obs = None  # the next step starts with a reset
                 restartable = info.get("game_over", True)
             state.step = step + 1
             progress.advance()
 
-            if state.step % log_every == 0 or state.step == steps:
-                settle()
-                elapsed = time.perf_counter() - clock
-                metrics = {f"train/{k}": float(np.mean(v)) for k, v in state.window.items() if v}
-                metrics |= {
-                    "train/exploration": explorer.value(state.step),
-                    "train/episodes": state.episodes,
-                    "train/updates": state.updates,
-                    "perf/steps_per_sec": (state.step - clock_step) / max(elapsed, 1e-9),
-                }
-                log_metrics(metrics, state.step)
-                state.window = {k: [] for k in state.window}
-            if state.step % eval_every == 0 or state.step == steps:
-                run_evaluation()
-            due = checkpoint_every and state.step // checkpoint_every > state.checkpointed // checkpoint_every
+            if state.step % schedule.log_every == 0 or state.step == steps:
+                log_window(state, learn, actor, log_metrics, (state.step - clock_step) / max(time.perf_counter() - clock, 1e-9))
+            if state.step % schedule.eval_every == 0 or state.step == steps:
+                evaluate_now(state, learn, evaluate, log_metrics, steps)
+            every = schedule.checkpoint_every
+            due = every and state.step // every > state.checkpointed // every
             if checkpoint and due and obs is None and restartable and state.step < steps:
-                settle()  # a checkpoint holds numbers, and only of a run that has not diverged
+                learn.settle()  # a checkpoint holds numbers, and only of a run that has not diverged
                 state.checkpointed, state.env_rng = state.step, env.unwrapped.np_random.bit_generator.state
                 checkpoint(state)
-            if state.step % log_every == 0 or state.step % eval_every == 0:
+            if state.step % schedule.log_every == 0 or state.step % schedule.eval_every == 0:
                 clock, clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
-    settle()
+    learn.settle()
     if checkpoint:
         state.checkpointed = state.step
         checkpoint(state)

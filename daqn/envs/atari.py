@@ -164,9 +164,9 @@ class Atari(EnvPlugin):
         positive_int(evaluation.episodes, "eval.episodes")
         number_in(evaluation.epsilon, "eval.epsilon", 0.0, 1.0)
 
-    def evaluator(self, cfg: DictConfig) -> GreedyEpisodes:
+    def evaluator(self, evaluation: DictConfig, seed: int) -> GreedyEpisodes:
         """Whole games with `eval.epsilon` (0: greedy, as keras-rl's test() from v0.3.0 on; a greedy agent that
         never serves plays to the time limit; 0.05: what v0.2.x's training-policy test amounted to), scored
         as bricks broken (`eval/reward`, the paper's unit) and in game points (`eval/score`)."""
-        seeds = episode_seeds(cfg.seed, cfg.eval.episodes, cfg.eval.seed_offset)
-        return GreedyEpisodes(self.make_vec, seeds, epsilon=cfg.eval.epsilon, clipped_reward=True)
+        seeds = episode_seeds(seed, evaluation.episodes, evaluation.seed_offset)
+        return GreedyEpisodes(self.make_vec, seeds, epsilon=evaluation.epsilon, clipped_reward=True)

@@ -14,13 +14,13 @@ import numpy as np
 from omegaconf import DictConfig
 from torch import nn
 
-from daqn.data import imageset, mnist, photos, synthetic
+from daqn.data import datasets, imageset, photos, synthetic
 from daqn.data.classes import CLASSES, HANDS
 from daqn.data.contact_sheet import contact_sheet, save_png
+from daqn.data.subset import subset
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, positive_int
-from daqn.nets import greedy_actions
-from daqn.tracking import datasets
+from daqn.policy.files import greedy_actions
 
 
 def outcome(opponent: np.ndarray | int, chosen: np.ndarray | int) -> np.ndarray:
@@ -115,11 +115,8 @@ class WinRatio:
         pass
 
 
-def subset(items: np.ndarray, samples: int, seed: int) -> np.ndarray:
-    """At most `samples` items, a seeded random subset kept in index order."""
-    if len(items) <= samples:
-        return np.asarray(items)
-    return np.asarray(items[np.sort(np.random.default_rng(seed).choice(len(items), samples, replace=False))])
+# The image classes each of the game's own corpora (env.corpora, besides mnist) pretrains on.
+PRETRAIN_CLASSES = {"all": CLASSES, "background": ("background",)}
 
 
 class RockPaperScissors(EnvPlugin):
@@ -130,29 +127,27 @@ class RockPaperScissors(EnvPlugin):
         # Opponents show hands from the training split only; background images are not opponents.
         return {"hands": self.image_set().split("train", HANDS)}
 
-    def check(self, cfg: DictConfig) -> None:
-        super().check(cfg)
+    def check(self, evaluation: DictConfig) -> None:
+        super().check(evaluation)
         positive_int(self.env.image_size, "env.image_size")
-        if cfg.pretrain.corpus == "mnist":  # a corrupt or foreign file is refused now, not inside the auto-encoder's run
-            mnist.load_digits(mnist.location(cfg.pretrain.file))
         if self.env.images.path:  # a user's folder is read (and refused, if it must be) before any run exists
             self.image_set()
 
     def check_evaluation(self, evaluation: DictConfig) -> None:
         positive_int(evaluation.trials, "eval.trials")
 
-    def corpus(self, pretrain: DictConfig, seed: int) -> np.ndarray:
-        """Training images of every class (`all`) or of the background (`background`), or MNIST digits;
-        test images never reach pretraining."""
-        if pretrain.corpus == "mnist":
-            return mnist.as_rgb_images(
-                subset(mnist.load_digits(mnist.location(pretrain.file)), pretrain.samples, seed), self.env.image_size
-            )
-        classes = CLASSES if pretrain.corpus == "all" else ("background",)
+    def observations(self, corpus: str, samples: int, seed: int) -> np.ndarray:
+        """Training images of every class (`all`) or of the background (`background`); test images
+        never reach pretraining."""
+        classes = PRETRAIN_CLASSES[corpus]
         images, _ = self.image_set().split("train", classes)
         if len(images) == 0:
-            raise ConfigError(f"pretrain={pretrain.corpus}: the image set has no training images of {', '.join(classes)}")
-        return subset(images, pretrain.samples, seed)
+            raise ConfigError(f"pretrain={corpus}: the image set has no training images of {', '.join(classes)}")
+        return subset(images, samples, seed)
+
+    def observations_source(self, corpus: str) -> str:
+        classes = "every class" if corpus == "all" else "background"
+        return f"{self.image_set().source}: training split, {classes}"
 
     def env_fingerprint(self) -> dict:
         """The photo folder's files, or the image generator's version."""
@@ -161,20 +156,8 @@ class RockPaperScissors(EnvPlugin):
             return {"photos": photos.fingerprint(folder) if folder.is_dir() else []}
         return {"generator_version": synthetic.VERSION}
 
-    def corpus_fingerprint(self, pretrain: DictConfig) -> dict:
-        """The MNIST file's content, else the image set's (env_fingerprint)."""
-        if pretrain.corpus == "mnist":
-            return {"mnist_sha256": mnist.digest(mnist.location(pretrain.file))}
-        return self.env_fingerprint()
-
     def action_names(self, env: gym.Env) -> list[str]:
         return list(HANDS)
-
-    def corpus_source(self, pretrain: DictConfig) -> str:
-        if pretrain.corpus == "mnist":
-            return str(mnist.location(pretrain.file))
-        classes = "every class" if pretrain.corpus == "all" else "background"
-        return f"{self.image_set().source}: training split, {classes}"
 
     def data_sets(self) -> list[datasets.Record]:
         image_set = self.image_set()
@@ -188,8 +171,8 @@ class RockPaperScissors(EnvPlugin):
         picked = [image_set.test[image_set.labels[image_set.test] == c][:2] for c in range(len(CLASSES))]
         return np.asarray(image_set.images[np.concatenate(picked)])
 
-    def evaluator(self, cfg: DictConfig) -> WinRatio:
-        return WinRatio(self.image_set().split("test", HANDS), cfg.eval.trials, cfg.eval.seed_offset + cfg.seed)
+    def evaluator(self, evaluation: DictConfig, seed: int) -> WinRatio:
+        return WinRatio(self.image_set().split("test", HANDS), evaluation.trials, evaluation.seed_offset + seed)
 
     def artifacts(self, out: Path) -> list[Path]:
         """The contact sheet, and how many images each class and split holds (`image_counts.json`)."""

@@ -1,9 +1,8 @@
-"""One MLflow run: the common tags, params within MLflow's limits, buffered metrics, artifacts.
+"""One MLflow run: tags, params within MLflow's limits, buffered metrics, artifacts, a model.
 
-Every run carries the tags the analysis groups by (env, corpus, seed, stage; DQN runs also
-method, variant and transfer) and hangs under its sweep's parent run, if any. A run given a
-local folder outlives its store: from the first write the store refuses, it keeps what it logs
-in a journal there (daqn.tracking.offline) and never calls the store again.
+Which tags a run carries is the study's business (daqn.study.record); here is how they get
+there. A run given a local folder outlives its store: from the first write the store refuses, it
+keeps what it logs in a journal there (daqn.tracking.offline) and never calls the store again.
 """
 
 import logging
@@ -14,18 +13,16 @@ from pathlib import Path
 from typing import Any
 
 import mlflow
-import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from mlflow.entities import Metric, Param, RunStatus, RunTag
 from mlflow.exceptions import MlflowException
 from mlflow.system_metrics.system_metrics_monitor import SystemMetricsMonitor
-from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
 from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import stopwatch
-from daqn.nets import QNetwork, load_policy
-from daqn.tracking import datasets, manifest, models, naming, offline, provenance, store, sweep, ui
+from daqn.data import datasets
+from daqn.tracking import manifest, offline, provenance, store, ui
 
 log = logging.getLogger(__name__)
 
@@ -144,17 +141,15 @@ class Run:
             lambda journal: None,  # not kept offline: the run's params (its config) still say what they were
         )
 
-    def log_policy(
-        self, qnet: QNetwork, examples: np.ndarray, action_names: list[str], name: str, step: int, weights: Path
-    ) -> None:
-        """The greedy policy (its weights at `weights`) as the run's MLflow model `name`, carrying the
-        metrics logged at `step` (daqn.tracking.models); offline, the upload logs it."""
+    def log_model(self, write: Callable[[], Any], keep: Callable[[offline.Journal], None]) -> None:
+        """Log a model with `write` (after the buffered metrics, so a model's page shows them); once
+        offline, `keep` what the upload needs to log it later in the journal."""
         self.flush()
-        write = partial(
-            models.log_policy, self.client.tracking_uri, self.experiment_id, self.id, qnet, examples, action_names, name, step,
-            weights,
-        )  # fmt: skip
-        self._send(write, lambda journal: journal.keep_policy(examples, action_names, name, step))
+        self._send(write, keep)
+
+    def describe(self, items: dict[str, str]) -> None:
+        """The run's description (MLflow's note, markdown): one line per label, empty values left out."""
+        self.set_tags({ui.DESCRIPTION: ui.markdown_list(items)})
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
         now = int(time.time() * 1000)
@@ -212,12 +207,14 @@ class Run:
 TERMINAL = ("FINISHED", "FAILED", "KILLED")
 
 
-def upload(folder: Path, uri: str | None = None) -> tuple[str, int, int]:
+def upload(
+    folder: Path, uri: str | None = None, model: Callable[[mlflow.MlflowClient, "Run", offline.Journal], None] | None = None
+) -> tuple[str, int, int]:
     """Send a journal to its run (in the store it names, or `uri`); return the run id and the
     numbers of metric points and artifacts sent. Safe to repeat, and safe when stale: it only adds
     what the store lacks (points, params, files), never moves a status back (a run a rerun finished
-    stays FINISHED), never replaces a newer checkpoint (by its manifest's step), and logs the policy
-    model a finished run could not log offline."""
+    stays FINISHED), never replaces a newer checkpoint (by its manifest's step), and, with `model`,
+    logs the model a finished run could not log offline (`model(client, run, journal)`)."""
     journal = offline.Journal(folder)
     record = journal.record
     client = mlflow.MlflowClient(tracking_uri=uri or record["tracking_uri"])
@@ -240,13 +237,8 @@ def upload(folder: Path, uri: str | None = None) -> tuple[str, int, int]:
             continue
         run.log_artifact(path, artifact_folder)
         sent += 1
-    policy = journal.policy()
-    if policy is not None and record["status"] == "FINISHED" and not (stored.outputs and stored.outputs.model_outputs):
-        qnetwork = next((p for p, _ in journal.artifacts() if p.name == "qnetwork.pt"), None)
-        if qnetwork is not None:
-            examples, actions, name, step = policy
-            qnet = load_policy(qnetwork)
-            models.log_policy(client.tracking_uri, run.experiment_id, run.id, qnet, examples, actions, name, step, qnetwork)
+    if model is not None and record["status"] == "FINISHED" and not (stored.outputs and stored.outputs.model_outputs):
+        model(client, run, journal)
     if record["status"] is not None and not ended:  # else it stopped offline: left RUNNING, its command resumes it
         client.set_terminated(run.id, record["status"])
         key = stored.data.tags.get("run_key")
@@ -271,50 +263,20 @@ def job_log() -> Path | None:
     return Path(hydra.runtime.output_dir) / f"{hydra.job.name}.log"
 
 
-def start_run(
-    cfg: DictConfig,
-    stage: str,
+def open_run(
+    tracking: DictConfig,
     name: str,
-    tags: dict[str, str] | None = None,
+    tags: dict[str, str],
     local: Path | None = None,
-    describe: Callable[[str, str], dict[str, str]] | None = None,
+    parent: str | None = None,
 ) -> Run:
-    """A run in the configured experiment with the common tags and MLflow's source fields, under
-    the sweep's parent if any. Its description is `describe(run id, experiment id)` (label:
-    markdown), with the sweep, overrides and code added. With `local`, the folder that keeps its
+    """A new run in the configured experiment with `tags` and MLflow's source fields (the code's
+    commit, the entry script), under `parent` if given. With `local`, the folder that keeps its
     journal should the store stop answering. The job's log is uploaded with it when it ends."""
     with stopwatch.stage("tracking"):
-        client, experiment_id = store.client_for(cfg.tracking)
-        ui.present_experiment(client.tracking_uri, experiment_id, cfg.env.headline_metric)
-        job = sweep.job_context(cfg)
-    base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage} | provenance.source_tags()
-    if "pretrain" in cfg:
-        base["corpus"] = cfg.pretrain.corpus
-    if stage == "dqn":  # an auto-encoder run serves every method that reuses it: it carries no method
-        base["method"] = naming.method_name(cfg.pretrain, cfg.transfer)
-        base["variant"] = naming.variant_name(base["method"], job.swept, provenance.hydra_overrides())
-        base["transfer"] = "none" if cfg.pretrain.corpus == "none" else str(cfg.transfer.depth)
-    if job.sweep_id:
-        base["sweep_id"] = job.sweep_id
-    if job.parent:
-        base["mlflow.parentRunId"] = job.parent
-    run = Run(
-        client,
-        experiment_id,
-        name,
-        base | (tags or {}),
-        local=local,
-        log_file=job_log(),
-        system_metrics=system_metrics(cfg.tracking),
-    )
-    overrides = " ".join(provenance.hydra_overrides())
-    notes = (describe(run.id, experiment_id) if describe else {}) | {
-        "sweep": f"[its parent run]({ui.run_link(experiment_id, job.parent)})" if job.parent else "",
-        "overrides": f"`{overrides}`" if overrides else "none (the defaults)",
-        "code": f"`{base[MLFLOW_SOURCE_NAME]}` at commit `{base[MLFLOW_GIT_COMMIT][:12]}`",
-    }
-    run.set_tags({ui.DESCRIPTION: ui.markdown_list(notes)})
-    return run
+        client, experiment_id = store.client_for(tracking)
+    tags = provenance.source_tags() | tags | ({"mlflow.parentRunId": parent} if parent else {})
+    return Run(client, experiment_id, name, tags, local=local, log_file=job_log(), system_metrics=system_metrics(tracking))
 
 
 def system_metrics(tracking: DictConfig) -> float | None:

@@ -6,29 +6,21 @@ it through MLflow by that token (`job_context`) to hang its runs under it and na
 Nothing goes through the sweep folder, so jobs on machines without a shared disk find it too.
 """
 
-import atexit
 import functools
 import hashlib
 import json
 import logging
 import uuid
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
 import mlflow
 from hydra.core.hydra_config import HydraConfig
-from hydra.experimental.callback import Callback
-from mlflow.entities import Param, RunTag
-from mlflow.exceptions import MlflowException
-from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
+from mlflow.entities import RunTag
 from omegaconf import DictConfig
 
-from daqn.tracking import naming, provenance, store, ui
+from daqn.tracking import store
 
 log = logging.getLogger(__name__)
-
-VERDICT_END = "<!-- end of the verdict -->"  # what precedes it in a parent's description is the analysis's verdict
 
 
 def new_token() -> str:
@@ -108,101 +100,3 @@ def adoptable(client: mlflow.MlflowClient, experiment_id: str, key: str):
         max_results=1,
     )
     return found[0] if found else None
-
-
-class SweepParentRun(Callback):
-    """A failed job is recorded on the parent (tag `failed_job.<n>` with its overrides) while the
-    other jobs go on; the parent ends FAILED if any job failed, FINISHED otherwise."""
-
-    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        sweep_dir = Path(config.hydra.sweep.dir)
-        sweep_dir.mkdir(parents=True, exist_ok=True)
-        client, experiment_id = store.client_for(config.tracking)
-        ui.present_experiment(client.tracking_uri, experiment_id, config.env.headline_metric)
-        overrides = " ".join(config.hydra.overrides.task)
-        swept = naming.sweep_overrides(config)
-        tags = {
-            "stage": "sweep",
-            "sweep_id": str(sweep_dir),
-            "sweep_token": config.launch.sweep,
-            "swept_keys": json.dumps(sorted(swept)),
-            "overrides": overrides,
-        } | provenance.source_tags()
-        given = naming.sweep_overrides(config, swept_only=False)
-        tags["sweep_key"] = sweep_key(given)
-        adopted = adoptable(client, experiment_id, tags["sweep_key"])
-        if adopted is None:
-            run_id = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags).info.run_id
-            params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in given.items()]
-            description = RunTag(ui.DESCRIPTION, self.description(config, swept, experiment_id, run_id))
-            client.log_batch(run_id, params=params, tags=[description])
-        else:  # the same sweep again (after a kill, say): its parent goes on, its jobs resume or are reused
-            run_id = adopted.info.run_id
-            for key in adopted.data.tags:
-                if key.startswith("failed_job."):  # this launch records its own failures
-                    client.delete_tag(run_id, key)
-            client.log_batch(run_id, tags=[RunTag(k, v) for k, v in tags.items()])
-            client.update_run(run_id, status="RUNNING")
-            _parent_run.cache_clear()
-            log.info("adopting MLflow parent run %s of the same sweep (launched before as %s)", run_id,
-                     adopted.data.tags.get("sweep_id"))  # fmt: skip
-        # Hydra skips on_multirun_end when a job failed; the parent still gets its report and is closed at exit.
-        atexit.register(self._close, client, run_id, config.tracking.experiment, sweep_dir / "analysis")
-        log.info("MLflow parent run %s for sweep %s", run_id, sweep_dir)
-
-    @staticmethod
-    def description(config: DictConfig, swept: dict[str, str], experiment_id: str, run_id: str) -> str:
-        members = ui.experiment_link(experiment_id, searchFilter=member_filter(run_id))
-        fixed = " ".join(o for o in config.hydra.overrides.task if o.partition("=")[0] not in swept)
-        opening = f"_The verdict is written here when the sweep ends._\n{VERDICT_END}\n\n"
-        return (
-            opening
-            + f"A sweep on **{config.env.name}**.\n\n"
-            + (
-                ui.markdown_list(
-                    {
-                        "compared": ", ".join(f"`{k}` over {v}" for k, v in swept.items()) or "one configuration",
-                        "fixed": f"`{fixed}`" if fixed else "the defaults",
-                        "runs": f"[its jobs' DQN runs]({members}): those it ran, resumed or found finished and reused",
-                        "analysis": "the verdict, the results table, learning curves and aggregates (`analysis/`) and "
-                        "per-variant summary metrics, logged when the sweep ends; again with `python -m analysis.report "
-                        f"--experiment {config.tracking.experiment} --parent {run_id} --out DIR`",
-                    }
-                )
-            )
-        )
-
-    def on_job_end(self, config: DictConfig, job_return: Any, **kwargs: Any) -> None:
-        if job_return.status.name != "FAILED":
-            return
-        parent = job_context(config).parent
-        if parent:
-            # The public `return_value` re-raises the job's exception; `_return_value` holds it.
-            error = f"{type(job_return._return_value).__name__}: {job_return._return_value}"
-            try:
-                client, _ = store.client_for(config.tracking)
-                client.set_tag(
-                    parent, f"failed_job.{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000]
-                )
-            except (MlflowException, OSError) as outage:  # the store is gone: the other jobs still run
-                log.warning("could not record the failed job on parent run %s (%s): %s", parent, outage, error)
-
-    @staticmethod
-    def _close(client: mlflow.MlflowClient, run_id: str, experiment: str, out: Path) -> None:
-        try:
-            run = client.get_run(run_id)
-        except (MlflowException, OSError) as outage:
-            log.warning("parent run %s left RUNNING: its store does not answer (%s)", run_id, outage)
-            return
-        if run.info.status != "RUNNING":
-            return
-        try:
-            from analysis.report import report  # the project's analysis, beside run.py
-
-            _, text = report(client, [experiment], out, {"parent": run_id}, parent=run_id, echo=False)
-            page = ui.where(ui.run_link(run.info.experiment_id, run_id), client.tracking_uri)
-            print(f"\n{text}\nThe table, figures and this verdict: {out}/ and the sweep's parent run, {page}\n", flush=True)
-        except (ImportError, SystemExit, MlflowException, OSError, ValueError) as error:
-            log.warning("no analysis for sweep parent run %s: %s", run_id, error)
-        failed = any(k.startswith("failed_job.") for k in run.data.tags)
-        client.set_terminated(run_id, "FAILED" if failed else "FINISHED")

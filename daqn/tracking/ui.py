@@ -1,8 +1,8 @@
 """How our experiments and runs read in MLflow's UI: what a reviewer sees first, and links to click.
 
-- An experiment is of the runs-table kind (tag `mlflow.experimentKind`), and carries a description and a saved view
-  (`mlflow.sharedViewState.<key>`, the UI's own "share view" record) that shows the DQN runs
-  grouped by method with method, seed, stage and the headline metric as columns. MLflow's UI
+- An experiment is of the runs-table kind (tag `mlflow.experimentKind`), and carries a description and saved views
+  (`mlflow.sharedViewState.<key>`, the UI's own "share view" record; the study's, grouped by
+  protocol and variant, is daqn.study.record's). MLflow's UI
   has no server-side default columns, and 3.18 opens an experiment in the workflow the browser
   last chose (GenAI, "Send your first trace", until the user switches to "Model training"): the
   links we write and print name the Model training workflow, and the view is one click from the
@@ -15,7 +15,6 @@
 """
 
 import functools
-import json
 import urllib.parse
 
 import mlflow
@@ -24,29 +23,6 @@ from daqn.tracking import store
 
 EXPERIMENT_KIND = "custom_model_development"  # the runs-table kind in MLflow 3.18's UI
 DESCRIPTION = "mlflow.note.content"  # MLflow's own description field, experiments' and runs'
-VIEW_KEY = "daqn-methods"
-VIEW_TAG = f"mlflow.sharedViewState.{VIEW_KEY}"
-
-
-def comparison_view(headline: str) -> dict:
-    """The UI state of the method comparison: finished DQN runs, the newest of each replicate (a
-    rerun seed counts once), grouped by protocol, then variant (averaged over seeds): protocols never mix."""
-    return {
-        "searchFilter": "tags.stage = 'dqn' and tags.replicate = 'newest'",
-        "orderByKey": "attributes.start_time",
-        "orderByAsc": False,
-        "selectedColumns": [
-            *(f"tags.`{tag}`" for tag in ("protocol", "variant", "seed", "stage")),
-            f"metrics.`{headline}`",
-            "attributes.`Models`",
-        ],
-        "groupBy": {
-            "aggregateFunction": "average",
-            "groupByKeys": [{"mode": "tag", "groupByData": "protocol"}, {"mode": "tag", "groupByData": "variant"}],
-        },
-        "groupsExpanded": {},
-        "runListHidden": False,
-    }
 
 
 def experiment_link(experiment_id: str, **query: str) -> str:
@@ -75,35 +51,26 @@ def where(link: str, tracking_uri: str) -> str:
     return absolute(link, tracking_uri) or f"mlflow ui --backend-store-uri {tracking_uri}, then http://127.0.0.1:5000/{link}"
 
 
-def experiment_description(name: str, experiment_id: str, headline: str) -> str:
-    view = experiment_link(experiment_id, viewStateShareKey=VIEW_KEY)
-    return (
-        f"DAQN runs on **{name}**: plain DQN, DAQN (the whole pretrained encoder) and the first-layer transfer, "
-        f"per pretraining corpus and seed.\n\n"
-        f"- **[Methods side by side]({view})**: the finished DQN runs, the newest of each seed, grouped by "
-        f"protocol (tag `protocol`: every setting but the seed and the method) and variant, with `{headline}` "
-        "(the headline metric) as a column. A sweep's own verdict is in its parent run's description.\n"
-        "- A sweep is one parent run (`sweep-…`): its description says what it compared; its artifacts "
-        "hold the analysis figures and table (`analysis/`).\n"
-        "- Auto-encoder runs are tagged `stage = autoencoder`; the filter `tags.stage = 'dqn'` hides them.\n"
-    )
+def view_tag(key: str) -> str:
+    """The experiment tag that holds a saved view (the UI's own "share view" record)."""
+    return f"mlflow.sharedViewState.{key}"
 
 
 @functools.lru_cache(maxsize=32)
-def present_experiment(tracking_uri: str, experiment_id: str, headline: str) -> None:
-    """Give the experiment our kind, description and comparison view, where it lacks them (once per
-    process; the look and the writes under the store's lock, so jobs starting together write each once)."""
+def _present(tracking_uri: str, experiment_id: str, wanted: tuple[tuple[str, str], ...]) -> None:
     client = mlflow.MlflowClient(tracking_uri)
     with store.exclusive(tracking_uri):
         experiment = client.get_experiment(experiment_id)
-        wanted = {
-            "mlflow.experimentKind": EXPERIMENT_KIND,
-            DESCRIPTION: experiment_description(experiment.name, experiment_id, headline),
-            VIEW_TAG: json.dumps(comparison_view(headline)),
-        }
-        for key, value in wanted.items():
+        for key, value in wanted:
             if key not in experiment.tags:  # a description or view the user edited stays theirs
                 client.set_experiment_tag(experiment_id, key, value)
+
+
+def present_experiment(tracking_uri: str, experiment_id: str, tags: dict[str, str]) -> None:
+    """Give the experiment the runs-table kind and `tags` (a description, saved views), where it lacks
+    them (once per process; the look and the writes under the store's lock, so jobs starting together
+    write each once)."""
+    _present(tracking_uri, experiment_id, tuple({"mlflow.experimentKind": EXPERIMENT_KIND, **tags}.items()))
 
 
 def markdown_list(items: dict[str, str]) -> str:

@@ -1,5 +1,9 @@
-"""Names are derived, never typed: the method comes from pretrain/transfer, the variant adds what
-a sweep varies besides the method and seed, and the run name is `<method>-seed<k>`."""
+"""Names are derived, never typed: the method comes from the corpus and the transfer, the variant
+adds what a sweep varies besides the method and seed, the run name is `<method>-seed<k>` and the
+logged model's `<variant>-seed<k>`."""
+
+import re
+from dataclasses import dataclass
 
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig
@@ -8,14 +12,39 @@ from omegaconf import DictConfig
 METHOD_KEYS = {"seed", "arm", "pretrain", "transfer", "transfer.depth"}
 
 
-def method_name(pretrain: DictConfig, transfer: DictConfig) -> str:
-    if pretrain.corpus == "none":
+@dataclass(frozen=True)
+class Names:
+    """What a DQN run is called: its method, its variant within a sweep, its logged model, and its
+    `transfer` tag (the depth copied, `none` for plain DQN)."""
+
+    method: str
+    variant: str
+    model: str
+    transfer: str
+
+    @staticmethod
+    def of(corpus: str, depth: int | str, seed: int, swept: list[str], overrides: list[str]) -> "Names":
+        method = method_name(corpus, depth)
+        variant = variant_name(method, swept, overrides)
+        return Names(method, variant, model_name(variant, seed), "none" if corpus == "none" else str(depth))
+
+
+def method_name(corpus: str, depth: int | str) -> str:
+    """`dqn` without a corpus; else by what is copied: `daqn-<corpus>` (all layers), `first-layer-<corpus>`
+    (Sandven's), `daqn-<corpus>-depth<n>`."""
+    if corpus == "none":
         return "dqn"
-    if transfer.depth == "all":
-        return f"daqn-{pretrain.corpus}"
-    if transfer.depth == 1:
-        return f"first-layer-{pretrain.corpus}"
-    return f"daqn-{pretrain.corpus}-depth{transfer.depth}"
+    if depth == "all":
+        return f"daqn-{corpus}"
+    if depth == 1:
+        return f"first-layer-{corpus}"
+    return f"daqn-{corpus}-depth{depth}"
+
+
+def model_name(variant: str, seed: int) -> str:
+    """The logged model's name: `daqn-all-seed3`; a variant's swept values within MLflow's model-name
+    characters (no `.`, `/`, `:`, `%` or quotes): `daqn-all[agent.lr=0.001]` -> `daqn-all_agent_lr_0_001-seed3`."""
+    return re.sub(r"[^\w\-]+", "_", variant).strip("_") + f"-seed{seed}"
 
 
 def variant_name(method: str, swept: list[str], overrides: list[str]) -> str:

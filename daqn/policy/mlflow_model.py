@@ -1,6 +1,6 @@
 """Trained Q-networks as MLflow models, and back: by MLflow URI, run id or qnetwork.pt file.
 
-A DQN run logs its greedy policy as an MLflow model from code (daqn/tracking/policy_model.py is
+A DQN run logs its greedy policy as an MLflow model from code (daqn/policy/model_code.py is
 the model; its weights are the artifact `qnetwork`, a qnetwork.pt loaded with weights only), named
 after its variant and seed (`daqn-all-seed3`: the Models list tells them apart), at the step of its
 final evaluation (so the model's page shows the final metrics), with a signature and an input
@@ -15,7 +15,6 @@ dynamic dimensions. Our own loader (`fetch_policy`, e.g. for the camera) does no
 stored model file: it reads the `qnetwork` artifact with weights only.
 """
 
-import re
 import warnings
 from pathlib import Path
 
@@ -24,18 +23,13 @@ import numpy as np
 import torch
 from mlflow.models import Model, infer_signature
 
-from daqn.nets import QNetwork, greedy_actions, load_policy
-from daqn.tracking import store
+from daqn.nets import QNetwork
+from daqn.policy.files import greedy_actions, load_policy
+from daqn.tracking import offline, runs, store
 
 URI_SCHEMES = ("runs:/", "models:/")
-MODEL_CODE = Path(__file__).with_name("policy_model.py")
+MODEL_CODE = Path(__file__).with_name("model_code.py")
 WEIGHTS = "qnetwork"  # the model's artifact: a qnetwork.pt
-
-
-def model_name(variant: str, seed: int) -> str:
-    """The logged model's name: `daqn-all-seed3`; a variant's swept values within MLflow's model-name
-    characters (no `.`, `/`, `:`, `%` or quotes): `daqn-all[agent.lr=0.001]` -> `daqn-all_agent_lr_0_001-seed3`."""
-    return re.sub(r"[^\w\-]+", "_", variant).strip("_") + f"-seed{seed}"
 
 
 def log_policy(
@@ -88,3 +82,13 @@ def fetch_policy(model: str, tracking_uri: str | None = None) -> QNetwork:
     if not path.is_file():
         path = store.download(model, "qnetwork.pt", None, tracking_uri)
     return load_policy(path)
+
+
+def log_kept_policy(client: mlflow.MlflowClient, run: runs.Run, journal: offline.Journal) -> None:
+    """The policy model of a run that finished offline, from its journal (runs.upload's `model`)."""
+    policy = journal.policy()
+    qnetwork = next((p for p, _ in journal.artifacts() if p.name == "qnetwork.pt"), None)
+    if policy is None or qnetwork is None:
+        return
+    examples, actions, name, step = policy
+    log_policy(client.tracking_uri, run.experiment_id, run.id, load_policy(qnetwork), examples, actions, name, step, qnetwork)

@@ -1,49 +1,25 @@
-"""Encoder, mirrored decoder and Q-network, built from the layer specs in `env.network`.
+"""Layer specs -> modules: the encoder a spec in `env.network` describes, and its mirrored decoder.
 
 A spec is a list of layers: {kind: dense, units}, {kind: conv, filters, kernel, stride, padding (pixels,
-`valid` or `same` as Keras; the network's `padding` by default)},
-{kind: maxpool, size}, {kind: dropout, p}, {kind: flatten} (added automatically before the first dense layer on
-image inputs). Every weighted layer carries a ReLU, as in the paper. The decoder mirrors the
-encoder (dense -> dense, conv -> transposed conv, or with `decoder: upsample` nearest up-sampling then a conv,
-maxpool -> up-sampling, dropout -> nothing), so an auto-encoder's
-encoder and a Q-network's encoder have identical layers and their weights can be copied.
+`valid` or `same` as Keras; the network's `padding` by default)}, {kind: maxpool, size}, {kind: dropout, p},
+{kind: flatten} (added automatically before the first dense layer on image inputs). Every weighted layer
+carries a ReLU, as in the paper. The decoder mirrors the encoder (dense -> dense, conv -> transposed conv,
+or with `decoder: upsample` nearest up-sampling then a conv, maxpool -> up-sampling, dropout -> nothing),
+so an auto-encoder's encoder and a Q-network's encoder have identical layers and their weights can be copied.
 """
 
-import weakref
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from pathlib import Path
-from typing import TypeVar
+from collections.abc import Sequence
 
-import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torch import nn
 
-from daqn import torchfile
 from daqn.errors import ConfigError
 
 LAYER_KINDS = ("dense", "conv", "maxpool", "dropout", "flatten")
 DECODER_OUTPUTS = ("linear", "sigmoid")
 DECODERS = ("transposed", "upsample")
 PADDINGS = ("valid", "same")
-INITS = ("keras", "torch")
-M = TypeVar("M", bound=nn.Module)
-
-
-class Preprocess(nn.Module):
-    """Observation -> network input: images (uint8 HWC) become float CHW, then scaled."""
-
-    def __init__(self, obs_shape: Sequence[int], scale: float):
-        super().__init__()
-        self.image = len(obs_shape) == 3
-        self.scale = float(scale)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = obs.float()
-        if self.image:
-            x = x.permute(0, 3, 1, 2)
-        return x * self.scale if self.scale != 1.0 else x
 
 
 def input_shape(obs_shape: Sequence[int]) -> tuple[int, ...]:
@@ -181,111 +157,3 @@ def build_decoder(encoder: nn.Sequential, shapes: list[tuple], output: str, deco
 def weighted_layers(encoder: nn.Sequential) -> list[int]:
     """Indices of the encoder layers that carry weights: the units `transfer.depth` counts."""
     return [i for i, layer in enumerate(encoder) if any(True for _ in layer.parameters())]
-
-
-class QNetwork(nn.Module):
-    """Encoder + a randomly initialised linear head with one output per action."""
-
-    def __init__(self, network: DictConfig, obs_shape: Sequence[int], n_actions: int):
-        super().__init__()
-        self.obs_shape = tuple(obs_shape)
-        self.preprocess = Preprocess(obs_shape, network.input_scale)
-        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape), network.get("padding", "valid"))
-        self.head = nn.Linear(shapes[-1][0], n_actions)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.head(self.encoder(self.preprocess(obs)))
-
-
-class AutoEncoder(nn.Module):
-    """The same encoder as the Q-network, with a mirrored decoder that reconstructs its input."""
-
-    def __init__(self, network: DictConfig, obs_shape: Sequence[int]):
-        super().__init__()
-        self.preprocess = Preprocess(obs_shape, network.input_scale)
-        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape), network.get("padding", "valid"))
-        if len(shapes[-1]) != 1:
-            raise ConfigError(f"the encoder must end in a flat layer for the Q head, got shape {shapes[-1]}")
-        self.decoder = build_decoder(self.encoder, shapes, network.decoder_output, network.get("decoder", "transposed"))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Reconstruction of an already preprocessed input."""
-        return self.decoder(self.encoder(x))
-
-
-_OURS = (Preprocess, QNetwork, AutoEncoder, Crop)  # their forward passes never read `self.training`
-
-
-def initialise(module: M, scheme: str) -> M:
-    """`keras`: Glorot-uniform weights and zero biases, as Keras' Dense, Conv2D and Conv2DTranspose
-    start (the paper's networks); `torch`: PyTorch's defaults, left as built. Uses torch's RNG."""
-    if scheme not in INITS:
-        raise ConfigError(f"semantics.init={scheme!r}; valid: {', '.join(INITS)}")
-    if scheme == "keras":
-        for layer in module.modules():
-            if isinstance(layer, (nn.Linear, nn.Conv2d, nn.ConvTranspose2d)):
-                nn.init.xavier_uniform_(layer.weight)  # fans include the kernel area, as Keras counts them
-                if layer.bias is not None:
-                    nn.init.zeros_(layer.bias)
-    return module
-
-
-# Layers known to compute the same in training and eval mode (by exact type: a subclass may read
-# `self.training`); a network of these alone needs no mode switch. Anything else is switched.
-MODE_FREE = frozenset({nn.Linear, nn.Conv2d, nn.ConvTranspose2d, nn.MaxPool2d, nn.Upsample, nn.ReLU, nn.Sigmoid,
-                       nn.Tanh, nn.Identity, nn.Flatten, nn.Unflatten, nn.Sequential, nn.ZeroPad2d})  # fmt: skip
-_mode_free: "weakref.WeakKeyDictionary[nn.Module, bool]" = weakref.WeakKeyDictionary()
-
-
-@contextmanager
-def evaluating(module: nn.Module) -> Iterator[nn.Module]:
-    """`module` in eval mode (dropout off) for acting and evaluation, its previous mode restored after.
-
-    A network with no mode-dependent layer is left as it is: the switch walks every submodule
-    twice, which on a small network costs more than acting itself."""
-    if module not in _mode_free:
-        _mode_free[module] = all(type(m) in MODE_FREE or type(m) in _OURS for m in module.modules())
-    if _mode_free[module]:
-        yield module
-        return
-    was_training = module.training
-    module.eval()
-    try:
-        yield module
-    finally:
-        module.train(was_training)
-
-
-@torch.no_grad()
-def greedy_actions(qnet: nn.Module, observations: Sequence[np.ndarray] | np.ndarray, batch: int = 256) -> np.ndarray:
-    """argmax_a Q(s, a) for every observation, in eval mode and in batches: the test policy
-    (and a classifier's prediction, since class logits are Q values of that network)."""
-    device = next(qnet.parameters()).device
-    with evaluating(qnet):
-        chosen = [
-            qnet(torch.as_tensor(np.asarray(observations[i : i + batch]), device=device)).argmax(dim=1).cpu().numpy()
-            for i in range(0, len(observations), batch)
-        ]
-    return np.concatenate(chosen)
-
-
-def save_policy(qnet: QNetwork, network: DictConfig, path: Path) -> Path:
-    """A Q-network with what it takes to rebuild it (network spec, observation shape, actions)."""
-    torchfile.save(
-        {
-            "state_dict": qnet.state_dict(),
-            "network": OmegaConf.to_container(network, resolve=True),
-            "obs_shape": qnet.obs_shape,
-            "n_actions": qnet.head.out_features,
-        },
-        path,
-        "Q-network",
-    )
-    return path
-
-
-def load_policy(path: Path) -> QNetwork:
-    saved = torchfile.load(path, "Q-network (qnetwork.pt)")
-    qnet = QNetwork(OmegaConf.create(saved["network"]), saved["obs_shape"], saved["n_actions"])
-    qnet.load_state_dict(saved["state_dict"])
-    return qnet.eval()

@@ -1,6 +1,6 @@
 """The policy as an MLflow model from code (MLflow's "models from code"): this file is the model,
 and the trained weights are the artifact `qnetwork`, a qnetwork.pt read with weights only
-(daqn.nets.load_policy). Nothing is unpickled: MLflow loads this file and calls `load_context`.
+(daqn.policy.files.load_policy). Nothing is unpickled: MLflow loads this file and calls `load_context`.
 `predict(observations)` returns the greedy actions, as the env's action indices."""
 
 import mlflow
@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from mlflow.pyfunc import PythonModel
 
-from daqn.nets import load_policy
+from daqn.policy.files import load_policy
 
 
 class GreedyPolicyModel(PythonModel):

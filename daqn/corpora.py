@@ -1,0 +1,111 @@
+"""What an encoder is pretrained on: one class per kind of corpus, one `conf/pretrain/` file per corpus.
+
+A corpus is built once from its config group (`Corpus.of(cfg.pretrain)`, Hydra's `_target_`) and
+answers for itself: its observations for an env, what it reads beyond the config (its
+fingerprint, part of every identity that depends on it), and where it comes from. Adding a
+corpus: a YAML file (`EnvObservations` with a name the env offers in `env.corpora`), or, for
+data from elsewhere, a class here (or anywhere `_target_` can name) and its YAML file.
+"""
+
+from dataclasses import dataclass
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig
+
+from daqn.data import mnist
+from daqn.data.subset import subset
+from daqn.envs.plugin import EnvPlugin
+from daqn.errors import ConfigError, positive_int
+
+
+@dataclass(frozen=True)
+class Corpus:
+    """Reward-free observations to pretrain on. `corpus` (the YAML key every run's params and tags
+    carry) is its name: the `pretrain=` option."""
+
+    corpus: str
+    samples: int
+
+    @property
+    def name(self) -> str:
+        return self.corpus
+
+    @property
+    def pretrains(self) -> bool:
+        """Whether there is anything to pretrain on (plain DQN's `none` has not)."""
+        return True
+
+    @staticmethod
+    def of(pretrain: DictConfig) -> "Corpus":
+        corpus = hydra.utils.instantiate(pretrain)
+        if not isinstance(corpus, Corpus):
+            raise ConfigError(f"pretrain._target_={pretrain.get('_target_')!r} does not build a daqn.corpora.Corpus")
+        return corpus
+
+    def check(self, env: EnvPlugin) -> None:
+        """Refuse, before any work, a corpus `env` cannot pretrain on (naming the valid ones)."""
+        valid = ["none", *env.env.corpora]
+        if self.name not in valid:
+            raise ConfigError(f"pretrain={self.name} makes no sense for env={env.env.name}; valid: {', '.join(valid)}")
+        positive_int(self.samples, "pretrain.samples")
+
+    def observations(self, env: EnvPlugin, seed: int) -> np.ndarray:
+        """At most `samples` observations shaped like the env's, drawn under `seed`."""
+        raise NotImplementedError
+
+    def fingerprint(self, env: EnvPlugin) -> dict:
+        """What the corpus reads beyond the config (files, generator versions)."""
+        raise NotImplementedError
+
+    def source(self, env: EnvPlugin) -> str:
+        """Where it comes from: a path, or how it is made (its MLflow data set's source)."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class NoCorpus(Corpus):
+    """Plain DQN: nothing to pretrain on; the encoder starts from random weights."""
+
+    @property
+    def pretrains(self) -> bool:
+        return False
+
+    def check(self, env: EnvPlugin) -> None:
+        pass
+
+
+@dataclass(frozen=True)
+class EnvObservations(Corpus):
+    """What the env itself shows without rewards, under `name`: random-policy observations, or
+    for a camera game, its training images of some classes (EnvPlugin.observations)."""
+
+    def observations(self, env: EnvPlugin, seed: int) -> np.ndarray:
+        return env.observations(self.name, self.samples, seed)
+
+    def fingerprint(self, env: EnvPlugin) -> dict:
+        return env.env_fingerprint()
+
+    def source(self, env: EnvPlugin) -> str:
+        return env.observations_source(self.name)
+
+
+@dataclass(frozen=True)
+class Mnist(Corpus):
+    """MNIST's training digits (an unrelated domain), resized to the env's square images, grey -> RGB."""
+
+    file: str | None = None  # None: mnist.npz in the data cache (daqn.data.mnist)
+
+    def check(self, env: EnvPlugin) -> None:
+        super().check(env)
+        mnist.load_digits(mnist.location(self.file))  # a corrupt or foreign file is refused now, not mid-run
+
+    def observations(self, env: EnvPlugin, seed: int) -> np.ndarray:
+        digits = subset(mnist.load_digits(mnist.location(self.file)), self.samples, seed)
+        return mnist.as_rgb_images(digits, env.env.image_size)
+
+    def fingerprint(self, env: EnvPlugin) -> dict:
+        return {"mnist_sha256": mnist.digest(mnist.location(self.file))}
+
+    def source(self, env: EnvPlugin) -> str:
+        return str(mnist.location(self.file))

@@ -1,0 +1,99 @@
+"""What a DAQN study records about each run: the tags the analysis groups by, its description, and
+how its experiment reads in MLflow's UI. The MLflow plumbing is daqn.tracking's; the vocabulary
+(env, corpus, method, variant, transfer, protocol) is here.
+
+Every run carries env, seed, stage and corpus; DQN runs also method, variant and transfer.
+A run of a sweep hangs under the sweep's parent run and carries its folder (`sweep_id`).
+"""
+
+import json
+from pathlib import Path
+
+from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
+from omegaconf import DictConfig
+
+from daqn.study.naming import Names
+from daqn.tracking import provenance, runs, store, sweep, ui
+
+VIEW_KEY = "daqn-methods"
+
+
+def comparison_view(headline: str) -> dict:
+    """The UI state of the method comparison: finished DQN runs, the newest of each replicate (a
+    rerun seed counts once), grouped by protocol, then variant (averaged over seeds): protocols never mix."""
+    return {
+        "searchFilter": "tags.stage = 'dqn' and tags.replicate = 'newest'",
+        "orderByKey": "attributes.start_time",
+        "orderByAsc": False,
+        "selectedColumns": [
+            *(f"tags.`{tag}`" for tag in ("protocol", "variant", "seed", "stage")),
+            f"metrics.`{headline}`",
+            "attributes.`Models`",
+        ],
+        "groupBy": {
+            "aggregateFunction": "average",
+            "groupByKeys": [{"mode": "tag", "groupByData": "protocol"}, {"mode": "tag", "groupByData": "variant"}],
+        },
+        "groupsExpanded": {},
+        "runListHidden": False,
+    }
+
+
+def experiment_description(name: str, experiment_id: str, headline: str) -> str:
+    view = ui.experiment_link(experiment_id, viewStateShareKey=VIEW_KEY)
+    return (
+        f"DAQN runs on **{name}**: plain DQN, DAQN (the whole pretrained encoder) and the first-layer transfer, "
+        f"per pretraining corpus and seed.\n\n"
+        f"- **[Methods side by side]({view})**: the finished DQN runs, the newest of each seed, grouped by "
+        f"protocol (tag `protocol`: every setting but the seed and the method) and variant, with `{headline}` "
+        "(the headline metric) as a column. A sweep's own verdict is in its parent run's description.\n"
+        "- A sweep is one parent run (`sweep-…`): its description says what it compared; its artifacts "
+        "hold the analysis figures and table (`analysis/`).\n"
+        "- Auto-encoder runs are tagged `stage = autoencoder`; the filter `tags.stage = 'dqn'` hides them.\n"
+    )
+
+
+def present_experiment(tracking: DictConfig, headline: str) -> None:
+    """Our experiment's kind, description and comparison view, where it lacks them."""
+    client, experiment_id = store.client_for(tracking)
+    name = client.get_experiment(experiment_id).name
+    ui.present_experiment(
+        client.tracking_uri,
+        experiment_id,
+        {
+            ui.DESCRIPTION: experiment_description(name, experiment_id, headline),
+            ui.view_tag(VIEW_KEY): json.dumps(comparison_view(headline)),
+        },
+    )
+
+
+def start(
+    cfg: DictConfig, stage: str, name: str, tags: dict[str, str], local: Path | None = None, names: Names | None = None
+) -> runs.Run:
+    """A run of this job with the study's tags: env, seed, stage and corpus (where it has one); a DQN run (`names`
+    given) also method, variant and transfer. Under the job's sweep parent, if any."""
+    present_experiment(cfg.tracking, cfg.env.headline_metric)
+    job = sweep.job_context(cfg)
+    base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage}
+    if "pretrain" in cfg:  # a classifier run (python -m daqn.preexperiment) pretrains nothing
+        base["corpus"] = cfg.pretrain.corpus
+    if names is not None:  # an auto-encoder run serves every method that reuses it: it carries no method
+        base |= {"method": names.method, "variant": names.variant, "transfer": names.transfer}
+    if job.sweep_id:
+        base["sweep_id"] = job.sweep_id
+    return runs.open_run(cfg.tracking, name, base | tags, local=local, parent=job.parent)
+
+
+def describe(run: runs.Run, cfg: DictConfig, items: dict[str, str]) -> None:
+    """The run's description: `items` (label: markdown), then its sweep, overrides and code."""
+    parent = sweep.job_context(cfg).parent
+    overrides = " ".join(provenance.hydra_overrides())
+    source = provenance.source_tags()
+    run.describe(
+        items
+        | {
+            "sweep": f"[its parent run]({ui.run_link(run.experiment_id, parent)})" if parent else "",
+            "overrides": f"`{overrides}`" if overrides else "none (the defaults)",
+            "code": f"`{source[MLFLOW_SOURCE_NAME]}` at commit `{source[MLFLOW_GIT_COMMIT][:12]}`",
+        }
+    )
