@@ -53,7 +53,9 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     args = parser.parse_args(argv)
     table = accuracy_table(tracking_uri(args.tracking_uri), args.experiment)
     if table.empty:
-        raise SystemExit(f"no finished classifier runs in experiment {args.experiment!r}; run python -m daqn.preexperiment")
+        raise SystemExit(
+            f"no finished classifier runs in experiment {args.experiment!r}; run python -m daqn.commands.preexperiment"
+        )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "classifier.csv").write_text(table.to_csv(index=False))

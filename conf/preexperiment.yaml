@@ -1,6 +1,6 @@
 # The RPS pre-experiment (paper Sec. III-C-2, Table I): five candidate networks trained as
 # supervised 4-class classifiers (rock, paper, scissors, background) on a 90/10 split.
-# Use: python -m daqn.preexperiment [preset=rps_small] [classifier.epochs=5 classifier.trials=1]
+# Use: python -m daqn.commands.preexperiment [preset=rps_small] [classifier.epochs=5 classifier.trials=1]
 defaults:
   - env: rps
   - tracking: local
@@ -67,6 +67,6 @@ hydra:
     chdir: false
   help:   # the tool's own usage, not the 100-odd lines of the experiment config (--cfg job prints those)
     template: |
-      python -m daqn.preexperiment [overrides]: the RPS pre-experiment, paper Table I's networks trained as classifiers.
+      python -m daqn.commands.preexperiment [overrides]: the RPS pre-experiment, paper Table I's networks trained as classifiers.
       Its own settings: classifier.networks=[i,...,v], classifier.epochs, classifier.trials. The image set as for run.py (preset=rps_small, env.images.path=...).
       Print the resolved config with --cfg job; the defaults tree with --info defaults.

@@ -15,7 +15,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import optim, torchfile
-from daqn.dense import DenseChain, reconstruction_step
+from daqn.dense import reconstruction_step_of
 from daqn.errors import ConfigError, number_in
 from daqn.nets import AutoEncoder, initialise
 from daqn.terminal import Progress
@@ -74,7 +74,7 @@ def fit(
         torch.manual_seed(seed)
         ae = initialise(AutoEncoder(network, corpus.shape[1:]), init).to(device)
         optimizer = optim.make(ae_cfg.optimizer, ae.parameters(), ae_cfg.lr, where="autoencoder")
-        chain = DenseChain.of(ae)  # dense layers only: backpropagation written out, the same numbers faster
+        step = reconstruction_step_of(ae, optimizer)
         data = torch.from_numpy(corpus)
         order = torch.Generator().manual_seed(seed)
         batches = math.ceil(len(data) / ae_cfg.batch_size)
@@ -85,10 +85,7 @@ def fit(
                     x = ae.preprocess(data[idx].to(device))
                     if ae_cfg.augment:
                         x = augment(x, ae_cfg.augment, order)
-                    if chain is not None:
-                        losses.append(reconstruction_step(chain, optimizer, x))
-                    else:
-                        losses.append(optim.descend(optimizer, torch.nn.functional.mse_loss(ae(x), x)))
+                    losses.append(step(x))
                     progress.advance()
                 log_metrics({"ae/loss": float(np.mean(losses))}, epoch)
                 log.info("auto-encoder epoch %d/%d: loss %.5g", epoch, ae_cfg.epochs, np.mean(losses))

@@ -10,15 +10,21 @@ bit (tests/test_dense.py checks it), and a step through the optimiser is the one
 A network is a chain when it is `Preprocess` (vector observations) followed by Linear layers
 with ReLU, Sigmoid or no activation: `DenseChain.of` returns None for anything else (convolutions,
 dropout, ...), which keeps autograd.
+
+The trainers reach it through one seam each, and keep one code path whatever the network:
+`forward_of` (acting and evaluation), `reconstruction_step_of` (the auto-encoder) and, for DQN,
+daqn.dqn.learner.updater.
 """
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import partial
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
+from daqn import optim
 from daqn.nets import AutoEncoder, Preprocess, QNetwork
 
 
@@ -33,7 +39,7 @@ ACTIVATIONS = {nn.ReLU: "relu", nn.Sigmoid: "sigmoid"}
 
 
 def _layers(modules: Iterable[nn.Module]) -> list[Layer] | None:
-    """Linear layers each followed by at most one activation, as nets.py builds them; None otherwise."""
+    """Linear layers each followed by at most one activation, as daqn.nets builds them; None otherwise."""
     layers: list[Layer] = []
     for module in modules:
         kind = type(module)
@@ -124,3 +130,17 @@ def reconstruction_step(chain: DenseChain, optimizer: torch.optim.Optimizer, x: 
         chain.gradients(outputs, (outputs[-1] - x) * (2.0 / x.numel()))
     optimizer.step()
     return loss.item()
+
+
+def forward_of(network: nn.Module) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The network's forward pass: its dense chain's where it is one (no module calls), else its own."""
+    return DenseChain.of(network) or network
+
+
+def reconstruction_step_of(ae: AutoEncoder, optimizer: torch.optim.Optimizer) -> Callable[[torch.Tensor], float]:
+    """One auto-encoder step on a preprocessed batch (its loss's value): written out for a dense
+    chain, autograd's otherwise; the same numbers either way."""
+    chain = DenseChain.of(ae)
+    if chain is not None:
+        return partial(reconstruction_step, chain, optimizer)
+    return lambda x: optim.descend(optimizer, F.mse_loss(ae(x), x))

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from daqn.dense import DenseChain
+from daqn import dense
 
 
 class Evaluator(Protocol):
@@ -77,7 +77,7 @@ class GreedyEpisodes:
         done = np.zeros(len(seeds), dtype=bool)
         rng = np.random.default_rng(seeds)
         n_actions = int(envs.single_action_space.n)  # type: ignore[attr-defined]
-        forward = DenseChain.of(qnet) or qnet  # a dense chain's forward skips the module calls
+        forward = dense.forward_of(qnet)
         while not done.all():
             actions = forward(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
             if self.epsilon > 0:

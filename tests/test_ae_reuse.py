@@ -70,7 +70,7 @@ def code_copy(tmp_path, monkeypatch):
 def test_key_follows_the_code_of_networks_auto_encoder_and_data(code_copy):
     package = code_copy
     keys = [key()]
-    for source in ("nets.py", "autoencoder.py", "optim.py", "data/imageset.py", "envs/cartpole.py"):
+    for source in ("nets/layers.py", "corpora.py", "autoencoder.py", "optim.py", "data/imageset.py", "envs/cartpole.py"):
         with open(package / source, "a") as f:
             f.write("\n# changed\n")
         autoencoder.code_digest.cache_clear()  # a new process would read the changed code
@@ -86,7 +86,7 @@ def test_changed_code_trains_a_new_auto_encoder_instead_of_reusing(store, code_c
     # resume=false: the same config runs again (by default a finished run is not repeated)
     common = [*TINY, "resume=false", f"tracking.uri={store}", f"tracking.experiment=test-stale-{uuid.uuid4().hex[:8]}"]
     first, again = pipeline.run(make_cfg(*common)), pipeline.run(make_cfg(*common))
-    with open(code_copy / "nets.py", "a") as f:
+    with open(code_copy / "nets" / "networks.py", "a") as f:
         f.write("\n# changed\n")
     autoencoder.code_digest.cache_clear()
     changed = pipeline.run(make_cfg(*common))

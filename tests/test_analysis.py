@@ -183,7 +183,7 @@ def test_preexperiment_runs_feed_the_classifier_table(tmp_path):
     from hydra import compose, initialize_config_dir
 
     from analysis import classifier
-    from daqn import preexperiment
+    from daqn.commands import preexperiment
     from tests.conftest import CONF
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"

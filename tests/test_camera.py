@@ -97,7 +97,7 @@ def test_sheet_command_writes_a_png(tmp_path):
         [
             sys.executable,
             "-m",
-            "daqn.sheet",
+            "daqn.commands.sheet",
             f"sheet.out={path}",
             "sheet.per_class=2",
             "env.image_size=36",

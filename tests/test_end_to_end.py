@@ -269,10 +269,10 @@ def test_help_lists_groups_and_cfg_job_prints_resolved_config():
     sweeps = sorted(p.stem for p in (ROOT / "sweeps").glob("*.yaml"))
     assert f"Sweeps (sweeps=NAME -m): {', '.join(sweeps)}" in helped.stdout
     for command in (
-        "python -m daqn.preexperiment",
-        "python -m daqn.probe",
-        "python -m daqn.sheet",
-        "python -m daqn.random_play",
+        "python -m daqn.commands.preexperiment",
+        "python -m daqn.commands.probe",
+        "python -m daqn.commands.sheet",
+        "python -m daqn.commands.random_play",
         "python -m daqn.camera",
         "python -m analysis.report",
     ):
@@ -507,7 +507,7 @@ def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes
     the end, keeps the rest in a journal, and the upload makes the run what an uninterrupted one is."""
     from mlflow.exceptions import MlflowException
 
-    from daqn import upload
+    from daqn.commands import upload
     from daqn.tracking.offline import StoreOutage
 
     batches, original = [], mlflow.MlflowClient.log_batch
@@ -525,7 +525,9 @@ def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes
     monkeypatch.setattr(pipeline, "_output_dir", lambda: tmp_path)
     monkeypatch.setattr(mlflow.MlflowClient, "log_batch", failing_after_three)
     monkeypatch.setattr(mlflow.MlflowClient, "set_terminated", refused)
-    with pytest.raises(StoreOutage, match=r"stopped answering during run .* python -m daqn.upload .*mlflow-offline-") as outage:
+    with pytest.raises(
+        StoreOutage, match=r"stopped answering during run .* python -m daqn.commands.upload .*mlflow-offline-"
+    ) as outage:
         tiny_run(store, *overrides, "tracking.experiment=offline")
     monkeypatch.undo()
     client = mlflow.MlflowClient(store)
@@ -546,7 +548,7 @@ def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes
 
 def test_a_stale_journal_never_moves_a_finished_run_back_nor_replaces_its_newer_checkpoint(store, tmp_path):
     """A job went offline and was killed; a rerun finished the run; the old journal is uploaded later."""
-    from daqn import upload
+    from daqn.commands import upload
     from daqn.tracking import manifest
     from daqn.tracking.offline import Journal
 
@@ -622,13 +624,13 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
     _, stderr = job.communicate(timeout=300)
     print(f"server killed at step {seen}; the job ended {time.monotonic() - killed:.1f} s later")
     assert job.returncode == 3, stderr[-3000:]
-    assert f"stopped answering during run {run_id}" in stderr and "python -m daqn.upload" in stderr
-    journal = stderr.split("python -m daqn.upload ")[1].split()[0]
+    assert f"stopped answering during run {run_id}" in stderr and "python -m daqn.commands.upload" in stderr
+    journal = stderr.split("python -m daqn.commands.upload ")[1].split()[0]
 
     with mlflow_server(tmp_path, port) as uri:  # the same store, back again
         client = mlflow.MlflowClient(uri)
         assert client.get_run(run_id).info.status == "RUNNING"
-        sent = subprocess.run([sys.executable, "-m", "daqn.upload", journal], cwd=ROOT, capture_output=True, text=True,
+        sent = subprocess.run([sys.executable, "-m", "daqn.commands.upload", journal], cwd=ROOT, capture_output=True, text=True,
                               timeout=300)  # fmt: skip
         assert sent.returncode == 0 and f"run {run_id}: " in sent.stdout, sent.stdout + sent.stderr
         assert client.get_run(run_id).info.status == "FINISHED"

@@ -9,11 +9,12 @@ import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
 
-from daqn import envs, evaluate, random_play
+from daqn import envs, evaluate
+from daqn.commands import random_play
+from daqn.commands.random_play import UniformQ
 from daqn.data import imageset, synthetic
 from daqn.dqn import replay
 from daqn.envs.plugin import EnvPlugin
-from daqn.random_play import UniformQ
 from tests.conftest import ROOT, make_cfg, options
 
 

@@ -5,7 +5,8 @@ import uuid
 import mlflow
 import pytest
 
-from daqn import pipeline, random_play
+from daqn import pipeline
+from daqn.commands import random_play
 from tests.conftest import make_cfg
 
 pytestmark = pytest.mark.slow

@@ -3,7 +3,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 
-from daqn import probe
+from daqn.commands import probe
 from daqn.data import synthetic
 from tests.conftest import CONF
 

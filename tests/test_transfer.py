@@ -2,9 +2,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from daqn.transfer import Transfer
 from daqn.errors import ConfigError
 from daqn.nets import AutoEncoder, QNetwork, weighted_layers
+from daqn.transfer import Transfer
 from tests.conftest import make_cfg
 
 

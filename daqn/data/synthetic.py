@@ -13,7 +13,7 @@ unrelated corpus (MNIST strokes) beat the game's own images: rooms had rainbow c
 and no skin-coloured objects while hands were flat, outlined cartoons, the only smooth regions
 in the picture. Rooms now vary in brightness more than in hue and hold wood-, cardboard- and
 skin-coloured things; hands carry shading and grain; and there are 32 scenes rather than 8, so
-background-only pretraining cannot just memorise the rooms (`python -m daqn.probe` measures it).
+background-only pretraining cannot just memorise the rooms (`python -m daqn.commands.probe` measures it).
 
 Image i depends only on (seed, i), so any number of workers produce the same set.
 """

@@ -23,8 +23,7 @@ import torch
 from omegaconf import DictConfig
 from torch import nn
 
-from daqn import optim, stopwatch
-from daqn.dense import DenseChain
+from daqn import dense, optim, stopwatch
 from daqn.dqn import learner
 from daqn.dqn import replay as replays
 from daqn.dqn.explore import Explorer
@@ -168,7 +167,7 @@ class Actor:
         self.state, self.n_actions = state, n_actions
         self.explorer = Explorer(agent.exploration)
         self.device = next(state.qnet.parameters()).device
-        self.network = DenseChain.of(state.qnet) or state.qnet  # a dense chain's forward skips the module calls
+        self.network = dense.forward_of(state.qnet)
 
     @torch.inference_mode()
     def q_values(self, observation: np.ndarray) -> np.ndarray:

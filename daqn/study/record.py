@@ -75,7 +75,7 @@ def start(
     present_experiment(cfg.tracking, cfg.env.headline_metric)
     job = sweep.job_context(cfg)
     base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage}
-    if "pretrain" in cfg:  # a classifier run (python -m daqn.preexperiment) pretrains nothing
+    if "pretrain" in cfg:  # a classifier run (python -m daqn.commands.preexperiment) pretrains nothing
         base["corpus"] = cfg.pretrain.corpus
     if names is not None:  # an auto-encoder run serves every method that reuses it: it carries no method
         base |= {"method": names.method, "variant": names.variant, "transfer": names.transfer}

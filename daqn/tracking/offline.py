@@ -3,7 +3,7 @@
 A run whose store stops answering mid-way (a tracking server gone, a database locked for good)
 does not stop or wait: `runs.Run` writes from then on into a journal folder (`run.json`,
 `params.json`, `tags.json`, `metrics.jsonl`, `artifacts/`) and the job ends with a message naming it.
-`python -m daqn.upload FOLDER` sends the journal to the same run once the store answers again:
+`python -m daqn.commands.upload FOLDER` sends the journal to the same run once the store answers again:
 points the store already holds are skipped, so an upload that is cut off can simply be repeated.
 """
 
@@ -109,7 +109,7 @@ class Journal:
         return (
             f"the MLflow store {record['tracking_uri']} stopped answering during run {record['run_id']} "
             f"({record['error'][:300]}); what the store missed is kept in {self.folder}. Once the store answers, "
-            f"upload it to the same run with: python -m daqn.upload {self.folder}"
+            f"upload it to the same run with: python -m daqn.commands.upload {self.folder}"
         )
 
 

@@ -1,7 +1,7 @@
 """Write a contact sheet of the RPS image set: one labelled row per class.
 
-python -m daqn.sheet [sheet.out=contact_sheet.png] [sheet.per_class=8] [overrides as for run.py]
-e.g.  python -m daqn.sheet preset=rps_small      or      python -m daqn.sheet env.images.path=photos/
+python -m daqn.commands.sheet [sheet.out=contact_sheet.png] [sheet.per_class=8] [overrides as for run.py]
+e.g.  python -m daqn.commands.sheet preset=rps_small      or      python -m daqn.commands.sheet env.images.path=photos/
 """
 
 import time

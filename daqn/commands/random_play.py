@@ -1,6 +1,6 @@
 """The scores of policies that ignore what they see, measured exactly as a run's evaluation measures its agent.
 
-python -m daqn.random_play [env=... | preset=...] [seed=0,1,2 via -m]
+python -m daqn.commands.random_play [env=... | preset=...] [seed=0,1,2 via -m]
 The env's own evaluator (the same episodes, trials and caps as seed k's runs) plays a uniformly
 random policy and each action held throughout. The best of them is the floor a trained agent must
 clear: in Breakout's test games holding LEFT scores about 10 points where random play scores 1,

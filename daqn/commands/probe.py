@@ -1,7 +1,7 @@
 """What each pretraining corpus gives the RPS encoder, measured without any DQN.
 
-python -m daqn.probe [probe.out=reports/probe] [probe.corpora=[none,all,background,mnist]] [overrides as for run.py]
-e.g.  python -m daqn.probe preset=rps_small
+python -m daqn.commands.probe [probe.out=reports/probe] [probe.corpora=[none,all,background,mnist]] [overrides as for run.py]
+e.g.  python -m daqn.commands.probe preset=rps_small
 
 For every corpus, the auto-encoder of `pretrain=<corpus>` is trained as a DAQN run would train it
 (`none`: the randomly initialised encoder a DQN starts from), then measured on the held-out hands:

@@ -1,6 +1,6 @@
 """The RPS pre-experiment: which candidate network classifies the hand images best?
 
-python -m daqn.preexperiment [overrides]   trains networks i-v (paper Table I) as supervised
+python -m daqn.commands.preexperiment [overrides]   trains networks i-v (paper Table I) as supervised
 4-class classifiers, logs each trial to MLflow (experiment `rps-classifier`) and prints the
 accuracy table beside the paper's.
 """

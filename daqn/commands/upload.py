@@ -1,4 +1,4 @@
-"""Send what runs kept locally while their MLflow store did not answer: `python -m daqn.upload FOLDER ...`.
+"""Send what runs kept locally while their MLflow store did not answer: `python -m daqn.commands.upload FOLDER ...`.
 
 A FOLDER is a journal (`mlflow-offline-<run id>`, named by the job's closing message) or any
 folder above some, such as a job's output folder or a whole sweep's.
@@ -19,7 +19,7 @@ def journals(folder: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m daqn.upload", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m daqn.commands.upload", description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", type=Path, help="journal folders, or folders holding them")
     parser.add_argument("--tracking-uri", help="the store to send to (default: the one each journal names)")
     args = parser.parse_args(argv)
