@@ -3,7 +3,7 @@
 from daqn import pipeline
 from daqn.cli import hydra_app
 
-main = hydra_app("config", pipeline.run)
+main = hydra_app("config", pipeline.run_job)
 
 if __name__ == "__main__":
     main()

@@ -12,7 +12,7 @@ import numpy as np
 
 from analysis import stats, words
 from analysis.paper import CHANCE
-from analysis.verdict import BASELINE, MIN_SEEDS, Study, order
+from analysis.verdict import BASELINE, IQM, MIN_SEEDS, P_IMPROVE, Study, order
 
 
 def _save(fig, out: Path, stem: str) -> list[Path]:
@@ -70,8 +70,8 @@ def aggregates(study: Study, out: Path, stem: str) -> list[Path]:
     fig, (left, right) = plt.subplots(1, 2, figsize=(9.0, 0.5 * len(rows) + 1.8), sharey=True)
     y = np.arange(len(rows))[::-1]
     for axis, key, low, high, label in (
-        (left, "iqm", "iqm_low", "iqm_high", f"IQM of {words.in_sentence(study.metric)} at step {study.step}"),
-        (right, "p_improve", "p_low", "p_high", f"P(variant > {BASELINE})"),
+        (left, IQM.key, IQM.low, IQM.high, f"IQM of {words.in_sentence(study.metric)} at step {study.step}"),
+        (right, P_IMPROVE.key, P_IMPROVE.low, P_IMPROVE.high, f"P(variant > {BASELINE})"),
     ):
         for k, (yi, r) in enumerate(zip(y, rows, strict=True)):
             value = r.get(key, np.nan)

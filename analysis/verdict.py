@@ -45,6 +45,39 @@ def has_baseline(variants) -> bool:
     return any(method_of(v) == BASELINE for v in variants)
 
 
+@dataclass(frozen=True)
+class Column:
+    """One statistic of the results table, defined once: its keys in a results row (value and interval),
+    the count its interval rests on (`seeds`, or `pairs` against the baseline), its short header
+    (MLflow's artifact view cuts long ones) and what the legend says of it."""
+
+    header: str
+    key: str
+    low: str
+    high: str
+    legend: str
+    count: str = "seeds"
+    signed: bool = False
+
+    def fill(self, row: dict, estimate: tuple) -> None:
+        row[self.key], row[self.low], row[self.high] = estimate[:3]
+
+    def cell(self, row: dict, counts: dict[str, int]) -> str:
+        return interval(_get(row, self.key), _get(row, self.low), _get(row, self.high), counts[self.count], self.signed)
+
+
+MEAN = Column("mean", "mean", "ci_low", "ci_high", "over seeds")
+IQM = Column("IQM", "iqm", "iqm_low", "iqm_high", "interquartile mean over seeds")
+DIFF = Column(f"Δ vs {BASELINE}", "diff", "diff_low", "diff_high", f"paired difference from {BASELINE} over the seeds both ran",
+              count="pairs", signed=True)  # fmt: skip
+P_IMPROVE = Column("P(improve)", "p_improve", "p_low", "p_high",
+                   f"probability that a seed of the variant beats one of {BASELINE}", count="pairs")  # fmt: skip
+STEPS_TO = Column("steps to {threshold}", "steps_to", "steps_low", "steps_high", "steps to reach the threshold")
+SPEEDUP = Column("speed-up", "speedup", "speedup_low", "speedup_high", f"{BASELINE}'s steps to the threshold over the variant's",
+                 count="pairs")  # fmt: skip
+COLUMNS = (MEAN, IQM, DIFF, P_IMPROVE, STEPS_TO, SPEEDUP)  # the table's order, between `seeds` and `paper`
+
+
 @dataclass
 class Study:
     """One protocol's variants, compared with its baseline."""
@@ -91,18 +124,20 @@ def compare(study: Study) -> pd.DataFrame:
         baseline = study.tables[against] if against else None
         _, values = stats.value_at(table, study.step)
         row = {"variant": variant, "protocol": study.protocol, "seeds": len(values), "step": study.step}
-        row["mean"], row["ci_low"], row["ci_high"] = stats.mean_ci(values)
-        row["iqm"], row["iqm_low"], row["iqm_high"] = stats.iqm_ci(values)
+        MEAN.fill(row, stats.mean_ci(values))
+        IQM.fill(row, stats.iqm_ci(values))
         if study.threshold is not None:
-            row["steps_to"], row["steps_low"], row["steps_high"] = stats.steps_to_ci(table, study.threshold)
+            STEPS_TO.fill(row, stats.steps_to_ci(table, study.threshold))
         if baseline is not None:
             row["baseline"] = against
             _, base = stats.value_at(baseline, study.step)
             row["baseline_mean"] = base.loc[base.index.intersection(values.index)].mean()
-            row["diff"], row["diff_low"], row["diff_high"], row["pairs"] = stats.paired_difference_ci(base, values)
-            row["p_improve"], row["p_low"], row["p_high"] = stats.probability_of_improvement_ci(values, base)
+            difference = stats.paired_difference_ci(base, values)
+            DIFF.fill(row, difference)
+            row["pairs"] = difference[3]
+            P_IMPROVE.fill(row, stats.probability_of_improvement_ci(values, base))
             if study.threshold is not None:
-                row["speedup"], row["speedup_low"], row["speedup_high"] = stats.speedup_ci(baseline, table, study.threshold)
+                SPEEDUP.fill(row, stats.speedup_ci(baseline, table, study.threshold))
         if paper_metric == study.metric and method_of(variant) in paper:
             row["paper"], row["paper_step"] = paper[method_of(variant)], paper_step
         rows.append(row)
@@ -175,31 +210,21 @@ def block(study: Study) -> str:
 
 
 def markdown_table(study: Study) -> str:
-    """The results table with short headers (MLflow's artifact view cuts long ones), defined below it."""
+    """The results table (its columns: COLUMNS), with a legend below it."""
     threshold = "" if study.threshold is None else _number(study.threshold, stats.decimals(math.nan, study.threshold))
-    header = ["variant", "seeds", "mean", "IQM", f"Δ vs {BASELINE}", "P(improve)", f"steps to {threshold}", "speed-up", "paper"]
+    columns = [c for c in COLUMNS if threshold or c is not STEPS_TO]
+    header = ["variant", "seeds", *(c.header.format(threshold=threshold) for c in columns), "paper"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in study.results.to_dict("records"):
-        n = int(r["seeds"])
-        pairs = int(_get(r, "pairs")) if not math.isnan(_get(r, "pairs")) else 0
+        counts = {"seeds": int(r["seeds"]), "pairs": int(_get(r, "pairs")) if not math.isnan(_get(r, "pairs")) else 0}
         paper = _get(r, "paper")
-        cells = [
-            r["variant"],
-            str(n),
-            interval(r["mean"], r["ci_low"], r["ci_high"], n),
-            interval(r["iqm"], r["iqm_low"], r["iqm_high"], n),
-            interval(_get(r, "diff"), _get(r, "diff_low"), _get(r, "diff_high"), pairs, signed=True),
-            interval(_get(r, "p_improve"), _get(r, "p_low"), _get(r, "p_high"), pairs),
-            interval(_get(r, "steps_to"), _get(r, "steps_low"), _get(r, "steps_high"), n) if threshold else "–",
-            interval(_get(r, "speedup"), _get(r, "speedup_low"), _get(r, "speedup_high"), pairs),
-            f"{paper:g} @ {int(r['paper_step'])}" if not math.isnan(paper) else "–",
-        ]
+        cells = [r["variant"], str(counts["seeds"]), *(c.cell(r, counts) for c in columns)]
+        cells.append(f"{paper:g} @ {int(r['paper_step'])}" if not math.isnan(paper) else "–")
         lines.append("| " + " | ".join(cells) + " |")
+    meanings = ". ".join(f"{c.header.format(threshold='').strip()}: {c.legend}" for c in columns)
     legend = (
-        f"\n`{study.metric}` at step {study.step}. mean, IQM (interquartile mean): over seeds. Δ: paired difference "
-        f"from {BASELINE} over the seeds both ran. P(improve): probability that a seed of the variant beats one of "
-        f"{BASELINE}. speed-up: {BASELINE}'s steps to the threshold over the variant's. [a, b]: 95% bootstrap "
-        f"interval, from {MIN_SEEDS} seeds on. paper: the paper's value at its step.\n"
+        f"\n`{study.metric}` at step {study.step}. {meanings}. [a, b]: 95% bootstrap interval, from {MIN_SEEDS} seeds on. "
+        "paper: the paper's value at its step.\n"
     )
     return "\n".join(lines) + "\n" + legend
 

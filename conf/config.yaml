@@ -6,7 +6,7 @@ defaults:
   - experiment
   - override hydra/launcher: joblib   # a sweep's jobs in parallel here; ray, submitit_local, submitit_slurm elsewhere
 
-# What each job of a sweep asks of its launcher (conf/hydra/launcher/ maps these onto each one);
+# What each job of a sweep asks of its launcher (daqn/cli.py LAUNCH maps these onto each plug-in's own fields);
 # sweeps set them, the command line overrides them. Not part of a run's identity (resume).
 launch:
   parallel: ${daqn_cores:}     # joblib: jobs at a time on this machine (default: one per core, each on its share of the cores); submitit: jobs of the array at a time

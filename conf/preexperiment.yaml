@@ -18,7 +18,6 @@ classifier:
   batch_size: 32              # ours
   optimizer: adam             # ours: the paper does not say
   lr: 0.001
-  paper_accuracy: {i: 95.7, ii: 97.2, iii: 97.8, iv: 97.6, v: 97.1}
   # Layer lists from the paper's table; every "fc" is a hidden ReLU layer, "softmax" the 4-way
   # output. Filter counts and kernel sizes are ours (the paper gives none); iii is the network
   # the DQN uses, so it is read from env.network.

@@ -2,7 +2,6 @@
 
 import functools
 import hashlib
-import json
 import logging
 import math
 from collections.abc import Callable
@@ -14,7 +13,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import optim, torchfile
+from daqn import optim, paths, torchfile
 from daqn.dense import reconstruction_step_of
 from daqn.errors import ConfigError, number_in
 from daqn.nets import AutoEncoder, initialise
@@ -120,7 +119,7 @@ def corpus_key(cfg: DictConfig, data: dict) -> str:
     """What determines the corpus: the env, the corpus settings, the seed and `data` (corpus_fingerprint).
     Its MLflow data set's digest, and part of the auto-encoder's key."""
     identity = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["env", "pretrain", "seed"]), resolve=True)
-    return hashlib.sha256(json.dumps([identity, data], sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return paths.json_digest([identity, data], 16)
 
 
 def cache_key(cfg: DictConfig, data: dict) -> str:
@@ -144,7 +143,7 @@ def cache_key(cfg: DictConfig, data: dict) -> str:
             "opencv": cv2.__version__,
         },
     }
-    return hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:20]
+    return paths.json_digest(identity)
 
 
 def load(network: DictConfig, obs_shape: tuple, path: Path, device: torch.device) -> AutoEncoder:

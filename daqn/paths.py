@@ -1,7 +1,8 @@
 """Where DAQN keeps things, whatever the working directory: its configs and sweeps, the data cache, the local store;
-and the one way a kept file is fingerprinted."""
+and the one way a kept file, or a value, is fingerprinted."""
 
 import hashlib
+import json
 import os
 from pathlib import Path
 
@@ -24,3 +25,10 @@ def file_sha256(path: Path) -> str:
     """The SHA-256 of a file's bytes (read in chunks): how a kept file is known to be the one written."""
     with open(path, "rb") as f:
         return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def json_digest(value: object, length: int = 20) -> str:
+    """The SHA-256 of a value's canonical JSON (sorted keys; anything else as its str), cut to `length`
+    hex digits: every identity, reuse and cache key is one (their lengths are as first released, so
+    stored keys still match: 16 for the corpus and the image cache, 20 for the rest)."""
+    return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()[:length]

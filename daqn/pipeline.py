@@ -1,4 +1,4 @@
-"""One DAQN job, top to bottom (`run`):
+"""One DAQN job, top to bottom (`run_job`):
 
     plan       the config resolved once: env plug-in, corpus, names, identity
     (a finished run of the same config is reported, not run again)
@@ -9,7 +9,8 @@
     finish     the trained policy, its files and model, the stage times; the summary printed
 
 Names: `plugin` is the env's plug-in (daqn.envs.plugin), `game` the gymnasium env it makes, and
-`cfg.env` the config section; `run` is the MLflow run.
+`cfg.env` the config section; a `job` is one command's work (one point of a sweep), `run` always
+an MLflow run.
 """
 
 import dataclasses
@@ -354,12 +355,12 @@ def summary(job: Job, run: runs.Run, state: loop.TrainState) -> dict:
     return {"run_id": run.id, "method": names.method, "step": step, **final}
 
 
-def run(cfg: DictConfig) -> dict:
+def run_job(cfg: DictConfig) -> dict:
     """The Hydra task: one job. A store that stops answering mid-job loses nothing (see the message)."""
     stopwatch.start_job()
     out = _output_dir()
     try:
-        return _job(cfg, out)
+        return _stages(cfg, out)
     except MlflowException as error:
         if not store.is_outage(error):
             raise
@@ -370,7 +371,7 @@ def run(cfg: DictConfig) -> dict:
         ) from error
 
 
-def _job(cfg: DictConfig, out: Path) -> dict:
+def _stages(cfg: DictConfig, out: Path) -> dict:
     job = plan(cfg, out)
     previous = resume.previous_run(cfg.tracking, cfg.resume, job.key)
     if previous is not None and previous.info.status == "FINISHED":

@@ -13,7 +13,6 @@ are the replicates a comparison may pair; the analysis never averages across pro
 """
 
 import contextlib
-import hashlib
 import json
 import logging
 from pathlib import Path
@@ -27,7 +26,7 @@ from daqn.corpora import Corpus
 from daqn.dqn import loop
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
-from daqn.paths import file_sha256
+from daqn.paths import file_sha256, json_digest
 from daqn.tracking import manifest, runs, store
 
 log = logging.getLogger(__name__)
@@ -50,7 +49,7 @@ def identity(cfg: DictConfig, data: dict) -> dict:
 
 
 def _digest(value: object) -> str:
-    return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()[:20]
+    return json_digest(value)
 
 
 def run_key(cfg: DictConfig, data: dict) -> str:

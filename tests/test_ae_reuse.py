@@ -85,11 +85,11 @@ def test_key_follows_the_code_of_networks_auto_encoder_and_data(code_copy):
 def test_changed_code_trains_a_new_auto_encoder_instead_of_reusing(store, code_copy):
     # resume=false: the same config runs again (by default a finished run is not repeated)
     common = [*TINY, "resume=false", f"tracking.uri={store}", f"tracking.experiment=test-stale-{uuid.uuid4().hex[:8]}"]
-    first, again = pipeline.run(make_cfg(*common)), pipeline.run(make_cfg(*common))
+    first, again = pipeline.run_job(make_cfg(*common)), pipeline.run_job(make_cfg(*common))
     with open(code_copy / "nets" / "networks.py", "a") as f:
         f.write("\n# changed\n")
     autoencoder.code_digest.cache_clear()
-    changed = pipeline.run(make_cfg(*common))
+    changed = pipeline.run_job(make_cfg(*common))
     client = mlflow.MlflowClient(store)
     tags = [client.get_run(r["run_id"]).data.tags for r in (first, again, changed)]
     assert [t["pretrain_reused"] for t in tags] == ["false", "true", "false"]

@@ -59,7 +59,7 @@ def test_unknown_choice_lists_available_options():
         ("agent.lr=inf", "agent.lr=inf; it must be a positive, finite number"),
         ("agent.exploration.kind=softmax", "agent.exploration.kind='softmax'; valid: boltzmann, eps_greedy"),
         ("autoencoder.optimizer=lbfgs", "autoencoder.optimizer='lbfgs'; valid: adam, sgd, rmsprop"),
-        ("env.plugin=daqn.envs.cartpole:Nope", "env.plugin='daqn.envs.cartpole:Nope' cannot be loaded"),
+        ("env.plugin=daqn.envs.cartpole.Nope", "env.plugin='daqn.envs.cartpole.Nope' cannot be loaded"),
     ],
 )
 def test_bad_values_are_rejected_before_work(override, message):

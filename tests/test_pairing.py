@@ -57,7 +57,7 @@ def test_pretraining_leaves_the_fresh_head_of_a_seed_unchanged(store, monkeypatc
     )
     experiment = f"test-pairing-{uuid.uuid4().hex[:8]}"
     for pretrain in ("none", "all"):
-        pipeline.run(
+        pipeline.run_job(
             make_cfg(*TINY, f"pretrain={pretrain}", "seed=2", f"tracking.uri={store}", f"tracking.experiment={experiment}")
         )
     assert len(heads) == 2 and all(torch.equal(heads[0][k], heads[1][k]) for k in heads[0])

@@ -19,7 +19,7 @@ def first_and_last(store, result, metric):
 
 @pytest.mark.parametrize("pretrain", ["none", "all"])
 def test_cartpole_paper_protocol_learns_to_balance(store, pretrain):
-    result = pipeline.run(
+    result = pipeline.run_job(
         make_cfg(f"pretrain={pretrain}", f"tracking.uri={store}", f"tracking.experiment=slow-{uuid.uuid4().hex[:6]}")
     )
     start, end = first_and_last(store, result, "eval/reward")
@@ -27,7 +27,7 @@ def test_cartpole_paper_protocol_learns_to_balance(store, pretrain):
 
 
 def test_reduced_rps_protocol_beats_chance(store):
-    result = pipeline.run(
+    result = pipeline.run_job(
         make_cfg(
             "preset=rps_small", "pretrain=background", f"tracking.uri={store}", f"tracking.experiment=slow-{uuid.uuid4().hex[:6]}"
         )
@@ -40,6 +40,6 @@ def test_reduced_breakout_protocol_beats_random_play(store):
     """About 20 minutes on one core: daqn-all on `preset=atari_small` against a random policy scored the same way
     (holding LEFT scores about 10 on these test games; the README's table sets the methods beside it)."""
     cfg = make_cfg("preset=atari_small", "seed=0", f"tracking.uri={store}", f"tracking.experiment=slow-{uuid.uuid4().hex[:6]}")
-    result = pipeline.run(cfg)
+    result = pipeline.run_job(cfg)
     random = random_play.run(cfg)[random_play.RANDOM]["eval/reward"]
     assert result["eval/reward"] > 2 * random

@@ -72,6 +72,6 @@ def test_freeze_stops_gradients_of_copied_layers_only():
 
 @pytest.mark.parametrize("depth", [4, -1, "first", 1.5])
 def test_bad_depth_names_the_valid_range(depth):
-    ae, qnet = pair(make_cfg().env.network)
+    _, qnet = pair(make_cfg().env.network)
     with pytest.raises(ConfigError, match=r"'all' or an integer 0\.\.3"):
         Transfer.of(transfer(depth), qnet.encoder)

@@ -5,7 +5,7 @@ env:
   name: atari
   headline_metric: eval/reward   # what the paper reports; the MLflow comparison view shows it
   id: daqn/Breakout-v0           # BreakoutDeterministic-v4's emulator settings, preprocessed
-  plugin: daqn.envs.atari:Atari  # what the pipeline asks of this env (daqn/envs/plugin.py)
+  plugin: daqn.envs.atari.Atari  # what the pipeline asks of this env (daqn/envs/plugin.py)
   screen_size: 88                # paper: 88x88 (changed from Mnih's 84 for the auto-encoder)
   frame_stack: 4                 # Mnih 2015: the last 4 frames; the replay stores each frame once
   noop_max: 30                   # Mnih 2015: up to 30 no-op actions at the start of a game

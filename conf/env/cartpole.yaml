@@ -4,7 +4,7 @@ env:
   name: cartpole
   headline_metric: eval/reward   # what the paper reports; the MLflow comparison view shows it
   id: daqn/CartPole300-v1       # gymnasium's CartPole-v1 dynamics, capped at 300 steps as the paper's figure (not v1's 500)
-  plugin: daqn.envs.cartpole:CartPole   # what the pipeline asks of this env (daqn/envs/plugin.py)
+  plugin: daqn.envs.cartpole.CartPole   # what the pipeline asks of this env (daqn/envs/plugin.py)
   # The paper's "> 15 deg" is the wording of gym's web page at the time; gym's CartPole code, which
   # the paper ran, ended episodes at 12 deg (as gymnasium's still does). We run what the code ran;
   # env.angle_limit_deg=15 gives the paper's wording.

@@ -4,7 +4,7 @@ env:
   name: rps
   headline_metric: eval/win_ratio   # what the paper reports; the MLflow comparison view shows it
   id: daqn/RockPaperScissors-v0
-  plugin: daqn.envs.rps:RockPaperScissors   # what the pipeline asks of this env (daqn/envs/plugin.py)
+  plugin: daqn.envs.rps.RockPaperScissors   # what the pipeline asks of this env (daqn/envs/plugin.py)
   image_size: 120              # paper: images cropped to 120x120 colour
   corpora: [all, background, mnist]
   corpus_samples: 50000        # cap on pretraining images (paper: its whole 50k set)

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from analysis.paper import CLASSIFIER_ACCURACY
 from daqn import optim
 from daqn.cli import hydra_app
 from daqn.data import imageset
@@ -51,7 +52,8 @@ def train_classifier(spec: list, cfg: DictConfig, image_set: imageset.ImageSet, 
     return accuracy
 
 
-def table(results: dict[str, list[float]], paper: DictConfig) -> str:
+def table(results: dict[str, list[float]], paper: dict[str, float]) -> str:
+    """Our accuracies beside the paper's (Table I, analysis.paper)."""
     lines = ["| network | accuracy % (mean ± std) | trials | paper % |", "|---|---|---|---|"]
     for name, accs in results.items():
         lines.append(f"| {name} | {np.mean(accs):.1f} ± {np.std(accs):.1f} | {len(accs)} | {paper.get(name, '–')} |")
@@ -76,7 +78,7 @@ def run(cfg: DictConfig) -> dict[str, list[float]]:
                 run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "classifier", "seed"])))
                 accuracy = train_classifier(cfg.classifier.specs[name], cfg, image_set, cfg.seed + trial, run.log_metrics)
             results.setdefault(name, []).append(accuracy)
-    print("\n" + table(results, cfg.classifier.paper_accuracy) + "\n", flush=True)
+    print("\n" + table(results, CLASSIFIER_ACCURACY) + "\n", flush=True)
     return results
 
 

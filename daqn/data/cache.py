@@ -4,7 +4,6 @@ Each entry keeps the SHA-256 of every array file (`digests.json`): an entry that
 emptied or changed on disk is detected when it is read, set aside and built again.
 """
 
-import hashlib
 import json
 import logging
 import shutil
@@ -15,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from daqn.paths import file_sha256
+from daqn.paths import file_sha256, json_digest
 
 log = logging.getLogger(__name__)
 DIGESTS = "digests.json"
@@ -23,7 +22,7 @@ DIGESTS = "digests.json"
 
 def digest(key: dict) -> str:
     """The name of `key`'s cache entry, less its source: also the data set's digest in MLflow."""
-    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return json_digest(key, 16)
 
 
 def _intact(entry: Path) -> bool:

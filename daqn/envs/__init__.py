@@ -27,13 +27,13 @@ gym.register(id="daqn/Breakout-v0", entry_point="daqn.envs.atari:Breakout")
 
 
 def plugin(env: DictConfig) -> EnvPlugin:
-    """The plug-in `env.plugin` ("module:Class") names, for this env config."""
-    module, _, name = str(env.get("plugin")).partition(":")
+    """The plug-in `env.plugin` (a class's dotted path, as Hydra's `_target_`) names, for this env config."""
+    module, _, name = str(env.get("plugin")).rpartition(".")
     try:
         cls = getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError, ValueError) as error:
         raise ConfigError(
-            f"env.plugin={env.get('plugin')!r} cannot be loaded ({error}); it names an EnvPlugin as module:Class"
+            f"env.plugin={env.get('plugin')!r} cannot be loaded ({error}); it names an EnvPlugin class by its dotted path"
         ) from error
     if not (isinstance(cls, type) and issubclass(cls, EnvPlugin)):
         raise ConfigError(f"env.plugin={env.plugin!r} is not an EnvPlugin subclass")

@@ -1,7 +1,7 @@
 """What DAQN asks of an environment, and the answers that fit most gymnasium envs.
 
 An environment is one module in daqn/envs/ that subclasses EnvPlugin, overriding what differs,
-plus conf/env/<name>.yaml, whose `env.plugin` names the class ("module:Class") and which holds
+plus conf/env/<name>.yaml, whose `env.plugin` names the class by its dotted path (as Hydra's `_target_`) and which holds
 the env's protocol and network. The defaults fit an episodic env whose own pretraining corpus
 (`pretrain=all`, daqn.corpora.EnvObservations) is random-policy observations and whose test is greedy episodes.
 """

@@ -7,7 +7,6 @@ Nothing goes through the sweep folder, so jobs on machines without a shared disk
 """
 
 import functools
-import hashlib
 import json
 import logging
 import uuid
@@ -18,6 +17,7 @@ from hydra.core.hydra_config import HydraConfig
 from mlflow.entities import RunTag
 from omegaconf import DictConfig
 
+from daqn.paths import json_digest
 from daqn.tracking import store
 
 log = logging.getLogger(__name__)
@@ -88,7 +88,7 @@ def enroll(cfg: DictConfig, run_id: str, how: str, variant: str) -> None:
 def sweep_key(given: dict[str, str]) -> str:
     """A sweep's identity: what it was given, less how it is launched (hydra.*, launch.*)."""
     study = {k: v for k, v in given.items() if not k.startswith(("hydra.", "hydra/", "launch."))}
-    return hashlib.sha256(json.dumps(study, sort_keys=True).encode()).hexdigest()[:20]
+    return json_digest(study)
 
 
 def adoptable(client: mlflow.MlflowClient, experiment_id: str, key: str):

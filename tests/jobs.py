@@ -1,0 +1,132 @@
+"""What the end-to-end tests share: tiny jobs into a test store, and reading back what they logged."""
+
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import mlflow
+import numpy as np
+import torch
+
+from daqn import pipeline
+from daqn.policy.files import greedy_actions, load_policy
+from daqn.study import naming
+from tests.conftest import ROOT, TINY, make_cfg
+
+JOBS = [  # (env, pretrain, transfer, expected method)
+    ("cartpole", "none", "all", "dqn"),
+    ("cartpole", "none", "first", "dqn"),
+    ("cartpole", "all", "all", "daqn-all"),
+    ("cartpole", "all", "first", "first-layer-all"),
+    ("rps", "none", "all", "dqn"),
+    ("rps", "all", "all", "daqn-all"),
+    ("rps", "background", "all", "daqn-background"),
+    ("rps", "mnist", "all", "daqn-mnist"),
+    ("rps", "background", "first", "first-layer-background"),
+    ("atari", "none", "all", "dqn"),
+    ("atari", "all", "first", "first-layer-all"),
+]
+
+
+TINY_ENV = {
+    "rps": ["env.image_size=36", "env.images.count=80", "env.images.workers=1", "eval.trials=50", "agent.memory=64"],
+    # Short games (400 emulator frames), a small replay and corpus: seconds, the full 88x88x4 network.
+    "atari": ["eval.episodes=2", "agent.memory=64", "env.max_episode_steps=100", "env.collect_envs=2"],
+}
+
+
+EVAL_METRIC = {"cartpole": "eval/reward", "rps": "eval/win_ratio", "atari": "eval/reward"}
+
+
+def tiny_run(store, *overrides):
+    experiment = f"test-{uuid.uuid4().hex[:8]}"
+    extra = next((TINY_ENV[env] for env in TINY_ENV if f"env={env}" in overrides), [])
+    cfg = make_cfg(*TINY, *extra, f"tracking.uri={store}", f"tracking.experiment={experiment}", *overrides)
+    return pipeline.run_job(cfg), mlflow.MlflowClient(store)
+
+
+def history(client, run_id):
+    run = client.get_run(run_id)
+    return {
+        k: [(m.step, m.value) for m in client.get_metric_history(run_id, k)]
+        for k in run.data.metrics
+        if not k.startswith("perf/")
+    }
+
+
+def assert_policy_model_serves_the_trained_network(client, store, run, plugin, tmp_path):
+    """The run's MLflow model (runs:/ and models:/ alike), named after its variant and seed, picks
+    the trained Q-network's greedy actions and carries the run's final metrics."""
+    env = plugin.make()
+    observations = np.stack([env.reset(seed=s)[0] for s in range(4)])
+    run_id = run.info.run_id
+    trained = load_policy(Path(client.download_artifacts(run_id, "qnetwork.pt", str(tmp_path / "q"))))
+    mlflow.set_tracking_uri(store)
+    model_ids = [m.model_id for m in client.get_run(run_id).outputs.model_outputs]
+    assert len(model_ids) == 1
+    logged = client.get_logged_model(model_ids[0])
+    assert logged.name == naming.model_name(run.data.tags["variant"], int(run.data.tags["seed"]))
+    finals = {m.key: m.value for m in logged.metrics or [] if m.key.startswith("eval/")}
+    assert finals and finals == {k: v for k, v in run.data.metrics.items() if k.startswith("eval/")}
+    for uri in (f"runs:/{run_id}/{logged.name}", f"models:/{model_ids[0]}"):
+        served = mlflow.pyfunc.load_model(uri)
+        assert served.predict(observations).tolist() == greedy_actions(trained, observations).tolist()
+        assert served.metadata.metadata["actions"] == plugin.action_names(env)
+
+
+def artifact(client, run_id, name, tmp_path):
+    return torch.load(client.download_artifacts(run_id, name, str(tmp_path)), weights_only=False)
+
+
+def run_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+JOB_ON_A_NEW_STORE = """
+import sys, time
+from omegaconf import OmegaConf
+from daqn.tracking import runs, store
+start = float(sys.argv[2])
+while time.time() < start:  # every process reaches the new store at the same moment
+    time.sleep(0.01)
+tracking = OmegaConf.create({"uri": sys.argv[1], "artifacts": None, "experiment": "together"})
+client, experiment = store.client_for(tracking)
+runs.Run(client, experiment, "job", {}).end()
+"""
+
+
+def store_client(uri, experiment, artifacts=None):
+    from omegaconf import OmegaConf
+
+    from daqn.tracking import store
+
+    return store.client_for(OmegaConf.create({"uri": uri, "artifacts": artifacts, "experiment": experiment}))
+
+
+RESUMABLE = ["pretrain=none", "train.steps=3000", "train.log_every=50", "train.checkpoint_every=100", "eval.every=250",
+             "eval.episodes=5", "agent.batch_size=256"]  # fmt: skip
+
+
+def dqn_run(client, experiment):
+    found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'")
+    return found[0] if len(found) == 1 else None
+
+
+def workers_of(pid: int) -> list[int]:
+    """The joblib worker processes a sweep (process `pid`) launched."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if f"\nPPid:\t{pid}\n" in (proc / "status").read_text() and b"LokyProcess" in (proc / "cmdline").read_bytes():
+                found.append(int(proc.name))
+        except OSError:
+            continue
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False

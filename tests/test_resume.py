@@ -1,0 +1,105 @@
+"""End to end, a run again: resumed exactly after a kill, superseded by a rerun, damaged checkpoints."""
+
+import random
+import subprocess
+import sys
+import time
+import uuid
+
+import mlflow
+import pytest
+import torch
+
+from daqn import pipeline
+from daqn.errors import ConfigError
+from tests.conftest import ROOT, TINY, make_cfg
+from tests.jobs import RESUMABLE, dqn_run, history, store_client
+
+
+def test_a_seed_run_again_with_resume_false_supersedes_the_older_run_and_counts_once(store, tmp_path):
+    from analysis import report
+
+    experiment = f"test-rerun-{uuid.uuid4().hex[:8]}"
+    where = [*TINY, "pretrain=none", f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    first = pipeline.run_job(make_cfg(*where, "seed=1"))
+    again = pipeline.run_job(make_cfg(*where, "seed=1"))
+    assert again["already_finished"] and again["run_id"] == first["run_id"]  # the same command: found, not rerun
+    rerun = pipeline.run_job(make_cfg(*where, "seed=1", "resume=false"))
+    client = mlflow.MlflowClient(store)
+    old, new = client.get_run(first["run_id"]).data.tags, client.get_run(rerun["run_id"]).data.tags
+    assert (old["replicate"], new["replicate"]) == ("superseded", "newest") and old["protocol"] == new["protocol"]
+    results, text = report.report(client, [experiment], tmp_path, {})
+    assert results.set_index("variant").loc["dqn", "seeds"] == 1
+    assert f"dqn seed 1 ran 2 times (protocol {new['protocol'][:8]}); the newest, {rerun['run_id']}, is used" in text
+
+
+def test_a_stopped_run_ends_killed_and_a_crashed_one_failed(store):
+    from daqn.tracking import runs
+
+    client, experiment = store_client(store, f"test-status-{uuid.uuid4().hex[:8]}")
+    with pytest.raises(KeyboardInterrupt), runs.Run(client, experiment, "stopped", {}) as stopped:
+        raise KeyboardInterrupt
+    with pytest.raises(RuntimeError), runs.Run(client, experiment, "crashed", {}) as crashed:
+        raise RuntimeError("boom")
+    assert [client.get_run(r.id).info.status for r in (stopped, crashed)] == ["KILLED", "FAILED"]
+
+
+def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_history(store, tmp_path):
+    experiment, client = f"test-resume-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
+    command = [sys.executable, "run.py", *RESUMABLE, f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    kill_after = random.randrange(500, 2000)  # a random step, whatever the checkpoint cadence
+    job = subprocess.Popen(
+        [*command, f"hydra.run.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    seen = 0
+    while job.poll() is None and seen < kill_after:
+        run = client.get_experiment_by_name(experiment) and dqn_run(client, experiment)
+        if run is not None:
+            seen = max([m.step for m in client.get_metric_history(run.info.run_id, "train/updates")], default=0)
+        time.sleep(0.05)
+    job.kill()  # SIGKILL: no handler runs, the MLflow run stays RUNNING
+    assert job.wait() == -9, f"the job ended before step {kill_after}: {job.stderr.read().decode()[-2000:]}"
+    assert dqn_run(client, experiment).info.status == "RUNNING"
+
+    again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "resuming MLflow run" in again.stdout
+    resumed = dqn_run(client, experiment)  # still one run: the same one, finished
+    assert resumed is not None and resumed.info.status == "FINISHED"
+
+    whole = f"{experiment}-whole"
+    done = subprocess.run([*command[:-1], f"tracking.experiment={whole}", f"hydra.run.dir={tmp_path / 'c'}"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    uninterrupted = dqn_run(client, whole)
+    assert history(client, resumed.info.run_id) == history(client, uninterrupted.info.run_id)  # no gap, no repeat
+    print(f"killed after step {seen} (aimed at {kill_after}); resumed; histories equal")
+
+    finished_again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'd'}"], cwd=ROOT, capture_output=True, text=True,
+                                    timeout=300)  # fmt: skip
+    assert finished_again.returncode == 0 and "already finished as MLflow run " + resumed.info.run_id in finished_again.stdout
+    assert dqn_run(client, experiment) is not None  # not run a second time
+
+
+def test_a_damaged_checkpoint_in_the_store_gives_way_to_the_job_folders_copy_or_fails_the_run_in_one_line(store, tmp_path):
+    from daqn import resume
+    from daqn.tracking import manifest
+
+    cfg = make_cfg(*TINY, f"tracking.uri={store}", "tracking.experiment=damaged")
+    client = mlflow.MlflowClient(store)
+    experiment = client.get_experiment_by_name("damaged") or client.get_experiment(client.create_experiment("damaged"))
+    job = tmp_path / "job"
+    job.mkdir()
+    torch.save({"state": {"step": 7}, "config": resume.identity(cfg, {})}, job / manifest.CHECKPOINT)
+    manifest.write(job / manifest.CHECKPOINT, 7)
+    previous = client.create_run(experiment.experiment_id, tags={"stage": "dqn", "job_folder": str(job)})
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    (damaged / manifest.CHECKPOINT).write_bytes((job / manifest.CHECKPOINT).read_bytes()[:100])  # cut short in the store
+    client.log_artifact(previous.info.run_id, str(damaged / manifest.CHECKPOINT))
+    client.log_artifact(previous.info.run_id, str(job / manifest.MANIFEST))
+    assert resume.checkpoint_of(previous, cfg, {}, tmp_path / "a")["state"]["step"] == 7  # the job folder's verified copy
+    (job / manifest.CHECKPOINT).write_bytes(b"")  # and now that one is emptied too
+    with pytest.raises(ConfigError, match=r"is damaged .* in the store and in its job folder .*marked FAILED") as refused:
+        resume.checkpoint_of(previous, cfg, {}, tmp_path / "b")
+    assert "\n" not in str(refused.value) and client.get_run(previous.info.run_id).info.status == "FAILED"

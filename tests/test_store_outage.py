@@ -1,0 +1,232 @@
+"""End to end, the store: metrics land on time, many jobs at once, and a store that is unreachable,
+unwritable or stops answering mid-run loses nothing."""
+
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import mlflow
+import pytest
+from mlflow.artifacts import list_artifacts
+
+from daqn import pipeline
+from daqn.errors import ConfigError
+from tests.conftest import ROOT, free_port, make_cfg, mlflow_server
+from tests.jobs import JOB_ON_A_NEW_STORE, RESUMABLE, dqn_run, history, run_cli, store_client, tiny_run
+
+
+class RecordingClient:
+    """An MLflow client that records what reaches the store."""
+
+    def __init__(self):
+        self.batches = []
+
+    def create_run(self, experiment_id, run_name, tags):
+        return type("Created", (), {"info": type("Info", (), {"run_id": "r1"})})()
+
+    def log_batch(self, run_id, metrics=(), params=(), tags=()):
+        self.batches.append([(m.key, m.step) for m in metrics])
+
+
+def test_metrics_reach_the_store_at_every_evaluation_and_within_seconds(monkeypatch):
+    from daqn.tracking import runs
+
+    clock = [100.0]
+    monkeypatch.setattr(runs.time, "monotonic", lambda: clock[0])
+    client = RecordingClient()
+    run = runs.Run(client, "0", "r", {}, flush_seconds=5.0)
+    run.log_metrics({"train/loss": 1.0}, 10)
+    run.log_metrics({"train/loss": 0.9}, 20)
+    assert client.batches == []  # buffered
+    clock[0] += 5.0
+    run.log_metrics({"train/loss": 0.8}, 30)  # the buffer is 5 s old: written
+    assert client.batches == [[("train/loss", 10), ("train/loss", 20), ("train/loss", 30)]]
+    run.log_metrics({"eval/reward": 9.0}, 30)  # an evaluation: written at once
+    assert client.batches[-1] == [("eval/reward", 30)]
+
+
+def test_jobs_that_start_together_on_a_new_store_all_land(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    start = str(time.time() + 15)  # after every interpreter has imported MLflow
+    jobs = [
+        subprocess.Popen([sys.executable, "-c", JOB_ON_A_NEW_STORE, uri, start], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        for _ in range(6)
+    ]
+    errors = [job.communicate(timeout=120)[1] for job in jobs]
+    assert [job.returncode for job in jobs] == [0] * 6, "\n".join(errors)
+    client = mlflow.MlflowClient(uri)
+    runs = client.search_runs([client.get_experiment_by_name("together").experiment_id])
+    assert len(runs) == 6 and {r.info.status for r in runs} == {"FINISHED"}
+
+
+def test_an_unreachable_tracking_server_is_named_in_seconds_before_any_work():
+    start = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"tracking.uri=http://127.0.0.1:9 does not answer .* tracking=local"):
+        pipeline.validate(make_cfg("tracking=server", "tracking.uri=http://127.0.0.1:9"))
+    assert time.perf_counter() - start < 10
+
+
+def test_artifacts_folder_that_an_existing_experiment_ignores_is_refused(store, tmp_path):
+    experiment = f"test-artifacts-{uuid.uuid4().hex[:8]}"
+    store_client(store, experiment, artifacts=str(tmp_path / "first"))
+    store_client(store, experiment, artifacts=str(tmp_path / "first"))  # the same folder: fine
+    with pytest.raises(ConfigError, match="keeps its artifacts at .*first"):
+        store_client(store, experiment, artifacts=str(tmp_path / "second"))
+
+
+def test_eight_parallel_jobs_into_one_new_store_land_every_point(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"  # a store that does not exist yet
+    out = run_cli("-m", "pretrain=none", "seed=range(8)", "hydra/launcher=joblib", "hydra.launcher.n_jobs=8", "threads=1",
+                  "train.steps=100", "train.log_every=10", "eval.every=50", "eval.episodes=3", "agent.warmup=5",
+                  f"tracking.uri={uri}", "tracking.experiment=parallel", f"hydra.sweep.dir={tmp_path / 'sweep'}")  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    client = mlflow.MlflowClient(uri)
+    found = client.search_runs([client.get_experiment_by_name("parallel").experiment_id], "tags.stage = 'dqn'")
+    assert sorted(int(r.data.tags["seed"]) for r in found) == list(range(8)) and {r.info.status for r in found} == {"FINISHED"}
+    for run in found:  # every point of every job: 10 training windows, evaluations at 0, 50 and 100
+        assert [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")] == list(range(10, 101, 10))
+        assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == [0, 50, 100]
+
+
+def test_an_unwritable_store_or_artifact_folder_is_refused_before_any_work(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")  # nothing can be written below a file, whoever runs the test
+    with pytest.raises(ConfigError, match="the MLflow store's folder .*a-file.* is not writable"):
+        pipeline.validate(make_cfg(f"tracking.uri=sqlite:///{blocker / 'mlflow.db'}"))
+    with pytest.raises(ConfigError, match=r"the artifact folder \(tracking.artifacts\) .*a-file.* is not writable"):
+        pipeline.validate(make_cfg(f"tracking.uri=sqlite:///{tmp_path / 'mlflow.db'}", f"tracking.artifacts={blocker / 'art'}"))
+    assert not (tmp_path / "mlflow.db").exists()  # refused before the store was even created
+
+
+def test_a_store_that_stops_answering_before_a_run_exists_says_where_the_jobs_files_are(store, monkeypatch, tmp_path):
+    from mlflow.exceptions import MlflowException
+
+    def unreachable(self, *args, **kwargs):
+        raise MlflowException("API request to http://tracking:5000 failed: connection refused")
+
+    monkeypatch.setattr(pipeline, "_output_dir", lambda: tmp_path)
+    monkeypatch.setattr(mlflow.MlflowClient, "create_run", unreachable)
+    with pytest.raises(RuntimeError, match=r"stopped accepting .* kept in .* resumes from the last uploaded"):
+        tiny_run(store, "pretrain=none")
+
+
+def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes_the_run(store, monkeypatch, tmp_path):
+    """The store refuses every write from the job's fourth metrics batch on: the job still trains to
+    the end, keeps the rest in a journal, and the upload makes the run what an uninterrupted one is."""
+    from mlflow.exceptions import MlflowException
+
+    from daqn.commands import upload
+    from daqn.tracking.offline import StoreOutage
+
+    batches, original = [], mlflow.MlflowClient.log_batch
+
+    def failing_after_three(self, run_id, metrics=(), **kwargs):
+        batches.append(len(metrics))
+        if len([b for b in batches if b]) > 3:
+            raise MlflowException("API request to http://tracking:5000 failed: connection refused")
+        return original(self, run_id, metrics=metrics, **kwargs)
+
+    def refused(self, *args, **kwargs):
+        raise MlflowException("API request to http://tracking:5000 failed: connection refused")
+
+    overrides = ["pretrain=none", "train.steps=600", "train.log_every=50", "eval.every=200", "train.checkpoint_every=200"]
+    monkeypatch.setattr(pipeline, "_output_dir", lambda: tmp_path)
+    monkeypatch.setattr(mlflow.MlflowClient, "log_batch", failing_after_three)
+    monkeypatch.setattr(mlflow.MlflowClient, "set_terminated", refused)
+    with pytest.raises(
+        StoreOutage, match=r"stopped answering during run .* python -m daqn.commands.upload .*mlflow-offline-"
+    ) as outage:
+        tiny_run(store, *overrides, "tracking.experiment=offline")
+    monkeypatch.undo()
+    client = mlflow.MlflowClient(store)
+    run_id = dqn_run(client, "offline").info.run_id
+    assert client.get_run(run_id).info.status == "RUNNING" and f"mlflow-offline-{run_id}" in str(outage.value)
+    journal = tmp_path / f"mlflow-offline-{run_id}"
+    assert {p.name for p in (journal / "artifacts").iterdir()} >= {"checkpoint.pt", "qnetwork.pt"}
+    assert (journal / "metrics.jsonl").read_text().count("eval/reward") >= 1  # the store missed evaluations
+
+    assert upload.main([str(tmp_path)]) == 0
+    assert upload.main([str(tmp_path)]) == 0  # a repeated upload adds nothing
+    uploaded = client.get_run(run_id)
+    assert uploaded.info.status == "FINISHED" and len(uploaded.outputs.model_outputs) == 1  # the policy model too
+    assert {a.path for a in list_artifacts(run_id=run_id, tracking_uri=store)} >= {"checkpoint.pt", "qnetwork.pt", "config.yaml"}
+    result, _ = tiny_run(store, *overrides, "tracking.experiment=online")
+    assert history(client, run_id) == history(client, result["run_id"])
+
+
+def test_a_stale_journal_never_moves_a_finished_run_back_nor_replaces_its_newer_checkpoint(store, tmp_path):
+    """A job went offline and was killed; a rerun finished the run; the old journal is uploaded later."""
+    from daqn.commands import upload
+    from daqn.tracking import manifest
+    from daqn.tracking.offline import Journal
+
+    client = mlflow.MlflowClient(store)
+    experiment = client.create_experiment(f"stale-{uuid.uuid4().hex[:8]}")
+    run_id = client.create_run(experiment, tags={"stage": "dqn"}).info.run_id
+    final = tmp_path / "final"
+    final.mkdir()
+    (final / manifest.CHECKPOINT).write_bytes(b"the final checkpoint")
+    for path in (final / manifest.CHECKPOINT, manifest.write(final / manifest.CHECKPOINT, 600)):
+        client.log_artifact(run_id, str(path))
+    client.log_metric(run_id, "eval/reward", 50.0, step=600)
+    client.set_terminated(run_id, "FINISHED")
+
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / manifest.CHECKPOINT).write_bytes(b"an older checkpoint")
+    journal = Journal.start(tmp_path / f"mlflow-offline-{run_id}", run_id, store, "connection refused")
+    for path in (old / manifest.CHECKPOINT, manifest.write(old / manifest.CHECKPOINT, 200)):
+        journal.log_artifact(path, None)
+    journal.log_metrics([mlflow.entities.Metric("eval/reward", 20.0, 0, 200)])  # before the rerun's points: its own
+    assert upload.main([str(journal.folder)]) == 0
+    after = client.get_run(run_id)
+    assert after.info.status == "FINISHED"
+    assert (
+        Path(client.download_artifacts(run_id, manifest.CHECKPOINT, str(tmp_path / "d"))).read_bytes() == b"the final checkpoint"
+    )
+    assert [(m.step, m.value) for m in client.get_metric_history(run_id, "eval/reward")] == [(600, 50.0)]
+
+
+def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_completes_the_run(tmp_path):
+    """A real `mlflow server`, killed while a job trains: the job trains on, ends with the upload command
+    (exit 3), and that command, once a server answers again, completes the run point for point."""
+    port, experiment = free_port(), "server-outage"
+    command = [sys.executable, "run.py", *RESUMABLE, "tracking=server", f"tracking.uri=http://127.0.0.1:{port}",
+               f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
+    with mlflow_server(tmp_path, port) as uri:
+        client = mlflow.MlflowClient(uri)
+        job = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        seen = 0
+        while job.poll() is None and seen < 500:
+            run = client.get_experiment_by_name(experiment) and dqn_run(client, experiment)
+            if run is not None:
+                seen = max([m.step for m in client.get_metric_history(run.info.run_id, "train/updates")], default=0)
+            time.sleep(0.1)
+        assert job.poll() is None, f"the job ended before the server went: {job.stderr.read()[-2000:]}"
+        run_id = run.info.run_id
+    killed = time.monotonic()
+    _, stderr = job.communicate(timeout=300)
+    print(f"server killed at step {seen}; the job ended {time.monotonic() - killed:.1f} s later")
+    assert job.returncode == 3, stderr[-3000:]
+    assert f"stopped answering during run {run_id}" in stderr and "python -m daqn.commands.upload" in stderr
+    journal = stderr.split("python -m daqn.commands.upload ")[1].split()[0]
+
+    with mlflow_server(tmp_path, port) as uri:  # the same store, back again
+        client = mlflow.MlflowClient(uri)
+        assert client.get_run(run_id).info.status == "RUNNING"
+        sent = subprocess.run([sys.executable, "-m", "daqn.commands.upload", journal], cwd=ROOT, capture_output=True, text=True,
+                              timeout=300)  # fmt: skip
+        assert sent.returncode == 0 and f"run {run_id}: " in sent.stdout, sent.stdout + sent.stderr
+        assert client.get_run(run_id).info.status == "FINISHED"
+        steps = {k: [m.step for m in client.get_metric_history(run_id, k)] for k in ("train/loss", "eval/reward")}
+        assert steps == {"train/loss": list(range(50, 3001, 50)), "eval/reward": list(range(0, 3001, 250))}
+        assert {a.path for a in client.list_artifacts(run_id)} >= {"checkpoint.pt", "qnetwork.pt", "config.yaml"}
+
+
+def test_system_metrics_are_one_switch_away(store):
+    sampled, client = tiny_run(store, "pretrain=none", "tracking.system_metrics=true", "tracking.system_metrics_every=0.1")
+    plain, _ = tiny_run(store, "pretrain=none")
+    assert "system/cpu_utilization_percentage" in client.get_run(sampled["run_id"]).data.metrics
+    assert not any(k.startswith("system/") for k in client.get_run(plain["run_id"]).data.metrics)

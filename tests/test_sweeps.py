@@ -1,0 +1,172 @@
+"""End to end, a study: multiruns under one parent run, failing and reused jobs, killed sweeps adopted again."""
+
+import json
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import mlflow
+import numpy as np
+import pytest
+
+from analysis import stats, verdict
+from daqn.study import record, sweep_run
+from daqn.tracking import sweep, ui
+from tests.conftest import ROOT, TINY, make_cfg
+from tests.jobs import (
+    alive,
+    run_cli,
+    workers_of,
+)
+
+
+def test_multirun_sweep_puts_every_job_under_one_parent_run_and_counts_the_jobs_it_reused(store, tmp_path):
+    experiment = f"test-sweep-{uuid.uuid4().hex[:8]}"
+    common = ["env=cartpole", "pretrain=none", *TINY, f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    earlier = run_cli(*common, "seed=0", "semantics=keras_rl", f"hydra.run.dir={tmp_path / 'single'}")
+    assert earlier.returncode == 0, earlier.stderr[-3000:]
+    out = run_cli(*common, "-m", "seed=0,1", "semantics=keras_rl,standard", f"hydra.sweep.dir={tmp_path}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "already finished" in out.stdout  # the earlier job: found, not run again
+    client = mlflow.MlflowClient(store)
+    runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    parents = [r for r in runs if r.data.tags.get("stage") == "sweep"]
+    children = [r for r in runs if r.data.tags.get("stage") == "dqn"]
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    parent = parents[0]
+    assert sorted(r.info.run_name for r in children) == ["dqn-seed0", "dqn-seed0", "dqn-seed1", "dqn-seed1"]
+    # every job's run is a member, the reused one too, labelled as this sweep labels its variant
+    member, label = sweep.member_tag(parent.info.run_id), sweep.variant_tag(parent.info.run_id)
+    assert all(r.data.tags.get(member) == "member" for r in children)
+    assert sorted(r.data.tags[label] for r in children) == sorted(["dqn[semantics=keras_rl]", "dqn[semantics=standard]"] * 2)
+    jobs = sorted(v.split()[1] for k, v in parent.data.tags.items() if k.startswith("job."))
+    assert jobs == ["ran", "ran", "ran", "reused"]
+    # the method stays derived; what the sweep varies besides seeds labels the variant the analysis groups by
+    assert {r.data.tags["method"] for r in children} == {"dqn"}
+    ran_here = [r for r in children if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id]
+    assert len(ran_here) == 3 and {r.data.tags["sweep_id"] for r in ran_here} == {parent.data.tags["sweep_id"]}
+    assert "Open it with: mlflow ui --backend-store-uri" in out.stdout and "workflowType=machine_learning" in out.stdout
+    # every line a job writes says which job wrote it
+    job_lines = [line for line in out.stdout.splitlines() if "DQN step 40" in line]
+    assert len(job_lines) == 3 and all(line.startswith("[job #") for line in job_lines)
+
+    # the parent carries the study: the verdict first, overrides as params, the analysis, per-variant summaries
+    assert parent.data.params["seed"] == "0,1" and parent.data.params["semantics"] == "keras_rl,standard"
+    assert parent.data.params["train.steps"] == "40"
+    description = parent.data.tags[ui.DESCRIPTION]
+    assert description.startswith("_2 protocols, each compared on its own") and "**Verdict**" in description
+    assert "`seed` over 0,1, `semantics` over keras_rl,standard" in description
+    assert {a.path for a in client.list_artifacts(parent.info.run_id, "analysis")} >= {
+        "analysis/curves-" + children[0].data.tags["protocol"][:8] + ".png",
+        "analysis/verdict.md",
+        "analysis/results.md",
+        "analysis/results.csv",
+    }
+    for variant in ("dqn[semantics=keras_rl]", "dqn[semantics=standard]"):
+        name = verdict.metric_name(variant)
+        assert parent.data.metrics[f"{name}/seeds"] == 2  # the reused seed counts
+        finals = [r.data.metrics["eval/reward"] for r in children if r.data.tags[label] == variant]
+        rounded = round(np.mean(finals), stats.decimals(float("nan"), np.mean(finals)))  # 2 seeds: no interval
+        assert parent.data.metrics[f"{name}/eval/reward"] == pytest.approx(rounded)
+    assert "the sweep's parent run, " in out.stdout and "**Verdict**" in out.stdout
+    # the experiment opens as a runs table, with a saved view comparing methods, linked from its description
+    experiment = client.get_experiment(parent.info.experiment_id)
+    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
+    view = json.loads(experiment.tags[ui.view_tag(record.VIEW_KEY)])
+    assert view["searchFilter"] == "tags.stage = 'dqn' and tags.replicate = 'newest'"
+    assert [key["groupByData"] for key in view["groupBy"]["groupByKeys"]] == ["protocol", "variant"]
+    assert "metrics.`eval/reward`" in view["selectedColumns"]
+    assert ui.experiment_link(experiment.experiment_id, viewStateShareKey=record.VIEW_KEY) in experiment.tags[ui.DESCRIPTION]
+
+
+def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failing_job(store, tmp_path):
+    experiment = f"test-sweepdef-{uuid.uuid4().hex[:8]}"
+    out = run_cli(
+        "-m",
+        "sweeps=cartpole_paper",
+        "seed=0",
+        "agent.lr=0.001,-1",
+        *TINY,
+        f"tracking.uri={store}",
+        f"tracking.experiment={experiment}",
+        f"hydra.sweep.dir={tmp_path}",
+    )
+    assert out.returncode != 0  # the jobs with a negative learning rate fail …
+    client = mlflow.MlflowClient(store)
+    runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    dqn_runs = [r for r in runs if r.data.tags.get("stage") == "dqn"]
+    assert sorted(r.data.tags["method"] for r in dqn_runs) == ["daqn-all", "dqn", "first-layer-all"]  # … the others run …
+    assert {r.info.status for r in dqn_runs} == {"FINISHED"} and {r.data.params["agent.lr"] for r in dqn_runs} == {"0.001"}
+    assert len([r for r in runs if r.data.tags.get("stage") == "autoencoder"]) == 1  # … the refused jobs trained nothing …
+    parent = next(r for r in runs if r.data.tags.get("stage") == "sweep")
+    failures = [v for k, v in parent.data.tags.items() if k.startswith("failed_job.")]
+    assert len(failures) == 3 and all(
+        "agent.lr=-1" in f and "it must not be negative" in f for f in failures
+    )  # … and are recorded
+    assert parent.info.status == "FAILED"
+
+
+def test_the_sweep_parent_callback_outlives_a_store_that_went_away(monkeypatch, caplog):
+    from types import SimpleNamespace
+
+    from mlflow.exceptions import MlflowException
+
+    from daqn.tracking import store, sweep
+
+    def gone(*args, **kwargs):
+        raise MlflowException("API request to http://tracking:5000 failed: connection refused")
+
+    monkeypatch.setattr(sweep, "job_context", lambda cfg: sweep.JobContext("multirun/x", "parent-id", []))
+    monkeypatch.setattr(store, "client_for", gone)
+    failed = SimpleNamespace(status=SimpleNamespace(name="FAILED"), _return_value=RuntimeError("boom"), overrides=["seed=1"])
+    sweep_run.SweepParentRun().on_job_end(make_cfg(), failed)
+    sweep_run.SweepParentRun._close(SimpleNamespace(get_run=gone), "parent-id", "daqn-cartpole", Path("unused"))
+    assert "could not record the failed job on parent run parent-id" in caplog.text and "RuntimeError: boom" in caplog.text
+    assert "parent run parent-id left RUNNING" in caplog.text
+
+
+def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the_parent(store, tmp_path):
+    experiment = f"test-adopt-{uuid.uuid4().hex[:8]}"
+    client = mlflow.MlflowClient(store)
+    command = [sys.executable, "run.py", "-m", "env=cartpole", "pretrain=none", "seed=0,1", "launch.parallel=2", "threads=1",
+               "train.steps=15000", "train.log_every=50", "eval.every=15000", "eval.episodes=2",
+               f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
+    sweep_job = subprocess.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        found = client.get_experiment_by_name(experiment) and client.search_runs(
+            [client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'"
+        )
+        if found and len(found) == 2 and all("train/loss" in r.data.metrics for r in found):
+            break
+        time.sleep(0.5)
+    workers = workers_of(sweep_job.pid)
+    assert len(workers) == 2
+    sweep_job.kill()  # kill -9 of the sweep: its joblib workers must not train on
+    sweep_job.wait()
+    experiment_id = client.get_experiment_by_name(experiment).experiment_id
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(
+        r.info.status == "RUNNING" for r in client.search_runs([experiment_id], "tags.stage = 'dqn'")
+    ):
+        time.sleep(0.5)
+    assert {r.info.status for r in client.search_runs([experiment_id], "tags.stage = 'dqn'")} == {"KILLED"}
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(map(alive, workers)):
+        time.sleep(0.5)
+    assert not any(map(alive, workers))  # the workers themselves are gone, not only their runs
+
+    parents = client.search_runs([experiment_id], "tags.stage = 'sweep'")
+    assert len(parents) == 1 and parents[0].info.status == "RUNNING"  # as the kill left it
+
+    again = subprocess.run([*command, f"hydra.sweep.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
+                           timeout=300)  # fmt: skip
+    assert again.returncode == 0, again.stderr[-3000:]
+    parents = client.search_runs([experiment_id], "tags.stage = 'sweep'")
+    assert [p.info.run_id for p in parents] == [parents[0].info.run_id] and parents[0].info.status == "FINISHED"
+    assert parents[0].data.metrics["dqn/seeds"] == 2  # the whole analysis, on the adopted parent
+    finished = client.search_runs([experiment_id], "tags.stage = 'dqn' and attributes.status = 'FINISHED'")
+    assert len(finished) == 2 and all(r.data.tags[sweep.member_tag(parents[0].info.run_id)] == "member" for r in finished)
