@@ -61,7 +61,8 @@ def baseline_command(run, seeds: list[int]) -> str:
     kept = [
         o
         for o in run.data.params.get("overrides", "").split()
-        if o.partition("=")[0].lstrip("+~") not in ("seed", "arm", "pretrain", "transfer", "transfer.depth", "transfer.freeze")
+        if o.partition("=")[0].lstrip("+~")
+        not in ("seed", "arm", "pretrain", "objective", "transfer", "transfer.depth", "transfer.freeze")
     ]
     return " ".join(["python run.py", *kept, "pretrain=none", "-m", f"seed={','.join(map(str, sorted(seeds)))}"])
 

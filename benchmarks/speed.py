@@ -36,6 +36,7 @@ import daqn.cli  # noqa: F401  (prepares the configs on import)
 from daqn import envs, optim, paths, pipeline
 from daqn.dqn import learner, loop, replay
 from daqn.nets import QNetwork, evaluating
+from daqn.objectives.ae import AutoEncoding
 
 SECTIONS = ("cartpole", "conv", "ae", "latency", "replay", "sweep")
 CARTPOLE_STEPS = 10_000
@@ -225,7 +226,7 @@ def ae_case(name: str, overrides: list[str], shape: tuple, repeats: int, images:
 
     def fit() -> float:
         start = time.perf_counter()
-        autoencoder.fit(cfg.env.network, corpus, cfg.autoencoder, 0, torch.device("cpu"), lambda m, s: None)
+        autoencoder.fit(AutoEncoding("ae"), cfg.env.network, corpus, cfg.autoencoder, 0, torch.device("cpu"), lambda m, s: None)
         return images / (time.perf_counter() - start)
 
     row(f"auto-encoder pretraining, {name}", timed(fit, repeats), "images/s")

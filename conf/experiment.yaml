@@ -6,6 +6,7 @@ defaults:
   - _self_
   - env: cartpole          # the env file also sets its paper protocol (train.steps, eval.*)
   - pretrain: all
+  - objective: ae           # how the encoder learns without rewards (pretrain.objective): ae | denoising | vae | contrastive
   - transfer: all
   - agent: ${env}          # per-env DQN settings (Hydra "specializing configuration")
   - semantics: keras_rl    # keras_rl (what the paper ran) | standard (the corrected DQN)

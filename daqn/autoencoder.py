@@ -1,4 +1,6 @@
-"""Auto-encoder pretraining: reconstruct the corpus with MSE, then hand over the encoder."""
+"""Pretraining the encoder without rewards: the paper's auto-encoder or another objective
+(daqn.objectives) trained on the corpus, then its encoder handed over; the pretrained model's
+reuse key."""
 
 import functools
 import hashlib
@@ -14,14 +16,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from daqn import optim, paths, torchfile
-from daqn.dense import reconstruction_step_of
 from daqn.errors import ConfigError, number_in
-from daqn.nets import AutoEncoder, initialise
+from daqn.nets import EncoderModel, initialise
+from daqn.objectives import Objective
 from daqn.terminal import Progress
 
 PACKAGE = Path(__file__).resolve().parent
 # The code a trained auto-encoder depends on: its training, the networks and optimisers, the data and the envs.
-CODE = ("autoencoder.py", "corpora.py", "nets/*.py", "dense.py", "optim.py", "data/*.py", "envs/*.py")
+CODE = ("autoencoder.py", "corpora.py", "objectives/*.py", "nets/*.py", "dense.py", "optim.py", "data/*.py", "envs/*.py")
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +58,7 @@ def augment(x: torch.Tensor, aug: DictConfig, generator: torch.Generator) -> tor
 
 
 def fit(
+    objective: Objective,
     network: DictConfig,
     corpus: np.ndarray,
     ae_cfg: DictConfig,
@@ -63,41 +66,52 @@ def fit(
     device: torch.device,
     log_metrics: Callable[[dict, int], None],
     init: str = "keras",
-) -> AutoEncoder:
-    """Train an auto-encoder on `corpus` (observations); logs `ae/loss` per epoch (step = epoch).
+    stride: int | None = None,
+) -> EncoderModel:
+    """Pretrain `objective`'s model on `corpus` (observations; `stride` apart are consecutive ones of a
+    rollout, None: no time order); logs each of the step's terms as `ae/<term>` per epoch (step = epoch).
 
-    With `autoencoder.augment`, each batch is freshly shifted/rotated/flipped and the
-    auto-encoder reconstructs the augmented image. `init` is `semantics.init` (nets.initialise).
+    With `autoencoder.augment`, each batch is freshly shifted/rotated/flipped before the objective
+    sees it. `init` is `semantics.init` (nets.initialise).
     """
     with torch.random.fork_rng(devices=[]):  # leave the caller's RNG stream untouched
         torch.manual_seed(seed)
-        ae = initialise(AutoEncoder(network, corpus.shape[1:]), init).to(device)
-        optimizer = optim.make(ae_cfg.optimizer, ae.parameters(), ae_cfg.lr, where="autoencoder")
-        step = reconstruction_step_of(ae, optimizer)
+        model = initialise(objective.build(network, corpus.shape[1:]), init).to(device)
+        optimizer = optim.make(ae_cfg.optimizer, model.parameters(), ae_cfg.lr, where="autoencoder")
         data = torch.from_numpy(corpus)
+        step = objective.step(model, optimizer, data, stride)
         order = torch.Generator().manual_seed(seed)
-        batches = math.ceil(len(data) / ae_cfg.batch_size)
-        with Progress(ae_cfg.epochs * batches, "auto-encoder", "batches") as progress:
+        anchors = objective.anchors(len(data), stride)
+        batches = math.ceil(anchors / ae_cfg.batch_size)
+        with Progress(ae_cfg.epochs * batches, "pretraining", "batches") as progress:
             for epoch in range(1, ae_cfg.epochs + 1):
-                losses = []
-                for idx in torch.randperm(len(data), generator=order).split(ae_cfg.batch_size):
-                    x = ae.preprocess(data[idx].to(device))
+                terms: dict[str, list[float]] = {}
+                for idx in torch.randperm(anchors, generator=order).split(ae_cfg.batch_size):
+                    x = model.preprocess(data[idx].to(device))
                     if ae_cfg.augment:
                         x = augment(x, ae_cfg.augment, order)
-                    losses.append(step(x))
+                    for term, value in step(x, idx, order).items():
+                        terms.setdefault(term, []).append(value)
                     progress.advance()
-                log_metrics({"ae/loss": float(np.mean(losses))}, epoch)
-                log.info("auto-encoder epoch %d/%d: loss %.5g", epoch, ae_cfg.epochs, np.mean(losses))
-    return ae
+                means = {term: float(np.mean(values)) for term, values in terms.items()}
+                log_metrics({f"ae/{term}": value for term, value in means.items()}, epoch)
+                log.info("%s epoch %d/%d: %s", objective.name, epoch, ae_cfg.epochs,
+                         "  ".join(f"{k} {v:.5g}" for k, v in means.items()))  # fmt: skip
+    return model
 
 
 @torch.no_grad()
-def reconstruction_grid(ae: AutoEncoder, observations: np.ndarray, device: torch.device, scale: int = 2) -> np.ndarray:
-    """Inputs (top row) over their reconstructions (bottom row), as one RGB uint8 image; a stacked
-    observation (Atari) shows its newest frame."""
-    x = ae.preprocess(torch.from_numpy(np.ascontiguousarray(observations)).to(device))
+def picture(objective: Objective, model: EncoderModel, shown: np.ndarray, pool: np.ndarray, device: torch.device,
+            scale: int = 2) -> np.ndarray:  # fmt: skip
+    """The pretraining run's picture as one RGB uint8 image: the inputs (top row) over their
+    reconstructions or, for an objective without a decoder, their nearest neighbours in `pool`
+    (objective.picture); a stacked observation (Atari) shows its newest frame."""
+
+    def preprocessed(observations: np.ndarray) -> torch.Tensor:
+        return model.preprocess(torch.from_numpy(np.ascontiguousarray(observations)).to(device))
+
     rows = []
-    for batch in (x, ae(x)):
+    for batch in objective.picture(model, preprocessed(shown), preprocessed(pool)):
         frames = batch if batch.shape[1] == 3 else batch[:, -1:].expand(-1, 3, -1, -1)
         pixels = (frames.clamp(0, 1) * 255).round().to(torch.uint8).permute(0, 2, 3, 1).cpu().numpy()
         rows.append(np.concatenate(list(pixels), axis=1))
@@ -119,12 +133,14 @@ def corpus_key(cfg: DictConfig, data: dict) -> str:
     """What determines the corpus: the env, the corpus settings, the seed and `data` (corpus_fingerprint).
     Its MLflow data set's digest, and part of the auto-encoder's key."""
     identity = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["env", "pretrain", "seed"]), resolve=True)
+    assert isinstance(identity, dict)
+    identity["pretrain"].pop("objective", None)  # how the encoder learns from the corpus is not the corpus
     return paths.json_digest([identity, data], 16)
 
 
 def cache_key(cfg: DictConfig, data: dict) -> str:
     """Everything that determines a trained auto-encoder, so that reuse never returns a stale one:
-    the env (data and network), corpus, settings, seed and initialisation; the corpus's `data`
+    the env (data and network), corpus, objective and its values, settings, seed and initialisation; the corpus's `data`
     (the env plug-in's corpus_fingerprint: MNIST file, photo folder, generator version); our code;
     and the libraries that compute it."""
     identity = OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"]), resolve=True)
@@ -146,7 +162,8 @@ def cache_key(cfg: DictConfig, data: dict) -> str:
     return paths.json_digest(identity)
 
 
-def load(network: DictConfig, obs_shape: tuple, path: Path, device: torch.device) -> AutoEncoder:
-    ae = AutoEncoder(network, obs_shape).to(device)
-    ae.load_state_dict(torchfile.load(path, "auto-encoder (autoencoder.pt)"))
-    return ae
+def load(objective: Objective, network: DictConfig, obs_shape: tuple, path: Path, device: torch.device) -> EncoderModel:
+    """A pretrained model (its encoder and the objective's head) from its weights file."""
+    model = objective.build(network, obs_shape).to(device)
+    model.load_state_dict(torchfile.load(path, "pretrained model (autoencoder.pt)"))
+    return model

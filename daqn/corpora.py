@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import hydra
 import numpy as np
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from daqn.data import mnist
 from daqn.data.subset import subset
@@ -38,7 +38,11 @@ class Corpus:
 
     @staticmethod
     def of(pretrain: DictConfig) -> "Corpus":
-        corpus = hydra.utils.instantiate(pretrain)
+        """The corpus `pretrain` describes (its `objective` is the objective's: daqn.objectives)."""
+        section = OmegaConf.to_container(pretrain, resolve=True)
+        assert isinstance(section, dict)
+        section.pop("objective", None)
+        corpus = hydra.utils.instantiate(section)
         if not isinstance(corpus, Corpus):
             raise ConfigError(f"pretrain._target_={pretrain.get('_target_')!r} does not build a daqn.corpora.Corpus")
         return corpus
@@ -57,6 +61,10 @@ class Corpus:
     def fingerprint(self, env: EnvPlugin) -> dict:
         """What the corpus reads beyond the config (files, generator versions)."""
         raise NotImplementedError
+
+    def stride(self, env: EnvPlugin) -> int | None:
+        """How far apart two consecutive observations of one rollout lie in the corpus; None: no time order."""
+        return None
 
     def source(self, env: EnvPlugin) -> str:
         """Where it comes from: a path, or how it is made (its MLflow data set's source)."""
@@ -85,6 +93,9 @@ class EnvObservations(Corpus):
 
     def fingerprint(self, env: EnvPlugin) -> dict:
         return env.env_fingerprint()
+
+    def stride(self, env: EnvPlugin) -> int | None:
+        return env.observations_stride(self.name)
 
     def source(self, env: EnvPlugin) -> str:
         return env.observations_source(self.name)

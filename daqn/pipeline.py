@@ -34,7 +34,8 @@ from daqn.dqn import explore, loop
 from daqn.dqn import replay as replays
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, boolean, non_negative_int, number_in, positive_int, positive_number
-from daqn.nets import AutoEncoder, QNetwork, initialise
+from daqn.nets import EncoderModel, QNetwork, initialise
+from daqn.objectives import Objective
 from daqn.policy import mlflow_model
 from daqn.policy.files import save_policy
 from daqn.study import record
@@ -43,6 +44,7 @@ from daqn.tracking import claim, provenance, runs, store, sweep, ui
 from daqn.transfer import Transfer
 
 log = logging.getLogger(__name__)
+POOL = 256  # corpus observations a pretraining picture's nearest neighbours are drawn from
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,6 +54,7 @@ class Job:
     cfg: DictConfig
     plugin: EnvPlugin
     corpus: Corpus
+    objective: Objective  # how the encoder learns from the corpus (unused without one)
     names: Names
     data: dict  # what it reads beyond its config (resume.data_fingerprint): part of its identity
     key: str  # its identity (resume.run_key): how the same command finds this run again
@@ -59,13 +62,13 @@ class Job:
     device: torch.device
 
 
-def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvPlugin, Corpus]:
+def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvPlugin, Corpus, Objective]:
     """Fail before any work on a config that cannot run, naming the valid choices; return the env's
-    plug-in and the corpus. `reference`: the config the same group choices compose to
+    plug-in, the corpus and the objective. `reference`: the config the same group choices compose to
     (daqn.config_check), inside a Hydra job its own."""
     config_check.check(cfg, reference if reference is not None else config_check.reference())
     plugin = envs.plugin(cfg.env)
-    corpus = Corpus.of(cfg.pretrain)
+    corpus, objective = Corpus.of(cfg.pretrain), Objective.of(cfg.pretrain.objective)
     corpus.check(plugin)
     plugin.check(cfg.eval)
     semantics.check(cfg.semantics)
@@ -77,6 +80,7 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
     _check_agent(cfg.agent)
     if corpus.pretrains:
         _check_autoencoder(cfg.autoencoder)
+        objective.check()
     for key in ("max_episode_steps", "collect_envs"):
         if key in cfg.env:
             positive_int(cfg.env[key], f"env.{key}")
@@ -84,7 +88,7 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
         raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
     store.check_reachable(cfg.tracking.uri)
     store.check_writable(cfg.tracking)
-    return plugin, corpus
+    return plugin, corpus, objective
 
 
 def _check_training(train: DictConfig, evaluation: DictConfig) -> None:
@@ -127,13 +131,15 @@ def _output_dir() -> Path:
 
 
 def plan(cfg: DictConfig, out: Path) -> Job:
-    plugin, corpus = validate(cfg)
+    plugin, corpus, objective = validate(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     swept = sweep.job_context(cfg).swept
-    names = Names.of(corpus.name, cfg.transfer.depth, cfg.seed, swept, provenance.hydra_overrides())
+    shown_objective = objective.name if corpus.pretrains and not objective.is_default else None
+    names = Names.of(corpus.name, cfg.transfer.depth, cfg.seed, swept, provenance.hydra_overrides(), shown_objective)
     data = resume.data_fingerprint(plugin, corpus)
-    return Job(cfg, plugin, corpus, names, data, resume.run_key(cfg, data), out, torch.device(cfg.device))
+    key = resume.run_key(cfg, data)
+    return Job(cfg, plugin, corpus, objective, names, data, key, out, torch.device(cfg.device))
 
 
 def initial_qnetwork(network: DictConfig, init: str, seed: int, game: gym.Env) -> QNetwork:
@@ -154,7 +160,7 @@ def build(job: Job) -> tuple[gym.Env, QNetwork, Transfer]:
     qnet = initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, game).to(job.device)
     transfer = Transfer.of(cfg.transfer, qnet.encoder)
     if job.corpus.pretrains:
-        AutoEncoder(cfg.env.network, qnet.obs_shape)
+        job.objective.build(cfg.env.network, qnet.obs_shape)  # one whose head cannot be built on this encoder
     return game, qnet, transfer
 
 
@@ -174,7 +180,8 @@ def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, st
     )
 
     def start() -> runs.Run:
-        run = record.start(cfg, "autoencoder", f"ae-{corpus.name}-seed{cfg.seed}", {"ae_key": key} | claim.claimant(), job.out)
+        tags = {"ae_key": key, "objective": job.objective.name} | claim.claimant()
+        run = record.start(cfg, "autoencoder", f"{_pretraining_name(job)}-seed{cfg.seed}", tags, job.out)
         record.describe(run, cfg, _autoencoder_notes(job, run, key, corpus_data, len(qnet.obs_shape) == 3))
         return run
 
@@ -185,7 +192,7 @@ def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, st
         reused, run = None, start()
     if reused:
         weights = store.download(reused, "autoencoder.pt", job.out, cfg.tracking.uri)
-        ae = autoencoder.load(cfg.env.network, qnet.obs_shape, weights, job.device)
+        ae = autoencoder.load(job.objective, cfg.env.network, qnet.obs_shape, weights, job.device)
         log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
     else:
         assert run is not None
@@ -199,8 +206,13 @@ def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, st
     return lineage, dataclasses.replace(corpus_data, context="pretraining")
 
 
-def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[AutoEncoder, datasets.Record]:
-    """Train the auto-encoder in its own MLflow run: its corpus, params, loss curve, weights and reconstructions."""
+def _pretraining_name(job: Job) -> str:
+    """`ae-all` for the paper's auto-encoder, `vae-all` (the objective's name) for another."""
+    return f"{job.objective.name}-{job.corpus.name}"
+
+
+def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[EncoderModel, datasets.Record]:
+    """Pretrain in its own MLflow run: its corpus, params, loss curves, weights and a picture of what it learnt."""
     cfg = job.cfg
     with run, claim.Heartbeat(run):
         with stopwatch.stage("data"):
@@ -211,14 +223,15 @@ def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> t
         run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
         with stopwatch.stage("auto-encoder"):
             ae = autoencoder.fit(
-                cfg.env.network, observations, cfg.autoencoder, cfg.seed, job.device, run.log_metrics, cfg.semantics.init
-            )
+                job.objective, cfg.env.network, observations, cfg.autoencoder, cfg.seed, job.device, run.log_metrics,
+                cfg.semantics.init, job.corpus.stride(job.plugin),
+            )  # fmt: skip
         torchfile.save(ae.state_dict(), job.out / "autoencoder.pt", "auto-encoder")
         run.log_artifact(job.out / "autoencoder.pt")
         shown = job.plugin.reconstruction_inputs(observations)
         if shown is not None:
-            grid = autoencoder.reconstruction_grid(ae, shown, job.device)
-            run.log_artifact(save_png(grid, job.out / "reconstructions.png"))
+            grid = autoencoder.picture(job.objective, ae, shown, observations[:POOL], job.device)
+            run.log_artifact(save_png(grid, job.out / f"{job.objective.shows()}.png"))
     return ae, corpus_data
 
 
@@ -226,10 +239,12 @@ def _autoencoder_notes(job: Job, run: runs.Run, key: str, corpus_data: datasets.
     cfg = job.cfg
     used_by = ui.experiment_link(run.experiment_id, searchFilter=f"tags.pretrain_run_id = '{run.id}'")
     return {
-        "auto-encoder": f"corpus **{job.corpus.name}** of {cfg.env.name}, seed {cfg.seed}, "
-        f"{cfg.autoencoder.epochs} epochs; reuse key `{key}`",
+        "auto-encoder": f"objective **{job.objective.name}** on corpus **{job.corpus.name}** of {cfg.env.name}, "
+        f"seed {cfg.seed}, {cfg.autoencoder.epochs} epochs; reuse key `{key}`",
         "data": f"`{corpus_data.name}` ({corpus_data.source}), digest `{corpus_data.digest}`",
-        "reconstructions": "`reconstructions.png`: inputs (top) over their reconstructions (bottom)" if images else "",
+        job.objective.shows(): f"`{job.objective.shows()}.png`: inputs (top) over their {job.objective.shows()} (bottom)"
+        if images
+        else "",
         "used by": f"[the DQN runs that took its encoder]({used_by})",
     }
 
@@ -263,6 +278,7 @@ def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run
         lineage, corpus_data = pretrain(job, qnet, transfer)
         data.append(corpus_data)
     tags = lineage | {
+        "objective": job.objective.name if job.corpus.pretrains else "none",
         "semantics": semantics.label(cfg.semantics),
         "run_key": job.key,
         "protocol": resume.protocol_key(cfg, job.data),

@@ -14,6 +14,7 @@ from daqn import autoencoder, resume, torchfile
 from daqn.data import mnist
 from daqn.errors import ConfigError
 from daqn.nets import QNetwork
+from daqn.objectives.ae import AutoEncoding
 from daqn.policy.files import load_policy, save_policy
 from tests.conftest import make_cfg
 
@@ -47,8 +48,14 @@ def test_a_qnetwork_with_a_payload_is_refused_and_inert(tmp_path, marker):
 
 def test_an_auto_encoder_with_a_payload_is_refused_and_inert(tmp_path, marker):
     cfg = make_cfg()
-    with pytest.raises(torchfile.UnreadableFile, match="autoencoder.pt is not an? auto-encoder"):
-        autoencoder.load(cfg.env.network, (4,), plant(tmp_path / "autoencoder.pt", marker, lambda p: p), torch.device("cpu"))
+    with pytest.raises(torchfile.UnreadableFile, match="autoencoder.pt is not an? pretrained model"):
+        autoencoder.load(
+            AutoEncoding("ae"),
+            cfg.env.network,
+            (4,),
+            plant(tmp_path / "autoencoder.pt", marker, lambda p: p),
+            torch.device("cpu"),
+        )
 
 
 def test_a_checkpoint_with_a_payload_in_a_running_runs_store_is_refused_and_inert(store, tmp_path, marker):

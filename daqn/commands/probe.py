@@ -19,6 +19,7 @@ scene pixels a classic skin-colour detector accepts), since real cameras show no
 Writes probe.md and filters.png to probe.out.
 """
 
+import math
 from pathlib import Path
 
 import cv2
@@ -28,18 +29,19 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from daqn import autoencoder, envs
+from daqn import autoencoder, envs, paths
 from daqn.cli import hydra_app
 from daqn.corpora import Corpus
 from daqn.data import imageset, synthetic
 from daqn.data.classes import HANDS
 from daqn.data.contact_sheet import save_png
 from daqn.errors import ConfigError
-from daqn.nets import AutoEncoder, initialise
+from daqn.nets import AutoEncoder, EncoderModel, initialise
+from daqn.objectives import Objective
 
 
 @torch.no_grad()
-def features(encoder: torch.nn.Module, ae: AutoEncoder, x: np.ndarray, batch: int = 256) -> torch.Tensor:
+def features(encoder: torch.nn.Module, ae: EncoderModel, x: np.ndarray, batch: int = 256) -> torch.Tensor:
     return torch.cat([encoder(ae.preprocess(torch.from_numpy(np.asarray(x[i : i + batch])))) for i in range(0, len(x), batch)])
 
 
@@ -66,24 +68,34 @@ def edge_coherence(conv_weight: torch.Tensor) -> float:
     return float(np.mean(values))
 
 
-def trained_autoencoder(cfg: DictConfig, corpus: str) -> AutoEncoder:
+OBJECTIVES = tuple(sorted(p.stem for p in (paths.CONF / "objective").glob("*.yaml")))  # conf/objective/
+
+
+def pretrained(cfg: DictConfig, corpus: str) -> EncoderModel:
+    """The model a DAQN run of this config would pretrain (`none`: the random encoder a DQN starts from)."""
     shape = (cfg.env.image_size, cfg.env.image_size, 3)
+    objective = Objective.of(cfg.pretrain.objective)
     if corpus == "none":
         torch.manual_seed(cfg.seed)
         return initialise(AutoEncoder(cfg.env.network, shape), cfg.semantics.init)
-    data = Corpus.of(cfg.pretrain).observations(envs.plugin(cfg.env), cfg.seed)
-    print(f"  training the auto-encoder on {len(data)} {corpus} images for {cfg.autoencoder.epochs} epochs", flush=True)
+    plugin, source = envs.plugin(cfg.env), Corpus.of(cfg.pretrain)
+    data = source.observations(plugin, cfg.seed)
+    print(f"  pretraining ({objective.name}) on {len(data)} {corpus} images for {cfg.autoencoder.epochs} epochs", flush=True)
     return autoencoder.fit(
-        cfg.env.network, data, cfg.autoencoder, cfg.seed, torch.device("cpu"), lambda m, s: None, cfg.semantics.init
-    )
+        objective, cfg.env.network, data, cfg.autoencoder, cfg.seed, torch.device("cpu"), lambda m, s: None,
+        cfg.semantics.init, source.stride(plugin),
+    )  # fmt: skip
 
 
-def measure(ae: AutoEncoder, image_set: imageset.ImageSet) -> dict[str, float]:
+def measure(ae: EncoderModel, image_set: imageset.ImageSet) -> dict[str, float]:
+    """Read-out, filters and features of a pretrained encoder; the reconstruction error where it has a decoder."""
     (train_x, train_y), (test_x, test_y) = image_set.split("train", HANDS), image_set.split("test", HANDS)
     ae.eval()
-    with torch.no_grad():
-        x = ae.preprocess(torch.from_numpy(np.asarray(test_x)))
-        recon = float(torch.nn.functional.mse_loss(ae(x), x))
+    recon = math.nan
+    if isinstance(ae, AutoEncoder):
+        with torch.no_grad():
+            x = ae.preprocess(torch.from_numpy(np.asarray(test_x)))
+            recon = float(torch.nn.functional.mse_loss(ae(x), x))
     first_conv = next(m for m in ae.encoder.modules() if isinstance(m, torch.nn.Conv2d))
     test_f = features(ae.encoder, ae, test_x)
     return {
@@ -144,10 +156,12 @@ def filter_sheet(filters: dict[str, torch.Tensor], path: Path, scale: int = 6) -
     return save_png(np.concatenate(rows, axis=0), path)
 
 
-def for_corpus(corpus: str) -> DictConfig:
-    """This command's config with `pretrain=<corpus>`: each corpus is measured as a DAQN run would pretrain on it."""
-    overrides = [o for o in HydraConfig.get().overrides.task if not o.lstrip("+~").startswith("pretrain=")]
-    return hydra.compose(config_name="probe", overrides=[*overrides, f"pretrain={corpus}"])
+def for_pair(corpus: str, objective: str) -> DictConfig:
+    """This command's config with `pretrain=<corpus> objective=<objective>`: each is measured as a DAQN
+    run would pretrain it."""
+    chosen = ("pretrain=", "objective=")
+    overrides = [o for o in HydraConfig.get().overrides.task if not o.lstrip("+~").startswith(chosen)]
+    return hydra.compose(config_name="probe", overrides=[*overrides, f"pretrain={corpus}", f"objective={objective}"])
 
 
 def run(probe_cfg: DictConfig) -> dict[str, dict[str, float]]:
@@ -157,19 +171,24 @@ def run(probe_cfg: DictConfig) -> dict[str, dict[str, float]]:
     out = Path(probe_cfg.probe.out)
     out.mkdir(parents=True, exist_ok=True)
 
+    objectives = list(probe_cfg.probe.objectives)
+    if unknown := sorted(set(objectives) - set(OBJECTIVES)):
+        raise ConfigError(f"probe.objectives has {', '.join(unknown)}; valid: {', '.join(OBJECTIVES)}")
+    pairs = [(c, o) for c in chosen for o in (objectives if c != "none" else objectives[:1])]
     results, filters = {}, {}
-    for corpus in chosen:
-        cfg = for_corpus(corpus)
+    for corpus, objective in pairs:
+        cfg = for_pair(corpus, objective)
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
-        print(f"{corpus}:", flush=True)
-        ae = trained_autoencoder(cfg, corpus)
-        results[corpus] = measure(ae, imageset.for_env(cfg.env))
-        filters[corpus] = next(m for m in ae.encoder.modules() if isinstance(m, torch.nn.Conv2d)).weight
-        print("  " + ", ".join(f"{k}={v:.4f}" for k, v in results[corpus].items()), flush=True)
+        label = corpus if corpus == "none" or objective == "ae" else f"{corpus}+{objective}"
+        print(f"{label}:", flush=True)
+        model = pretrained(cfg, corpus)
+        results[label] = measure(model, imageset.for_env(cfg.env))
+        filters[label] = next(m for m in model.encoder.modules() if isinstance(m, torch.nn.Conv2d)).weight
+        print("  " + ", ".join(f"{k}={v:.4f}" for k, v in results[label].items()), flush=True)
 
     lines = [
-        "| corpus | recon MSE on test hands | linear-probe accuracy (3 hands) | first-layer edge coherence "
+        "| corpus (+objective) | recon MSE on test hands | linear-probe accuracy (3 hands) | first-layer edge coherence "
         "| feature norm | active units |",
         "|---|---|---|---|---|---|",
     ]

@@ -54,6 +54,11 @@ class EnvPlugin:
         finally:
             vec.close()
 
+    def observations_stride(self, corpus: str) -> int | None:
+        """How far apart consecutive observations of one rollout lie in `observations`: the vector envs
+        step together, so an env's next observation is `collect_envs` further on. None: no time order."""
+        return int(self.env.collect_envs)
+
     def observations_source(self, corpus: str) -> str:
         """How the env's corpus `corpus` is made (its MLflow data set's source)."""
         return f"random-policy steps of {self.env.id}"

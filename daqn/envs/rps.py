@@ -145,6 +145,9 @@ class RockPaperScissors(EnvPlugin):
             raise ConfigError(f"pretrain={corpus}: the image set has no training images of {', '.join(classes)}")
         return subset(images, samples, seed)
 
+    def observations_stride(self, corpus: str) -> int | None:
+        return None  # photographs, in no time order
+
     def observations_source(self, corpus: str) -> str:
         classes = "every class" if corpus == "all" else "background"
         return f"{self.image_set().source}: training split, {classes}"

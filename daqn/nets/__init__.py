@@ -3,10 +3,11 @@ their initialisation (networks), and the train/eval mode switch (mode). Their pu
 
 from daqn.nets.layers import build_decoder, build_encoder, input_shape, weighted_layers
 from daqn.nets.mode import evaluating
-from daqn.nets.networks import AutoEncoder, Preprocess, QNetwork, initialise
+from daqn.nets.networks import AutoEncoder, EncoderModel, Preprocess, QNetwork, initialise
 
 __all__ = [
     "AutoEncoder",
+    "EncoderModel",
     "Preprocess",
     "QNetwork",
     "build_decoder",

@@ -30,30 +30,37 @@ class Preprocess(nn.Module):
         return x * self.scale if self.scale != 1.0 else x
 
 
-class QNetwork(nn.Module):
+class EncoderModel(nn.Module):
+    """A network around the shared encoder built from `env.network` (its input's preprocessing first):
+    the Q-network, and every pretraining model, whose encoder transfer copies."""
+
+    def __init__(self, network: DictConfig, obs_shape: Sequence[int]):
+        super().__init__()
+        self.preprocess = Preprocess(obs_shape, network.input_scale)
+        self.encoder, self.shapes = build_encoder(network.encoder, input_shape(obs_shape), network.get("padding", "valid"))
+        if len(self.shapes[-1]) != 1:
+            raise ConfigError(f"the encoder must end in a flat layer for the Q head, got shape {self.shapes[-1]}")
+        self.code_size = int(self.shapes[-1][0])  # the width of what the encoder hands on
+
+
+class QNetwork(EncoderModel):
     """Encoder + a randomly initialised linear head with one output per action."""
 
     def __init__(self, network: DictConfig, obs_shape: Sequence[int], n_actions: int):
-        super().__init__()
+        super().__init__(network, obs_shape)
         self.obs_shape = tuple(obs_shape)
-        self.preprocess = Preprocess(obs_shape, network.input_scale)
-        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape), network.get("padding", "valid"))
-        self.head = nn.Linear(shapes[-1][0], n_actions)
+        self.head = nn.Linear(self.code_size, n_actions)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head(self.encoder(self.preprocess(obs)))
 
 
-class AutoEncoder(nn.Module):
+class AutoEncoder(EncoderModel):
     """The same encoder as the Q-network, with a mirrored decoder that reconstructs its input."""
 
     def __init__(self, network: DictConfig, obs_shape: Sequence[int]):
-        super().__init__()
-        self.preprocess = Preprocess(obs_shape, network.input_scale)
-        self.encoder, shapes = build_encoder(network.encoder, input_shape(obs_shape), network.get("padding", "valid"))
-        if len(shapes[-1]) != 1:
-            raise ConfigError(f"the encoder must end in a flat layer for the Q head, got shape {shapes[-1]}")
-        self.decoder = build_decoder(self.encoder, shapes, network.decoder_output, network.get("decoder", "transposed"))
+        super().__init__(network, obs_shape)
+        self.decoder = build_decoder(self.encoder, self.shapes, network.decoder_output, network.get("decoder", "transposed"))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Reconstruction of an already preprocessed input."""

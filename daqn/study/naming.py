@@ -9,7 +9,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig
 
 # Swept keys a variant label leaves out: the seed axis, and what the method name already says.
-METHOD_KEYS = {"seed", "arm", "pretrain", "transfer", "transfer.depth"}
+METHOD_KEYS = {"seed", "arm", "pretrain", "objective", "transfer", "transfer.depth"}
 
 
 @dataclass(frozen=True)
@@ -23,22 +23,26 @@ class Names:
     transfer: str
 
     @staticmethod
-    def of(corpus: str, depth: int | str, seed: int, swept: list[str], overrides: list[str]) -> "Names":
-        method = method_name(corpus, depth)
+    def of(
+        corpus: str, depth: int | str, seed: int, swept: list[str], overrides: list[str], objective: str | None = None
+    ) -> "Names":
+        method = method_name(corpus, depth, objective)
         variant = variant_name(method, swept, overrides)
         return Names(method, variant, model_name(variant, seed), "none" if corpus == "none" else str(depth))
 
 
-def method_name(corpus: str, depth: int | str) -> str:
+def method_name(corpus: str, depth: int | str, objective: str | None = None) -> str:
     """`dqn` without a corpus; else by what is copied: `daqn-<corpus>` (all layers), `first-layer-<corpus>`
-    (Sandven's), `daqn-<corpus>-depth<n>`."""
+    (Sandven's), `daqn-<corpus>-depth<n>`; an objective other than the paper's auto-encoder is added
+    after a `+` (`daqn-all+contrastive`)."""
     if corpus == "none":
         return "dqn"
+    suffix = f"+{objective}" if objective else ""
     if depth == "all":
-        return f"daqn-{corpus}"
+        return f"daqn-{corpus}{suffix}"
     if depth == 1:
-        return f"first-layer-{corpus}"
-    return f"daqn-{corpus}-depth{depth}"
+        return f"first-layer-{corpus}{suffix}"
+    return f"daqn-{corpus}-depth{depth}{suffix}"
 
 
 def model_name(variant: str, seed: int) -> str:
