@@ -42,10 +42,16 @@ METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
 
 def identity(cfg: DictConfig, data: dict) -> dict:
     """What a run is: its resolved config, less where it is tracked, how and where it is launched,
-    how many threads compute it and whether it resumes; and `data` (data_fingerprint)."""
+    how many threads compute it and whether it resumes; and `data` (data_fingerprint). A run that
+    pretrains nothing (plain DQN) is also the same whatever its pretraining settings say: a sweep of
+    objectives or auto-encoder settings runs its dqn arm once per seed (the others find it finished)."""
     resolved = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(resolved, dict)
-    return {k: v for k, v in resolved.items() if k not in NOT_IDENTITY} | {"data": data}
+    kept = {k: v for k, v in resolved.items() if k not in NOT_IDENTITY}
+    if not Corpus.of(cfg.pretrain).pretrains:
+        kept.pop("autoencoder", None)
+        kept["pretrain"] = {k: v for k, v in kept["pretrain"].items() if k != "objective"}
+    return kept | {"data": data}
 
 
 def _digest(value: object) -> str:

@@ -104,3 +104,15 @@ def test_a_daqn_job_names_and_tags_its_objective_on_both_runs(store, objective):
     assert run.data.tags["objective"] == pretraining.data.tags["objective"] == objective
     assert pretraining.info.run_name == f"{objective}-all-seed0"
     assert "ae/loss" in pretraining.data.metrics
+
+
+def test_plain_dqn_is_one_replicate_whatever_the_pretraining_settings_say():
+    from daqn import resume
+
+    def run_key(*overrides):
+        cfg = make_cfg(*overrides)
+        return resume.run_key(cfg, resume.data_fingerprint(envs.plugin(cfg.env), Corpus.of(cfg.pretrain)))
+
+    dqn = {run_key("pretrain=none", f"objective={o}") for o in OBJECTIVES} | {run_key("pretrain=none", "autoencoder.epochs=3")}
+    assert len(dqn) == 1  # a sweep over objectives runs its dqn arm once per seed
+    assert run_key("pretrain=all", "objective=vae") != run_key("pretrain=all")
