@@ -47,14 +47,18 @@ def test_each_objective_s_loss_falls_on_a_small_random_policy_corpus(objective):
 @pytest.mark.parametrize("objective", ["contrastive", "denoising"])
 def test_image_objectives_learn_from_photos_without_time_order(tmp_path, objective):
     overrides = [*SMALL, f"env.images.cache={tmp_path / 'cache'}", "pretrain=all", f"objective={objective}"]
-    cfg, model, logged = pretrain(*overrides, "pretrain.objective.noise=masking" if objective == "denoising" else "seed=0", epochs=4)
+    if objective == "denoising":
+        overrides.append("pretrain.objective.noise=masking")
+    cfg, _, logged = pretrain(*overrides, epochs=4)
     assert Corpus.of(cfg.pretrain).stride(envs.plugin(cfg.env)) is None  # photographs: augmented positives
     assert logged[-1]["ae/loss"] < logged[0]["ae/loss"]
 
 
 def test_temporal_positives_need_a_corpus_with_time_order(tmp_path):
     with pytest.raises(ConfigError, match="positives=temporal, but this corpus has no time order; valid: auto, augmented"):
-        pretrain(*SMALL, f"env.images.cache={tmp_path / 'cache'}", "objective=contrastive", "pretrain.objective.positives=temporal")
+        pretrain(
+            *SMALL, f"env.images.cache={tmp_path / 'cache'}", "objective=contrastive", "pretrain.objective.positives=temporal"
+        )
 
 
 @pytest.mark.parametrize("objective", OBJECTIVES)
@@ -96,7 +100,9 @@ def test_a_bad_objective_value_is_refused_before_any_work_naming_the_valid_ones(
 @pytest.mark.parametrize("objective", ["vae", "contrastive"])
 def test_a_daqn_job_names_and_tags_its_objective_on_both_runs(store, objective):
     experiment = f"test-objective-{objective}"
-    result = pipeline.run_job(make_cfg(*TINY, f"objective={objective}", f"tracking.uri={store}", f"tracking.experiment={experiment}"))
+    result = pipeline.run_job(
+        make_cfg(*TINY, f"objective={objective}", f"tracking.uri={store}", f"tracking.experiment={experiment}")
+    )
     client = mlflow.MlflowClient(store)
     run = client.get_run(result["run_id"])
     assert result["method"] == f"daqn-all+{objective}" == run.data.tags["method"]
