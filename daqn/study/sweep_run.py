@@ -21,8 +21,7 @@ from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
 from omegaconf import DictConfig
 
 from daqn.study import naming, record
-from daqn.tracking import provenance, store, ui
-from daqn.tracking.sweep import _parent_run, adoptable, job_context, member_filter, sweep_key
+from daqn.tracking import provenance, store, sweep, ui
 
 log = logging.getLogger(__name__)
 
@@ -55,8 +54,8 @@ class SweepParentRun(Callback):
             "overrides": overrides,
         } | provenance.source_tags()
         given = naming.sweep_overrides(config, swept_only=False)
-        tags["sweep_key"] = sweep_key(given)
-        adopted = adoptable(client, experiment_id, tags["sweep_key"])
+        tags["sweep_key"] = sweep.sweep_key(given)
+        adopted = sweep.adoptable(client, experiment_id, tags["sweep_key"])
         if adopted is None:
             run_id = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags).info.run_id
             params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in given.items()]
@@ -69,7 +68,7 @@ class SweepParentRun(Callback):
                     client.delete_tag(run_id, key)
             client.log_batch(run_id, tags=[RunTag(k, v) for k, v in tags.items()])
             client.update_run(run_id, status="RUNNING")
-            _parent_run.cache_clear()
+            sweep.forget_parent_runs()
             log.info("adopting MLflow parent run %s of the same sweep (launched before as %s)", run_id,
                      adopted.data.tags.get("sweep_id"))  # fmt: skip
         # Hydra skips on_multirun_end when a job failed; the parent still gets its report and is closed at exit.
@@ -78,7 +77,7 @@ class SweepParentRun(Callback):
 
     @staticmethod
     def description(config: DictConfig, swept: dict[str, str], experiment_id: str, run_id: str) -> str:
-        members = ui.experiment_link(experiment_id, searchFilter=member_filter(run_id))
+        members = ui.experiment_link(experiment_id, searchFilter=sweep.member_filter(run_id))
         fixed = " ".join(o for o in config.hydra.overrides.task if o.partition("=")[0] not in swept)
         opening = f"_The verdict is written here when the sweep ends._\n{VERDICT_END}\n\n"
         return (
@@ -101,7 +100,7 @@ class SweepParentRun(Callback):
     def on_job_end(self, config: DictConfig, job_return: Any, **kwargs: Any) -> None:
         if job_return.status.name != "FAILED":
             return
-        parent = job_context(config).parent
+        parent = sweep.job_context(config).parent
         if parent:
             # The public `return_value` re-raises the job's exception; `_return_value` holds it.
             error = f"{type(job_return._return_value).__name__}: {job_return._return_value}"

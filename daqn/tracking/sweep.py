@@ -56,6 +56,11 @@ def _parent_run(uri: str, token: str) -> tuple[str | None, list[str]]:
     return found[0].info.run_id, json.loads(found[0].data.tags.get("swept_keys", "[]"))
 
 
+def forget_parent_runs() -> None:
+    """Look the parent runs up again (a sweep adopted its earlier parent)."""
+    _parent_run.cache_clear()
+
+
 def member_tag(parent: str) -> str:
     """The tag a sweep's parent `parent` puts on each of its jobs' DQN runs, whichever sweep ran them."""
     return f"sweep.{parent}"
