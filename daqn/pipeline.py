@@ -182,7 +182,10 @@ def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, st
     def start() -> runs.Run:
         tags = {"ae_key": key, "objective": job.objective.name} | claim.claimant()
         run = record.start(cfg, "autoencoder", f"{_pretraining_name(job)}-seed{cfg.seed}", tags, job.out)
-        record.describe(run, cfg, _autoencoder_notes(job, run, key, corpus_data, len(qnet.obs_shape) == 3))
+        shows = job.objective.shows() if len(qnet.obs_shape) == 3 else None  # vector observations get no picture
+        record.describe(
+            run, cfg, record.pretraining_notes(run, cfg, job.objective.name, job.corpus.name, key, corpus_data, shows)
+        )
         return run
 
     if cfg.autoencoder.reuse:
@@ -235,39 +238,6 @@ def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> t
     return ae, corpus_data
 
 
-def _autoencoder_notes(job: Job, run: runs.Run, key: str, corpus_data: datasets.Record, images: bool) -> dict[str, str]:
-    cfg = job.cfg
-    used_by = ui.experiment_link(run.experiment_id, searchFilter=f"tags.pretrain_run_id = '{run.id}'")
-    return {
-        "auto-encoder": f"objective **{job.objective.name}** on corpus **{job.corpus.name}** of {cfg.env.name}, "
-        f"seed {cfg.seed}, {cfg.autoencoder.epochs} epochs; reuse key `{key}`",
-        "data": f"`{corpus_data.name}` ({corpus_data.source}), digest `{corpus_data.digest}`",
-        job.objective.shows(): f"`{job.objective.shows()}.png`: inputs (top) over their {job.objective.shows()} (bottom)"
-        if images
-        else "",
-        "used by": f"[the DQN runs that took its encoder]({used_by})",
-    }
-
-
-def _dqn_notes(job: Job, run: runs.Run, lineage: dict[str, str], data: list[datasets.Record]) -> dict[str, str]:
-    """The DQN run's description: what it is, where its encoder and data come from, where its model is."""
-    cfg, names = job.cfg, job.names
-    items = {"run": f"**{names.method}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
-    if lineage:
-        reused = " (reused)" if lineage["pretrain_reused"] == "true" else ""
-        items["encoder"] = (
-            f"from [its auto-encoder run]({ui.run_link(run.experiment_id, lineage['pretrain_run_id'])}){reused}; "
-            f"layers copied: {lineage['transferred_layers']}"
-        )
-    else:
-        items["encoder"] = "randomly initialised (no pretraining)"
-    items["data"] = ", ".join(f"`{d.name}` ({d.context}, digest `{d.digest}`)" for d in data) or "the env itself"
-    items["model"] = f"`{names.model}` under Models: `runs:/{run.id}/{names.model}`"
-    view = ui.experiment_link(run.experiment_id, viewStateShareKey=record.VIEW_KEY)
-    items["compare"] = f"[all methods side by side]({view})"
-    return items
-
-
 def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run, list[datasets.Record]]:
     """Pretrain (when the method does), then the DQN run with its lineage, identity and description;
     the data sets it reads."""
@@ -285,7 +255,7 @@ def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run
         "job_folder": str(job.out),  # where a verified copy of its checkpoint is, should the store's be damaged
     }
     run = record.start(cfg, "dqn", f"{job.names.method}-seed{cfg.seed}", tags, job.out, names=job.names)
-    record.describe(run, cfg, _dqn_notes(job, run, lineage, data))
+    record.describe(run, cfg, record.dqn_notes(run, cfg, job.names, lineage, data))
     return run, data
 
 

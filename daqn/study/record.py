@@ -12,6 +12,7 @@ from pathlib import Path
 from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
 from omegaconf import DictConfig
 
+from daqn.data import datasets
 from daqn.study.naming import Names
 from daqn.tracking import provenance, runs, store, sweep, ui
 
@@ -97,3 +98,37 @@ def describe(run: runs.Run, cfg: DictConfig, items: dict[str, str]) -> None:
             "code": f"`{source[MLFLOW_SOURCE_NAME]}` at commit `{source[MLFLOW_GIT_COMMIT][:12]}`",
         }
     )
+
+
+def pretraining_notes(
+    run: runs.Run, cfg: DictConfig, objective: str, corpus: str, key: str, data: datasets.Record, shows: str | None
+) -> dict[str, str]:
+    """A pretraining run's description: what it learnt from, its data, its picture (`shows`, None for
+    vector observations) and the DQN runs that took its encoder."""
+    used_by = ui.experiment_link(run.experiment_id, searchFilter=f"tags.pretrain_run_id = '{run.id}'")
+    return {
+        "auto-encoder": f"objective **{objective}** on corpus **{corpus}** of {cfg.env.name}, "
+        f"seed {cfg.seed}, {cfg.autoencoder.epochs} epochs; reuse key `{key}`",
+        "data": f"`{data.name}` ({data.source}), digest `{data.digest}`",
+        **({shows: f"`{shows}.png`: inputs (top) over their {shows} (bottom)"} if shows else {}),
+        "used by": f"[the DQN runs that took its encoder]({used_by})",
+    }
+
+
+def dqn_notes(
+    run: runs.Run, cfg: DictConfig, names: Names, lineage: dict[str, str], data: list[datasets.Record]
+) -> dict[str, str]:
+    """A DQN run's description: what it is, where its encoder and data come from, where its model is."""
+    items = {"run": f"**{names.method}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
+    if lineage:
+        reused = " (reused)" if lineage["pretrain_reused"] == "true" else ""
+        items["encoder"] = (
+            f"from [its auto-encoder run]({ui.run_link(run.experiment_id, lineage['pretrain_run_id'])}){reused}; "
+            f"layers copied: {lineage['transferred_layers']}"
+        )
+    else:
+        items["encoder"] = "randomly initialised (no pretraining)"
+    items["data"] = ", ".join(f"`{d.name}` ({d.context}, digest `{d.digest}`)" for d in data) or "the env itself"
+    items["model"] = f"`{names.model}` under Models: `runs:/{run.id}/{names.model}`"
+    items["compare"] = f"[all methods side by side]({ui.experiment_link(run.experiment_id, viewStateShareKey=VIEW_KEY)})"
+    return items
