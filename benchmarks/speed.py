@@ -11,6 +11,9 @@ Every figure is a median over `--repeats` runs, with its range. The sections:
   conv      one DQN step (act + sample + update) of the RPS network at 120x120 and 64x64 and the
             Nature network at 88x88x4, batch 32: the project's step against the bare forward,
             backward and optimiser step of the same network on a ready batch
+  precision one DQN step (act + sample + one update) of the RPS network at 120x120 and the Nature network
+            under precision=fp32 and bf16, each as a share of a bare eager fp32 SGD step (forward,
+            backward, step) of the same network on a ready batch of 32, the ratio taken within each round
   ae        auto-encoder pretraining throughput (images/s): RPS with its augmentation, Atari
   latency   one RPS decision at 120x120, as `python -m daqn.camera play` makes and times it
   replay    bytes per stored Atari transition (FrameReplay)
@@ -33,12 +36,12 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 import daqn.cli  # noqa: F401  (prepares the configs on import)
-from daqn import envs, optim, paths, pipeline
+from daqn import envs, optim, paths, pipeline, precision
 from daqn.dqn import learner, loop, replay
 from daqn.nets import QNetwork, evaluating
 from daqn.objectives.ae import AutoEncoding
 
-SECTIONS = ("cartpole", "conv", "ae", "latency", "replay", "sweep")
+SECTIONS = ("cartpole", "conv", "precision", "ae", "latency", "replay", "sweep")
 CARTPOLE_STEPS = 10_000
 MATCHED = ["env=cartpole", "pretrain=none", "semantics=standard", "agent.exploration.kind=eps_greedy", "agent.double_dqn=false",
            "++agent.exploration.eps_start=1.0", "++agent.exploration.eps_end=0.05", "++agent.exploration.eps_steps=1000",
@@ -210,6 +213,67 @@ def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats
     row(f"conv DQN step, {name}: bare (same arithmetic, ready batch)", bare, "ms")
 
 
+def precision_ratios(repeats: int) -> None:
+    for name in ("RPS 120x120", "Breakout 88x88x4"):
+        overrides, shape, stack = CONV[name]
+        precision_case(name, overrides, shape, stack, repeats)
+
+
+def precision_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats: int, calls: int = 30) -> None:
+    cfg = config(*overrides, "pretrain=none", "agent.batch_size=32")
+    n_actions = 4 if stack else 3
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (1001, *shape), dtype=np.uint8)
+    memory = replay.make(1000, shape, np.dtype(np.uint8), "uniform", stack)
+    for i in range(1000):
+        memory.add(frames[i], int(rng.integers(n_actions)), 0.0, frames[i + 1], not stack or i % 200 == 199)
+    device = torch.device("cpu")
+
+    def project(arithmetic: str) -> Callable[[], float]:
+        torch.manual_seed(0)
+        qnet = precision.prepare(QNetwork(cfg.env.network, shape, n_actions), arithmetic)
+        target = copy.deepcopy(qnet).requires_grad_(False)
+        opt = optim.make(cfg.agent.optimizer, qnet.parameters(), cfg.agent.lr, where="agent")
+        forward = precision.forward(arithmetic, device)
+
+        def step() -> float:
+            start = time.perf_counter()
+            for i in range(calls):
+                with torch.no_grad(), evaluating(qnet):
+                    qnet(torch.as_tensor(frames[i], device=device).unsqueeze(0))
+                batch = memory.sample(32, rng, device)
+                learner.update(qnet, target, opt, batch, cfg.agent.gamma, cfg.agent.double_dqn, cfg.agent.delta_clip, None,
+                               forward)  # fmt: skip
+            return (time.perf_counter() - start) / calls * 1000
+
+        return step
+
+    torch.manual_seed(0)
+    bare_net = QNetwork(cfg.env.network, shape, n_actions)
+    sgd = torch.optim.SGD(bare_net.parameters(), lr=0.001)
+    images = torch.rand(32, shape[2], shape[0], shape[1])  # plain NCHW fp32, ready
+    targets = torch.rand(32, n_actions)
+
+    def bare() -> float:
+        """PyTorch as it comes: the same network's forward, MSE, backward and SGD step, fp32, eager."""
+        start = time.perf_counter()
+        for _ in range(calls):
+            loss = torch.nn.functional.mse_loss(bare_net.head(bare_net.encoder(images)), targets)
+            sgd.zero_grad(set_to_none=True)
+            loss.backward()
+            sgd.step()
+        return (time.perf_counter() - start) / calls * 1000
+
+    works = [project("fp32"), project("bf16"), bare]
+    rounds = [[work() for work in works] for _ in range(repeats)]
+    fp32, bf16, plain = summaries(rounds)
+    for label, figure, column in (("fp32", fp32, 0), ("bf16", bf16, 1)):
+        ratios = [r[column] / r[2] for r in rounds]
+        shown = ", ".join(f"{x:.2f}" for x in ratios)
+        row(f"DQN step, {name}, precision={label}", figure, "ms", f"{statistics.median(ratios):.2f}x bare (rounds: {shown})")
+    row(f"bare eager fp32 SGD step, {name}", plain, "ms")
+
+
 def ae(repeats: int) -> None:
     for name, overrides, shape in (
         ("RPS 120x120 (augmented)", ["env=rps"], (120, 120, 3)),
@@ -304,7 +368,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s), medians of {args.repeats}\n")
     print("| measure | median | range | against |\n|---|---|---|---|")
-    run = {"cartpole": cartpole, "conv": conv, "ae": ae, "latency": latency}
+    run = {"cartpole": cartpole, "conv": conv, "precision": precision_ratios, "ae": ae, "latency": latency}
     for section in chosen:
         if section == "replay":
             replay_bytes()

@@ -22,6 +22,7 @@ seed: 0
 resume: true               # the same command again continues an unfinished run from its last checkpoint and skips a finished one; false: always a new run
 device: cpu                # cpu | cuda | cuda:N
 threads: null              # torch intra-op threads; null = torch's default
+precision: fp32            # fp32 | bf16: conv networks' training forward passes under autocast, channels-last (daqn/precision.py)
 
 train:                     # train.steps: set by the env's protocol
   log_every: 100           # DQN steps between training-metric points

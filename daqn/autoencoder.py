@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import optim, paths, torchfile
+from daqn import optim, paths, precision, torchfile
 from daqn.errors import ConfigError, number_in
 from daqn.nets import EncoderModel, initialise
 from daqn.objectives import Objective
@@ -67,19 +67,20 @@ def fit(
     log_metrics: Callable[[dict, int], None],
     init: str = "keras",
     stride: int | None = None,
+    arithmetic: str = "fp32",
 ) -> EncoderModel:
     """Pretrain `objective`'s model on `corpus` (observations; `stride` apart are consecutive ones of a
     rollout, None: no time order); logs each of the step's terms as `ae/<term>` per epoch (step = epoch).
 
     With `autoencoder.augment`, each batch is freshly shifted/rotated/flipped before the objective
-    sees it. `init` is `semantics.init` (nets.initialise).
+    sees it. `init` is `semantics.init` (nets.initialise); `arithmetic` is `precision` (daqn.precision).
     """
     with torch.random.fork_rng(devices=[]):  # leave the caller's RNG stream untouched
         torch.manual_seed(seed)
-        model = initialise(objective.build(network, corpus.shape[1:]), init).to(device)
+        model = precision.prepare(initialise(objective.build(network, corpus.shape[1:]), init).to(device), arithmetic)
         optimizer = optim.make(ae_cfg.optimizer, model.parameters(), ae_cfg.lr, where="autoencoder")
         data = torch.from_numpy(corpus)
-        step = objective.step(model, optimizer, data, stride)
+        step = objective.step(model, optimizer, data, stride, precision.forward(arithmetic, device))
         order = torch.Generator().manual_seed(seed)
         anchors = objective.anchors(len(data), stride)
         batches = math.ceil(anchors / ae_cfg.batch_size)

@@ -17,6 +17,7 @@ daqn.dqn.learner.updater.
 """
 
 from collections.abc import Callable, Iterable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from functools import partial
 
@@ -137,10 +138,19 @@ def forward_of(network: nn.Module) -> Callable[[torch.Tensor], torch.Tensor]:
     return DenseChain.of(network) or network
 
 
-def reconstruction_step_of(ae: AutoEncoder, optimizer: torch.optim.Optimizer) -> Callable[[torch.Tensor], float]:
+def reconstruction_step_of(
+    ae: AutoEncoder, optimizer: torch.optim.Optimizer, forward: Callable[[], AbstractContextManager] = nullcontext
+) -> Callable[[torch.Tensor], float]:
     """One auto-encoder step on a preprocessed batch (its loss's value): written out for a dense
-    chain, autograd's otherwise; the same numbers either way."""
+    chain (fp32), autograd's otherwise, its forward pass in `forward` (daqn.precision); the same
+    numbers either way in fp32."""
     chain = DenseChain.of(ae)
     if chain is not None:
         return partial(reconstruction_step, chain, optimizer)
-    return lambda x: optim.descend(optimizer, F.mse_loss(ae(x), x))
+
+    def step(x: torch.Tensor) -> float:
+        with forward():
+            reconstruction = ae(x)
+        return optim.descend(optimizer, F.mse_loss(reconstruction.float(), x))
+
+    return step

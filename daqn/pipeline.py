@@ -26,7 +26,7 @@ from hydra.core.hydra_config import HydraConfig
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import autoencoder, config_check, envs, optim, resume, semantics, stopwatch, torchfile
+from daqn import autoencoder, config_check, envs, optim, precision, resume, semantics, stopwatch, torchfile
 from daqn.corpora import Corpus
 from daqn.data import datasets
 from daqn.data.contact_sheet import save_png
@@ -72,6 +72,7 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
     corpus.check(plugin)
     plugin.check(cfg.eval)
     semantics.check(cfg.semantics)
+    precision.check(cfg.precision)
     non_negative_int(cfg.seed, "seed")
     if cfg.threads is not None:
         positive_int(cfg.threads, "threads")
@@ -157,7 +158,7 @@ def build(job: Job) -> tuple[gym.Env, QNetwork, Transfer]:
     space = game.observation_space
     assert space.shape is not None and space.dtype is not None
     replays.check_fits(cfg.agent.memory, space.shape, space.dtype, job.plugin.frame_stack(), psutil.virtual_memory().available)
-    qnet = initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, game).to(job.device)
+    qnet = precision.prepare(initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, game).to(job.device), cfg.precision)
     transfer = Transfer.of(cfg.transfer, qnet.encoder)
     if job.corpus.pretrains:
         job.objective.build(cfg.env.network, qnet.obs_shape)  # one whose head cannot be built on this encoder
@@ -227,7 +228,7 @@ def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> t
         with stopwatch.stage("auto-encoder"):
             ae = autoencoder.fit(
                 job.objective, cfg.env.network, observations, cfg.autoencoder, cfg.seed, job.device, run.log_metrics,
-                cfg.semantics.init, job.corpus.stride(job.plugin),
+                cfg.semantics.init, job.corpus.stride(job.plugin), cfg.precision,
             )  # fmt: skip
         torchfile.save(ae.state_dict(), job.out / "autoencoder.pt", "auto-encoder")
         run.log_artifact(job.out / "autoencoder.pt")
@@ -298,7 +299,10 @@ def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict 
 
     schedule = loop.Schedule(cfg.train.steps, cfg.eval.every, cfg.train.log_every, cfg.train.checkpoint_every)
     with stopwatch.stage("DQN"):
-        loop.train(state, game, cfg.agent, cfg.semantics, schedule, evaluator, run.log_metrics, cfg.seed, checkpoint)
+        loop.train(
+            state, game, cfg.agent, cfg.semantics, schedule, evaluator, run.log_metrics, cfg.seed, checkpoint,
+            precision.forward(cfg.precision, job.device),
+        )  # fmt: skip
     for path in evaluator.artifacts(qnet, job.out):
         run.log_artifact(path)
     evaluator.close()

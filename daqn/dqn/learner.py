@@ -8,6 +8,7 @@ Networks of dense layers alone take the same step with backpropagation written o
 the same numbers in about 60% of autograd's time.
 """
 
+import contextlib
 from collections.abc import Callable
 
 import torch
@@ -16,6 +17,7 @@ from torch import nn
 from daqn.dense import DenseChain, huber_gradient
 from daqn.dqn.replay import Batch
 from daqn.nets import evaluating
+from daqn.precision import Forward
 
 Update = Callable[[Batch], dict[str, torch.Tensor]]
 
@@ -45,17 +47,21 @@ def update(
     double_dqn: bool,
     delta_clip: float,
     grad_clip: float | None,
+    forward: Forward = contextlib.nullcontext,
 ) -> dict[str, torch.Tensor]:
     """One gradient step on a sampled batch; returns the loss and mean Q of the taken actions, as
     tensors on the batch's device (reading them would wait for the device: the loop reads them per log window).
 
     As in Keras, targets are predicted in inference mode and the loss in training mode (dropout).
+    The forward passes run in `forward` (daqn.precision); the loss and backward in fp32.
     """
-    with evaluating(online):
-        y = td_target(batch, online, target, gamma, double_dqn)
-    if not online.training:
-        online.train()
-    q = online(batch.obs).gather(1, batch.action.unsqueeze(1)).squeeze(1)
+    with forward():
+        with evaluating(online):
+            y = td_target(batch, online, target, gamma, double_dqn)
+        if not online.training:
+            online.train()
+        q = online(batch.obs).gather(1, batch.action.unsqueeze(1)).squeeze(1)
+    q, y = q.float(), y.float()
     # PyTorch's Huber kernel (one op forward and back): the mean over the batch; inf gives 0.5 * x^2
     loss = nn.functional.huber_loss(q, y, delta=float(delta_clip))
     optimizer.zero_grad(set_to_none=True)
@@ -74,12 +80,13 @@ def updater(
     double_dqn: bool,
     delta_clip: float,
     grad_clip: float | None,
+    forward: Forward = contextlib.nullcontext,
 ) -> Update:
-    """The update step for these networks: `update`, or where both are dense chains the same step
-    kernel for kernel as autograd runs it (daqn.dense; no dropout to switch off)."""
+    """The update step for these networks: `update` (its forward passes in `forward`), or where both
+    are dense chains the same step kernel for kernel as autograd runs it (daqn.dense; fp32, no dropout)."""
     online_chain, target_chain = DenseChain.of(online), DenseChain.of(target)
     if online_chain is None or target_chain is None:
-        return lambda batch: update(online, target, optimizer, batch, gamma, double_dqn, delta_clip, grad_clip)
+        return lambda batch: update(online, target, optimizer, batch, gamma, double_dqn, delta_clip, grad_clip, forward)
     chain, delta = online_chain, float(delta_clip)
 
     @torch.no_grad()

@@ -8,6 +8,7 @@ learning step, and whether a time-limit end is stored as terminal. Both switches
 `train`, where the loop uses them.
 """
 
+import contextlib
 import copy
 import logging
 import math
@@ -28,6 +29,7 @@ from daqn.dqn import learner
 from daqn.dqn import replay as replays
 from daqn.dqn.explore import Explorer
 from daqn.nets import evaluating
+from daqn.precision import Forward
 from daqn.terminal import Progress
 
 log = logging.getLogger(__name__)
@@ -111,7 +113,7 @@ class Learner:
     step when one is due, then the target network's sync. Losses stay on the device until `settle`
     reads them (one wait per log window, not one per update)."""
 
-    def __init__(self, state: TrainState, agent: DictConfig):
+    def __init__(self, state: TrainState, agent: DictConfig, forward: Forward = contextlib.nullcontext):
         self.state = state
         self.device = next(state.qnet.parameters()).device
         # Plain values: a config lookup per step costs as much as a small network's forward pass.
@@ -124,7 +126,7 @@ class Learner:
         grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
         self.update = learner.updater(
             state.qnet, state.target, state.optimizer, float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip),
-            grad_clip,
+            grad_clip, forward,
         )  # fmt: skip
         self.pending: list[tuple[int, int, dict[str, torch.Tensor]]] = []  # (step, update, losses) still on the device
 
@@ -222,6 +224,7 @@ def train(
     log_metrics: Callable[[dict, int], None],
     seed: int,
     checkpoint: Callable[[TrainState], None] | None = None,
+    forward: Forward = contextlib.nullcontext,
 ) -> TrainState:
     """Run DQN from `state.step` to `schedule.steps`; evaluate at 0, every `eval_every` and at the end.
 
@@ -232,11 +235,11 @@ def train(
     a resumed run's fresh env starts a new game, so checkpoints wait for an episode that ends the game.
 
     Training metrics are means over each `log_every` window, so one-step RPS episodes do not log a
-    point per step.
+    point per step. The update's forward passes run in `forward` (daqn.precision).
     """
     steps = schedule.steps
     timelimit_terminal, episode_end_update = bool(semantics.timelimit_terminal), bool(semantics.episode_end_update)
-    learn, actor = Learner(state, agent), Actor(state, agent, int(env.action_space.n))  # type: ignore[attr-defined]
+    learn, actor = Learner(state, agent, forward), Actor(state, agent, int(env.action_space.n))  # type: ignore[attr-defined]
     if state.step == 0:
         evaluate_now(state, learn, evaluate, log_metrics, steps)
     obs = first_observation(state, env, seed)

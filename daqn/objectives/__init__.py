@@ -24,6 +24,7 @@ from omegaconf import DictConfig
 
 from daqn.errors import ConfigError
 from daqn.nets import EncoderModel
+from daqn.precision import Forward
 
 # A step: (preprocessed batch, its corpus indices, the run's torch generator) -> {term: value}
 Step = Callable[[torch.Tensor, torch.Tensor, torch.Generator], dict[str, float]]
@@ -56,9 +57,12 @@ class Objective:
         """The model to pretrain: `.preprocess`, `.encoder` (copied at transfer) and the objective's head."""
         raise NotImplementedError
 
-    def step(self, model: EncoderModel, optimizer: torch.optim.Optimizer, corpus: torch.Tensor, stride: int | None) -> Step:
+    def step(
+        self, model: EncoderModel, optimizer: torch.optim.Optimizer, corpus: torch.Tensor, stride: int | None, forward: Forward
+    ) -> Step:
         """One training step on a batch; `corpus` is the whole corpus (uint8 or float, as observed) and
-        `stride` how far apart in it two consecutive observations of one rollout are (None: no time order)."""
+        `stride` how far apart in it two consecutive observations of one rollout are (None: no time order).
+        Its forward passes run in `forward` (daqn.precision), its loss and backward in fp32."""
         raise NotImplementedError
 
     def anchors(self, corpus_size: int, stride: int | None) -> int:

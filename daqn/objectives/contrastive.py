@@ -24,6 +24,7 @@ from daqn.autoencoder import augment
 from daqn.errors import ConfigError
 from daqn.nets import EncoderModel
 from daqn.objectives import Objective, Step, check_level, noise_like
+from daqn.precision import Forward
 
 POSITIVES = ("auto", "temporal", "augmented")
 
@@ -76,7 +77,9 @@ class Contrastive(Objective):
             return augment(x, DictConfig({"shift": self.shift, "rotate": 0.0, "flip": False}), generator)
         return x + self.shift * noise_like(x, generator)
 
-    def step(self, model: EncoderModel, optimizer: torch.optim.Optimizer, corpus: torch.Tensor, stride: int | None) -> Step:
+    def step(
+        self, model: EncoderModel, optimizer: torch.optim.Optimizer, corpus: torch.Tensor, stride: int | None, forward: Forward
+    ) -> Step:
         assert isinstance(model, ContrastiveModel)
         temporal = self.temporal(stride)
         target = copy.deepcopy(model).requires_grad_(False) if self.momentum is not None else None
@@ -87,13 +90,14 @@ class Contrastive(Objective):
                 anchor, positive = x, model.preprocess(corpus[idx + int(stride or 0)].to(x.device))
             else:
                 anchor, positive = self.view(x, generator), self.view(x, generator)
-            queries = model(anchor)
-            if target is not None:
-                with torch.no_grad():
-                    keys = target(positive)
-            else:
-                keys = model(positive)
-            logits = queries @ keys.t() / self.temperature
+            with forward():
+                queries = model(anchor)
+                if target is not None:
+                    with torch.no_grad():
+                        keys = target(positive)
+                else:
+                    keys = model(positive)
+            logits = queries.float() @ keys.float().t() / self.temperature
             labels = torch.arange(len(logits), device=logits.device)
             loss = optim.descend(optimizer, F.cross_entropy(logits, labels))
             if target is not None:

@@ -10,6 +10,7 @@ from daqn import optim
 from daqn.errors import ConfigError
 from daqn.nets import AutoEncoder, EncoderModel
 from daqn.objectives import Objective, Step, check_level, noise_like, uniform_like
+from daqn.precision import Forward
 
 NOISES = ("gaussian", "masking")
 
@@ -32,8 +33,13 @@ class Denoising(Objective):
             return x + self.level * noise_like(x, generator)
         return x * (uniform_like(x, generator) >= self.level)
 
-    def step(self, model: EncoderModel, optimizer: torch.optim.Optimizer, corpus: torch.Tensor, stride: int | None) -> Step:
+    def step(
+        self, model: EncoderModel, optimizer: torch.optim.Optimizer, corpus: torch.Tensor, stride: int | None, forward: Forward
+    ) -> Step:
         def step(x: torch.Tensor, idx: torch.Tensor, generator: torch.Generator) -> dict[str, float]:
-            return {"loss": optim.descend(optimizer, F.mse_loss(model(self.corrupt(x, generator)), x))}
+            corrupted = self.corrupt(x, generator)
+            with forward():
+                reconstruction = model(corrupted)
+            return {"loss": optim.descend(optimizer, F.mse_loss(reconstruction.float(), x))}
 
         return step

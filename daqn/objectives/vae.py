@@ -17,6 +17,7 @@ from daqn import optim
 from daqn.errors import ConfigError
 from daqn.nets import AutoEncoder, EncoderModel
 from daqn.objectives import Objective, Step, noise_like
+from daqn.precision import Forward
 
 
 class GaussianAutoEncoder(AutoEncoder):
@@ -37,15 +38,21 @@ class Variational(Objective):
     def build(self, network: DictConfig, obs_shape: tuple) -> EncoderModel:
         return GaussianAutoEncoder(network, obs_shape)
 
-    def step(self, model: EncoderModel, optimizer: torch.optim.Optimizer, corpus: torch.Tensor, stride: int | None) -> Step:
+    def step(
+        self, model: EncoderModel, optimizer: torch.optim.Optimizer, corpus: torch.Tensor, stride: int | None, forward: Forward
+    ) -> Step:
         assert isinstance(model, GaussianAutoEncoder)
 
         def step(x: torch.Tensor, idx: torch.Tensor, generator: torch.Generator) -> dict[str, float]:
-            mean = model.encoder(x)
-            log_variance = model.log_variance(mean)
+            with forward():
+                mean = model.encoder(x)
+                log_variance = model.log_variance(mean)
+            mean, log_variance = mean.float(), log_variance.float()
             code = mean + torch.exp(0.5 * log_variance) * noise_like(mean, generator)
+            with forward():
+                reconstruction = model.decoder(code)
             size = x[0].numel()
-            squared_error = (model.decoder(code) - x).pow(2).flatten(1).sum(1)
+            squared_error = (reconstruction.float() - x).pow(2).flatten(1).sum(1)
             kl = -0.5 * (1 + log_variance - mean.pow(2) - log_variance.exp()).sum(1)
             loss = optim.descend(optimizer, (squared_error + self.beta * kl).mean() / size)
             return {"loss": loss, "reconstruction": squared_error.mean().item() / size, "kl": kl.mean().item()}
