@@ -34,6 +34,7 @@ def imported_by(path: Path) -> set[str]:
         ("daqn/dqn", ("daqn.tracking", "daqn.envs", "daqn.study", "daqn.pipeline")),
         ("daqn/data", ("daqn.tracking", "daqn.nets", "daqn.envs", "daqn.study")),
         ("daqn/study", ("daqn.nets", "daqn.envs", "daqn.dqn", "daqn.pipeline", "analysis")),
+        ("daqn/objectives", ("daqn.tracking", "daqn.study", "daqn.envs", "daqn.dqn", "daqn.pipeline")),
     ],
 )
 def test_a_layer_imports_nothing_above_it(folder, forbidden):
