@@ -166,27 +166,46 @@ def conv(repeats: int) -> None:
         conv_case(name, overrides, shape, stack, repeats)
 
 
-def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats: int, calls: int = 50) -> None:
-    cfg = config(*overrides, "pretrain=none", "agent.batch_size=32")
-    n_actions = 4 if stack else 3
-    qnet = QNetwork(cfg.env.network, shape, n_actions)
-    target = copy.deepcopy(qnet).requires_grad_(False)
-    opt = optim.make(cfg.agent.optimizer, qnet.parameters(), cfg.agent.lr, where="agent")
-    memory = replay.make(1000, shape, np.dtype(np.uint8), "uniform", stack)
+def filled_memory(shape: tuple, stack: int, n_actions: int) -> tuple[np.ndarray, replay.Replay, np.random.Generator]:
+    """1,001 random frames and a replay of 1,000 transitions over them (an RPS game is one step: all terminal)."""
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (1001, *shape), dtype=np.uint8)
+    memory = replay.make(1000, shape, np.dtype(np.uint8), "uniform", stack)
     for i in range(1000):
         memory.add(frames[i], int(rng.integers(n_actions)), 0.0, frames[i + 1], not stack or i % 200 == 199)
-    device = torch.device("cpu")
+    return frames, memory, rng
 
-    def full_step() -> float:
+
+def dqn_step(cfg: DictConfig, qnet: QNetwork, frames: np.ndarray, memory: replay.Replay, rng: np.random.Generator,
+             calls: int, arithmetic: str = "fp32") -> Callable[[], float]:  # fmt: skip
+    """The project's DQN step, ms per call: act on one frame, sample a batch of 32, one update."""
+    device = torch.device("cpu")
+    target = copy.deepcopy(qnet).requires_grad_(False)
+    opt = optim.make(cfg.agent.optimizer, qnet.parameters(), cfg.agent.lr, where="agent")
+    forward = precision.forward(arithmetic, device)
+    agent = cfg.agent
+
+    def step() -> float:
         start = time.perf_counter()
         for i in range(calls):
             with torch.no_grad(), evaluating(qnet):
                 qnet(torch.as_tensor(frames[i], device=device).unsqueeze(0))
             batch = memory.sample(32, rng, device)
-            learner.update(qnet, target, opt, batch, cfg.agent.gamma, cfg.agent.double_dqn, cfg.agent.delta_clip, None)
+            learner.update(qnet, target, opt, batch, agent.gamma, agent.double_dqn, agent.delta_clip, None, forward)
         return (time.perf_counter() - start) / calls * 1000
+
+    return step
+
+
+def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats: int, calls: int = 50) -> None:
+    cfg = config(*overrides, "pretrain=none", "agent.batch_size=32")
+    n_actions = 4 if stack else 3
+    qnet = QNetwork(cfg.env.network, shape, n_actions)
+    frames, memory, rng = filled_memory(shape, stack, n_actions)
+    full_step = dqn_step(cfg, qnet, frames, memory, rng, calls)
+    target = copy.deepcopy(qnet).requires_grad_(False)
+    opt = optim.make(cfg.agent.optimizer, qnet.parameters(), cfg.agent.lr, where="agent")
+    device = torch.device("cpu")
 
     ready, gamma = memory.sample(32, rng, device), cfg.agent.gamma
 
@@ -222,31 +241,12 @@ def precision_ratios(repeats: int) -> None:
 def precision_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats: int, calls: int = 30) -> None:
     cfg = config(*overrides, "pretrain=none", "agent.batch_size=32")
     n_actions = 4 if stack else 3
-    rng = np.random.default_rng(0)
-    frames = rng.integers(0, 256, (1001, *shape), dtype=np.uint8)
-    memory = replay.make(1000, shape, np.dtype(np.uint8), "uniform", stack)
-    for i in range(1000):
-        memory.add(frames[i], int(rng.integers(n_actions)), 0.0, frames[i + 1], not stack or i % 200 == 199)
-    device = torch.device("cpu")
+    frames, memory, rng = filled_memory(shape, stack, n_actions)
 
     def project(arithmetic: str) -> Callable[[], float]:
         torch.manual_seed(0)
         qnet = precision.prepare(QNetwork(cfg.env.network, shape, n_actions), arithmetic)
-        target = copy.deepcopy(qnet).requires_grad_(False)
-        opt = optim.make(cfg.agent.optimizer, qnet.parameters(), cfg.agent.lr, where="agent")
-        forward = precision.forward(arithmetic, device)
-
-        def step() -> float:
-            start = time.perf_counter()
-            for i in range(calls):
-                with torch.no_grad(), evaluating(qnet):
-                    qnet(torch.as_tensor(frames[i], device=device).unsqueeze(0))
-                batch = memory.sample(32, rng, device)
-                learner.update(qnet, target, opt, batch, cfg.agent.gamma, cfg.agent.double_dqn, cfg.agent.delta_clip, None,
-                               forward)  # fmt: skip
-            return (time.perf_counter() - start) / calls * 1000
-
-        return step
+        return dqn_step(cfg, qnet, frames, memory, rng, calls, arithmetic)
 
     torch.manual_seed(0)
     bare_net = QNetwork(cfg.env.network, shape, n_actions)
