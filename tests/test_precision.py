@@ -42,7 +42,7 @@ def test_bf16_updates_fp32_weights_in_channels_last_with_an_fp32_loss_close_to_f
         memory_format=torch.channels_last
     )
     assert abs(float(loss16) - float(loss32)) < 0.02 * abs(float(loss32)) + 1e-3  # bfloat16 keeps ~3 significant digits
-    changed = [float((a - b).abs().max()) for a, b in zip(net16.parameters(), net32.parameters(), strict=True)]
+    changed = [float((a - b).detach().abs().max()) for a, b in zip(net16.parameters(), net32.parameters(), strict=True)]
     assert max(changed) < 1e-2  # the same step, to bfloat16's rounding
 
 
