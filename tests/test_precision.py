@@ -54,7 +54,7 @@ def test_bf16_pretraining_learns_as_fp32_does(tmp_path):
         logged: list[dict] = []
         autoencoder.fit(
             Objective.of(cfg.pretrain.objective), cfg.env.network, corpus, cfg.autoencoder, 0, torch.device("cpu"),
-            lambda m, s: logged.append(m), cfg.semantics.init, None, arithmetic,
+            lambda m, s, out=logged: out.append(m), cfg.semantics.init, None, arithmetic,
         )  # fmt: skip
         losses[arithmetic] = [m["ae/loss"] for m in logged]
     assert losses["bf16"][-1] < losses["bf16"][0]
