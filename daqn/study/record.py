@@ -57,12 +57,11 @@ def experiment_description(name: str, experiment_id: str, headline: str) -> str:
 def present_experiment(tracking: DictConfig, headline: str) -> None:
     """Our experiment's kind, description and comparison view, where it lacks them."""
     client, experiment_id = store.client_for(tracking)
-    name = client.get_experiment(experiment_id).name
-    ui.present_experiment(
+    ui.present_experiment(  # cached per process: the store is asked once, not at every run's start
         client.tracking_uri,
         experiment_id,
         {
-            ui.DESCRIPTION: experiment_description(name, experiment_id, headline),
+            ui.DESCRIPTION: experiment_description(tracking.experiment, experiment_id, headline),
             ui.view_tag(VIEW_KEY): json.dumps(comparison_view(headline)),
         },
     )
