@@ -160,6 +160,8 @@ def build(job: Job) -> tuple[gym.Env, QNetwork, Transfer]:
     assert space.shape is not None and space.dtype is not None
     replays.check_fits(cfg.agent.memory, space.shape, space.dtype, job.plugin.frame_stack(), psutil.virtual_memory().available)
     qnet = precision.prepare(initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, game).to(job.device), cfg.precision)
+    if slow := precision.warning(cfg.precision, job.device, qnet):
+        log.warning(slow)
     transfer = Transfer.of(cfg.transfer, qnet.encoder)
     if job.corpus.pretrains:
         job.objective.build(cfg.env.network, qnet.obs_shape)  # one whose head cannot be built on this encoder

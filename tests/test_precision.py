@@ -64,3 +64,22 @@ def test_bf16_pretraining_learns_as_fp32_does(tmp_path):
 def test_an_unknown_precision_is_refused_naming_the_valid_ones():
     with pytest.raises(ConfigError, match=r"precision='fp8'; valid: fp32, bf16"):
         pipeline.validate(make_cfg("precision=fp8"))
+
+
+def test_bf16_where_the_hardware_would_emulate_it_is_warned_of_before_a_conv_job_runs(monkeypatch, tmp_path, store, caplog):
+    monkeypatch.setattr(precision, "native", lambda device: False)
+    cfg = make_cfg("env=minatar", "precision=bf16", f"tracking.uri={store}")
+    with caplog.at_level("WARNING", logger="daqn.pipeline"):
+        pipeline.build(pipeline.plan(cfg, tmp_path))
+    assert "precision=bf16 on this CPU" in caplog.text and "slower than precision=fp32" in caplog.text
+
+
+def test_bf16_is_not_warned_of_where_it_changes_nothing_or_runs_in_hardware(monkeypatch):
+    dense, conv = QNetwork(make_cfg().env.network, (4,), 2), QNetwork(make_cfg("env=minatar").env.network, (10, 10, 4), 6)
+    cpu = torch.device("cpu")
+    assert precision.warning("fp32", cpu, conv) is None
+    monkeypatch.setattr(precision, "native", lambda device: False)
+    assert precision.warning("bf16", cpu, dense) is None  # dense networks keep their fp32 path
+    assert precision.warning("bf16", cpu, conv) is not None
+    monkeypatch.setattr(precision, "native", lambda device: True)
+    assert precision.warning("bf16", cpu, conv) is None
