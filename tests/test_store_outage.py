@@ -76,15 +76,17 @@ def test_artifacts_folder_that_an_existing_experiment_ignores_is_refused(store, 
         store_client(store, experiment, artifacts=str(tmp_path / "second"))
 
 
-def test_eight_parallel_jobs_into_one_new_store_land_every_point(tmp_path):
+def test_parallel_jobs_of_a_sweep_into_one_new_store_land_every_point(tmp_path):
+    # Through the CLI and joblib, end to end; the race itself (six processes released at one
+    # instant) is test_jobs_that_start_together_on_a_new_store_all_land's.
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"  # a store that does not exist yet
-    out = run_cli("-m", "pretrain=none", "seed=range(8)", "hydra/launcher=joblib", "hydra.launcher.n_jobs=8", "threads=1",
+    out = run_cli("-m", "pretrain=none", "seed=range(4)", "hydra/launcher=joblib", "hydra.launcher.n_jobs=4", "threads=1",
                   "train.steps=100", "train.log_every=10", "eval.every=50", "eval.episodes=3", "agent.warmup=5",
                   f"tracking.uri={uri}", "tracking.experiment=parallel", f"hydra.sweep.dir={tmp_path / 'sweep'}")  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     client = mlflow.MlflowClient(uri)
     found = client.search_runs([client.get_experiment_by_name("parallel").experiment_id], "tags.stage = 'dqn'")
-    assert sorted(int(r.data.tags["seed"]) for r in found) == list(range(8)) and {r.info.status for r in found} == {"FINISHED"}
+    assert sorted(int(r.data.tags["seed"]) for r in found) == list(range(4)) and {r.info.status for r in found} == {"FINISHED"}
     for run in found:  # every point of every job: 10 training windows, evaluations at 0, 50 and 100
         assert [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")] == list(range(10, 101, 10))
         assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == [0, 50, 100]
