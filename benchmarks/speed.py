@@ -1,6 +1,7 @@
 """Where DAQN's time goes, against Stable-Baselines3 and a bare PyTorch loop, on this machine.
 
     python -m benchmarks.speed [--repeats 3] [--only cartpole,conv,ae,latency,replay] [--threads 1]
+    python -m benchmarks.speed --only levers --repeats 5 --threads 2  # issue 27's table
     python -m benchmarks.speed --only sweep [--sweep-seeds 50]      # the 150-job CartPole sweep (long)
 
 Every figure is a median over `--repeats` runs, with its range. The sections:
@@ -11,9 +12,11 @@ Every figure is a median over `--repeats` runs, with its range. The sections:
   conv      one DQN step (act + sample + update) of the RPS network at 120x120 and 64x64 and the
             Nature network at 88x88x4, batch 32: the project's step against the bare forward,
             backward and optimiser step of the same network on a ready batch
-  precision one DQN step (act + sample + one update) of the RPS network at 120x120 and the Nature network
-            under precision=fp32 and bf16, each as a share of a bare eager fp32 SGD step (forward,
-            backward, step) of the same network on a ready batch of 32, the ratio taken within each round
+  levers    one DQN step (act + sample + one update) of the RPS network at 120x120 and the Nature network:
+            as runs take it (fp32), with channels-last weights, with the update under torch.compile
+            (its compile time printed), and under precision=bf16, each as a share of a bare eager fp32
+            SGD step (forward, backward, step) of the same network on a ready batch of 32 (and that
+            step in channels-last), the ratio taken within each round
   ae        auto-encoder pretraining throughput (images/s): RPS with its augmentation, Atari
   latency   one RPS decision at 120x120, as `python -m daqn.camera play` makes and times it
   replay    bytes per stored Atari transition (FrameReplay)
@@ -41,7 +44,7 @@ from daqn.dqn import learner, loop, replay
 from daqn.nets import QNetwork, evaluating
 from daqn.objectives.ae import AutoEncoding
 
-SECTIONS = ("cartpole", "conv", "precision", "ae", "latency", "replay", "sweep")
+SECTIONS = ("cartpole", "conv", "levers", "ae", "latency", "replay", "sweep")
 CARTPOLE_STEPS = 10_000
 MATCHED = ["env=cartpole", "pretrain=none", "semantics=standard", "agent.exploration.kind=eps_greedy", "agent.double_dqn=false",
            "++agent.exploration.eps_start=1.0", "++agent.exploration.eps_end=0.05", "++agent.exploration.eps_steps=1000",
@@ -177,21 +180,31 @@ def filled_memory(shape: tuple, stack: int, n_actions: int) -> tuple[np.ndarray,
 
 
 def dqn_step(cfg: DictConfig, qnet: QNetwork, frames: np.ndarray, memory: replay.Replay, rng: np.random.Generator,
-             calls: int, arithmetic: str = "fp32") -> Callable[[], float]:  # fmt: skip
-    """The project's DQN step, ms per call: act on one frame, sample a batch of 32, one update."""
+             calls: int, arithmetic: str = "fp32", compiled: bool = False) -> Callable[[], float]:  # fmt: skip
+    """The project's DQN step, ms per call: act on one frame, sample a batch of 32, one update
+    (`compiled`: the update under torch.compile, compiled here and its compile time printed)."""
     device = torch.device("cpu")
     target = copy.deepcopy(qnet).requires_grad_(False)
     opt = optim.make(cfg.agent.optimizer, qnet.parameters(), cfg.agent.lr, where="agent")
     forward = precision.forward(arithmetic, device)
     agent = cfg.agent
 
+    def update(batch: replay.Batch) -> dict[str, torch.Tensor]:
+        return learner.update(qnet, target, opt, batch, agent.gamma, agent.double_dqn, agent.delta_clip, None, forward)
+
+    if compiled:
+        update = torch.compile(update)
+        start = time.perf_counter()
+        for _ in range(3):  # the first calls compile (a recompile may follow the first)
+            update(memory.sample(32, rng, device))
+        print(f"(torch.compile of the update: {time.perf_counter() - start:.1f} s for its first 3 calls)", flush=True)
+
     def step() -> float:
         start = time.perf_counter()
         for i in range(calls):
             with torch.no_grad(), evaluating(qnet):
                 qnet(torch.as_tensor(frames[i], device=device).unsqueeze(0))
-            batch = memory.sample(32, rng, device)
-            learner.update(qnet, target, opt, batch, agent.gamma, agent.double_dqn, agent.delta_clip, None, forward)
+            update(memory.sample(32, rng, device))
         return (time.perf_counter() - start) / calls * 1000
 
     return step
@@ -232,46 +245,65 @@ def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats
     row(f"conv DQN step, {name}: bare (same arithmetic, ready batch)", bare, "ms")
 
 
-def precision_ratios(repeats: int) -> None:
+LEVERS = {  # name: (precision, channels-last weights, compiled update)
+    "fp32 (as runs take it)": ("fp32", False, False),
+    "fp32, channels-last weights": ("fp32", True, False),
+    "fp32, torch.compile": ("fp32", False, True),
+    "precision=bf16": ("bf16", True, False),
+}
+
+
+def levers(repeats: int) -> None:
+    where = "native" if precision.native(torch.device("cpu")) else "emulated: no AMX or AVX-512 bf16"
+    print(f"(CPU kernels: {torch.backends.cpu.get_cpu_capability()}; bfloat16 {where})", flush=True)
     for name in ("RPS 120x120", "Breakout 88x88x4"):
         overrides, shape, stack = CONV[name]
-        precision_case(name, overrides, shape, stack, repeats)
+        levers_case(name, overrides, shape, stack, repeats)
 
 
-def precision_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats: int, calls: int = 30) -> None:
+def levers_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats: int, calls: int = 30) -> None:
     cfg = config(*overrides, "pretrain=none", "agent.batch_size=32")
     n_actions = 4 if stack else 3
     frames, memory, rng = filled_memory(shape, stack, n_actions)
 
-    def project(arithmetic: str) -> Callable[[], float]:
+    def project(arithmetic: str, channels_last: bool, compiled: bool) -> Callable[[], float]:
         torch.manual_seed(0)
-        qnet = precision.prepare(QNetwork(cfg.env.network, shape, n_actions), arithmetic)
-        return dqn_step(cfg, qnet, frames, memory, rng, calls, arithmetic)
+        qnet = QNetwork(cfg.env.network, shape, n_actions)
+        if channels_last:
+            qnet.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # a documented keyword its stubs lack
+        return dqn_step(cfg, precision.prepare(qnet, arithmetic), frames, memory, rng, calls, arithmetic, compiled)
 
-    torch.manual_seed(0)
-    bare_net = QNetwork(cfg.env.network, shape, n_actions)
-    sgd = torch.optim.SGD(bare_net.parameters(), lr=0.001)
-    images = torch.rand(32, shape[2], shape[0], shape[1])  # plain NCHW fp32, ready
-    targets = torch.rand(32, n_actions)
-
-    def bare() -> float:
+    def bare(channels_last: bool) -> Callable[[], float]:
         """PyTorch as it comes: the same network's forward, MSE, backward and SGD step, fp32, eager."""
-        start = time.perf_counter()
-        for _ in range(calls):
-            loss = torch.nn.functional.mse_loss(bare_net.head(bare_net.encoder(images)), targets)
-            sgd.zero_grad(set_to_none=True)
-            loss.backward()
-            sgd.step()
-        return (time.perf_counter() - start) / calls * 1000
+        torch.manual_seed(0)
+        net = QNetwork(cfg.env.network, shape, n_actions)
+        images = torch.rand(32, shape[2], shape[0], shape[1])  # plain NCHW fp32, ready
+        if channels_last:
+            net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            images = images.contiguous(memory_format=torch.channels_last)
+        sgd = torch.optim.SGD(net.parameters(), lr=0.001)
+        targets = torch.rand(32, n_actions)
 
-    works = [project("fp32"), project("bf16"), bare]
+        def step() -> float:
+            start = time.perf_counter()
+            for _ in range(calls):
+                loss = torch.nn.functional.mse_loss(net.head(net.encoder(images)), targets)
+                sgd.zero_grad(set_to_none=True)
+                loss.backward()
+                sgd.step()
+            return (time.perf_counter() - start) / calls * 1000
+
+        return step
+
+    works = [bare(False), bare(True), *(project(*lever) for lever in LEVERS.values())]
     rounds = [[work() for work in works] for _ in range(repeats)]
-    fp32, bf16, plain = summaries(rounds)
-    for label, figure, column in (("fp32", fp32, 0), ("bf16", bf16, 1)):
-        ratios = [r[column] / r[2] for r in rounds]
+    figures = summaries(rounds)
+    labels = [f"bare eager fp32 SGD step, {name}", f"bare eager fp32 SGD step, {name}, channels-last"]
+    labels += [f"DQN step, {name}, {lever}" for lever in LEVERS]
+    for column, (label, figure) in enumerate(zip(labels, figures, strict=True)):
+        ratios = [r[column] / r[0] for r in rounds]
         shown = ", ".join(f"{x:.2f}" for x in ratios)
-        row(f"DQN step, {name}, precision={label}", figure, "ms", f"{statistics.median(ratios):.2f}x bare (rounds: {shown})")
-    row(f"bare eager fp32 SGD step, {name}", plain, "ms")
+        row(label, figure, "ms", "" if column == 0 else f"{statistics.median(ratios):.2f}x bare (rounds: {shown})")
 
 
 def ae(repeats: int) -> None:
@@ -368,7 +400,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s), medians of {args.repeats}\n")
     print("| measure | median | range | against |\n|---|---|---|---|")
-    run = {"cartpole": cartpole, "conv": conv, "precision": precision_ratios, "ae": ae, "latency": latency}
+    run = {"cartpole": cartpole, "conv": conv, "levers": levers, "ae": ae, "latency": latency}
     for section in chosen:
         if section == "replay":
             replay_bytes()
