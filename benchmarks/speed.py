@@ -12,9 +12,10 @@ Every figure is a median over `--repeats` runs, with its range. The sections:
   conv      one DQN step (act + sample + update) of the RPS network at 120x120 and 64x64 and the
             Nature network at 88x88x4, batch 32: the project's step against the bare forward,
             backward and optimiser step of the same network on a ready batch
-  levers    one DQN step (act + sample + one update) of the RPS network at 120x120 and the Nature network:
-            as runs take it (fp32), with channels-last weights, with the update under torch.compile
-            (its compile time printed), and under precision=bf16, each as a share of a bare eager fp32
+  levers    one DQN step (act + sample + one update) of the RPS network at 120x120, the Nature network
+            and MinAtar's: as runs take it (fp32), with channels-last weights, with the update under
+            torch.compile (its compile time printed), with compile_optimizer=true (MinAtar's RMSprop:
+            Adam and SGD are fused already), and under precision=bf16, each as a share of a bare eager fp32
             SGD step (forward, backward, step) of the same network on a ready batch of 32 (and that
             step in channels-last), the ratio taken within each round
   ae        auto-encoder pretraining throughput (images/s): RPS with its augmentation, Atari
@@ -32,6 +33,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -157,47 +159,60 @@ def cartpole(repeats: int) -> None:
     row("CartPole DQN: bare PyTorch loop", bare, "steps/s")
 
 
-CONV = {  # name: (overrides, observation shape, frame stack); an RPS game is one step: every transition is terminal
-    "RPS 120x120": (["env=rps", "env.image_size=120"], (120, 120, 3), 0),
-    "RPS 64x64": (["env=rps", "env.image_size=64"], (64, 64, 3), 0),
-    "Breakout 88x88x4": (["env=atari"], (88, 88, 4), 4),
+class Case(NamedTuple):
+    overrides: list[str]
+    shape: tuple[int, ...]  # one observation's
+    stack: int  # frames per observation, kept once each (replay.FrameReplay); 0: observations whole
+    actions: int
+    episode: int  # steps per episode in the filled replay: an RPS game is one step, every transition terminal
+
+
+CONV = {
+    "RPS 120x120": Case(["env=rps", "env.image_size=120"], (120, 120, 3), 0, 3, 1),
+    "RPS 64x64": Case(["env=rps", "env.image_size=64"], (64, 64, 3), 0, 3, 1),
+    "Breakout 88x88x4": Case(["env=atari"], (88, 88, 4), 4, 4, 200),
+    "MinAtar Breakout 10x10x4": Case(["env=minatar"], (10, 10, 4), 0, 6, 200),
 }
 
 
 def conv(repeats: int) -> None:
-    for name, (overrides, shape, stack) in CONV.items():
-        conv_case(name, overrides, shape, stack, repeats)
+    for name in ("RPS 120x120", "RPS 64x64", "Breakout 88x88x4"):
+        conv_case(name, CONV[name], repeats)
 
 
-def filled_memory(shape: tuple, stack: int, n_actions: int) -> tuple[np.ndarray, replay.Replay, np.random.Generator]:
-    """1,001 random frames and a replay of 1,000 transitions over them (an RPS game is one step: all terminal)."""
+def filled_memory(case: Case) -> tuple[np.ndarray, replay.Replay, np.random.Generator]:
+    """1,001 random frames and a replay of 1,000 transitions over them, in episodes of `case.episode` steps."""
     rng = np.random.default_rng(0)
-    frames = rng.integers(0, 256, (1001, *shape), dtype=np.uint8)
-    memory = replay.make(1000, shape, np.dtype(np.uint8), "uniform", stack)
+    frames = rng.integers(0, 256, (1001, *case.shape), dtype=np.uint8)
+    memory = replay.make(1000, case.shape, np.dtype(np.uint8), "uniform", case.stack)
     for i in range(1000):
-        memory.add(frames[i], int(rng.integers(n_actions)), 0.0, frames[i + 1], not stack or i % 200 == 199)
+        memory.add(frames[i], int(rng.integers(case.actions)), 0.0, frames[i + 1], i % case.episode == case.episode - 1)
     return frames, memory, rng
 
 
 def dqn_step(cfg: DictConfig, qnet: QNetwork, frames: np.ndarray, memory: replay.Replay, rng: np.random.Generator,
-             calls: int, arithmetic: str = "fp32", compiled: bool = False) -> Callable[[], float]:  # fmt: skip
+             calls: int, arithmetic: str = "fp32", compiled: bool = False, compile_optimizer: bool = False,
+             ) -> Callable[[], float]:  # fmt: skip
     """The project's DQN step, ms per call: act on one frame, sample a batch of 32, one update
-    (`compiled`: the update under torch.compile, compiled here and its compile time printed)."""
+    (`compiled`: the update under torch.compile, compiled here and its compile time printed;
+    `compile_optimizer`: optim.make's `compiled`)."""
     device = torch.device("cpu")
     target = copy.deepcopy(qnet).requires_grad_(False)
-    opt = optim.make(cfg.agent.optimizer, qnet.parameters(), cfg.agent.lr, where="agent")
-    forward = precision.forward(arithmetic, device)
     agent = cfg.agent
+    opt = optim.make(agent.optimizer, qnet.parameters(), agent.lr, "agent", agent.get("optimizer_options"), compile_optimizer)
+    forward = precision.forward(arithmetic, device)
 
     def update(batch: replay.Batch) -> dict[str, torch.Tensor]:
         return learner.update(qnet, target, opt, batch, agent.gamma, agent.double_dqn, agent.delta_clip, None, forward)
 
     if compiled:
         update = torch.compile(update)
+    if compiled or compile_optimizer:
         start = time.perf_counter()
         for _ in range(3):  # the first calls compile (a recompile may follow the first)
             update(memory.sample(32, rng, device))
-        print(f"(torch.compile of the update: {time.perf_counter() - start:.1f} s for its first 3 calls)", flush=True)
+        what = "update" if compiled else "optimiser's step"
+        print(f"(torch.compile of the {what}: {time.perf_counter() - start:.1f} s for its first 3 calls)", flush=True)
 
     def step() -> float:
         start = time.perf_counter()
@@ -210,11 +225,10 @@ def dqn_step(cfg: DictConfig, qnet: QNetwork, frames: np.ndarray, memory: replay
     return step
 
 
-def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats: int, calls: int = 50) -> None:
-    cfg = config(*overrides, "pretrain=none", "agent.batch_size=32")
-    n_actions = 4 if stack else 3
-    qnet = QNetwork(cfg.env.network, shape, n_actions)
-    frames, memory, rng = filled_memory(shape, stack, n_actions)
+def conv_case(name: str, case: Case, repeats: int, calls: int = 50) -> None:
+    cfg = config(*case.overrides, "pretrain=none", "agent.batch_size=32")
+    qnet = QNetwork(cfg.env.network, case.shape, case.actions)
+    frames, memory, rng = filled_memory(case)
     full_step = dqn_step(cfg, qnet, frames, memory, rng, calls)
     target = copy.deepcopy(qnet).requires_grad_(False)
     opt = optim.make(cfg.agent.optimizer, qnet.parameters(), cfg.agent.lr, where="agent")
@@ -245,33 +259,35 @@ def conv_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats
     row(f"conv DQN step, {name}: bare (same arithmetic, ready batch)", bare, "ms")
 
 
-LEVERS = {  # name: (precision, channels-last weights, compiled update)
-    "fp32 (as runs take it)": ("fp32", False, False),
-    "fp32, channels-last weights": ("fp32", True, False),
-    "fp32, torch.compile": ("fp32", False, True),
-    "precision=bf16": ("bf16", True, False),
+LEVERS = {  # name: (precision, channels-last weights, compiled update, compile_optimizer)
+    "fp32 (as runs take it)": ("fp32", False, False, False),
+    "fp32, channels-last weights": ("fp32", True, False, False),
+    "fp32, torch.compile": ("fp32", False, True, False),
+    "fp32, compile_optimizer=true": ("fp32", False, False, True),  # only where the optimiser has no fused kernel
+    "precision=bf16": ("bf16", True, False, False),
 }
 
 
 def levers(repeats: int) -> None:
     where = "native" if precision.native(torch.device("cpu")) else "emulated: no AMX or AVX-512 bf16"
     print(f"(CPU kernels: {torch.backends.cpu.get_cpu_capability()}; bfloat16 {where})", flush=True)
-    for name in ("RPS 120x120", "Breakout 88x88x4"):
-        overrides, shape, stack = CONV[name]
-        levers_case(name, overrides, shape, stack, repeats)
+    for name in ("RPS 120x120", "Breakout 88x88x4", "MinAtar Breakout 10x10x4"):
+        levers_case(name, CONV[name], repeats)
 
 
-def levers_case(name: str, overrides: list[str], shape: tuple, stack: int, repeats: int, calls: int = 30) -> None:
-    cfg = config(*overrides, "pretrain=none", "agent.batch_size=32")
-    n_actions = 4 if stack else 3
-    frames, memory, rng = filled_memory(shape, stack, n_actions)
+def levers_case(name: str, case: Case, repeats: int, calls: int = 30) -> None:
+    cfg = config(*case.overrides, "pretrain=none", "agent.batch_size=32")
+    shape, n_actions = case.shape, case.actions
+    frames, memory, rng = filled_memory(case)
+    chosen = {k: v for k, v in LEVERS.items() if not (v[3] and cfg.agent.optimizer in optim.FUSED)}
 
-    def project(arithmetic: str, channels_last: bool, compiled: bool) -> Callable[[], float]:
+    def project(arithmetic: str, channels_last: bool, compiled: bool, compile_optimizer: bool) -> Callable[[], float]:
         torch.manual_seed(0)
         qnet = QNetwork(cfg.env.network, shape, n_actions)
         if channels_last:
             qnet.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # a documented keyword its stubs lack
-        return dqn_step(cfg, precision.prepare(qnet, arithmetic), frames, memory, rng, calls, arithmetic, compiled)
+        qnet = precision.prepare(qnet, arithmetic)
+        return dqn_step(cfg, qnet, frames, memory, rng, calls, arithmetic, compiled, compile_optimizer)
 
     def bare(channels_last: bool) -> Callable[[], float]:
         """PyTorch as it comes: the same network's forward, MSE, backward and SGD step, fp32, eager."""
@@ -295,11 +311,11 @@ def levers_case(name: str, overrides: list[str], shape: tuple, stack: int, repea
 
         return step
 
-    works = [bare(False), bare(True), *(project(*lever) for lever in LEVERS.values())]
+    works = [bare(False), bare(True), *(project(*lever) for lever in chosen.values())]
     rounds = [[work() for work in works] for _ in range(repeats)]
     figures = summaries(rounds)
     labels = [f"bare eager fp32 SGD step, {name}", f"bare eager fp32 SGD step, {name}, channels-last"]
-    labels += [f"DQN step, {name}, {lever}" for lever in LEVERS]
+    labels += [f"DQN step, {name}, {lever}" for lever in chosen]
     for column, (label, figure) in enumerate(zip(labels, figures, strict=True)):
         ratios = [r[column] / r[0] for r in rounds]
         shown = ", ".join(f"{x:.2f}" for x in ratios)

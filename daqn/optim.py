@@ -2,6 +2,8 @@
 
 import inspect
 import math
+import os
+import shutil
 from collections.abc import Callable, Iterable, Mapping
 
 import torch
@@ -41,16 +43,36 @@ def check(name: str, lr: object, where: str, options: Mapping | None = None) -> 
 
 
 def make(
-    name: str, params: Iterable[torch.nn.Parameter], lr: float, where: str = "optimizer", options: Mapping | None = None
+    name: str,
+    params: Iterable[torch.nn.Parameter],
+    lr: float,
+    where: str = "optimizer",
+    options: Mapping | None = None,
+    compiled: bool = False,
 ) -> torch.optim.Optimizer:
     """The optimiser over the trainable parameters only (frozen transferred layers stay as copied), with
-    PyTorch's defaults but where `options` (a config's `optimizer_options`) says otherwise."""
+    PyTorch's defaults but where `options` (a config's `optimizer_options`) says otherwise; `compiled`:
+    an optimiser without a fused kernel takes its step under torch.compile (`compile_optimizer`)."""
     check(name, lr, where, options)
     # One kernel per step over all tensors, not a Python loop over them (CPU's default): fused where
     # PyTorch has it (Adam, SGD; a third of foreach's time on a small network, rounding in the last
     # bits differently), else foreach (the loop's arithmetic, bit for bit).
     kernel = {"fused": True} if name in FUSED else {"foreach": True}
-    return OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr, **kernel, **dict(options or {}))
+    optimizer = OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr, **kernel, **dict(options or {}))
+    if compiled and name not in FUSED:
+        # foreach still passes over the weights once per operation (centered RMSprop: about nine);
+        # inductor fuses them into one loop: 3.6 -> 2.9 ms per MinAtar update (benchmarks/speed.py).
+        optimizer.step = torch.compile(optimizer.step)  # type: ignore[method-assign, assignment]
+    return optimizer
+
+
+def check_compiler() -> None:
+    """torch.compile on a CPU builds C++ with the compiler inductor is set to: refuse before any work without one."""
+    from torch._inductor import config as inductor
+
+    compiler = os.environ.get("CXX") or inductor.cpp.cxx[-1] or "g++"
+    if shutil.which(compiler) is None:
+        raise ConfigError(f"compile_optimizer=true needs a C++ compiler for torch.compile; {compiler!r} is not on PATH")
 
 
 def descend(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> float:

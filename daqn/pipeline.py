@@ -78,6 +78,9 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
     if cfg.threads is not None:
         positive_int(cfg.threads, "threads")
     boolean(cfg.resume, "resume")
+    boolean(cfg.compile_optimizer, "compile_optimizer")
+    if cfg.compile_optimizer:
+        optim.check_compiler()
     _check_training(cfg.train, cfg.eval)
     _check_agent(cfg.agent)
     if corpus.pretrains:
@@ -292,7 +295,8 @@ def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict 
     checkpointed every `train.checkpoint_every`; the evaluator's files are logged at the end."""
     cfg = job.cfg
     storage = replays.storage_for(cfg.replay_storage, job.device)
-    state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, cfg.seed, job.plugin.frame_stack(), storage)
+    frames = job.plugin.frame_stack()
+    state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, cfg.seed, frames, storage, cfg.compile_optimizer)
     if resumed is not None:
         state.load_state_dict(resumed["state"])
         print(f"resuming MLflow run {run.id} from its checkpoint at DQN step {state.step}", flush=True)

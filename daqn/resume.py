@@ -35,7 +35,8 @@ CHECKPOINT, MANIFEST = manifest.CHECKPOINT, manifest.MANIFEST
 
 
 # Config sections that say how a run is launched and recorded, not what it computes.
-NOT_IDENTITY = ("tracking", "launch", "threads", "resume", "replay_storage")
+# compile_optimizer, like threads, changes no more than the rounding of the same arithmetic.
+NOT_IDENTITY = ("tracking", "launch", "threads", "resume", "replay_storage", "compile_optimizer")
 # What a method chooses (naming.method_name reads pretrain and transfer), and the seed: a protocol leaves them out.
 METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
 

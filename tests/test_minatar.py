@@ -2,6 +2,7 @@
 checkpointed generator; its corpus is deterministic; a tiny DAQN job per game lands in MLflow with its
 encoder's lineage; MinAtar's optimiser settings reach PyTorch; the multi-game analysis."""
 
+import copy
 import uuid
 from types import SimpleNamespace
 
@@ -14,7 +15,8 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 from analysis import games as multigame
-from daqn import envs, optim
+from daqn import envs, optim, pipeline, resume
+from daqn.dqn import learner, replay
 from daqn.envs.minatar import MinAtarGame
 from daqn.errors import ConfigError
 from daqn.nets.networks import QNetwork
@@ -217,3 +219,48 @@ def test_minatar_sweep_reports_each_game_and_the_table_across_games_on_its_paren
         ]
         assert row["seeds"] == 2 and row["mean"] == pytest.approx(np.mean(finals))
     assert set(table.game) == {envs.minatar_id("breakout"), envs.minatar_id("freeway")}
+
+
+def _minatar_learner(compiled: bool):
+    """MinAtar's network, its target and centered RMSprop (`compiled`: optim.make's), from torch seed 0."""
+    cfg = make_cfg("env=minatar")
+    torch.manual_seed(0)
+    qnet = QNetwork(cfg.env.network, (10, 10, 4), 6)
+    optimizer = optim.make("rmsprop", qnet.parameters(), cfg.agent.lr, "agent", cfg.agent.optimizer_options, compiled)
+    return qnet, copy.deepcopy(qnet).requires_grad_(False), optimizer
+
+
+def _train(qnet, target, optimizer, steps: int, seed: int) -> None:
+    """`steps` updates on batches of random grids drawn from `seed`."""
+    rng = np.random.default_rng(seed)
+    memory = replay.make(64, (10, 10, 4), np.dtype(np.uint8), "uniform", 0)
+    for _ in range(64):
+        grid = rng.integers(0, 2, (10, 10, 4), dtype=np.uint8)
+        memory.add(grid, int(rng.integers(6)), float(rng.integers(2)), grid, bool(rng.integers(2)))
+    for _ in range(steps):
+        learner.update(qnet, target, optimizer, memory.sample(32, rng, torch.device("cpu")), 0.99, False, 1.0, None)
+
+
+def test_compile_optimizer_fuses_rmsprops_step_to_rounding_and_its_state_resumes_it_exactly():
+    eager, compiled = _minatar_learner(False), _minatar_learner(True)
+    for learner_ in (eager, compiled):
+        _train(*learner_, steps=10, seed=0)
+    assert "step" in vars(compiled[2]) and "step" not in vars(eager[2])  # the instance's step is the compiled one
+    for a, b in zip(eager[0].parameters(), compiled[0].parameters(), strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)  # the same arithmetic, fused: rounding apart
+    saved = [copy.deepcopy(part.state_dict()) for part in compiled]
+    _train(*compiled, steps=3, seed=1)  # the run goes on ...
+    resumed = _minatar_learner(True)  # ... and a fresh process resumes it from its checkpoint
+    for part, state in zip(resumed, saved, strict=True):
+        part.load_state_dict(state)
+    _train(*resumed, steps=3, seed=1)
+    assert all(torch.equal(a, b) for a, b in zip(compiled[0].parameters(), resumed[0].parameters(), strict=True))
+
+
+def test_compile_optimizer_leaves_fused_optimizers_alone_and_not_the_runs_identity(monkeypatch):
+    qnet = QNetwork(make_cfg("env=minatar").env.network, (10, 10, 4), 6)
+    assert "step" not in vars(optim.make("adam", qnet.parameters(), 0.001, compiled=True))  # fused already
+    assert resume.run_key(make_cfg(), {}) == resume.run_key(make_cfg("compile_optimizer=true"), {})
+    monkeypatch.setenv("CXX", "no-such-compiler")
+    with pytest.raises(ConfigError, match="compile_optimizer=true needs a C\\+\\+ compiler .*'no-such-compiler'"):
+        pipeline.validate(make_cfg("compile_optimizer=true"))

@@ -89,9 +89,10 @@ def init_state(
     seed: int,
     frame_stack: int = 0,
     storage: torch.device | None = None,
+    compile_optimizer: bool = False,
 ) -> TrainState:
     """A fresh training state; `frame_stack` > 1 stores stacked observations frame by frame (replay.FrameReplay),
-    on the host or on device `storage` (replay.storage_for)."""
+    on the host or on device `storage` (replay.storage_for); `compile_optimizer`: optim.make's `compiled`."""
     target = copy.deepcopy(qnet).eval()  # the target network only ever predicts
     target.requires_grad_(False)
     space = env.observation_space
@@ -99,7 +100,9 @@ def init_state(
     return TrainState(
         qnet=qnet,
         target=target,
-        optimizer=optim.make(agent.optimizer, qnet.parameters(), agent.lr, "agent", agent.get("optimizer_options")),
+        optimizer=optim.make(
+            agent.optimizer, qnet.parameters(), agent.lr, "agent", agent.get("optimizer_options"), compile_optimizer
+        ),
         replay=replays.make(agent.memory, space.shape, space.dtype, semantics.sampling, frame_stack, storage),
         rng=np.random.default_rng(seed),
     )
