@@ -61,7 +61,7 @@ def make(
     optimizer = OPTIMIZERS[name]([p for p in params if p.requires_grad], lr=lr, **kernel, **dict(options or {}))
     if compiled and name not in FUSED:
         # foreach still passes over the weights once per operation (centered RMSprop: about nine);
-        # inductor fuses them into one loop: 3.6 -> 2.9 ms per MinAtar update (benchmarks/speed.py).
+        # inductor fuses them into one loop: a MinAtar DQN step 5.9 -> 5.1 ms (benchmarks.speed --only levers).
         optimizer.step = torch.compile(optimizer.step)  # type: ignore[method-assign, assignment]
     return optimizer
 
