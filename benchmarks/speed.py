@@ -259,12 +259,19 @@ def conv_case(name: str, case: Case, repeats: int, calls: int = 50) -> None:
     row(f"conv DQN step, {name}: bare (same arithmetic, ready batch)", bare, "ms")
 
 
-LEVERS = {  # name: (precision, channels-last weights, compiled update, compile_optimizer)
-    "fp32 (as runs take it)": ("fp32", False, False, False),
-    "fp32, channels-last weights": ("fp32", True, False, False),
-    "fp32, torch.compile": ("fp32", False, True, False),
-    "fp32, compile_optimizer=true": ("fp32", False, False, True),  # only where the optimiser has no fused kernel
-    "precision=bf16": ("bf16", True, False, False),
+class Lever(NamedTuple):
+    arithmetic: str = "fp32"  # precision
+    channels_last: bool = False  # the weights' layout (bf16 puts them channels-last itself)
+    compiled: bool = False  # the whole update under torch.compile
+    compile_optimizer: bool = False  # only where the optimiser has no fused kernel
+
+
+LEVERS = {
+    "fp32 (as runs take it)": Lever(),
+    "fp32, channels-last weights": Lever(channels_last=True),
+    "fp32, torch.compile": Lever(compiled=True),
+    "fp32, compile_optimizer=true": Lever(compile_optimizer=True),
+    "precision=bf16": Lever("bf16"),
 }
 
 
@@ -279,15 +286,16 @@ def levers_case(name: str, case: Case, repeats: int, calls: int = 30) -> None:
     cfg = config(*case.overrides, "pretrain=none", "agent.batch_size=32")
     shape, n_actions = case.shape, case.actions
     frames, memory, rng = filled_memory(case)
-    chosen = {k: v for k, v in LEVERS.items() if not (v[3] and cfg.agent.optimizer in optim.FUSED)}
+    fused = cfg.agent.optimizer in optim.FUSED
+    chosen = {name: lever for name, lever in LEVERS.items() if not (lever.compile_optimizer and fused)}
 
-    def project(arithmetic: str, channels_last: bool, compiled: bool, compile_optimizer: bool) -> Callable[[], float]:
+    def project(lever: Lever) -> Callable[[], float]:
         torch.manual_seed(0)
         qnet = QNetwork(cfg.env.network, shape, n_actions)
-        if channels_last:
+        if lever.channels_last:
             qnet.to(memory_format=torch.channels_last)  # type: ignore[call-overload]  # a documented keyword its stubs lack
-        qnet = precision.prepare(qnet, arithmetic)
-        return dqn_step(cfg, qnet, frames, memory, rng, calls, arithmetic, compiled, compile_optimizer)
+        qnet = precision.prepare(qnet, lever.arithmetic)
+        return dqn_step(cfg, qnet, frames, memory, rng, calls, lever.arithmetic, lever.compiled, lever.compile_optimizer)
 
     def bare(channels_last: bool) -> Callable[[], float]:
         """PyTorch as it comes: the same network's forward, MSE, backward and SGD step, fp32, eager."""
@@ -311,7 +319,7 @@ def levers_case(name: str, case: Case, repeats: int, calls: int = 30) -> None:
 
         return step
 
-    works = [bare(False), bare(True), *(project(*lever) for lever in chosen.values())]
+    works = [bare(False), bare(True), *(project(lever) for lever in chosen.values())]
     rounds = [[work() for work in works] for _ in range(repeats)]
     figures = summaries(rounds)
     labels = [f"bare eager fp32 SGD step, {name}", f"bare eager fp32 SGD step, {name}, channels-last"]

@@ -2,7 +2,6 @@
 
 import inspect
 import math
-import os
 import shutil
 from collections.abc import Callable, Iterable, Mapping
 
@@ -67,10 +66,11 @@ def make(
 
 
 def check_compiler() -> None:
-    """torch.compile on a CPU builds C++ with the compiler inductor is set to: refuse before any work without one."""
+    """torch.compile on a CPU builds C++ with the compiler inductor is set to ($CXX, else g++): refuse
+    before any work without one."""
     from torch._inductor import config as inductor
 
-    compiler = os.environ.get("CXX") or inductor.cpp.cxx[-1] or "g++"
+    compiler = inductor.cpp.cxx[-1]
     if shutil.which(compiler) is None:
         raise ConfigError(f"compile_optimizer=true needs a C++ compiler for torch.compile; {compiler!r} is not on PATH")
 

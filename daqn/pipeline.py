@@ -295,8 +295,8 @@ def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict 
     checkpointed every `train.checkpoint_every`; the evaluator's files are logged at the end."""
     cfg = job.cfg
     storage = replays.storage_for(cfg.replay_storage, job.device)
-    frames = job.plugin.frame_stack()
-    state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, cfg.seed, frames, storage, cfg.compile_optimizer)
+    stack = job.plugin.frame_stack()
+    state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, cfg.seed, stack, storage, cfg.compile_optimizer)
     if resumed is not None:
         state.load_state_dict(resumed["state"])
         print(f"resuming MLflow run {run.id} from its checkpoint at DQN step {state.step}", flush=True)

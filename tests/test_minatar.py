@@ -261,6 +261,8 @@ def test_compile_optimizer_leaves_fused_optimizers_alone_and_not_the_runs_identi
     qnet = QNetwork(make_cfg("env=minatar").env.network, (10, 10, 4), 6)
     assert "step" not in vars(optim.make("adam", qnet.parameters(), 0.001, compiled=True))  # fused already
     assert resume.run_key(make_cfg(), {}) == resume.run_key(make_cfg("compile_optimizer=true"), {})
-    monkeypatch.setenv("CXX", "no-such-compiler")
+    from torch._inductor import config as inductor
+
+    monkeypatch.setattr(inductor.cpp, "cxx", (None, "no-such-compiler"))
     with pytest.raises(ConfigError, match="compile_optimizer=true needs a C\\+\\+ compiler .*'no-such-compiler'"):
         pipeline.validate(make_cfg("compile_optimizer=true"))

@@ -143,7 +143,7 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
     experiment = f"test-adopt-{uuid.uuid4().hex[:8]}"
     client = mlflow.MlflowClient(store)
     command = [sys.executable, "run.py", "-m", "env=cartpole", "pretrain=none", "seed=0,1", "launch.parallel=2", "threads=1",
-               "train.steps=8000", "train.log_every=50", "eval.every=8000", "eval.episodes=2",
+               "train.steps=15000", "train.log_every=50", "eval.every=15000", "eval.episodes=2",
                f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
     sweep_job = subprocess.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
