@@ -95,6 +95,9 @@ def fit(
                         terms.setdefault(term, []).append(value)
                     progress.advance()
                 means = {term: float(np.mean(values)) for term, values in terms.items()}
+                for term, value in means.items():
+                    if not math.isfinite(value):  # the run ends FAILED: never reused
+                        raise FloatingPointError(f"ae/{term} is {value} at epoch {epoch}; lower autoencoder.lr")
                 log_metrics({f"ae/{term}": value for term, value in means.items()}, epoch)
                 log.info("%s epoch %d/%d: %s", objective.name, epoch, ae_cfg.epochs,
                          "  ".join(f"{k} {v:.5g}" for k, v in means.items()))  # fmt: skip

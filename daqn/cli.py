@@ -31,7 +31,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from daqn import envs, paths, terminal
+from daqn import envs, paths, signals, terminal
 from daqn.errors import ConfigError
 from daqn.torchfile import UnwritableFile
 from daqn.tracking import sweep
@@ -171,17 +171,13 @@ def stop_with_parent(every: float = 2.0, grace: float = 10.0) -> None:
     threading.Thread(target=watch, name="stop-with-parent", daemon=True).start()
 
 
-def _stopped(signum: int, frame: object) -> None:
-    raise SystemExit(128 + signum)
-
-
 def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[], Any]:
     """A command-line entry point running `task` on the composed `config_name` config."""
 
     @hydra.main(version_base="1.3", config_path=str(paths.CONF), config_name=config_name)
     def main(cfg: DictConfig) -> Any:
         # A scheduler's SIGTERM (preemption) unwinds like Ctrl-C: open runs end KILLED, not RUNNING forever.
-        signal.signal(signal.SIGTERM, _stopped)
+        signals.install()  # again: a launcher's worker (joblib, Ray, submitit) starts here
         if HydraConfig.get().mode == RunMode.MULTIRUN:  # parallel jobs share the terminal
             share_cores(cfg)
             stop_with_parent()
@@ -189,9 +185,9 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
                 return task(cfg)
         try:
             return task(cfg)
-        except (ConfigError, StoreOutage, UnwritableFile) as error:
-            print(f"error: {error}", file=sys.stderr, flush=True)
-            sys.exit(2 if isinstance(error, ConfigError) else 3)
+        except (ConfigError, StoreOutage, UnwritableFile, FloatingPointError) as error:
+            print(f"error: {error}", file=sys.stderr, flush=True)  # a value that is not finite: the run ends FAILED
+            sys.exit(2 if isinstance(error, ConfigError) else 1 if isinstance(error, FloatingPointError) else 3)
 
     def entry() -> Any:
         # Hydra's argparse takes overrides as one positional list, so `a=1 -m seed=0,1` would fail;
@@ -202,6 +198,7 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
             print(f"error: {refused}", file=sys.stderr, flush=True)
             sys.exit(2)
         sys.argv[1:] = [a for a in args if a in MULTIRUN_FLAGS] + [a for a in args if a not in MULTIRUN_FLAGS]
+        signals.install()  # a sweep's launching process too: its parent run ends KILLED
         full_trace = os.environ.get("HYDRA_FULL_ERROR") == "1"
         os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra then raises its config errors here instead of printing them
         try:
@@ -210,6 +207,9 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
             if full_trace:
                 raise
             print(f"error: {config_error_line(error)} (HYDRA_FULL_ERROR=1 for the full trace)", file=sys.stderr, flush=True)
+            sys.exit(2)
+        except ConfigError as error:  # a sweep refused before its jobs start (the same sweep already running)
+            print(f"error: {error}", file=sys.stderr, flush=True)
             sys.exit(2)
 
     return entry

@@ -23,6 +23,8 @@ import numpy as np
 import psutil
 import torch
 from hydra.core.hydra_config import HydraConfig
+from mlflow.entities import Run as StoredRun
+from mlflow.entities import RunStatus
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 
@@ -224,7 +226,7 @@ def _pretraining_name(job: Job) -> str:
 def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[EncoderModel, datasets.Record]:
     """Pretrain in its own MLflow run: its corpus, params, loss curves, weights and a picture of what it learnt."""
     cfg = job.cfg
-    with run, claim.Heartbeat(run):
+    with run, claim.Heartbeat(run.client, run.id):
         with stopwatch.stage("data"):
             observations = job.corpus.observations(job.plugin, cfg.seed)
         profile = {"samples": len(observations), "shape": list(observations.shape[1:])}
@@ -260,6 +262,7 @@ def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run
         "run_key": job.key,
         "protocol": resume.protocol_key(cfg, job.data),
         "job_folder": str(job.out),  # where a verified copy of its checkpoint is, should the store's be damaged
+        **claim.claimant(),  # this process writes it (daqn.tracking.claim)
     }
     run = record.start(cfg, "dqn", f"{job.names.method}-seed{cfg.seed}", tags, job.out, names=job.names)
     record.describe(run, cfg, record.dqn_notes(run, cfg, job.names, lineage, data))
@@ -353,6 +356,14 @@ def summary(job: Job, run: runs.Run, state: loop.TrainState) -> dict:
     return {"run_id": run.id, "method": names.method, "step": step, **final}
 
 
+def _give_way(run: runs.Run, older: StoredRun) -> None:
+    """This job's new run ends KILLED, tagged with the run of the same config another job started first."""
+    run.client.set_tag(run.id, claim.SUPERSEDED, older.info.run_id)
+    run.end(RunStatus.KILLED)
+    log.warning("MLflow run %s of the same config started first (%s): this job's run %s gives way to it",
+                older.info.run_id, claim.holder(older), run.id)  # fmt: skip
+
+
 def run_job(cfg: DictConfig) -> dict:
     """The Hydra task: one job. A store that stops answering mid-job loses nothing (see the message)."""
     stopwatch.start_job()
@@ -370,11 +381,16 @@ def run_job(cfg: DictConfig) -> dict:
 
 
 def _stages(cfg: DictConfig, out: Path) -> dict:
+    """The stages, with this process the one writer of its run: a run another process works on is
+    waited for (resume.previous_run); a stopped or dead one is taken over before it is continued;
+    of two new runs of one config started at once, the younger gives way to the older."""
     job = plan(cfg, out)
     previous = resume.previous_run(cfg.tracking, cfg.resume, job.key)
     if previous is not None and previous.info.status == "FINISHED":
         sweep.enroll(cfg, previous.info.run_id, "reused", job.names.variant)
         return resume.already_finished(cfg, previous, job.names.method)
+    if previous is not None and not claim.take_over(cfg.tracking, previous.info.run_id):
+        return _stages(cfg, out)  # another job took it over first: wait for that one
     resumed = resume.checkpoint_of(previous, cfg, job.data, out) if previous is not None else None
     if previous is not None and resumed is None:
         resume.close_orphan(cfg.tracking, previous)
@@ -382,11 +398,15 @@ def _stages(cfg: DictConfig, out: Path) -> dict:
     game, qnet, transfer = build(job)
     if resumed is None:
         run, data = open_new_run(job, qnet, transfer)
+        older = claim.first_claim(cfg.tracking, resume.run_tags(job.key), run.id) if cfg.resume else None
+        if older is not None:
+            _give_way(run, older)
+            return _stages(cfg, out)
     else:
         assert previous is not None
         run = reopen_run(job, previous.info.run_id, qnet, transfer)
     sweep.enroll(cfg, run.id, "ran" if resumed is None else "resumed", job.names.variant)
-    with run:
+    with run, claim.Heartbeat(run.client, run.id):
         if resumed is None:
             record_inputs(job, run, data)
         state = train(job, run, game, qnet, resumed)

@@ -27,7 +27,7 @@ from daqn.dqn import loop
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 from daqn.paths import file_sha256, json_digest
-from daqn.tracking import manifest, runs, store
+from daqn.tracking import claim, manifest, runs, store
 
 log = logging.getLogger(__name__)
 
@@ -84,9 +84,16 @@ def data_fingerprint(plugin: EnvPlugin, corpus: Corpus) -> dict:
     return {"env": plugin.env_fingerprint()} | pretraining
 
 
+def run_tags(key: str) -> dict[str, str]:
+    """The tags that find the DQN runs of the config `key` names."""
+    return {"stage": "dqn", "run_key": key}
+
+
 def previous_run(tracking: DictConfig, resume: bool, key: str) -> StoredRun | None:
-    """The newest DQN run of this config, whatever its status (None with `resume=false`)."""
-    return store.find_run(tracking, {"stage": "dqn", "run_key": key}, finished=False) if resume else None
+    """The newest DQN run of this config, whatever its status, once no other process works on it:
+    one that does (the same command started twice, a sweep's duplicate job) is waited for, so a
+    live run is never continued, marked or trained twice (None with `resume=false`)."""
+    return claim.current(tracking, run_tags(key), "DQN run") if resume else None
 
 
 def mark_newest(tracking: DictConfig, key: str, run_id: str) -> None:

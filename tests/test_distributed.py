@@ -227,7 +227,7 @@ def test_a_claim_that_beats_is_waited_for_however_long_it_trains(store, monkeypa
     other = runs.Run(client, experiment, "other", tags)  # started long ago (beyond STALE_SECONDS), still beating
     client.update_run(other.id, "RUNNING")
     monkeypatch.setattr(claim, "STALE_SECONDS", 1.0)
-    with claim.Heartbeat(other):
+    with claim.Heartbeat(other.client, other.id):
         time.sleep(1.5)  # older than STALE_SECONDS by its start, alive by its beats
         threading.Timer(0.5, client.set_terminated, (other.id, "FINISHED")).start()
         reused, run = claim.finished_or_claimed(tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "x")

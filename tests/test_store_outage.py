@@ -149,8 +149,8 @@ def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes
     assert {p.name for p in (journal / "artifacts").iterdir()} >= {"checkpoint.pt", "qnetwork.pt"}
     assert (journal / "metrics.jsonl").read_text().count("eval/reward") >= 1  # the store missed evaluations
 
-    assert upload.main([str(tmp_path)]) == 0
-    assert upload.main([str(tmp_path)]) == 0  # a repeated upload adds nothing
+    assert upload.main(["--tracking-uri", store, str(tmp_path)]) == 0
+    assert upload.main(["--tracking-uri", store, str(tmp_path)]) == 0  # a repeated upload adds nothing
     uploaded = client.get_run(run_id)
     assert uploaded.info.status == "FINISHED" and len(uploaded.outputs.model_outputs) == 1  # the policy model too
     assert {a.path for a in list_artifacts(run_id=run_id, tracking_uri=store)} >= {"checkpoint.pt", "qnetwork.pt", "config.yaml"}
@@ -182,7 +182,7 @@ def test_a_stale_journal_never_moves_a_finished_run_back_nor_replaces_its_newer_
     for path in (old / manifest.CHECKPOINT, manifest.write(old / manifest.CHECKPOINT, 200)):
         journal.log_artifact(path, None)
     journal.log_metrics([mlflow.entities.Metric("eval/reward", 20.0, 0, 200)])  # before the rerun's points: its own
-    assert upload.main([str(journal.folder)]) == 0
+    assert upload.main(["--tracking-uri", store, str(journal.folder)]) == 0
     after = client.get_run(run_id)
     assert after.info.status == "FINISHED"
     assert (
@@ -213,13 +213,13 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
     print(f"server killed at step {seen}; the job ended {time.monotonic() - killed:.1f} s later")
     assert job.returncode == 3, stderr[-3000:]
     assert f"stopped answering during run {run_id}" in stderr and "python -m daqn.commands.upload" in stderr
-    journal = stderr.split("python -m daqn.commands.upload ")[1].split()[0]
+    command = stderr.split("python -m daqn.commands.upload ")[1].split()[:3]  # --tracking-uri URI JOURNAL
 
     with mlflow_server(tmp_path, port) as uri:  # the same store, back again
         client = mlflow.MlflowClient(uri)
         assert client.get_run(run_id).info.status == "RUNNING"
-        sent = subprocess.run([sys.executable, "-m", "daqn.commands.upload", journal], cwd=ROOT, capture_output=True, text=True,
-                              timeout=300)  # fmt: skip
+        sent = subprocess.run([sys.executable, "-m", "daqn.commands.upload", *command], cwd=ROOT, capture_output=True,
+                              text=True, timeout=300)  # fmt: skip
         assert sent.returncode == 0 and f"run {run_id}: " in sent.stdout, sent.stdout + sent.stderr
         assert client.get_run(run_id).info.status == "FINISHED"
         steps = {k: [m.step for m in client.get_metric_history(run_id, k)] for k in ("train/loss", "eval/reward")}

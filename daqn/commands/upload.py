@@ -1,7 +1,9 @@
 """Send what runs kept locally while their MLflow store did not answer: `python -m daqn.commands.upload FOLDER ...`.
 
 A FOLDER is a journal (`mlflow-offline-<run id>`, named by the job's closing message) or any
-folder above some, such as a job's output folder or a whole sweep's.
+folder above some, such as a job's output folder or a whole sweep's. Journals are data: each is
+checked whole before anything of it is sent, and goes only to the store you name (--tracking-uri)
+or to your own.
 """
 
 import argparse
@@ -11,6 +13,7 @@ from pathlib import Path
 from mlflow.exceptions import MlflowException
 
 from daqn.policy import mlflow_model
+from daqn.torchfile import UnreadableFile
 from daqn.tracking import offline, runs
 
 
@@ -21,7 +24,10 @@ def journals(folder: Path) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m daqn.commands.upload", description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", type=Path, help="journal folders, or folders holding them")
-    parser.add_argument("--tracking-uri", help="the store to send to (default: the one each journal names)")
+    parser.add_argument(
+        "--tracking-uri",
+        help="the store to send to (default: yours, $MLFLOW_TRACKING_URI or the project's; a journal naming another is refused)",
+    )
     args = parser.parse_args(argv)
     found = [journal for folder in args.folders for journal in journals(folder)]
     if not found:
@@ -29,9 +35,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for journal in found:
         try:
-            run_id, points, files = runs.upload(journal, args.tracking_uri, model=mlflow_model.log_kept_policy)
+            run_id, points, files = runs.upload(journal, args.tracking_uri, model=mlflow_model.kept_policy)
+        except (offline.DamagedJournal, UnreadableFile) as refused:
+            print(f"error: {journal} refused, nothing of it was sent: {refused}", file=sys.stderr)
+            return 2
         except (MlflowException, OSError) as error:
-            print(f"error: {journal}: the store still refuses it ({str(error)[:300]}); nothing is lost, try again later")
+            print(f"error: {journal}: the store still refuses it ({str(error)[:300]}); nothing is lost, try again later",
+                  file=sys.stderr)  # fmt: skip
             return 1
         print(f"run {run_id}: {points} metric points and {files} artifacts sent from {journal}")
     return 0

@@ -5,7 +5,9 @@ explicit split). Any format OpenCV reads, any size: each photo is centre-cropped
 and resized. The pixels read are cached (data.cache), keyed by the folder's files.
 """
 
+import contextlib
 import logging
+import os
 import stat
 from pathlib import Path
 
@@ -113,10 +115,21 @@ def read_folder(folder: Path, size: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def fingerprint(folder: Path) -> list[tuple[str, int, int]]:
-    """Every file below `folder` as (relative name, size, modification time): a changed photo changes it."""
-    return [
-        (str(p.relative_to(folder)), p.stat().st_size, p.stat().st_mtime_ns) for p in sorted(folder.rglob("*")) if p.is_file()
-    ]
+    """Every file below `folder` as (relative name, size, modification time): a changed photo changes it.
+    Linked folders are followed (a class folder may be a link to photos kept elsewhere), each real folder once."""
+    found, seen = [], set()
+    for top, folders, files in os.walk(folder, followlinks=True):
+        real = os.path.realpath(top)
+        if real in seen:  # a link back up the tree: walked already
+            folders.clear()
+            continue
+        seen.add(real)
+        for name in files:
+            path = Path(top) / name
+            with contextlib.suppress(OSError):  # a dangling link: no photo, and class_files says so
+                info = path.stat()
+                found.append((str(path.relative_to(folder)), info.st_size, info.st_mtime_ns))
+    return sorted(found, key=lambda entry: Path(entry[0]).parts)  # pathlib's order, as before links were followed
 
 
 def cache_key(folder: Path, size: int) -> dict:

@@ -182,12 +182,18 @@ class Actor:
         self.network = dense.forward_of(state.qnet)
 
     @torch.inference_mode()
-    def q_values(self, observation: np.ndarray) -> np.ndarray:
+    def q_values(self, observation: np.ndarray, step: int) -> np.ndarray:
         with evaluating(self.state.qnet):
-            return self.network(torch.as_tensor(observation, device=self.device).unsqueeze(0))[0].cpu().numpy()
+            q = self.network(torch.as_tensor(observation, device=self.device).unsqueeze(0))[0].cpu().numpy()
+        if not np.isfinite(q).all():
+            raise FloatingPointError(
+                f"the Q-values at step {step} are {q.tolist()}: the network diverged; "
+                "lower agent.lr or set agent.grad_clip / agent.delta_clip"
+            )
+        return q
 
     def act(self, observation: np.ndarray, step: int) -> int:
-        return self.explorer.act(partial(self.q_values, observation), self.n_actions, step, self.state.rng)
+        return self.explorer.act(partial(self.q_values, observation, step), self.n_actions, step, self.state.rng)
 
 
 def evaluate_now(state: TrainState, learn: Learner, evaluate: Callable[[nn.Module], dict], log_metrics, steps: int) -> None:
@@ -195,6 +201,9 @@ def evaluate_now(state: TrainState, learn: Learner, evaluate: Callable[[nn.Modul
     learn.settle()  # no evaluation of a network whose loss already diverged
     with evaluating(state.qnet), stopwatch.stage("evaluation"):
         metrics = evaluate(state.qnet)
+    for name, value in metrics.items():
+        if not math.isfinite(value):  # never a result: a sweep would average it
+            raise FloatingPointError(f"{name} is {value} at step {state.step}: the test reward or the network is not finite")
     state.history.append((state.step, metrics))
     log_metrics(metrics, state.step)
     log.info("step %d/%d: %s", state.step, steps, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
@@ -214,11 +223,14 @@ def log_window(state: TrainState, learn: Learner, actor: Actor, log_metrics, ste
     state.window = {k: [] for k in state.window}
 
 
-def first_observation(state: TrainState, env: gym.Env, seed: int) -> np.ndarray | None:
+def first_observation(state: TrainState, env: gym.Env, seed: int, steps: int) -> np.ndarray | None:
     """A fresh run's first observation; a resumed one (at an episode boundary) gets None, and the
-    env's RNG back, so its next reset draws what the run's next reset would have."""
+    env's RNG back, so its next reset draws what the run's next reset would have. A run resumed from
+    its final checkpoint (killed while it logged its model) steps no more: its env is left alone."""
     if state.step == 0:
         return env.reset(seed=seed)[0]
+    if state.step >= steps:
+        return None
     env.unwrapped.np_random = np.random.Generator(np.random.PCG64())
     env.unwrapped.np_random.bit_generator.state = state.env_rng
     return None
@@ -252,7 +264,7 @@ def train(
     learn, actor = Learner(state, agent, forward), Actor(state, agent, int(env.action_space.n))  # type: ignore[attr-defined]
     if state.step == 0:
         evaluate_now(state, learn, evaluate, log_metrics, steps)
-    obs = first_observation(state, env, seed)
+    obs = first_observation(state, env, seed, steps)
     episode_reward, restartable = 0.0, True
     clock, clock_step = time.perf_counter(), state.step
     with Progress(steps, "DQN training", "steps", start=state.step) as progress:
@@ -262,6 +274,8 @@ def train(
                 obs, _ = env.reset()
             action = actor.act(obs, step)
             next_obs, reward, terminated, truncated, info = env.step(action)
+            if not math.isfinite(reward):
+                raise FloatingPointError(f"the env's reward at step {step} is {reward}")
             state.replay.add(obs, action, float(reward), next_obs, terminated or (truncated and timelimit_terminal))
             episode_reward += float(reward)
             learn.learn(step)
@@ -291,7 +305,7 @@ def train(
             if state.step % schedule.log_every == 0 or state.step % schedule.eval_every == 0:
                 clock, clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
     learn.settle()
-    if checkpoint:
-        state.checkpointed = state.step
+    if checkpoint:  # like every checkpoint, it holds all that resume restores, the env's RNG included
+        state.checkpointed, state.env_rng = state.step, env.unwrapped.np_random.bit_generator.state
         checkpoint(state)
     return state

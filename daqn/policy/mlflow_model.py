@@ -16,6 +16,7 @@ stored model file: it reads the `qnetwork` artifact with weights only.
 """
 
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import mlflow
@@ -84,11 +85,17 @@ def fetch_policy(model: str, tracking_uri: str | None = None) -> QNetwork:
     return load_policy(path)
 
 
-def log_kept_policy(client: mlflow.MlflowClient, run: runs.Run, journal: offline.Journal) -> None:
-    """The policy model of a run that finished offline, from its journal (runs.upload's `model`)."""
+def kept_policy(journal: offline.Journal) -> Callable[[mlflow.MlflowClient, runs.Run], None] | None:
+    """What logs the policy model of a run that finished offline, read from its journal before the upload
+    sends anything (runs.upload's `model`): a weights file that asks to run code is refused first."""
     policy = journal.policy()
-    qnetwork = next((p for p, _ in journal.artifacts() if p.name == "qnetwork.pt"), None)
+    qnetwork = next((p for p, folder in journal.artifacts() if p.name == "qnetwork.pt" and folder is None), None)
     if policy is None or qnetwork is None:
-        return
+        return None
     examples, actions, name, step = policy
-    log_policy(client.tracking_uri, run.experiment_id, run.id, load_policy(qnetwork), examples, actions, name, step, qnetwork)
+    qnet = load_policy(qnetwork)
+
+    def log(client: mlflow.MlflowClient, run: runs.Run) -> None:
+        log_policy(client.tracking_uri, run.experiment_id, run.id, qnet, examples, actions, name, step, qnetwork)
+
+    return log

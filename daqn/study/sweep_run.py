@@ -8,6 +8,7 @@ the tracking layer never imports the analysis.
 import atexit
 import json
 import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -16,12 +17,15 @@ import mlflow
 from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from mlflow.entities import Param, RunTag
+from mlflow.entities import Run as StoredRun
 from mlflow.exceptions import MlflowException
 from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
 from omegaconf import DictConfig
 
+from daqn import signals
+from daqn.errors import ConfigError
 from daqn.study import naming, record
-from daqn.tracking import provenance, store, sweep, ui
+from daqn.tracking import claim, provenance, store, sweep, ui
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +59,14 @@ class SweepParentRun(Callback):
         } | provenance.source_tags()
         given = naming.sweep_overrides(config, swept_only=False)
         tags["sweep_key"] = sweep.sweep_key(given)
+        tags |= claim.claimant() | claim.beat_now()
         adopted = sweep.adoptable(client, experiment_id, tags["sweep_key"])
+        if adopted is not None and claim.alive(adopted):
+            raise ConfigError(
+                f"the same sweep is running in process {claim.holder(adopted)} (MLflow parent run {adopted.info.run_id}, "
+                f"launched as {adopted.data.tags.get('sweep_id')}): let it finish, or stop it and run this command again "
+                "to continue it"
+            )
         if adopted is None:
             run_id = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags).info.run_id
             params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in given.items()]
@@ -72,7 +83,8 @@ class SweepParentRun(Callback):
             log.info("adopting MLflow parent run %s of the same sweep (launched before as %s)", run_id,
                      adopted.data.tags.get("sweep_id"))  # fmt: skip
         # Hydra skips on_multirun_end when a job failed; the parent still gets its report and is closed at exit.
-        atexit.register(self._close, client, run_id, config.tracking.experiment, sweep_dir / "analysis", self.report)
+        heartbeat = claim.Heartbeat(client, run_id).__enter__()
+        atexit.register(self._close, client, run_id, config.tracking.experiment, sweep_dir / "analysis", self.report, heartbeat)
         log.info("MLflow parent run %s for sweep %s", run_id, sweep_dir)
 
     @staticmethod
@@ -113,7 +125,18 @@ class SweepParentRun(Callback):
                 log.warning("could not record the failed job on parent run %s (%s): %s", parent, outage, error)
 
     @staticmethod
-    def _close(client: mlflow.MlflowClient, run_id: str, experiment: str, out: Path, report: Report | None = None) -> None:
+    def _close(
+        client: mlflow.MlflowClient,
+        run_id: str,
+        experiment: str,
+        out: Path,
+        report: Report | None = None,
+        heartbeat: claim.Heartbeat | None = None,
+    ) -> None:
+        """The parent's report and status, at exit: a sweep stopped by Ctrl-C or SIGTERM ends KILLED
+        with no verdict (its jobs did not all run), its description saying what finished."""
+        if heartbeat is not None:
+            heartbeat.__exit__()
         try:
             run = client.get_run(run_id)
         except (MlflowException, OSError) as outage:
@@ -121,6 +144,16 @@ class SweepParentRun(Callback):
             return
         if run.info.status != "RUNNING":
             return
+        with signals.deferred(deliver=False):
+            stop = signals.received()
+            if stop is not None:
+                _close_interrupted(client, run, stop)
+                return
+            SweepParentRun._report_and_end(client, run, experiment, out, report)
+
+    @staticmethod
+    def _report_and_end(client: mlflow.MlflowClient, run, experiment: str, out: Path, report: Report | None) -> None:
+        run_id = run.info.run_id
         if report is not None:
             try:
                 text = report(client, run_id, experiment, out)
@@ -134,3 +167,33 @@ class SweepParentRun(Callback):
                 client.set_tag(run_id, "report_error", f"{type(error).__name__}: {error}"[:5000])
         failed = any(k.startswith("failed_job.") for k in run.data.tags)
         client.set_terminated(run_id, "FAILED" if failed else "FINISHED")
+
+
+def _close_interrupted(client: mlflow.MlflowClient, parent: StoredRun, stop: str, wait_seconds: float = 15.0) -> None:
+    """The parent of a sweep this process was told to stop (`stop`, a signal's name) ends KILLED: no
+    verdict over part of its jobs. Its jobs' runs still RUNNING here end KILLED once their processes are
+    gone (a worker killed with its pool never ends its own), and the description lists what finished."""
+    run_id = parent.info.run_id
+    members = client.search_runs([parent.info.experiment_id], sweep.member_filter(run_id))
+    deadline = time.monotonic() + wait_seconds
+    for member in (m for m in members if m.info.status == "RUNNING"):
+        while claim.alive(member) and time.monotonic() < deadline:  # a job ending its own run
+            time.sleep(0.5)
+            member = client.get_run(member.info.run_id)
+        if member.info.status == "RUNNING" and not claim.alive(member):
+            client.set_tag(member.info.run_id, "stopped_with_sweep", stop)
+            client.set_terminated(member.info.run_id, "KILLED")
+    finished = sorted(
+        f"{m.data.tags.get(sweep.variant_tag(run_id), m.data.tags.get('variant', '?'))} seed {m.data.tags.get('seed', '?')}"
+        for m in client.search_runs([parent.info.experiment_id], sweep.member_filter(run_id))
+        if m.info.status == "FINISHED"
+    )
+    note = (
+        f"_Stopped ({stop}) before all its jobs ran: no verdict. Finished: {', '.join(finished) or 'none'}. "
+        "Run the same command again to continue it (finished jobs are reused)._\n"
+    )
+    description = parent.data.tags.get(ui.DESCRIPTION, "")
+    opening = description.partition(VERDICT_END)
+    client.set_tag(run_id, ui.DESCRIPTION, note + VERDICT_END + opening[2] if opening[1] else note + description)
+    client.set_terminated(run_id, "KILLED")
+    log.warning("sweep parent run %s ends KILLED (%s): finished so far: %s", run_id, stop, ", ".join(finished) or "none")

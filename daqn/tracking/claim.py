@@ -9,6 +9,12 @@ claim's process (tag `claimed_by`) no longer exists, without waiting for the bea
 `wait_minutes` from its start. Two jobs that start theirs at the same moment both see both runs,
 and the older (start time, then id) wins: the other ends KILLED, tagged `superseded_by`, and
 waits for the winner (or reuses it, if it finished meanwhile).
+
+A run one job alone must write (a DQN run, a sweep's parent) is held the same way: it carries
+`claimed_by` and beats while its process works on it. `current` waits while such a run lives
+and then gives the one to continue (or None); `take_over` claims a stopped or dead one for this
+process, so that two jobs that find the same dead run never both continue it; `first_claim`
+settles two jobs that started the same run at once (the older goes on).
 """
 
 import logging
@@ -18,8 +24,9 @@ import threading
 import time
 from collections.abc import Callable
 
+import mlflow
 from mlflow.entities import Run as StoredRun
-from mlflow.entities import RunStatus
+from mlflow.entities import RunStatus, RunTag
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig
 
@@ -34,6 +41,8 @@ HEARTBEAT = "heartbeat"  # tag: the claim's last beat, milliseconds since the ep
 
 
 CLAIMANT = "claimed_by"  # tag: host and process id of the job that claims the run
+SUPERSEDED = "superseded_by"  # tag: a run that gave way to an older one of the same claim
+SETTLE_SECONDS = 2.0  # on a server (no lock across processes), how long a take-over waits to see whether it stuck
 
 
 def claimant() -> dict[str, str]:
@@ -59,42 +68,67 @@ def _owner_gone(run: StoredRun) -> bool:
     return False
 
 
+def why_dead(run: StoredRun) -> str | None:
+    """Why the RUNNING run `run` has no live process behind it (its beats stopped, or its process on
+    this host is gone), or None while it lives."""
+    silent = time.time() - _last_sign_of_life(run) / 1000
+    if silent > STALE_SECONDS:
+        return f"no heartbeat for {silent:.0f} s"
+    return "its process on this host is gone" if _owner_gone(run) else None
+
+
+def alive(run: StoredRun) -> bool:
+    return run.info.status == "RUNNING" and why_dead(run) is None
+
+
+def holder(run: StoredRun) -> str:
+    """Who works on `run`, as its tag names them."""
+    return run.data.tags.get(CLAIMANT, "a process of an older version (no claimed_by tag)")
+
+
+def _oldest_first(found: list[StoredRun]) -> list[StoredRun]:
+    return sorted(found, key=lambda r: (r.info.start_time, r.info.run_id))
+
+
 def _claims(tracking: DictConfig, tags: dict[str, str], wait_minutes: float) -> tuple[str | None, list[StoredRun]]:
     """From one look at the store (no gap for a run to finish unseen): the newest finished run
     carrying `tags`, and the live claims (RUNNING, a beat within STALE_SECONDS, started within
     `wait_minutes`), oldest first. Dead claims found on the way are marked KILLED."""
     found = store.runs_with(tracking, tags)
     finished = next((r.info.run_id for r in found if r.info.status == "FINISHED"), None)
-    now = time.time() * 1000
-    since = now - 60_000 * wait_minutes
+    since = time.time() * 1000 - 60_000 * wait_minutes
     live = []
     for run in (r for r in found if r.info.status == "RUNNING"):
-        silent = (now - _last_sign_of_life(run)) / 1000
-        if silent > STALE_SECONDS or _owner_gone(run):
+        why = why_dead(run)
+        if why:
             client, _ = store.client_for(tracking)
-            why = f"no heartbeat for {silent:.0f} s" if silent > STALE_SECONDS else "its process on this host is gone"
             client.set_tag(run.info.run_id, "stale_claim", why)
             client.set_terminated(run.info.run_id, "KILLED")
             log.warning("MLflow run %s is a dead claim (%s): marked KILLED, taking over", run.info.run_id, why)
         elif run.info.start_time >= since:
             live.append(run)
-    return finished, sorted(live, key=lambda r: (r.info.start_time, r.info.run_id))
+    return finished, _oldest_first(live)
+
+
+def beat_now() -> dict[str, str]:
+    """The tag of a beat at this moment."""
+    return {HEARTBEAT: str(int(time.time() * 1000))}
 
 
 class Heartbeat:
-    """While open, the claim `run` beats every HEARTBEAT_SECONDS (from a daemon thread), so that
+    """While open, the claim `run_id` beats every HEARTBEAT_SECONDS (from a daemon thread), so that
     waiting jobs know it is alive; a job killed with it stops beating."""
 
-    def __init__(self, run: runs.Run):
-        self.run, self.stopped = run, threading.Event()
-        self.thread = threading.Thread(target=self._beat, name=f"heartbeat-{run.id}", daemon=True)
+    def __init__(self, client: mlflow.MlflowClient, run_id: str):
+        self.client, self.run_id, self.stopped = client, run_id, threading.Event()
+        self.thread = threading.Thread(target=self._beat, name=f"heartbeat-{run_id}", daemon=True)
 
     def _beat(self) -> None:
         while not self.stopped.wait(HEARTBEAT_SECONDS):
             try:
-                self.run.client.set_tag(self.run.id, HEARTBEAT, str(int(time.time() * 1000)))
+                self.client.set_tag(self.run_id, HEARTBEAT, beat_now()[HEARTBEAT])
             except (MlflowException, OSError) as error:  # the run itself reports a store that went away
-                log.debug("heartbeat of MLflow run %s not sent: %s", self.run.id, error)
+                log.debug("heartbeat of MLflow run %s not sent: %s", self.run_id, error)
 
     def __enter__(self) -> "Heartbeat":
         self.thread.start()
@@ -125,5 +159,50 @@ def finished_or_claimed(
         winner = done or (live[0].info.run_id if live and live[0].info.run_id != run.id else None)
         if winner is None:
             return None, run
-        run.client.set_tag(run.id, "superseded_by", winner)  # then reuse it, or wait for it
+        run.client.set_tag(run.id, SUPERSEDED, winner)  # then reuse it, or wait for it
         run.end(RunStatus.KILLED)
+
+
+def current(tracking: DictConfig, tags: dict[str, str], what: str) -> StoredRun | None:
+    """The newest run carrying `tags` that did not give way to another, whatever its status, once
+    none of them is alive: a live one (another process works on it) is waited for, however long it
+    takes, since continuing it here would make two writers of one run."""
+    waiting_for = None
+    while True:
+        found = store.runs_with(tracking, tags)
+        live = _oldest_first([r for r in found if alive(r)])
+        if not live:
+            return next((r for r in found if SUPERSEDED not in r.data.tags), None)
+        if live[0].info.run_id != waiting_for:
+            waiting_for = live[0].info.run_id
+            log.warning(
+                "waiting for MLflow run %s: %s is running the same %s; this job reports it when it ends "
+                "(or continues it, should that process die)", waiting_for, holder(live[0]), what,
+            )  # fmt: skip
+        time.sleep(POLL_SECONDS)
+
+
+def take_over(tracking: DictConfig, run_id: str) -> bool:
+    """Claim the stopped or dead run `run_id` for this process (RUNNING, `claimed_by` this process, a
+    beat now); False if another process claimed it first. On SQLite the look and the claim are one
+    step under the store's lock; a server has no such lock, so there the claim is read back after
+    SETTLE_SECONDS and the last writer keeps it."""
+    uri = store.tracking_uri(tracking.uri)
+    client, _ = store.client_for(tracking)
+    mine = claimant()
+    with store.exclusive(uri):
+        if alive(client.get_run(run_id)):
+            return False
+        client.log_batch(run_id, tags=[RunTag(k, v) for k, v in (mine | beat_now()).items()])
+        client.update_run(run_id, status="RUNNING")
+    if uri.startswith("sqlite:///"):
+        return True
+    time.sleep(SETTLE_SECONDS)
+    return client.get_run(run_id).data.tags.get(CLAIMANT) == mine[CLAIMANT]
+
+
+def first_claim(tracking: DictConfig, tags: dict[str, str], run_id: str) -> StoredRun | None:
+    """The oldest live run carrying `tags` when it is not `run_id` (this job's, just started): two jobs
+    that started the same run at once both see both, and the younger gives way to it."""
+    live = _oldest_first([r for r in store.runs_with(tracking, tags) if alive(r)])
+    return live[0] if live and live[0].info.run_id != run_id else None

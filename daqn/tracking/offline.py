@@ -5,14 +5,26 @@ does not stop or wait: `runs.Run` writes from then on into a journal folder (`ru
 `params.json`, `tags.json`, `metrics.jsonl`, `artifacts/`) and the job ends with a message naming it.
 `python -m daqn.commands.upload FOLDER` sends the journal to the same run once the store answers again:
 points the store already holds are skipped, so an upload that is cut off can simply be repeated.
+
+A journal is data, never instructions: it may have been cut short by the crash it records, or
+planted in a shared folder. `Journal.check` refuses, before anything is sent, one that holds a
+link (it would send the file it points to) or a record, params or tags that are not what a
+journal writes; a metrics file cut mid-line (what a crash or a full disk leaves) is read up to
+that line, and said so; a checkpoint its manifest does not vouch for is not sent.
 """
 
 import json
+import logging
 import shutil
 from pathlib import Path
 
 import numpy as np
 from mlflow.entities import Metric
+
+from daqn.paths import file_sha256
+from daqn.tracking import manifest
+
+log = logging.getLogger(__name__)
 
 RUN_FILE, PARAMS_FILE, TAGS_FILE, METRICS_FILE, ARTIFACTS = "run.json", "params.json", "tags.json", "metrics.jsonl", "artifacts"
 POLICY_FILE, POLICY_META = "policy_examples.npz", "policy.json"  # the policy model, logged on upload
@@ -20,6 +32,13 @@ POLICY_FILE, POLICY_META = "policy_examples.npz", "policy.json"  # the policy mo
 
 class StoreOutage(RuntimeError):
     """A run finished (or stopped) while its store was not answering; its journal holds what the store lacks."""
+
+
+class DamagedJournal(ValueError):
+    """A journal that is not what Journal writes (a planted link or file, a damaged record): nothing of it was sent."""
+
+
+STATUSES = (None, "FINISHED", "FAILED", "KILLED")
 
 
 class Journal:
@@ -51,7 +70,40 @@ class Journal:
 
     def _read(self, name: str) -> dict[str, str]:
         path = self.folder / name
-        return json.loads(path.read_text()) if path.exists() else {}
+        if not path.exists():
+            return {}
+        try:
+            values = json.loads(path.read_text())
+        except ValueError as error:
+            raise DamagedJournal(f"{path} is not JSON ({error})") from error
+        if not isinstance(values, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in values.items()):
+            raise DamagedJournal(f"{path} is not a map of names to text, as a journal writes")
+        return values
+
+    def check(self) -> None:
+        """Refuse (DamagedJournal) a journal with a link anywhere in it, or a damaged record, params, tags
+        or metrics: before anything is sent."""
+        links = sorted(str(p.relative_to(self.folder)) for p in self.folder.rglob("*") if p.is_symlink())
+        if links:
+            raise DamagedJournal(f"{self.folder} holds links ({', '.join(links[:5])}), which a journal never writes")
+        try:
+            record = self.record
+        except (OSError, ValueError) as error:
+            raise DamagedJournal(f"{self.folder / RUN_FILE} is not a journal's record ({error})") from error
+        texts = isinstance(record, dict) and all(isinstance(record.get(key), str) for key in ("run_id", "tracking_uri"))
+        if not texts or record.get("status") not in STATUSES:
+            raise DamagedJournal(f"{self.folder / RUN_FILE} is not a journal's record (run_id, tracking_uri, status)")
+        self.params(), self.tags(), self.metrics()
+
+    def checkpoint_vouched(self) -> bool:
+        """Whether the kept checkpoint matches its kept manifest (a crash between the two copies, or a
+        planted file, leaves them apart: the store's own checkpoint then stays)."""
+        root = self.folder / ARTIFACTS
+        try:
+            expected = json.loads((root / manifest.MANIFEST).read_text())["sha256"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return False
+        return expected == file_sha256(root / manifest.CHECKPOINT)
 
     def log_params(self, params: dict[str, str]) -> None:
         self._update(PARAMS_FILE, params)
@@ -78,9 +130,12 @@ class Journal:
     def policy(self) -> tuple[np.ndarray, list[str], str, int] | None:
         if not (self.folder / POLICY_FILE).is_file():
             return None
-        meta = json.loads((self.folder / POLICY_META).read_text())
-        with np.load(self.folder / POLICY_FILE, allow_pickle=False) as kept:
-            return kept["examples"], list(meta["actions"]), str(meta["name"]), int(meta["step"])
+        try:
+            meta = json.loads((self.folder / POLICY_META).read_text())
+            with np.load(self.folder / POLICY_FILE, allow_pickle=False) as kept:
+                return kept["examples"], [str(a) for a in meta["actions"]], str(meta["name"]), int(meta["step"])
+        except (OSError, ValueError, KeyError, TypeError) as error:  # allow_pickle=False refuses object arrays
+            raise DamagedJournal(f"{self.folder}'s policy files are not what a journal writes ({error})") from error
 
     def end(self, status: str) -> None:
         self._write_run(self.record | {"status": status})
@@ -92,16 +147,26 @@ class Journal:
         return self._read(TAGS_FILE)
 
     def metrics(self) -> list[Metric]:
+        """The metric points kept; a last line cut short (the crash, or a full disk) ends them, with a warning."""
         path = self.folder / METRICS_FILE
         if not path.exists():
             return []
-        points = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-        return [Metric(p["key"], p["value"], p["timestamp"], p["step"]) for p in points]
+        lines = path.read_text().splitlines()
+        points = []
+        for number, line in enumerate(lines, 1):
+            try:
+                point = json.loads(line)
+                points.append(Metric(str(point["key"]), float(point["value"]), int(point["timestamp"]), int(point["step"])))
+            except (ValueError, KeyError, TypeError) as error:
+                if number < len(lines):
+                    raise DamagedJournal(f"{path} line {number} is not a metric point ({error})") from error
+                log.warning("%s ends in a line cut short (line %d): its points up to there are read", path, number)
+        return points
 
     def artifacts(self) -> list[tuple[Path, str | None]]:
         """Each kept file with the artifact folder it belongs in."""
         root = self.folder / ARTIFACTS
-        files = sorted(p for p in root.rglob("*") if p.is_file()) if root.exists() else []
+        files = sorted(p for p in root.rglob("*") if p.is_file() and not p.is_symlink()) if root.exists() else []
         return [(p, str(p.parent.relative_to(root)) if p.parent != root else None) for p in files]
 
     def message(self) -> str:
@@ -109,7 +174,8 @@ class Journal:
         return (
             f"the MLflow store {record['tracking_uri']} stopped answering during run {record['run_id']} "
             f"({record['error'][:300]}); what the store missed is kept in {self.folder}. Once the store answers, "
-            f"upload it to the same run with: python -m daqn.commands.upload {self.folder}"
+            f"upload it to the same run with: python -m daqn.commands.upload --tracking-uri {record['tracking_uri']} "
+            f"{self.folder}"
         )
 
 

@@ -20,7 +20,7 @@ from mlflow.system_metrics.system_metrics_monitor import SystemMetricsMonitor
 from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import stopwatch
+from daqn import signals, stopwatch
 from daqn.data import datasets
 from daqn.tracking import manifest, offline, provenance, store, ui
 
@@ -189,15 +189,17 @@ class Run:
     def __exit__(self, exc_type, exc, tb) -> None:
         """FINISHED, KILLED when the user stopped it (Ctrl-C, SIGTERM), FAILED on any other error.
         A run that went offline ends with `StoreOutage` (unless another error is on its way).
-        The job's log goes with it, whatever the outcome: a failed run's log is where to look."""
-        if self.log_file is not None and self.log_file.is_file():
-            self.log_artifact(self.log_file)
-        if exc_type is None:
-            self.end(RunStatus.FINISHED)
-        elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
-            self.end(RunStatus.KILLED)
-        else:
-            self.end(RunStatus.FAILED)
+        The job's log goes with it, whatever the outcome: a failed run's log is where to look.
+        Ctrl-C (again) or SIGTERM while the run ends waits until it has ended (daqn.signals)."""
+        with signals.deferred(deliver=exc_type is None):
+            if self.log_file is not None and self.log_file.is_file():
+                self.log_artifact(self.log_file)
+            if exc_type is None:
+                self.end(RunStatus.FINISHED)
+            elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
+                self.end(RunStatus.KILLED)
+            else:
+                self.end(RunStatus.FAILED)
         if self.journal is not None:
             if exc_type is None:
                 raise offline.StoreOutage(self.journal.message())
@@ -208,43 +210,66 @@ TERMINAL = ("FINISHED", "FAILED", "KILLED")
 
 
 def upload(
-    folder: Path, uri: str | None = None, model: Callable[[mlflow.MlflowClient, "Run", offline.Journal], None] | None = None
+    folder: Path,
+    uri: str | None = None,
+    model: Callable[[offline.Journal], Callable[[mlflow.MlflowClient, "Run"], None] | None] | None = None,
 ) -> tuple[str, int, int]:
-    """Send a journal to its run (in the store it names, or `uri`); return the run id and the
-    numbers of metric points and artifacts sent. Safe to repeat, and safe when stale: it only adds
-    what the store lacks (points, params, files), never moves a status back (a run a rerun finished
-    stays FINISHED), never replaces a newer checkpoint (by its manifest's step), and, with `model`,
-    logs the model a finished run could not log offline (`model(client, run, journal)`)."""
+    """Send a journal to its run; return the run id and the numbers of metric points and artifacts sent.
+
+    The journal is data: it is checked whole (offline.Journal.check, and `model`'s reading of it)
+    before anything is sent, so a refused one leaves the store as it was. It goes to `uri`, the
+    store the user names, or else to the one it names only when that is the user's own
+    (store.tracking_uri: $MLFLOW_TRACKING_URI or the project's): a planted `run.json` never sends
+    the user's credentials elsewhere.
+
+    Safe to repeat, and safe when stale: it only adds what the store lacks (points, params, files),
+    never moves a status back (a run a rerun finished stays FINISHED), never replaces a newer
+    checkpoint (by its manifest's step), and, with `model`, logs the model a finished run could not
+    log offline (`model(journal)` reads it and gives what logs it, or None)."""
     journal = offline.Journal(folder)
+    journal.check()
     record = journal.record
-    client = mlflow.MlflowClient(tracking_uri=uri or record["tracking_uri"])
+    if uri is None:
+        uri = store.tracking_uri()
+        if record["tracking_uri"].rstrip("/") != uri.rstrip("/"):
+            raise offline.DamagedJournal(
+                f"{folder} names the store {record['tracking_uri']}, not yours ({uri}); nothing was sent. If that store "
+                f"is the run's, send it there: python -m daqn.commands.upload --tracking-uri {record['tracking_uri']} {folder}"
+            )
+    params, tags, points = journal.params(), journal.tags(), journal.metrics()
+    log_model = model(journal) if model is not None and record["status"] == "FINISHED" else None
+    client = mlflow.MlflowClient(tracking_uri=uri)
     stored = client.get_run(record["run_id"])
     ended = stored.info.status in TERMINAL
     run = Run.resume(client, record["run_id"], reopen=not ended and record["status"] is not None)
-    run.log_params({k: v for k, v in journal.params().items() if k not in stored.data.params})
-    run.set_tags({k: v for k, v in journal.tags().items() if k not in stored.data.tags})
-    run.log_points(journal.metrics())
-    points = len(run._metrics)
+    run.log_params({k: v for k, v in params.items() if k not in stored.data.params})
+    run.set_tags({k: v for k, v in tags.items() if k not in stored.data.tags})
+    run.log_points(points)
+    sent_points = len(run._metrics)
     run.flush()
     present = {a.path for a in client.list_artifacts(run.id)}
+    vouched = journal.checkpoint_vouched()
     sent = 0
     for path, artifact_folder in journal.artifacts():
         name = f"{artifact_folder}/{path.name}" if artifact_folder else path.name
-        if path.name in (manifest.CHECKPOINT, manifest.MANIFEST):
+        if name in (manifest.CHECKPOINT, manifest.MANIFEST):
+            if not vouched:
+                log.warning("%s: the kept checkpoint does not match its manifest; the store's own stays", folder)
+                continue
             if manifest.step_of(path.with_name(manifest.MANIFEST)) <= _stored_checkpoint_step(client, run.id):
                 continue  # the store's checkpoint is as new or newer: a rerun went on from it
         elif ended and name in present:
             continue
         run.log_artifact(path, artifact_folder)
         sent += 1
-    if model is not None and record["status"] == "FINISHED" and not (stored.outputs and stored.outputs.model_outputs):
-        model(client, run, journal)
+    if log_model is not None and not (stored.outputs and stored.outputs.model_outputs):
+        log_model(client, run)
     if record["status"] is not None and not ended:  # else it stopped offline: left RUNNING, its command resumes it
         client.set_terminated(run.id, record["status"])
         key = stored.data.tags.get("run_key")
         if record["status"] == "FINISHED" and key:
             store.mark_newest(client, run.experiment_id, run.id, key)
-    return run.id, points, sent
+    return run.id, sent_points, sent
 
 
 def _stored_checkpoint_step(client: mlflow.MlflowClient, run_id: str) -> int:

@@ -128,12 +128,6 @@ def runs_with(tracking: DictConfig, tags: dict[str, str], finished: bool = False
     )
 
 
-def find_run(tracking: DictConfig, tags: dict[str, str], finished: bool = True) -> Run | None:
-    """The newest run of the configured experiment carrying all `tags` (finished ones only, or any)."""
-    runs = runs_with(tracking, tags, finished, most=1)
-    return runs[0] if runs else None
-
-
 def download(run_id: str, artifact: str, folder: Path | None, uri: str | None = None) -> Path:
     """One artifact of a run, fetched into `folder` (a temporary one if None) from the store `uri` names."""
     return Path(
