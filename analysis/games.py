@@ -113,7 +113,7 @@ def random_floor(run, seeds: list[int], metric: str) -> float:
     """The uniformly random policy's mean `metric`, played by the run's own evaluator on the episode
     seeds of each of `seeds`."""
     cfg = logged_config(run)
-    plugin = envs.plugin(cfg.env)
+    plugin = envs.stored_plugin(cfg.env)  # a store is data: it never picks the code imported here
     env = plugin.make()
     n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
     env.close()

@@ -208,9 +208,6 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
                 raise
             print(f"error: {config_error_line(error)} (HYDRA_FULL_ERROR=1 for the full trace)", file=sys.stderr, flush=True)
             sys.exit(2)
-        except ConfigError as error:  # a sweep refused before its jobs start (the same sweep already running)
-            print(f"error: {error}", file=sys.stderr, flush=True)
-            sys.exit(2)
 
     return entry
 

@@ -8,6 +8,7 @@ the tracking layer never imports the analysis.
 import atexit
 import json
 import logging
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -23,7 +24,6 @@ from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
 from omegaconf import DictConfig
 
 from daqn import signals
-from daqn.errors import ConfigError
 from daqn.study import naming, record
 from daqn.tracking import claim, provenance, store, sweep, ui
 
@@ -61,12 +61,15 @@ class SweepParentRun(Callback):
         tags["sweep_key"] = sweep.sweep_key(given)
         tags |= claim.claimant() | claim.beat_now()
         adopted = sweep.adoptable(client, experiment_id, tags["sweep_key"])
-        if adopted is not None and claim.alive(adopted):
-            raise ConfigError(
-                f"the same sweep is running in process {claim.holder(adopted)} (MLflow parent run {adopted.info.run_id}, "
-                f"launched as {adopted.data.tags.get('sweep_id')}): let it finish, or stop it and run this command again "
-                "to continue it"
+        if adopted is not None and claim.alive(adopted):  # Hydra turns a callback's error into a warning: exit here
+            print(
+                f"error: the same sweep is running in process {claim.holder(adopted)} (MLflow parent run "
+                f"{adopted.info.run_id}, launched as {adopted.data.tags.get('sweep_id')}): let it finish, or stop it and "
+                "run this command again to continue it",
+                file=sys.stderr,
+                flush=True,
             )
+            raise SystemExit(2)
         if adopted is None:
             run_id = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags).info.run_id
             params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in given.items()]

@@ -1,0 +1,298 @@
+"""Nothing lost, nothing merged, nothing trusted that should not be: a kill in the final checkpoint's
+window, two writers of one run, signals while a run ends, planted journals and plug-ins, numbers
+that are not numbers, photos behind a link."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+
+import mlflow
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from daqn import pipeline
+from daqn.tracking import claim, offline, runs
+from tests.conftest import ROOT, TINY, make_cfg
+from tests.jobs import history, store_client
+from tests.test_loop import Corridor, agent, make_state, train
+
+QUICK = ["pretrain=none", "train.steps=300", "eval.every=100", "eval.episodes=3", "agent.warmup=20"]
+
+
+def dqn_runs(client, experiment):
+    found = client.get_experiment_by_name(experiment)
+    return client.search_runs([found.experiment_id], "tags.stage = 'dqn'") if found else []
+
+
+# A job that dies by SIGKILL in the window after its final checkpoint, while it would log its model.
+KILLED_AFTER_THE_FINAL_CHECKPOINT = """
+import os, signal, sys
+import daqn.cli  # noqa: F401  (the configs, as for every command)
+from daqn import pipeline
+from tests.conftest import make_cfg
+pipeline.finish = lambda *args: os.kill(os.getpid(), signal.SIGKILL)
+pipeline.run_job(make_cfg(*sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("checkpoint_every", [0, 1000])  # CartPole's default, and a cadence longer than the run
+def test_a_job_killed_after_its_final_checkpoint_resumes_there_and_finishes(store, tmp_path, checkpoint_every):
+    experiment = f"test-final-{uuid.uuid4().hex[:8]}"
+    where = [*QUICK, f"train.checkpoint_every={checkpoint_every}", f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    killed = subprocess.run(
+        [sys.executable, "-c", KILLED_AFTER_THE_FINAL_CHECKPOINT, *where], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-3000:]
+    client = mlflow.MlflowClient(store)
+    (left,) = dqn_runs(client, experiment)
+    assert left.info.status == "RUNNING"  # no handler ran
+
+    resumed = pipeline.run_job(make_cfg(*where))
+    (run,) = dqn_runs(client, experiment)
+    assert resumed["run_id"] == run.info.run_id == left.info.run_id and run.info.status == "FINISHED"
+    assert len(run.outputs.model_outputs) == 1
+    whole = pipeline.run_job(make_cfg(*where[:-1], f"tracking.experiment={experiment}-whole"))
+    assert history(client, run.info.run_id) == history(client, whole["run_id"])  # nothing repeated, nothing missing
+
+
+def test_a_live_run_is_waited_for_and_a_dead_one_taken_over_by_one_job(store, monkeypatch):
+    monkeypatch.setattr(claim, "POLL_SECONDS", 0.05)
+    client, experiment = store_client(store, f"test-live-{uuid.uuid4().hex[:8]}")
+    tracking = OmegaConf.create({"uri": store, "artifacts": None, "experiment": client.get_experiment(experiment).name})
+    tags = {"stage": "dqn", "run_key": uuid.uuid4().hex}
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])  # another live process on this host
+    host = claim.claimant()[claim.CLAIMANT].rpartition(":")[0]
+    try:
+        live = client.create_run(experiment, tags=tags | {claim.CLAIMANT: f"{host}:{holder.pid}"} | claim.beat_now())
+        threading.Timer(0.5, client.set_terminated, (live.info.run_id, "KILLED")).start()  # its process stops it
+        began = time.monotonic()
+        found = claim.current(tracking, tags, "DQN run")
+        assert time.monotonic() - began >= 0.5 and found.info.run_id == live.info.run_id  # waited while it lived
+
+        assert claim.take_over(tracking, live.info.run_id)  # a stopped run: this process claims it
+        assert not claim.take_over(tracking, live.info.run_id)  # now live (ours): a second job does not get it
+        taken = client.get_run(live.info.run_id)
+        assert taken.info.status == "RUNNING" and taken.data.tags[claim.CLAIMANT] == claim.claimant()[claim.CLAIMANT]
+    finally:
+        holder.kill()
+
+
+def test_of_two_new_runs_of_one_config_started_together_the_younger_gives_way(store):
+    client, experiment = store_client(store, f"test-two-{uuid.uuid4().hex[:8]}")
+    tracking = OmegaConf.create({"uri": store, "artifacts": None, "experiment": client.get_experiment(experiment).name})
+    tags = {"stage": "dqn", "run_key": uuid.uuid4().hex}
+    older = client.create_run(experiment, tags=tags | claim.claimant(), start_time=int(time.time() * 1000) - 1000)
+    younger = client.create_run(experiment, tags=tags | claim.claimant())
+    assert claim.first_claim(tracking, tags, younger.info.run_id).info.run_id == older.info.run_id
+    assert claim.first_claim(tracking, tags, older.info.run_id) is None
+
+
+def test_the_same_command_started_twice_at_once_trains_once_into_one_run(store, tmp_path):
+    experiment = f"test-twice-{uuid.uuid4().hex[:8]}"
+    command = [sys.executable, "run.py", *QUICK, "train.steps=1500", "train.checkpoint_every=400", f"tracking.uri={store}",
+               f"tracking.experiment={experiment}"]  # fmt: skip
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    jobs = [subprocess.Popen([*command, f"hydra.run.dir={tmp_path / str(i)}"], cwd=ROOT, **pipes) for i in range(2)]
+    outputs = [job.communicate(timeout=600) for job in jobs]
+    assert [job.returncode for job in jobs] == [0, 0], "\n".join(err[-2000:] for _, err in outputs)
+    client = mlflow.MlflowClient(store)
+    found = dqn_runs(client, experiment)
+    finished = [r for r in found if r.info.status == "FINISHED"]
+    assert len(finished) == 1, [(r.info.status, r.data.tags.get(claim.SUPERSEDED)) for r in found]
+    (run,) = finished
+    assert all(r.data.tags.get(claim.SUPERSEDED) == run.info.run_id for r in found if r is not run)  # a loser says so
+    assert sum(f"already finished as MLflow run {run.info.run_id}" in out for out, _ in outputs) == 1  # the other reports it
+    assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == list(range(0, 1501, 100))
+    assert len(run.outputs.model_outputs) == 1
+    assert "resuming" not in "".join(out for out, _ in outputs)  # no job continued a live run
+
+
+def test_ctrl_c_again_while_a_run_ends_still_ends_it_killed(store):
+    client, experiment = store_client(store, f"test-twice-c-{uuid.uuid4().hex[:8]}")
+    original = client.set_terminated
+
+    def pressed_again(run_id, status):
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C while the run is being closed
+        time.sleep(0.1)
+        original(run_id, status)
+
+    client.set_terminated = pressed_again
+    with pytest.raises(KeyboardInterrupt), runs.Run(client, experiment, "stopped", {}) as run:
+        raise KeyboardInterrupt
+    assert client.get_run(run.id).info.status == "KILLED"
+
+
+def test_a_sweep_already_running_is_refused_and_a_stopped_sweep_ends_killed_without_a_verdict(store, tmp_path):
+    experiment = f"test-sweep-stop-{uuid.uuid4().hex[:8]}"
+    command = [sys.executable, "run.py", "-m", *QUICK, "train.steps=100000", "eval.every=50000", "seed=0,1",
+               f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
+    first = subprocess.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+    client = mlflow.MlflowClient(store)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not any(r.info.status == "RUNNING" for r in dqn_runs(client, experiment)):
+        assert first.poll() is None, first.communicate()[1][-3000:]
+        time.sleep(0.5)
+    second = subprocess.run([*command, f"hydra.sweep.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
+                            timeout=300)  # fmt: skip
+    assert second.returncode == 2 and second.stderr.count("\n") == 1, second.stderr[-3000:]
+    assert "error: the same sweep is running in process " in second.stderr
+
+    first.send_signal(signal.SIGTERM)
+    _, stderr = first.communicate(timeout=300)
+    found = client.get_experiment_by_name(experiment)
+    (parent,) = client.search_runs([found.experiment_id], "tags.stage = 'sweep'")
+    assert parent.info.status == "KILLED", stderr[-3000:]
+    description = parent.data.tags["mlflow.note.content"]
+    assert description.startswith("_Stopped (SIGTERM) before all its jobs ran: no verdict. Finished: none.")
+    statuses = [r.info.status for r in dqn_runs(client, experiment)]
+    assert statuses and set(statuses) == {"KILLED"}  # the jobs it was training, none left RUNNING
+
+
+def journal_of(store, tmp_path, status="FINISHED"):
+    client, experiment = store_client(store, f"test-journal-{uuid.uuid4().hex[:8]}")
+    run_id = client.create_run(experiment, tags={"stage": "dqn"}).info.run_id
+    journal = offline.Journal.start(tmp_path / f"mlflow-offline-{run_id}", run_id, store, "connection refused")
+    journal.log_metrics([mlflow.entities.Metric("eval/reward", float(v), 0, s) for s, v in ((0, 9.0), (100, 20.0), (200, 30.0))])
+    notes = tmp_path / "notes.txt"
+    notes.write_text("kept offline")
+    journal.log_artifact(notes, None)
+    journal.end(status)
+    return client, run_id, journal
+
+
+def test_a_journal_cut_mid_line_is_read_up_to_the_cut_and_says_so(store, tmp_path, caplog):
+    client, run_id, journal = journal_of(store, tmp_path)
+    metrics = journal.folder / offline.METRICS_FILE
+    metrics.write_text(metrics.read_text()[:-12])  # the last point's line cut short
+    runs.upload(journal.folder, store)
+    assert [m.step for m in client.get_metric_history(run_id, "eval/reward")] == [0, 100]
+    assert "ends in a line cut short (line 3)" in caplog.text and client.get_run(run_id).info.status == "FINISHED"
+
+
+def refused(store, journal, client, run_id, match, uri="given"):
+    before = client.get_run(run_id)
+    with pytest.raises(offline.DamagedJournal, match=match):
+        runs.upload(journal.folder, store if uri == "given" else None)
+    after = client.get_run(run_id)
+    assert after.info.status == before.info.status and not client.list_artifacts(run_id) and not after.data.metrics
+
+
+def test_a_journal_with_a_link_a_damaged_line_or_another_store_is_refused_before_anything_is_sent(store, tmp_path, monkeypatch):
+    client, run_id, journal = journal_of(store, tmp_path)
+    secret = tmp_path / "id_rsa"
+    secret.write_text("PRIVATE KEY")
+    (journal.folder / offline.ARTIFACTS / "key.txt").symlink_to(secret)
+    refused(store, journal, client, run_id, r"holds links \(artifacts/key.txt\)")
+    (journal.folder / offline.ARTIFACTS / "key.txt").unlink()
+
+    metrics = journal.folder / offline.METRICS_FILE
+    whole = metrics.read_text()
+    metrics.write_text('{"key": "eval/re\n' + whole)  # damage before the end is not a crash's cut
+    refused(store, journal, client, run_id, r"metrics.jsonl line 1 is not a metric point")
+    metrics.write_text(whole)
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://127.0.0.1:9/")  # the user's store is another: no credentials go
+    refused(
+        store, journal, client, run_id, rf"names the store {store}, not yours \(http://127.0.0.1:9/\); nothing was sent", None
+    )
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", store)  # the user's own store: sent
+    runs.upload(journal.folder)
+    assert [a.path for a in client.list_artifacts(run_id)] == ["notes.txt"]
+
+
+def test_a_planted_weights_file_in_a_journal_is_refused_before_anything_is_sent(store, tmp_path):
+    from daqn.commands import upload
+    from daqn.policy import mlflow_model
+
+    client, run_id, journal = journal_of(store, tmp_path)
+    planted = tmp_path / "qnetwork.pt"
+    torch.save({"state": os.system}, planted)  # unpickling it would name a callable: a payload
+    journal.log_artifact(planted, None)
+    journal.keep_policy(np.zeros((2, 4), np.float32), ["left", "right"], "dqn-seed0", 200)
+    with pytest.raises(Exception, match="it was not loaded and nothing in it ran"):
+        runs.upload(journal.folder, store, model=mlflow_model.kept_policy)
+    assert client.get_run(run_id).info.status == "RUNNING" and not client.list_artifacts(run_id)  # as it was
+    assert upload.main(["--tracking-uri", store, str(journal.folder)]) == 2
+
+
+def test_a_stored_plug_in_is_imported_only_when_the_projects_configs_name_it():
+    from daqn import envs
+    from daqn.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"names env.plugin='this.Anything', which no config .* names; it is not imported"):
+        envs.stored_plugin(OmegaConf.create({"plugin": "this.Anything"}))
+    assert "this" not in sys.modules  # "The Zen of Python" never printed
+    assert type(envs.stored_plugin(make_cfg("env=cartpole").env)).__name__ == "CartPole"
+
+
+class NotFiniteReward(Corridor):
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        return obs, float("nan") if self.t == 7 else reward, terminated, truncated, info
+
+
+def test_a_reward_q_value_or_evaluation_that_is_not_finite_stops_the_run_naming_it():
+    env = NotFiniteReward()
+    with pytest.raises(FloatingPointError, match=r"^the env's reward at step 6 is nan$"):
+        train(make_state(env, agent()), env, agent(), steps=20)
+
+    env = Corridor(terminate_at=5)
+    state = make_state(env, agent())
+    with torch.no_grad():
+        next(state.qnet.parameters()).fill_(float("nan"))
+    with pytest.raises(FloatingPointError, match=r"the Q-values at step 0 are \[nan, nan\]: the network diverged"):
+        train(state, env, agent(), steps=20)  # CartPole's Boltzmann policy reads the Q-values at every step
+
+    from daqn.dqn import loop
+
+    with pytest.raises(FloatingPointError, match=r"^eval/reward is inf at step 0"):
+        loop.train(make_state(env, agent()), env, agent(), make_cfg("pretrain=none").semantics,
+                   loop.Schedule(20, eval_every=20, log_every=20), lambda q: {"eval/reward": float("inf")},
+                   lambda m, s: None, seed=0)  # fmt: skip
+
+
+def test_a_diverged_auto_encoder_fails_its_run_and_is_never_reused(store):
+    experiment = f"test-ae-nan-{uuid.uuid4().hex[:8]}"
+    cfg = make_cfg(*TINY, "autoencoder.lr=1e10", f"tracking.uri={store}", f"tracking.experiment={experiment}")
+    for _ in range(2):  # the second job trains its own: a failed one is never reused
+        with pytest.raises(FloatingPointError, match=r"^ae/loss is (nan|inf) at epoch \d; lower autoencoder.lr$"):
+            pipeline.run_job(cfg)
+    client = mlflow.MlflowClient(store)
+    found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'autoencoder'")
+    assert [r.info.status for r in found] == ["FAILED", "FAILED"]
+
+
+def test_a_diverging_dqn_job_is_one_error_line_and_a_failed_run(store, tmp_path):
+    experiment = f"test-dqn-nan-{uuid.uuid4().hex[:8]}"
+    done = subprocess.run(
+        [sys.executable, "run.py", *TINY, "pretrain=none", "agent.lr=1e10", "train.steps=200", f"tracking.uri={store}",
+         f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )  # fmt: skip
+    assert done.returncode == 1, done.stderr[-3000:]
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: the ") and ("Q-values at step" in last or "DQN loss became" in last), done.stderr[-3000:]
+    assert "Traceback" not in done.stderr
+    assert [r.info.status for r in dqn_runs(mlflow.MlflowClient(store), experiment)] == ["FAILED"]
+
+
+def test_the_photo_fingerprint_follows_a_linked_class_folder(tmp_path):
+    from daqn.data import photos
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "1.png").write_bytes(b"a photo")
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    (folder / "rock").symlink_to(elsewhere, target_is_directory=True)
+    (folder / "loop").symlink_to(folder, target_is_directory=True)  # walked once, not forever
+    before = photos.fingerprint(folder)
+    assert [name for name, *_ in before] == ["rock/1.png"]
+    (elsewhere / "1.png").write_bytes(b"another photo")
+    assert photos.fingerprint(folder) != before
