@@ -36,6 +36,7 @@ from daqn.errors import ConfigError
 from daqn.torchfile import UnwritableFile
 from daqn.tracking import sweep
 from daqn.tracking.offline import StoreOutage
+from daqn.tracking.store import StoreFault
 
 COMMANDS = (
     ("python run.py [group=option ...] [key=value ...]", "one run (defaults: CartPole, daqn-all, seed 0)"),
@@ -185,7 +186,7 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
                 return task(cfg)
         try:
             return task(cfg)
-        except (ConfigError, StoreOutage, UnwritableFile, FloatingPointError) as error:
+        except (ConfigError, StoreOutage, StoreFault, UnwritableFile, FloatingPointError) as error:
             print(f"error: {error}", file=sys.stderr, flush=True)  # a value that is not finite: the run ends FAILED
             sys.exit(2 if isinstance(error, ConfigError) else 1 if isinstance(error, FloatingPointError) else 3)
 

@@ -27,6 +27,7 @@ from mlflow.entities import Run as StoredRun
 from mlflow.entities import RunStatus
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
+from sqlalchemy.exc import SQLAlchemyError
 
 from daqn import autoencoder, config_check, envs, optim, precision, resume, semantics, stopwatch, torchfile
 from daqn.corpora import Corpus
@@ -370,12 +371,12 @@ def run_job(cfg: DictConfig) -> dict:
     out = _output_dir()
     try:
         return _stages(cfg, out)
-    except MlflowException as error:
+    except (MlflowException, SQLAlchemyError) as error:
         if not store.is_outage(error):
             raise
         kept = ", ".join(sorted(p.name for p in out.iterdir() if p.is_file())) or "nothing yet"
-        raise RuntimeError(
-            f"the MLflow store stopped accepting this job's data ({str(error)[:300]}). Its files are kept in {out} "
+        raise store.StoreFault(
+            f"the MLflow store stopped accepting this job's data ({store.first_line(error)}). Its files are kept in {out} "
             f"({kept}); once the store answers, the same command resumes from the last uploaded checkpoint"
         ) from error
 

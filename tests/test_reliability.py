@@ -2,6 +2,7 @@
 window, two writers of one run, signals while a run ends, planted journals and plug-ins, numbers
 that are not numbers, photos behind a link."""
 
+import http.server
 import os
 import signal
 import subprocess
@@ -296,3 +297,62 @@ def test_the_photo_fingerprint_follows_a_linked_class_folder(tmp_path):
     assert [name for name, *_ in before] == ["rock/1.png"]
     (elsewhere / "1.png").write_bytes(b"another photo")
     assert photos.fingerprint(folder) != before
+
+
+class FailingServer(http.server.BaseHTTPRequestHandler):
+    """A tracking server that passes its health check and fails every request after it."""
+
+    def do_GET(self):
+        self.send_response(200 if self.path == "/health" else 500)
+        self.end_headers()
+        self.wfile.write(b"OK" if self.path == "/health" else b'{"error_code": "INTERNAL_ERROR", "message": "boom"}')
+
+    do_POST = do_GET
+
+    def log_message(self, *args):
+        pass
+
+
+def test_a_damaged_store_or_a_failing_server_is_one_line_before_any_work(tmp_path, monkeypatch):
+    damaged = tmp_path / "mlflow.db"
+    damaged.write_bytes(os.urandom(5000))
+    command = [sys.executable, "run.py", "pretrain=none", f"tracking.uri=sqlite:///{damaged}", f"hydra.run.dir={tmp_path}"]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 3 and done.stderr.count("\n") == 1, done.stderr[-3000:]
+    assert "cannot be read (file is not a database): it is damaged or not an MLflow database" in done.stderr
+
+    from daqn.tracking import store
+
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")  # one answer is enough to judge
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), FailingServer)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    uri = f"http://127.0.0.1:{server.server_address[1]}"
+    try:
+        store.check_reachable(uri)  # it answers its health check
+        with pytest.raises(store.StoreFault, match=rf"^the MLflow store {uri} does not answer \(.*\): check the server"):
+            store.client_for(OmegaConf.create({"uri": uri, "artifacts": None, "experiment": "x"}))
+    finally:
+        server.shutdown()
+
+
+def test_a_full_disk_under_a_journal_names_the_stores_refusal_first(store, tmp_path, monkeypatch):
+    from mlflow.exceptions import MlflowException
+
+    from daqn.torchfile import UnwritableFile
+
+    client, experiment = store_client(store, f"test-full-{uuid.uuid4().hex[:8]}")
+    run = runs.Run(client, experiment, "offline", {}, local=tmp_path)
+
+    def refused(*args, **kwargs):
+        raise MlflowException("API request to http://tracking:5000 failed: connection refused")
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(client, "log_batch", refused)
+    monkeypatch.setattr(offline.Journal, "log_metrics", full)
+    with pytest.raises(UnwritableFile) as lost, run:
+        run.log_metrics({"eval/reward": 1.0}, 0)
+    message = str(lost.value)
+    assert "\n" not in message and message.index("connection refused") < message.index("No space left on device")
+    assert client.get_run(run.id).info.status == "RUNNING"  # the store refuses: the job's command resumes it

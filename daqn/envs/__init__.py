@@ -42,7 +42,7 @@ def installed_plugins() -> dict[str, str]:
     stored run's params may pick (analysis.games), since a store is data and an import runs code."""
     found = {}
     for path in sorted(paths.CONF.glob("env/*.yaml")):
-        named = OmegaConf.load(path).get("env", {}).get("plugin")
+        named = OmegaConf.select(OmegaConf.load(path), "env.plugin")
         if named:
             found[str(named)] = path.stem
     return found

@@ -19,9 +19,11 @@ from mlflow.exceptions import MlflowException
 from mlflow.system_metrics.system_metrics_monitor import SystemMetricsMonitor
 from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
 from omegaconf import DictConfig, OmegaConf
+from sqlalchemy.exc import SQLAlchemyError
 
 from daqn import signals, stopwatch
 from daqn.data import datasets
+from daqn.torchfile import UnwritableFile
 from daqn.tracking import manifest, offline, provenance, store, ui
 
 log = logging.getLogger(__name__)
@@ -76,6 +78,7 @@ class Run:
         self.flush_seconds = flush_seconds
         self.local, self.log_file = local, log_file
         self.journal: offline.Journal | None = None
+        self.refusal: BaseException | None = None  # the store's first refused write, once the run went offline
         self._metrics: list[Metric] = []
         self._flushed_at = time.monotonic()
         self._stored: dict[str, int] = {}  # per metric, the last step the store holds (a resumed run)
@@ -109,16 +112,32 @@ class Run:
                 with stopwatch.stage("tracking"):
                     write()
                 return True
-            except (MlflowException, OSError) as error:
+            except (MlflowException, OSError, SQLAlchemyError) as error:
                 if self.local is None or not store.is_outage(error):
                     raise
+                self.refusal = error
                 uri = self.client.tracking_uri
-                self.journal = offline.Journal.start(self.local / f"mlflow-offline-{self.id}", self.id, uri, repr(error))
+                try:
+                    self.journal = offline.Journal.start(self.local / f"mlflow-offline-{self.id}", self.id, uri, repr(error))
+                except OSError as unwritable:
+                    raise self._nowhere(unwritable) from error
                 log.warning(
                     "MLflow store %s refused a write (%s); run %s goes on into %s", uri, error, self.id, self.journal.folder
                 )
-        keep(self.journal)
+        try:
+            keep(self.journal)
+        except OSError as unwritable:  # a full disk: the store's refusal stays the first error named
+            raise self._nowhere(unwritable) from self.refusal
         return False
+
+    def _nowhere(self, unwritable: OSError) -> UnwritableFile:
+        """Neither the store nor the journal takes the run's data: both causes in one line."""
+        assert self.local is not None and self.refusal is not None
+        return UnwritableFile(
+            f"the MLflow store {self.client.tracking_uri} refused run {self.id}'s data ({store.first_line(self.refusal)}) "
+            f"and its journal in {self.local} cannot be written either ({unwritable.strerror or unwritable}): free space "
+            "there, then run the same command again (it resumes from the last checkpoint the store holds)"
+        )
 
     def log_params(self, params: dict[str, str]) -> None:
         items = [Param(k, v) for k, v in params.items()]
@@ -192,14 +211,20 @@ class Run:
         The job's log goes with it, whatever the outcome: a failed run's log is where to look.
         Ctrl-C (again) or SIGTERM while the run ends waits until it has ended (daqn.signals)."""
         with signals.deferred(deliver=exc_type is None):
-            if self.log_file is not None and self.log_file.is_file():
-                self.log_artifact(self.log_file)
-            if exc_type is None:
-                self.end(RunStatus.FINISHED)
-            elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
-                self.end(RunStatus.KILLED)
-            else:
-                self.end(RunStatus.FAILED)
+            try:
+                if self.log_file is not None and self.log_file.is_file():
+                    self.log_artifact(self.log_file)
+                if exc_type is None:
+                    self.end(RunStatus.FINISHED)
+                elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
+                    self.end(RunStatus.KILLED)
+                else:
+                    self.end(RunStatus.FAILED)
+            except (MlflowException, OSError, SQLAlchemyError) as error:
+                if exc_type is None:
+                    raise
+                log.error("MLflow run %s could not be closed (%s); what stopped it follows", self.id, store.first_line(error))
+                return
         if self.journal is not None:
             if exc_type is None:
                 raise offline.StoreOutage(self.journal.message())

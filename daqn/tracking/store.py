@@ -13,6 +13,7 @@ import mlflow
 from mlflow.entities import Run
 from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig
+from sqlalchemy.exc import SQLAlchemyError
 
 from daqn import paths
 from daqn.errors import ConfigError
@@ -24,11 +25,21 @@ REFUSALS = frozenset(
 )  # fmt: skip
 
 
+class StoreFault(RuntimeError):
+    """The store cannot be opened, or stopped answering where no journal can stand in: one line, with what to do."""
+
+
 def is_outage(error: BaseException) -> bool:
     """Whether `error` says the store is unreachable or failing (go offline, say so), not that it refused a request."""
     if isinstance(error, MlflowException):
         return error.error_code not in REFUSALS
-    return isinstance(error, OSError)
+    return isinstance(error, OSError | SQLAlchemyError)
+
+
+def first_line(error: BaseException, most: int = 300) -> str:
+    """An error's message as one line (MLflow's and SQLAlchemy's run to dozens)."""
+    text = str(getattr(error, "orig", None) or error).strip()
+    return (text.splitlines()[0] if text else type(error).__name__)[:most]
 
 
 def tracking_uri(configured: str | None = None) -> str:
@@ -67,8 +78,27 @@ def exclusive(uri: str) -> Iterator[None]:
 
 
 def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
-    """A client on the configured store and the id of the configured experiment (created if new)."""
+    """A client on the configured store and the id of the configured experiment (created if new); a store
+    that cannot be opened (a damaged database, a server that fails or hangs) is a StoreFault."""
     uri = tracking_uri(tracking.uri)
+    try:
+        return _client_for(tracking, uri)
+    except (MlflowException, SQLAlchemyError) as error:
+        if not is_outage(error):
+            raise
+        damaged = isinstance(error, SQLAlchemyError) or "DatabaseError" in str(error)
+        raise StoreFault(
+            f"the MLflow store {uri} "
+            + (
+                f"cannot be read ({first_line(error)}): it is damaged or not an MLflow database; move it aside "
+                "(its runs stay in it) or choose another tracking.uri"
+                if damaged
+                else f"does not answer ({first_line(error)}): check the server, or use tracking=local"
+            )
+        ) from error
+
+
+def _client_for(tracking: DictConfig, uri: str) -> tuple[mlflow.MlflowClient, str]:
     with exclusive(uri):  # opening the store creates its tables if it is new
         client = mlflow.MlflowClient(tracking_uri=uri)
         experiment = client.get_experiment_by_name(tracking.experiment)
