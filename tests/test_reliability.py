@@ -94,10 +94,11 @@ def test_of_two_new_runs_of_one_config_started_together_the_younger_gives_way(st
     assert claim.first_claim(tracking, tags, older.info.run_id) is None
 
 
-def test_the_same_command_started_twice_at_once_trains_once_into_one_run(store, tmp_path):
+@pytest.mark.parametrize("checkpoint_every", [0, 400])  # none: it was marked KILLED and retrained; some: it was resumed
+def test_the_same_command_started_twice_at_once_trains_once_into_one_run(store, tmp_path, checkpoint_every):
     experiment = f"test-twice-{uuid.uuid4().hex[:8]}"
-    command = [sys.executable, "run.py", *QUICK, "train.steps=1500", "train.checkpoint_every=400", f"tracking.uri={store}",
-               f"tracking.experiment={experiment}"]  # fmt: skip
+    command = [sys.executable, "run.py", *QUICK, "train.steps=1500", f"train.checkpoint_every={checkpoint_every}",
+               f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
     jobs = [subprocess.Popen([*command, f"hydra.run.dir={tmp_path / str(i)}"], cwd=ROOT, **pipes) for i in range(2)]
     outputs = [job.communicate(timeout=600) for job in jobs]
@@ -112,6 +113,23 @@ def test_the_same_command_started_twice_at_once_trains_once_into_one_run(store, 
     assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == list(range(0, 1501, 100))
     assert len(run.outputs.model_outputs) == 1
     assert "resuming" not in "".join(out for out, _ in outputs)  # no job continued a live run
+
+
+def test_a_parallel_sweep_whose_jobs_share_the_dqn_arm_trains_it_once(store, tmp_path):
+    experiment = f"test-shared-arm-{uuid.uuid4().hex[:8]}"
+    done = subprocess.run(
+        [sys.executable, "run.py", "-m", *QUICK, "objective=ae,denoising", "seed=0", "launch.parallel=2",
+         f"tracking.uri={store}", f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    client = mlflow.MlflowClient(store)
+    finished = [r for r in dqn_runs(client, experiment) if r.info.status == "FINISHED"]
+    assert len(finished) == 1  # both jobs are plain DQN seed 0: one run, trained once
+    (parent,) = client.search_runs([finished[0].info.experiment_id], "tags.stage = 'sweep'")
+    jobs = sorted(v for k, v in parent.data.tags.items() if k.startswith("job."))
+    assert [v.split()[0] for v in jobs] == [finished[0].info.run_id] * 2  # each job names it, one ran it, one reused it
+    assert sorted(v.split()[1] for v in jobs) == ["ran", "reused"]
 
 
 def test_ctrl_c_again_while_a_run_ends_still_ends_it_killed(store):

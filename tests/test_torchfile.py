@@ -46,6 +46,15 @@ def test_a_qnetwork_with_a_payload_is_refused_and_inert(tmp_path, marker):
         load_policy(plant(tmp_path / "qnetwork.pt", marker))
 
 
+def test_camera_play_refuses_a_qnetwork_with_a_payload_in_one_line(tmp_path, marker, capsys):
+    from daqn.camera.__main__ import main as camera
+
+    with pytest.raises(SystemExit) as refused:
+        camera(["play", "--model", str(plant(tmp_path / "qnetwork.pt", marker)), "--source", str(tmp_path)])
+    error = capsys.readouterr().err
+    assert refused.value.code == 2 and error.startswith("error: ") and error.count("\n") == 1 and "nothing in it ran" in error
+
+
 def test_an_auto_encoder_with_a_payload_is_refused_and_inert(tmp_path, marker):
     cfg = make_cfg()
     with pytest.raises(torchfile.UnreadableFile, match="autoencoder.pt is not an? pretrained model"):

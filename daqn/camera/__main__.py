@@ -10,6 +10,7 @@ import sys
 from daqn.camera.capture import capture
 from daqn.camera.play import play
 from daqn.data.classes import CLASSES
+from daqn.errors import ConfigError
 
 
 def parser() -> argparse.ArgumentParser:
@@ -44,7 +45,11 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> object:
     args = parser().parse_args(argv)
-    return args.run(args)
+    try:
+        return args.run(args)
+    except ConfigError as error:  # a bad source, or a model file refused (a planted payload never runs)
+        print(f"error: {error}", file=sys.stderr, flush=True)
+        sys.exit(2)
 
 
 if __name__ == "__main__":
