@@ -25,13 +25,13 @@ from mlflow.entities import Metric
 from analysis import figures, stats, verdict
 from analysis import frame as frames
 from analysis.verdict import BASELINE, Study
-from daqn.study.sweep_run import VERDICT_END
+from daqn.study.naming import METHOD_KEYS, METHOD_SECTIONS, VERDICT_END
 from daqn.tracking import ui
 from daqn.tracking.store import tracking_uri as default_uri
 
 DEFAULT_METRIC = "eval/reward"  # for runs that predate the logged env.headline_metric
 # Params that say what a method is, not which protocol it ran: left out when protocols are told apart.
-METHOD_PARAMS = ("seed", "overrides", "pretrain.", "transfer.", "autoencoder.")
+METHOD_PARAMS = ("overrides", *(section if section == "seed" else f"{section}." for section in METHOD_SECTIONS))
 
 
 def headline(runs: list) -> str:
@@ -59,10 +59,7 @@ def protocols_line(groups: dict[str, list]) -> str:
 def baseline_command(run, seeds: list[int]) -> str:
     """The command that adds dqn runs of `run`'s protocol for `seeds`."""
     kept = [
-        o
-        for o in run.data.params.get("overrides", "").split()
-        if o.partition("=")[0].lstrip("+~")
-        not in ("seed", "arm", "pretrain", "objective", "transfer", "transfer.depth", "transfer.freeze")
+        o for o in run.data.params.get("overrides", "").split() if o.partition("=")[0].lstrip("+~") not in METHOD_KEYS | {"seed"}
     ]
     return " ".join(["python run.py", *kept, "pretrain=none", "-m", f"seed={','.join(map(str, sorted(seeds)))}"])
 

@@ -42,7 +42,7 @@ from daqn.objectives import Objective
 from daqn.policy import mlflow_model
 from daqn.policy.files import save_policy
 from daqn.study import record
-from daqn.study.naming import Names
+from daqn.study.naming import Method, Names
 from daqn.tracking import claim, provenance, runs, store, sweep, ui
 from daqn.transfer import Transfer
 
@@ -58,6 +58,7 @@ class Job:
     plugin: EnvPlugin
     corpus: Corpus
     objective: Objective  # how the encoder learns from the corpus (unused without one)
+    method: Method  # what it pretrains on, how, and how much of the encoder it takes (study.naming)
     names: Names
     data: dict  # what it reads beyond its config (resume.data_fingerprint): part of its identity
     key: str  # its identity (resume.run_key): how the same command finds this run again
@@ -143,11 +144,11 @@ def plan(cfg: DictConfig, out: Path) -> Job:
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     swept = sweep.job_context(cfg).swept
-    shown_objective = objective.name if corpus.pretrains and not objective.is_default else None
-    names = Names.of(corpus.name, cfg.transfer.depth, cfg.seed, swept, provenance.hydra_overrides(), shown_objective)
+    method = Method.of(corpus.pretrains, corpus.name, None if objective.is_default else objective.name, cfg.transfer)
+    names = Names.of(method, cfg.seed, swept, provenance.hydra_overrides())
     data = resume.data_fingerprint(plugin, corpus)
     key = resume.run_key(cfg, data)
-    return Job(cfg, plugin, corpus, objective, names, data, key, out, torch.device(cfg.device))
+    return Job(cfg, plugin, corpus, objective, method, names, data, key, out, torch.device(cfg.device))
 
 
 def initial_qnetwork(network: DictConfig, init: str, seed: int, game: gym.Env) -> QNetwork:
@@ -169,7 +170,7 @@ def build(job: Job) -> tuple[gym.Env, QNetwork, Transfer]:
     if slow := precision.warning(cfg.precision, job.device, qnet):
         log.warning(slow)
     transfer = Transfer.of(cfg.transfer, qnet.encoder)
-    if job.corpus.pretrains:
+    if job.method.pretrains:
         job.objective.build(cfg.env.network, qnet.obs_shape)  # one whose head cannot be built on this encoder
     return game, qnet, transfer
 
@@ -254,19 +255,19 @@ def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run
     cfg = job.cfg
     data = job.plugin.data_sets()
     lineage: dict[str, str] = {}
-    if job.corpus.pretrains:
+    if job.method.pretrains:
         lineage, corpus_data = pretrain(job, qnet, transfer)
         data.append(corpus_data)
     tags = lineage | {
-        "objective": job.objective.name if job.corpus.pretrains else "none",
+        "objective": job.objective.name if job.method.pretrains else "none",
         "semantics": semantics.label(cfg.semantics),
         "run_key": job.key,
         "protocol": resume.protocol_key(cfg, job.data),
         "job_folder": str(job.out),  # where a verified copy of its checkpoint is, should the store's be damaged
         **claim.claimant(),  # this process writes it (daqn.tracking.claim)
     }
-    run = record.start(cfg, "dqn", f"{job.names.method}-seed{cfg.seed}", tags, job.out, names=job.names)
-    record.describe(run, cfg, record.dqn_notes(run, cfg, job.names, lineage, data))
+    run = record.start(cfg, "dqn", f"{job.method.name}-seed{cfg.seed}", tags | job.method.tags(), job.out, job.names)
+    record.describe(run, cfg, record.dqn_notes(run, cfg, job.method, job.names, lineage, data))
     return run, data
 
 
@@ -288,7 +289,7 @@ def record_inputs(job: Job, run: runs.Run, data: list[datasets.Record]) -> None:
 def reopen_run(job: Job, previous_id: str, qnet: QNetwork, transfer: Transfer) -> runs.Run:
     """The crashed run, RUNNING again; the checkpoint holds the trained weights (no pretraining), and
     frozen layers stay frozen."""
-    transfer.set_frozen(qnet.encoder, transfer.freeze and job.corpus.pretrains)
+    transfer.set_frozen(qnet.encoder, job.method.frozen)
     client, _ = store.client_for(job.cfg.tracking)
     system_metrics = runs.system_metrics(job.cfg.tracking)
     return runs.Run.resume(client, previous_id, local=job.out, log_file=runs.job_log(), system_metrics=system_metrics)
@@ -348,13 +349,13 @@ def summary(job: Job, run: runs.Run, state: loop.TrainState) -> dict:
     step, final = state.history[-1]
     where = ui.where(ui.run_link(run.experiment_id, run.id), store.tracking_uri(cfg.tracking.uri))
     print(
-        f"\n{names.method} seed {cfg.seed} on {cfg.env.name}: "
+        f"\n{job.method.name} seed {cfg.seed} on {cfg.env.name}: "
         + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
         f"MLflow run {run.id} in experiment {cfg.tracking.experiment}; its model: runs:/{run.id}/{names.model}\n"
         f"Open it with: {where}\n",
         flush=True,
     )  # fmt: skip
-    return {"run_id": run.id, "method": names.method, "step": step, **final}
+    return {"run_id": run.id, "method": job.method.name, "step": step, **final}
 
 
 def _give_way(run: runs.Run, older: StoredRun) -> None:
@@ -389,7 +390,7 @@ def _stages(cfg: DictConfig, out: Path) -> dict:
     previous = resume.previous_run(cfg.tracking, cfg.resume, job.key)
     if previous is not None and previous.info.status == "FINISHED":
         sweep.enroll(cfg, previous.info.run_id, "reused", job.names.variant)
-        return resume.already_finished(cfg, previous, job.names.method)
+        return resume.already_finished(cfg, previous, job.method.name)
     if previous is not None and not claim.take_over(cfg.tracking, previous.info.run_id):
         return _stages(cfg, out)  # another job took it over first: wait for that one
     resumed = resume.checkpoint_of(previous, cfg, job.data, out) if previous is not None else None

@@ -27,6 +27,7 @@ from daqn.dqn import loop
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 from daqn.paths import file_sha256, json_digest
+from daqn.study.naming import METHOD_SECTIONS
 from daqn.tracking import claim, manifest, runs, store
 
 log = logging.getLogger(__name__)
@@ -37,8 +38,6 @@ CHECKPOINT, MANIFEST = manifest.CHECKPOINT, manifest.MANIFEST
 # Config sections that say how a run is launched and recorded, not what it computes.
 # compile_optimizer, like threads, changes no more than the rounding of the same arithmetic.
 NOT_IDENTITY = ("tracking", "launch", "threads", "resume", "replay_storage", "compile_optimizer")
-# What a method chooses (naming.method_name reads pretrain and transfer), and the seed: a protocol leaves them out.
-METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
 
 
 def identity(cfg: DictConfig, data: dict) -> dict:

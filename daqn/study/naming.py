@@ -1,4 +1,5 @@
-"""Names are derived, never typed: the method comes from the corpus and the transfer, the variant
+"""Names are derived, never typed: the method is one value (`Method`: what it pretrains on, with
+which objective, how much of the encoder it takes and whether that keeps training), the variant
 adds what a sweep varies besides the method and seed, the run name is `<method>-seed<k>` and the
 logged model's `<variant>-seed<k>`."""
 
@@ -8,43 +9,70 @@ from dataclasses import dataclass
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig
 
-# Swept keys a variant label leaves out: the seed axis, and what the method name already says.
-METHOD_KEYS = {"seed", "arm", "pretrain", "objective", "transfer", "transfer.depth"}
+# The config keys a method chooses: a variant label leaves them out (its method's name says them),
+# and so does the report's command that adds the baseline's runs.
+METHOD_KEYS = {"arm", "pretrain", "objective", "transfer", "transfer.depth", "transfer.freeze"}
+# The config sections they live in, with the seed: a run's identity holds them, its protocol does not.
+METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
 # ... and the task axis: each game of a multi-game study is its own protocol, where a method is compared with dqn
 TASK_KEYS = {"env.game"}
+VERDICT_END = "<!-- end of the verdict -->"  # what precedes it in a parent's description is the analysis's verdict
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method of a study: plain DQN (`corpus` None), or an encoder pretrained on `corpus` with
+    `objective` (None: the paper's auto-encoder), `depth` of its weighted layers copied ('all' or a
+    number), `frozen` or fine-tuned. Built once per job (pipeline.plan); every name and tag of it comes from here."""
+
+    corpus: str | None = None
+    objective: str | None = None
+    depth: int | str = "all"
+    frozen: bool = False
+
+    @staticmethod
+    def of(pretrains: bool, corpus: str, objective: str | None, transfer: DictConfig) -> "Method":
+        """The method a config chooses; without pretraining, how it would transfer and with what does not matter."""
+        if not pretrains:
+            return Method()
+        return Method(corpus, objective, transfer.depth, bool(transfer.freeze))
+
+    @property
+    def pretrains(self) -> bool:
+        return self.corpus is not None
+
+    @property
+    def name(self) -> str:
+        """`dqn`; else by what is copied: `daqn-<corpus>` (all layers), `first-layer-<corpus>` (Sandven's),
+        `daqn-<corpus>-depth<n>`; `-frozen` when the copied layers stop training; an objective other
+        than the paper's auto-encoder after a `+` (`daqn-all+contrastive`, `first-layer-all-frozen+vae`)."""
+        if self.corpus is None:
+            return "dqn"
+        if self.depth == "all":
+            name = f"daqn-{self.corpus}"
+        elif self.depth == 1:
+            name = f"first-layer-{self.corpus}"
+        else:
+            name = f"daqn-{self.corpus}-depth{self.depth}"
+        return name + ("-frozen" if self.frozen else "") + (f"+{self.objective}" if self.objective else "")
+
+    def tags(self) -> dict[str, str]:
+        """What a DQN run carries of its method: its name, the depth copied (`none` for plain DQN), whether frozen."""
+        depth = str(self.depth) if self.pretrains else "none"
+        return {"method": self.name, "transfer": depth, "frozen": str(self.frozen).lower()}
 
 
 @dataclass(frozen=True)
 class Names:
-    """What a DQN run is called: its method, its variant within a sweep, its logged model, and its
-    `transfer` tag (the depth copied, `none` for plain DQN)."""
+    """What a DQN run is called beside its method's name: its variant within a sweep and its logged model."""
 
-    method: str
     variant: str
     model: str
-    transfer: str
 
     @staticmethod
-    def of(
-        corpus: str, depth: int | str, seed: int, swept: list[str], overrides: list[str], objective: str | None = None
-    ) -> "Names":
-        method = method_name(corpus, depth, objective)
-        variant = variant_name(method, swept, overrides)
-        return Names(method, variant, model_name(variant, seed), "none" if corpus == "none" else str(depth))
-
-
-def method_name(corpus: str, depth: int | str, objective: str | None = None) -> str:
-    """`dqn` without a corpus; else by what is copied: `daqn-<corpus>` (all layers), `first-layer-<corpus>`
-    (Sandven's), `daqn-<corpus>-depth<n>`; an objective other than the paper's auto-encoder is added
-    after a `+` (`daqn-all+contrastive`)."""
-    if corpus == "none":
-        return "dqn"
-    suffix = f"+{objective}" if objective else ""
-    if depth == "all":
-        return f"daqn-{corpus}{suffix}"
-    if depth == 1:
-        return f"first-layer-{corpus}{suffix}"
-    return f"daqn-{corpus}-depth{depth}{suffix}"
+    def of(method: Method, seed: int, swept: list[str], overrides: list[str]) -> "Names":
+        variant = variant_name(method.name, swept, overrides)
+        return Names(variant, model_name(variant, seed))
 
 
 def model_name(variant: str, seed: int) -> str:
@@ -56,10 +84,10 @@ def model_name(variant: str, seed: int) -> str:
 def variant_name(method: str, swept: list[str], overrides: list[str]) -> str:
     """The method plus the values of what the sweep varies besides it: `daqn-all[pretrain.samples=100]`.
 
-    Ablations of one method (corpus size, AE epochs, freezing, semantics) thereby stay apart in
+    Ablations of one method (corpus size, AE epochs, semantics) thereby stay apart in
     the analysis; outside a sweep, or when only seeds and methods vary, it is the method.
     """
-    varied = set(swept) - METHOD_KEYS - TASK_KEYS
+    varied = set(swept) - METHOD_KEYS - TASK_KEYS - {"seed"}
     values = []
     for override in OverridesParser.create().parse_overrides(overrides):
         if override.key_or_group in varied:

@@ -13,7 +13,7 @@ from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
 from omegaconf import DictConfig
 
 from daqn.data import datasets
-from daqn.study.naming import Names
+from daqn.study.naming import Method, Names
 from daqn.tracking import provenance, runs, store, sweep, ui
 
 VIEW_KEY = "daqn-methods"
@@ -71,14 +71,14 @@ def start(
     cfg: DictConfig, stage: str, name: str, tags: dict[str, str], local: Path | None = None, names: Names | None = None
 ) -> runs.Run:
     """A run of this job with the study's tags: env, seed, stage and corpus (where it has one); a DQN run (`names`
-    given) also method, variant and transfer. Under the job's sweep parent, if any."""
+    given) also its variant (its method's tags come in `tags`). Under the job's sweep parent, if any."""
     present_experiment(cfg.tracking, cfg.env.headline_metric)
     job = sweep.job_context(cfg)
     base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage}
     if "pretrain" in cfg:  # a classifier run (python -m daqn.commands.preexperiment) pretrains nothing
         base["corpus"] = cfg.pretrain.corpus
     if names is not None:  # an auto-encoder run serves every method that reuses it: it carries no method
-        base |= {"method": names.method, "variant": names.variant, "transfer": names.transfer}
+        base["variant"] = names.variant
     if job.sweep_id:
         base["sweep_id"] = job.sweep_id
     return runs.open_run(cfg.tracking, name, base | tags, local=local, parent=job.parent)
@@ -115,10 +115,10 @@ def pretraining_notes(
 
 
 def dqn_notes(
-    run: runs.Run, cfg: DictConfig, names: Names, lineage: dict[str, str], data: list[datasets.Record]
+    run: runs.Run, cfg: DictConfig, method: Method, names: Names, lineage: dict[str, str], data: list[datasets.Record]
 ) -> dict[str, str]:
     """A DQN run's description: what it is, where its encoder and data come from, where its model is."""
-    items = {"run": f"**{names.method}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
+    items = {"run": f"**{method.name}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
     if lineage:
         reused = " (reused)" if lineage["pretrain_reused"] == "true" else ""
         items["encoder"] = (

@@ -25,11 +25,11 @@ from omegaconf import DictConfig
 
 from daqn import signals
 from daqn.study import naming, record
+from daqn.study.naming import VERDICT_END
 from daqn.tracking import claim, provenance, store, sweep, ui
 
 log = logging.getLogger(__name__)
 
-VERDICT_END = "<!-- end of the verdict -->"  # what precedes it in a parent's description is the analysis's verdict
 # report(client, parent run id, experiment name, output folder) -> the verdict's text
 Report = Callable[[mlflow.MlflowClient, str, str, Path], str]
 
