@@ -6,14 +6,14 @@ python -m analysis.games --experiment daqn-minatar --parent RUN_ID --out reports
 
 Each game is its own protocol (tag `protocol`; the game is the run's `env.id`), and each replicate
 counts once, as its newest finished run (analysis.frame). A score is normalised per game between the
-random policy (0), measured here with the runs' own evaluator and episode seeds, and a reference (1):
+random policy (0), as each DQN run logged it at step 0 (`random/<metric>`: its own evaluator on its own
+test episodes; the analysis reads MLflow and plays no game), and a reference (1):
 `--reference`, a JSON file {env id: score} (say, the published DQN at the protocol's end), or by
 default the best method's mean over seeds at the table's step. The bootstrap resamples
 the seeds within each game, each variant on its own (rliable's stratified bootstrap).
 """
 
 import argparse
-import ast
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,14 +25,12 @@ import matplotlib.pyplot as plt
 import mlflow
 import numpy as np
 import pandas as pd
-from omegaconf import DictConfig, OmegaConf
 
 from analysis import frame as frames
 from analysis import report as reports
 from analysis import stats
 from analysis.verdict import BASELINE, order
-from daqn import envs
-from daqn.commands.random_play import UniformQ
+from daqn.study.naming import random_metric
 from daqn.tracking import store
 
 BEST_HERE = "the best method's mean here"
@@ -90,48 +88,26 @@ def finals(client, runs: list, metric: str, scope: str | None) -> tuple[pd.DataF
     return pd.DataFrame(rows, columns=["game", "variant", "seed", "value"]), steps
 
 
-def logged_config(run, sections: tuple[str, ...] = ("env", "eval")) -> DictConfig:
-    """Sections of the run's config as its params hold them (runs.flatten), each value read back as a Python
-    literal (ast.literal_eval: never run) or kept as text. Params, not the config.yaml artifact: a sweep's
-    report runs at interpreter exit, where MLflow's artifact downloads can no longer start their threads."""
-    tree: dict = {}
-    for key, text in run.data.params.items():
-        *parents, leaf = key.split(".")
-        if parents and parents[0] in sections:
-            try:
-                value = ast.literal_eval(text)
-            except (ValueError, SyntaxError):
-                value = text
-            node = tree
-            for part in parents:
-                node = node.setdefault(part, {})
-            node[leaf] = value
-    return OmegaConf.create(tree)
-
-
-def random_floor(run, seeds: list[int], metric: str) -> float:
-    """The uniformly random policy's mean `metric`, played by the run's own evaluator on the episode
-    seeds of each of `seeds`."""
-    cfg = logged_config(run)
-    plugin = envs.stored_plugin(cfg.env)  # a store is data: it never picks the code imported here
-    env = plugin.make()
-    n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
-    env.close()
-    values = []
-    for seed in seeds:
-        evaluator = plugin.evaluator(cfg.eval, seed)
-        values.append(evaluator(UniformQ(n_actions, seed))[metric])
-        evaluator.close()
-    return float(np.mean(values))
+def random_floor(runs: list, metric: str) -> float:
+    """The uniformly random policy's mean `metric` over the seeds of `runs` (one game's): what each DQN run
+    logged at step 0, played by its own evaluator on its own test episodes (study.naming.random_metric)."""
+    name = random_metric(metric)
+    by_seed = {r.data.tags.get("seed"): r.data.metrics[name] for r in runs if name in r.data.metrics}
+    lacking = sorted(r.info.run_id for r in runs if name not in r.data.metrics)
+    if lacking:
+        raise SystemExit(
+            f"{len(lacking)} run(s) did not log {name}, the random policy's score (DQN runs log it since it was added): "
+            f"{', '.join(lacking[:5])}{' …' if len(lacking) > 5 else ''}; run the study again with resume=false to get it"
+        )
+    return float(np.mean(list(by_seed.values())))
 
 
 def collect(client, runs: list, metric: str, scope: str | None, reference: Path | None) -> Games:
     scores, steps = finals(client, runs, metric, scope)
-    seeds = sorted(int(s) for s in scores.seed.unique())
-    first = {}
+    by_game: dict[str, list] = {}
     for run in runs:
-        first.setdefault(game_of(run), run)
-    floor = {game: random_floor(first[game], seeds, metric) for game in steps}
+        by_game.setdefault(game_of(run), []).append(run)
+    floor = {game: random_floor(by_game[game], metric) for game in steps}
     if reference is not None:
         top = {game: float(v) for game, v in json.loads(reference.read_text()).items()}
         missing = sorted(set(steps) - set(top))

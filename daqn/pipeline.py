@@ -31,7 +31,7 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from daqn import autoencoder, config_check, envs, optim, precision, resume, semantics, stopwatch, torchfile
 from daqn.corpora import Corpus
-from daqn.data import datasets
+from daqn.data import augment, datasets
 from daqn.data.contact_sheet import save_png
 from daqn.dqn import explore, loop
 from daqn.dqn import replay as replays
@@ -40,8 +40,9 @@ from daqn.errors import ConfigError, boolean, non_negative_int, number_in, posit
 from daqn.nets import EncoderModel, QNetwork, initialise
 from daqn.objectives import Objective
 from daqn.policy import mlflow_model
+from daqn.policy.baselines import UniformQ
 from daqn.policy.files import save_policy
-from daqn.study import record
+from daqn.study import naming, record
 from daqn.study.naming import Method, Names
 from daqn.tracking import claim, provenance, runs, store, sweep, ui
 from daqn.transfer import Transfer
@@ -130,7 +131,7 @@ def _check_autoencoder(ae: DictConfig) -> None:
     positive_int(ae.epochs, "autoencoder.epochs")
     positive_int(ae.batch_size, "autoencoder.batch_size")
     number_in(ae.wait_minutes, "autoencoder.wait_minutes", 0.0, 7 * 24 * 60.0)
-    autoencoder.check_augment(ae.augment)
+    augment.check_augment(ae.augment)
 
 
 def _output_dir() -> Path:
@@ -306,6 +307,9 @@ def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict 
         state.load_state_dict(resumed["state"])
         print(f"resuming MLflow run {run.id} from its checkpoint at DQN step {state.step}", flush=True)
     evaluator = job.plugin.evaluator(cfg.eval, cfg.seed)
+    if resumed is None:  # the floor on the run's own test episodes, so the analysis reads it instead of playing the game
+        floor = evaluator(UniformQ(int(game.action_space.n), cfg.seed))  # type: ignore[attr-defined]
+        run.log_metrics({naming.random_metric(k): v for k, v in floor.items()}, 0)
 
     def checkpoint(s: loop.TrainState) -> None:
         resume.save_checkpoint(s, cfg, job.data, job.out, run)

@@ -4,7 +4,6 @@ encoder's lineage; MinAtar's optimiser settings reach PyTorch; the multi-game an
 
 import copy
 import uuid
-from types import SimpleNamespace
 
 import gymnasium as gym
 import mlflow
@@ -173,24 +172,6 @@ def test_a_game_whose_reference_does_not_beat_random_is_left_out_of_the_aggregat
     assert found.unscaled() == ["b"] and set(found.normalised().game) == {"a"}
     per_game, aggregate = multigame.tables(found)
     assert "Left out, their reference no better than the random policy: b." in multigame.markdown(found, per_game, aggregate)
-
-
-def test_logged_config_reads_params_back_as_values_without_running_them():
-    params = {
-        "env.game": "breakout",
-        "env.corpora": "['all']",
-        "env.difficulty_ramping": "True",
-        "eval.episodes": "3",
-        "env.id": "daqn/MinAtar-Breakout-v0",
-        "env.note": "__import__('os').getcwd()",
-        "agent.lr": "0.1",
-    }
-    run = SimpleNamespace(data=SimpleNamespace(params=params))  # what logged_config reads of an MLflow run
-
-    cfg = multigame.logged_config(run)
-    assert cfg.env.corpora == ["all"] and cfg.env.difficulty_ramping is True and cfg.eval.episodes == 3
-    assert cfg.env.id == "daqn/MinAtar-Breakout-v0" and cfg.env.note == "__import__('os').getcwd()"
-    assert "agent" not in cfg
 
 
 def test_minatar_sweep_reports_each_game_and_the_table_across_games_on_its_parent(store, tmp_path):

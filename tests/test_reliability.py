@@ -241,16 +241,6 @@ def test_a_planted_weights_file_in_a_journal_is_refused_before_anything_is_sent(
     assert upload.main(["--tracking-uri", store, str(journal.folder)]) == 2
 
 
-def test_a_stored_plug_in_is_imported_only_when_the_projects_configs_name_it():
-    from daqn import envs
-    from daqn.errors import ConfigError
-
-    with pytest.raises(ConfigError, match=r"names env.plugin='this.Anything', which no config .* names; it is not imported"):
-        envs.stored_plugin(OmegaConf.create({"plugin": "this.Anything"}))
-    assert "this" not in sys.modules  # "The Zen of Python" never printed
-    assert type(envs.stored_plugin(make_cfg("env=cartpole").env)).__name__ == "CartPole"
-
-
 class NotFiniteReward(Corridor):
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)

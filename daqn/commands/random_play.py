@@ -7,38 +7,14 @@ clear: in Breakout's test games holding LEFT scores about 10 points where random
 so a score near 10 says nothing about learning on its own.
 """
 
-import torch
 from omegaconf import DictConfig
 from torch import nn
 
 from daqn import envs
 from daqn.cli import hydra_app
+from daqn.policy.baselines import ConstantQ, UniformQ
 
 RANDOM = "random"
-
-
-class UniformQ(nn.Module):
-    """Q values drawn uniformly at random for every observation: argmax is a uniform random action."""
-
-    def __init__(self, n_actions: int, seed: int):
-        super().__init__()
-        self.n_actions = n_actions
-        self.anchor = nn.Parameter(torch.zeros(0))  # tells evaluators the device
-        self.generator = torch.Generator().manual_seed(seed)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.rand(len(obs), self.n_actions, generator=self.generator)
-
-
-class ConstantQ(nn.Module):
-    """Q values that put one action first for every observation: the policy that always plays it."""
-
-    def __init__(self, n_actions: int, action: int):
-        super().__init__()
-        self.q = nn.Parameter(nn.functional.one_hot(torch.tensor(action), n_actions).float(), requires_grad=False)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.q.expand(len(obs), -1)
 
 
 def run(cfg: DictConfig) -> dict[str, dict[str, float]]:

@@ -10,9 +10,8 @@ naming it (`env.plugin`), and, for a new gymnasium id, one line below.
 import importlib
 
 import gymnasium as gym
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from daqn import paths
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 
@@ -35,28 +34,6 @@ def minatar_id(game: str) -> str:
 
 for _game in MINATAR_GAMES:
     gym.register(id=minatar_id(_game), entry_point="daqn.envs.minatar:MinAtarGame", kwargs={"game": _game})
-
-
-def installed_plugins() -> dict[str, str]:
-    """The plug-ins the project's env configs name (conf/env/<name>.yaml), by dotted path: the ones a
-    stored run's params may pick (analysis.games), since a store is data and an import runs code."""
-    found = {}
-    for path in sorted(paths.CONF.glob("env/*.yaml")):
-        named = OmegaConf.select(OmegaConf.load(path), "env.plugin")
-        if named:
-            found[str(named)] = path.stem
-    return found
-
-
-def stored_plugin(env: DictConfig) -> EnvPlugin:
-    """`plugin(env)` for an env section read back from a store: only a plug-in the project's configs name."""
-    installed = installed_plugins()
-    if str(env.get("plugin")) not in installed:
-        raise ConfigError(
-            f"a stored run names env.plugin={env.get('plugin')!r}, which no config in {paths.CONF / 'env'} names; "
-            f"it is not imported (valid: {', '.join(installed)})"
-        )
-    return plugin(env)
 
 
 def plugin(env: DictConfig) -> EnvPlugin:

@@ -20,7 +20,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from daqn import optim
-from daqn.autoencoder import augment
+from daqn.data.augment import augment
 from daqn.errors import ConfigError
 from daqn.nets import EncoderModel
 from daqn.objectives import Objective, Step, check_level, noise_like

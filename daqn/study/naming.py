@@ -19,6 +19,12 @@ TASK_KEYS = {"env.game"}
 VERDICT_END = "<!-- end of the verdict -->"  # what precedes it in a parent's description is the analysis's verdict
 
 
+def random_metric(metric: str) -> str:
+    """The name under which a DQN run logs the random policy's `metric` on its own test episodes (step 0):
+    `eval/reward` -> `random/reward`, the floor the analysis normalises by without playing a game."""
+    return f"random/{metric.removeprefix('eval/')}"
+
+
 @dataclass(frozen=True)
 class Method:
     """One method of a study: plain DQN (`corpus` None), or an encoder pretrained on `corpus` with
