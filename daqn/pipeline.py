@@ -45,6 +45,7 @@ from daqn.policy.files import save_policy
 from daqn.study import naming, record
 from daqn.study.naming import Method, Names
 from daqn.tracking import claim, provenance, runs, store, sweep, ui
+from daqn.tracking.store import Store
 from daqn.transfer import Transfer
 
 log = logging.getLogger(__name__)
@@ -60,6 +61,8 @@ class Job:
     corpus: Corpus
     objective: Objective  # how the encoder learns from the corpus (unused without one)
     method: Method  # what it pretrains on, how, and how much of the encoder it takes (study.naming)
+    store: Store  # where its runs go, opened once
+    context: sweep.JobContext  # its sweep (folder, parent run, swept keys); empty outside one
     names: Names
     data: dict  # what it reads beyond its config (resume.data_fingerprint): part of its identity
     key: str  # its identity (resume.run_key): how the same command finds this run again
@@ -144,12 +147,13 @@ def plan(cfg: DictConfig, out: Path) -> Job:
     plugin, corpus, objective = validate(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    swept = sweep.job_context(cfg).swept
+    opened = Store.open(cfg.tracking)
+    context = record.job_context(cfg, opened)
     method = Method.of(corpus.pretrains, corpus.name, None if objective.is_default else objective.name, cfg.transfer)
-    names = Names.of(method, cfg.seed, swept, provenance.hydra_overrides())
+    names = Names.of(method, cfg.seed, context.swept, provenance.hydra_overrides())
     data = resume.data_fingerprint(plugin, corpus)
     key = resume.run_key(cfg, data)
-    return Job(cfg, plugin, corpus, objective, method, names, data, key, out, torch.device(cfg.device))
+    return Job(cfg, plugin, corpus, objective, method, opened, context, names, data, key, out, torch.device(cfg.device))
 
 
 def initial_qnetwork(network: DictConfig, init: str, seed: int, game: gym.Env) -> QNetwork:
@@ -193,20 +197,20 @@ def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, st
 
     def start() -> runs.Run:
         tags = {"ae_key": key, "objective": job.objective.name} | claim.claimant()
-        run = record.start(cfg, "autoencoder", f"{_pretraining_name(job)}-seed{cfg.seed}", tags, job.out)
+        run = record.start(cfg, job.store, job.context, "autoencoder", f"{_pretraining_name(job)}-seed{cfg.seed}", tags, job.out)
         shows = job.objective.shows() if len(qnet.obs_shape) == 3 else None  # vector observations get no picture
         record.describe(
-            run, cfg, record.pretraining_notes(run, cfg, job.objective.name, job.corpus.name, key, corpus_data, shows)
+            run, job.context, record.pretraining_notes(run, cfg, job.objective.name, job.corpus.name, key, corpus_data, shows)
         )
         return run
 
     if cfg.autoencoder.reuse:
         wanted = {"stage": "autoencoder", "ae_key": key}
-        reused, run = claim.finished_or_claimed(cfg.tracking, wanted, start, cfg.autoencoder.wait_minutes, "auto-encoder")
+        reused, run = claim.finished_or_claimed(job.store, wanted, start, cfg.autoencoder.wait_minutes, "auto-encoder")
     else:
         reused, run = None, start()
     if reused:
-        weights = store.download(reused, "autoencoder.pt", job.out, cfg.tracking.uri)
+        weights = job.store.download(reused, "autoencoder.pt", job.out)
         ae = autoencoder.load(job.objective, cfg.env.network, qnet.obs_shape, weights, job.device)
         log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
     else:
@@ -267,8 +271,9 @@ def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run
         "job_folder": str(job.out),  # where a verified copy of its checkpoint is, should the store's be damaged
         **claim.claimant(),  # this process writes it (daqn.tracking.claim)
     }
-    run = record.start(cfg, "dqn", f"{job.method.name}-seed{cfg.seed}", tags | job.method.tags(), job.out, job.names)
-    record.describe(run, cfg, record.dqn_notes(run, cfg, job.method, job.names, lineage, data))
+    name = f"{job.method.name}-seed{cfg.seed}"
+    run = record.start(cfg, job.store, job.context, "dqn", name, tags | job.method.tags(), job.out, job.names)
+    record.describe(run, job.context, record.dqn_notes(run, cfg, job.method, job.names, lineage, data))
     return run, data
 
 
@@ -291,9 +296,8 @@ def reopen_run(job: Job, previous_id: str, qnet: QNetwork, transfer: Transfer) -
     """The crashed run, RUNNING again; the checkpoint holds the trained weights (no pretraining), and
     frozen layers stay frozen."""
     transfer.set_frozen(qnet.encoder, job.method.frozen)
-    client, _ = store.client_for(job.cfg.tracking)
-    system_metrics = runs.system_metrics(job.cfg.tracking)
-    return runs.Run.resume(client, previous_id, local=job.out, log_file=runs.job_log(), system_metrics=system_metrics)
+    return runs.Run.resume(job.store.client, previous_id, local=job.out, log_file=runs.job_log(),
+                           system_metrics=job.store.system_metrics, flush_when=record.at_evaluation)  # fmt: skip
 
 
 def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict | None) -> loop.TrainState:
@@ -340,7 +344,7 @@ def finish(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, state: loop.T
         lambda: mlflow_model.log_policy(
             run.client.tracking_uri, run.experiment_id, run.id, policy, examples, actions, model, step, weights
         ),
-        lambda journal: journal.keep_policy(examples, actions, model, step),
+        lambda journal: mlflow_model.keep_policy(journal, examples, actions, model, step),
     )
     seconds = stopwatch.spent()
     run.log_metrics({f"perf/time/{stage}": value for stage, value in seconds.items()}, state.step)
@@ -351,7 +355,7 @@ def summary(job: Job, run: runs.Run, state: loop.TrainState) -> dict:
     """The job's result, printed with where to see it."""
     cfg, names = job.cfg, job.names
     step, final = state.history[-1]
-    where = ui.where(ui.run_link(run.experiment_id, run.id), store.tracking_uri(cfg.tracking.uri))
+    where = ui.where(ui.run_link(run.experiment_id, run.id), job.store.uri)
     print(
         f"\n{job.method.name} seed {cfg.seed} on {cfg.env.name}: "
         + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
@@ -391,31 +395,31 @@ def _stages(cfg: DictConfig, out: Path) -> dict:
     waited for (resume.previous_run); a stopped or dead one is taken over before it is continued;
     of two new runs of one config started at once, the younger gives way to the older."""
     job = plan(cfg, out)
-    previous = resume.previous_run(cfg.tracking, cfg.resume, job.key)
+    previous = resume.previous_run(job.store, cfg.resume, job.key)
     if previous is not None and previous.info.status == "FINISHED":
-        sweep.enroll(cfg, previous.info.run_id, "reused", job.names.variant)
+        sweep.enroll(job.store, job.context, previous.info.run_id, "reused", job.names.variant)
         return resume.already_finished(cfg, previous, job.method.name)
-    if previous is not None and not claim.take_over(cfg.tracking, previous.info.run_id):
+    if previous is not None and not claim.take_over(job.store, previous.info.run_id):
         return _stages(cfg, out)  # another job took it over first: wait for that one
-    resumed = resume.checkpoint_of(previous, cfg, job.data, out) if previous is not None else None
+    resumed = resume.checkpoint_of(previous, job.store, cfg, job.data, out) if previous is not None else None
     if previous is not None and resumed is None:
-        resume.close_orphan(cfg.tracking, previous)
+        resume.close_orphan(job.store, previous)
 
     game, qnet, transfer = build(job)
     if resumed is None:
         run, data = open_new_run(job, qnet, transfer)
-        older = claim.first_claim(cfg.tracking, resume.run_tags(job.key), run.id) if cfg.resume else None
+        older = claim.first_claim(job.store, resume.run_tags(job.key), run.id) if cfg.resume else None
         if older is not None:
             _give_way(run, older)
             return _stages(cfg, out)
     else:
         assert previous is not None
         run = reopen_run(job, previous.info.run_id, qnet, transfer)
-    sweep.enroll(cfg, run.id, "ran" if resumed is None else "resumed", job.names.variant)
+    sweep.enroll(job.store, job.context, run.id, "ran" if resumed is None else "resumed", job.names.variant)
     with run, claim.Heartbeat(run.client, run.id):
         if resumed is None:
             record_inputs(job, run, data)
         state = train(job, run, game, qnet, resumed)
         finish(job, run, game, qnet, state)
-    resume.mark_newest(cfg.tracking, job.key, run.id)
+    record.mark_newest(job.store.client, job.store.experiment_id, run.id, job.key)
     return summary(job, run, state)

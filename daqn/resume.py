@@ -28,7 +28,8 @@ from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 from daqn.paths import file_sha256, json_digest
 from daqn.study.naming import METHOD_SECTIONS
-from daqn.tracking import claim, manifest, runs, store
+from daqn.tracking import claim, manifest, runs
+from daqn.tracking.store import Store
 
 log = logging.getLogger(__name__)
 
@@ -88,23 +89,16 @@ def run_tags(key: str) -> dict[str, str]:
     return {"stage": "dqn", "run_key": key}
 
 
-def previous_run(tracking: DictConfig, resume: bool, key: str) -> StoredRun | None:
+def previous_run(store: Store, resume: bool, key: str) -> StoredRun | None:
     """The newest DQN run of this config, whatever its status, once no other process works on it:
     one that does (the same command started twice, a sweep's duplicate job) is waited for, so a
     live run is never continued, marked or trained twice (None with `resume=false`)."""
-    return claim.current(tracking, run_tags(key), "DQN run") if resume else None
+    return claim.current(store, run_tags(key), "DQN run") if resume else None
 
 
-def mark_newest(tracking: DictConfig, key: str, run_id: str) -> None:
-    """A run of this config that just finished is its replicate's newest (store.mark_newest)."""
-    client, experiment_id = store.client_for(tracking)
-    store.mark_newest(client, experiment_id, run_id, key)
-
-
-def close_orphan(tracking: DictConfig, previous: StoredRun) -> None:
+def close_orphan(store: Store, previous: StoredRun) -> None:
     """An unfinished run with no checkpoint to continue from ends KILLED (not RUNNING forever); the job starts anew."""
-    client, _ = store.client_for(tracking)
-    client.set_terminated(previous.info.run_id, "KILLED")
+    store.client.set_terminated(previous.info.run_id, "KILLED")
     log.warning("MLflow run %s stopped before its first checkpoint: marked KILLED; this job starts anew", previous.info.run_id)
 
 
@@ -127,19 +121,19 @@ def _verified(checkpoint: Path) -> dict | None:
         return None
 
 
-def checkpoint_of(previous: StoredRun, cfg: DictConfig, data: dict, out: Path) -> dict | None:
+def checkpoint_of(previous: StoredRun, store: Store, cfg: DictConfig, data: dict, out: Path) -> dict | None:
     """The last checkpoint of an unfinished run, verified against its checksum and checked against the
     config; None if it uploaded none. A damaged copy in the store gives way to the copy in the run's
     job folder (tag `job_folder`) when that one verifies; with neither, the run ends FAILED and the
     error names both and what to do."""
     run_id = previous.info.run_id
     try:
-        path = store.download(run_id, CHECKPOINT, out, cfg.tracking.uri)
+        path = store.download(run_id, CHECKPOINT, out)
     except (MlflowException, OSError) as error:
         log.warning("MLflow run %s has no checkpoint to resume from (%s); starting a new run", run_id, error)
         return None
     with contextlib.suppress(MlflowException, OSError):  # none: a checkpoint from before manifests, verified by loading it
-        store.download(run_id, MANIFEST, out, cfg.tracking.uri)
+        store.download(run_id, MANIFEST, out)
     saved = _verified(path)
     folder = previous.data.tags.get("job_folder")
     if saved is None and folder:
@@ -147,9 +141,8 @@ def checkpoint_of(previous: StoredRun, cfg: DictConfig, data: dict, out: Path) -
         if saved is not None:
             log.warning("the checkpoint of MLflow run %s in the store is damaged; resuming from %s", run_id, folder)
     if saved is None:
-        client, _ = store.client_for(cfg.tracking)
-        client.set_tag(run_id, "unresumable", "its checkpoint is damaged")
-        client.set_terminated(run_id, "FAILED")
+        store.client.set_tag(run_id, "unresumable", "its checkpoint is damaged")
+        store.client.set_terminated(run_id, "FAILED")
         raise ConfigError(
             f"the checkpoint of MLflow run {run_id} is damaged (checksum or contents) in the store"
             + (f" and in its job folder {folder}" if folder else "")

@@ -163,8 +163,8 @@ def claim_store(store):
     from daqn.tracking import store as stores
 
     tracking = OmegaConf.create({"uri": store, "experiment": f"claim-{uuid.uuid4().hex[:8]}", "artifacts": None})
-    client, experiment = stores.client_for(tracking)
-    return tracking, client, experiment
+    opened = stores.Store.open(tracking)
+    return opened, opened.client, opened.experiment_id
 
 
 def test_a_job_waits_for_the_auto_encoder_another_job_is_training(store, monkeypatch, caplog):
@@ -172,12 +172,12 @@ def test_a_job_waits_for_the_auto_encoder_another_job_is_training(store, monkeyp
 
     monkeypatch.setattr(claim, "POLL_SECONDS", 0.1)
     caplog.set_level(logging.INFO, logger="daqn.tracking.claim")
-    tracking, client, experiment = claim_store(store)
+    opened, client, experiment = claim_store(store)
     tags = {"stage": "autoencoder", "ae_key": "k"}
     other = client.create_run(experiment, tags=tags).info.run_id  # another job, still training
     threading.Timer(1.0, client.set_terminated, (other, "FINISHED")).start()
     started = []
-    assert claim.finished_or_claimed(tracking, tags, lambda: started.append(1), 60, "auto-encoder") == (other, None)
+    assert claim.finished_or_claimed(opened, tags, lambda: started.append(1), 60, "auto-encoder") == (other, None)
     assert not started and f"waiting for MLflow run {other}" in caplog.text
 
 
@@ -185,7 +185,7 @@ def test_of_two_jobs_that_claim_at_once_the_later_stands_down(store, monkeypatch
     from daqn.tracking import claim, runs
 
     monkeypatch.setattr(claim, "POLL_SECONDS", 0.1)
-    tracking, client, experiment = claim_store(store)
+    opened, client, experiment = claim_store(store)
     tags, mine = {"stage": "autoencoder", "ae_key": "k"}, []
 
     def start():  # the other job created its run a moment before this one did
@@ -194,7 +194,7 @@ def test_of_two_jobs_that_claim_at_once_the_later_stands_down(store, monkeypatch
         mine.append(runs.Run(client, experiment, "mine", tags))
         return mine[0]
 
-    reused, run = claim.finished_or_claimed(tracking, tags, start, 60, "auto-encoder")
+    reused, run = claim.finished_or_claimed(opened, tags, start, 60, "auto-encoder")
     assert run is None and reused != mine[0].id
     stood_down = client.get_run(mine[0].id)
     assert stood_down.info.status == "KILLED" and stood_down.data.tags["superseded_by"] == reused
@@ -203,14 +203,12 @@ def test_of_two_jobs_that_claim_at_once_the_later_stands_down(store, monkeypatch
 def test_a_claim_that_stopped_beating_is_marked_killed_and_taken_over_at_once(store):
     from daqn.tracking import claim, runs
 
-    tracking, client, experiment = claim_store(store)
+    opened, client, experiment = claim_store(store)
     tags = {"stage": "autoencoder", "ae_key": "k"}
     ten_minutes_ago = int(time.time() * 1000) - 10 * 60_000
     dead = client.create_run(experiment, tags=tags | {claim.HEARTBEAT: str(ten_minutes_ago + 60_000)}, start_time=ten_minutes_ago)
     start = time.monotonic()
-    reused, run = claim.finished_or_claimed(
-        tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "auto-encoder"
-    )
+    reused, run = claim.finished_or_claimed(opened, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "auto-encoder")
     assert time.monotonic() - start < claim.POLL_SECONDS  # not an hour's wait for its own dead claim
     assert reused is None and run is not None and client.get_run(run.id).info.status == "RUNNING"
     stale = client.get_run(dead.info.run_id)
@@ -222,7 +220,7 @@ def test_a_claim_that_beats_is_waited_for_however_long_it_trains(store, monkeypa
 
     monkeypatch.setattr(claim, "POLL_SECONDS", 0.1)
     monkeypatch.setattr(claim, "HEARTBEAT_SECONDS", 0.2)
-    tracking, client, experiment = claim_store(store)
+    opened, client, experiment = claim_store(store)
     tags = {"stage": "autoencoder", "ae_key": "k"}
     other = runs.Run(client, experiment, "other", tags)  # started long ago (beyond STALE_SECONDS), still beating
     client.update_run(other.id, "RUNNING")
@@ -230,7 +228,7 @@ def test_a_claim_that_beats_is_waited_for_however_long_it_trains(store, monkeypa
     with claim.Heartbeat(other.client, other.id):
         time.sleep(1.5)  # older than STALE_SECONDS by its start, alive by its beats
         threading.Timer(0.5, client.set_terminated, (other.id, "FINISHED")).start()
-        reused, run = claim.finished_or_claimed(tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "x")
+        reused, run = claim.finished_or_claimed(opened, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "x")
     assert (reused, run) == (other.id, None)
 
 
@@ -295,12 +293,12 @@ def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job
 def test_a_claim_whose_process_on_this_host_is_gone_is_taken_over_without_waiting_for_its_beats(store):
     from daqn.tracking import claim, runs
 
-    tracking, client, experiment = claim_store(store)
+    opened, client, experiment = claim_store(store)
     tags = {"stage": "autoencoder", "ae_key": "k"}
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()  # a process id that no longer runs: a job killed with -9
     host = claim.claimant()[claim.CLAIMANT].rpartition(":")[0]
     dead = client.create_run(experiment, tags=tags | {claim.CLAIMANT: f"{host}:{gone.pid}"})  # started just now
-    reused, run = claim.finished_or_claimed(tracking, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "x")
+    reused, run = claim.finished_or_claimed(opened, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "x")
     assert reused is None and run is not None
     assert client.get_run(dead.info.run_id).data.tags["stale_claim"] == "its process on this host is gone"

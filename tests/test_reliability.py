@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 
 from daqn import pipeline
 from daqn.tracking import claim, offline, runs
+from daqn.tracking.store import Store
 from tests.conftest import ROOT, TINY, make_cfg
 from tests.jobs import history, store_client
 from tests.test_loop import Corridor, agent, make_state, train
@@ -65,7 +66,9 @@ def test_a_job_killed_after_its_final_checkpoint_resumes_there_and_finishes(stor
 def test_a_live_run_is_waited_for_and_a_dead_one_taken_over_by_one_job(store, monkeypatch):
     monkeypatch.setattr(claim, "POLL_SECONDS", 0.05)
     client, experiment = store_client(store, f"test-live-{uuid.uuid4().hex[:8]}")
-    tracking = OmegaConf.create({"uri": store, "artifacts": None, "experiment": client.get_experiment(experiment).name})
+    tracking = Store.open(
+        OmegaConf.create({"uri": store, "artifacts": None, "experiment": client.get_experiment(experiment).name})
+    )
     tags = {"stage": "dqn", "run_key": uuid.uuid4().hex}
     holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])  # another live process on this host
     host = claim.claimant()[claim.CLAIMANT].rpartition(":")[0]
@@ -86,7 +89,9 @@ def test_a_live_run_is_waited_for_and_a_dead_one_taken_over_by_one_job(store, mo
 
 def test_of_two_new_runs_of_one_config_started_together_the_younger_gives_way(store):
     client, experiment = store_client(store, f"test-two-{uuid.uuid4().hex[:8]}")
-    tracking = OmegaConf.create({"uri": store, "artifacts": None, "experiment": client.get_experiment(experiment).name})
+    tracking = Store.open(
+        OmegaConf.create({"uri": store, "artifacts": None, "experiment": client.get_experiment(experiment).name})
+    )
     tags = {"stage": "dqn", "run_key": uuid.uuid4().hex}
     older = client.create_run(experiment, tags=tags | claim.claimant(), start_time=int(time.time() * 1000) - 1000)
     younger = client.create_run(experiment, tags=tags | claim.claimant())
@@ -132,7 +137,10 @@ def test_a_parallel_sweep_whose_jobs_share_the_dqn_arm_trains_it_once(store, tmp
     assert sorted(v.split()[1] for v in jobs) == ["ran", "reused"]
 
 
-def test_ctrl_c_again_while_a_run_ends_still_ends_it_killed(store):
+def test_ctrl_c_again_while_a_run_ends_still_ends_it_killed(store, monkeypatch):
+    from daqn import signals
+
+    monkeypatch.setattr(signals, "_received", [])  # this process is told to stop here: the other tests' is not
     client, experiment = store_client(store, f"test-twice-c-{uuid.uuid4().hex[:8]}")
     original = client.set_terminated
 
@@ -144,7 +152,7 @@ def test_ctrl_c_again_while_a_run_ends_still_ends_it_killed(store):
     client.set_terminated = pressed_again
     with pytest.raises(KeyboardInterrupt), runs.Run(client, experiment, "stopped", {}) as run:
         raise KeyboardInterrupt
-    assert client.get_run(run.id).info.status == "KILLED"
+    assert client.get_run(run.id).info.status == "KILLED" and signals.received() == "SIGINT"
 
 
 def test_a_sweep_already_running_is_refused_and_a_stopped_sweep_ends_killed_without_a_verdict(store, tmp_path):
@@ -234,7 +242,7 @@ def test_a_planted_weights_file_in_a_journal_is_refused_before_anything_is_sent(
     planted = tmp_path / "qnetwork.pt"
     torch.save({"state": os.system}, planted)  # unpickling it would name a callable: a payload
     journal.log_artifact(planted, None)
-    journal.keep_policy(np.zeros((2, 4), np.float32), ["left", "right"], "dqn-seed0", 200)
+    mlflow_model.keep_policy(journal, np.zeros((2, 4), np.float32), ["left", "right"], "dqn-seed0", 200)
     with pytest.raises(Exception, match="it was not loaded and nothing in it ran"):
         runs.upload(journal.folder, store, model=mlflow_model.kept_policy)
     assert client.get_run(run_id).info.status == "RUNNING" and not client.list_artifacts(run_id)  # as it was

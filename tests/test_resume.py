@@ -12,6 +12,7 @@ import torch
 
 from daqn import pipeline
 from daqn.errors import ConfigError
+from daqn.tracking.store import Store
 from tests.conftest import ROOT, TINY, make_cfg
 from tests.jobs import RESUMABLE, dqn_run, history, store_client
 
@@ -98,8 +99,10 @@ def test_a_damaged_checkpoint_in_the_store_gives_way_to_the_job_folders_copy_or_
     (damaged / manifest.CHECKPOINT).write_bytes((job / manifest.CHECKPOINT).read_bytes()[:100])  # cut short in the store
     client.log_artifact(previous.info.run_id, str(damaged / manifest.CHECKPOINT))
     client.log_artifact(previous.info.run_id, str(job / manifest.MANIFEST))
-    assert resume.checkpoint_of(previous, cfg, {}, tmp_path / "a")["state"]["step"] == 7  # the job folder's verified copy
+    assert (
+        resume.checkpoint_of(previous, Store.open(cfg.tracking), cfg, {}, tmp_path / "a")["state"]["step"] == 7
+    )  # the job folder's verified copy
     (job / manifest.CHECKPOINT).write_bytes(b"")  # and now that one is emptied too
     with pytest.raises(ConfigError, match=r"is damaged .* in the store and in its job folder .*marked FAILED") as refused:
-        resume.checkpoint_of(previous, cfg, {}, tmp_path / "b")
+        resume.checkpoint_of(previous, Store.open(cfg.tracking), cfg, {}, tmp_path / "b")
     assert "\n" not in str(refused.value) and client.get_run(previous.info.run_id).info.status == "FAILED"

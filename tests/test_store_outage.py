@@ -32,12 +32,13 @@ class RecordingClient:
 
 
 def test_metrics_reach_the_store_at_every_evaluation_and_within_seconds(monkeypatch):
+    from daqn.study import record
     from daqn.tracking import runs
 
     clock = [100.0]
     monkeypatch.setattr(runs.time, "monotonic", lambda: clock[0])
     client = RecordingClient()
-    run = runs.Run(client, "0", "r", {}, flush_seconds=5.0)
+    run = runs.Run(client, "0", "r", {}, flush_seconds=5.0, flush_when=record.at_evaluation)  # the study's trigger
     run.log_metrics({"train/loss": 1.0}, 10)
     run.log_metrics({"train/loss": 0.9}, 20)
     assert client.batches == []  # buffered

@@ -118,12 +118,12 @@ def test_the_sweep_parent_callback_outlives_a_store_that_went_away(monkeypatch, 
     def gone(*args, **kwargs):
         raise MlflowException("API request to http://tracking:5000 failed: connection refused")
 
-    monkeypatch.setattr(sweep, "job_context", lambda cfg: sweep.JobContext("multirun/x", "parent-id", []))
+    monkeypatch.setattr(sweep, "job_context", lambda uri, token: sweep.JobContext("multirun/x", "parent-id", []))
     monkeypatch.setattr(store, "client_for", gone)
     failed = SimpleNamespace(status=SimpleNamespace(name="FAILED"), _return_value=RuntimeError("boom"), overrides=["seed=1"])
     sweep_run.SweepParentRun().on_job_end(make_cfg(), failed)
     sweep_run.SweepParentRun._close(SimpleNamespace(get_run=gone), "parent-id", "daqn-cartpole", Path("unused"))
-    assert "could not record the failed job on parent run parent-id" in caplog.text and "RuntimeError: boom" in caplog.text
+    assert "could not record the failed job on its sweep's parent run" in caplog.text and "RuntimeError: boom" in caplog.text
     assert "parent run parent-id left RUNNING" in caplog.text
 
 

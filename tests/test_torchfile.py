@@ -16,6 +16,7 @@ from daqn.errors import ConfigError
 from daqn.nets import QNetwork
 from daqn.objectives.ae import AutoEncoding
 from daqn.policy.files import load_policy, save_policy
+from daqn.tracking.store import Store
 from tests.conftest import make_cfg
 
 
@@ -74,7 +75,7 @@ def test_a_checkpoint_with_a_payload_in_a_running_runs_store_is_refused_and_iner
     previous = client.create_run(experiment.experiment_id, tags={"stage": "dqn"})
     client.log_artifact(previous.info.run_id, str(plant(tmp_path / resume.CHECKPOINT, marker, lambda p: {"state": p})))
     with pytest.raises(ConfigError, match="the checkpoint of MLflow run .* is damaged .*marked FAILED"):
-        resume.checkpoint_of(previous, cfg, {}, tmp_path / "job")
+        resume.checkpoint_of(previous, Store.open(cfg.tracking), cfg, {}, tmp_path / "job")
 
 
 def test_a_truncated_checkpoint_is_refused_in_one_line(tmp_path):

@@ -21,6 +21,7 @@ from daqn.nets import QNetwork
 from daqn.policy.files import greedy_actions
 from daqn.study import record
 from daqn.tracking import runs
+from daqn.tracking.store import Store
 
 log = logging.getLogger(__name__)
 
@@ -71,10 +72,12 @@ def run(cfg: DictConfig) -> dict[str, list[float]]:
         torch.set_num_threads(cfg.threads)
     image_set = imageset.for_env(cfg.env)
     results: dict[str, list[float]] = {}
+    opened = Store.open(cfg.tracking)
+    job = record.job_context(cfg, opened)
     for name in cfg.classifier.networks:
         for trial in range(cfg.classifier.trials):
             tags = {"network": name, "trial": str(trial)}
-            with record.start(cfg, "classifier", f"net-{name}-trial{trial}", tags) as run:
+            with record.start(cfg, opened, job, "classifier", f"net-{name}-trial{trial}", tags) as run:
                 run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "classifier", "seed"])))
                 accuracy = train_classifier(cfg.classifier.specs[name], cfg, image_set, cfg.seed + trial, run.log_metrics)
             results.setdefault(name, []).append(accuracy)

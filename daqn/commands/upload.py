@@ -13,6 +13,7 @@ from pathlib import Path
 from mlflow.exceptions import MlflowException
 
 from daqn.policy import mlflow_model
+from daqn.study import record
 from daqn.torchfile import UnreadableFile
 from daqn.tracking import offline, runs
 
@@ -35,7 +36,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for journal in found:
         try:
-            run_id, points, files = runs.upload(journal, args.tracking_uri, model=mlflow_model.kept_policy)
+            run_id, points, files = runs.upload(
+                journal, args.tracking_uri, model=mlflow_model.kept_policy, finished=record.uploaded
+            )
         except (offline.DamagedJournal, UnreadableFile) as refused:
             print(f"error: {journal} refused, nothing of it was sent: {refused}", file=sys.stderr)
             return 2

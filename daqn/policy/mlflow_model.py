@@ -31,6 +31,7 @@ from daqn.tracking import offline, runs, store
 URI_SCHEMES = ("runs:/", "models:/")
 MODEL_CODE = Path(__file__).with_name("model_code.py")
 WEIGHTS = "qnetwork"  # the model's artifact: a qnetwork.pt
+KEPT = "policy"  # what a journal keeps of the model (offline.Journal.keep)
 
 
 def log_policy(
@@ -85,14 +86,24 @@ def fetch_policy(model: str, tracking_uri: str | None = None) -> QNetwork:
     return load_policy(path)
 
 
+def keep_policy(journal: offline.Journal, examples: np.ndarray, action_names: list[str], name: str, step: int) -> None:
+    """What the upload needs to log the policy model of a run that finished offline (beside its qnetwork.pt)."""
+    journal.keep(KEPT, {"examples": examples}, {"actions": action_names, "name": name, "step": step})
+
+
 def kept_policy(journal: offline.Journal) -> Callable[[mlflow.MlflowClient, runs.Run], None] | None:
     """What logs the policy model of a run that finished offline, read from its journal before the upload
     sends anything (runs.upload's `model`): a weights file that asks to run code is refused first."""
-    policy = journal.policy()
+    kept = journal.kept(KEPT)
     qnetwork = next((p for p, folder in journal.artifacts() if p.name == "qnetwork.pt" and folder is None), None)
-    if policy is None or qnetwork is None:
+    if kept is None or qnetwork is None:
         return None
-    examples, actions, name, step = policy
+    arrays, meta = kept
+    try:
+        examples, actions = arrays["examples"], [str(a) for a in meta["actions"]]
+        name, step = str(meta["name"]), int(meta["step"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise offline.DamagedJournal(f"{journal.folder}'s kept policy lacks what a policy model needs ({error})") from error
     qnet = load_policy(qnetwork)
 
     def log(client: mlflow.MlflowClient, run: runs.Run) -> None:

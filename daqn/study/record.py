@@ -9,12 +9,15 @@ A run of a sweep hangs under the sweep's parent run and carries its folder (`swe
 import json
 from pathlib import Path
 
+import mlflow
+from mlflow.entities import Run as StoredRun
 from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
 from omegaconf import DictConfig
 
 from daqn.data import datasets
 from daqn.study.naming import Method, Names
-from daqn.tracking import provenance, runs, store, sweep, ui
+from daqn.tracking import provenance, runs, sweep, ui
+from daqn.tracking.store import Store
 
 VIEW_KEY = "daqn-methods"
 
@@ -54,26 +57,41 @@ def experiment_description(name: str, experiment_id: str, headline: str) -> str:
     )
 
 
-def present_experiment(tracking: DictConfig, headline: str) -> None:
-    """Our experiment's kind, description and comparison view, where it lacks them."""
-    client, experiment_id = store.client_for(tracking)
+def present_experiment(store: Store, name: str, headline: str) -> None:
+    """Our experiment's (`name`'s) kind, description and comparison view, where it lacks them."""
     ui.present_experiment(  # cached per process: the store is asked once, not at every run's start
-        client.tracking_uri,
-        experiment_id,
+        store.uri,
+        store.experiment_id,
         {
-            ui.DESCRIPTION: experiment_description(tracking.experiment, experiment_id, headline),
+            ui.DESCRIPTION: experiment_description(name, store.experiment_id, headline),
             ui.view_tag(VIEW_KEY): json.dumps(comparison_view(headline)),
         },
     )
 
 
+def job_context(cfg: DictConfig, store: Store) -> sweep.JobContext:
+    """This job's sweep (its folder, parent run and swept keys), found by the sweep's token; empty outside one."""
+    return sweep.job_context(store.uri, cfg.launch.sweep if "launch" in cfg else None)
+
+
+def at_evaluation(metrics: dict[str, float]) -> bool:
+    """When a run's buffered metrics reach the store at once: at every evaluation (runs.Run's `flush_when`)."""
+    return any(k.startswith("eval/") for k in metrics)
+
+
 def start(
-    cfg: DictConfig, stage: str, name: str, tags: dict[str, str], local: Path | None = None, names: Names | None = None
+    cfg: DictConfig,
+    store: Store,
+    job: sweep.JobContext,
+    stage: str,
+    name: str,
+    tags: dict[str, str],
+    local: Path | None = None,
+    names: Names | None = None,
 ) -> runs.Run:
     """A run of this job with the study's tags: env, seed, stage and corpus (where it has one); a DQN run (`names`
     given) also its variant (its method's tags come in `tags`). Under the job's sweep parent, if any."""
-    present_experiment(cfg.tracking, cfg.env.headline_metric)
-    job = sweep.job_context(cfg)
+    present_experiment(store, cfg.tracking.experiment, cfg.env.headline_metric)
     base = {"env": cfg.env.name, "seed": str(cfg.seed), "stage": stage}
     if "pretrain" in cfg:  # a classifier run (python -m daqn.commands.preexperiment) pretrains nothing
         base["corpus"] = cfg.pretrain.corpus
@@ -81,12 +99,31 @@ def start(
         base["variant"] = names.variant
     if job.sweep_id:
         base["sweep_id"] = job.sweep_id
-    return runs.open_run(cfg.tracking, name, base | tags, local=local, parent=job.parent)
+    return runs.open_run(store, name, base | tags, local=local, parent=job.parent, flush_when=at_evaluation)
 
 
-def describe(run: runs.Run, cfg: DictConfig, items: dict[str, str]) -> None:
+def mark_newest(client: mlflow.MlflowClient, experiment_id: str, run_id: str, run_key: str) -> None:
+    """Tag finished DQN run `run_id` `replicate=newest`, and its finished elders of the same `run_key`
+    (the same config and seed, run again with `resume=false`) `replicate=superseded`: a replicate
+    counts once, in MLflow's comparison view as in the analysis."""
+    elders = client.search_runs(
+        [experiment_id], f"tags.stage = 'dqn' and tags.run_key = '{run_key}' and attributes.status = 'FINISHED'"
+    )
+    for elder in elders:
+        if elder.info.run_id != run_id and elder.data.tags.get("replicate") != "superseded":
+            client.set_tag(elder.info.run_id, "replicate", "superseded")
+    client.set_tag(run_id, "replicate", "newest")
+
+
+def uploaded(client: mlflow.MlflowClient, run: StoredRun) -> None:
+    """A DQN run the upload finished is its replicate's newest (runs.upload's `finished`)."""
+    if run.data.tags.get("stage") == "dqn" and "run_key" in run.data.tags:
+        mark_newest(client, run.info.experiment_id, run.info.run_id, run.data.tags["run_key"])
+
+
+def describe(run: runs.Run, job: sweep.JobContext, items: dict[str, str]) -> None:
     """The run's description: `items` (label: markdown), then its sweep, overrides and code."""
-    parent = sweep.job_context(cfg).parent
+    parent = job.parent
     overrides = " ".join(provenance.hydra_overrides())
     source = provenance.source_tags()
     run.describe(

@@ -26,7 +26,8 @@ from omegaconf import DictConfig
 from daqn import signals
 from daqn.study import naming, record
 from daqn.study.naming import VERDICT_END
-from daqn.tracking import claim, provenance, store, sweep, ui
+from daqn.tracking import claim, provenance, sweep, ui
+from daqn.tracking.store import Store, StoreFault
 
 log = logging.getLogger(__name__)
 
@@ -46,8 +47,9 @@ class SweepParentRun(Callback):
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
-        client, experiment_id = store.client_for(config.tracking)
-        record.present_experiment(config.tracking, config.env.headline_metric)
+        opened = Store.open(config.tracking)
+        client, experiment_id = opened.client, opened.experiment_id
+        record.present_experiment(opened, config.tracking.experiment, config.env.headline_metric)
         overrides = " ".join(config.hydra.overrides.task)
         swept = naming.sweep_overrides(config)
         tags = {
@@ -115,17 +117,17 @@ class SweepParentRun(Callback):
     def on_job_end(self, config: DictConfig, job_return: Any, **kwargs: Any) -> None:
         if job_return.status.name != "FAILED":
             return
-        parent = sweep.job_context(config).parent
-        if parent:
-            # The public `return_value` re-raises the job's exception; `_return_value` holds it.
-            error = f"{type(job_return._return_value).__name__}: {job_return._return_value}"
-            try:
-                client, _ = store.client_for(config.tracking)
-                client.set_tag(
+        # The public `return_value` re-raises the job's exception; `_return_value` holds it.
+        error = f"{type(job_return._return_value).__name__}: {job_return._return_value}"
+        try:
+            opened = Store.open(config.tracking)
+            parent = record.job_context(config, opened).parent
+            if parent:
+                opened.client.set_tag(
                     parent, f"failed_job.{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000]
                 )
-            except (MlflowException, OSError) as outage:  # the store is gone: the other jobs still run
-                log.warning("could not record the failed job on parent run %s (%s): %s", parent, outage, error)
+        except (MlflowException, OSError, StoreFault) as outage:  # the store is gone: the other jobs still run
+            log.warning("could not record the failed job on its sweep's parent run (%s): %s", outage, error)
 
     @staticmethod
     def _close(

@@ -28,9 +28,9 @@ import mlflow
 from mlflow.entities import Run as StoredRun
 from mlflow.entities import RunStatus, RunTag
 from mlflow.exceptions import MlflowException
-from omegaconf import DictConfig
 
-from daqn.tracking import runs, store
+from daqn.tracking import runs
+from daqn.tracking.store import Store, exclusive
 
 log = logging.getLogger(__name__)
 
@@ -90,20 +90,19 @@ def _oldest_first(found: list[StoredRun]) -> list[StoredRun]:
     return sorted(found, key=lambda r: (r.info.start_time, r.info.run_id))
 
 
-def _claims(tracking: DictConfig, tags: dict[str, str], wait_minutes: float) -> tuple[str | None, list[StoredRun]]:
+def _claims(store: Store, tags: dict[str, str], wait_minutes: float) -> tuple[str | None, list[StoredRun]]:
     """From one look at the store (no gap for a run to finish unseen): the newest finished run
     carrying `tags`, and the live claims (RUNNING, a beat within STALE_SECONDS, started within
     `wait_minutes`), oldest first. Dead claims found on the way are marked KILLED."""
-    found = store.runs_with(tracking, tags)
+    found = store.runs_with(tags)
     finished = next((r.info.run_id for r in found if r.info.status == "FINISHED"), None)
     since = time.time() * 1000 - 60_000 * wait_minutes
     live = []
     for run in (r for r in found if r.info.status == "RUNNING"):
         why = why_dead(run)
         if why:
-            client, _ = store.client_for(tracking)
-            client.set_tag(run.info.run_id, "stale_claim", why)
-            client.set_terminated(run.info.run_id, "KILLED")
+            store.client.set_tag(run.info.run_id, "stale_claim", why)
+            store.client.set_terminated(run.info.run_id, "KILLED")
             log.warning("MLflow run %s is a dead claim (%s): marked KILLED, taking over", run.info.run_id, why)
         elif run.info.start_time >= since:
             live.append(run)
@@ -140,12 +139,12 @@ class Heartbeat:
 
 
 def finished_or_claimed(
-    tracking: DictConfig, tags: dict[str, str], start: Callable[[], runs.Run], wait_minutes: float, what: str
+    store: Store, tags: dict[str, str], start: Callable[[], runs.Run], wait_minutes: float, what: str
 ) -> tuple[str | None, runs.Run | None]:
     """(id of a finished run carrying `tags`, None) to reuse, or (None, a new run from `start`) this job owns."""
     waiting_for = None
     while True:
-        done, live = _claims(tracking, tags, wait_minutes)
+        done, live = _claims(store, tags, wait_minutes)
         if done:
             return done, None
         if live:
@@ -155,7 +154,7 @@ def finished_or_claimed(
             time.sleep(POLL_SECONDS)
             continue
         run = start()
-        done, live = _claims(tracking, tags, wait_minutes)  # oldest first: ours is among them
+        done, live = _claims(store, tags, wait_minutes)  # oldest first: ours is among them
         winner = done or (live[0].info.run_id if live and live[0].info.run_id != run.id else None)
         if winner is None:
             return None, run
@@ -163,13 +162,13 @@ def finished_or_claimed(
         run.end(RunStatus.KILLED)
 
 
-def current(tracking: DictConfig, tags: dict[str, str], what: str) -> StoredRun | None:
+def current(store: Store, tags: dict[str, str], what: str) -> StoredRun | None:
     """The newest run carrying `tags` that did not give way to another, whatever its status, once
     none of them is alive: a live one (another process works on it) is waited for, however long it
     takes, since continuing it here would make two writers of one run."""
     waiting_for = None
     while True:
-        found = store.runs_with(tracking, tags)
+        found = store.runs_with(tags)
         live = _oldest_first([r for r in found if alive(r)])
         if not live:
             return next((r for r in found if SUPERSEDED not in r.data.tags), None)
@@ -182,27 +181,25 @@ def current(tracking: DictConfig, tags: dict[str, str], what: str) -> StoredRun 
         time.sleep(POLL_SECONDS)
 
 
-def take_over(tracking: DictConfig, run_id: str) -> bool:
+def take_over(store: Store, run_id: str) -> bool:
     """Claim the stopped or dead run `run_id` for this process (RUNNING, `claimed_by` this process, a
     beat now); False if another process claimed it first. On SQLite the look and the claim are one
     step under the store's lock; a server has no such lock, so there the claim is read back after
     SETTLE_SECONDS and the last writer keeps it."""
-    uri = store.tracking_uri(tracking.uri)
-    client, _ = store.client_for(tracking)
-    mine = claimant()
-    with store.exclusive(uri):
+    client, mine = store.client, claimant()
+    with exclusive(store.uri):
         if alive(client.get_run(run_id)):
             return False
         client.log_batch(run_id, tags=[RunTag(k, v) for k, v in (mine | beat_now()).items()])
         client.update_run(run_id, status="RUNNING")
-    if uri.startswith("sqlite:///"):
+    if store.uri.startswith("sqlite:///"):
         return True
     time.sleep(SETTLE_SECONDS)
     return client.get_run(run_id).data.tags.get(CLAIMANT) == mine[CLAIMANT]
 
 
-def first_claim(tracking: DictConfig, tags: dict[str, str], run_id: str) -> StoredRun | None:
+def first_claim(store: Store, tags: dict[str, str], run_id: str) -> StoredRun | None:
     """The oldest live run carrying `tags` when it is not `run_id` (this job's, just started): two jobs
     that started the same run at once both see both, and the younger gives way to it."""
-    live = _oldest_first([r for r in store.runs_with(tracking, tags) if alive(r)])
+    live = _oldest_first([r for r in store.runs_with(tags) if alive(r)])
     return live[0] if live and live[0].info.run_id != run_id else None

@@ -27,7 +27,6 @@ from daqn.tracking import manifest
 log = logging.getLogger(__name__)
 
 RUN_FILE, PARAMS_FILE, TAGS_FILE, METRICS_FILE, ARTIFACTS = "run.json", "params.json", "tags.json", "metrics.jsonl", "artifacts"
-POLICY_FILE, POLICY_META = "policy_examples.npz", "policy.json"  # the policy model, logged on upload
 
 
 class StoreOutage(RuntimeError):
@@ -122,20 +121,25 @@ class Journal:
         target.mkdir(parents=True, exist_ok=True)
         shutil.copy2(path, target / path.name)
 
-    def keep_policy(self, examples: np.ndarray, action_names: list[str], name: str, step: int) -> None:
-        """What the upload needs to log the policy model (beside qnetwork.pt): its examples and names."""
-        np.savez(self.folder / POLICY_FILE, examples=examples)
-        (self.folder / POLICY_META).write_text(json.dumps({"actions": action_names, "name": name, "step": step}))
+    def keep(self, name: str, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        """What the upload needs to log something the store could not take (the caller's: a model, say):
+        arrays (`<name>.npz`, read back without pickle) and JSON values (`<name>.json`)."""
+        np.savez(self.folder / f"{name}.npz", **arrays)  # type: ignore[arg-type]  # numpy's stubs take the kwargs for allow_pickle
+        (self.folder / f"{name}.json").write_text(json.dumps(meta))
 
-    def policy(self) -> tuple[np.ndarray, list[str], str, int] | None:
-        if not (self.folder / POLICY_FILE).is_file():
+    def kept(self, name: str) -> tuple[dict[str, np.ndarray], dict] | None:
+        """What `keep(name, ...)` kept, or None."""
+        if not (self.folder / f"{name}.npz").is_file():
             return None
         try:
-            meta = json.loads((self.folder / POLICY_META).read_text())
-            with np.load(self.folder / POLICY_FILE, allow_pickle=False) as kept:
-                return kept["examples"], [str(a) for a in meta["actions"]], str(meta["name"]), int(meta["step"])
-        except (OSError, ValueError, KeyError, TypeError) as error:  # allow_pickle=False refuses object arrays
-            raise DamagedJournal(f"{self.folder}'s policy files are not what a journal writes ({error})") from error
+            meta = json.loads((self.folder / f"{name}.json").read_text())
+            with np.load(self.folder / f"{name}.npz", allow_pickle=False) as kept:
+                arrays = {key: kept[key] for key in kept.files}
+        except (OSError, ValueError) as error:  # allow_pickle=False refuses object arrays
+            raise DamagedJournal(f"{self.folder}'s {name} files are not what a journal writes ({error})") from error
+        if not isinstance(meta, dict):
+            raise DamagedJournal(f"{self.folder / f'{name}.json'} is not a map of values")
+        return arrays, meta
 
     def end(self, status: str) -> None:
         self._write_run(self.record | {"status": status})

@@ -15,6 +15,7 @@ from typing import Any
 import mlflow
 from hydra.core.hydra_config import HydraConfig
 from mlflow.entities import Metric, Param, RunStatus, RunTag
+from mlflow.entities import Run as StoredRun
 from mlflow.exceptions import MlflowException
 from mlflow.system_metrics.system_metrics_monitor import SystemMetricsMonitor
 from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
@@ -25,6 +26,7 @@ from daqn import signals, stopwatch
 from daqn.data import datasets
 from daqn.torchfile import UnwritableFile
 from daqn.tracking import manifest, offline, provenance, store, ui
+from daqn.tracking.store import Store
 
 log = logging.getLogger(__name__)
 
@@ -47,9 +49,9 @@ def flatten(cfg: DictConfig) -> dict[str, str]:
 class Run:
     """One MLflow run with buffered metrics: one database write per flush, not per point.
 
-    The buffer is written at every evaluation (a point whose name starts with `eval/`), once it
-    is older than `flush_seconds`, and when it is full: a running job shows live curves, and a
-    crash loses at most those seconds of training metrics.
+    The buffer is written whenever `flush_when(metrics)` says so (the study's: at every evaluation),
+    once it is older than `flush_seconds`, and when it is full: a running job shows live curves, and
+    a crash loses at most those seconds of training metrics.
 
     With `local` (a folder), a write the store refuses (after MLflow's bounded retries) moves the
     run to a journal in `local`: the job goes on, and ends with `offline.StoreOutage` naming it.
@@ -66,8 +68,10 @@ class Run:
         local: Path | None = None,
         log_file: Path | None = None,
         system_metrics: float | None = None,
+        flush_when: Callable[[dict[str, float]], bool] | None = None,
     ):
         self.client, self.experiment_id = client, experiment_id
+        self.flush_when = flush_when
         self.id = run_id or client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
         self.monitor: SystemMetricsMonitor | None = None
         if system_metrics:  # MLflow's own sampler (CPU, memory, disk, network, GPU), as `system/*` metrics
@@ -92,13 +96,14 @@ class Run:
         log_file: Path | None = None,
         system_metrics: float | None = None,
         reopen: bool = True,
+        flush_when: Callable[[dict[str, float]], bool] | None = None,
     ) -> "Run":
         """The same run, RUNNING again (unless not `reopen`); points the store already holds are not written twice."""
         if reopen:
             client.update_run(run_id, status="RUNNING")
         stored = client.get_run(run_id)
         run = cls(client, stored.info.experiment_id, "", {}, run_id=run_id, local=local, log_file=log_file,
-                  system_metrics=system_metrics)  # fmt: skip
+                  system_metrics=system_metrics, flush_when=flush_when)  # fmt: skip
         for key in stored.data.metrics:
             if not key.startswith("system/"):  # the sampler keeps its own steps
                 run._stored[key] = max(m.step for m in client.get_metric_history(run_id, key))
@@ -174,7 +179,7 @@ class Run:
         now = int(time.time() * 1000)
         self.log_points([Metric(k, float(v), now, int(step)) for k, v in metrics.items()])
         stale = time.monotonic() - self._flushed_at >= self.flush_seconds
-        if stale or len(self._metrics) >= MAX_METRICS_PER_BATCH or any(k.startswith("eval/") for k in metrics):
+        if stale or len(self._metrics) >= MAX_METRICS_PER_BATCH or (self.flush_when is not None and self.flush_when(metrics)):
             self.flush()
 
     def log_points(self, points: list[Metric]) -> None:
@@ -238,6 +243,7 @@ def upload(
     folder: Path,
     uri: str | None = None,
     model: Callable[[offline.Journal], Callable[[mlflow.MlflowClient, "Run"], None] | None] | None = None,
+    finished: Callable[[mlflow.MlflowClient, StoredRun], None] | None = None,
 ) -> tuple[str, int, int]:
     """Send a journal to its run; return the run id and the numbers of metric points and artifacts sent.
 
@@ -250,7 +256,8 @@ def upload(
     Safe to repeat, and safe when stale: it only adds what the store lacks (points, params, files),
     never moves a status back (a run a rerun finished stays FINISHED), never replaces a newer
     checkpoint (by its manifest's step), and, with `model`, logs the model a finished run could not
-    log offline (`model(journal)` reads it and gives what logs it, or None)."""
+    log offline (`model(journal)` reads it and gives what logs it, or None). A run it finishes is
+    handed to `finished` (the study's bookkeeping of replicates)."""
     journal = offline.Journal(folder)
     journal.check()
     record = journal.record
@@ -291,9 +298,8 @@ def upload(
         log_model(client, run)
     if record["status"] is not None and not ended:  # else it stopped offline: left RUNNING, its command resumes it
         client.set_terminated(run.id, record["status"])
-        key = stored.data.tags.get("run_key")
-        if record["status"] == "FINISHED" and key:
-            store.mark_newest(client, run.experiment_id, run.id, key)
+        if record["status"] == "FINISHED" and finished is not None:
+            finished(client, stored)
     return run.id, sent_points, sent
 
 
@@ -314,21 +320,16 @@ def job_log() -> Path | None:
 
 
 def open_run(
-    tracking: DictConfig,
+    store: Store,
     name: str,
     tags: dict[str, str],
     local: Path | None = None,
     parent: str | None = None,
+    flush_when: Callable[[dict[str, float]], bool] | None = None,
 ) -> Run:
-    """A new run in the configured experiment with `tags` and MLflow's source fields (the code's
-    commit, the entry script), under `parent` if given. With `local`, the folder that keeps its
-    journal should the store stop answering. The job's log is uploaded with it when it ends."""
-    with stopwatch.stage("tracking"):
-        client, experiment_id = store.client_for(tracking)
+    """A new run in the store's experiment with `tags` and MLflow's source fields (the code's commit,
+    the entry script), under `parent` if given. With `local`, the folder that keeps its journal
+    should the store stop answering. The job's log is uploaded with it when it ends."""
     tags = provenance.source_tags() | tags | ({"mlflow.parentRunId": parent} if parent else {})
-    return Run(client, experiment_id, name, tags, local=local, log_file=job_log(), system_metrics=system_metrics(tracking))
-
-
-def system_metrics(tracking: DictConfig) -> float | None:
-    """Seconds between MLflow's system metrics samples, None when they are off (`tracking.system_metrics`)."""
-    return float(tracking.system_metrics_every) if tracking.get("system_metrics") else None
+    return Run(store.client, store.experiment_id, name, tags, local=local, log_file=job_log(),
+               system_metrics=store.system_metrics, flush_when=flush_when)  # fmt: skip

@@ -7,6 +7,7 @@ import urllib.error
 import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import mlflow
@@ -77,9 +78,39 @@ def exclusive(uri: str) -> Iterator[None]:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+@dataclass(frozen=True)
+class Store:
+    """An opened store: a client on it, the configured experiment's id (created if new), its URI and how
+    often the runs opened in it sample system metrics (None: never). Opened once per job and handed on."""
+
+    client: mlflow.MlflowClient
+    experiment_id: str
+    uri: str
+    system_metrics: float | None = None
+
+    @staticmethod
+    def open(tracking: DictConfig) -> "Store":
+        """The store `tracking` configures; one that cannot be opened (a damaged database, a server that
+        fails or hangs) is a StoreFault."""
+        client, experiment_id = client_for(tracking)
+        every = float(tracking.system_metrics_every) if tracking.get("system_metrics") else None
+        return Store(client, experiment_id, client.tracking_uri, every)
+
+    def runs_with(self, tags: dict[str, str], finished: bool = False, most: int = 1000) -> list[Run]:
+        """Runs of the experiment carrying all `tags` (finished ones only, or any), newest first."""
+        conditions = [f"tags.{k} = '{v}'" for k, v in tags.items()] + (["attributes.status = 'FINISHED'"] if finished else [])
+        return self.client.search_runs(
+            [self.experiment_id], " and ".join(conditions), order_by=["attributes.start_time DESC"], max_results=most
+        )
+
+    def download(self, run_id: str, artifact: str, folder: Path | None) -> Path:
+        """One artifact of a run, fetched into `folder` (a temporary one if None)."""
+        return download(run_id, artifact, folder, self.uri)
+
+
 def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
-    """A client on the configured store and the id of the configured experiment (created if new); a store
-    that cannot be opened (a damaged database, a server that fails or hangs) is a StoreFault."""
+    """A client on the configured store and the id of the configured experiment (created if new): what
+    Store.open opens; a store that cannot be opened is a StoreFault."""
     uri = tracking_uri(tracking.uri)
     try:
         return _client_for(tracking, uri)
@@ -149,15 +180,6 @@ def check_reachable(configured: str | None, timeout: float = 5.0) -> None:
         ) from error
 
 
-def runs_with(tracking: DictConfig, tags: dict[str, str], finished: bool = False, most: int = 1000) -> list[Run]:
-    """Runs of the configured experiment carrying all `tags` (finished ones only, or any), newest first."""
-    client, experiment_id = client_for(tracking)
-    conditions = [f"tags.{k} = '{v}'" for k, v in tags.items()] + (["attributes.status = 'FINISHED'"] if finished else [])
-    return client.search_runs(
-        [experiment_id], " and ".join(conditions), order_by=["attributes.start_time DESC"], max_results=most
-    )
-
-
 def download(run_id: str, artifact: str, folder: Path | None, uri: str | None = None) -> Path:
     """One artifact of a run, fetched into `folder` (a temporary one if None) from the store `uri` names."""
     return Path(
@@ -165,16 +187,3 @@ def download(run_id: str, artifact: str, folder: Path | None, uri: str | None = 
             run_id=run_id, artifact_path=artifact, dst_path=str(folder) if folder else None, tracking_uri=tracking_uri(uri)
         )
     )
-
-
-def mark_newest(client: mlflow.MlflowClient, experiment_id: str, run_id: str, run_key: str) -> None:
-    """Tag finished DQN run `run_id` `replicate=newest`, and its finished elders of the same `run_key`
-    (the same config and seed, run again with `resume=false`) `replicate=superseded`: a replicate
-    counts once, in MLflow's comparison view as in the analysis."""
-    elders = client.search_runs(
-        [experiment_id], f"tags.stage = 'dqn' and tags.run_key = '{run_key}' and attributes.status = 'FINISHED'"
-    )
-    for elder in elders:
-        if elder.info.run_id != run_id and elder.data.tags.get("replicate") != "superseded":
-            client.set_tag(elder.info.run_id, "replicate", "superseded")
-    client.set_tag(run_id, "replicate", "newest")

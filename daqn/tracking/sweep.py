@@ -15,10 +15,9 @@ from dataclasses import dataclass, field
 import mlflow
 from hydra.core.hydra_config import HydraConfig
 from mlflow.entities import RunTag
-from omegaconf import DictConfig
 
 from daqn.paths import json_digest
-from daqn.tracking import store
+from daqn.tracking.store import Store
 
 log = logging.getLogger(__name__)
 
@@ -35,14 +34,15 @@ class JobContext:
     swept: list[str] = field(default_factory=list)  # the keys the sweep varies
 
 
-def job_context(cfg: DictConfig) -> JobContext:
-    """This job's sweep, parent run and swept keys; empty outside a Hydra multirun."""
-    if not HydraConfig.initialized() or "launch" not in cfg:
+def job_context(uri: str, token: str | None) -> JobContext:
+    """This job's sweep folder, parent run (found in the store `uri` by the sweep's `token`) and swept keys;
+    empty outside a Hydra multirun."""
+    if token is None or not HydraConfig.initialized():
         return JobContext()
     hc = HydraConfig.get()
     if hc.mode is None or hc.mode.name != "MULTIRUN":
         return JobContext()
-    parent, swept = _parent_run(store.tracking_uri(cfg.tracking.uri), cfg.launch.sweep)
+    parent, swept = _parent_run(uri, token)
     return JobContext(str(hc.sweep.dir), parent, swept)
 
 
@@ -77,17 +77,15 @@ def variant_tag(parent: str) -> str:
     return f"variant.{parent}"
 
 
-def enroll(cfg: DictConfig, run_id: str, how: str, variant: str) -> None:
+def enroll(store: Store, job: JobContext, run_id: str, how: str, variant: str) -> None:
     """Make DQN run `run_id` (this job's, `how`: ran, resumed or reused from an earlier run) a
     member of this job's sweep, as `variant`: the parent lists it (tag `job.<n>`), the run carries
     the sweep's member and variant tags. A reused run is thereby in every sweep that asked for it,
     and a sweep's analysis covers exactly its jobs, not only the runs it created."""
-    job = job_context(cfg)
     if not job.parent:
         return
-    client, _ = store.client_for(cfg.tracking)
-    client.set_tag(job.parent, f"job.{HydraConfig.get().job.num}", f"{run_id} {how}")
-    client.log_batch(run_id, tags=[RunTag(member_tag(job.parent), "member"), RunTag(variant_tag(job.parent), variant)])
+    store.client.set_tag(job.parent, f"job.{HydraConfig.get().job.num}", f"{run_id} {how}")
+    store.client.log_batch(run_id, tags=[RunTag(member_tag(job.parent), "member"), RunTag(variant_tag(job.parent), variant)])
 
 
 def sweep_key(given: dict[str, str]) -> str:
