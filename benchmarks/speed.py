@@ -339,14 +339,14 @@ def ae(repeats: int) -> None:
 
 
 def ae_case(name: str, overrides: list[str], shape: tuple, repeats: int, images: int = 512) -> None:
-    from daqn import autoencoder
+    from daqn import pretraining
 
     cfg = config(*overrides, "autoencoder.epochs=1")
     corpus = np.random.default_rng(0).integers(0, 256, (images, *shape), dtype=np.uint8)
 
     def fit() -> float:
         start = time.perf_counter()
-        autoencoder.fit(AutoEncoding("ae"), cfg.env.network, corpus, cfg.autoencoder, 0, torch.device("cpu"), lambda m, s: None)
+        pretraining.fit(AutoEncoding("ae"), cfg.env.network, corpus, cfg.autoencoder, 0, torch.device("cpu"), lambda m, s: None)
         return images / (time.perf_counter() - start)
 
     row(f"auto-encoder pretraining, {name}", timed(fit, repeats), "images/s")

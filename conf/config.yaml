@@ -9,7 +9,8 @@ defaults:
 # What each job of a sweep asks of its launcher (daqn/cli.py LAUNCH maps these onto each plug-in's own fields);
 # sweeps set them, the command line overrides them. Not part of a run's identity (resume).
 launch:
-  parallel: ${daqn_cores:}     # joblib: jobs at a time on this machine (default: one per core, each on its share of the cores); submitit: jobs of the array at a time
+  parallel: ${daqn_cores:}     # joblib: jobs at a time on this machine (default: one per core, each on its share of the cores);
+                               # submitit: jobs of the array at a time
   cpus: 1                      # cores per job (ray, submitit); `threads` sets torch's own count
   gpus: 0                      # GPUs per job (ray, submitit); pair with device=cuda
   mem_gb: 8                    # memory per job (ray, submitit)

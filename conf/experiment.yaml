@@ -19,12 +19,15 @@ defaults:
   - sweeps: null           # a whole study from sweeps/: sweeps=cartpole_paper -m
 
 seed: 0
-resume: true               # the same command again continues an unfinished run from its last checkpoint and skips a finished one; false: always a new run
+resume: true               # the same command again continues an unfinished run from its last checkpoint and skips a finished one;
+                           # false: always a new run
 device: cpu                # cpu | cuda | cuda:N
 threads: null              # torch intra-op threads; null = torch's default
 precision: fp32            # fp32 | bf16: conv networks' training forward passes under autocast, channels-last (daqn/precision.py)
-replay_storage: auto       # auto | host | device: where the replay keeps observations (auto: on a GPU when device is one); the same batches either way
-compile_optimizer: false   # true: the DQN optimiser's step under torch.compile, one fused loop (RMSprop; Adam and SGD run fused kernels already); rounding-level differences, as threads
+replay_storage: auto       # auto | host | device: where the replay keeps observations (auto: on a GPU when device is one); the
+                           # same batches either way
+compile_optimizer: false   # true: the DQN optimiser's step under torch.compile, one fused loop (RMSprop; Adam and SGD run fused
+                           # kernels already); rounding-level differences, as threads
 
 train:                     # train.steps: set by the env's protocol
   log_every: 100           # DQN steps between training-metric points

@@ -67,5 +67,6 @@ hydra:
   help:   # the tool's own usage, not the 100-odd lines of the experiment config (--cfg job prints those)
     template: |
       python -m daqn.commands.preexperiment [overrides]: the RPS pre-experiment, paper Table I's networks trained as classifiers.
-      Its own settings: classifier.networks=[i,...,v], classifier.epochs, classifier.trials. The image set as for run.py (preset=rps_small, env.images.path=...).
+      Its own settings: classifier.networks=[i,...,v], classifier.epochs, classifier.trials. The image set as for run.py
+      (preset=rps_small, env.images.path=...).
       Print the resolved config with --cfg job; the defaults tree with --info defaults.

@@ -14,6 +14,8 @@ hydra:
     name: sheet
   help:   # the tool's own usage, not the 100-odd lines of the experiment config (--cfg job prints those)
     template: |
-      python -m daqn.commands.sheet [overrides]: a contact sheet of the RPS image set, one labelled row of training images per class.
-      Its own settings: sheet.out (the PNG), sheet.per_class. The image set as for run.py: preset=rps_small, env.images.path=photos/, env.image_size=...
+      python -m daqn.commands.sheet [overrides]: a contact sheet of the RPS image set, one labelled row of training images per
+      class.
+      Its own settings: sheet.out (the PNG), sheet.per_class. The image set as for run.py: preset=rps_small,
+      env.images.path=photos/, env.image_size=...
       Print the resolved config with --cfg job; the defaults tree with --info defaults.

@@ -47,26 +47,26 @@ class Corpus:
             raise ConfigError(f"pretrain._target_={pretrain.get('_target_')!r} does not build a daqn.corpora.Corpus")
         return corpus
 
-    def check(self, env: EnvPlugin) -> None:
-        """Refuse, before any work, a corpus `env` cannot pretrain on (naming the valid ones)."""
-        valid = ["none", *env.env.corpora]
+    def check(self, plugin: EnvPlugin) -> None:
+        """Refuse, before any work, a corpus the env of `plugin` cannot pretrain on (naming the valid ones)."""
+        valid = ["none", *plugin.env.corpora]
         if self.name not in valid:
-            raise ConfigError(f"pretrain={self.name} makes no sense for env={env.env.name}; valid: {', '.join(valid)}")
+            raise ConfigError(f"pretrain={self.name} makes no sense for env={plugin.env.name}; valid: {', '.join(valid)}")
         positive_int(self.samples, "pretrain.samples")
 
-    def observations(self, env: EnvPlugin, seed: int) -> np.ndarray:
+    def observations(self, plugin: EnvPlugin, seed: int) -> np.ndarray:
         """At most `samples` observations shaped like the env's, drawn under `seed`."""
         raise NotImplementedError
 
-    def fingerprint(self, env: EnvPlugin) -> dict:
+    def fingerprint(self, plugin: EnvPlugin) -> dict:
         """What the corpus reads beyond the config (files, generator versions)."""
         raise NotImplementedError
 
-    def stride(self, env: EnvPlugin) -> int | None:
+    def stride(self, plugin: EnvPlugin) -> int | None:
         """How far apart two consecutive observations of one rollout lie in the corpus; None: no time order."""
         return None
 
-    def source(self, env: EnvPlugin) -> str:
+    def source(self, plugin: EnvPlugin) -> str:
         """Where it comes from: a path, or how it is made (its MLflow data set's source)."""
         raise NotImplementedError
 
@@ -79,7 +79,7 @@ class NoCorpus(Corpus):
     def pretrains(self) -> bool:
         return False
 
-    def check(self, env: EnvPlugin) -> None:
+    def check(self, plugin: EnvPlugin) -> None:
         pass
 
 
@@ -88,17 +88,17 @@ class EnvObservations(Corpus):
     """What the env itself shows without rewards, under `name`: random-policy observations, or
     for a camera game, its training images of some classes (EnvPlugin.observations)."""
 
-    def observations(self, env: EnvPlugin, seed: int) -> np.ndarray:
-        return env.observations(self.name, self.samples, seed)
+    def observations(self, plugin: EnvPlugin, seed: int) -> np.ndarray:
+        return plugin.observations(self.name, self.samples, seed)
 
-    def fingerprint(self, env: EnvPlugin) -> dict:
-        return env.env_fingerprint()
+    def fingerprint(self, plugin: EnvPlugin) -> dict:
+        return plugin.env_fingerprint()
 
-    def stride(self, env: EnvPlugin) -> int | None:
-        return env.observations_stride(self.name)
+    def stride(self, plugin: EnvPlugin) -> int | None:
+        return plugin.observations_stride(self.name)
 
-    def source(self, env: EnvPlugin) -> str:
-        return env.observations_source(self.name)
+    def source(self, plugin: EnvPlugin) -> str:
+        return plugin.observations_source(self.name)
 
 
 @dataclass(frozen=True)
@@ -107,16 +107,16 @@ class Mnist(Corpus):
 
     file: str | None = None  # None: mnist.npz in the data cache (daqn.data.mnist)
 
-    def check(self, env: EnvPlugin) -> None:
-        super().check(env)
+    def check(self, plugin: EnvPlugin) -> None:
+        super().check(plugin)
         mnist.load_digits(mnist.location(self.file))  # a corrupt or foreign file is refused now, not mid-run
 
-    def observations(self, env: EnvPlugin, seed: int) -> np.ndarray:
+    def observations(self, plugin: EnvPlugin, seed: int) -> np.ndarray:
         digits = subset(mnist.load_digits(mnist.location(self.file)), self.samples, seed)
-        return mnist.as_rgb_images(digits, env.env.image_size)
+        return mnist.as_rgb_images(digits, plugin.env.image_size)
 
-    def fingerprint(self, env: EnvPlugin) -> dict:
+    def fingerprint(self, plugin: EnvPlugin) -> dict:
         return {"mnist_sha256": mnist.digest(mnist.location(self.file))}
 
-    def source(self, env: EnvPlugin) -> str:
+    def source(self, plugin: EnvPlugin) -> str:
         return str(mnist.location(self.file))

@@ -29,7 +29,7 @@ from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 from sqlalchemy.exc import SQLAlchemyError
 
-from daqn import autoencoder, config_check, envs, optim, precision, resume, semantics, stopwatch, torchfile
+from daqn import config_check, envs, optim, precision, pretraining, resume, semantics, stopwatch, torchfile
 from daqn.corpora import Corpus
 from daqn.data import augment, datasets
 from daqn.data.contact_sheet import save_png
@@ -190,9 +190,9 @@ def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, st
     """
     cfg, corpus = job.cfg, job.corpus
     fingerprint = corpus.fingerprint(job.plugin)
-    key = autoencoder.cache_key(cfg, fingerprint)
+    key = pretraining.cache_key(cfg, fingerprint)
     corpus_data = datasets.Record(
-        f"{cfg.env.name}-{corpus.name}", autoencoder.corpus_key(cfg, fingerprint), corpus.source(job.plugin)
+        f"{cfg.env.name}-{corpus.name}", pretraining.corpus_key(cfg, fingerprint), corpus.source(job.plugin)
     )
 
     def start() -> runs.Run:
@@ -211,11 +211,11 @@ def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, st
         reused, run = None, start()
     if reused:
         weights = job.store.download(reused, "autoencoder.pt", job.out)
-        ae = autoencoder.load(job.objective, cfg.env.network, qnet.obs_shape, weights, job.device)
+        ae = pretraining.load(job.objective, cfg.env.network, qnet.obs_shape, weights, job.device)
         log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
     else:
         assert run is not None
-        ae, corpus_data = _fit_autoencoder(job, run, corpus_data)
+        ae, corpus_data = _pretrain(job, run, corpus_data)
     copied = transfer.copy(ae.encoder, qnet.encoder)
     lineage = {
         "pretrain_run_id": reused or run.id,  # type: ignore[union-attr]
@@ -230,7 +230,7 @@ def _pretraining_name(job: Job) -> str:
     return f"{job.objective.name}-{job.corpus.name}"
 
 
-def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[EncoderModel, datasets.Record]:
+def _pretrain(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[EncoderModel, datasets.Record]:
     """Pretrain in its own MLflow run: its corpus, params, loss curves, weights and a picture of what it learnt."""
     cfg = job.cfg
     with run, claim.Heartbeat(run.client, run.id):
@@ -241,7 +241,7 @@ def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> t
         run.log_inputs([corpus_data])
         run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
         with stopwatch.stage("auto-encoder"):
-            ae = autoencoder.fit(
+            ae = pretraining.fit(
                 job.objective, cfg.env.network, observations, cfg.autoencoder, cfg.seed, job.device, run.log_metrics,
                 cfg.semantics.init, job.corpus.stride(job.plugin), cfg.precision,
             )  # fmt: skip
@@ -249,7 +249,7 @@ def _fit_autoencoder(job: Job, run: runs.Run, corpus_data: datasets.Record) -> t
         run.log_artifact(job.out / "autoencoder.pt")
         shown = job.plugin.reconstruction_inputs(observations)
         if shown is not None:
-            grid = autoencoder.picture(job.objective, ae, shown, observations[:POOL], job.device)
+            grid = pretraining.picture(job.objective, ae, shown, observations[:POOL], job.device)
             run.log_artifact(save_png(grid, job.out / f"{job.objective.shows()}.png"))
     return ae, corpus_data
 

@@ -1,7 +1,8 @@
 # @package _global_
 # The paper's question on MinAtar's five games (preset minatar_small): dqn, daqn-all and first-layer-all, 5 seeds each.
 # 75 DQN jobs and 25 auto-encoders (one per game and seed, shared by its two transfers).
-# Run: python run.py sweeps=minatar_small -m    (then: python -m analysis.games --experiment daqn-minatar --parent RUN_ID --out reports/minatar)
+# Run: python run.py sweeps=minatar_small -m    (then: python -m analysis.games --experiment daqn-minatar --parent RUN_ID --out
+# reports/minatar)
 defaults:
   - override /preset: minatar_small
 

@@ -7,7 +7,7 @@ import mlflow
 import numpy as np
 import pytest
 
-from daqn import autoencoder, envs, pipeline
+from daqn import envs, pipeline, pretraining
 from daqn.corpora import Corpus
 from daqn.data import mnist, synthetic
 from tests.conftest import ROOT, TINY, make_cfg
@@ -16,7 +16,7 @@ from tests.test_rps import SMALL, write_photo
 
 def key(*overrides):
     cfg = make_cfg(*overrides)
-    return autoencoder.cache_key(cfg, Corpus.of(cfg.pretrain).fingerprint(envs.plugin(cfg.env)))
+    return pretraining.cache_key(cfg, Corpus.of(cfg.pretrain).fingerprint(envs.plugin(cfg.env)))
 
 
 def test_key_is_stable_and_ignores_only_the_reuse_switch():
@@ -61,24 +61,24 @@ def code_copy(tmp_path, monkeypatch):
     """Point the code fingerprint at a copy of the package, to change it without touching ours."""
     package = tmp_path / "daqn"
     shutil.copytree(ROOT / "daqn", package, ignore=shutil.ignore_patterns("__pycache__"))
-    monkeypatch.setattr(autoencoder, "PACKAGE", package)
-    autoencoder.code_digest.cache_clear()
+    monkeypatch.setattr(pretraining, "PACKAGE", package)
+    pretraining.code_digest.cache_clear()
     yield package
-    autoencoder.code_digest.cache_clear()
+    pretraining.code_digest.cache_clear()
 
 
 def test_key_follows_the_code_of_networks_auto_encoder_and_data(code_copy):
     package = code_copy
     keys = [key()]
-    for source in ("nets/layers.py", "corpora.py", "autoencoder.py", "optim.py", "data/imageset.py", "envs/cartpole.py"):
+    for source in ("nets/layers.py", "corpora.py", "pretraining.py", "optim.py", "data/imageset.py", "envs/cartpole.py"):
         with open(package / source, "a") as f:
             f.write("\n# changed\n")
-        autoencoder.code_digest.cache_clear()  # a new process would read the changed code
+        pretraining.code_digest.cache_clear()  # a new process would read the changed code
         keys.append(key())
     assert len(set(keys)) == len(keys)
     with open(package / "sheet.py", "a") as f:  # code that cannot change an auto-encoder
         f.write("\n# changed\n")
-    autoencoder.code_digest.cache_clear()
+    pretraining.code_digest.cache_clear()
     assert key() == keys[-1]
 
 
@@ -88,7 +88,7 @@ def test_changed_code_trains_a_new_auto_encoder_instead_of_reusing(store, code_c
     first, again = pipeline.run_job(make_cfg(*common)), pipeline.run_job(make_cfg(*common))
     with open(code_copy / "nets" / "networks.py", "a") as f:
         f.write("\n# changed\n")
-    autoencoder.code_digest.cache_clear()
+    pretraining.code_digest.cache_clear()
     changed = pipeline.run_job(make_cfg(*common))
     client = mlflow.MlflowClient(store)
     tags = [client.get_run(r["run_id"]).data.tags for r in (first, again, changed)]

@@ -34,8 +34,8 @@ def imported_by(path: Path) -> set[str]:
         ("daqn/dqn", ("daqn.tracking", "daqn.envs", "daqn.study", "daqn.pipeline")),
         ("daqn/data", ("daqn.tracking", "daqn.nets", "daqn.envs", "daqn.study")),
         ("daqn/study", ("daqn.nets", "daqn.envs", "daqn.dqn", "daqn.pipeline", "analysis")),
-        # the trainer (daqn.autoencoder) calls an objective, never the reverse
-        ("daqn/objectives", ("daqn.tracking", "daqn.study", "daqn.envs", "daqn.dqn", "daqn.pipeline", "daqn.autoencoder")),
+        # the trainer (daqn.pretraining) calls an objective, never the reverse
+        ("daqn/objectives", ("daqn.tracking", "daqn.study", "daqn.envs", "daqn.dqn", "daqn.pipeline", "daqn.pretraining")),
         # the analysis reads MLflow: no env, command, training or data code, so a stored param never picks code
         ("analysis", ("daqn.envs", "daqn.commands", "daqn.dqn", "daqn.pipeline", "daqn.data", "daqn.cli")),
     ],

@@ -8,7 +8,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from daqn import autoencoder, dense, nets, optim
+from daqn import dense, nets, optim, pretraining
 from daqn.dense import DenseChain
 from daqn.dqn import learner
 from daqn.dqn.replay import Batch
@@ -76,7 +76,7 @@ def test_dense_auto_encoder_training_equals_autograds_bit_for_bit(output, monkey
     spec = network(0.5, [{"kind": "dense", "units": 16}, {"kind": "dense", "units": 8}], output)
     cfg = OmegaConf.create({"epochs": 2, "batch_size": 30, "optimizer": "adam", "lr": 0.01, "augment": None})
     corpus = np.random.default_rng(0).normal(size=(100, 4)).astype(np.float32)
-    fit = lambda: autoencoder.fit(AutoEncoding("ae"), spec, corpus, cfg, 0, torch.device("cpu"), lambda metrics, step: None)
+    fit = lambda: pretraining.fit(AutoEncoding("ae"), spec, corpus, cfg, 0, torch.device("cpu"), lambda metrics, step: None)
     fast = fit()
     monkeypatch.setattr(dense, "DenseChain", type("NoChain", (), {"of": staticmethod(lambda network: None)}))
     slow = fit()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from daqn import autoencoder, envs, pipeline
+from daqn import envs, pipeline, pretraining
 from daqn.corpora import Corpus
 from daqn.errors import ConfigError
 from daqn.nets import QNetwork
@@ -23,7 +23,7 @@ def pretrain(*overrides, epochs=6):
     plugin, corpus = envs.plugin(cfg.env), Corpus.of(cfg.pretrain)
     observations = corpus.observations(plugin, seed=0)
     logged: list[dict] = []
-    model = autoencoder.fit(
+    model = pretraining.fit(
         Objective.of(cfg.pretrain.objective), cfg.env.network, observations, cfg.autoencoder, 0, torch.device("cpu"),
         lambda metrics, step: logged.append(metrics), cfg.semantics.init, corpus.stride(plugin),
     )  # fmt: skip
@@ -78,7 +78,7 @@ def test_transfer_copies_the_trained_encoder_and_never_the_objective_s_head(obje
 
 def key(*overrides):
     cfg = make_cfg(*overrides)
-    return autoencoder.cache_key(cfg, Corpus.of(cfg.pretrain).fingerprint(envs.plugin(cfg.env)))
+    return pretraining.cache_key(cfg, Corpus.of(cfg.pretrain).fingerprint(envs.plugin(cfg.env)))
 
 
 def test_the_reuse_key_differs_per_objective_and_per_value_but_the_corpus_does_not():
@@ -86,7 +86,7 @@ def test_the_reuse_key_differs_per_objective_and_per_value_but_the_corpus_does_n
     assert len(set(keys.values())) == len(OBJECTIVES)
     assert key("objective=vae", "pretrain.objective.beta=4") != keys["vae"]
     assert key("objective=contrastive", "pretrain.objective.temperature=0.5") != keys["contrastive"]
-    corpus = {o: autoencoder.corpus_key(make_cfg(f"objective={o}"), {}) for o in OBJECTIVES}
+    corpus = {o: pretraining.corpus_key(make_cfg(f"objective={o}"), {}) for o in OBJECTIVES}
     assert len(set(corpus.values())) == 1  # the same observations, whatever is learnt from them
 
 

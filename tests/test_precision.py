@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from daqn import autoencoder, optim, pipeline, precision
+from daqn import optim, pipeline, precision, pretraining
 from daqn.dqn import learner, replay
 from daqn.errors import ConfigError
 from daqn.nets import QNetwork
@@ -52,7 +52,7 @@ def test_bf16_pretraining_learns_as_fp32_does(tmp_path):
     losses = {}
     for arithmetic in ("fp32", "bf16"):
         logged: list[dict] = []
-        autoencoder.fit(
+        pretraining.fit(
             Objective.of(cfg.pretrain.objective), cfg.env.network, corpus, cfg.autoencoder, 0, torch.device("cpu"),
             lambda m, s, out=logged: out.append(m), cfg.semantics.init, None, arithmetic,
         )  # fmt: skip

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from daqn import autoencoder, resume, torchfile
+from daqn import pretraining, resume, torchfile
 from daqn.data import mnist
 from daqn.errors import ConfigError
 from daqn.nets import QNetwork
@@ -59,7 +59,7 @@ def test_camera_play_refuses_a_qnetwork_with_a_payload_in_one_line(tmp_path, mar
 def test_an_auto_encoder_with_a_payload_is_refused_and_inert(tmp_path, marker):
     cfg = make_cfg()
     with pytest.raises(torchfile.UnreadableFile, match="autoencoder.pt is not an? pretrained model"):
-        autoencoder.load(
+        pretraining.load(
             AutoEncoding("ae"),
             cfg.env.network,
             (4,),

@@ -5,4 +5,5 @@ optimizer: sgd
 lr: 0.01
 augment: null                # no augmentation for game screens
 reuse: true                  # reuse a finished MLflow auto-encoder run with the same ae_key
-wait_minutes: 180            # ours: how long to wait for another job training the same one (from its start; the full AE takes ~1 h here)
+wait_minutes: 180            # ours: how long to wait for another job training the same one (from its start; the full AE takes ~1
+                             # h here)

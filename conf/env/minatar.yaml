@@ -11,7 +11,8 @@ env:
   sticky_action_prob: 0.1         # MinAtar's Environment default, as its paper ran
   difficulty_ramping: true        # MinAtar's Environment default, as its paper ran
   minimal_action_set: false       # MinAtar's paper and results use all 6 actions (its README); true: its v1 ids' minimal sets
-  max_episode_steps: 100000       # ours: MinAtar has no time limit; this only stops a test episode of a policy that never ends one
+  max_episode_steps: 100000       # ours: MinAtar has no time limit; this only stops a test episode of a policy that never ends
+                                  # one
   corpora: [all]
   corpus_samples: 100000          # ours: random-policy frames, as many as the MinAtar replay holds
   collect_envs: 8                 # vector envs that collect the random-policy corpus

@@ -9,7 +9,8 @@ env:
   corpora: [all, background, mnist]
   corpus_samples: 50000        # cap on pretraining images (paper: its whole 50k set)
   images:                      # the embedded set's values are also what a bare gym.make plays on (data/imageset.py)
-    path: null                 # a folder of your photos: rock/ paper/ scissors/ [background/] (or train/ and test/ holding those); null = the generated default set
+    path: null                 # a folder of your photos: rock/ paper/ scissors/ [background/] (or train/ and test/ holding
+                               # those); null = the generated default set
     count: 50000               # generated set size (paper: 50k photos), balanced over 4 classes
     seed: 0                    # generated set seed: the same images for every run
     mid_change: 0.2            # ours: share of hands caught mid-change between gestures

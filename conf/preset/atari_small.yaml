@@ -1,10 +1,9 @@
 # @package _global_
 # Breakout cut to fit a 2-core CPU: the same 88x88x4 input and Nature network as the full protocol,
 # with fewer pretraining frames, steps and test games. One job: about 15-20 minutes on one core.
-# To see learning in 50k steps (the full protocol has 1.25M), a lost life ends a training episode
-# (the game goes on), exploration anneals over the first 15k steps and the target net syncs every
-# 250 steps: each sync is one Bellman backup, and at 2k steps a 30k-step run made 15 of them,
-# too few to carry a brick's reward back to the paddle's move (mean Q stayed near 0.05).
+# To learn in 50k steps (the full protocol has 1.25M): a lost life ends a training episode (the game
+# goes on), exploration anneals over the first 15k steps, and the target net syncs every 250 steps,
+# enough Bellman backups to carry a brick's reward back to the paddle's move.
 # Use: python run.py preset=atari_small pretrain=all      (a study: python run.py sweeps=breakout_small -m)
 defaults:
   - override /env: atari

@@ -18,7 +18,8 @@ train:
   log_every: 250
 
 eval:
-  every: 250                   # 48 points: steps to a threshold, read between them, resolve a 1.25x speed-up (at 500 it was one grid step)
+  every: 250                   # 48 points: steps to a threshold, read between them, resolve a 1.25x speed-up (at 500 it was one
+                               # grid step)
 
 agent:
   lr: 0.01                     # ours, see above; the full protocol keeps the paper's 0.001

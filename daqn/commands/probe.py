@@ -29,7 +29,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from daqn import autoencoder, envs, paths
+from daqn import envs, paths, pretraining
 from daqn.cli import hydra_app
 from daqn.corpora import Corpus
 from daqn.data import imageset, synthetic
@@ -81,7 +81,7 @@ def pretrained(cfg: DictConfig, corpus: str) -> EncoderModel:
     plugin, source = envs.plugin(cfg.env), Corpus.of(cfg.pretrain)
     data = source.observations(plugin, cfg.seed)
     print(f"  pretraining ({objective.name}) on {len(data)} {corpus} images for {cfg.autoencoder.epochs} epochs", flush=True)
-    return autoencoder.fit(
+    return pretraining.fit(
         objective, cfg.env.network, data, cfg.autoencoder, cfg.seed, torch.device("cpu"), lambda m, s: None,
         cfg.semantics.init, source.stride(plugin),
     )  # fmt: skip

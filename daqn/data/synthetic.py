@@ -8,12 +8,10 @@ hand, position, height, scale and rotation, finger spread, gestures caught mid-c
 light falling across the hand and skin grain, lighting, white balance, blur, sensor noise and
 JPEG compression. Background images use the same scenes and camera with no hand.
 
-Version 5 closed gaps between hands and rooms that real cameras do not show, and that let an
-unrelated corpus (MNIST strokes) beat the game's own images: rooms had rainbow colour noise
-and no skin-coloured objects while hands were flat, outlined cartoons, the only smooth regions
-in the picture. Rooms now vary in brightness more than in hue and hold wood-, cardboard- and
-skin-coloured things; hands carry shading and grain; and there are 32 scenes rather than 8, so
-background-only pretraining cannot just memorise the rooms (`python -m daqn.commands.probe` measures it).
+Rooms vary in brightness more than in hue and hold wood-, cardboard- and skin-coloured things,
+and hands carry shading and grain, so hands are not the only smooth, skin-coloured regions in a
+picture (which let an unrelated corpus, MNIST strokes, beat the game's own images); 32 scenes keep
+background-only pretraining from memorising the rooms (`python -m daqn.commands.probe` measures it).
 
 Image i depends only on (seed, i), so any number of workers produce the same set.
 """

@@ -1,6 +1,6 @@
 """The DQN training loop, CleanRL-style: one loop reads act -> step the env -> store -> learn ->
 (episode end) -> log / evaluate / checkpoint, each a small named piece below. Everything a run
-needs to continue lives in one TrainState.
+needs to continue lives in one TrainState. `game` is the gymnasium env trained on, as in the pipeline.
 
 `semantics` (conf/semantics/: which loop a run reproduces) chooses between keras-rl's loop, which
 the paper ran, and the standard one: whether an episode end adds a padding entry and one more
@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 from torch import nn
 
 from daqn import dense, optim, stopwatch
-from daqn.dqn import learner
+from daqn.dqn import learner as dqn_update  # the module; `learner` names a Learner below
 from daqn.dqn import replay as replays
 from daqn.dqn.explore import Explorer
 from daqn.nets import evaluating
@@ -83,7 +83,7 @@ class TrainState:
 
 def init_state(
     qnet: nn.Module,
-    env: gym.Env,
+    game: gym.Env,
     agent: DictConfig,
     semantics: DictConfig,
     seed: int,
@@ -95,7 +95,7 @@ def init_state(
     on the host or on device `storage` (replay.storage_for); `compile_optimizer`: optim.make's `compiled`."""
     target = copy.deepcopy(qnet).eval()  # the target network only ever predicts
     target.requires_grad_(False)
-    space = env.observation_space
+    space = game.observation_space
     assert space.shape is not None and space.dtype is not None, "DQN needs an observation space with a shape and dtype"
     return TrainState(
         qnet=qnet,
@@ -134,7 +134,7 @@ class Learner:
         self.target_params: list[torch.Tensor] = list(state.target.parameters())
         self.online_params: list[torch.Tensor] = list(state.qnet.parameters())
         grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
-        self.update = learner.updater(
+        self.update = dqn_update.updater(
             state.qnet, state.target, state.optimizer, float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip),
             grad_clip, forward,
         )  # fmt: skip
@@ -151,9 +151,9 @@ class Learner:
             state.updates += 1
             self.pending.append((step, state.updates, losses))
             if not self.hard_every:
-                learner.soft_update(self.target_params, self.online_params, self.tau)
+                dqn_update.soft_update(self.target_params, self.online_params, self.tau)
         if self.hard_every and step % self.hard_every == 0:
-            learner.hard_update(state.target, state.qnet)
+            dqn_update.hard_update(state.target, state.qnet)
 
     def settle(self) -> None:
         """Read the pending losses into the log window. A loss that is not finite stops the run,
@@ -196,9 +196,9 @@ class Actor:
         return self.explorer.act(partial(self.q_values, observation, step), self.n_actions, step, self.state.rng)
 
 
-def evaluate_now(state: TrainState, learn: Learner, evaluate: Callable[[nn.Module], dict], log_metrics, steps: int) -> None:
+def evaluate_now(state: TrainState, learner: Learner, evaluate: Callable[[nn.Module], dict], log_metrics, steps: int) -> None:
     """Test the network as it is (in eval mode) and log the metrics at this step."""
-    learn.settle()  # no evaluation of a network whose loss already diverged
+    learner.settle()  # no evaluation of a network whose loss already diverged
     with evaluating(state.qnet), stopwatch.stage("evaluation"):
         metrics = evaluate(state.qnet)
     for name, value in metrics.items():
@@ -209,9 +209,9 @@ def evaluate_now(state: TrainState, learn: Learner, evaluate: Callable[[nn.Modul
     log.info("step %d/%d: %s", state.step, steps, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
 
 
-def log_window(state: TrainState, learn: Learner, actor: Actor, log_metrics, steps_per_sec: float) -> None:
+def log_window(state: TrainState, learner: Learner, actor: Actor, log_metrics, steps_per_sec: float) -> None:
     """Means over the window since the last log (`train/episode_reward` over the episodes that ended in it)."""
-    learn.settle()
+    learner.settle()
     metrics = {f"train/{k}": float(np.mean(v)) for k, v in state.window.items() if v}
     metrics |= {
         "train/exploration": actor.explorer.value(state.step),
@@ -223,22 +223,22 @@ def log_window(state: TrainState, learn: Learner, actor: Actor, log_metrics, ste
     state.window = {k: [] for k in state.window}
 
 
-def first_observation(state: TrainState, env: gym.Env, seed: int, steps: int) -> np.ndarray | None:
+def first_observation(state: TrainState, game: gym.Env, seed: int, steps: int) -> np.ndarray | None:
     """A fresh run's first observation; a resumed one (at an episode boundary) gets None, and the
     env's RNG back, so its next reset draws what the run's next reset would have. A run resumed from
     its final checkpoint (killed while it logged its model) steps no more: its env is left alone."""
     if state.step == 0:
-        return env.reset(seed=seed)[0]
+        return game.reset(seed=seed)[0]
     if state.step >= steps:
         return None
-    env.unwrapped.np_random = np.random.Generator(np.random.PCG64())
-    env.unwrapped.np_random.bit_generator.state = state.env_rng
+    game.unwrapped.np_random = np.random.Generator(np.random.PCG64())
+    game.unwrapped.np_random.bit_generator.state = state.env_rng
     return None
 
 
 def train(
     state: TrainState,
-    env: gym.Env,
+    game: gym.Env,
     agent: DictConfig,
     semantics: DictConfig,
     schedule: Schedule,
@@ -261,24 +261,24 @@ def train(
     """
     steps = schedule.steps
     timelimit_terminal, episode_end_update = bool(semantics.timelimit_terminal), bool(semantics.episode_end_update)
-    learn, actor = Learner(state, agent, forward), Actor(state, agent, int(env.action_space.n))  # type: ignore[attr-defined]
+    learner, actor = Learner(state, agent, forward), Actor(state, agent, int(game.action_space.n))  # type: ignore[attr-defined]
     if state.step == 0:
-        evaluate_now(state, learn, evaluate, log_metrics, steps)
-    obs = first_observation(state, env, seed, steps)
+        evaluate_now(state, learner, evaluate, log_metrics, steps)
+    obs = first_observation(state, game, seed, steps)
     episode_reward, restartable = 0.0, True
     clock, clock_step = time.perf_counter(), state.step
     with Progress(steps, "DQN training", "steps", start=state.step) as progress:
         while state.step < steps:
             step = state.step
             if obs is None:
-                obs, _ = env.reset()
+                obs, _ = game.reset()
             action = actor.act(obs, step)
-            next_obs, reward, terminated, truncated, info = env.step(action)
+            next_obs, reward, terminated, truncated, info = game.step(action)
             if not math.isfinite(reward):
                 raise FloatingPointError(f"the env's reward at step {step} is {reward}")
             state.replay.add(obs, action, float(reward), next_obs, terminated or (truncated and timelimit_terminal))
             episode_reward += float(reward)
-            learn.learn(step)
+            learner.learn(step)
             obs = next_obs
             if terminated or truncated:
                 state.episodes += 1
@@ -286,26 +286,26 @@ def train(
                 episode_reward = 0.0
                 state.replay.end_episode(next_obs, padding=episode_end_update)
                 if episode_end_update:  # keras-rl's post-episode backward(), after its step counter moved on
-                    learn.learn(step + 1)
+                    learner.learn(step + 1)
                 obs = None  # the next step starts with a reset
                 restartable = info.get("game_over", True)
             state.step = step + 1
             progress.advance()
 
             if state.step % schedule.log_every == 0 or state.step == steps:
-                log_window(state, learn, actor, log_metrics, (state.step - clock_step) / max(time.perf_counter() - clock, 1e-9))
+                log_window(state, learner, actor, log_metrics, (state.step - clock_step) / max(time.perf_counter() - clock, 1e-9))
             if state.step % schedule.eval_every == 0 or state.step == steps:
-                evaluate_now(state, learn, evaluate, log_metrics, steps)
+                evaluate_now(state, learner, evaluate, log_metrics, steps)
             every = schedule.checkpoint_every
             due = every and state.step // every > state.checkpointed // every
             if checkpoint and due and obs is None and restartable and state.step < steps:
-                learn.settle()  # a checkpoint holds numbers, and only of a run that has not diverged
-                state.checkpointed, state.env_rng = state.step, env.unwrapped.np_random.bit_generator.state
+                learner.settle()  # a checkpoint holds numbers, and only of a run that has not diverged
+                state.checkpointed, state.env_rng = state.step, game.unwrapped.np_random.bit_generator.state
                 checkpoint(state)
             if state.step % schedule.log_every == 0 or state.step % schedule.eval_every == 0:
                 clock, clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
-    learn.settle()
+    learner.settle()
     if checkpoint:  # like every checkpoint, it holds all that resume restores, the env's RNG included
-        state.checkpointed, state.env_rng = state.step, env.unwrapped.np_random.bit_generator.state
+        state.checkpointed, state.env_rng = state.step, game.unwrapped.np_random.bit_generator.state
         checkpoint(state)
     return state

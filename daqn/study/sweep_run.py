@@ -1,8 +1,8 @@
 """The Hydra callback that gives a multirun its parent MLflow run: what the sweep compares, its
 jobs' membership (daqn.tracking.sweep) and, when it ends, its report.
 
-The report is a callback of its own (`report`, in conf/config.yaml: analysis.sweep_report), so
-the tracking layer never imports the analysis.
+The report is a callback of its own (`report`, in conf/config.yaml: analysis.report.sweep_report),
+so the study never imports the analysis.
 """
 
 import atexit

@@ -3,10 +3,9 @@
 - An experiment is of the runs-table kind (tag `mlflow.experimentKind`), and carries a description and saved views
   (`mlflow.sharedViewState.<key>`, the UI's own "share view" record; the study's, grouped by
   protocol and variant, is daqn.study.record's). MLflow's UI
-  has no server-side default columns, and 3.18 opens an experiment in the workflow the browser
-  last chose (GenAI, "Send your first trace", until the user switches to "Model training"): the
-  links we write and print name the Model training workflow, and the view is one click from the
-  experiment's description.
+  has no server-side default columns, and opens an experiment in the workflow the browser last
+  chose (GenAI until the user switches to "Model training"): the links we write and print name
+  the Model training workflow, and the view is one click from the experiment's description.
 - Auto-encoder runs stay in the experiment (the DQN runs' lineage, auto-encoder reuse and the
   analysis read one experiment; the UI nests a sweep's runs only within one), tagged
   `stage=autoencoder`: the view hides them, and `tags.stage = 'dqn'` does it by hand.
@@ -21,7 +20,7 @@ import mlflow
 
 from daqn.tracking import store
 
-EXPERIMENT_KIND = "custom_model_development"  # the runs-table kind in MLflow 3.18's UI
+EXPERIMENT_KIND = "custom_model_development"  # the runs-table kind in MLflow's UI
 DESCRIPTION = "mlflow.note.content"  # MLflow's own description field, experiments' and runs'
 
 

@@ -23,7 +23,7 @@ from daqn.terminal import Progress
 
 PACKAGE = Path(__file__).resolve().parent
 # The code a trained auto-encoder depends on: its training, the networks and optimisers, the data and the envs.
-CODE = ("autoencoder.py", "corpora.py", "objectives/*.py", "nets/*.py", "dense.py", "optim.py", "data/*.py", "envs/*.py")
+CODE = ("pretraining.py", "corpora.py", "objectives/*.py", "nets/*.py", "dense.py", "optim.py", "data/*.py", "envs/*.py")
 
 log = logging.getLogger(__name__)
 
