@@ -19,5 +19,5 @@ hydra:
   sweeper:
     params:
       seed: range(5)           # outermost: a study stopped early still has whole seeds of every game and method
-      env.game: asterix,breakout,freeway,seaquest,space_invaders
+      env.game: ${daqn_minatar_games:}   # all five (daqn.envs.MINATAR_GAMES, the one list)
       arm: dqn,daqn_all,first_layer_all
