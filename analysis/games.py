@@ -119,30 +119,25 @@ def collect(client, runs: list, metric: str, scope: str | None, reference: Path 
     return Games(scores, steps, floor, top, where, metric)
 
 
-def stratified(normalised: pd.DataFrame, variants: list[str], statistic, seed: int = 0) -> tuple[float, float, float]:
-    """`statistic` of {variant: game -> seeds' values}, with its percentile interval over resamples
-    of the seeds within each game, each variant on its own."""
-    groups = {v: {g: p.value.to_numpy(float) for g, p in normalised[normalised.variant == v].groupby("game")} for v in variants}
-    point = statistic(groups)
-    rng = np.random.default_rng(seed)
-    draws = []
-    for _ in range(stats.RESAMPLES):
-        drawn = {v: {g: x[rng.integers(len(x), size=len(x))] for g, x in games.items()} for v, games in groups.items()}
-        draws.append(statistic(drawn))
-    tail = (1 - stats.CONFIDENCE) / 2 * 100
-    low, high = np.percentile(draws, [tail, 100 - tail])
-    return float(point), float(low), float(high)
+def runs_by_game(normalised: pd.DataFrame, variant: str, games: list[str]) -> np.ndarray:
+    """A variant's normalised scores as stats.bootstrap takes them: seeds × games, a game with fewer
+    seeds padded with NaN."""
+    columns = [normalised[(normalised.variant == variant) & (normalised.game == g)].value.to_numpy(float) for g in games]
+    scores = np.full((max(len(c) for c in columns), len(games)), np.nan)
+    for g, column in enumerate(columns):
+        scores[: len(column), g] = column
+    return scores
 
 
-def iqm_of(variant: str):
-    return lambda groups: stats.iqm(np.concatenate(list(groups[variant].values())))
+def iqm_across(scores: np.ndarray) -> float:
+    """rliable's IQM over every run of every game."""
+    return stats.iqm(stats.present(scores.ravel()))
 
 
-def improvement_of(variant: str):
+def improvement_across(scores: np.ndarray, baseline: np.ndarray) -> float:
     """rliable's P(variant > dqn): per game the probability a seed of one beats a seed of the other, averaged over games."""
-    return lambda groups: float(
-        np.mean([stats.probability_of_improvement(groups[variant][g], groups[BASELINE][g]) for g in groups[variant]])
-    )
+    per_game = zip(scores.T, baseline.T, strict=True)
+    return float(np.mean([stats.probability_of_improvement(stats.present(a), stats.present(b)) for a, b in per_game]))
 
 
 def tables(games: Games) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -162,11 +157,13 @@ def tables(games: Games) -> tuple[pd.DataFrame, pd.DataFrame]:
     per_game = pd.DataFrame(rows)
     normalised = games.normalised()
     variants = order(normalised.variant.unique())
+    scaled = sorted(normalised.game.unique())
+    scores = {variant: runs_by_game(normalised, variant, scaled) for variant in variants}
     aggregate = []
     for variant in variants:
-        row = dict(zip(["iqm", "iqm_low", "iqm_high"], stratified(normalised, [variant], iqm_of(variant)), strict=True))
+        row = dict(zip(["iqm", "iqm_low", "iqm_high"], stats.bootstrap((scores[variant],), iqm_across), strict=True))
         if variant != BASELINE:
-            found = stratified(normalised, [variant, BASELINE], improvement_of(variant))
+            found = stats.bootstrap((scores[variant], scores[BASELINE]), improvement_across)
             row |= dict(zip(["p_improve", "p_low", "p_high"], found, strict=True))
         aggregate.append({"variant": variant, **row})
     return per_game, pd.DataFrame(aggregate, columns=AGGREGATE_COLUMNS)

@@ -1,13 +1,13 @@
 """Comparisons over few seeds: bootstrap intervals, IQM, probability of improvement, steps to a
 threshold and speed-ups.
 
-The resampling is scipy.stats.bootstrap (percentile intervals), each method's seeds resampled
-on their own (a bootstrap stratified by method). We use scipy rather than rliable: rliable ships
-only as a source package that pulls arch, seaborn and absl, and with one task per experiment its
-stratified bootstrap is this same per-method bootstrap over seeds.
+One interval engine, `bootstrap`, shaped like rliable's: every statistic is computed on score
+arrays of runs × tasks (× steps), and its interval comes from resampling each method's runs within
+each task, each method on its own (rliable's stratified bootstrap; with one task, the per-method
+bootstrap over seeds). Two methods compared seed by seed are one array along a trailing axis, so
+their seeds are drawn together. We do not depend on rliable itself: it ships only as a source
+package that pulls arch, seaborn and absl.
 """
-
-import warnings
 
 import numpy as np
 import pandas as pd
@@ -17,28 +17,55 @@ CONFIDENCE = 0.95
 RESAMPLES = 2000
 
 
-def _interval(data: tuple, statistic, seed: int) -> tuple[float, float]:
-    """Percentile bootstrap interval of `statistic` over seeds (each array of `data` resampled alone)."""
-    point = statistic(*data)
-    if min(len(d) for d in data) < 2:
-        return point, point
-    with warnings.catch_warnings():  # all-equal resamples are expected (e.g. every seed reaches a threshold together)
-        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        warnings.simplefilter("ignore", RuntimeWarning)  # resamples that never reach a threshold are inf
-        result = stats.bootstrap(
-            data,
-            statistic,
-            vectorized=False,
-            paired=False,
-            confidence_level=CONFIDENCE,
-            n_resamples=RESAMPLES,
-            method="percentile",
-            rng=np.random.default_rng(seed),
-        )
-    low, high = result.confidence_interval
-    if np.isnan(low) or np.isnan(high):  # resamples where the statistic is undefined (a threshold never reached)
-        return np.nan, np.nan
-    return float(low), float(high)
+def _resample(scores: np.ndarray, runs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """`scores` (runs × tasks × ...) with each task's first `runs[task]` rows drawn with replacement;
+    the rows past a task's count (the padding of a task with fewer runs) stay NaN."""
+    rows, tasks = scores.shape[:2]
+    picked = (rng.random((rows, tasks)) * runs).astype(int)
+    drawn = np.take_along_axis(scores, picked.reshape(rows, tasks, *[1] * (scores.ndim - 2)), axis=0)
+    padding = np.arange(rows)[:, None] >= runs[None, :]
+    if padding.any():
+        drawn = drawn.astype(float)
+        drawn[padding] = np.nan
+    return drawn
+
+
+def bootstrap(scores: tuple[np.ndarray, ...], statistic, seed: int = 0):
+    """`statistic(*scores)` and its percentile bootstrap interval at CONFIDENCE: (point, low, high),
+    floats or, for a statistic that returns one value per step, arrays.
+
+    Each array of `scores` is one method's (runs, tasks, ...) scores; a task with fewer runs than the
+    others is padded with NaN rows at the end. Each resample draws every array's runs with
+    replacement within each task, each array on its own. With fewer than two runs of a task, there is
+    no interval: low and high are the point. A statistic undefined on some resample (NaN: a threshold
+    one resample never reaches in a ratio) has no interval (NaN)."""
+    point = np.asarray(statistic(*scores), float)
+    runs = [(~np.isnan(s.reshape(*s.shape[:2], -1)[:, :, 0].astype(float))).sum(axis=0) for s in scores]
+    if min(int(r.min()) for r in runs) < 2:
+        return _shaped(point, point, point)
+    rng = np.random.default_rng(seed)
+    draws = np.stack([np.asarray(statistic(*(_resample(s, r, rng) for s, r in zip(scores, runs, strict=True))), float)
+                      for _ in range(RESAMPLES)])  # fmt: skip
+    tail = (1 - CONFIDENCE) / 2 * 100
+    low, high = np.percentile(draws, [tail, 100 - tail], axis=0)
+    undefined = np.isnan(draws).any(axis=0)
+    return _shaped(point, np.where(undefined, np.nan, low), np.where(undefined, np.nan, high))
+
+
+def _shaped(point: np.ndarray, low: np.ndarray, high: np.ndarray):
+    if point.ndim == 0:
+        return float(point), float(low), float(high)
+    return point, np.asarray(low, float), np.asarray(high, float)
+
+
+def _runs(values) -> np.ndarray:
+    """One method's values over seeds as scores of one task: (runs, 1)."""
+    return np.asarray(values, dtype=float).reshape(-1, 1)
+
+
+def present(values: np.ndarray) -> np.ndarray:
+    """The values of a task's column that are not padding."""
+    return values[~np.isnan(values)]
 
 
 def iqm(values) -> float:
@@ -47,9 +74,7 @@ def iqm(values) -> float:
 
 
 def mean_ci(values, seed: int = 0) -> tuple[float, float, float]:
-    values = np.asarray(values, dtype=float)
-    low, high = _interval((values,), np.mean, seed)
-    return float(values.mean()), low, high
+    return bootstrap((_runs(values),), np.nanmean, seed)
 
 
 def probability_of_improvement(x, y) -> float:
@@ -59,8 +84,7 @@ def probability_of_improvement(x, y) -> float:
 
 
 def probability_of_improvement_ci(x, y, seed: int = 0) -> tuple[float, float, float]:
-    low, high = _interval((np.asarray(x, float), np.asarray(y, float)), probability_of_improvement, seed)
-    return probability_of_improvement(x, y), low, high
+    return bootstrap((_runs(x), _runs(y)), lambda a, b: probability_of_improvement(present(a[:, 0]), present(b[:, 0])), seed)
 
 
 def curves(frame: pd.DataFrame, metric: str) -> dict[str, pd.DataFrame]:
@@ -80,21 +104,7 @@ def curves(frame: pd.DataFrame, metric: str) -> dict[str, pd.DataFrame]:
 def curve_band(table: pd.DataFrame, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean over seeds per step and its 95% bootstrap band."""
     values = table.to_numpy(float)
-    mean = values.mean(axis=0)
-    if len(values) < 2:
-        return mean, mean, mean
-    with warnings.catch_warnings():  # steps where every seed agrees give a zero-width band
-        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        result = stats.bootstrap(
-            (values,),
-            np.mean,
-            axis=0,
-            confidence_level=CONFIDENCE,
-            n_resamples=RESAMPLES,
-            method="percentile",
-            rng=np.random.default_rng(seed),
-        )
-    low, high = result.confidence_interval
+    mean, low, high = bootstrap((values[:, None, :],), lambda x: np.nanmean(x[:, 0, :], axis=0), seed)
     return mean, np.where(np.isnan(low), mean, low), np.where(np.isnan(high), mean, high)
 
 
@@ -104,8 +114,12 @@ STEPS_TO_METHOD = "the first crossing of the mean curve over seeds, linear betwe
 def steps_to(table: pd.DataFrame, threshold: float) -> float:
     """DQN step at which the mean curve over seeds first reaches `threshold` (STEPS_TO_METHOD; inf
     if it never does): read between evaluation points, so the grid does not round a speed-up."""
-    mean = table.to_numpy(float).mean(axis=0)
-    steps = table.columns.to_numpy(float)
+    return _steps_to(table.to_numpy(float), table.columns.to_numpy(float), threshold)
+
+
+def _steps_to(values: np.ndarray, steps: np.ndarray, threshold: float) -> float:
+    """steps_to on seeds × steps `values` (padding rows, NaN, left out) logged at `steps`."""
+    mean = np.nanmean(values, axis=0)
     reached = np.flatnonzero(mean >= threshold)
     if not len(reached):
         return np.inf
@@ -116,15 +130,9 @@ def steps_to(table: pd.DataFrame, threshold: float) -> float:
     return float(steps[i - 1] + fraction * (steps[i] - steps[i - 1]))
 
 
-def _rows(table: pd.DataFrame):
-    return lambda idx: table.iloc[np.asarray(idx, dtype=int)]
-
-
 def steps_to_ci(table: pd.DataFrame, threshold: float, seed: int = 0) -> tuple[float, float, float]:
-    pick = _rows(table)
-    idx = np.arange(len(table))
-    low, high = _interval((idx,), lambda i: steps_to(pick(i), threshold), seed)
-    return steps_to(table, threshold), low, high
+    steps = table.columns.to_numpy(float)
+    return bootstrap((table.to_numpy(float)[:, None, :],), lambda x: _steps_to(x[:, 0, :], steps, threshold), seed)
 
 
 def paired(baseline: pd.DataFrame, method: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -139,16 +147,17 @@ def speedup_ci(baseline: pd.DataFrame, method: pd.DataFrame, threshold: float, s
     """steps_to(baseline) / steps_to(method) over the seeds both ran, with a paired bootstrap interval
     (seeds resampled together; nan where either never gets there)."""
     baseline, method = paired(baseline, method)
+    steps = baseline.columns.to_numpy(float)
 
-    def ratio(i):
-        steps_a, steps_b = steps_to(_rows(baseline)(i), threshold), steps_to(_rows(method)(i), threshold)
+    def ratio(both: np.ndarray) -> float:
+        steps_a, steps_b = (_steps_to(both[:, 0, :, k], steps, threshold) for k in (0, 1))
         return steps_a / steps_b if np.isfinite(steps_a) and np.isfinite(steps_b) and steps_b > 0 else np.nan
 
-    point = ratio(np.arange(len(baseline)))
+    both = np.stack([baseline.to_numpy(float), method.to_numpy(float)], axis=-1)[:, None]  # seeds × 1 × steps × 2
+    point = ratio(both)
     if np.isnan(point):
         return point, np.nan, np.nan
-    low, high = _interval((np.arange(len(baseline)),), ratio, seed)
-    return point, low, high
+    return bootstrap((both,), ratio, seed)
 
 
 def paired_difference_ci(baseline: pd.Series, method: pd.Series, seed: int = 0) -> tuple[float, float, float, int]:
@@ -162,9 +171,7 @@ def paired_difference_ci(baseline: pd.Series, method: pd.Series, seed: int = 0) 
 
 def iqm_ci(values, seed: int = 0) -> tuple[float, float, float]:
     """IQM over seeds with its percentile bootstrap interval (rliable's point estimate and interval)."""
-    values = np.asarray(values, dtype=float)
-    low, high = _interval((values,), iqm, seed)
-    return iqm(values), low, high
+    return bootstrap((_runs(values),), lambda x: iqm(present(x[:, 0])), seed)
 
 
 def value_at(table: pd.DataFrame, step: int | None) -> tuple[int, pd.Series]:

@@ -248,3 +248,18 @@ def test_variant_label_comes_from_what_the_sweep_varies():
     job = ["sweeps=ablation_corpus_size", "threads=1", "pretrain.samples=100", "seed=3"]
     assert variant_name("daqn-all", swept, job) == "daqn-all[pretrain.samples=100]"
     assert variant_name("dqn", ["arm", "seed"], ["arm=dqn", "seed=0"]) == "dqn"  # methods and seeds: the method
+
+
+def test_the_bootstrap_resamples_runs_within_each_task_keeps_pairs_together_and_never_draws_padding():
+    rng = np.random.default_rng(3)
+    two_tasks = np.stack([np.zeros(6), np.ones(6)], axis=1)  # runs × tasks: one task all 0, the other all 1
+    assert stats.bootstrap((two_tasks,), np.nanmean) == (0.5, 0.5, 0.5)  # drawn within tasks: every resample holds both
+    padded = np.stack([rng.normal(size=6), np.r_[rng.normal(size=4), np.nan, np.nan]], axis=1)  # a task with 4 runs
+    assert stats.bootstrap((padded,), lambda x: np.isnan(x[:, 1]).sum()) == (2.0, 2.0, 2.0)  # padding stays padding
+    assert stats.bootstrap((padded,), lambda x: np.isnan(x[:, 0]).sum()) == (0.0, 0.0, 0.0)
+    x = rng.normal(size=8)
+    both = np.stack([x, x + 1.0], axis=-1)[:, None]  # two methods on the same seeds: one array, seeds drawn together
+    assert stats.bootstrap((both,), lambda b: np.mean(b[:, 0, 1] - b[:, 0, 0])) == pytest.approx((1.0, 1.0, 1.0))
+    apart = stats.bootstrap((x[:, None], x[:, None] + 1.0), lambda a, b: np.mean(b) - np.mean(a))
+    assert apart[2] - apart[1] > 0.5  # drawn apart, the same difference is uncertain
+    assert stats.bootstrap((x[:1, None],), np.nanmean) == (x[0], x[0], x[0])  # one run: no interval
