@@ -2,14 +2,19 @@
 difference with its interval, across games normalised scores aggregated by IQM with a stratified
 bootstrap interval, and the probability of improvement.
 
-python -m analysis.games --experiment daqn-minatar --parent RUN_ID --out reports/minatar [--reference dqn.json]
+python -m analysis.games --experiment daqn-minatar --parent RUN_ID --out reports/minatar [--measure training] [--reference F]
+
+Two measures: `greedy` (default), the greedy test return of the run's headline metric, and
+`training`, the mean return of the last 100 training episodes (`train/return_last100`: the
+behaviour policy, exploration on), the measure MinAtar's published figures plot. The tables say which.
 
 Each game is its own protocol (tag `protocol`; the game is the run's `env.id`), and each replicate
 counts once, as its newest finished run (analysis.frame). A score is normalised per game between the
 random policy (0), as each DQN run logged it at step 0 (`random/<metric>`: its own evaluator on its own
 test episodes; the analysis reads MLflow and plays no game), and a reference (1):
-`--reference`, a JSON file {env id: score} (say, the published DQN at the protocol's end), or by
-default the best method's mean over seeds at the table's step. The bootstrap resamples
+`--reference`, a JSON file {env id: score} (or with its scores under "scores", as
+analysis/references/minatar_dqn.json: MinAtar's published DQN, the default for `--measure training`
+on the full 5M-frame protocol), or by default the best method's mean over seeds at the table's step. The bootstrap resamples
 the seeds within each game, each variant on its own (rliable's stratified bootstrap).
 """
 
@@ -34,6 +39,11 @@ from daqn.study.naming import random_metric
 from daqn.tracking import store
 
 BEST_HERE = "the best method's mean here"
+# What a table can measure: the greedy test return (the headline metric), or MinAtar's published measure, the mean
+# return of the last 100 training episodes that every DQN run logs at its evaluations (daqn.dqn.loop.RECENT_RETURN).
+MEASURES = {"greedy": None, "training": "train/return_last100"}
+MEASURED = {False: "the greedy test return", True: "the mean return of the last 100 training episodes (exploration on)"}
+PUBLISHED = Path(__file__).parent / "references" / "minatar_dqn.json"
 AGGREGATE_COLUMNS = ["variant", "iqm", "iqm_low", "iqm_high", "p_improve", "p_low", "p_high"]
 
 
@@ -102,14 +112,45 @@ def random_floor(runs: list, metric: str) -> float:
     return float(np.mean(list(by_seed.values())))
 
 
-def collect(client, runs: list, metric: str, scope: str | None, reference: Path | None) -> Games:
+def measured(runs: list, measure: str, headline: str) -> str:
+    """The metric `measure` reads: the headline (greedy) or the training return; runs that lack it are one line."""
+    if measure not in MEASURES:
+        raise SystemExit(f"--measure {measure}; valid: {', '.join(MEASURES)}")
+    metric = MEASURES[measure] or headline
+    lacking = sorted(r.info.run_id for r in runs if metric not in r.data.metrics)
+    if lacking:
+        raise SystemExit(
+            f"--measure {measure} reads {metric}, which {len(lacking)} run(s) did not log (they predate it): "
+            f"{', '.join(lacking[:5])}{' …' if len(lacking) > 5 else ''}; run them again with resume=false to log it, "
+            "or use --measure greedy"
+        )
+    return metric
+
+
+def default_reference(runs: list, measure: str) -> Path | None:
+    """MinAtar's published DQN for the training measure of the full protocol (its 5M frames); else None."""
+    published = json.loads(PUBLISHED.read_text())
+    full = all(r.data.params.get("train.steps") == str(published["steps"]) for r in runs)
+    minatar = all(r.data.params.get("env.name") == "minatar" for r in runs)
+    return PUBLISHED if measure == published["measure"] and full and minatar else None
+
+
+def reference_scores(reference: Path) -> dict[str, float]:
+    """{env id: score} from a reference file: a plain map, or one with its scores under "scores"."""
+    found = json.loads(reference.read_text())
+    return {game: float(v) for game, v in found.get("scores", found).items()}
+
+
+def collect(client, runs: list, metric: str, scope: str | None, reference: Path | None, headline: str | None = None) -> Games:
+    """Each game's final scores of `metric` with their anchors: the random policy's score of `headline` (the greedy
+    metric its floor is logged under; default `metric`) and the reference."""
     scores, steps = finals(client, runs, metric, scope)
     by_game: dict[str, list] = {}
     for run in runs:
         by_game.setdefault(game_of(run), []).append(run)
-    floor = {game: random_floor(by_game[game], metric) for game in steps}
+    floor = {game: random_floor(by_game[game], headline or metric) for game in steps}
     if reference is not None:
-        top = {game: float(v) for game, v in json.loads(reference.read_text()).items()}
+        top = reference_scores(reference)
         missing = sorted(set(steps) - set(top))
         if missing:
             raise SystemExit(f"{reference} has no reference score for {', '.join(missing)}; it has {', '.join(sorted(top))}")
@@ -178,7 +219,8 @@ def _interval(value: float, low: float, high: float) -> str:
 
 def markdown(games: Games, per_game: pd.DataFrame, aggregate: pd.DataFrame) -> str:
     lines = [
-        f"## {len(games.steps)} games, {per_game.seeds.max()} seeds: `{games.metric}` at each game's last evaluation",
+        f"## {len(games.steps)} games, {per_game.seeds.max()} seeds: {MEASURED[games.metric.startswith('train/')]} "
+        f"(`{games.metric}`) at each game's last evaluation",
         "",
     ]
     variants = order(per_game.variant.unique())
@@ -251,9 +293,12 @@ def figure(games: Games, per_game: pd.DataFrame, aggregate: pd.DataFrame, out: P
     return paths
 
 
-def games_report(client, runs: list, metric: str, out: Path, scope: str | None, reference: Path | None) -> tuple[str, list[Path]]:
-    """The multi-game table and figure of `runs` in `out`; its text and files."""
-    games = collect(client, runs, metric, scope, reference)
+def games_report(
+    client, runs: list, headline: str, out: Path, scope: str | None, reference: Path | None, measure: str = "greedy"
+) -> tuple[str, list[Path]]:
+    """The multi-game table and figure of `runs` in `out` on `measure`; its text and files."""
+    metric = measured(runs, measure, headline)
+    games = collect(client, runs, metric, scope, reference or default_reference(runs, measure), headline)
     per_game, aggregate = tables(games)
     text = markdown(games, per_game, aggregate)
     out.mkdir(parents=True, exist_ok=True)
@@ -271,6 +316,11 @@ def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out:
     across, files = games_report(client, runs, reports.headline(runs), out, parent, None)
     for path in files:
         client.log_artifact(parent, str(path), "analysis")
+    if default_reference(runs, "training") is not None:  # the full protocol: beside MinAtar's published DQN, on its measure
+        published, files = games_report(client, runs, reports.headline(runs), out / "training", parent, None, "training")
+        for path in files:
+            client.log_artifact(parent, str(path), "analysis/training")
+        across += "\n" + published
     return across + "\n" + text
 
 
@@ -279,7 +329,11 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
     parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs")
     parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")
-    parser.add_argument("--metric", default=None, help="default: the env's headline metric")
+    parser.add_argument("--metric", default=None, help="the greedy measure's metric (default: the env's headline metric)")
+    parser.add_argument(
+        "--measure", default="greedy", choices=list(MEASURES),
+        help="greedy: the test return (default); training: the last 100 training episodes' mean return, MinAtar's published",
+    )  # fmt: skip
     parser.add_argument("--reference", type=Path, default=None, help="JSON {env id: score} for 1 (default: the best method here)")
     parser.add_argument("--out", required=True, help="folder for the table and figure")
     parser.add_argument("--tracking-uri", default=None)
@@ -289,7 +343,8 @@ def main(argv: list[str] | None = None) -> str:
     runs = frames.replicates(found, args.parent).runs
     if not runs:
         raise SystemExit("no finished DQN runs match the selection")
-    text, _ = games_report(client, runs, args.metric or reports.headline(runs), Path(args.out), args.parent, args.reference)
+    headline = args.metric or reports.headline(runs)
+    text, _ = games_report(client, runs, headline, Path(args.out), args.parent, args.reference, args.measure)
     print(text + f"\ntable and figure in {args.out}/", flush=True)
     return text
 

@@ -4,12 +4,12 @@
 #   pretrain=none -> dqn;  pretrain=X transfer=all -> daqn-X;  pretrain=X transfer=first -> first-layer-X
 defaults:
   - _self_
+  - semantics: keras_rl    # keras_rl (what the paper ran) | standard (the corrected DQN); before env, which may override it
   - env: cartpole          # the env file also sets its paper protocol (train.steps, eval.*)
   - pretrain: all
   - objective: ae           # how the encoder learns without rewards (pretrain.objective): ae | denoising | vae | contrastive
   - transfer: all
   - agent: ${env}          # per-env DQN settings (Hydra "specializing configuration")
-  - semantics: keras_rl    # keras_rl (what the paper ran) | standard (the corrected DQN)
   - autoencoder: ${env}    # per-env auto-encoder settings
   - tracking: local
   # Optional bundles, last so that they override the choices above (none by default):

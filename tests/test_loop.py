@@ -239,3 +239,17 @@ def test_checkpoints_wait_for_an_episode_that_ends_the_game():
     loop.train(state, env, cfg, STANDARD, loop.Schedule(100, 100, 100, checkpoint_every=15), evaluate=lambda q: {"eval/x": 0.0},
                log_metrics=lambda m, s: None, seed=0, checkpoint=lambda s: saved.append(s.step))  # fmt: skip
     assert saved == [30, 60, 90, 100]  # not at 20, 40, 50, 70, 80: lives of a game that goes on; 100: the end
+
+
+def test_the_last_100_training_returns_are_logged_at_each_evaluation_and_resume_with_the_state():
+    env = Corridor(terminate_at=3)  # every episode returns 3.0
+    cfg = agent(warmup=2)
+    state, logged = make_state(env, cfg), []
+    loop.train(state, env, cfg, STANDARD, loop.Schedule(30, eval_every=10, log_every=10), lambda q: {"eval/x": 0.0},
+               lambda m, s: logged.append((s, m)), seed=0)  # fmt: skip
+    recent = {s: m for s, m in logged if loop.RECENT_RETURN in m}
+    assert sorted(recent) == [10, 20, 30]  # at each evaluation once an episode has ended (none by step 0)
+    assert recent[30] == {loop.RECENT_RETURN: 3.0, f"{loop.RECENT_RETURN}_episodes": 10}
+    again = make_state(env, cfg)
+    again.load_state_dict(state.state_dict())
+    assert list(again.recent) == list(state.recent) and again.recent.maxlen == loop.RECENT

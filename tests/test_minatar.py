@@ -115,6 +115,41 @@ def test_minatars_network_and_centered_rmsprop_reach_pytorch():
     assert isinstance(optimizer, torch.optim.RMSprop)
     assert {k: group[k] for k in cfg.agent.optimizer_options} == dict(cfg.agent.optimizer_options)
     assert group["lr"] == cfg.agent.lr
+    # MinAtar's examples/dqn.py: RMSprop(lr, alpha=0.95, centered=True, eps=0.01), no momentum (its GRAD_MOMENTUM was unused)
+    assert (group["alpha"], group["centered"], group["eps"], group["momentum"]) == (0.95, True, 0.01, 0)
+
+
+def test_minatar_runs_minatars_loop_unless_the_papers_is_chosen():
+    assert make_cfg("env=minatar").semantics.name == "standard"  # one update per frame, transitions only, torch init
+    assert make_cfg("preset=minatar_small").semantics.name == "standard"
+    assert make_cfg("env=minatar", "semantics=keras_rl").semantics.name == "keras_rl"
+    assert make_cfg("env=cartpole").semantics.name == make_cfg("env=rps").semantics.name == "keras_rl"  # the paper's three
+
+
+def test_the_training_measure_is_the_one_the_loop_logs_and_old_runs_are_named_in_one_line():
+    from types import SimpleNamespace
+
+    from daqn.dqn import loop
+
+    assert multigame.MEASURES["training"] == loop.RECENT_RETURN
+    old = [SimpleNamespace(info=SimpleNamespace(run_id=f"r{i}"), data=SimpleNamespace(metrics={"eval/reward": 1.0}))
+           for i in range(2)]  # fmt: skip
+    with pytest.raises(SystemExit, match=r"--measure training reads train/return_last100, which 2 run\(s\) did not log .*r0, r1"):
+        multigame.measured(old, "training", "eval/reward")
+    assert multigame.measured(old, "greedy", "eval/reward") == "eval/reward"
+
+
+def test_minatars_published_dqn_is_the_reference_of_the_training_measure_on_the_full_protocol():
+    from types import SimpleNamespace
+
+    def runs(steps: int):
+        return [SimpleNamespace(data=SimpleNamespace(params={"train.steps": str(steps), "env.name": "minatar"}))]
+
+    published = multigame.reference_scores(multigame.PUBLISHED)
+    assert set(published) == {envs.minatar_id(g) for g in GAMES}  # every game, by its id
+    assert multigame.default_reference(runs(make_cfg("env=minatar").train.steps), "training") == multigame.PUBLISHED
+    assert multigame.default_reference(runs(make_cfg("env=minatar").train.steps), "greedy") is None
+    assert multigame.default_reference(runs(make_cfg("preset=minatar_small").train.steps), "training") is None
 
 
 def test_an_optimizer_option_the_optimizer_lacks_is_refused_naming_its_options():
@@ -200,6 +235,9 @@ def test_minatar_sweep_reports_each_game_and_the_table_across_games_on_its_paren
         ]
         assert row["seeds"] == 2 and row["mean"] == pytest.approx(np.mean(finals))
     assert set(table.game) == {envs.minatar_id("breakout"), envs.minatar_id("freeway")}
+    text = multigame.main(["--experiment", experiment, "--parent", parent.info.run_id, "--measure", "training",
+                           "--tracking-uri", store, "--out", str(tmp_path / "training")])  # fmt: skip
+    assert "the mean return of the last 100 training episodes (exploration on) (`train/return_last100`)" in text
 
 
 def _minatar_learner(compiled: bool):

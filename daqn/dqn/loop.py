@@ -13,6 +13,7 @@ import copy
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -35,6 +36,10 @@ from daqn.terminal import Progress
 log = logging.getLogger(__name__)
 
 
+RECENT = 100  # training episodes in `train/return_last100`: MinAtar's published measure (its moving average over 100)
+RECENT_RETURN = f"train/return_last{RECENT}"
+
+
 @dataclass
 class TrainState:
     qnet: nn.Module
@@ -49,6 +54,7 @@ class TrainState:
     window: dict = field(default_factory=lambda: {"loss": [], "mean_q": [], "episode_reward": []})  # since the last log
     checkpointed: int = 0  # the step of the last checkpoint
     env_rng: Any = None  # the env's RNG at that checkpoint, an episode boundary: its next reset continues from it
+    recent: deque = field(default_factory=lambda: deque(maxlen=RECENT))  # the last completed training episodes' returns
 
     def state_dict(self, with_replay: bool = True) -> dict:
         """Everything to continue; without the replay, a resumed run refills it (and is no longer exact)."""
@@ -66,6 +72,7 @@ class TrainState:
             "window": self.window,
             "checkpointed": self.checkpointed,
             "env_rng": self.env_rng,
+            "recent": list(self.recent),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -79,6 +86,7 @@ class TrainState:
         self.step, self.updates, self.episodes = state["step"], state["updates"], state["episodes"]
         self.history, self.window = state["history"], state["window"]
         self.checkpointed, self.env_rng = state["checkpointed"], state["env_rng"]
+        self.recent = deque(state.get("recent", []), maxlen=RECENT)
 
 
 def init_state(
@@ -206,6 +214,8 @@ def evaluate_now(state: TrainState, learner: Learner, evaluate: Callable[[nn.Mod
             raise FloatingPointError(f"{name} is {value} at step {state.step}: the test reward or the network is not finite")
     state.history.append((state.step, metrics))
     log_metrics(metrics, state.step)
+    if state.recent:  # the behaviour policy's returns (exploration on), as MinAtar's figures plot them
+        log_metrics({RECENT_RETURN: float(np.mean(state.recent)), f"{RECENT_RETURN}_episodes": len(state.recent)}, state.step)
     log.info("step %d/%d: %s", state.step, steps, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
 
 
@@ -283,6 +293,7 @@ def train(
             if terminated or truncated:
                 state.episodes += 1
                 state.window["episode_reward"].append(episode_reward)
+                state.recent.append(episode_reward)
                 episode_reward = 0.0
                 state.replay.end_episode(next_obs, padding=episode_end_update)
                 if episode_end_update:  # keras-rl's post-episode backward(), after its step counter moved on
