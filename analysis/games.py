@@ -34,7 +34,7 @@ import pandas as pd
 from analysis import frame as frames
 from analysis import report as reports
 from analysis import stats
-from analysis.verdict import BASELINE, order
+from analysis.verdict import BASELINE, MIN_SEEDS, order
 from daqn.study.naming import random_metric
 from daqn.tracking import store
 
@@ -193,7 +193,9 @@ def tables(games: Games) -> tuple[pd.DataFrame, pd.DataFrame]:
             row |= {"mean": mean, "mean_low": low, "mean_high": high, "random": games.floor[game], "reference": games.top[game]}
             if variant != BASELINE:
                 diff, d_low, d_high, pairs = stats.paired_difference_ci(base, values)
-                row |= {"diff": diff, "diff_low": d_low, "diff_high": d_high, "pairs": pairs}
+                spread = stats.paired_differences(base, values).std(ddof=1) if pairs > 1 else np.nan
+                detectable = stats.detectable(spread, pairs) if pairs >= MIN_SEEDS else np.nan
+                row |= {"diff": diff, "diff_low": d_low, "diff_high": d_high, "pairs": pairs, "detectable": detectable}
             rows.append(row)
     per_game = pd.DataFrame(rows)
     normalised = games.normalised()
@@ -233,12 +235,14 @@ def markdown(games: Games, per_game: pd.DataFrame, aggregate: pd.DataFrame) -> s
             cell = _interval(row["mean"], row.mean_low, row.mean_high)
             if variant != BASELINE:
                 cell += f"; Δ {_interval(row['diff'], row.diff_low, row.diff_high)}"
+                if np.isfinite(row.detectable):
+                    cell += f", detects ±{row.detectable:.{stats.decimals((row.diff_high - row.diff_low) / 2, row['diff'])}f}"
             cells.append(cell)
         lines.append(f"| {short(game)} | {games.steps[game]} | {games.floor[game]:.3g} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Each cell: the mean over seeds [95% bootstrap interval]; Δ: the mean paired difference with dqn (same seeds) "
-        "[95% interval].",
+        "Each cell: the mean over seeds [95% t interval]; Δ: the mean paired difference with dqn (same seeds) "
+        f"[95% t interval]; detects: the smallest difference this many seeds detect ({stats.POWER_METHOD}).",
         "",
         f"### Across games: normalised scores (random policy 0, {games.reference} 1)",
         "",

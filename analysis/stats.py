@@ -73,8 +73,61 @@ def iqm(values) -> float:
     return float(stats.trim_mean(np.asarray(values, dtype=float), 0.25))
 
 
+MEAN_METHOD = "Student's t interval over the seeds (the paired differences for a difference)"
+POWER = 0.8
+POWER_METHOD = (
+    f"{POWER:.0%} power at the 5% level of a two-sided paired t test, from the paired differences' spread (noncentral t)"
+)
+
+
 def mean_ci(values, seed: int = 0) -> tuple[float, float, float]:
-    return bootstrap((_runs(values),), np.nanmean, seed)
+    """The mean over seeds and its t interval at CONFIDENCE (MEAN_METHOD): a percentile bootstrap of a
+    mean over 5-10 seeds covers about 90% where it says 95% (z where t is due, the n rather than n - 1
+    spread). `seed` is unused: kept so that every interval function takes one."""
+    values = np.asarray(values, dtype=float)
+    mean = float(values.mean()) if len(values) else np.nan
+    if len(values) < 2:
+        return mean, mean, mean
+    half = stats.t.ppf(0.5 + CONFIDENCE / 2, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values))
+    return mean, float(mean - half), float(mean + half)
+
+
+def power(effect: float, spread: float, n: int) -> float:
+    """The chance that a two-sided paired t test at the 5% level over `n` seeds detects a true mean
+    difference `effect` when the paired differences spread by `spread` (their standard deviation)."""
+    if n < 2 or not spread > 0:
+        return np.nan
+    df, shift = n - 1, abs(effect) / (spread / np.sqrt(n))
+    critical = stats.t.ppf(0.5 + CONFIDENCE / 2, df)
+    return float(stats.nct.sf(critical, df, shift) + stats.nct.cdf(-critical, df, shift))
+
+
+def detectable(spread: float, n: int) -> float:
+    """The smallest mean difference a study of `n` seeds detects with POWER (its minimum detectable effect)."""
+    if n < 2 or not spread > 0:
+        return np.nan
+    from scipy.optimize import brentq
+
+    high = spread
+    while power(high, spread, n) < POWER:
+        high *= 2
+    tolerance = spread * 1e-6  # at most this much above the exact effect, never below it: its power is at least POWER
+    return float(brentq(lambda effect: power(effect, spread, n) - POWER, 0.0, high, xtol=tolerance)) + tolerance
+
+
+def seeds_for(effect: float, spread: float, most: int = 1_000_000) -> int | None:
+    """The fewest seeds that detect a mean difference `effect` with POWER (None beyond `most`, or for no effect)."""
+    if not effect or not spread > 0:
+        return None
+    low, high = 2, 2
+    while power(effect, spread, high) < POWER:
+        if high >= most:
+            return None
+        low, high = high, min(2 * high, most)
+    while low < high:
+        middle = (low + high) // 2
+        low, high = (middle + 1, high) if power(effect, spread, middle) < POWER else (low, middle)
+    return high
 
 
 def probability_of_improvement(x, y) -> float:
@@ -160,10 +213,15 @@ def speedup_ci(baseline: pd.DataFrame, method: pd.DataFrame, threshold: float, s
     return bootstrap((both,), ratio, seed)
 
 
-def paired_difference_ci(baseline: pd.Series, method: pd.Series, seed: int = 0) -> tuple[float, float, float, int]:
-    """Mean over the seeds both ran of (method - baseline), its 95% bootstrap interval and the number of pairs."""
+def paired_differences(baseline: pd.Series, method: pd.Series) -> np.ndarray:
+    """(method - baseline) on the seeds both ran."""
     seeds = baseline.index.intersection(method.index)
-    difference = method.loc[seeds].to_numpy(float) - baseline.loc[seeds].to_numpy(float)
+    return method.loc[seeds].to_numpy(float) - baseline.loc[seeds].to_numpy(float)
+
+
+def paired_difference_ci(baseline: pd.Series, method: pd.Series, seed: int = 0) -> tuple[float, float, float, int]:
+    """Mean over the seeds both ran of (method - baseline), its 95% t interval and the number of pairs."""
+    difference = paired_differences(baseline, method)
     if not len(difference):
         return np.nan, np.nan, np.nan, 0
     return (*mean_ci(difference, seed), len(difference))

@@ -135,6 +135,9 @@ def compare(study: Study) -> pd.DataFrame:
             difference = stats.paired_difference_ci(base, values)
             DIFF.fill(row, difference)
             row["pairs"] = difference[3]
+            differences = stats.paired_differences(base, values)
+            row["diff_sd"] = float(differences.std(ddof=1)) if len(differences) > 1 else math.nan
+            row["detectable"] = stats.detectable(row["diff_sd"], len(differences)) if len(differences) >= MIN_SEEDS else math.nan
             P_IMPROVE.fill(row, stats.probability_of_improvement_ci(values, base))
             if study.threshold is not None:
                 SPEEDUP.fill(row, stats.speedup_ci(baseline, table, study.threshold))
@@ -174,19 +177,41 @@ def sentence(row: dict, metric: str) -> str:
     if pairs < MIN_SEEDS:
         mean, base = row["mean"], _get(row, "baseline_mean")
         means = f"{interval(mean, math.nan, math.nan, pairs)} vs {interval(base, math.nan, math.nan, pairs)}"
-        return f"{head}{means} ({interval(diff, math.nan, math.nan, pairs, signed=True)}) {unit}: too few seeds for an interval"
+        return (
+            f"{head}{means} ({interval(diff, math.nan, math.nan, pairs, signed=True)}) {unit}: "
+            "too few seeds for an interval, or to estimate power"
+        )
     if low > 0:
         judgement = f"better than {row['baseline']}"
     elif high < 0:
         judgement = f"worse than {row['baseline']}"
     else:
         judgement = "no detectable difference"
-    text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}"
+    text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}" + power_clause(row, low, high)
     speedup, fast_low, fast_high = _get(row, "speedup"), _get(row, "speedup_low"), _get(row, "speedup_high")
     if np.isfinite(speedup):
         text += f"; {interval(speedup, fast_low, fast_high, pairs)}× as fast to the threshold"
         if not (np.isfinite(fast_low) and np.isfinite(fast_high)):
             text += " (no interval: in some resamples of the seeds one of them never reaches it)"
+    return text
+
+
+def power_clause(row: dict, low: float, high: float) -> str:
+    """What the study could have seen (stats.POWER_METHOD): the smallest difference it detects at its seeds
+    and, where it saw none, the seeds that would detect the difference it measured."""
+    detectable, diff = _get(row, "detectable"), _get(row, "diff")
+    if not np.isfinite(detectable):
+        return "" if _get(row, "diff_sd") == 0 else "; too few seeds to estimate power"
+    digits = stats.decimals((high - low) / 2, diff)
+    text = f"; the study could detect ±{_number(detectable, digits)} ({stats.POWER:.0%} power)"
+    if low <= 0 <= high:
+        needed = stats.seeds_for(diff, _get(row, "diff_sd"))
+        size = _number(abs(diff), digits)
+        text += (
+            f"; about {needed:,} seeds would detect a {size} difference"
+            if needed
+            else "; no number of seeds detects a zero difference"
+        )
     return text
 
 
@@ -200,8 +225,9 @@ def block(study: Study) -> str:
         lines = [f"only {BASELINE} ran: nothing to compare with it"]
     header = f"**Verdict** on {words.env_name(study.env)}, `{study.metric}` (protocol `{study.protocol[:8]}`):"
     how = [
-        "differences are paired by seed (the seeds share their test episodes and starting Q-network); "
-        "intervals are 95% bootstrap intervals over seeds, given from 5 seeds on",
+        "differences are paired by seed (the seeds share their test episodes and starting Q-network); intervals are 95%, "
+        f"given from {MIN_SEEDS} seeds on: means and differences by {stats.MEAN_METHOD}, IQM, P(improvement) and "
+        "speed-ups by a percentile bootstrap over seeds; power by " + stats.POWER_METHOD,
     ]
     if study.threshold is not None:
         digits = stats.decimals(math.nan, study.threshold)
@@ -223,7 +249,8 @@ def markdown_table(study: Study) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     meanings = ". ".join(f"{c.header.format(threshold='').strip()}: {c.legend}" for c in columns)
     legend = (
-        f"\n`{study.metric}` at step {study.step}. {meanings}. [a, b]: 95% bootstrap interval, from {MIN_SEEDS} seeds on. "
+        f"\n`{study.metric}` at step {study.step}. {meanings}. [a, b]: 95% interval (means and differences: t; the rest: "
+        f"percentile bootstrap), from {MIN_SEEDS} seeds on. "
         "paper: the paper's value at its step.\n"
     )
     return "\n".join(lines) + "\n" + legend
