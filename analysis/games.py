@@ -242,7 +242,8 @@ def markdown(games: Games, per_game: pd.DataFrame, aggregate: pd.DataFrame) -> s
     lines += [
         "",
         "Each cell: the mean over seeds [95% t interval]; Δ: the mean paired difference with dqn (same seeds) "
-        f"[95% t interval]; detects: the smallest difference this many seeds detect ({stats.POWER_METHOD}).",
+        f"[95% t interval]; detects: the smallest difference this many seeds detect with {stats.POWER:.0%} power "
+        f"({stats.POWER_METHOD}).",
         "",
         f"### Across games: normalised scores (random policy 0, {games.reference} 1)",
         "",

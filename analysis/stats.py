@@ -47,7 +47,8 @@ def bootstrap(scores: tuple[np.ndarray, ...], statistic, seed: int = 0):
     draws = np.stack([np.asarray(statistic(*(_resample(s, r, rng) for s, r in zip(scores, runs, strict=True))), float)
                       for _ in range(RESAMPLES)])  # fmt: skip
     tail = (1 - CONFIDENCE) / 2 * 100
-    low, high = np.percentile(draws, [tail, 100 - tail], axis=0)
+    with np.errstate(invalid="ignore"):  # a resample that never reaches a threshold is inf; its interval end is NaN
+        low, high = np.percentile(draws, [tail, 100 - tail], axis=0)
     undefined = np.isnan(draws).any(axis=0)
     return _shaped(point, np.where(undefined, np.nan, low), np.where(undefined, np.nan, high))
 
@@ -75,9 +76,7 @@ def iqm(values) -> float:
 
 MEAN_METHOD = "Student's t interval over the seeds (the paired differences for a difference)"
 POWER = 0.8
-POWER_METHOD = (
-    f"{POWER:.0%} power at the 5% level of a two-sided paired t test, from the paired differences' spread (noncentral t)"
-)
+POWER_METHOD = "a two-sided paired t test at the 5% level, from the paired differences' spread (noncentral t)"
 
 
 def mean_ci(values, seed: int = 0) -> tuple[float, float, float]:

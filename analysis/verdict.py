@@ -208,7 +208,7 @@ def power_clause(row: dict, low: float, high: float) -> str:
         needed = stats.seeds_for(diff, _get(row, "diff_sd"))
         size = _number(abs(diff), digits)
         text += (
-            f"; about {needed:,} seeds would detect a {size} difference"
+            f"; about {needed:,} seeds would detect a difference of {size}"
             if needed
             else "; no number of seeds detects a zero difference"
         )
@@ -227,7 +227,7 @@ def block(study: Study) -> str:
     how = [
         "differences are paired by seed (the seeds share their test episodes and starting Q-network); intervals are 95%, "
         f"given from {MIN_SEEDS} seeds on: means and differences by {stats.MEAN_METHOD}, IQM, P(improvement) and "
-        "speed-ups by a percentile bootstrap over seeds; power by " + stats.POWER_METHOD,
+        f"speed-ups by a percentile bootstrap over seeds; {stats.POWER:.0%} power: " + stats.POWER_METHOD,
     ]
     if study.threshold is not None:
         digits = stats.decimals(math.nan, study.threshold)

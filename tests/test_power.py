@@ -60,6 +60,6 @@ def test_a_verdict_says_what_it_could_detect_and_how_many_seeds_would_decide():
             "detectable": stats.detectable(spread, pairs)}  # fmt: skip
     text = verdict.sentence(row, "eval/reward")
     assert "over 10 seeds: no detectable difference; the study could detect ±" in text
-    assert f"(80% power); about {stats.seeds_for(diff, spread):,} seeds would detect a " in text
+    assert f"(80% power); about {stats.seeds_for(diff, spread):,} seeds would detect a difference of " in text
     few = row | {"pairs": 3, "detectable": float("nan")}
     assert verdict.sentence(few, "eval/reward").endswith("too few seeds for an interval, or to estimate power")
