@@ -88,7 +88,7 @@ class SweepParentRun(Callback):
             log.info("adopting MLflow parent run %s of the same sweep (launched before as %s)", run_id,
                      adopted.data.tags.get("sweep_id"))  # fmt: skip
         # Hydra skips on_multirun_end when a job failed; the parent still gets its report and is closed at exit.
-        heartbeat = claim.Heartbeat(client, run_id).__enter__()
+        heartbeat = claim.Heartbeat(client, run_id).start()  # until the parent closes, at exit
         atexit.register(self._close, client, run_id, config.tracking.experiment, sweep_dir / "analysis", self.report, heartbeat)
         log.info("MLflow parent run %s for sweep %s", run_id, sweep_dir)
 
@@ -141,7 +141,7 @@ class SweepParentRun(Callback):
         """The parent's report and status, at exit: a sweep stopped by Ctrl-C or SIGTERM ends KILLED
         with no verdict (its jobs did not all run), its description saying what finished."""
         if heartbeat is not None:
-            heartbeat.__exit__()
+            heartbeat.stop()
         try:
             run = client.get_run(run_id)
         except (MlflowException, OSError) as outage:

@@ -129,13 +129,19 @@ class Heartbeat:
             except (MlflowException, OSError) as error:  # the run itself reports a store that went away
                 log.debug("heartbeat of MLflow run %s not sent: %s", self.run_id, error)
 
-    def __enter__(self) -> "Heartbeat":
+    def start(self) -> "Heartbeat":
         self.thread.start()
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def stop(self) -> None:
         self.stopped.set()
         self.thread.join()
+
+    def __enter__(self) -> "Heartbeat":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
 
 
 def finished_or_claimed(
