@@ -19,6 +19,7 @@ from collections import Counter
 from pathlib import Path
 
 import mlflow
+import numpy as np
 import pandas as pd
 from mlflow.entities import Metric
 
@@ -78,8 +79,11 @@ def baseline_runs(client, experiments: list[str], protocol: str, runs: list) -> 
     return chosen, f"the {BASELINE} baseline comes from outside this study, the experiment's runs of the same protocol ({named})"
 
 
-def study(client, experiments, protocol, runs, notes, metric, at_step, threshold, scope) -> tuple[Study, pd.DataFrame]:
-    """One protocol's comparison and the metric histories behind it (variants as sweep `scope` labels them)."""
+def study(
+    client, experiments, protocol, runs, notes, metric, at_step, threshold, scope, effect: float | None = None
+) -> tuple[Study, pd.DataFrame]:
+    """One protocol's comparison and the metric histories behind it (variants as sweep `scope` labels them);
+    `effect`: the difference whose seeds to detect it the verdict names (default: the one measured)."""
     notes = list(notes)
     data = frames.histories(client, runs, [metric], scope)
     if not verdict.has_baseline(set(data.variant)):
@@ -93,7 +97,7 @@ def study(client, experiments, protocol, runs, notes, metric, at_step, threshold
     envs = {r.data.tags.get("env") for r in runs} - {None}
     step = verdict.table_step(tables, at_step)
     level, how = verdict.threshold_for(tables, step, threshold)
-    found = Study(protocol, envs.pop() if len(envs) == 1 else None, metric, tables, step, level, how, notes=notes)
+    found = Study(protocol, envs.pop() if len(envs) == 1 else None, metric, tables, step, level, how, notes=notes, effect=effect)
     found.results = verdict.compare(found)
     return found, data
 
@@ -133,6 +137,7 @@ def report(
     title: str | None = None,
     parent: str | None = None,
     echo: bool = True,
+    effect: float | None = None,
 ) -> tuple[pd.DataFrame, str]:
     """The verdict, tables and figures of the selected DQN runs in `out` (and, with `parent`, in that
     sweep's parent run), printed if `echo`; the results table and the verdict text."""
@@ -156,7 +161,7 @@ def report(
     studies, histories, files = [], [], []
     for protocol, runs in sorted(groups.items(), key=lambda item: -len(item[1])):
         notes = [n for n in chosen.notes if f"(protocol {protocol[:8]})" in n]
-        found_study, data = study(client, experiments, protocol, runs, notes, metric, at_step, threshold, scope)
+        found_study, data = study(client, experiments, protocol, runs, notes, metric, at_step, threshold, scope, effect)
         studies.append(found_study)
         histories.append(data)
         stem = "" if len(groups) == 1 else f"-{protocol[:8]}"
@@ -188,15 +193,22 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     parser.add_argument("--metric", default=None, help="default: the env's headline metric (its runs' env.headline_metric)")
     parser.add_argument("--at-step", type=int, default=None, help="step of the table (default: the last all variants logged)")
     parser.add_argument("--threshold", type=float, default=None, help="default: 90%% of the best variant's mean at that step")
+    parser.add_argument(
+        "--effect", type=float, default=None,
+        help="a difference in the metric: the verdict names the seeds that would detect it (default: the one measured)",
+    )  # fmt: skip
     parser.add_argument("--title", default=None)
     parser.add_argument("--out", required=True, help="folder for the figures and tables")
     parser.add_argument("--tracking-uri", default=None)
     args = parser.parse_args(argv)
+    if args.effect is not None and not (np.isfinite(args.effect) and args.effect > 0):
+        parser.exit(2, f"error: --effect {args.effect}: it must be a positive difference in the metric, e.g. --effect 10\n")
     client = mlflow.MlflowClient(default_uri(args.tracking_uri))
     selection = {"sweep_id": args.sweep_id, "parent": args.parent, "filter_string": args.filter, "protocol": args.protocol}
     results, _ = report(
-        client, args.experiment, Path(args.out), selection, args.metric, args.at_step, args.threshold, args.title, args.parent
-    )
+        client, args.experiment, Path(args.out), selection, args.metric, args.at_step, args.threshold, args.title, args.parent,
+        effect=args.effect,
+    )  # fmt: skip
     return results
 
 

@@ -91,6 +91,7 @@ class Study:
     threshold_how: str
     results: pd.DataFrame = field(default_factory=pd.DataFrame)
     notes: list[str] = field(default_factory=list)  # replicates dropped, where the baseline came from
+    effect: float | None = None  # the difference whose seeds to detect it the verdict names (None: the measured one)
 
 
 def table_step(tables: dict[str, pd.DataFrame], at_step: int | None) -> int:
@@ -138,6 +139,7 @@ def compare(study: Study) -> pd.DataFrame:
             differences = stats.paired_differences(base, values)
             row["diff_sd"] = float(differences.std(ddof=1)) if len(differences) > 1 else math.nan
             row["detectable"] = stats.detectable(row["diff_sd"], len(differences)) if len(differences) >= MIN_SEEDS else math.nan
+            row["effect"] = study.effect
             P_IMPROVE.fill(row, stats.probability_of_improvement_ci(values, base))
             if study.threshold is not None:
                 SPEEDUP.fill(row, stats.speedup_ci(baseline, table, study.threshold))
@@ -204,9 +206,11 @@ def power_clause(row: dict, low: float, high: float) -> str:
         return "" if _get(row, "diff_sd") == 0 else "; too few seeds to estimate power"
     digits = stats.decimals((high - low) / 2, diff)
     text = f"; the study could detect ±{_number(detectable, digits)} ({stats.POWER:.0%} power)"
-    if low <= 0 <= high:
-        needed = stats.seeds_for(diff, _get(row, "diff_sd"))
-        size = _number(abs(diff), digits)
+    effect = _get(row, "effect")
+    if low <= 0 <= high or np.isfinite(effect):  # what would decide it: the measured difference, or the one named
+        wanted = effect if np.isfinite(effect) else diff
+        needed = stats.seeds_for(wanted, _get(row, "diff_sd"))
+        size = _number(abs(wanted), digits)
         text += (
             f"; about {needed:,} seeds would detect a difference of {size}"
             if needed

@@ -63,3 +63,19 @@ def test_a_verdict_says_what_it_could_detect_and_how_many_seeds_would_decide():
     assert f"(80% power); about {stats.seeds_for(diff, spread):,} seeds would detect a difference of " in text
     few = row | {"pairs": 3, "detectable": float("nan")}
     assert verdict.sentence(few, "eval/reward").endswith("too few seeds for an interval, or to estimate power")
+
+
+def test_a_named_effect_replaces_the_measured_one_and_a_zero_effect_is_one_error_line(capsys):
+    from analysis import report
+
+    base = pd.Series([10.0, 12.0, 9.0, 14.0, 11.0, 13.0])
+    method = base + pd.Series([1.0, -2.0, 3.0, 0.5, -1.0, 2.0])
+    diff, low, high, pairs = stats.paired_difference_ci(base, method)
+    spread = float(stats.paired_differences(base, method).std(ddof=1))
+    row = {"variant": "daqn-all", "baseline": "dqn", "step": 100, "mean": method.mean(), "baseline_mean": base.mean(),
+           "diff": diff, "diff_low": low, "diff_high": high, "pairs": pairs, "diff_sd": spread,
+           "detectable": stats.detectable(spread, pairs), "effect": 4.0}  # fmt: skip
+    assert f"about {stats.seeds_for(4.0, spread):,} seeds would detect a difference of 4" in verdict.sentence(row, "eval/reward")
+    with pytest.raises(SystemExit) as refused:
+        report.main(["--experiment", "x", "--out", "unused", "--effect", "0"])
+    assert refused.value.code == 2 and capsys.readouterr().err.startswith("error: --effect 0.0: it must be a positive")
