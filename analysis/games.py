@@ -120,7 +120,8 @@ def measured(runs: list, measure: str, headline: str) -> str:
     lacking = sorted(r.info.run_id for r in runs if metric not in r.data.metrics)
     if lacking:
         raise SystemExit(
-            f"--measure {measure} reads {metric}, which {len(lacking)} run(s) did not log (they predate it): "
+            f"--measure {measure} reads {metric}, which {len(lacking)} run(s) did not log (runs from before it was logged, "
+            f"or runs that ended no training episode): "
             f"{', '.join(lacking[:5])}{' …' if len(lacking) > 5 else ''}; run them again with resume=false to log it, "
             "or use --measure greedy"
         )
