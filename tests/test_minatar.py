@@ -211,20 +211,12 @@ def test_a_game_whose_reference_does_not_beat_random_is_left_out_of_the_aggregat
 
 def test_minatar_sweep_reports_each_game_and_the_table_across_games_on_its_parent(store, tmp_path):
     experiment = f"test-games-{uuid.uuid4().hex[:8]}"
+    # episodes of at most 15 steps: the 40 training steps end some, so the training measure has points
     out = run_cli(
-        "sweeps=minatar_small",
-        "-m",
-        "env.game=breakout,freeway",
-        "seed=0,1",
-        "arm=dqn,daqn_all",
-        *TINY,
-        *TINY_ENV["minatar"],
-        "env.max_episode_steps=15",
-        "env.corpus_samples=200",
-        f"tracking.uri={store}",
-        f"tracking.experiment={experiment}",
-        f"hydra.sweep.dir={tmp_path}",
-    )  # fmt: skip  (episodes of at most 15 steps: 40 training steps end some, for the training measure)
+        "sweeps=minatar_small", "-m", "env.game=breakout,freeway", "seed=0,1", "arm=dqn,daqn_all", *TINY,
+        *TINY_ENV["minatar"], "env.max_episode_steps=15", "env.corpus_samples=200", f"tracking.uri={store}",
+        f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}",
+    )  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     client = mlflow.MlflowClient(store)
     runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
