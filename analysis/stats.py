@@ -36,12 +36,12 @@ def bootstrap(scores: tuple[np.ndarray, ...], statistic, seed: int = 0):
 
     Each array of `scores` is one method's (runs, tasks, ...) scores; a task with fewer runs than the
     others is padded with NaN rows at the end. Each resample draws every array's runs with
-    replacement within each task, each array on its own. With fewer than two runs of a task, there is
-    no interval: low and high are the point. A statistic undefined on some resample (NaN: a threshold
-    one resample never reaches in a ratio) has no interval (NaN)."""
+    replacement within each task, each array on its own (a task with one run adds no spread). With no
+    task of two runs or more, there is no interval: low and high are the point. A statistic undefined
+    on some resample (NaN: a threshold one resample never reaches in a ratio) has no interval (NaN)."""
     point = np.asarray(statistic(*scores), float)
     runs = [(~np.isnan(s.reshape(*s.shape[:2], -1)[:, :, 0].astype(float))).sum(axis=0) for s in scores]
-    if min(int(r.min()) for r in runs) < 2:
+    if any(int(r.max()) < 2 for r in runs):  # no task of some method has two runs to draw from
         return _shaped(point, point, point)
     rng = np.random.default_rng(seed)
     draws = np.stack([np.asarray(statistic(*(_resample(s, r, rng) for s, r in zip(scores, runs, strict=True))), float)

@@ -263,3 +263,6 @@ def test_the_bootstrap_resamples_runs_within_each_task_keeps_pairs_together_and_
     apart = stats.bootstrap((x[:, None], x[:, None] + 1.0), lambda a, b: np.mean(b) - np.mean(a))
     assert apart[2] - apart[1] > 0.5  # drawn apart, the same difference is uncertain
     assert stats.bootstrap((x[:1, None],), np.nanmean) == (x[0], x[0], x[0])  # one run: no interval
+    ragged = np.stack([x, np.r_[x[:1], [np.nan] * 7]], axis=1)  # a second task with one run so far
+    _, low, high = stats.bootstrap((ragged,), lambda r: np.nanmean(r[:, 0]))
+    assert low < high  # the task with runs to draw from still gives the interval its spread
