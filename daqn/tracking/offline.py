@@ -80,8 +80,8 @@ class Journal:
         return values
 
     def check(self) -> None:
-        """Refuse (DamagedJournal) a journal with a link anywhere in it, or a damaged record, params, tags
-        or metrics: before anything is sent."""
+        """Refuse (DamagedJournal) a journal with a link anywhere in it or a damaged record. Its params,
+        tags and metrics are refused as they are read, which the upload does before sending anything."""
         links = sorted(str(p.relative_to(self.folder)) for p in self.folder.rglob("*") if p.is_symlink())
         if links:
             raise DamagedJournal(f"{self.folder} holds links ({', '.join(links[:5])}), which a journal never writes")
@@ -92,7 +92,6 @@ class Journal:
         texts = isinstance(record, dict) and all(isinstance(record.get(key), str) for key in ("run_id", "tracking_uri"))
         if not texts or record.get("status") not in STATUSES:
             raise DamagedJournal(f"{self.folder / RUN_FILE} is not a journal's record (run_id, tracking_uri, status)")
-        self.params(), self.tags(), self.metrics()
 
     def checkpoint_vouched(self) -> bool:
         """Whether the kept checkpoint matches its kept manifest (a crash between the two copies, or a
@@ -158,6 +157,8 @@ class Journal:
         lines = path.read_text().splitlines()
         points = []
         for number, line in enumerate(lines, 1):
+            if not line.strip():
+                continue
             try:
                 point = json.loads(line)
                 points.append(Metric(str(point["key"]), float(point["value"]), int(point["timestamp"]), int(point["step"])))
