@@ -14,6 +14,8 @@ opening, to that sweep's parent run. A sweep does this itself when it ends.
 """
 
 import argparse
+import json
+import logging
 import time
 from collections import Counter
 from pathlib import Path
@@ -25,10 +27,14 @@ from mlflow.entities import Metric
 
 from analysis import figures, stats, verdict
 from analysis import frame as frames
+from analysis.sequential import Design, Sequential
 from analysis.verdict import BASELINE, Study
+from daqn.study import plan
 from daqn.study.naming import METHOD_KEYS, METHOD_SECTIONS, VERDICT_END
 from daqn.tracking import ui
 from daqn.tracking.store import tracking_uri as default_uri
+
+log = logging.getLogger(__name__)
 
 DEFAULT_METRIC = "eval/reward"  # for runs that predate the logged env.headline_metric
 # Params that say what a method is, not which protocol it ran: left out when protocols are told apart.
@@ -80,7 +86,7 @@ def baseline_runs(client, experiments: list[str], protocol: str, runs: list) -> 
 
 
 def study(
-    client, experiments, protocol, runs, notes, metric, at_step, threshold, scope, effect: float | None = None
+    client, experiments, protocol, runs, notes, metric, at_step, threshold, scope, effect=None, sequential=None
 ) -> tuple[Study, pd.DataFrame]:
     """One protocol's comparison and the metric histories behind it (variants as sweep `scope` labels them);
     `effect`: the difference whose seeds to detect it the verdict names (default: the one measured)."""
@@ -97,7 +103,8 @@ def study(
     envs = {r.data.tags.get("env") for r in runs} - {None}
     step = verdict.table_step(tables, at_step)
     level, how = verdict.threshold_for(tables, step, threshold)
-    found = Study(protocol, envs.pop() if len(envs) == 1 else None, metric, tables, step, level, how, notes=notes, effect=effect)
+    found = Study(protocol, envs.pop() if len(envs) == 1 else None, metric, tables, step, level, how, notes=notes, effect=effect,
+                  sequential=sequential)  # fmt: skip
     found.results = verdict.compare(found)
     return found, data
 
@@ -121,26 +128,57 @@ def write_to_parent(client: mlflow.MlflowClient, parent: str, studies: list[Stud
 
 def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out: Path) -> str:
     """A sweep's own report when it ends (conf/config.yaml gives it to daqn.study.sweep_run.SweepParentRun):
-    the verdict on its member runs, written to `out` and its parent run; the verdict's text."""
-    _, text = report(client, [experiment], out, {"parent": parent}, parent=parent, echo=False)
+    the verdict on its member runs, written to `out` and its parent run; the verdict's text. The effect a
+    sweep names (analysis.effect) and a sequential study's looks come from its parent's tags."""
+    tags = client.get_run(parent).data.tags
+    effect = float(tags[plan.EFFECT_TAG]) if plan.EFFECT_TAG in tags else None
+    _, text = report(client, [experiment], out, {"parent": parent}, parent=parent, echo=False, effect=effect,
+                     sequential=sequential_of(tags))  # fmt: skip
     return text
 
 
-def report(
+def sequential_of(tags: dict) -> Sequential | None:
+    """The sequential study a sweep's parent run records (None: a plain sweep)."""
+    if plan.SEQUENTIAL_TAG not in tags:
+        return None
+    found = json.loads(tags[plan.SEQUENTIAL_TAG])
+    return Sequential(Design.from_tag(found["design"]), found["looks"], found.get("stopped"))
+
+
+def sweep_look(client: mlflow.MlflowClient, parent: str, experiment: str, design: dict, seeds: int) -> bool:
+    """One look of a sequential study (the sweeper's `look`, after each batch): every variant's repeated
+    interval against the baseline over the `seeds` run so far, the look recorded on the parent run;
+    whether every variant is decided (a difference, or equivalence within the margin) or the budget spent."""
+    tags = client.get_run(parent).data.tags
+    earlier = sequential_of(tags)
+    looks = [n for n in (earlier.looks if earlier else []) if n < seeds] + [seeds]
+    sequential = Sequential(Design.from_tag(design), looks)
+    studies = collect(client, [experiment], {"parent": parent}, parent=parent, sequential=sequential)[0]
+    rows = [r for s in studies for r in s.results.to_dict("records") if isinstance(r.get("baseline"), str)]
+    decisions = [r["decision"] if isinstance(r.get("decision"), str) else None for r in rows]
+    for r, decision in zip(rows, decisions, strict=True):
+        log.info("look %d (%d seeds): %s vs %s: %s", len(looks), seeds, r["variant"], r["baseline"], decision or "undecided")
+    decided = bool(rows) and all(decisions)
+    stopped = "decided" if decided else "budget" if seeds >= design["max_seeds"] else None
+    record = {"design": design, "looks": looks, "stopped": stopped}
+    client.set_tag(parent, plan.SEQUENTIAL_TAG, json.dumps(record))
+    log.info("sequential study: %s", Sequential(sequential.design, looks, stopped).sentence())
+    return decided
+
+
+def collect(
     client: mlflow.MlflowClient,
     experiments: list[str],
-    out: Path,
     selection: dict,
     metric: str | None = None,
     at_step: int | None = None,
     threshold: float | None = None,
-    title: str | None = None,
     parent: str | None = None,
-    echo: bool = True,
     effect: float | None = None,
-) -> tuple[pd.DataFrame, str]:
-    """The verdict, tables and figures of the selected DQN runs in `out` (and, with `parent`, in that
-    sweep's parent run), printed if `echo`; the results table and the verdict text."""
+    sequential: Sequential | None = None,
+) -> tuple[list[Study], list[pd.DataFrame], dict[str, list]]:
+    """The selected DQN runs' comparison, one Study per protocol, with the histories behind each and the
+    runs of each protocol."""
     found = frames.search(client, experiments, **selection)
     if not found:
         raise SystemExit("no DQN runs match the selection")
@@ -157,14 +195,38 @@ def report(
             "choose one with --protocol"
         )
     metric = metric or headline(chosen.runs)
-    out.mkdir(parents=True, exist_ok=True)
-    studies, histories, files = [], [], []
+    studies, histories = [], []
     for protocol, runs in sorted(groups.items(), key=lambda item: -len(item[1])):
         notes = [n for n in chosen.notes if f"(protocol {protocol[:8]})" in n]
-        found_study, data = study(client, experiments, protocol, runs, notes, metric, at_step, threshold, scope, effect)
+        found_study, data = study(
+            client, experiments, protocol, runs, notes, metric, at_step, threshold, scope, effect, sequential
+        )
         studies.append(found_study)
         histories.append(data)
-        stem = "" if len(groups) == 1 else f"-{protocol[:8]}"
+    return studies, histories, groups
+
+
+def report(
+    client: mlflow.MlflowClient,
+    experiments: list[str],
+    out: Path,
+    selection: dict,
+    metric: str | None = None,
+    at_step: int | None = None,
+    threshold: float | None = None,
+    title: str | None = None,
+    parent: str | None = None,
+    echo: bool = True,
+    effect: float | None = None,
+    sequential: Sequential | None = None,
+) -> tuple[pd.DataFrame, str]:
+    """The verdict, tables and figures of the selected DQN runs in `out` (and, with `parent`, in that
+    sweep's parent run), printed if `echo`; the results table and the verdict text."""
+    studies, histories, groups = collect(client, experiments, selection, metric, at_step, threshold, parent, effect, sequential)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for found_study in studies:
+        stem = "" if len(groups) == 1 else f"-{found_study.protocol[:8]}"
         files += figures.curves(found_study, out, f"curves{stem}", title)
         files += figures.aggregates(found_study, out, f"aggregates{stem}")
     several = f"_{len(groups)} protocols, each compared on its own: {protocols_line(groups)}_\n\n" if len(groups) > 1 else ""

@@ -14,6 +14,7 @@ import pandas as pd
 
 from analysis import stats, words
 from analysis.paper import REPORTED
+from analysis.sequential import Sequential
 
 BASELINE = "dqn"
 MIN_SEEDS = 5
@@ -92,6 +93,7 @@ class Study:
     results: pd.DataFrame = field(default_factory=pd.DataFrame)
     notes: list[str] = field(default_factory=list)  # replicates dropped, where the baseline came from
     effect: float | None = None  # the difference whose seeds to detect it the verdict names (None: the measured one)
+    sequential: Sequential | None = None  # a sequential study's design and looks: its differences' repeated intervals
 
 
 def table_step(tables: dict[str, pd.DataFrame], at_step: int | None) -> int:
@@ -133,10 +135,16 @@ def compare(study: Study) -> pd.DataFrame:
             row["baseline"] = against
             _, base = stats.value_at(baseline, study.step)
             row["baseline_mean"] = base.loc[base.index.intersection(values.index)].mean()
-            difference = stats.paired_difference_ci(base, values)
-            DIFF.fill(row, difference)
-            row["pairs"] = difference[3]
             differences = stats.paired_differences(base, values)
+            if study.sequential is not None:  # the repeated interval: 95% over all its looks together
+                design = study.sequential.design
+                DIFF.fill(row, design.interval(differences, study.sequential.looks))
+                decided = len(differences) >= MIN_SEEDS  # below that the verdict gives no interval
+                row["decision"] = design.decision(row["diff_low"], row["diff_high"]) if decided else None
+                row["sequential"], row["margin"] = design.name(len(study.sequential.looks)), design.margin
+            else:
+                DIFF.fill(row, stats.paired_difference_ci(base, values))
+            row["pairs"] = len(differences)
             row["diff_sd"] = float(differences.std(ddof=1)) if len(differences) > 1 else math.nan
             row["detectable"] = stats.detectable(row["diff_sd"], len(differences)) if len(differences) >= MIN_SEEDS else math.nan
             row["effect"] = study.effect
@@ -187,8 +195,12 @@ def sentence(row: dict, metric: str) -> str:
         judgement = f"better than {row['baseline']}"
     elif high < 0:
         judgement = f"worse than {row['baseline']}"
+    elif row.get("decision") == "equivalent" and isinstance(row.get("margin"), float):
+        judgement = f"equivalent to {row['baseline']} within ±{row['margin']:g}"
     else:
         judgement = "no detectable difference"
+    if isinstance(row.get("sequential"), str):
+        judgement += f" ({row['sequential']})"
     text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}" + power_clause(row, low, high)
     speedup, fast_low, fast_high = _get(row, "speedup"), _get(row, "speedup_low"), _get(row, "speedup_high")
     if np.isfinite(speedup):
@@ -233,6 +245,10 @@ def block(study: Study) -> str:
         f"given from {MIN_SEEDS} seeds on: means and differences by {stats.MEAN_METHOD}, IQM, P(improvement) and "
         f"speed-ups by a percentile bootstrap over seeds; {stats.POWER:.0%} power: " + stats.POWER_METHOD,
     ]
+    if study.sequential is not None:
+        how.insert(0, f"a sequential study: {study.sequential.sentence()}; its differences' intervals are repeated confidence "
+                   "intervals at each look's nominal level (Jennison & Turnbull), 95% over all its looks together, "
+                   "whenever it stopped")  # fmt: skip
     if study.threshold is not None:
         digits = stats.decimals(math.nan, study.threshold)
         how.append(f"threshold {_number(study.threshold, digits)} ({study.threshold_how}); steps to it: {stats.STEPS_TO_METHOD}")

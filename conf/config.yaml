@@ -5,6 +5,7 @@ defaults:
   - _self_
   - experiment
   - override hydra/launcher: joblib   # a sweep's jobs in parallel here; ray, submitit_local, submitit_slurm elsewhere
+  - override hydra/sweeper: study     # Hydra's basic sweeper, sequential with study.until=decided (conf/hydra/sweeper)
 
 # What each job of a sweep asks of its launcher (daqn/cli.py LAUNCH maps these onto each plug-in's own fields);
 # sweeps set them, the command line overrides them. Not part of a run's identity (resume).
@@ -16,6 +17,19 @@ launch:
   mem_gb: 8                    # memory per job (ray, submitit)
   timeout_min: 720             # submitit: wall-clock limit per job; a job that hits it is requeued and resumes
   sweep: ${daqn_sweep_token:}  # drawn once per sweep, the same in all its jobs: how they find its parent run
+
+# How a sweep grows into a study (daqn/study/plan.py). Not part of a run's identity.
+study:
+  extend: null                 # a finished sweep's parent run id: this sweep's jobs join that study (more seeds, same protocol)
+  until: null                  # decided: seeds in batches of `batch` until every variant is decided, at most `max_seeds`
+  batch: 5
+  max_seeds: 40
+  spending: obrien_fleming     # how a sequential study spends its 5% error over its looks: obrien_fleming | pocock
+
+# How a sweep's verdict is read (analysis/verdict.py). Not part of a run's identity, nor of a sweep's.
+analysis:
+  effect: null                 # a difference in the metric: the verdict names the seeds that would detect it (null: the measured one)
+  margin: null                 # methods within +-margin count as equivalent (a sequential study stops on it; null: never)
 
 hydra:
   searchpath:

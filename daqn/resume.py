@@ -38,7 +38,7 @@ CHECKPOINT, MANIFEST = manifest.CHECKPOINT, manifest.MANIFEST
 
 # Config sections that say how a run is launched and recorded, not what it computes.
 # compile_optimizer, like threads, changes no more than the rounding of the same arithmetic.
-NOT_IDENTITY = ("tracking", "launch", "threads", "resume", "replay_storage", "compile_optimizer")
+NOT_IDENTITY = ("tracking", "launch", "study", "analysis", "threads", "resume", "replay_storage", "compile_optimizer")
 
 
 def identity(cfg: DictConfig, data: dict) -> dict:

@@ -34,6 +34,8 @@ def imported_by(path: Path) -> set[str]:
         ("daqn/dqn", ("daqn.tracking", "daqn.envs", "daqn.study", "daqn.pipeline")),
         ("daqn/data", ("daqn.tracking", "daqn.nets", "daqn.envs", "daqn.study")),
         ("daqn/study", ("daqn.nets", "daqn.envs", "daqn.dqn", "daqn.pipeline", "analysis")),
+        # the sweeper runs a study's batches; what a look concludes is the analysis's, given to it by its config
+        ("hydra_plugins", ("daqn.nets", "daqn.envs", "daqn.dqn", "daqn.pipeline", "daqn.policy", "analysis")),
         # the trainer (daqn.pretraining) calls an objective, never the reverse
         ("daqn/objectives", ("daqn.tracking", "daqn.study", "daqn.envs", "daqn.dqn", "daqn.pipeline", "daqn.pretraining")),
         # the analysis reads MLflow: no env, command, training or data code, so a stored param never picks code

@@ -106,6 +106,7 @@ def sweep_overrides(config: DictConfig, swept_only: bool = True) -> dict[str, st
     key -> values as written: comma lists, ranges and choices, on the command line or in
     `hydra.sweeper.params`."""
     params = config.hydra.sweeper.get("params") or {}
-    overrides = list(config.hydra.overrides.task) + [f"{k}={v}" for k, v in params.items()]
+    # the sweep file's params first: a command-line override of the same key wins, as in Hydra's sweeper
+    overrides = [f"{k}={v}" for k, v in params.items()] + list(config.hydra.overrides.task)
     parsed = OverridesParser.create().parse_overrides(overrides)
     return {o.key_or_group: str(o.input_line).partition("=")[2] for o in parsed if o.is_sweep_override() or not swept_only}

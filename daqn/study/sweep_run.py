@@ -12,7 +12,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import mlflow
 from hydra.core.hydra_config import HydraConfig
@@ -24,7 +24,8 @@ from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
 from omegaconf import DictConfig
 
 from daqn import signals
-from daqn.study import naming, record
+from daqn.errors import ConfigError
+from daqn.study import naming, plan, record
 from daqn.study.naming import VERDICT_END
 from daqn.tracking import claim, provenance, sweep, ui
 from daqn.tracking.store import Store, StoreFault
@@ -45,6 +46,10 @@ class SweepParentRun(Callback):
         self.report = report
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        try:  # before anything is stored; Hydra turns a callback's error into a warning: one line and the exit here
+            checked = study_tags(config)
+        except ConfigError as error:
+            refuse(error)
         sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
         opened = Store.open(config.tracking)
@@ -62,8 +67,17 @@ class SweepParentRun(Callback):
         given = naming.sweep_overrides(config, swept_only=False)
         tags["sweep_key"] = sweep.sweep_key(given)
         tags |= claim.claimant() | claim.beat_now()
-        adopted = sweep.adoptable(client, experiment_id, tags["sweep_key"])
-        if adopted is not None and claim.alive(adopted):  # Hydra turns a callback's error into a warning: exit here
+        tags |= checked
+        try:
+            extended = extension(client, config.study.extend, given) if config.study.extend else None
+        except ConfigError as error:
+            refuse(error)
+        if extended is not None:  # another sweep's study grows: it keeps its identity, and says how it grew
+            tags.pop("sweep_key")
+            grown = f"- **grown** {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: `{overrides}`\n"
+            tags[ui.DESCRIPTION] = extended.data.tags.get(ui.DESCRIPTION, "").rstrip("\n") + "\n" + grown
+        adopted = extended or sweep.adoptable(client, experiment_id, tags["sweep_key"])
+        if adopted is not None and claim.alive(adopted):
             print(
                 f"error: the same sweep is running in process {claim.holder(adopted)} (MLflow parent run "
                 f"{adopted.info.run_id}, launched as {adopted.data.tags.get('sweep_id')}): let it finish, or stop it and "
@@ -172,6 +186,47 @@ class SweepParentRun(Callback):
                 client.set_tag(run_id, "report_error", f"{type(error).__name__}: {error}"[:5000])
         failed = any(k.startswith("failed_job.") for k in run.data.tags)
         client.set_terminated(run_id, "FAILED" if failed else "FINISHED")
+
+
+def refuse(error: ConfigError) -> NoReturn:
+    print(f"error: {error}", file=sys.stderr, flush=True)
+    raise SystemExit(2) from None
+
+
+def study_tags(config: DictConfig) -> dict[str, str]:
+    """What the sweep's report reads from its parent run: the effect its verdict names and a sequential
+    study's design (its looks follow, one per batch); each value checked (ConfigError)."""
+    tags = {}
+    effect = plan.effect(config)
+    if effect is not None:
+        tags[plan.EFFECT_TAG] = repr(effect)
+    design = plan.sequential_design(config)
+    if design is not None:
+        tags[plan.SEQUENTIAL_TAG] = json.dumps({"design": design, "looks": [], "stopped": None})
+    return tags
+
+
+# What may differ between a study and the sweep that extends it: its seeds, and how either is launched or read.
+EXTENSIBLE = ("seed", "hydra.", "hydra/", "launch.", "study.", "analysis.")
+
+
+def extension(client: mlflow.MlflowClient, parent_id: str, given: dict[str, str]) -> StoredRun:
+    """The sweep parent run `parent_id` that this sweep (given `given`) extends with more seeds; a
+    ConfigError when it is no sweep's parent or ran another protocol (naming the setting that differs)."""
+    try:
+        parent = client.get_run(parent_id)
+    except MlflowException:
+        raise ConfigError(f"study.extend={parent_id}: no such MLflow run in this store") from None
+    if parent.data.tags.get("stage") != "sweep":
+        raise ConfigError(f"study.extend={parent_id}: that run is a {parent.data.tags.get('stage', 'non-sweep')} run, "
+                          "not a sweep's parent (its run name starts with sweep-)")  # fmt: skip
+    kept = {k: v[:MAX_PARAM_VAL_LENGTH] for k, v in given.items() if not k.startswith(EXTENSIBLE)}
+    theirs = {k: v for k, v in parent.data.params.items() if not k.startswith(EXTENSIBLE)}
+    differing = sorted(k for k in kept.keys() | theirs.keys() if kept.get(k) != theirs.get(k))
+    if differing:
+        shown = "; ".join(f"{k}: {kept.get(k, 'unset')} here, {theirs.get(k, 'unset')} in the study" for k in differing)
+        raise ConfigError(f"study.extend={parent_id} ran another protocol, and only seeds may be added to it: {shown}")
+    return parent
 
 
 def _close_interrupted(client: mlflow.MlflowClient, parent: StoredRun, stop: str, wait_seconds: float = 15.0) -> None:

@@ -56,6 +56,11 @@ def _parent_run(uri: str, token: str) -> tuple[str | None, list[str]]:
     return found[0].info.run_id, json.loads(found[0].data.tags.get("swept_keys", "[]"))
 
 
+def parent_run(uri: str, token: str) -> str | None:
+    """The run id of the parent of the sweep whose token is `token`, or None."""
+    return _parent_run(uri, token)[0]
+
+
 def forget_parent_runs() -> None:
     """Look the parent runs up again (a sweep adopted its earlier parent)."""
     _parent_run.cache_clear()
@@ -89,8 +94,9 @@ def enroll(store: Store, job: JobContext, run_id: str, how: str, variant: str) -
 
 
 def sweep_key(given: dict[str, str]) -> str:
-    """A sweep's identity: what it was given, less how it is launched (hydra.*, launch.*)."""
-    study = {k: v for k, v in given.items() if not k.startswith(("hydra.", "hydra/", "launch."))}
+    """A sweep's identity: what it was given, less how it is launched (hydra.*, launch.*) and how its
+    verdict is read (analysis.*: the same sweep again with another effect redraws its verdict)."""
+    study = {k: v for k, v in given.items() if not k.startswith(("hydra.", "hydra/", "launch.", "analysis."))}
     return json_digest(study)
 
 

@@ -1,0 +1,69 @@
+"""What a study's sweep will run, checked before anything runs: a sequential study's design
+(`study.until`, `study.batch`, `study.max_seeds`, `study.spending`, `analysis.margin`) and its looks.
+
+Both the sweep's parent run (which records the design) and the sweeper (which runs it batch by
+batch) read it from here.
+"""
+
+import math
+
+from omegaconf import DictConfig
+
+from daqn.errors import ConfigError
+
+UNTIL = ("decided",)
+# Tags on a sweep's parent run that its report reads (analysis/report.py)
+SEQUENTIAL_TAG = "sequential"  # JSON: the design below, the seed counts of its looks so far, and why it stopped
+EFFECT_TAG = "analysis.effect"
+SPENDING = ("obrien_fleming", "pocock")  # analysis.sequential.SPENDING: the boundaries it computes
+ALPHA = 0.05
+
+
+def sequential_design(config: DictConfig) -> dict | None:
+    """The sequential design `config` asks for (None: a plain sweep of every job), checked; each bad value
+    is a ConfigError naming it and what is valid."""
+    study = config.study
+    if study.until is None:
+        return None
+    if study.until not in UNTIL:
+        raise ConfigError(f"study.until={study.until}; valid: {', '.join(UNTIL)} (or null: every job of the sweep)")
+    if any(o.partition("=")[0].lstrip("+~") == "seed" for o in config.hydra.overrides.task):
+        raise ConfigError(
+            f"study.until={study.until} draws the seeds itself, 0 to study.max_seeds - 1 in batches of study.batch: "
+            "drop the seed=... override"
+        )
+    batch, most, margin = int(study.batch), int(study.max_seeds), config.analysis.margin
+    if batch < 2:
+        raise ConfigError(f"study.batch={batch}: a look needs at least 2 seeds")
+    if most < batch:
+        raise ConfigError(f"study.max_seeds={most} is below the first batch (study.batch={batch})")
+    if study.spending not in SPENDING:
+        raise ConfigError(f"study.spending={study.spending}; valid: {', '.join(SPENDING)}")
+    if margin is not None and not (math.isfinite(float(margin)) and float(margin) > 0):
+        raise ConfigError(f"analysis.margin={margin}: it must be a positive difference in the metric, e.g. analysis.margin=10")
+    return {"batch": batch, "max_seeds": most, "spending": str(study.spending),
+            "margin": None if margin is None else float(margin), "alpha": ALPHA}  # fmt: skip
+
+
+def effect(config: DictConfig) -> float | None:
+    """`analysis.effect` as a positive difference in the metric (None: the verdict uses the measured one)."""
+    value = config.analysis.effect
+    if value is None:
+        return None
+    if isinstance(value, str) and value.strip().lower().endswith("x"):
+        raise ConfigError(
+            f"analysis.effect={value}: a speed-up effect has no per-seed spread to size a study with (a speed-up compares "
+            "mean curves); give a difference in the metric, e.g. analysis.effect=10"
+        )
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (math.isfinite(number) and number > 0):
+        raise ConfigError(f"analysis.effect={value}: it must be a positive difference in the metric, e.g. analysis.effect=10")
+    return number
+
+
+def looks(design: dict) -> list[int]:
+    """The seed counts after which a sequential study looks: every batch, and its budget."""
+    return sorted({*range(design["batch"], design["max_seeds"] + 1, design["batch"]), design["max_seeds"]})

@@ -1,0 +1,1 @@
+"""DAQN's Hydra sweeper (study_sweeper.StudySweeper)."""

@@ -1,0 +1,63 @@
+"""The sweeper of every `python run.py -m`: Hydra's basic sweeper, and with `study.until=decided` a
+sequential one that runs the study's seeds in batches and stops when every variant is decided.
+
+It lives under `hydra_plugins` because Hydra instantiates sweepers from there only. Each batch goes
+through the configured launcher (joblib, Ray, Slurm) like any other sweep's jobs; after each,
+`look` (the analysis's `report.sweep_look`, given in conf/hydra/sweeper/study.yaml, so the study
+never imports the analysis) reads the finished runs from MLflow, records the look on the sweep's
+parent run and says whether every variant is decided.
+"""
+
+import logging
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import mlflow
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.utils import JobReturn
+
+from daqn.errors import ConfigError
+from daqn.study import plan
+from daqn.tracking import sweep
+from daqn.tracking.store import Store
+
+log = logging.getLogger(__name__)
+
+# look(client, parent run id, experiment, design, seeds so far) -> whether every variant is decided
+Look = Callable[[mlflow.MlflowClient, str, str, dict, int], bool]
+
+
+class StudySweeper(BasicSweeper):
+    def __init__(self, max_batch_size: int | None = None, params: dict[str, str] | None = None, look: Look | None = None):
+        super().__init__(max_batch_size, params)
+        self.look = look
+
+    def sweep(self, arguments: list[str]) -> Any:
+        assert self.config is not None
+        design = plan.sequential_design(self.config)
+        return super().sweep(arguments) if design is None else self._sequential(design, arguments)
+
+    def _sequential(self, design: dict, arguments: list[str]) -> list[Sequence[JobReturn]]:
+        assert self.config is not None and self.launcher is not None and self.hydra_context is not None and self.look
+        parser = OverridesParser.create(config_loader=self.hydra_context.config_loader)
+        given = [f"{k}={v}" for k, v in self.params.items() if k != "seed"] + list(arguments)
+        others = self.split_arguments(parser.parse_overrides(given), None)[0]
+        opened = Store.open(self.config.tracking)
+        parent = sweep.parent_run(opened.uri, self.config.launch.sweep)
+        if parent is None:
+            raise ConfigError("a sequential study records its looks on its sweep's parent run, and none was found")
+        returns: list[Sequence[JobReturn]] = []
+        done = 0
+        for seeds in plan.looks(design):
+            batch = [[f"seed={seed}", *other] for seed in range(done, seeds) for other in others]
+            self.validate_batch_is_legal(batch)
+            log.info("sequential study: seeds %d-%d of at most %d (%d jobs)", done, seeds - 1, design["max_seeds"], len(batch))
+            results = self.launcher.launch(batch, initial_job_idx=sum(len(r) for r in returns))
+            for result in results:
+                _ = result.return_value  # a failed job ends the study, as it ends a basic sweep
+            returns.append(results)
+            done = seeds
+            if self.look(opened.client, parent, self.config.tracking.experiment, design, done):
+                break
+        return returns
