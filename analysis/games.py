@@ -15,7 +15,7 @@ test episodes; the analysis reads MLflow and plays no game), and a reference (1)
 `--reference`, a JSON file {env id: score} (or with its scores under "scores", as
 analysis/references/minatar_dqn.json: MinAtar's published DQN, the default for `--measure training`
 on the full 5M-frame protocol), or by default the best method's mean over seeds at the table's step. The bootstrap resamples
-the seeds within each game, each variant on its own (rliable's stratified bootstrap).
+the seeds within each game, each variant on its own (rliable's stratified bootstrap), its intervals BCa.
 """
 
 import argparse
@@ -205,9 +205,9 @@ def tables(games: Games) -> tuple[pd.DataFrame, pd.DataFrame]:
     scores = {variant: runs_by_game(normalised, variant, scaled) for variant in variants}
     aggregate = []
     for variant in variants:
-        row = dict(zip(["iqm", "iqm_low", "iqm_high"], stats.bootstrap((scores[variant],), iqm_across), strict=True))
+        row = dict(zip(["iqm", "iqm_low", "iqm_high"], stats.bootstrap((scores[variant],), iqm_across, bca=True), strict=True))
         if variant != BASELINE:
-            found = stats.bootstrap((scores[variant], scores[BASELINE]), improvement_across)
+            found = stats.bootstrap((scores[variant], scores[BASELINE]), improvement_across, bca=True)
             row |= dict(zip(["p_improve", "p_low", "p_high"], found, strict=True))
         aggregate.append({"variant": variant, **row})
     return per_game, pd.DataFrame(aggregate, columns=AGGREGATE_COLUMNS)
@@ -261,8 +261,8 @@ def markdown(games: Games, per_game: pd.DataFrame, aggregate: pd.DataFrame) -> s
         lines.append(f"| {row.variant} | {_interval(row.iqm, row.iqm_low, row.iqm_high)} | {improve} |")
     lines += [
         "",
-        "IQM: the mean of the middle half of all (game, seed) scores; intervals from a bootstrap over seeds within each game "
-        "(stratified, as rliable). P(better): per game the chance that a seed of the variant beats a seed of dqn, "
+        "IQM: the mean of the middle half of all (game, seed) scores; BCa intervals from a bootstrap over seeds within each "
+        "game (stratified, as rliable). P(better): per game the chance that a seed of the variant beats a seed of dqn, "
         "averaged over games; 0.5 is no difference.",
     ]
     return "\n".join(lines) + "\n"

@@ -30,9 +30,13 @@ def _resample(scores: np.ndarray, runs: np.ndarray, rng: np.random.Generator) ->
     return drawn
 
 
-def bootstrap(scores: tuple[np.ndarray, ...], statistic, seed: int = 0):
-    """`statistic(*scores)` and its percentile bootstrap interval at CONFIDENCE: (point, low, high),
-    floats or, for a statistic that returns one value per step, arrays.
+BCA = "a BCa bootstrap over seeds (bias-corrected and accelerated: Efron 1987)"
+
+
+def bootstrap(scores: tuple[np.ndarray, ...], statistic, seed: int = 0, bca: bool = False):
+    """`statistic(*scores)` and its bootstrap interval at CONFIDENCE: (point, low, high), floats or, for
+    a statistic that returns one value per step, arrays. `bca`: BCa's interval (BCA) in place of the
+    percentile one, whose coverage falls short at the seeds a study affords (benchmarks/coverage.py).
 
     Each array of `scores` is one method's (runs, tasks, ...) scores; a task with fewer runs than the
     others is padded with NaN rows at the end. Each resample draws every array's runs with
@@ -46,11 +50,60 @@ def bootstrap(scores: tuple[np.ndarray, ...], statistic, seed: int = 0):
     rng = np.random.default_rng(seed)
     draws = np.stack([np.asarray(statistic(*(_resample(s, r, rng) for s, r in zip(scores, runs, strict=True))), float)
                       for _ in range(RESAMPLES)])  # fmt: skip
-    tail = (1 - CONFIDENCE) / 2 * 100
+    tail = (1 - CONFIDENCE) / 2
+    levels = np.broadcast_to(np.array([tail, 1 - tail]).reshape(2, *[1] * point.ndim), (2, *point.shape))
+    if bca:
+        levels = _bca_levels(scores, runs, statistic, point, draws, levels)
     with np.errstate(invalid="ignore"):  # a resample that never reaches a threshold is inf; its interval end is NaN
-        low, high = np.percentile(draws, [tail, 100 - tail], axis=0)
+        low, high = (_quantile(draws, level) for level in levels)
     undefined = np.isnan(draws).any(axis=0)
     return _shaped(point, np.where(undefined, np.nan, low), np.where(undefined, np.nan, high))
+
+
+def _quantile(draws: np.ndarray, level: np.ndarray) -> np.ndarray:
+    """Each element's quantile of its draws at its own `level` (BCa moves the levels element by element)."""
+    ordered = np.sort(draws, axis=0)
+    position = np.clip(level, 0, 1) * (len(draws) - 1)
+    below = np.floor(position).astype(int)
+    above = np.minimum(below + 1, len(draws) - 1)
+    take = lambda index: np.take_along_axis(ordered, index[None], axis=0)[0]
+    with np.errstate(invalid="ignore"):
+        return take(below) + (position - below) * (take(above) - take(below))
+
+
+def _bca_levels(scores, runs, statistic, point, draws, levels) -> np.ndarray:
+    """BCa's quantile levels: the percentile ones moved by the bias (the share of draws below the point)
+    and by the acceleration (the skewness of the jackknife: each run of each array and task left out)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        below = (draws < point).mean(axis=0) + 0.5 * (draws == point).mean(axis=0)
+        bias = stats.norm.ppf(below)
+        numerator, denominator = np.zeros(point.shape), np.zeros(point.shape)
+        for k, (array, counts) in enumerate(zip(scores, runs, strict=True)):
+            left_out = [np.asarray(statistic(*(_without(array, task, row, counts) if i == k else s
+                                               for i, s in enumerate(scores))), float)
+                        for task in range(array.shape[1]) for row in range(int(counts[task]))]  # fmt: skip
+            if len(left_out) < 2:
+                continue
+            jackknife = np.stack(left_out)
+            influence = (len(jackknife) - 1) * (jackknife.mean(axis=0) - jackknife)
+            numerator += (influence**3).sum(axis=0) / len(jackknife) ** 3
+            denominator += (influence**2).sum(axis=0) / len(jackknife) ** 2
+        acceleration = numerator / (6 * denominator**1.5)
+        z = stats.norm.ppf(levels)
+        moved = stats.norm.cdf(bias + (bias + z) / (1 - acceleration * (bias + z)))
+    usable = np.isfinite(moved)  # a point outside all its draws, or a statistic flat on the jackknife: percentile
+    return np.where(usable, moved, levels)
+
+
+def _without(array: np.ndarray, task: int, row: int, counts: np.ndarray) -> np.ndarray:
+    """`array` with run `row` of task `task` left out: the task's last run takes its place, NaN padding the end."""
+    kept = array.astype(float)
+    last = int(counts[task]) - 1
+    kept[row, task] = kept[last, task]
+    kept[last, task] = np.nan
+    if kept.shape[1] == 1:  # one task: the row goes, as the statistics that read the column whole expect
+        kept = kept[:last]
+    return kept
 
 
 def _shaped(point: np.ndarray, low: np.ndarray, high: np.ndarray):
@@ -70,8 +123,11 @@ def present(values: np.ndarray) -> np.ndarray:
 
 
 def iqm(values) -> float:
-    """Interquartile mean: the mean of the middle 50% (robust to outlier seeds)."""
-    return float(stats.trim_mean(np.asarray(values, dtype=float), 0.25))
+    """Interquartile mean: the mean of the middle 50% (robust to outlier seeds), as scipy's trim_mean(0.25)
+    cuts it (a quarter of the seeds, rounded down, from each end), without its overhead in a bootstrap."""
+    ordered = np.sort(np.asarray(values, dtype=float))
+    cut = int(0.25 * len(ordered))
+    return float(ordered[cut : len(ordered) - cut].mean()) if len(ordered) else np.nan
 
 
 MEAN_METHOD = "Student's t interval over the seeds (the paired differences for a difference)"
@@ -136,7 +192,9 @@ def probability_of_improvement(x, y) -> float:
 
 
 def probability_of_improvement_ci(x, y, seed: int = 0) -> tuple[float, float, float]:
-    return bootstrap((_runs(x), _runs(y)), lambda a, b: probability_of_improvement(present(a[:, 0]), present(b[:, 0])), seed)
+    return bootstrap(
+        (_runs(x), _runs(y)), lambda a, b: probability_of_improvement(present(a[:, 0]), present(b[:, 0])), seed, bca=True
+    )
 
 
 def curves(frame: pd.DataFrame, metric: str) -> dict[str, pd.DataFrame]:
@@ -184,7 +242,7 @@ def _steps_to(values: np.ndarray, steps: np.ndarray, threshold: float) -> float:
 
 def steps_to_ci(table: pd.DataFrame, threshold: float, seed: int = 0) -> tuple[float, float, float]:
     steps = table.columns.to_numpy(float)
-    return bootstrap((table.to_numpy(float)[:, None, :],), lambda x: _steps_to(x[:, 0, :], steps, threshold), seed)
+    return bootstrap((table.to_numpy(float)[:, None, :],), lambda x: _steps_to(x[:, 0, :], steps, threshold), seed, bca=True)
 
 
 def paired(baseline: pd.DataFrame, method: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -209,7 +267,7 @@ def speedup_ci(baseline: pd.DataFrame, method: pd.DataFrame, threshold: float, s
     point = ratio(both)
     if np.isnan(point):
         return point, np.nan, np.nan
-    return bootstrap((both,), ratio, seed)
+    return bootstrap((both,), ratio, seed, bca=True)
 
 
 def paired_differences(baseline: pd.Series, method: pd.Series) -> np.ndarray:
@@ -227,8 +285,8 @@ def paired_difference_ci(baseline: pd.Series, method: pd.Series, seed: int = 0) 
 
 
 def iqm_ci(values, seed: int = 0) -> tuple[float, float, float]:
-    """IQM over seeds with its percentile bootstrap interval (rliable's point estimate and interval)."""
-    return bootstrap((_runs(values),), lambda x: iqm(present(x[:, 0])), seed)
+    """IQM over seeds (rliable's point estimate) with its BCa bootstrap interval."""
+    return bootstrap((_runs(values),), lambda x: iqm(present(x[:, 0])), seed, bca=True)
 
 
 def value_at(table: pd.DataFrame, step: int | None) -> tuple[int, pd.Series]:

@@ -1,6 +1,6 @@
 """The answer of a study, per variant against the baseline (dqn): the paired difference at the
-table's step, P(improvement), steps to a threshold and the speed-up, each with a 95% bootstrap
-interval and rounded to what the seeds support; and one sentence per variant that says it.
+table's step (t interval), P(improvement), steps to a threshold and the speed-up (BCa bootstrap
+intervals), each at 95% and rounded to what the seeds support; and one sentence per variant that says it.
 
 With fewer than MIN_SEEDS seeds an interval would mean little: the means are given, no interval.
 """
@@ -243,7 +243,7 @@ def block(study: Study) -> str:
     how = [
         "differences are paired by seed (the seeds share their test episodes and starting Q-network); intervals are 95%, "
         f"given from {MIN_SEEDS} seeds on: means and differences by {stats.MEAN_METHOD}, IQM, P(improvement) and "
-        f"speed-ups by a percentile bootstrap over seeds; {stats.POWER:.0%} power: " + stats.POWER_METHOD,
+        f"speed-ups by {stats.BCA}; {stats.POWER:.0%} power: " + stats.POWER_METHOD,
     ]
     if study.sequential is not None:
         how.insert(0, f"a sequential study: {study.sequential.sentence()}; its differences' intervals are repeated confidence "
@@ -270,7 +270,7 @@ def markdown_table(study: Study) -> str:
     meanings = ". ".join(f"{c.header.format(threshold='').strip()}: {c.legend}" for c in columns)
     legend = (
         f"\n`{study.metric}` at step {study.step}. {meanings}. [a, b]: 95% interval (means and differences: t; the rest: "
-        f"percentile bootstrap), from {MIN_SEEDS} seeds on. "
+        f"BCa bootstrap), from {MIN_SEEDS} seeds on. "
         "paper: the paper's value at its step.\n"
     )
     return "\n".join(lines) + "\n" + legend

@@ -66,7 +66,7 @@ def test_interval_statistics(synthetic_store):
     assert (step, mean) == (200, np.mean(values))
     assert values.min() < low < mean < high < values.max()  # a real interval: neither collapsed nor the data's range
     t_half_width = scipy_stats.t.ppf(0.975, len(values) - 1) * scipy_stats.sem(values)
-    assert 0.3 < (high - low) / (2 * t_half_width) < 1.2  # a percentile bootstrap is narrower than t at n=5, not wildly
+    assert (high - low) / 2 == pytest.approx(t_half_width)  # Student's t over the seeds
     assert stats.iqm(values) == pytest.approx(scipy_stats.trim_mean(values, 0.25))
     _, better = stats.value_at(tables["daqn-all"], 200)
     assert stats.probability_of_improvement_ci(better, values) == (1.0, 1.0, 1.0)  # every pair improves: no doubt left

@@ -79,3 +79,15 @@ def test_a_named_effect_replaces_the_measured_one_and_a_zero_effect_is_one_error
     with pytest.raises(SystemExit) as refused:
         report.main(["--experiment", "x", "--out", "unused", "--effect", "0"])
     assert refused.value.code == 2 and capsys.readouterr().err.startswith("error: --effect 0.0: it must be a positive")
+
+
+def test_bca_moves_a_skewed_statistics_interval_towards_its_long_tail_and_leaves_a_symmetric_one():
+    skewed = np.random.default_rng(4).lognormal(0.0, 1.0, size=20)
+    mean = lambda x: np.nanmean(x[:, 0])
+    _, low, high = stats.bootstrap((skewed[:, None],), mean)
+    _, bca_low, bca_high = stats.bootstrap((skewed[:, None],), mean, bca=True)
+    assert bca_low > low and bca_high > high  # right-skewed: the percentile interval sits too far left
+    symmetric = np.linspace(-1.0, 1.0, 21)
+    _, low, high = stats.bootstrap((symmetric[:, None],), mean)
+    _, bca_low, bca_high = stats.bootstrap((symmetric[:, None],), mean, bca=True)
+    assert bca_low == pytest.approx(low, abs=0.03) and bca_high == pytest.approx(high, abs=0.03)
