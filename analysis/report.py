@@ -157,7 +157,9 @@ def sweep_look(client: mlflow.MlflowClient, parent: str, experiment: str, design
     rows = [r for s in studies for r in s.results.to_dict("records") if isinstance(r.get("baseline"), str)]
     decisions = [r["decision"] if isinstance(r.get("decision"), str) else None for r in rows]
     for r, decision in zip(rows, decisions, strict=True):
-        log.info("look %d (%d seeds): %s vs %s: %s", len(looks), seeds, r["variant"], r["baseline"], decision or "undecided")
+        shown = verdict.interval(r["diff"], r["diff_low"], r["diff_high"], int(r["pairs"]), signed=True)
+        log.info("look %d (%d seeds): %s vs %s: %s (repeated interval): %s", len(looks), seeds, r["variant"], r["baseline"],
+                 shown, decision or "undecided")  # fmt: skip
     decided = bool(rows) and all(decisions)
     stopped = "decided" if decided else "budget" if seeds >= design["max_seeds"] else None
     record = {"design": design, "looks": looks, "stopped": stopped}

@@ -57,6 +57,10 @@ class SweepParentRun(Callback):
         record.present_experiment(opened, config.tracking.experiment, config.env.headline_metric)
         overrides = " ".join(config.hydra.overrides.task)
         swept = naming.sweep_overrides(config)
+        given = naming.sweep_overrides(config, swept_only=False)
+        if plan.SEQUENTIAL_TAG in checked:  # its sweeper draws the seeds: say which, not the sweep file's list
+            design = json.loads(checked[plan.SEQUENTIAL_TAG])["design"]
+            swept["seed"] = given["seed"] = f"range({design['max_seeds']}) in batches of {design['batch']}, until decided"
         tags = {
             "stage": "sweep",
             "sweep_id": str(sweep_dir),
@@ -64,7 +68,6 @@ class SweepParentRun(Callback):
             "swept_keys": json.dumps(sorted(swept)),
             "overrides": overrides,
         } | provenance.source_tags()
-        given = naming.sweep_overrides(config, swept_only=False)
         tags["sweep_key"] = sweep.sweep_key(given)
         tags |= claim.claimant() | claim.beat_now()
         tags |= checked
