@@ -247,7 +247,7 @@ def block(study: Study) -> str:
     ]
     if study.sequential is not None:
         how.insert(0, f"a sequential study: {study.sequential.sentence()}; its differences' intervals are repeated confidence "
-                   "intervals at each look's nominal level (Jennison & Turnbull), 95% over all its looks together, "
+                   "intervals on each look's boundary (Jennison & Turnbull), 95% over all its looks together, "
                    "whenever it stopped")  # fmt: skip
     if study.threshold is not None:
         digits = stats.decimals(math.nan, study.threshold)
