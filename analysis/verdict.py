@@ -245,6 +245,8 @@ def block(study: Study) -> str:
         f"given from {MIN_SEEDS} seeds on: means and differences by {stats.MEAN_METHOD}, IQM, P(improvement) and "
         f"speed-ups by {stats.BCA}; {stats.POWER:.0%} power: " + stats.POWER_METHOD,
     ]
+    if min((int(t.shape[0]) for t in study.tables.values()), default=0) < stats.ROUGH_BELOW:
+        how.append(stats.ROUGH)
     if study.sequential is not None:
         how.insert(0, f"a sequential study: {study.sequential.sentence()}; its differences' intervals are repeated confidence "
                    "intervals on each look's boundary (Jennison & Turnbull), 95% over all its looks together, "
