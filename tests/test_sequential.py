@@ -106,6 +106,7 @@ def test_a_sequential_sweep_stops_at_the_first_look_that_decides_and_its_verdict
     parent = parent_of(client, experiment)
     members = client.search_runs([parent.info.experiment_id], sweep.member_filter(parent.info.run_id))
     assert sorted(int(m.data.tags["seed"]) for m in members) == sorted([*range(5)] * 2)  # one batch: decided there
+    assert parent.info.run_name == "sweep-arm"  # named after what it compares
     recorded = json.loads(parent.data.tags[plan.SEQUENTIAL_TAG])
     assert recorded["looks"] == [5] and recorded["stopped"] == "decided"
     description = parent.data.tags[ui.DESCRIPTION]

@@ -21,7 +21,7 @@ from mlflow.entities import Param, RunTag
 from mlflow.entities import Run as StoredRun
 from mlflow.exceptions import MlflowException
 from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from daqn import signals
 from daqn.errors import ConfigError
@@ -90,7 +90,7 @@ class SweepParentRun(Callback):
             )
             raise SystemExit(2)
         if adopted is None:
-            run_id = client.create_run(experiment_id, run_name=f"sweep-{sweep_dir.name}", tags=tags).info.run_id
+            run_id = client.create_run(experiment_id, run_name=study_name(config, swept, sweep_dir), tags=tags).info.run_id
             params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in given.items()]
             description = RunTag(ui.DESCRIPTION, self.description(config, swept, experiment_id, run_id))
             client.log_batch(run_id, params=params, tags=[description])
@@ -189,6 +189,14 @@ class SweepParentRun(Callback):
                 client.set_tag(run_id, "report_error", f"{type(error).__name__}: {error}"[:5000])
         failed = any(k.startswith("failed_job.") for k in run.data.tags)
         client.set_terminated(run_id, "FAILED" if failed else "FINISHED")
+
+
+def study_name(config: DictConfig, swept: dict[str, str], sweep_dir: Path) -> str:
+    """The parent run's name: the study's sweep file (`sweep-cartpole_paper`), else what an ad-hoc `-m`
+    compares (`sweep-arm,semantics`), else its folder."""
+    named = OmegaConf.select(config, "hydra.runtime.choices.sweeps")
+    compared = ",".join(sorted(k for k in swept if k != "seed"))
+    return f"sweep-{named or compared or sweep_dir.name}"
 
 
 def refuse(error: ConfigError) -> NoReturn:
