@@ -279,7 +279,8 @@ def markdown_table(study: Study) -> str:
 
 
 def summary_metrics(study: Study, prefixed: frozenset[str] | set[str] = frozenset()) -> dict[str, float]:
-    """Per variant: mean, IQM, paired difference and P(improvement), rounded; and `<variant>/seeds`.
+    """Per variant: mean, IQM, paired difference (with its interval's ends, `diff_lo` and `diff_hi`, from
+    MIN_SEEDS pairs on) and P(improvement), rounded; and `<variant>/seeds`.
     Variants in `prefixed` (found in several protocols) are named `<protocol>/<variant>`."""
     out: dict[str, float] = {}
     for r in study.results.to_dict("records"):
@@ -291,6 +292,9 @@ def summary_metrics(study: Study, prefixed: frozenset[str] | set[str] = frozense
         if not math.isnan(_get(r, "diff")):
             out[f"{name}/diff_vs_{BASELINE}"] = round(_get(r, "diff"), digits)
             out[f"{name}/p_improve"] = round(_get(r, "p_improve"), 2)
+            low, high = _get(r, "diff_low"), _get(r, "diff_high")
+            if _get(r, "pairs") >= MIN_SEEDS and np.isfinite(low) and np.isfinite(high):  # the runs table shows the interval
+                out[f"{name}/diff_lo"], out[f"{name}/diff_hi"] = round(low, digits), round(high, digits)
     return out
 
 

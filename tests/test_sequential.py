@@ -112,6 +112,8 @@ def test_a_sequential_sweep_stops_at_the_first_look_that_decides_and_its_verdict
     description = parent.data.tags[ui.DESCRIPTION]
     assert "equivalent to dqn within ±1000 (O'Brien–Fleming, 1 look)" in description
     assert "stopped after 5 seeds of at most 10: every variant decided" in description
+    metrics = parent.data.metrics  # the interval beside its point, for the runs table
+    assert metrics["first-layer-all/diff_lo"] <= metrics["first-layer-all/diff_vs_dqn"] <= metrics["first-layer-all/diff_hi"]
 
 
 def test_a_finished_study_grows_by_more_seeds_under_the_same_parent_and_refuses_another_protocol(store, tmp_path):
