@@ -101,10 +101,11 @@ def study(
         logged = sorted({k for r in runs for k in r.data.metrics})
         raise SystemExit(f"the selected finished runs logged no {metric}; they have: {', '.join(logged)}")
     envs = {r.data.tags.get("env") for r in runs} - {None}
+    games = {r.data.params.get("env.game") for r in runs}
     step = verdict.table_step(tables, at_step)
     level, how = verdict.threshold_for(tables, step, threshold)
     found = Study(protocol, envs.pop() if len(envs) == 1 else None, metric, tables, step, level, how, notes=notes, effect=effect,
-                  sequential=sequential)  # fmt: skip
+                  sequential=sequential, game=games.pop() if len(games) == 1 else None)  # fmt: skip
     found.results = verdict.compare(found)
     return found, data
 

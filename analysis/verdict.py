@@ -94,6 +94,7 @@ class Study:
     notes: list[str] = field(default_factory=list)  # replicates dropped, where the baseline came from
     effect: float | None = None  # the difference whose seeds to detect it the verdict names (None: the measured one)
     sequential: Sequential | None = None  # a sequential study's design and looks: its differences' repeated intervals
+    game: str | None = None  # the game of an env of several (MinAtar's `env.game`), when every run played the same one
 
 
 def table_step(tables: dict[str, pd.DataFrame], at_step: int | None) -> int:
@@ -239,7 +240,7 @@ def block(study: Study) -> str:
         lines = [f"no {BASELINE} runs of this protocol to compare with"]
     elif not lines:
         lines = [f"only {BASELINE} ran: nothing to compare with it"]
-    header = f"**Verdict** on {words.env_name(study.env)}, `{study.metric}` (protocol `{study.protocol[:8]}`):"
+    header = f"**Verdict** on {words.env_name(study.env, study.game)}, `{study.metric}` (protocol `{study.protocol[:8]}`):"
     how = [
         "differences are paired by seed (the seeds share their test episodes and starting Q-network); intervals are 95%, "
         f"given from {MIN_SEEDS} seeds on: means and differences by {stats.MEAN_METHOD}, IQM, P(improvement) and "

@@ -17,5 +17,8 @@ def on_axis(metric: str) -> str:
     return METRICS.get(metric, (metric, metric))[1]
 
 
-def env_name(env: str | None) -> str:
+def env_name(env: str | None, game: str | None = None) -> str:
+    """`cartpole` -> CartPole; an env of several games names the game: (`minatar`, `space_invaders`) -> MinAtar Space Invaders."""
+    if env == "minatar" and game:
+        return f"MinAtar {game.replace('_', ' ').title()}"
     return ENVS.get(env or "", env or "several envs")

@@ -266,3 +266,10 @@ def test_the_bootstrap_resamples_runs_within_each_task_keeps_pairs_together_and_
     ragged = np.stack([x, np.r_[x[:1], [np.nan] * 7]], axis=1)  # a second task with one run so far
     _, low, high = stats.bootstrap((ragged,), lambda r: np.nanmean(r[:, 0]))
     assert low < high  # the task with runs to draw from still gives the interval its spread
+
+
+def test_a_verdict_on_an_env_of_several_games_names_the_game():
+    from analysis import words
+
+    assert words.env_name("minatar", "space_invaders") == "MinAtar Space Invaders"
+    assert words.env_name("cartpole", None) == words.env_name("cartpole") == "CartPole"
