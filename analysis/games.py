@@ -331,7 +331,9 @@ def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out:
 
 
 def main(argv: list[str] | None = None) -> str:
-    parser = argparse.ArgumentParser(prog="python -m analysis.games", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m analysis.games", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
     parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs")
     parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")

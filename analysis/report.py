@@ -249,7 +249,9 @@ def report(
 
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:
-    parser = argparse.ArgumentParser(prog="python -m analysis.report", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m analysis.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
     parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs, and the analysis is logged to it")
     parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")

@@ -93,7 +93,9 @@ def cell(draw: Callable, seeds: int, studies: int, rng: np.random.Generator) -> 
 
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.coverage", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.coverage", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--studies", type=int, default=400)
     parser.add_argument("--resamples", type=int, default=1000)
     parser.add_argument("--out", default=None, help="a CSV of the table")

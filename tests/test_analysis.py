@@ -1,3 +1,4 @@
+import importlib
 import time
 
 import mlflow
@@ -273,3 +274,12 @@ def test_a_verdict_on_an_env_of_several_games_names_the_game():
 
     assert words.env_name("minatar", "space_invaders") == "MinAtar Space Invaders"
     assert words.env_name("cartpole", None) == words.env_name("cartpole") == "CartPole"
+
+
+@pytest.mark.parametrize("module", ["analysis.report", "analysis.games", "analysis.classifier"])
+def test_an_analysis_commands_help_gives_its_whole_description(module, capsys):
+    command = importlib.import_module(module)
+    with pytest.raises(SystemExit):
+        command.main(["--help"])
+    last = command.__doc__.strip().splitlines()[-1].strip()
+    assert last in capsys.readouterr().out  # the docstring to its end, not its first line cut mid-sentence

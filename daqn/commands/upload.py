@@ -23,7 +23,9 @@ def journals(folder: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m daqn.commands.upload", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m daqn.commands.upload", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("folders", nargs="+", type=Path, help="journal folders, or folders holding them")
     parser.add_argument(
         "--tracking-uri",
