@@ -137,7 +137,7 @@ def compare(study: Study) -> pd.DataFrame:
             _, base = stats.value_at(baseline, study.step)
             row["baseline_mean"] = base.loc[base.index.intersection(values.index)].mean()
             differences = stats.paired_differences(base, values)
-            if study.sequential is not None:  # the repeated interval: 95% over all its looks together
+            if study.sequential is not None and study.sequential.looks:  # the repeated interval: 95% over all its looks
                 design = study.sequential.design
                 DIFF.fill(row, design.interval(differences, study.sequential.looks))
                 decided = len(differences) >= MIN_SEEDS  # below that the verdict gives no interval

@@ -6,13 +6,14 @@ import uuid
 
 import mlflow
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 from omegaconf import OmegaConf
 from scipy import stats as scipy_stats
 
-from analysis import sequential, stats
-from analysis.sequential import Design
+from analysis import sequential, stats, verdict
+from analysis.sequential import Design, Sequential
 from daqn.errors import ConfigError
 from daqn.study import naming, plan, sweep_run
 from daqn.tracking import sweep, ui
@@ -84,6 +85,15 @@ def test_a_repeated_interval_is_wider_than_the_fixed_one_at_an_early_look():
     _, low, high = design.interval(differences, [5, 10])
     _, fixed_low, fixed_high = stats.mean_ci(differences)
     assert low < fixed_low and high > fixed_high
+
+
+def test_a_sequential_study_that_ended_before_its_first_look_is_read_as_a_fixed_one():
+    base = pd.Series(np.arange(6.0))
+    tables = {"dqn": pd.DataFrame({100: base}), "daqn-all": pd.DataFrame({100: base + np.array([3.0, 1.0, 2.0, 4.0, 2.5, 3.5])})}
+    study = verdict.Study("p", "cartpole", "eval/reward", tables, 100, None, "none",
+                          sequential=Sequential(Design(batch=5, max_seeds=40), looks=[]))  # fmt: skip
+    row = verdict.compare(study).set_index("variant").loc["daqn-all"]
+    assert (row.diff_low, row.diff_high) == stats.mean_ci(tables["daqn-all"][100] - base)[1:]
 
 
 def sweep_args(store, experiment, tmp_path, *extra):
