@@ -62,13 +62,14 @@ def curves(rng: np.random.Generator, draw: Callable, seeds: int, speed: float) -
 def cell(draw: Callable, seeds: int, studies: int, rng: np.random.Generator) -> dict[str, float]:
     """The coverage of each interval over `studies` simulated studies of `seeds` seeds."""
     population = draw(rng, TRUTH_DRAWS)
-    method = population + SHIFT
+    middle = stats.iqm(population)
+    improvement = float(np.mean(rng.permutation(population + SHIFT) > population))  # one truth for both intervals
     truths = {
         "mean difference (t)": SHIFT,
-        "IQM (BCa)": stats.iqm(population),
-        "IQM (percentile)": stats.iqm(population),
-        "P(improvement) (BCa)": float(np.mean(rng.permutation(method) > population)),
-        "P(improvement) (percentile)": float(np.mean(rng.permutation(method) > population)),
+        "IQM (BCa)": middle,
+        "IQM (percentile)": middle,
+        "P(improvement) (BCa)": improvement,
+        "P(improvement) (percentile)": improvement,
     }
     threshold = 0.6
     big = 200_000
