@@ -10,7 +10,8 @@ selection that spans several is refused, naming them (`--protocol` picks one). W
 the experiment's dqn runs of the same protocol and seeds are the baseline, named as such.
 Writes verdict.md, results.md/.csv, runs.csv, curves and aggregates (.png/.pdf) to `--out`; with
 `--parent` it also logs them, with rounded summary metrics and the verdict as the description's
-opening, to that sweep's parent run. A sweep does this itself when it ends.
+opening, to that sweep's parent run. A sweep does this itself when it ends; a tuned one's verdict
+(analysis/tuning.py) also says how each method was tuned and sets the untuned verdict beside it.
 """
 
 import argparse
@@ -25,7 +26,7 @@ import numpy as np
 import pandas as pd
 from mlflow.entities import Metric
 
-from analysis import figures, stats, verdict
+from analysis import figures, stats, tuning, verdict
 from analysis import frame as frames
 from analysis.sequential import Design, Sequential
 from analysis.verdict import BASELINE, Study
@@ -133,8 +134,17 @@ def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out:
     sweep names (analysis.effect) and a sequential study's looks come from its parent's tags."""
     tags = client.get_run(parent).data.tags
     effect = float(tags[plan.EFFECT_TAG]) if plan.EFFECT_TAG in tags else None
-    _, text = report(client, [experiment], out, {"parent": parent}, parent=parent, echo=False, effect=effect,
-                     sequential=sequential_of(tags))  # fmt: skip
+    tested = report(client, [experiment], out, {"parent": parent}, parent=parent, echo=False, effect=effect,
+                    sequential=sequential_of(tags))  # fmt: skip
+    record = tuning.record_of(tags)
+    if record is None:
+        return tested[1]
+    untuned = record.get("untuned")  # the defaults on the same test seeds: a verdict of its own, on its own run
+    beside = report(client, [experiment], out / "untuned", {"parent": untuned}, parent=untuned, echo=False, effect=effect) \
+        if untuned else None  # fmt: skip
+    text = tuning.frame_verdict(client, parent, record, tested, beside)
+    (out / "verdict.md").write_text(text)
+    client.log_artifact(parent, str(out / "verdict.md"), "analysis")
     return text
 
 
@@ -272,6 +282,9 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
         parser.exit(2, f"error: --effect {args.effect}: it must be a positive difference in the metric, e.g. --effect 10\n")
     client = mlflow.MlflowClient(default_uri(args.tracking_uri))
     selection = {"sweep_id": args.sweep_id, "parent": args.parent, "filter_string": args.filter, "protocol": args.protocol}
+    if args.parent and tuning.record_of(client.get_run(args.parent).data.tags):  # a tuned study: its verdict as it ended
+        print(sweep_report(client, args.parent, args.experiment[0], Path(args.out)), flush=True)
+        return pd.read_csv(Path(args.out) / "results.csv")
     results, _ = report(
         client, args.experiment, Path(args.out), selection, args.metric, args.at_step, args.threshold, args.title, args.parent,
         effect=args.effect,

@@ -26,6 +26,19 @@ study:
   max_seeds: 40
   spending: obrien_fleming     # how a sequential study spends its 5% error over its looks: obrien_fleming | pocock
 
+# A tuning study per arm before the test (daqn/study/tune.py; the sweeper runs it). Not part of a run's identity.
+tune:
+  trials: null                 # Optuna trials per arm (TPE), the same for every arm; null: no tuning
+  seeds: [100, 101, 102]       # every trial runs on these; the sweep's own seeds (seed=...) are the test seeds: never the same
+  objective: auc               # auc: the evaluation curve's mean height (how fast it learns) | final: its last value
+  space: null                  # setting -> {low: L, high: H} (log: true | step: S) or {choices: [...]}; plain DQN skips
+                               # autoencoder.* and pretrain.*
+  per_round: 1                 # trials asked per arm before their jobs run together (the launcher's parallelism)
+  untuned: true                # also test every arm at the defaults on the same seeds: the verdict without tuning beside
+  name: default                # a new name starts a new study beside the one these settings would resume
+  storage: null                # Optuna's database; null: mlruns/optuna.db beside a local store (a server: give its own)
+  tested: false                # set by the sweeper on a test job: the space's keys are its method's tuned choice, not the protocol
+
 # How a sweep's verdict is read (analysis/verdict.py). Not part of a run's identity, nor of a sweep's.
 analysis:
   effect: null                 # a difference in the metric: the verdict names the seeds that would detect it (null: the measured one)

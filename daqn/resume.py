@@ -8,7 +8,8 @@ continues from the `checkpoint.pt` it last uploaded, in the same MLflow run. A c
 folder is another run.
 
 It is also tagged `protocol`: the same hash less the seed and the method's own choices (what it
-pretrains on, how it transfers, its auto-encoder) and less the corpus's data. Runs of one protocol
+pretrains on, how it transfers, its auto-encoder; in a tuned study's test, its tuned settings) and
+less the corpus's data. Runs of one protocol
 are the replicates a comparison may pair; the analysis never averages across protocols.
 """
 
@@ -38,7 +39,7 @@ CHECKPOINT, MANIFEST = manifest.CHECKPOINT, manifest.MANIFEST
 
 # Config sections that say how a run is launched and recorded, not what it computes.
 # compile_optimizer, like threads, changes no more than the rounding of the same arithmetic.
-NOT_IDENTITY = ("tracking", "launch", "study", "analysis", "threads", "resume", "replay_storage", "compile_optimizer")
+NOT_IDENTITY = ("tracking", "launch", "study", "tune", "analysis", "threads", "resume", "replay_storage", "compile_optimizer")
 
 
 def identity(cfg: DictConfig, data: dict) -> dict:
@@ -68,6 +69,13 @@ def protocol(cfg: DictConfig, data: dict) -> dict:
     """What every method of a comparison must share: the identity less the seed, the method's own
     choices and the pretraining corpus's data (the env's own data stays)."""
     shared = {k: v for k, v in identity(cfg, data).items() if k not in METHOD_SECTIONS}
+    if cfg.tune.tested:  # each method at its own tuned values: they are its choice, as its pretraining is
+        for key in cfg.tune.space or {}:
+            section, _, leaf = key.rpartition(".")
+            node = shared
+            for part in section.split(".") if section else []:
+                node = node.get(part, {})
+            node.pop(leaf, None)
     shared["data"] = {k: v for k, v in data.items() if k != "corpus"}
     return shared
 

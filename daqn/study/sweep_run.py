@@ -25,7 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from daqn import signals
 from daqn.errors import ConfigError
-from daqn.study import naming, plan, record
+from daqn.study import naming, plan, record, tune
 from daqn.study.naming import VERDICT_END
 from daqn.tracking import claim, provenance, sweep, ui
 from daqn.tracking.store import Store, StoreFault
@@ -214,6 +214,9 @@ def study_tags(config: DictConfig) -> dict[str, str]:
     design = plan.sequential_design(config)
     if design is not None:
         tags[plan.SEQUENTIAL_TAG] = json.dumps({"design": design, "looks": [], "stopped": None})
+    if tune.tuning(config) is not None and design is not None:
+        raise ConfigError("tune.trials and study.until=decided each choose the seeds: run the tuning first, then a sequential "
+                          "study of the tuned settings")  # fmt: skip
     return tags
 
 

@@ -50,7 +50,8 @@ def job_context(uri: str, token: str | None) -> JobContext:
 def _parent_run(uri: str, token: str) -> tuple[str | None, list[str]]:
     client = mlflow.MlflowClient(tracking_uri=uri)
     experiments = [e.experiment_id for e in client.search_experiments()]
-    found = client.search_runs(experiments, f"tags.stage = 'sweep' and tags.sweep_token = '{token}'", max_results=1)
+    # a sweep's parent, or one of a tuning study's children (its trials, its untuned arm), which hold their own jobs
+    found = client.search_runs(experiments, f"tags.sweep_token = '{token}'", max_results=1)
     if not found:
         return None, []
     return found[0].info.run_id, json.loads(found[0].data.tags.get("swept_keys", "[]"))

@@ -18,9 +18,10 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.utils import JobReturn
 
 from daqn.errors import ConfigError
-from daqn.study import plan
+from daqn.study import plan, sweep_run, tune
 from daqn.tracking import sweep
 from daqn.tracking.store import Store
+from hydra_plugins.daqn_study_sweeper.tuning import Check, TuningStudy
 
 log = logging.getLogger(__name__)
 
@@ -29,13 +30,31 @@ Look = Callable[[mlflow.MlflowClient, str, str, dict, int], bool]
 
 
 class StudySweeper(BasicSweeper):
-    def __init__(self, max_batch_size: int | None = None, params: dict[str, str] | None = None, look: Look | None = None):
+    def __init__(
+        self,
+        max_batch_size: int | None = None,
+        params: dict[str, str] | None = None,
+        look: Look | None = None,
+        check: Check | None = None,
+    ):
         super().__init__(max_batch_size, params)
-        self.look = look
+        self.look, self.check = look, check
 
     def sweep(self, arguments: list[str]) -> Any:
         assert self.config is not None
         design = plan.sequential_design(self.config)
+        tuning = tune.tuning(self.config)
+        if tuning is not None:
+            assert self.check is not None
+            try:
+                return TuningStudy(self, tuning, arguments, self.check).run()
+            except ConfigError as error:  # before any trial, or an arm left with no finished trial: one line, the parent FAILED
+                opened = Store.open(self.config.tracking)
+                parent = sweep.parent_run(opened.uri, self.config.launch.sweep)
+                if parent is not None:
+                    opened.client.set_tag(parent, "refused", str(error)[:5000])
+                    opened.client.set_terminated(parent, "FAILED")
+                sweep_run.refuse(error)
         return super().sweep(arguments) if design is None else self._sequential(design, arguments)
 
     def _sequential(self, design: dict, arguments: list[str]) -> list[Sequence[JobReturn]]:

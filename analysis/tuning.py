@@ -1,0 +1,81 @@
+"""A tuned study's verdict (`tune.trials`, hydra_plugins/daqn_study_sweeper/tuning.py): how each method was
+tuned, its verdict at its best on the test seeds, the verdict at the defaults on the same seeds beside it,
+and whether tuning changed the conclusion. The sweep's report calls it when the parent run says the study
+was tuned (tag `tuning`); `python -m analysis.report --parent RUN_ID` redraws it.
+"""
+
+import json
+
+import mlflow
+import pandas as pd
+
+from daqn.study import tune
+from daqn.study.naming import VERDICT_END
+from daqn.tracking import ui
+
+OBJECTIVE_WORDS = {"auc": "the mean of {metric} over its evaluation curve", "final": "{metric} at the last evaluation"}
+
+
+def heading(record: dict) -> str:
+    """What the verdict below it compares: each method at its best of N trials, where it was tuned and tested."""
+    objective = OBJECTIVE_WORDS[record["objective"]].format(metric=f"`{record['metric']}`")
+    rows = [
+        f"| {arm} | {', '.join(f'`{tune.override(k, v)}`' for k, v in best.items())} | {record['values'][arm]:.4g} |"
+        for arm, best in record["best"].items()
+    ]
+    return "\n".join([
+        f"**Tuned**: each method at its best of {record['trials']} trials (Optuna's TPE; the score: {objective}, the mean over "
+        f"the tuning seeds) on seeds {tune.seed_span(record['seeds'])}; tested on seeds {tune.seed_span(record['test_seeds'])}, "
+        "which the tuning never saw.",
+        "",
+        "| arm | best configuration | tuning score |",
+        "|---|---|---|",
+        *rows,
+        "",
+    ])  # fmt: skip
+
+
+def decision(row: dict) -> str:
+    low, high = row.get("diff_low"), row.get("diff_high")
+    if not (isinstance(low, float) and isinstance(high, float)) or pd.isna(low) or pd.isna(high):
+        return "undecided (too few seeds)"
+    return "better" if low > 0 else "worse" if high < 0 else "no difference"
+
+
+def changes(tuned: pd.DataFrame, untuned: pd.DataFrame) -> str:
+    """Per variant, its call against the baseline at the defaults and at its best, and whether it moved."""
+    calls = {}
+    for name, frame in (("untuned", untuned), ("tuned", tuned)):
+        for row in frame.to_dict("records"):
+            if isinstance(row.get("baseline"), str):
+                calls.setdefault(f"{row['variant']} vs {row['baseline']}", {})[name] = decision(row)
+    lines = ["**Did tuning change the conclusion?**"]
+    for pair, found in sorted(calls.items()):
+        before, after = found.get("untuned", "not run"), found.get("tuned", "not run")
+        moved = "held" if before == after else "changed"
+        lines.append(f"- {pair}: at the defaults {before}; each at its best {after}: the conclusion {moved}")
+    return "\n".join(lines) + "\n"
+
+
+Verdict = tuple[pd.DataFrame, str]  # a report's results table and its verdict's text
+
+
+def frame_verdict(client: mlflow.MlflowClient, parent: str, record: dict, tuned: Verdict, untuned: Verdict | None) -> str:
+    """The tuned study's full verdict, written as the opening of the parent's description (the verdict the
+    report wrote there stays between the heading and the untuned one)."""
+    text = heading(record) + "\n" + tuned[1]
+    if untuned is not None:
+        text += (
+            "\n**Untuned**: every method at the defaults on the same test seeds.\n\n"
+            + untuned[1]
+            + "\n"
+            + changes(tuned[0], untuned[0])
+        )
+    description = client.get_run(parent).data.tags.get(ui.DESCRIPTION, "")
+    compared = description.split(VERDICT_END, 1)[-1].lstrip("\n")
+    client.set_tag(parent, ui.DESCRIPTION, f"{text}\n{VERDICT_END}\n\n{compared}")
+    return text
+
+
+def record_of(tags: dict) -> dict | None:
+    return json.loads(tags[tune.TAG]) if tune.TAG in tags else None

@@ -1,0 +1,27 @@
+# @package _global_
+# RPS on the reduced protocol (preset rps_small): dqn against daqn-all, each with the same number of Optuna
+# trials over the learning rate and the exploration schedule on tuning seeds 100-102, then tested at its own
+# best on seeds 0-4, beside both at the defaults. 12 trials each fill about 2 hours on 2 cores.
+# Run: python run.py sweeps=tune_rps_small -m
+defaults:
+  - override /preset: rps_small
+
+threads: 1
+
+launch:
+  parallel: 2
+
+tune:
+  trials: 12
+  seeds: [100, 101, 102]
+  objective: auc
+  space:
+    agent.lr: {low: 1.0e-3, high: 5.0e-2, log: true}       # the paper's 0.001, the preset's 0.01
+    agent.exploration.eps_start: {low: 0.1, high: 1.0}      # keras-rl's fixed 0.1 ... our earlier annealed 1.0
+    agent.exploration.eps_steps: {low: 1, high: 3000, log: true}   # steps to anneal to eps_end (1: fixed)
+
+hydra:
+  sweeper:
+    params:
+      arm: dqn,daqn_all
+      seed: range(5)

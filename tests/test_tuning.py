@@ -1,0 +1,181 @@
+"""Tuning studies (tune.trials): every arm tuned with the same budget on seeds its test never sees, the
+test at each arm's best beside the defaults, a killed study resumed, and bad settings refused first."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import mlflow
+import numpy as np
+import optuna
+import pytest
+from omegaconf import OmegaConf
+
+from daqn.errors import ConfigError
+from daqn.study import tune
+from daqn.tracking import sweep, ui
+from tests.conftest import ROOT, TINY, make_cfg
+from tests.jobs import run_cli
+
+SPACE = "tune.space={agent.lr: {low: 1e-4, high: 1e-2, log: true}, autoencoder.epochs: {low: 1, high: 3}}"
+
+
+def tuning_args(store, experiment, folder, *extra, arms="dqn,first_layer_all", seeds="0,1", trials=2, steps=40, space=SPACE):
+    return ["-m", "env=cartpole", *TINY, f"train.steps={steps}", f"arm={arms}", f"seed={seeds}", f"tracking.uri={store}",
+            f"tracking.experiment={experiment}", f"hydra.sweep.dir={folder}", "launch.parallel=2", f"tune.trials={trials}",
+            "tune.seeds=[100,101]", space, *extra]  # fmt: skip
+
+
+def optuna_url(store: str) -> str:
+    return tune.storage_url(OmegaConf.create({"tune": {"storage": None}}), store)
+
+
+def studies(store: str) -> dict[str, list]:
+    """Each Optuna study's trials, by its arm."""
+    found = optuna.get_all_study_summaries(optuna_url(store))
+    return {s.study_name.rpartition(":")[2]: optuna.load_study(study_name=s.study_name, storage=optuna_url(store)).trials
+            for s in found}  # fmt: skip
+
+
+def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unseen_seeds(tmp_path):
+    store = f"sqlite:///{tmp_path}/mlflow.db"
+    experiment = f"test-tune-{uuid.uuid4().hex[:8]}"
+    out = run_cli(*tuning_args(store, experiment, tmp_path / "a"), timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    said = out.stdout + out.stderr
+    assert "tuning arm=dqn: trial 2 of 2" in said and "tuning arm=first_layer_all: best of 2 trials" in said
+    client = mlflow.MlflowClient(store)
+    experiment_id = client.get_experiment_by_name(experiment).experiment_id
+    (parent,) = client.search_runs([experiment_id], "tags.stage = 'sweep'")
+    trials = studies(store)
+    assert sorted(trials) == ["arm=dqn", "arm=first_layer_all"]
+    assert all(len(t) == 2 and all(x.state == optuna.trial.TrialState.COMPLETE for x in t) for t in trials.values())
+    assert set(trials["arm=dqn"][0].params) == {"agent.lr"}  # plain DQN pretrains nothing: no auto-encoder epochs to tune
+    assert set(trials["arm=first_layer_all"][0].params) == {"agent.lr", "autoencoder.epochs"}
+
+    children = client.search_runs([experiment_id], f"tags.`mlflow.parentRunId` = '{parent.info.run_id}' and tags.stage = 'tuning'")
+    tuning = {c.data.tags[tune.ARM_TAG]: c for c in children if c.data.tags[tune.ROLE_TAG] == "trials"}
+    for arm, child in tuning.items():
+        members = client.search_runs([experiment_id], sweep.member_filter(child.info.run_id))
+        assert sorted(int(m.data.tags["seed"]) for m in members) == [100, 100, 101, 101]  # 2 trials x the tuning seeds
+        assert {a.path for a in client.list_artifacts(child.info.run_id, "tuning")} >= {
+            "tuning/trials.csv", "tuning/best.json", "tuning/optimization_history.png", "tuning/param_importances.png"}
+        best = max(trials[arm], key=lambda t: t.value)
+        assert child.data.params["best.agent.lr"] == str(best.params["agent.lr"])
+        scores = [tune.score(client, m.info.run_id, "eval/reward", "auc") for m in members
+                  if float(m.data.params["agent.lr"]) == best.params["agent.lr"]]  # fmt: skip
+        assert best.value == pytest.approx(np.mean(scores))  # the trial's value: its seeds' mean score
+
+    tested = client.search_runs([experiment_id], sweep.member_filter(parent.info.run_id))
+    assert sorted(int(m.data.tags["seed"]) for m in tested) == [0, 0, 1, 1]  # never a tuning seed
+    by_method = {m.data.tags["method"]: m for m in tested if m.data.tags["seed"] == "0"}
+    lrs = {method: float(m.data.params["agent.lr"]) for method, m in by_method.items()}
+    assert lrs["dqn"] == max(trials["arm=dqn"], key=lambda t: t.value).params["agent.lr"]
+    assert len({m.data.tags["protocol"] for m in tested}) == 1  # each at its own best, compared as one protocol
+    (untuned,) = [c for c in children if c.data.tags[tune.ROLE_TAG] == "untuned"]
+    defaults = client.search_runs([experiment_id], sweep.member_filter(untuned.info.run_id))
+    assert sorted(int(m.data.tags["seed"]) for m in defaults) == [0, 0, 1, 1]
+    assert {float(m.data.params["agent.lr"]) for m in defaults} == {0.001}  # the agent's default
+
+    description = client.get_run(parent.info.run_id).data.tags[ui.DESCRIPTION]
+    assert description.startswith("**Tuned**: each method at its best of 2 trials")
+    assert "on seeds 100, 101; tested on seeds 0, 1" in description
+    assert "**Untuned**: every method at the defaults" in description and "**Did tuning change the conclusion?**" in description
+    record = json.loads(client.get_run(parent.info.run_id).data.tags[tune.TAG])
+    assert record["best"]["arm=dqn"] == max(trials["arm=dqn"], key=lambda t: t.value).params
+
+    again = run_cli(*tuning_args(store, experiment, tmp_path / "b"), timeout=600)  # the same study: nothing runs twice
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "tuning arm=dqn: trial" not in again.stdout + again.stderr and again.stdout.count("already finished") == 8
+    assert all(len(t) == 2 for t in studies(store).values())
+
+    changed = run_cli(*tuning_args(store, experiment, tmp_path / "c", "tune.objective=final"))
+    assert changed.returncode == 2
+    assert "objective: \"final\" here, \"auc\" in the study" in changed.stderr and "tune.name=<a new name>" in changed.stderr
+
+
+def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp_path):
+    store = f"sqlite:///{tmp_path}/mlflow.db"
+    experiment = f"test-tune-kill-{uuid.uuid4().hex[:8]}"
+    args = tuning_args(store, experiment, tmp_path / "a", arms="dqn", seeds="0", trials=1, steps=400)
+    job = subprocess.Popen([sys.executable, "run.py", *args], cwd=ROOT, start_new_session=True,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 240
+    running = []
+    while time.monotonic() < deadline and not running:
+        time.sleep(1)
+        if os.path.exists(tmp_path / "optuna.db"):
+            running = [t for ts in studies(store).values() for t in ts if t.state == optuna.trial.TrialState.RUNNING]
+    assert running, "no trial started"
+    time.sleep(3)  # its jobs under way
+    os.killpg(job.pid, signal.SIGKILL)  # the sweeper and its workers, as a crash would
+    job.wait()
+    resumed = run_cli(*args, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "tuning arm=dqn: 1 trial(s) a kill cut short asked again: 0" in resumed.stdout + resumed.stderr
+    (trials,) = studies(store).values()
+    states = [t.state for t in trials]
+    assert states == [optuna.trial.TrialState.FAIL, optuna.trial.TrialState.COMPLETE]
+    assert trials[1].params == trials[0].params  # the same trial, asked again: its jobs resumed or were reused
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("tune.space={agent.lr: {low: -1e-3, high: 1e-2}}",
+         "tune.space.agent.lr reaches -0.001, which a job of arm=dqn refuses: agent.lr=-0.001; it must not be negative"),
+        ("tune.space={agent.target_update: {choices: [0.01, 0]}}", "tune.space.agent.target_update reaches 0, which a job of arm=dqn refuses"),
+        ("tune.seeds=[0,5]", "tune.seeds and the test seeds share seed 0: a method tuned on a seed it is then tested on"),
+    ],
+)  # fmt: skip
+def test_a_value_no_job_would_run_is_one_line_before_any_trial_runs(tmp_path, override, message):
+    store = f"sqlite:///{tmp_path}/mlflow.db"
+    replaced = {"space": override} if override.startswith("tune.space=") else {}
+    extra = [] if replaced else [override]
+    out = run_cli(*tuning_args(store, "test-tune-bad", tmp_path / "a", *extra, arms="dqn", **replaced))
+    assert out.returncode == 2, out.stderr[-2000:]
+    errors = [line for line in out.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and message in errors[0], out.stderr[-2000:]
+    assert "Launching" not in out.stdout + out.stderr  # no trial ran
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("tune.space={agent.lrr: {low: 1e-4, high: 1e-2}}", "tune.space: agent.lrr is not a setting one can tune; nearest: agent.lr"),
+        ("tune.space={agent.lr: {low: 1e-2, high: 1e-4}}", "tune.space.agent.lr: low=0.01 must be below high=0.0001"),
+        ("tune.space={agent.lr: {low: 0, high: 1e-2, log: true}}", "a log scale needs low > 0"),
+        ("tune.space={agent.lr: {lo: 0, high: 1e-2}}", "give {low: L, high: H}"),
+        ("tune.objective=speed", "tune.objective=speed; valid: auc, final"),
+        ("tune.trials=0", "tune.trials=0: it must be a whole number of trials per arm, at least 1"),
+    ],
+)  # fmt: skip
+def test_a_bad_tuning_setting_names_itself_and_what_is_valid(override, message):
+    overrides = [override] if override.startswith("tune.space=") else [override, SPACE]
+    config = make_cfg("tune.trials=2", *overrides)
+    with pytest.raises(ConfigError) as refused:
+        tune.tuning(config)
+    assert message in str(refused.value)
+
+
+def test_a_score_is_the_curve_mean_height_or_its_last_value(store):
+    client = mlflow.MlflowClient(store)
+    experiment = client.create_experiment(f"test-score-{uuid.uuid4().hex[:8]}")
+    run = client.create_run(experiment).info.run_id
+    steps, values = [0, 100, 300], [10.0, 30.0, 20.0]
+    for step, value in zip(steps, values, strict=True):
+        client.log_metric(run, "eval/reward", value, step=step)
+    assert tune.score(client, run, "eval/reward", "final") == values[-1]
+    assert tune.score(client, run, "eval/reward", "auc") == pytest.approx(np.trapezoid(values, steps) / steps[-1])
+
+
+def test_a_stored_study_with_other_settings_is_named_not_resumed():
+    wanted = {"trials": 30, "objective": "auc", "space": {"agent.lr": {"low": 1e-4}}}
+    tune.resumable({}, wanted, "new")  # nothing stored: a new study
+    tune.resumable(dict(wanted), wanted, "same")
+    with pytest.raises(ConfigError, match=r"trials: 30 here, 20 in the study.*tune.name=<a new name>"):
+        tune.resumable(wanted | {"trials": 20}, wanted, "old")
