@@ -57,13 +57,18 @@ def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unsee
     assert set(trials["arm=dqn"][0].params) == {"agent.lr"}  # plain DQN pretrains nothing: no auto-encoder epochs to tune
     assert set(trials["arm=first_layer_all"][0].params) == {"agent.lr", "autoencoder.epochs"}
 
-    children = client.search_runs([experiment_id], f"tags.`mlflow.parentRunId` = '{parent.info.run_id}' and tags.stage = 'tuning'")
+    below = f"tags.`mlflow.parentRunId` = '{parent.info.run_id}' and tags.stage = 'tuning'"
+    children = client.search_runs([experiment_id], below)
     tuning = {c.data.tags[tune.ARM_TAG]: c for c in children if c.data.tags[tune.ROLE_TAG] == "trials"}
     for arm, child in tuning.items():
         members = client.search_runs([experiment_id], sweep.member_filter(child.info.run_id))
         assert sorted(int(m.data.tags["seed"]) for m in members) == [100, 100, 101, 101]  # 2 trials x the tuning seeds
         assert {a.path for a in client.list_artifacts(child.info.run_id, "tuning")} >= {
-            "tuning/trials.csv", "tuning/best.json", "tuning/optimization_history.png", "tuning/param_importances.png"}
+            "tuning/trials.csv",
+            "tuning/best.json",
+            "tuning/optimization_history.png",
+            "tuning/param_importances.png",
+        }
         best = max(trials[arm], key=lambda t: t.value)
         assert child.data.params["best.agent.lr"] == str(best.params["agent.lr"])
         scores = [tune.score(client, m.info.run_id, "eval/reward", "auc") for m in members
@@ -95,7 +100,7 @@ def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unsee
 
     changed = run_cli(*tuning_args(store, experiment, tmp_path / "c", "tune.objective=final"))
     assert changed.returncode == 2
-    assert "objective: \"final\" here, \"auc\" in the study" in changed.stderr and "tune.name=<a new name>" in changed.stderr
+    assert 'objective: "final" here, "auc" in the study' in changed.stderr and "tune.name=<a new name>" in changed.stderr
 
 
 def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp_path):
@@ -128,7 +133,8 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp
     [
         ("tune.space={agent.lr: {low: -1e-3, high: 1e-2}}",
          "tune.space.agent.lr reaches -0.001, which a job of arm=dqn refuses: agent.lr=-0.001; it must not be negative"),
-        ("tune.space={agent.target_update: {choices: [0.01, 0]}}", "tune.space.agent.target_update reaches 0, which a job of arm=dqn refuses"),
+        ("tune.space={agent.target_update: {choices: [0.01, 0]}}",
+         "tune.space.agent.target_update reaches 0, which a job of arm=dqn refuses"),
         ("tune.seeds=[0,5]", "tune.seeds and the test seeds share seed 0: a method tuned on a seed it is then tested on"),
     ],
 )  # fmt: skip
@@ -146,7 +152,8 @@ def test_a_value_no_job_would_run_is_one_line_before_any_trial_runs(tmp_path, ov
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("tune.space={agent.lrr: {low: 1e-4, high: 1e-2}}", "tune.space: agent.lrr is not a setting one can tune; nearest: agent.lr"),
+        ("tune.space={agent.lrr: {low: 1e-4, high: 1e-2}}",
+         "tune.space: agent.lrr is not a setting one can tune; nearest: agent.lr"),
         ("tune.space={agent.lr: {low: 1e-2, high: 1e-4}}", "tune.space.agent.lr: low=0.01 must be below high=0.0001"),
         ("tune.space={agent.lr: {low: 0, high: 1e-2, log: true}}", "a log scale needs low > 0"),
         ("tune.space={agent.lr: {lo: 0, high: 1e-2}}", "give {low: L, high: H}"),
