@@ -226,7 +226,8 @@ def config_error_line(error: BaseException) -> str:
     if unknown:
         key = unknown.group(1)
         near = difflib.get_close_matches(key, known_keys(key), n=3, cutoff=0.75)
-        return f"{key} is not a setting" + (f"; nearest: {', '.join(near)}" if near else "") + f" (a new key: +{key}=...)"
+        # no "+key=..." hint: every value is checked against the config's own keys (config_check), so a new one is refused too
+        return f"{key} is not a setting" + (f"; nearest: {', '.join(near)}" if near else "")
     cause = error.__cause__ or error
     return " ".join(str(cause).split("\n")[0:1]) or type(error).__name__
 

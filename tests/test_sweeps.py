@@ -93,7 +93,10 @@ def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failin
         f"tracking.experiment={experiment}",
         f"hydra.sweep.dir={tmp_path}",
     )
-    assert out.returncode != 0  # the jobs with a negative learning rate fail …
+    assert out.returncode == 1  # the jobs with a negative learning rate fail, one line each …
+    failed_lines = [line for line in out.stderr.splitlines() if line.startswith("error: job #")]
+    assert len(failed_lines) == 3 and all("agent.lr=-1" in line and "it must not be negative" in line for line in failed_lines)
+    assert "Traceback" not in out.stderr
     client = mlflow.MlflowClient(store)
     runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
     dqn_runs = [r for r in runs if r.data.tags.get("stage") == "dqn"]
@@ -106,6 +109,7 @@ def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failin
         "agent.lr=-1" in f and "it must not be negative" in f for f in failures
     )  # … and are recorded
     assert parent.info.status == "FAILED"
+    assert parent.data.tags[ui.DESCRIPTION].startswith("**3 jobs failed**; the verdict covers the others:\n- job #")
 
 
 def test_the_sweep_parent_callback_outlives_a_store_that_went_away(monkeypatch, caplog):

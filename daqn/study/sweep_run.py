@@ -32,6 +32,8 @@ from daqn.tracking.store import Store, StoreFault
 
 log = logging.getLogger(__name__)
 
+FAILED_JOB = "failed_job."  # tag prefix on a sweep's parent run: failed_job.<n> = "<its overrides> -> <its error>"
+
 # report(client, parent run id, experiment name, output folder) -> the verdict's text
 Report = Callable[[mlflow.MlflowClient, str, str, Path], str]
 
@@ -97,7 +99,7 @@ class SweepParentRun(Callback):
         else:  # the same sweep again (after a kill, say): its parent goes on, its jobs resume or are reused
             run_id = adopted.info.run_id
             for key in adopted.data.tags:
-                if key.startswith("failed_job."):  # this launch records its own failures
+                if key.startswith(FAILED_JOB):  # this launch records its own failures
                     client.delete_tag(run_id, key)
             client.log_batch(run_id, tags=[RunTag(k, v) for k, v in tags.items()])
             client.update_run(run_id, status="RUNNING")
@@ -141,7 +143,7 @@ class SweepParentRun(Callback):
             parent = record.job_context(config, opened).parent
             if parent:
                 opened.client.set_tag(
-                    parent, f"failed_job.{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000]
+                    parent, f"{FAILED_JOB}{HydraConfig.get().job.num}", f"{' '.join(job_return.overrides)} -> {error}"[:5000]
                 )
         except (MlflowException, OSError, StoreFault) as outage:  # the store is gone: the other jobs still run
             log.warning("could not record the failed job on its sweep's parent run (%s): %s", outage, error)
@@ -187,7 +189,13 @@ class SweepParentRun(Callback):
             ) as error:  # the report is a callback anyone may write: whatever it raises is named, and the parent closes
                 log.error("no analysis for sweep parent run %s: %s", run_id, error)
                 client.set_tag(run_id, "report_error", f"{type(error).__name__}: {error}"[:5000])
-        failed = any(k.startswith("failed_job.") for k in run.data.tags)
+        failed = sorted((k.removeprefix(FAILED_JOB), v) for k, v in run.data.tags.items() if k.startswith(FAILED_JOB))
+        if failed:  # above the verdict: it covers the other jobs only
+            lines = "\n".join(f"- job #{job}: `{what.partition(' -> ')[0]}`: {what.partition(' -> ')[2].splitlines()[0]}"
+                              for job, what in failed)  # fmt: skip
+            description = client.get_run(run_id).data.tags.get(ui.DESCRIPTION, "")
+            note = f"**{len(failed)} job{'s' if len(failed) > 1 else ''} failed**; the verdict covers the others:\n{lines}\n\n"
+            client.set_tag(run_id, ui.DESCRIPTION, note + description)
         client.set_terminated(run_id, "FAILED" if failed else "FINISHED")
 
 

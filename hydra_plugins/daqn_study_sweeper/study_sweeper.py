@@ -9,6 +9,7 @@ parent run and says whether every variant is decided.
 """
 
 import logging
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -55,7 +56,24 @@ class StudySweeper(BasicSweeper):
                     opened.client.set_tag(parent, "refused", str(error)[:5000])
                     opened.client.set_terminated(parent, "FAILED")
                 sweep_run.refuse(error)
-        return super().sweep(arguments) if design is None else self._sequential(design, arguments)
+        try:
+            return super().sweep(arguments) if design is None else self._sequential(design, arguments)
+        except Exception:  # Hydra re-raises a failed job's error after its batch: one line per failed job instead
+            failures = self._failures()
+            if not failures:
+                raise
+            for job, cause in failures:
+                overrides, _, why = cause.partition(" -> ")
+                print(f"error: job #{job} ({overrides}) failed: {why}", file=sys.stderr, flush=True)
+            raise SystemExit(1) from None
+
+    def _failures(self) -> list[tuple[str, str]]:
+        """The jobs this sweep's parent run records as failed (daqn.study.sweep_run), each with its one-line cause."""
+        assert self.config is not None
+        opened = Store.open(self.config.tracking)
+        parent = sweep.parent_run(opened.uri, self.config.launch.sweep)
+        tags = opened.client.get_run(parent).data.tags if parent else {}
+        return sorted((k.partition(".")[2], v.splitlines()[0]) for k, v in tags.items() if k.startswith(sweep_run.FAILED_JOB))
 
     def _sequential(self, design: dict, arguments: list[str]) -> list[Sequence[JobReturn]]:
         assert self.config is not None and self.launcher is not None and self.hydra_context is not None and self.look

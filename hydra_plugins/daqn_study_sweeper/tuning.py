@@ -16,6 +16,7 @@ test runs, and its verdict says how they were tuned (analysis/report.py).
 import json
 import logging
 import math
+import sys
 import tempfile
 import uuid
 import warnings
@@ -46,6 +47,12 @@ log = logging.getLogger(__name__)
 Check = Callable[[DictConfig, DictConfig], object]
 ENDED = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL, optuna.trial.TrialState.PRUNED)
 FAILED_ATTR = "failed_runs"  # on a trial that ended FAIL because a run failed (not one a kill left running)
+
+
+def cause(result: JobReturn) -> str:
+    """A failed job's error in one line (the public `return_value` re-raises it; `_return_value` holds it)."""
+    error = result._return_value
+    return f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
 
 
 class Arm:
@@ -115,9 +122,14 @@ class TuningStudy:
                 if untuned:
                     batch.append([f"seed={seed}", *arm.overrides, f"launch.sweep={untuned[1]}"])
         log.info("tuning done: every arm at its best on test seeds %s (%d jobs)", tune.seed_span(self.test_seeds), len(batch))
-        self._launch(batch)
+        results = self._launch(batch)
+        failed = [r for r in results if r.status != JobStatus.COMPLETED]
         if untuned:
-            self.opened.client.set_terminated(untuned[0], "FINISHED")
+            self.opened.client.set_terminated(untuned[0], "FAILED" if failed else "FINISHED")
+        for result in failed:  # one line each; the verdict covers the others
+            print(f"error: a test job ({' '.join(result.overrides or [])}) failed: {cause(result)}", file=sys.stderr, flush=True)
+        if failed:
+            raise SystemExit(1)
         return self.returns
 
     def _launch(self, batch: list[list[str]]) -> Sequence[JobReturn]:
@@ -209,7 +221,7 @@ class TuningStudy:
             scores = [] if failed else [tune.score(client, r.return_value["run_id"], self.tuning.metric, self.tuning.objective)
                                         for r in ran]  # fmt: skip
             if failed or not all(math.isfinite(s) for s in scores):
-                why = "; ".join(f"{type(r._return_value).__name__}: {r._return_value}"[:300] for r in failed) or "no score"
+                why = "; ".join(cause(r)[:300] for r in failed) or "no score"
                 trial.set_user_attr(FAILED_ATTR, why)
                 arm.study.tell(trial, state=optuna.trial.TrialState.FAIL)
                 log.warning("tuning %s: trial %d failed (%s)", arm.label, trial.number, why)
