@@ -2,6 +2,7 @@
 artifacts and model; seeds repeat exactly; transfer and auto-encoder reuse do what they say."""
 
 import uuid
+import warnings
 
 import cv2
 import mlflow
@@ -78,6 +79,14 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     grid = cv2.imread(client.download_artifacts(ae_run.info.run_id, "reconstructions.png", str(tmp_path / "grid")))
     side = plugin.make().observation_space.shape[0] * 2  # two rows (inputs, reconstructions), shown at twice the size
     assert grid.shape == (2 * side, 8 * side, 3) and not np.array_equal(grid[:side], grid[side:])
+
+
+def test_logging_the_policy_model_raises_no_warning_of_ours(store):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        tiny_run(store, "env=cartpole", "pretrain=none")
+    ours = [str(w.message) for w in caught if "type hint" in str(w.message).lower() and "predict" in str(w.message)]
+    assert not ours  # the predict method's input is typed (daqn/policy/model_code.py)
 
 
 def test_transferred_layers_tag_matches_depth(store):

@@ -15,7 +15,9 @@ class GreedyPolicyModel(PythonModel):
     def load_context(self, context) -> None:
         self.qnet = load_policy(context.artifacts["qnetwork"])
 
-    def predict(self, context, model_input, params=None) -> np.ndarray:
+    # np.ndarray: a hint MLflow accepts without inferring a schema from it (the logged signature is the
+    # observations'), which also silences its "Add type hints to the predict method" warning in every job
+    def predict(self, context, model_input: np.ndarray, params=None) -> np.ndarray:
         with torch.no_grad():
             return self.qnet(torch.as_tensor(np.ascontiguousarray(model_input))).argmax(dim=1).numpy()
 
