@@ -7,7 +7,7 @@ CACHE := .cache/daqn
 MNIST_PICKLE := $(CACHE)/wheels/mnist.pkl.gz
 MNIST := $(CACHE)/mnist.npz
 
-.PHONY: setup run lint test test-slow browser browser-check clean
+.PHONY: setup run lint test test-loaded test-slow browser browser-check clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -51,6 +51,14 @@ test: lint browser
 # What a reviewer sees in MLflow's UI, in headless Chromium: a tiny sweep on a real server (about a minute).
 browser-check: setup browser
 	$(BIN)/python -m pytest -q -m browser $(ARGS)
+
+# The integration tests (servers, Ray, submitit, subprocess jobs, kills) beside two busy cores, as on a CI runner that
+# does other work: every wait in them polls for readiness under one ceiling (tests/conftest.py CEILING), never a clock.
+INTEGRATION := tests/test_distributed.py tests/test_sweeps.py tests/test_resume.py tests/test_reliability.py \
+	tests/test_store_outage.py tests/test_tuning.py
+test-loaded: setup
+	@hogs=""; for core in 1 2; do $(BIN)/python -c "while True: pass" & hogs="$$hogs $$!"; done; \
+	trap 'kill $$hogs' EXIT; $(BIN)/python -m pytest -q $(INTEGRATION) $(ARGS)
 
 test-slow: setup
 	$(BIN)/python -m pytest -q -m slow $(ARGS)

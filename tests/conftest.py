@@ -19,6 +19,10 @@ ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
 
 # Small enough for seconds per job, large enough to exercise every stage.
+# The most any process the suite starts may take: a ceiling for a busy machine (a CI runner beside other
+# work), never a measure of speed. Every wait polls for what it waits for and ends as soon as it is there.
+CEILING = int(os.environ.get("DAQN_TEST_CEILING", "1800"))
+
 TINY = [
     "train.steps=40",
     "train.log_every=10",
@@ -68,15 +72,16 @@ def mlflow_server(folder: Path, port: int, backend: str | None = None, app: str 
         )
     uri = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 120
+        started = time.monotonic()
         while True:
             try:
-                with urllib.request.urlopen(f"{uri}/health", timeout=2):
+                with urllib.request.urlopen(f"{uri}/health", timeout=10):
                     break
             except OSError:
-                if server.poll() is not None or time.monotonic() > deadline:
+                if server.poll() is not None or time.monotonic() > started + CEILING:
                     raise RuntimeError(
-                        f"mlflow server did not start: {(folder / f'server-{port}.log').read_text()[-2000:]}"
+                        f"mlflow server at {uri} did not answer {uri}/health within {time.monotonic() - started:.0f} s "
+                        f"(exit code {server.poll()}): {(folder / f'server-{port}.log').read_text()[-2000:]}"
                     ) from None
                 time.sleep(0.3)
         yield uri

@@ -12,7 +12,7 @@ import torch
 from daqn import pipeline
 from daqn.policy.files import greedy_actions, load_policy
 from daqn.study import naming
-from tests.conftest import ROOT, TINY, make_cfg
+from tests.conftest import CEILING, ROOT, TINY, make_cfg
 
 JOBS = [  # (env, pretrain, transfer, expected method)
     ("cartpole", "none", "all", "dqn"),
@@ -82,7 +82,7 @@ def artifact(client, run_id, name, tmp_path):
     return torch.load(client.download_artifacts(run_id, name, str(tmp_path)), weights_only=False)
 
 
-def run_cli(*args, timeout=300):
+def run_cli(*args, timeout=CEILING):
     return subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 

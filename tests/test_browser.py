@@ -16,7 +16,7 @@ from pathlib import Path
 import mlflow
 import pytest
 
-from tests.conftest import ROOT, TINY, free_port, mlflow_server
+from tests.conftest import CEILING, ROOT, TINY, free_port, mlflow_server
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 playwright = pytest.importorskip(
@@ -36,7 +36,7 @@ def study(tmp_path_factory):
     with mlflow_server(folder, free_port()) as uri:
         command = [sys.executable, "run.py", "-m", "tracking=server", f"tracking.uri={uri}", "pretrain=none,all",
                    "seed=0,1", *TINY, f"hydra.sweep.dir={folder / 'sweep'}"]  # fmt: skip
-        out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+        out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
         assert out.returncode == 0, out.stderr[-3000:]
         client = mlflow.MlflowClient(uri)
         experiment = client.get_experiment_by_name("daqn-cartpole")

@@ -13,7 +13,7 @@ from daqn.data.classes import HANDS
 from daqn.data.photos import square_rgb
 from daqn.nets import QNetwork
 from daqn.policy.files import save_policy
-from tests.conftest import make_cfg
+from tests.conftest import CEILING, make_cfg
 
 
 def read_frames(path):
@@ -109,7 +109,7 @@ def test_sheet_command_writes_a_png(tmp_path):
         cwd=tmp_path,
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=CEILING,
     )
     assert done.returncode == 0, done.stderr
     assert f"contact sheet written to {path}" in done.stdout

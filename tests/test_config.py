@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 
 from daqn import paths, pipeline
 from daqn.errors import ConfigError
-from tests.conftest import CONF, ROOT, make_cfg, options
+from tests.conftest import CEILING, CONF, ROOT, make_cfg, options
 
 COMBINATIONS = list(itertools.product(options("env"), options("pretrain"), options("transfer")))
 
@@ -93,12 +93,12 @@ def test_every_sweep_file_composes_into_a_valid_sweep(name):
 def test_sweeps_run_from_any_folder_and_a_wrong_name_is_refused(tmp_path):
     run = [sys.executable, str(ROOT / "run.py")]
     done = subprocess.run(
-        [*run, "sweeps=cartpole_paper", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=120
+        [*run, "sweeps=cartpole_paper", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=CEILING
     )
     assert done.returncode == 0, done.stderr
     assert "threads: 1" in done.stdout and "sweeps:" not in done.stdout  # the sweep file applied, not a stray value
     wrong = subprocess.run(
-        [*run, "sweeps=cartpole_papr", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=120
+        [*run, "sweeps=cartpole_papr", "--cfg", "job"], cwd=tmp_path, capture_output=True, text=True, timeout=CEILING
     )
     assert wrong.returncode != 0 and "cartpole_papr" in wrong.stderr and "cartpole_paper" in wrong.stderr
 
@@ -147,7 +147,7 @@ def test_hydras_own_config_errors_are_one_line_with_status_2():
         (["env=foo"], f"error: env=foo: no such option; valid: {', '.join(options('env'))}"),
         (["seed=abc"], "error: seed='abc'; it must be a number"),
     ]:
-        out = subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
+        out = subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
         assert out.returncode == 2 and out.stderr.strip().startswith(line) and "\n" not in out.stderr.strip(), out.stderr
 
 

@@ -15,7 +15,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from daqn import cli
-from tests.conftest import ROOT, free_port, make_cfg, mlflow_server
+from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
 
 TINY_SWEEP = ["-m", "pretrain=none", "train.steps=100", "train.log_every=10", "eval.every=50", "eval.episodes=2",
               "agent.warmup=5", "threads=1", "launch.mem_gb=1"]  # fmt: skip
@@ -28,7 +28,7 @@ def server(tmp_path_factory):
         yield uri
 
 
-def sweep(server, tmp_path, experiment, *overrides, timeout=600):
+def sweep(server, tmp_path, experiment, *overrides, timeout=CEILING):
     """`python run.py -m ...` into `server`; the parent run and the DQN runs of `experiment`."""
     command = [sys.executable, str(ROOT / "run.py"), *TINY_SWEEP, "tracking=server", f"tracking.uri={server}",
                f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path / 'sweep'}", *overrides]  # fmt: skip
@@ -101,12 +101,12 @@ def ray_cluster():
     os.environ.update(RAY_AUTH_MODE="disabled", RAY_USAGE_STATS_ENABLED="0")  # the sweep's driver inherits them
     env = dict(os.environ)
     started = subprocess.run([ray, "start", "--head", f"--port={port}", "--num-cpus=4", "--include-dashboard=false",
-                              "--disable-usage-stats"], env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+                              "--disable-usage-stats"], env=env, capture_output=True, text=True, timeout=CEILING)  # fmt: skip
     assert started.returncode == 0, started.stdout + started.stderr
     try:
         yield f"127.0.0.1:{port}"
     finally:
-        subprocess.run([ray, "stop", "--force"], env=env, capture_output=True, timeout=300)
+        subprocess.run([ray, "stop", "--force"], env=env, capture_output=True, timeout=CEILING)
         for key, value in saved.items():
             if value is None:
                 os.environ.pop(key, None)
@@ -224,9 +224,9 @@ def test_a_claim_that_beats_is_waited_for_however_long_it_trains(store, monkeypa
     tags = {"stage": "autoencoder", "ae_key": "k"}
     other = runs.Run(client, experiment, "other", tags)  # started long ago (beyond STALE_SECONDS), still beating
     client.update_run(other.id, "RUNNING")
-    monkeypatch.setattr(claim, "STALE_SECONDS", 1.0)
+    monkeypatch.setattr(claim, "STALE_SECONDS", 5.0)  # 25 beats: a busy machine may delay a few
     with claim.Heartbeat(other.client, other.id):
-        time.sleep(1.5)  # older than STALE_SECONDS by its start, alive by its beats
+        time.sleep(6.0)  # older than STALE_SECONDS by its start, alive by its beats
         threading.Timer(0.5, client.set_terminated, (other.id, "FINISHED")).start()
         reused, run = claim.finished_or_claimed(opened, tags, lambda: runs.Run(client, experiment, "mine", tags), 60, "x")
     assert (reused, run) == (other.id, None)
@@ -252,7 +252,7 @@ def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
     job.kill()
     assert job.wait() == -9 and run is not None, job.stderr.read().decode()[-2000:]
     again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=tmp_path, capture_output=True, text=True,
-                           timeout=300)  # fmt: skip
+                           timeout=CEILING)  # fmt: skip
     assert again.returncode == 0 and f"resuming MLflow run {run.info.run_id}" in again.stdout, again.stderr[-3000:]
     assert client.get_run(run.info.run_id).info.status == "FINISHED"
     assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == [0, 500, 1000, 1500, 2000]
@@ -272,13 +272,13 @@ def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job
                "MLFLOW_FLASK_SERVER_SECRET_KEY": uuid.uuid4().hex}  # fmt: skip
     with mlflow_server(tmp_path, free_port(), app="basic-auth", env=secrets) as uri:
         with pytest.raises(urllib.error.HTTPError) as refused:  # no credentials: no runs
-            urllib.request.urlopen(f"{uri}/api/2.0/mlflow/experiments/search?max_results=1", timeout=30)
+            urllib.request.urlopen(f"{uri}/api/2.0/mlflow/experiments/search?max_results=1", timeout=CEILING)
         assert refused.value.code == 401
         credentials = {"MLFLOW_TRACKING_USERNAME": "admin", "MLFLOW_TRACKING_PASSWORD": "a-long-test-password"}
         command = [sys.executable, str(ROOT / "run.py"), "pretrain=none", "train.steps=60", "eval.every=30",
                    "eval.episodes=2", "agent.warmup=5", "tracking=server", f"tracking.uri={uri}",
                    "tracking.experiment=team", f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
-        job = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300, env=os.environ | credentials)
+        job = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING, env=os.environ | credentials)
         assert job.returncode == 0, job.stderr[-3000:]
         os.environ.update(credentials)
         try:

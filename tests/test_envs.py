@@ -15,7 +15,7 @@ from daqn.commands.random_play import UniformQ
 from daqn.data import imageset, synthetic
 from daqn.dqn import replay
 from daqn.envs.plugin import EnvPlugin
-from tests.conftest import ROOT, make_cfg, options
+from tests.conftest import CEILING, ROOT, make_cfg, options
 
 
 def test_paper_cartpole_passes_gymnasium_checker():
@@ -128,7 +128,7 @@ def test_tracking_and_analysis_import_without_opencv_gymnasium_or_the_generator(
         "import sys, daqn.tracking.runs, daqn.tracking.store, daqn.tracking.sweep, analysis.report, analysis.classifier; "
         "print(sorted(m for m in ('cv2', 'gymnasium', 'daqn.data.synthetic', 'daqn.envs') if m in sys.modules))"
     )
-    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
 

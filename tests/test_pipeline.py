@@ -13,7 +13,7 @@ from mlflow.artifacts import list_artifacts
 
 from daqn import envs, pipeline, stopwatch
 from daqn.tracking import provenance, ui
-from tests.conftest import ROOT, TINY, make_cfg, options
+from tests.conftest import CEILING, ROOT, TINY, make_cfg, options
 from tests.jobs import (
     EVAL_METRIC,
     JOBS,
@@ -142,7 +142,7 @@ def test_frozen_transfer_keeps_the_copied_weights_through_training(store, tmp_pa
 
 
 def test_help_lists_groups_and_cfg_job_prints_resolved_config():
-    helped = run_cli("--help", timeout=60)
+    helped = run_cli("--help", timeout=CEILING)
     assert helped.returncode == 0
     for group in ("env", "pretrain", "transfer", "tracking", "preset", "arm", "semantics"):
         assert f"{group}: {', '.join(options(group))}" in helped.stdout
@@ -157,12 +157,12 @@ def test_help_lists_groups_and_cfg_job_prints_resolved_config():
         "python -m analysis.report",
     ):
         assert command in helped.stdout
-    printed = run_cli("pretrain=none", "--cfg", "job", "--resolve", timeout=60)
+    printed = run_cli("pretrain=none", "--cfg", "job", "--resolve", timeout=CEILING)
     assert printed.returncode == 0 and "corpus: none" in printed.stdout and "experiment: daqn-cartpole" in printed.stdout
 
 
 def test_bad_combination_fails_with_valid_options():
-    out = run_cli("pretrain=background", f"tracking.uri=sqlite:///{ROOT}/nonexistent-should-not-be-created.db", timeout=60)
+    out = run_cli("pretrain=background", f"tracking.uri=sqlite:///{ROOT}/nonexistent-should-not-be-created.db", timeout=CEILING)
     assert out.returncode == 2
     assert out.stderr.strip() == "error: pretrain=background makes no sense for env=cartpole; valid: none, all"  # one line
     assert not (ROOT / "nonexistent-should-not-be-created.db").exists()

@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 from daqn import pipeline
 from daqn.tracking import claim, offline, runs
 from daqn.tracking.store import Store
-from tests.conftest import ROOT, TINY, make_cfg
+from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import history, store_client
 from tests.test_loop import Corridor, agent, make_state, train
 
@@ -48,7 +48,11 @@ def test_a_job_killed_after_its_final_checkpoint_resumes_there_and_finishes(stor
     experiment = f"test-final-{uuid.uuid4().hex[:8]}"
     where = [*QUICK, f"train.checkpoint_every={checkpoint_every}", f"tracking.uri={store}", f"tracking.experiment={experiment}"]
     killed = subprocess.run(
-        [sys.executable, "-c", KILLED_AFTER_THE_FINAL_CHECKPOINT, *where], cwd=ROOT, capture_output=True, text=True, timeout=300
+        [sys.executable, "-c", KILLED_AFTER_THE_FINAL_CHECKPOINT, *where],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=CEILING,
     )
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-3000:]
     client = mlflow.MlflowClient(store)
@@ -106,7 +110,7 @@ def test_the_same_command_started_twice_at_once_trains_once_into_one_run(store, 
                f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
     jobs = [subprocess.Popen([*command, f"hydra.run.dir={tmp_path / str(i)}"], cwd=ROOT, **pipes) for i in range(2)]
-    outputs = [job.communicate(timeout=600) for job in jobs]
+    outputs = [job.communicate(timeout=CEILING) for job in jobs]
     assert [job.returncode for job in jobs] == [0, 0], "\n".join(err[-2000:] for _, err in outputs)
     client = mlflow.MlflowClient(store)
     found = dqn_runs(client, experiment)
@@ -125,7 +129,7 @@ def test_a_parallel_sweep_whose_jobs_share_the_dqn_arm_trains_it_once(store, tmp
     done = subprocess.run(
         [sys.executable, "run.py", "-m", *QUICK, "objective=ae,denoising", "seed=0", "launch.parallel=2",
          f"tracking.uri={store}", f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=600,
+        cwd=ROOT, capture_output=True, text=True, timeout=CEILING,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
     client = mlflow.MlflowClient(store)
@@ -162,17 +166,17 @@ def test_a_sweep_already_running_is_refused_and_a_stopped_sweep_ends_killed_with
     first = subprocess.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)  # fmt: skip
     client = mlflow.MlflowClient(store)
-    deadline = time.monotonic() + 300
+    deadline = time.monotonic() + CEILING
     while time.monotonic() < deadline and not any(r.info.status == "RUNNING" for r in dqn_runs(client, experiment)):
         assert first.poll() is None, first.communicate()[1][-3000:]
         time.sleep(0.5)
     second = subprocess.run([*command, f"hydra.sweep.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
-                            timeout=300)  # fmt: skip
+                            timeout=CEILING)  # fmt: skip
     assert second.returncode == 2 and second.stderr.count("\n") == 1, second.stderr[-3000:]
     assert "error: the same sweep is running in process " in second.stderr
 
     first.send_signal(signal.SIGTERM)
-    _, stderr = first.communicate(timeout=300)
+    _, stderr = first.communicate(timeout=CEILING)
     found = client.get_experiment_by_name(experiment)
     (parent,) = client.search_runs([found.experiment_id], "tags.stage = 'sweep'")
     assert parent.info.status == "KILLED", stderr[-3000:]
@@ -290,8 +294,8 @@ def test_a_diverging_dqn_job_is_one_error_line_and_a_failed_run(store, tmp_path)
     experiment = f"test-dqn-nan-{uuid.uuid4().hex[:8]}"
     done = subprocess.run(
         [sys.executable, "run.py", *TINY, "pretrain=none", "agent.lr=1e10", "train.steps=200", f"tracking.uri={store}",
-         f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True, text=True, timeout=300
-    )  # fmt: skip
+         f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True, text=True,
+        timeout=CEILING)  # fmt: skip
     assert done.returncode == 1, done.stderr[-3000:]
     last = done.stderr.strip().splitlines()[-1]
     assert last.startswith("error: the ") and ("Q-values at step" in last or "DQN loss became" in last), done.stderr[-3000:]
@@ -333,7 +337,7 @@ def test_a_damaged_store_or_a_failing_server_is_one_line_before_any_work(tmp_pat
     damaged = tmp_path / "mlflow.db"
     damaged.write_bytes(os.urandom(5000))
     command = [sys.executable, "run.py", "pretrain=none", f"tracking.uri=sqlite:///{damaged}", f"hydra.run.dir={tmp_path}"]
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
     assert done.returncode == 3 and done.stderr.count("\n") == 1, done.stderr[-3000:]
     assert "cannot be read (file is not a database): it is damaged or not an MLflow database" in done.stderr
 

@@ -13,7 +13,7 @@ import torch
 from daqn import pipeline
 from daqn.errors import ConfigError
 from daqn.tracking.store import Store
-from tests.conftest import ROOT, TINY, make_cfg
+from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import RESUMABLE, dqn_run, history, store_client
 
 
@@ -62,7 +62,9 @@ def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_hist
     assert job.wait() == -9, f"the job ended before step {kill_after}: {job.stderr.read().decode()[-2000:]}"
     assert dqn_run(client, experiment).info.status == "RUNNING"
 
-    again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    again = subprocess.run(
+        [*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True, timeout=CEILING
+    )
     assert again.returncode == 0, again.stderr[-3000:]
     assert "resuming MLflow run" in again.stdout
     resumed = dqn_run(client, experiment)  # still one run: the same one, finished
@@ -70,14 +72,14 @@ def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_hist
 
     whole = f"{experiment}-whole"
     done = subprocess.run([*command[:-1], f"tracking.experiment={whole}", f"hydra.run.dir={tmp_path / 'c'}"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+                          capture_output=True, text=True, timeout=CEILING)  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
     uninterrupted = dqn_run(client, whole)
     assert history(client, resumed.info.run_id) == history(client, uninterrupted.info.run_id)  # no gap, no repeat
     print(f"killed after step {seen} (aimed at {kill_after}); resumed; histories equal")
 
     finished_again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'd'}"], cwd=ROOT, capture_output=True, text=True,
-                                    timeout=300)  # fmt: skip
+                                    timeout=CEILING)  # fmt: skip
     assert finished_again.returncode == 0 and "already finished as MLflow run " + resumed.info.run_id in finished_again.stdout
     assert dqn_run(client, experiment) is not None  # not run a second time
 

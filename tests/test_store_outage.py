@@ -14,7 +14,7 @@ from mlflow.artifacts import list_artifacts
 from daqn import pipeline
 from daqn.errors import ConfigError
 from daqn.tracking import store as stores
-from tests.conftest import ROOT, free_port, make_cfg, mlflow_server
+from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
 from tests.jobs import JOB_ON_A_NEW_STORE, RESUMABLE, dqn_run, history, run_cli, store_client, tiny_run
 
 
@@ -56,7 +56,7 @@ def test_jobs_that_start_together_on_a_new_store_all_land(tmp_path):
         subprocess.Popen([sys.executable, "-c", JOB_ON_A_NEW_STORE, uri, start], cwd=ROOT, stderr=subprocess.PIPE, text=True)
         for _ in range(6)
     ]
-    errors = [job.communicate(timeout=120)[1] for job in jobs]
+    errors = [job.communicate(timeout=CEILING)[1] for job in jobs]
     assert [job.returncode for job in jobs] == [0] * 6, "\n".join(errors)
     client = mlflow.MlflowClient(uri)
     runs = client.search_runs([client.get_experiment_by_name("together").experiment_id])
@@ -211,7 +211,7 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
         assert job.poll() is None, f"the job ended before the server went: {job.stderr.read()[-2000:]}"
         run_id = run.info.run_id
     killed = time.monotonic()
-    _, stderr = job.communicate(timeout=300)
+    _, stderr = job.communicate(timeout=CEILING)
     print(f"server killed at step {seen}; the job ended {time.monotonic() - killed:.1f} s later")
     assert job.returncode == 3, stderr[-3000:]
     assert f"stopped answering during run {run_id}" in stderr and "python -m daqn.commands.upload" in stderr
@@ -221,7 +221,7 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
         client = mlflow.MlflowClient(uri)
         assert client.get_run(run_id).info.status == "RUNNING"
         sent = subprocess.run([sys.executable, "-m", "daqn.commands.upload", *command], cwd=ROOT, capture_output=True,
-                              text=True, timeout=300)  # fmt: skip
+                              text=True, timeout=CEILING)  # fmt: skip
         assert sent.returncode == 0 and f"run {run_id}: " in sent.stdout, sent.stdout + sent.stderr
         assert client.get_run(run_id).info.status == "FINISHED"
         steps = {k: [m.step for m in client.get_metric_history(run_id, k)] for k in ("train/loss", "eval/reward")}

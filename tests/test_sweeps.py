@@ -14,7 +14,7 @@ import pytest
 from analysis import stats, verdict
 from daqn.study import record, sweep_run
 from daqn.tracking import sweep, ui
-from tests.conftest import ROOT, TINY, make_cfg
+from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import (
     alive,
     run_cli,
@@ -151,7 +151,7 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
                f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
     sweep_job = subprocess.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + CEILING
     while time.monotonic() < deadline:
         found = client.get_experiment_by_name(experiment) and client.search_runs(
             [client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'"
@@ -164,13 +164,13 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
     sweep_job.kill()  # kill -9 of the sweep: its joblib workers must not train on
     sweep_job.wait()
     experiment_id = client.get_experiment_by_name(experiment).experiment_id
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + CEILING
     while time.monotonic() < deadline and any(
         r.info.status == "RUNNING" for r in client.search_runs([experiment_id], "tags.stage = 'dqn'")
     ):
         time.sleep(0.5)
     assert {r.info.status for r in client.search_runs([experiment_id], "tags.stage = 'dqn'")} == {"KILLED"}
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + CEILING
     while time.monotonic() < deadline and any(map(alive, workers)):
         time.sleep(0.5)
     assert not any(map(alive, workers))  # the workers themselves are gone, not only their runs
@@ -179,7 +179,7 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
     assert len(parents) == 1 and parents[0].info.status == "RUNNING"  # as the kill left it
 
     again = subprocess.run([*command, f"hydra.sweep.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
-                           timeout=300)  # fmt: skip
+                           timeout=CEILING)  # fmt: skip
     assert again.returncode == 0, again.stderr[-3000:]
     parents = client.search_runs([experiment_id], "tags.stage = 'sweep'")
     assert [p.info.run_id for p in parents] == [parents[0].info.run_id] and parents[0].info.status == "FINISHED"

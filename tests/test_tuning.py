@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 from daqn.errors import ConfigError
 from daqn.study import tune
 from daqn.tracking import sweep, ui
-from tests.conftest import ROOT, TINY, make_cfg
+from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import run_cli
 
 SPACE = "tune.space={agent.lr: {low: 1e-4, high: 1e-2, log: true}, autoencoder.epochs: {low: 1, high: 3}}"
@@ -44,7 +44,7 @@ def studies(store: str) -> dict[str, list]:
 def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unseen_seeds(tmp_path):
     store = f"sqlite:///{tmp_path}/mlflow.db"
     experiment = f"test-tune-{uuid.uuid4().hex[:8]}"
-    out = run_cli(*tuning_args(store, experiment, tmp_path / "a"), timeout=600)
+    out = run_cli(*tuning_args(store, experiment, tmp_path / "a"), timeout=CEILING)
     assert out.returncode == 0, out.stderr[-3000:]
     said = out.stdout + out.stderr
     assert "tuning arm=dqn: trial 2 of 2" in said and "tuning arm=first_layer_all: best of 2 trials" in said
@@ -93,7 +93,7 @@ def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unsee
     record = json.loads(client.get_run(parent.info.run_id).data.tags[tune.TAG])
     assert record["best"]["arm=dqn"] == max(trials["arm=dqn"], key=lambda t: t.value).params
 
-    again = run_cli(*tuning_args(store, experiment, tmp_path / "b"), timeout=600)  # the same study: nothing runs twice
+    again = run_cli(*tuning_args(store, experiment, tmp_path / "b"), timeout=CEILING)  # the same study: nothing runs twice
     assert again.returncode == 0, again.stderr[-3000:]
     assert "tuning arm=dqn: trial" not in again.stdout + again.stderr and again.stdout.count("already finished") == 8
     assert all(len(t) == 2 for t in studies(store).values())
@@ -109,7 +109,7 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp
     args = tuning_args(store, experiment, tmp_path / "a", arms="dqn", seeds="0", trials=1, steps=400)
     job = subprocess.Popen([sys.executable, "run.py", *args], cwd=ROOT, start_new_session=True,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    deadline = time.monotonic() + 240
+    deadline = time.monotonic() + CEILING
     running = []
     while time.monotonic() < deadline and not running:
         time.sleep(1)
@@ -119,7 +119,7 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp
     time.sleep(3)  # its jobs under way
     os.killpg(job.pid, signal.SIGKILL)  # the sweeper and its workers, as a crash would
     job.wait()
-    resumed = run_cli(*args, timeout=600)
+    resumed = run_cli(*args, timeout=CEILING)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "tuning arm=dqn: 1 trial(s) a kill cut short asked again: 0" in resumed.stdout + resumed.stderr
     (trials,) = studies(store).values()
