@@ -30,6 +30,7 @@ from analysis import figures, stats, tuning, verdict
 from analysis import frame as frames
 from analysis.sequential import Design, Sequential
 from analysis.verdict import BASELINE, Study
+from daqn import terminal
 from daqn.study import plan
 from daqn.study.naming import METHOD_KEYS, METHOD_SECTIONS, VERDICT_END
 from daqn.tracking import ui
@@ -252,7 +253,7 @@ def report(
     pd.concat(histories, ignore_index=True).to_csv(out / "runs.csv", index=False)
     files += [out / "verdict.md", out / "results.md", out / "results.csv"]
     if echo:
-        print(text + "\n" + tables + f"\nfigures and tables in {out}/", flush=True)
+        print(terminal.plain(text) + "\n" + tables + f"\nfigures and tables in {out}/", flush=True)
     if parent:
         write_to_parent(client, parent, studies, files, text)
     return results, text
@@ -283,7 +284,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     client = mlflow.MlflowClient(default_uri(args.tracking_uri))
     selection = {"sweep_id": args.sweep_id, "parent": args.parent, "filter_string": args.filter, "protocol": args.protocol}
     if args.parent and tuning.record_of(client.get_run(args.parent).data.tags):  # a tuned study: its verdict as it ended
-        print(sweep_report(client, args.parent, args.experiment[0], Path(args.out)), flush=True)
+        print(terminal.plain(sweep_report(client, args.parent, args.experiment[0], Path(args.out))), flush=True)
         return pd.read_csv(Path(args.out) / "results.csv")
     results, _ = report(
         client, args.experiment, Path(args.out), selection, args.metric, args.at_step, args.threshold, args.title, args.parent,

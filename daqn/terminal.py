@@ -9,6 +9,7 @@
 
 import io
 import logging
+import re
 import sys
 import time
 from collections.abc import Iterator
@@ -132,3 +133,11 @@ def labelled(label: str) -> Iterator[None]:
     finally:
         for stream in _labels:
             stream.prefix = ""
+
+
+def plain(markdown: str) -> str:
+    """Markdown as a terminal reads it: no `**`, backticks or `_italic_` markers, no hard-break spaces, tables kept."""
+    text = re.sub(r"\*\*(.+?)\*\*", r"\1", markdown)
+    text = re.sub(r"`([^`]*)`", r"\1", text)
+    text = re.sub(r"(?m)^_(.+)_ *$", r"\1", text)  # a whole line in italics: a footnote
+    return re.sub(r"(?m) {2}$", "", text)

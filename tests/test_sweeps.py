@@ -70,7 +70,8 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run_and_counts_the_jobs_
         finals = [r.data.metrics["eval/reward"] for r in children if r.data.tags[label] == variant]
         rounded = round(np.mean(finals), stats.decimals(float("nan"), np.mean(finals)))  # 2 seeds: no interval
         assert parent.data.metrics[f"{name}/eval/reward"] == pytest.approx(rounded)
-    assert "the sweep's parent run, " in out.stdout and "**Verdict**" in out.stdout
+    assert "the sweep's parent run, " in out.stdout and "\nVerdict on CartPole" in out.stdout  # plain text on a terminal
+    assert "**" not in out.stdout.partition("\nVerdict on")[2].partition("The table, figures")[0]
     # the experiment opens as a runs table, with a saved view comparing methods, linked from its description
     experiment = client.get_experiment(parent.info.experiment_id)
     assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"

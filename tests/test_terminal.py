@@ -50,3 +50,9 @@ def test_every_line_of_a_labelled_job_says_which_job_wrote_it():
     out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.splitlines() == ["[job #2] printed", "[job #2] INFO:root:logged", "[job #3] next job", "the sweep again"]
     assert out.stderr.splitlines() == ["[job #2] two", "[job #2] lines"]
+
+
+def test_a_verdict_reads_as_plain_text_on_a_terminal():
+    markdown = "**Verdict** on CartPole, `eval/reward`:\n- daqn-all vs dqn: **worse**\n\n_intervals are 95%_  \n| a | b |\n"
+    text = terminal.plain(markdown)
+    assert text == "Verdict on CartPole, eval/reward:\n- daqn-all vs dqn: worse\n\nintervals are 95%\n| a | b |\n"

@@ -23,7 +23,7 @@ from mlflow.exceptions import MlflowException
 from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import signals
+from daqn import signals, terminal
 from daqn.errors import ConfigError
 from daqn.study import naming, plan, record, tune
 from daqn.study.naming import VERDICT_END
@@ -182,7 +182,8 @@ class SweepParentRun(Callback):
             try:
                 text = report(client, run_id, experiment, out)
                 page = ui.where(ui.run_link(run.info.experiment_id, run_id), client.tracking_uri)
-                print(f"\n{text}\nThe table, figures and this verdict: {out}/ and the sweep's parent run, {page}\n", flush=True)
+                where = f"The table, figures and this verdict: {out}/ and the sweep's parent run, {page}"
+                print(f"\n{terminal.plain(text)}\n{where}\n", flush=True)
             except (
                 SystemExit,
                 Exception,
