@@ -173,8 +173,9 @@ def stop_with_parent(every: float = 2.0, grace: float = 10.0) -> None:
     threading.Thread(target=watch, name="stop-with-parent", daemon=True).start()
 
 
-def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[], Any]:
-    """A command-line entry point running `task` on the composed `config_name` config."""
+def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | None = None) -> Callable[[], Any]:
+    """A command-line entry point running `task` on the composed `config_name` config; `usage`: its own
+    `--help` (a command that borrows run.py's config would otherwise print run.py's whole help)."""
 
     @hydra.main(version_base="1.3", config_path=str(paths.CONF), config_name=config_name)
     def main(cfg: DictConfig) -> Any:
@@ -195,6 +196,9 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any]) -> Callable[[
         # Hydra's argparse takes overrides as one positional list, so `a=1 -m seed=0,1` would fail;
         # moving the value-less multirun flag to the front lets users write it anywhere.
         args = sys.argv[1:]
+        if usage is not None and {"--help", "-h"} & set(args):
+            print(usage.strip() + "\n\nIts settings are run.py's: python run.py --help lists them.", flush=True)
+            sys.exit(0)
         refused = launcher_installed(args)
         if refused:
             print(f"error: {refused}", file=sys.stderr, flush=True)

@@ -321,3 +321,10 @@ def test_any_number_of_test_episodes_plays_a_bounded_number_at_a_time_with_the_s
     assert sorted(made) == [50, 100]  # 100, 100 and 50 episodes: two vector envs, never 250 at once
     chunked(qnet)
     assert sorted(made) == [50, 100]  # kept for the next evaluation
+
+
+def test_random_plays_help_is_its_own():
+    helped = subprocess.run([sys.executable, "-m", "daqn.commands.random_play", "--help"], cwd=ROOT, capture_output=True,
+                            text=True, timeout=CEILING)  # fmt: skip
+    assert helped.returncode == 0 and helped.stdout.startswith(random_play.__doc__.strip().splitlines()[0])
+    assert "Sweeps (sweeps=NAME -m)" not in helped.stdout  # not run.py's whole help

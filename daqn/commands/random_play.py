@@ -36,7 +36,7 @@ def run(cfg: DictConfig) -> dict[str, dict[str, float]]:
     return scores
 
 
-main = hydra_app("config", run)
+main = hydra_app("config", run, usage=__doc__)
 
 if __name__ == "__main__":
     main()
