@@ -37,7 +37,10 @@ tune:
   untuned: true                # also test every arm at the defaults on the same seeds: the verdict without tuning beside
   name: default                # a new name starts a new study beside the one these settings would resume
   storage: null                # Optuna's database; null: mlruns/optuna.db beside a local store (a server: give its own)
+  pruner: none                 # none | median | halving: a trial whose curve is behind the others' at the same step stops
+                               # (Optuna's pruners on each evaluation; the same for every arm); a pruned trial is never a result
   tested: false                # set by the sweeper on a test job: the space's keys are its method's tuned choice, not the protocol
+  trial: null                  # set by the sweeper on a trial's job: {study, id, number, index} for the pruner
 
 # How a sweep's verdict is read (analysis/verdict.py). Not part of a run's identity, nor of a sweep's.
 analysis:

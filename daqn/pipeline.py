@@ -42,7 +42,7 @@ from daqn.objectives import Objective
 from daqn.policy import mlflow_model
 from daqn.policy.baselines import UniformQ
 from daqn.policy.files import save_policy
-from daqn.study import naming, record
+from daqn.study import naming, pruning, record
 from daqn.study.naming import Method, Names
 from daqn.tracking import claim, provenance, runs, store, sweep, ui
 from daqn.tracking.store import Store
@@ -319,9 +319,10 @@ def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict 
         resume.save_checkpoint(s, cfg, job.data, job.out, run)
 
     schedule = loop.Schedule(cfg.train.steps, cfg.eval.every, cfg.train.log_every, cfg.train.checkpoint_every)
+    log_metrics = pruning.watched(run.log_metrics, cfg, job.store.uri)  # a tuning trial's job: its pruner sees each evaluation
     with stopwatch.stage("DQN"):
         loop.train(
-            state, game, cfg.agent, cfg.semantics, schedule, evaluator, run.log_metrics, cfg.seed, checkpoint,
+            state, game, cfg.agent, cfg.semantics, schedule, evaluator, log_metrics, cfg.seed, checkpoint,
             precision.forward(cfg.precision, job.device),
         )  # fmt: skip
     for path in evaluator.artifacts(qnet, job.out):
@@ -416,10 +417,15 @@ def _stages(cfg: DictConfig, out: Path) -> dict:
         assert previous is not None
         run = reopen_run(job, previous.info.run_id, qnet, transfer)
     sweep.enroll(job.store, job.context, run.id, "ran" if resumed is None else "resumed", job.names.variant)
-    with run, claim.Heartbeat(run.client, run.id):
-        if resumed is None:
-            record_inputs(job, run, data)
-        state = train(job, run, game, qnet, resumed)
-        finish(job, run, game, qnet, state)
+    try:
+        with run, claim.Heartbeat(run.client, run.id):
+            if resumed is None:
+                record_inputs(job, run, data)
+            state = train(job, run, game, qnet, resumed)
+            finish(job, run, game, qnet, state)
+    except pruning.Pruned as pruned:  # the run ended KILLED: never a result, and the trial is told so
+        run.client.set_tag(run.id, "pruned", str(pruned))
+        print(f"\n{job.method.name} seed {cfg.seed}: pruned ({pruned}); MLflow run {run.id}\n", flush=True)
+        return {"run_id": run.id, "method": job.method.name, "pruned": str(pruned)}
     record.mark_newest(job.store.client, job.store.experiment_id, run.id, job.key)
     return summary(job, run, state)

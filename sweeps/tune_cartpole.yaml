@@ -15,6 +15,7 @@ tune:
   trials: 30
   seeds: [100, 101, 102]
   objective: auc
+  pruner: median             # a trial behind the finished trials' median at the same evaluation stops (after 5 finished)
   space:
     agent.lr: {low: 1.0e-4, high: 1.0e-2, log: true}      # keras-rl's example: 1e-3
     agent.target_update: {low: 1.0e-3, high: 1.0e-1, log: true}   # a soft update's rate; keras-rl's example: 1e-2

@@ -15,6 +15,7 @@ tune:
   trials: 12
   seeds: [100, 101, 102]
   objective: auc
+  pruner: median
   space:
     agent.lr: {low: 1.0e-3, high: 5.0e-2, log: true}       # the paper's 0.001, the preset's 0.01
     agent.exploration.eps_start: {low: 0.1, high: 1.0}      # keras-rl's fixed 0.1 ... our earlier annealed 1.0

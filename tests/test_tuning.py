@@ -16,10 +16,10 @@ import pytest
 from omegaconf import OmegaConf
 
 from daqn.errors import ConfigError
-from daqn.study import tune
+from daqn.study import pruning, tune
 from daqn.tracking import sweep, ui
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
-from tests.jobs import run_cli
+from tests.jobs import run_cli, tiny_run
 
 SPACE = "tune.space={agent.lr: {low: 1e-4, high: 1e-2, log: true}, autoencoder.epochs: {low: 1, high: 3}}"
 
@@ -186,3 +186,44 @@ def test_a_stored_study_with_other_settings_is_named_not_resumed():
     tune.resumable(dict(wanted), wanted, "same")
     with pytest.raises(ConfigError, match=r"trials: 30 here, 20 in the study.*tune.name=<a new name>"):
         tune.resumable(wanted | {"trials": 20}, wanted, "old")
+
+
+def hopeless_trial(storage: str, name: str) -> optuna.trial.Trial:
+    """A study with five finished trials scoring 100 at step 20, and a new trial asked beside them."""
+    study = optuna.create_study(study_name=name, storage=storage, direction="maximize")
+    for _ in range(5):
+        done = study.ask()
+        done.report(100.0, 20)
+        study.tell(done, 100.0)
+    return study.ask()
+
+
+def test_a_trial_job_behind_the_others_is_pruned_and_its_siblings_stop_too(tmp_path):
+    storage, name = f"sqlite:///{tmp_path}/optuna.db", "prune"
+    trial = hopeless_trial(storage, name)
+    logged = []
+
+    def job(index: int):
+        which = {"study": name, "id": trial._trial_id, "number": trial.number, "index": index}
+        cfg = make_cfg("tune.pruner=median", f"tune.storage={storage}", "train.steps=40")
+        cfg.tune.trial = which
+        return pruning.watched(lambda metrics, step: logged.append((index, step)), cfg, "sqlite:///unused.db")
+
+    first, second = job(0), job(1)
+    first({"eval/reward": 1.0}, 0)  # the untrained network's evaluation: never compared
+    with pytest.raises(pruning.Pruned, match="is behind the other trials'"):
+        first({"eval/reward": 1.0}, 20)  # far below the finished trials' 100 at the same step
+    with pytest.raises(pruning.Pruned, match=f"another seed of trial {trial.number} was pruned"):
+        second({"eval/reward": 500.0}, 20)  # its sibling was pruned: it stops at its next evaluation
+    assert logged == [(0, 0), (0, 20), (1, 20)]  # each evaluation is logged before the pruner sees it
+
+
+def test_a_pruned_job_ends_its_run_killed_and_says_so(store):
+    storage = tune.storage_url(OmegaConf.create({"tune": {"storage": None}}), store)
+    name = f"prune-{uuid.uuid4().hex[:8]}"
+    trial = hopeless_trial(storage, name)
+    which = f"tune.trial={{study:{name},id:{trial._trial_id},number:{trial.number},index:0}}"
+    result, client = tiny_run(store, "env=cartpole", "pretrain=none", "tune.pruner=median", which)
+    assert "pruned" in result
+    run = client.get_run(result["run_id"])
+    assert run.info.status == "KILLED" and "behind the other trials'" in run.data.tags["pruned"]

@@ -22,6 +22,7 @@ from optuna.distributions import BaseDistribution, CategoricalDistribution, Floa
 from daqn.errors import ConfigError
 from daqn.paths import json_digest
 
+PRUNERS = ("none", "median", "halving")  # daqn.study.pruning builds them
 OBJECTIVES = ("auc", "final")  # the curve's mean height (how fast it learns) | its last value
 TAG = "tuning"  # JSON on a tuned sweep's parent run: the budget, the seeds, each arm's best configuration
 ARM_TAG = "tune.arm"  # on a tuning parent run: the arm whose trials it holds
@@ -72,6 +73,7 @@ class Tuning:
     name: str
     per_round: int
     untuned: bool
+    pruner: str
 
     def space_for(self, pretrains: bool) -> tuple[Dimension, ...]:
         return tuple(d for d in self.space if pretrains or not d.key.startswith(PRETRAINING_SECTIONS))
@@ -79,7 +81,7 @@ class Tuning:
     def settings(self) -> dict:
         """What a stored study must share with this one to be resumed by it."""
         return {"trials": self.trials, "seeds": list(self.seeds), "objective": self.objective, "metric": self.metric,
-                "space": {d.key: d.as_json() for d in self.space}}  # fmt: skip
+                "pruner": self.pruner, "space": {d.key: d.as_json() for d in self.space}}  # fmt: skip
 
     def seeds_text(self) -> str:
         return seed_span(self.seeds)
@@ -114,8 +116,10 @@ def tuning(config: DictConfig) -> Tuning | None:
     if not space:
         raise ConfigError("tune.space is empty: name at least one setting to tune, e.g. "
                           "tune.space='{agent.lr: {low: 1e-4, high: 1e-2, log: true}}'")  # fmt: skip
+    if tune.pruner not in PRUNERS:
+        raise ConfigError(f"tune.pruner={tune.pruner}; valid: {', '.join(PRUNERS)}")
     return Tuning(trials, seeds, str(tune.objective), space, str(config.env.headline_metric), str(tune.name), per_round,
-                  bool(tune.untuned))  # fmt: skip
+                  bool(tune.untuned), str(tune.pruner))  # fmt: skip
 
 
 def _dimension(config: DictConfig, key: str, spec) -> Dimension:

@@ -46,6 +46,10 @@ def flatten(cfg: DictConfig) -> dict[str, str]:
     return flat
 
 
+class Stopped(Exception):
+    """A run stopped on purpose before its end (a tuning study's pruner): it ends KILLED, not FAILED."""
+
+
 class Run:
     """One MLflow run with buffered metrics: one database write per flush, not per point.
 
@@ -211,7 +215,7 @@ class Run:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        """FINISHED, KILLED when the user stopped it (Ctrl-C, SIGTERM), FAILED on any other error.
+        """FINISHED, KILLED when the user stopped it (Ctrl-C, SIGTERM) or its job did (`Stopped`), FAILED on any other error.
         A run that went offline ends with `StoreOutage` (unless another error is on its way).
         The job's log goes with it, whatever the outcome: a failed run's log is where to look.
         Ctrl-C (again) or SIGTERM while the run ends waits until it has ended (daqn.signals)."""
@@ -221,7 +225,7 @@ class Run:
                     self.log_artifact(self.log_file)
                 if exc_type is None:
                     self.end(RunStatus.FINISHED)
-                elif issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
+                elif issubclass(exc_type, (KeyboardInterrupt, SystemExit, Stopped)):
                     self.end(RunStatus.KILLED)
                 else:
                     self.end(RunStatus.FAILED)

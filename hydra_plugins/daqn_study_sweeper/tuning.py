@@ -71,7 +71,10 @@ class Arm:
 
     def jobs(self, trial: optuna.trial.Trial, seeds: Sequence[int]) -> list[list[str]]:
         values = [tune.override(key, value) for key, value in trial.params.items()]
-        return [[f"seed={seed}", *self.overrides, *values, f"launch.sweep={self.token}"] for seed in seeds]
+        # which trial each job reports to (its pruner): Optuna names a trial to its storage by an id it keeps private
+        which = f"study:{json.dumps(self.study.study_name)},id:{trial._trial_id},number:{trial.number}"
+        return [[f"seed={seed}", *self.overrides, *values, f"launch.sweep={self.token}", f"tune.trial={{{which},index:{i}}}"]
+                for i, seed in enumerate(seeds)]  # fmt: skip
 
 
 class TuningStudy:
@@ -225,6 +228,11 @@ class TuningStudy:
                 trial.set_user_attr(FAILED_ATTR, why)
                 arm.study.tell(trial, state=optuna.trial.TrialState.FAIL)
                 log.warning("tuning %s: trial %d failed (%s)", arm.label, trial.number, why)
+                continue
+            pruned = [r.return_value["pruned"] for r in ran if r.return_value.get("pruned")]
+            if pruned:  # never a result: its runs ended KILLED
+                arm.study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+                log.info("tuning %s: trial %d of %d pruned: %s", arm.label, trial.number + 1, self.tuning.trials, pruned[0])
                 continue
             value = sum(scores) / len(scores)
             arm.study.tell(trial, value)

@@ -1,0 +1,60 @@
+"""A tuning trial's job reports its evaluations to its Optuna trial and stops when the pruner says its
+curve is hopeless (`tune.pruner`, the same for every arm of a study).
+
+The sweeper (hydra_plugins/daqn_study_sweeper/tuning.py) gives each trial job `tune.trial`: its study,
+its trial and which of the tuning seeds it runs. Each seed reports on its own steps (seed i's step s is
+the trial's step i * (train.steps + 1) + s), so the pruner compares a seed's curve with the other
+trials' curves of the same seed at the same step. The first job of a trial that is pruned marks it,
+and the trial's other jobs stop at their next evaluation.
+"""
+
+from collections.abc import Callable
+
+import optuna
+from omegaconf import DictConfig
+
+from daqn.errors import ConfigError
+from daqn.study import tune
+from daqn.tracking.runs import Stopped
+
+PRUNED_AT = "pruned_at"  # the trial's user attribute: the trial step at which one of its jobs was pruned
+
+
+class Pruned(Stopped):
+    """This trial job's curve is behind the others' at the same step: its run ends KILLED, tagged `pruned`."""
+
+
+def pruner(name: str) -> optuna.pruners.BasePruner:
+    if name == "median":  # after 5 finished trials, from the second evaluation on
+        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=1)
+    if name == "halving":
+        return optuna.pruners.SuccessiveHalvingPruner()
+    if name == "none":
+        return optuna.pruners.NopPruner()
+    raise ConfigError(f"tune.pruner={name}; valid: {', '.join(tune.PRUNERS)}")
+
+
+def watched(log_metrics: Callable[[dict, int], None], cfg: DictConfig, tracking_uri: str) -> Callable[[dict, int], None]:
+    """`log_metrics`, reporting each evaluation of the headline metric to the job's trial (a tuning trial's
+    job only, with a pruner), raising Pruned when the trial should stop."""
+    trial_of = cfg.tune.trial
+    if trial_of is None or cfg.tune.pruner == "none":
+        return log_metrics
+    storage = tune.storage_url(cfg, tracking_uri)
+    study = optuna.load_study(study_name=str(trial_of.study), storage=storage, pruner=pruner(str(cfg.tune.pruner)))
+    trial, number = optuna.trial.Trial(study, int(trial_of.id)), int(trial_of.number)
+    offset, metric = int(trial_of.index) * (int(cfg.train.steps) + 1), str(cfg.env.headline_metric)
+
+    def log(metrics: dict, step: int) -> None:
+        log_metrics(metrics, step)
+        if metric not in metrics or step == 0:  # step 0 is the untrained network's: nothing to compare yet
+            return
+        marks = [t.user_attrs for t in study.get_trials(deepcopy=False) if t.number == number]  # read fresh: a sibling's
+        if marks and PRUNED_AT in marks[0]:
+            raise Pruned(f"another seed of trial {number} was pruned at trial step {marks[0][PRUNED_AT]}")
+        trial.report(float(metrics[metric]), offset + step)
+        if trial.should_prune():
+            trial.set_user_attr(PRUNED_AT, offset + step)
+            raise Pruned(f"trial {number}: {metric}={metrics[metric]:.4g} at step {step} is behind the other trials'")
+
+    return log
