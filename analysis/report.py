@@ -31,7 +31,7 @@ from analysis import frame as frames
 from analysis.sequential import Design, Sequential
 from analysis.verdict import BASELINE, Study
 from daqn import terminal
-from daqn.study import plan
+from daqn.study import naming, plan
 from daqn.study.naming import METHOD_KEYS, METHOD_SECTIONS, VERDICT_END
 from daqn.tracking import ui
 from daqn.tracking.store import tracking_uri as default_uri
@@ -102,6 +102,7 @@ def study(
     if not tables:
         logged = sorted({k for r in runs for k in r.data.metrics})
         raise SystemExit(f"the selected finished runs logged no {metric}; they have: {', '.join(logged)}")
+    notes.append(machines_line(runs))
     envs = {r.data.tags.get("env") for r in runs} - {None}
     games = {r.data.params.get("env.game") for r in runs}
     step = verdict.table_step(tables, at_step)
@@ -110,6 +111,16 @@ def study(
                   sequential=sequential, game=games.pop() if len(games) == 1 else None)  # fmt: skip
     found.results = verdict.compare(found)
     return found, data
+
+
+def machines_line(runs: list) -> str:
+    """Which machines the runs ran on: the same seed takes another path on another CPU, so a study across
+    machines is said to be one (it is not refused: its seeds are replicates either way)."""
+    found = Counter(naming.machine_label(r.data.tags) or "not recorded" for r in runs)
+    if len(found) == 1:
+        return f"ran on {next(iter(found))}"
+    shown = "; ".join(f"{machine} ({n} run{'s' if n > 1 else ''})" for machine, n in found.most_common())
+    return f"warning: the runs come from {len(found)} machines, whose kernels round differently: {shown}"
 
 
 def write_to_parent(client: mlflow.MlflowClient, parent: str, studies: list[Study], files: list[Path], text: str) -> None:

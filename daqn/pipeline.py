@@ -29,7 +29,7 @@ from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 from sqlalchemy.exc import SQLAlchemyError
 
-from daqn import config_check, envs, optim, precision, pretraining, resume, semantics, stopwatch, torchfile
+from daqn import config_check, envs, machine, optim, precision, pretraining, resume, semantics, stopwatch, torchfile
 from daqn.corpora import Corpus
 from daqn.data import augment, datasets
 from daqn.data.contact_sheet import save_png
@@ -270,6 +270,7 @@ def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run
         "protocol": resume.protocol_key(cfg, job.data),
         "job_folder": str(job.out),  # where a verified copy of its checkpoint is, should the store's be damaged
         **claim.claimant(),  # this process writes it (daqn.tracking.claim)
+        **machine.tags(job.device),  # the same seed takes another path on another CPU
     }
     name = f"{job.method.name}-seed{cfg.seed}"
     run = record.start(cfg, job.store, job.context, "dqn", name, tags | job.method.tags(), job.out, job.names)

@@ -283,3 +283,16 @@ def test_an_analysis_commands_help_gives_its_whole_description(module, capsys):
         command.main(["--help"])
     last = command.__doc__.strip().splitlines()[-1].strip()
     assert last in capsys.readouterr().out  # the docstring to its end, not its first line cut mid-sentence
+
+
+def test_a_verdict_names_the_machine_its_runs_ran_on_and_warns_when_they_are_several():
+    class Stored:  # what the analysis reads of an MLflow run: its tags
+        def __init__(self, **tags):
+            self.data = type("Data", (), {"tags": tags})()
+
+    xeon = {"machine.cpu": "Intel Xeon", "machine.isa": "AVX512"}
+    assert report.machines_line([Stored(**xeon), Stored(**xeon)]) == "ran on Intel Xeon (AVX512)"
+    mixed = report.machines_line([Stored(**xeon), Stored(**xeon), Stored(**{"machine.cpu": "AMD EPYC", "machine.isa": "AVX2"})])
+    assert mixed.startswith("warning: the runs come from 2 machines")
+    assert "Intel Xeon (AVX512) (2 runs); AMD EPYC (AVX2) (1 run)" in mixed
+    assert report.machines_line([Stored()]) == "ran on not recorded"  # runs from before the tags

@@ -11,7 +11,7 @@ import pytest
 import torch
 from mlflow.artifacts import list_artifacts
 
-from daqn import envs, pipeline, stopwatch
+from daqn import envs, machine, pipeline, stopwatch
 from daqn.tracking import provenance, ui
 from tests.conftest import CEILING, ROOT, TINY, make_cfg, options
 from tests.jobs import (
@@ -39,6 +39,8 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     description = tags[ui.DESCRIPTION]
     assert f"**{method}**, seed 3, on {env}" in description and f"runs:/{run.info.run_id}/{method}-seed3" in description
     assert tags["protocol"] and tags["run_key"] and tags["replicate"] == "newest"
+    # the machine: the same seed takes another path on another CPU
+    assert tags["machine.cpu"] and tags["machine.isa"] == machine.isa() and tags["machine.torch"] == torch.__version__
     inputs = {d.dataset.name: (d.dataset.digest, d.tags[0].value) for d in run.inputs.dataset_inputs}
     plugin = envs.plugin(make_cfg(f"env={env}", *cache, *TINY_ENV.get(env, [])).env)
     assert inputs == {d.name: (d.digest, "training") for d in plugin.data_sets()} | (

@@ -17,6 +17,7 @@ METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
 # ... and the task axis: each game of a multi-game study is its own protocol, where a method is compared with dqn
 TASK_KEYS = {"env.game"}
 VERDICT_END = "<!-- end of the verdict -->"  # what precedes it in a parent's description is the analysis's verdict
+CPU_TAG, ISA_TAG, GPU_TAG = "machine.cpu", "machine.isa", "machine.gpu"  # where a DQN run ran (daqn/machine.py)
 
 
 def random_metric(metric: str) -> str:
@@ -110,3 +111,11 @@ def sweep_overrides(config: DictConfig, swept_only: bool = True) -> dict[str, st
     overrides = [f"{k}={v}" for k, v in params.items()] + list(config.hydra.overrides.task)
     parsed = OverridesParser.create().parse_overrides(overrides)
     return {o.key_or_group: str(o.input_line).partition("=")[2] for o in parsed if o.is_sweep_override() or not swept_only}
+
+
+def machine_label(run_tags: dict[str, str]) -> str | None:
+    """`Intel Xeon … (AVX512)`, `… (AVX2), NVIDIA H100`, or None for a run that predates these tags."""
+    if CPU_TAG not in run_tags:
+        return None
+    gpu = f", {run_tags[GPU_TAG]}" if GPU_TAG in run_tags else ""
+    return f"{run_tags[CPU_TAG]} ({run_tags.get(ISA_TAG, '?')}){gpu}"
