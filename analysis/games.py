@@ -335,7 +335,7 @@ def main(argv: list[str] | None = None) -> str:
         prog="python -m analysis.games", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
-    parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs")
+    parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs, and the table is logged to it")
     parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")
     parser.add_argument("--metric", default=None, help="the greedy measure's metric (default: the env's headline metric)")
     parser.add_argument(
@@ -352,8 +352,12 @@ def main(argv: list[str] | None = None) -> str:
     if not runs:
         raise SystemExit("no finished DQN runs match the selection")
     headline = args.metric or reports.headline(runs)
-    text, _ = games_report(client, runs, headline, Path(args.out), args.parent, args.reference, args.measure)
-    print(text + f"\ntable and figure in {args.out}/", flush=True)
+    text, files = games_report(client, runs, headline, Path(args.out), args.parent, args.reference, args.measure)
+    if args.parent:  # as analysis.report does: the parent run holds what was drawn from its jobs
+        folder = "analysis" if args.measure == "greedy" else f"analysis/{args.measure}"
+        for path in files:
+            client.log_artifact(args.parent, str(path), folder)
+    print(text + f"\ntable and figure in {args.out}/" + (f" and on parent run {args.parent}" if args.parent else ""), flush=True)
     return text
 
 

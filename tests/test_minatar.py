@@ -239,6 +239,8 @@ def test_minatar_sweep_reports_each_game_and_the_table_across_games_on_its_paren
     text = multigame.main(["--experiment", experiment, "--parent", parent.info.run_id, "--measure", "training",
                            "--tracking-uri", store, "--out", str(tmp_path / "training")])  # fmt: skip
     assert "the mean return of the last 100 training episodes (exploration on) (`train/return_last100`)" in text
+    redrawn = {a.path for a in client.list_artifacts(parent.info.run_id, "analysis/training")}
+    assert "analysis/training/games.md" in redrawn  # --parent logs to the parent, as analysis.report does
 
 
 def _minatar_learner(compiled: bool):
