@@ -107,16 +107,21 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp
     store = f"sqlite:///{tmp_path}/mlflow.db"
     experiment = f"test-tune-kill-{uuid.uuid4().hex[:8]}"
     args = tuning_args(store, experiment, tmp_path / "a", arms="dqn", seeds="0", trials=1, steps=400)
-    job = subprocess.Popen([sys.executable, "run.py", *args], cwd=ROOT, start_new_session=True,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    said = tmp_path / "first.log"
+    with open(said, "w") as log:
+        job = subprocess.Popen([sys.executable, "run.py", *args], cwd=ROOT, start_new_session=True, stdout=log,
+                               stderr=subprocess.STDOUT)  # fmt: skip
+    client = mlflow.MlflowClient(store)
     deadline = time.monotonic() + CEILING
-    running = []
-    while time.monotonic() < deadline and not running:
+    training = []
+    # Read MLflow, not Optuna's file: two processes creating its schema at once would collide
+    while time.monotonic() < deadline and not training:
+        assert job.poll() is None, said.read_text()[-3000:]  # it ended before a trial's job trained: say why
         time.sleep(1)
-        if os.path.exists(tmp_path / "optuna.db"):
-            running = [t for ts in studies(store).values() for t in ts if t.state == optuna.trial.TrialState.RUNNING]
-    assert running, "no trial started"
-    time.sleep(3)  # its jobs under way
+        found = client.get_experiment_by_name(experiment)
+        runs = client.search_runs([found.experiment_id], "tags.stage = 'dqn'") if found else []
+        training = [r for r in runs if r.info.status == "RUNNING" and "train/loss" in r.data.metrics]
+    assert training, f"no trial job trained within {CEILING} s"
     os.killpg(job.pid, signal.SIGKILL)  # the sweeper and its workers, as a crash would
     job.wait()
     resumed = run_cli(*args, timeout=CEILING)
