@@ -83,9 +83,6 @@ class Tuning:
         return {"trials": self.trials, "seeds": list(self.seeds), "objective": self.objective, "metric": self.metric,
                 "pruner": self.pruner, "space": {d.key: d.as_json() for d in self.space}}  # fmt: skip
 
-    def seeds_text(self) -> str:
-        return seed_span(self.seeds)
-
 
 def seed_span(seeds) -> str:
     """`100–102` for a run of consecutive seeds, else the list."""
