@@ -2,6 +2,7 @@
 
     python -m benchmarks.speed [--repeats 3] [--only cartpole,conv,ae,latency,replay] [--threads 1]
     python -m benchmarks.speed --only levers --repeats 5 --threads 2  # issue 27's table
+    python -m benchmarks.speed --only seeds --threads 1   # issue 38: K seeds' updates as one, K = 1, 4, 8, 16
     python -m benchmarks.speed --only sweep [--sweep-seeds 50]      # the 150-job CartPole sweep (long)
 
 Every figure is a median over `--repeats` runs, with its range. The sections:
@@ -18,6 +19,8 @@ Every figure is a median over `--repeats` runs, with its range. The sections:
             Adam and SGD are fused already), and under precision=bf16, each as a share of a bare eager fp32
             SGD step (forward, backward, step) of the same network on a ready batch of 32 (and that
             step in channels-last), the ratio taken within each round
+  seeds     one DQN update per seed with K replicates stacked (daqn.nets.stacked), K = 1, 4, 8, 16, against the
+            update of a single-seed run, per network with its agent's optimiser
   ae        auto-encoder pretraining throughput (images/s): RPS with its augmentation, Atari
   latency   one RPS decision at 120x120, as `python -m daqn.camera play` makes and times it
   replay    bytes per stored Atari transition (FrameReplay)
@@ -44,9 +47,10 @@ import daqn.cli  # noqa: F401  (prepares the configs on import)
 from daqn import envs, optim, paths, pipeline, precision
 from daqn.dqn import learner, loop, replay
 from daqn.nets import QNetwork, evaluating
+from daqn.nets.stacked import Stacked
 from daqn.objectives.ae import AutoEncoding
 
-SECTIONS = ("cartpole", "conv", "levers", "ae", "latency", "replay", "sweep")
+SECTIONS = ("cartpole", "conv", "levers", "seeds", "ae", "latency", "replay", "sweep")
 CARTPOLE_STEPS = 10_000
 MATCHED = ["env=cartpole", "pretrain=none", "semantics=standard", "agent.exploration.kind=eps_greedy", "agent.double_dqn=false",
            "++agent.exploration.eps_start=1.0", "++agent.exploration.eps_end=0.05", "++agent.exploration.eps_steps=1000",
@@ -330,6 +334,74 @@ def levers_case(name: str, case: Case, repeats: int, calls: int = 30) -> None:
         row(label, figure, "ms", "" if column == 0 else f"{statistics.median(ratios):.2f}x bare (rounds: {shown})")
 
 
+SEED_GROUPS = (1, 4, 8, 16)
+STACKED = {"CartPole 4": Case(["env=cartpole"], (4,), 0, 2, 200), **CONV}
+
+
+def seeds(repeats: int) -> None:
+    """Issue 38: one DQN update of K replicates as one (daqn.nets.stacked), per replicate, against the update a
+    single-seed run takes (K = 1: learner.updater, the dense path for CartPole), each network with its own agent's
+    optimiser, on a ready batch of 32 per replicate. Goal: at most 0.5x at K = 8 on MinAtar and CartPole."""
+    for name in ("CartPole 4", "MinAtar Breakout 10x10x4", "Breakout 88x88x4", "RPS 120x120"):
+        seeds_case(name, STACKED[name], repeats)
+
+
+def seeds_case(name: str, case: Case, repeats: int, calls: int = 30) -> None:
+    cfg = config(*case.overrides, "pretrain=none", "agent.batch_size=32")
+    agent = cfg.agent
+    _, memory, rng = filled_memory(case)  # CartPole's too: random bytes, as floats to its network
+    device = torch.device("cpu")
+
+    def a_batch() -> replay.Batch:
+        return memory.sample(32, rng, device)
+
+    def networks(k: int) -> list[QNetwork]:
+        torch.manual_seed(0)
+        return [QNetwork(cfg.env.network, case.shape, case.actions) for _ in range(k)]
+
+    def make_optimizer(params) -> torch.optim.Optimizer:
+        return optim.make(agent.optimizer, params, agent.lr, "agent", agent.get("optimizer_options"))
+
+    def single() -> Callable[[], float]:
+        (qnet,) = networks(1)
+        target = copy.deepcopy(qnet).requires_grad_(False)
+        update = learner.updater(qnet, target, make_optimizer(qnet.parameters()), agent.gamma, agent.double_dqn,
+                                 agent.delta_clip, None)  # fmt: skip
+        batch = a_batch()
+
+        def step() -> float:
+            start = time.perf_counter()
+            for _ in range(calls):
+                update(batch)
+            return (time.perf_counter() - start) / calls * 1000
+
+        return step
+
+    def stacked(k: int) -> Callable[[], float]:
+        nets = networks(k)
+        online, target = Stacked(nets), Stacked([copy.deepcopy(n) for n in nets]).requires_grad_(False)
+        opt = make_optimizer(online.trainable())
+        batch = learner.stack_batches([a_batch() for _ in range(k)])
+
+        def step() -> float:
+            start = time.perf_counter()
+            for _ in range(calls):
+                learner.stacked_update(online, target, opt, batch, agent.gamma, agent.double_dqn, agent.delta_clip, None)
+            return (time.perf_counter() - start) / calls * 1000 / k
+
+        return step
+
+    works = [single(), *(stacked(k) for k in SEED_GROUPS)]
+    for work in works:  # warm: the first calls pay one-off costs (vmap's and the optimiser's set-up)
+        work()
+    rounds = [[work() for work in works] for _ in range(repeats)]
+    labels = [f"DQN update per seed, {name}, {agent.optimizer}, one seed per process"]
+    labels += [f"DQN update per seed, {name}, {k} stacked" for k in SEED_GROUPS]
+    for column, (label, figure) in enumerate(zip(labels, summaries(rounds), strict=True)):
+        ratios = [r[column] / r[0] for r in rounds]
+        row(label, figure, "ms", "" if column == 0 else f"{statistics.median(ratios):.2f}x one seed per process")
+
+
 def ae(repeats: int) -> None:
     for name, overrides, shape in (
         ("RPS 120x120 (augmented)", ["env=rps"], (120, 120, 3)),
@@ -424,7 +496,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s), medians of {args.repeats}\n")
     print("| measure | median | range | against |\n|---|---|---|---|")
-    run = {"cartpole": cartpole, "conv": conv, "levers": levers, "ae": ae, "latency": latency}
+    run = {"cartpole": cartpole, "conv": conv, "levers": levers, "seeds": seeds, "ae": ae, "latency": latency}
     for section in chosen:
         if section == "replay":
             replay_bytes()

@@ -9,7 +9,7 @@ the same numbers in about 60% of autograd's time.
 """
 
 import contextlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import nn
@@ -17,6 +17,7 @@ from torch import nn
 from daqn.dense import DenseChain, huber_gradient
 from daqn.dqn.replay import Batch
 from daqn.nets import evaluating
+from daqn.nets.stacked import Stacked
 from daqn.precision import Forward
 
 Update = Callable[[Batch], dict[str, torch.Tensor]]
@@ -28,13 +29,14 @@ def td_target(batch: Batch, online: Callable, target: Callable, gamma: float, do
         return batch.reward.clone()
     assert batch.next_obs is not None, "a batch that bootstraps carries its next observations"
     live = batch.terminal == 0
+    # Actions on the last axis: a batch [B] or K replicates' batches [K, B] (stacked_update).
     # The whole batch through the target (a masked subset costs more in indexing than its rows
     # in compute); the terminal rows' bootstrap is then dropped, not multiplied by zero (inf * 0).
     next_q = target(batch.next_obs)
     if double_dqn:
-        bootstrap = next_q.gather(1, online(batch.next_obs).argmax(dim=1, keepdim=True)).squeeze(1)
+        bootstrap = next_q.gather(-1, online(batch.next_obs).argmax(dim=-1, keepdim=True)).squeeze(-1)
     else:
-        bootstrap = next_q.max(dim=1).values
+        bootstrap = next_q.max(dim=-1).values
     return torch.where(live, batch.reward + gamma * bootstrap, batch.reward)
 
 
@@ -106,6 +108,62 @@ def updater(
     return dense_update
 
 
+def stack_batches(batches: Sequence[Batch]) -> Batch:
+    """K replicates' batches (one each, from its own replay) as one [K, B, ...] batch. A replicate whose
+    rows are all terminal has no next observations: its own observations stand in, never read (terminal rows
+    do not bootstrap)."""
+    bootstraps = any(b.bootstraps for b in batches)
+    next_obs = torch.stack([b.obs if b.next_obs is None else b.next_obs for b in batches]) if bootstraps else None
+    return Batch(
+        obs=torch.stack([b.obs for b in batches]),
+        action=torch.stack([b.action for b in batches]),
+        reward=torch.stack([b.reward for b in batches]),
+        next_obs=next_obs,
+        terminal=torch.stack([b.terminal for b in batches]),
+        bootstraps=bootstraps,
+    )
+
+
+@torch.no_grad()
+def clip_each(grads: list[torch.Tensor], max_norm: float) -> None:
+    """clip_grad_norm_ for each replicate of stacked gradients [K, ...] on its own: replicate k's norm over
+    its slices of every tensor, scaled by PyTorch's factor max_norm / (norm + 1e-6), capped at 1."""
+    squares = torch.stack([g.flatten(1).square().sum(dim=1) for g in grads]).sum(dim=0)
+    scale = (max_norm / (squares.sqrt() + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+
+
+def stacked_update(
+    online: Stacked,
+    target: Stacked,
+    optimizer: torch.optim.Optimizer,
+    batch: Batch,
+    gamma: float,
+    double_dqn: bool,
+    delta_clip: float,
+    grad_clip: float | None,
+    forward: Forward = contextlib.nullcontext,
+) -> dict[str, torch.Tensor]:
+    """`update` for K replicates at once (daqn.nets.stacked): `batch` is [K, B, ...] (stack_batches); returns
+    each replicate's loss and mean Q, [K] each. The loss summed over replicates has, for each replicate's
+    parameters, exactly that replicate's gradient: no term of one depends on another's weights."""
+    with forward():
+        with evaluating(online):
+            y = td_target(batch, online, target, gamma, double_dqn)
+        if not online.training:
+            online.train()
+        q = online(batch.obs).gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)
+    q, y = q.float(), y.float()
+    losses = nn.functional.huber_loss(q, y, delta=float(delta_clip), reduction="none").mean(dim=1)
+    optimizer.zero_grad(set_to_none=True)
+    losses.sum().backward()
+    if grad_clip is not None:
+        clip_each([p.grad for p in online.trainable() if p.grad is not None], grad_clip)
+    optimizer.step()
+    return {"loss": losses.detach(), "mean_q": q.detach().mean(dim=1)}
+
+
 @torch.no_grad()
 def soft_update(target: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:
     """theta_target <- (1 - tau) * theta_target + tau * theta_online over two networks' parameter
@@ -113,5 +171,5 @@ def soft_update(target: list[torch.Tensor], online: list[torch.Tensor], tau: flo
     torch._foreach_lerp_(target, online, tau)
 
 
-def hard_update(target: nn.Module, online: nn.Module) -> None:
+def hard_update(target: nn.Module | Stacked, online: nn.Module | Stacked) -> None:
     target.load_state_dict(online.state_dict())

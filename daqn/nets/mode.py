@@ -8,17 +8,19 @@ from torch import nn
 
 from daqn.nets.layers import Crop
 from daqn.nets.networks import AutoEncoder, Preprocess, QNetwork
+from daqn.nets.stacked import Stacked
 
 _OURS = (Preprocess, QNetwork, AutoEncoder, Crop)  # their forward passes never read `self.training`
 
 MODE_FREE = frozenset({nn.Linear, nn.Conv2d, nn.ConvTranspose2d, nn.MaxPool2d, nn.Upsample, nn.ReLU, nn.Sigmoid,
                        nn.Tanh, nn.Identity, nn.Flatten, nn.Unflatten, nn.Sequential, nn.ZeroPad2d})  # fmt: skip
-_mode_free: "weakref.WeakKeyDictionary[nn.Module, bool]" = weakref.WeakKeyDictionary()
+_mode_free: "weakref.WeakKeyDictionary[nn.Module | Stacked, bool]" = weakref.WeakKeyDictionary()
 
 
 @contextmanager
-def evaluating(module: nn.Module) -> Iterator[nn.Module]:
-    """`module` in eval mode (dropout off) for acting and evaluation, its previous mode restored after.
+def evaluating(module: nn.Module | Stacked) -> Iterator[nn.Module | Stacked]:
+    """`module` (or replicates stacked as one) in eval mode (dropout off) for acting and evaluation, its previous
+    mode restored after.
 
     A network with no mode-dependent layer is left as it is: the switch walks every submodule
     twice, which on a small network costs more than acting itself."""

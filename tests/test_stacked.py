@@ -1,0 +1,132 @@
+"""K replicates trained as one (daqn.nets.stacked, learner.stacked_update) take each replicate's own step:
+the same as K separate updates of K networks from the same states, within 1e-5."""
+
+import copy
+
+import pytest
+import torch
+
+from daqn import optim
+from daqn.dqn import learner
+from daqn.dqn.replay import Batch
+from daqn.nets import QNetwork, initialise
+from daqn.nets.stacked import Stacked
+from tests.conftest import make_cfg
+
+REPLICATES = 3
+BATCH = 6
+TOLERANCE = 1e-5
+# (overrides, one observation's shape, actions, dtype): every network the project trains
+NETWORKS = {
+    "cartpole": (["env=cartpole"], (4,), 2, torch.float32),
+    "rps": (["env=rps", "env.image_size=64"], (64, 64, 3), 3, torch.uint8),  # the paper's network; 120x120 costs 3x
+    "breakout": (["env=atari"], (88, 88, 4), 4, torch.uint8),
+    "minatar": (["env=minatar"], (10, 10, 4), 6, torch.bool),
+}
+OPTIMIZERS = {
+    "sgd": ("sgd", 0.05, {}),
+    "adam": ("adam", 1e-3, {}),
+    "centered rmsprop": ("rmsprop", 2.5e-4, {"alpha": 0.95, "eps": 0.01, "centered": True}),
+}
+
+
+def observations(shape: tuple, dtype: torch.dtype, generator: torch.Generator) -> torch.Tensor:
+    if dtype == torch.float32:
+        return torch.randn((BATCH, *shape), generator=generator)
+    high = 2 if dtype == torch.bool else 256
+    return torch.randint(0, high, (BATCH, *shape), generator=generator).to(dtype)
+
+
+def random_batch(shape: tuple, dtype: torch.dtype, actions: int, generator: torch.Generator, bootstraps: bool) -> Batch:
+    terminal = (torch.rand(BATCH, generator=generator) < 0.3).float() if bootstraps else torch.ones(BATCH)
+    return Batch(
+        obs=observations(shape, dtype, generator),
+        action=torch.randint(0, actions, (BATCH,), generator=generator),
+        reward=torch.randn(BATCH, generator=generator),
+        next_obs=observations(shape, dtype, generator) if bootstraps else None,
+        terminal=terminal,
+        bootstraps=bootstraps,
+    )
+
+
+def replicates(network: str, freeze_first: bool = False) -> tuple[list[QNetwork], tuple, int, torch.dtype]:
+    overrides, shape, actions, dtype = NETWORKS[network]
+    spec = make_cfg(*overrides).env.network
+    nets = []
+    for seed in range(REPLICATES):
+        torch.manual_seed(seed)
+        net = initialise(QNetwork(spec, shape, actions), "keras")
+        if freeze_first:  # a frozen transferred layer (transfer=frozen)
+            next(net.encoder.parameters()).requires_grad_(False)
+        nets.append(net)
+    return nets, shape, actions, dtype
+
+
+def close(mine: torch.Tensor, theirs: torch.Tensor, tolerance: float, what: str) -> None:
+    torch.testing.assert_close(mine, theirs, atol=tolerance, rtol=TOLERANCE, msg=lambda m: f"{what}: {m}")
+
+
+def assert_same_steps(network: str, optimizer: str, updates: int = 2, double_dqn: bool = False,
+                      grad_clip: float | None = None, freeze_first: bool = False) -> None:  # fmt: skip
+    nets, shape, actions, dtype = replicates(network, freeze_first)
+    name, lr, options = OPTIMIZERS[optimizer]
+    separate = [copy.deepcopy(net) for net in nets]
+    separate_targets = [copy.deepcopy(net).requires_grad_(False) for net in nets]
+    separate_optimizers = [optim.make(name, net.parameters(), lr, "agent", options) for net in separate]
+    online, target = Stacked(nets), Stacked(separate_targets).requires_grad_(False)
+    stacked_optimizer = optim.make(name, online.trainable(), lr, "agent", options)
+    generator = torch.Generator().manual_seed(7)
+    # Adam's step is lr * m / (sqrt(v) + 1e-8): a gradient within rounding of zero may step by up to lr either way,
+    # so Adam's weights are held to lr per update, and its gradients to 1e-5 where the states are the same (the first).
+    step_tolerance = lr * updates if name == "adam" else TOLERANCE
+    bootstraps = network != "rps"  # an RPS round is one step: every row terminal, no next observations
+    for update in range(updates):
+        batches = [random_batch(shape, dtype, actions, generator, bootstraps) for _ in nets]
+        one_by_one = [
+            learner.update(net, tgt, opt, batch, 0.99, double_dqn, 1.0, grad_clip)
+            for net, tgt, opt, batch in zip(separate, separate_targets, separate_optimizers, batches, strict=True)
+        ]
+        together = learner.stacked_update(online, target, stacked_optimizer, learner.stack_batches(batches), 0.99,
+                                          double_dqn, 1.0, grad_clip)  # fmt: skip
+        for key in ("loss", "mean_q"):
+            close(together[key], torch.stack([out[key] for out in one_by_one]), TOLERANCE, key)
+        for k, net in enumerate(separate):
+            for param, theirs in net.named_parameters():
+                mine = online.params[param]
+                if theirs.grad is not None and (update == 0 or name != "adam"):
+                    close(mine.grad[k], theirs.grad, TOLERANCE, f"replicate {k}'s gradient of {param}")
+                close(mine[k], theirs, step_tolerance, f"replicate {k}'s {param}")
+    if freeze_first:
+        first = next(iter(online.params))
+        for k, net in enumerate(nets):
+            assert torch.equal(online.params[first][k], dict(net.named_parameters())[first])
+
+
+@pytest.mark.parametrize("optimizer", OPTIMIZERS)
+@pytest.mark.parametrize("network", NETWORKS)
+def test_one_stacked_update_equals_separate_updates_of_each_replicate(network, optimizer):
+    assert_same_steps(network, optimizer)
+
+
+def test_double_dqn_and_gradient_clipping_act_on_each_replicate_alone():
+    # clipped at a norm small enough to bind: each replicate is scaled by its own norm, not the group's
+    assert_same_steps("minatar", "sgd", double_dqn=True, grad_clip=0.01)
+
+
+def test_a_frozen_layer_stays_frozen_in_every_replicate():
+    assert_same_steps("cartpole", "adam", freeze_first=True)
+
+
+def test_the_hard_target_copy_and_unstack_round_trip_every_replicate():
+    nets, *_ = replicates("minatar")
+    online = Stacked(nets)
+    target = Stacked([copy.deepcopy(net) for net in reversed(nets)]).requires_grad_(False)
+    learner.hard_update(target, online)
+    for k, net in enumerate(nets):
+        for mine, theirs in zip(target.unstack(k, copy.deepcopy(net)).parameters(), net.parameters(), strict=True):
+            assert torch.equal(mine, theirs)
+    changed = copy.deepcopy(nets[0])
+    torch.nn.init.zeros_(changed.head.weight)
+    online.restack(1, changed)
+    assert torch.equal(online.unstack(1, copy.deepcopy(nets[0])).head.weight, changed.head.weight)
+    assert not torch.equal(online.unstack(0, copy.deepcopy(nets[0])).head.weight, changed.head.weight)
