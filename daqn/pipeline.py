@@ -110,6 +110,11 @@ def _check_training(train: DictConfig, evaluation: DictConfig) -> None:
     non_negative_int(train.checkpoint_every, "train.checkpoint_every")
     boolean(train.checkpoint_replay, "train.checkpoint_replay")
     non_negative_int(evaluation.seed_offset, "eval.seed_offset")
+    if evaluation.every > train.steps:  # (the env's plug-in has checked it is a positive integer)
+        raise ConfigError(
+            f"eval.every={evaluation.every} is more than train.steps={train.steps}: the run would be tested only at "
+            f"its first and last step, with no curve between; set eval.every to at most {train.steps}"
+        )
 
 
 def _check_agent(agent: DictConfig) -> None:

@@ -48,6 +48,7 @@ def test_unknown_choice_lists_available_options():
         ("train.steps=0", "train.steps=0; it must be a positive integer"),
         ("train.steps=abc", "train.steps='abc'; it must be a positive integer"),
         ("eval.episodes=0", "eval.episodes=0; it must be a positive integer"),
+        ("eval.every=5000", r"eval.every=5000 is more than train.steps=3000: .*set eval.every to at most 3000"),
         ("device=cuda:3", "valid here: cpu"),
         ("semantics.sampling=prioritised", "semantics.sampling='prioritised'; valid: keras_rl, uniform"),
         ("semantics.init=orthogonal", "semantics.init='orthogonal'; valid: keras, torch"),
