@@ -213,9 +213,12 @@ def tables(games: Games) -> tuple[pd.DataFrame, pd.DataFrame]:
     return per_game, pd.DataFrame(aggregate, columns=AGGREGATE_COLUMNS)
 
 
-def _interval(value: float, low: float, high: float) -> str:
+def _interval(value: float, low: float, high: float, n: int) -> str:
+    """`value [low, high]` rounded to the interval's width; from fewer than MIN_SEEDS seeds the value alone."""
     if not np.isfinite(value):
         return "–"
+    if n < MIN_SEEDS:
+        return f"{value:.{stats.decimals(np.nan, value)}f}"
     places = stats.decimals((high - low) / 2, value)
     return f"{value:.{places}f} [{low:.{places}f}, {high:.{places}f}]"
 
@@ -233,17 +236,17 @@ def markdown(games: Games, per_game: pd.DataFrame, aggregate: pd.DataFrame) -> s
         cells = []
         for variant in variants:
             row = part[part.variant == variant].iloc[0]
-            cell = _interval(row["mean"], row.mean_low, row.mean_high)
+            cell = _interval(row["mean"], row.mean_low, row.mean_high, row.seeds)
             if variant != BASELINE:
-                cell += f"; Δ {_interval(row['diff'], row.diff_low, row.diff_high)}"
+                cell += f"; Δ {_interval(row['diff'], row.diff_low, row.diff_high, row.pairs)}"
                 if np.isfinite(row.detectable):
                     cell += f", detects ±{row.detectable:.{stats.decimals((row.diff_high - row.diff_low) / 2, row['diff'])}f}"
             cells.append(cell)
         lines.append(f"| {short(game)} | {games.steps[game]} | {games.floor[game]:.3g} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Each cell: the mean over seeds [95% t interval]; Δ: the mean paired difference with dqn (same seeds) "
-        f"[95% t interval]; detects: the smallest difference this many seeds detect with {stats.POWER:.0%} power "
+        f"Each cell: the mean over seeds [95% t interval, from {MIN_SEEDS} seeds on]; Δ: the mean paired difference with dqn "
+        f"(same seeds) [95% t interval]; detects: the smallest difference this many seeds detect with {stats.POWER:.0%} power "
         f"({stats.POWER_METHOD}).",
         "",
         f"### Across games: normalised scores (random policy 0, {games.reference} 1)",
@@ -256,14 +259,17 @@ def markdown(games: Games, per_game: pd.DataFrame, aggregate: pd.DataFrame) -> s
         "| variant | IQM [95% CI] | P(better than dqn) [95% CI] |",
         "|---|---|---|",
     ]
+    fewest = int(per_game.seeds.min())  # the aggregates' intervals and P(better), from MIN_SEEDS seeds of every game on
     for row in aggregate.itertuples():
-        improve = _interval(row.p_improve, row.p_low, row.p_high) if row.variant != BASELINE else "–"
-        lines.append(f"| {row.variant} | {_interval(row.iqm, row.iqm_low, row.iqm_high)} | {improve} |")
+        improve = (
+            _interval(row.p_improve, row.p_low, row.p_high, fewest) if row.variant != BASELINE and fewest >= MIN_SEEDS else "–"
+        )
+        lines.append(f"| {row.variant} | {_interval(row.iqm, row.iqm_low, row.iqm_high, fewest)} | {improve} |")
     lines += [
         "",
         "IQM: the mean of the middle half of all (game, seed) scores; BCa intervals from a bootstrap over seeds within each "
-        "game (stratified, as rliable). P(better): per game the chance that a seed of the variant beats a seed of dqn, "
-        "averaged over games; 0.5 is no difference.",
+        f"game (stratified, as rliable), from {MIN_SEEDS} seeds of every game on. P(better): per game the chance that a "
+        "seed of the variant beats a seed of dqn, averaged over games; 0.5 is no difference.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -274,23 +280,29 @@ def figure(games: Games, per_game: pd.DataFrame, aggregate: pd.DataFrame, out: P
     methods = [v for v in order(per_game.variant.unique()) if v != BASELINE]
     game_names = [g for g in sorted(games.steps) if g not in games.unscaled()]
     width = 0.8 / max(len(methods), 1)
+    fewest = int(per_game.seeds.min())
+    intervals = fewest >= MIN_SEEDS  # below that no error bars: an interval from one or two seeds claims what they cannot
     for i, variant in enumerate(methods):
         part = per_game[per_game.variant == variant].set_index("game").loc[game_names]
         scale = (part.reference - part.random).to_numpy(float)
         diff = part["diff"].to_numpy(float) / scale
         error = np.abs(np.stack([part.diff_low, part.diff_high]).astype(float) / scale - diff)
         x = np.arange(len(game_names)) + (i - (len(methods) - 1) / 2) * width
-        left.bar(x, diff, width, yerr=error, capsize=3, label=variant)
+        left.bar(x, diff, width, yerr=error if intervals else None, capsize=3, label=variant)
     left.axhline(0, color="black", linewidth=0.8)
     left.set_xticks(np.arange(len(game_names)), [short(g) for g in game_names])
-    left.set_ylabel("paired difference with dqn\n(normalised, 95% CI)")
+    left.set_ylabel("paired difference with dqn\n(normalised" + (", 95% CI)" if intervals else ")"))
+    left.set_title("per game", fontsize=10)
     left.legend(fontsize=8)
     y = np.arange(len(aggregate))
     error = np.abs(np.stack([aggregate.iqm_low, aggregate.iqm_high]) - aggregate.iqm.to_numpy(float))
-    right.errorbar(aggregate.iqm, y, xerr=error, fmt="o", capsize=4)
+    right.errorbar(aggregate.iqm, y, xerr=error if intervals else None, fmt="o", capsize=4)
+    right.set_title("across games (IQM)", fontsize=10)
     right.set_yticks(y, aggregate.variant)
     right.invert_yaxis()
     right.set_xlabel(f"IQM of normalised score\n(random 0, {games.reference} 1)", fontsize=8)
+    seeds = f"{fewest} seed{'s' if fewest != 1 else ''}" + ("" if intervals else f", too few for intervals (from {MIN_SEEDS})")
+    fig.suptitle(f"{len(games.steps)} games, {seeds}: {MEASURED[games.metric.startswith('train/')]}", fontsize=11)
     fig.tight_layout()
     paths = [out / "games.png", out / "games.pdf"]
     for path in paths:

@@ -87,6 +87,32 @@ def baseline_runs(client, experiments: list[str], protocol: str, runs: list) -> 
     return chosen, f"the {BASELINE} baseline comes from outside this study, the experiment's runs of the same protocol ({named})"
 
 
+def paired_only(data: pd.DataFrame, runs: list, notes: list[str]) -> pd.DataFrame:
+    """The histories of the seeds both sides have: a variant's seed without a dqn run of the protocol, and a dqn seed
+    no variant has, are left out (an unpaired mean beside a paired difference would compare other seeds), each named
+    in a note, with the command that adds the missing dqn runs."""
+    base, others = set(data.seed[data.variant == BASELINE]), data.variant != BASELINE
+    if not base or not others.any():
+        return data
+    lacking = sorted(set(data.seed[others]) - base)
+    unmatched = sorted(base - set(data.seed[others]))
+    if lacking:
+        many = len(lacking) > 1
+        variant_run = next(r for r in runs if r.data.tags.get("method") != BASELINE)  # its overrides, less the method
+        notes.append(
+            f"seed{'s' if many else ''} {', '.join(map(str, lacking))} ha{'ve' if many else 's'} no {BASELINE} run of this "
+            f"protocol, so {len(lacking)} seed{'s' if many else ''} left out of the comparison; "
+            f"add {'them' if many else 'it'} with: `{baseline_command(variant_run, lacking)}`"
+        )
+    if unmatched:
+        many = len(unmatched) > 1
+        seeds = ", ".join(map(str, unmatched))
+        notes.append(f"{BASELINE}'s seed{'s' if many else ''} {seeds} left out: no variant has {'them' if many else 'it'}")
+    if not lacking and not unmatched:
+        return data
+    return data[data.seed.isin(base & set(data.seed[others]))]
+
+
 def study(
     client, experiments, protocol, runs, notes, metric, at_step, threshold, scope, effect=None, sequential=None
 ) -> tuple[Study, pd.DataFrame]:
@@ -98,6 +124,7 @@ def study(
         extra, note = baseline_runs(client, experiments, protocol, runs)
         data = pd.concat([data, frames.histories(client, extra, [metric])], ignore_index=True)
         notes.append(note)
+    data = paired_only(data, runs, notes)
     tables = stats.curves(data, metric)
     if not tables:
         logged = sorted({k for r in runs for k in r.data.metrics})

@@ -59,11 +59,14 @@ class Column:
     legend: str
     count: str = "seeds"
     signed: bool = False
+    needs_seeds: bool = False  # no value at all below MIN_SEEDS (a share of pairs from one pair is 0 or 1: certainty)
 
     def fill(self, row: dict, estimate: tuple) -> None:
         row[self.key], row[self.low], row[self.high] = estimate[:3]
 
     def cell(self, row: dict, counts: dict[str, int]) -> str:
+        if self.needs_seeds and counts[self.count] < MIN_SEEDS:
+            return "–"
         return interval(_get(row, self.key), _get(row, self.low), _get(row, self.high), counts[self.count], self.signed)
 
 
@@ -72,7 +75,8 @@ IQM = Column("IQM", "iqm", "iqm_low", "iqm_high", "interquartile mean over seeds
 DIFF = Column(f"Δ vs {BASELINE}", "diff", "diff_low", "diff_high", f"paired difference from {BASELINE} over the seeds both ran",
               count="pairs", signed=True)  # fmt: skip
 P_IMPROVE = Column("P(improve)", "p_improve", "p_low", "p_high",
-                   f"probability that a seed of the variant beats one of {BASELINE}", count="pairs")  # fmt: skip
+                   f"probability that a seed of the variant beats one of {BASELINE} (from {MIN_SEEDS} seeds on)", count="pairs",
+                   needs_seeds=True)  # fmt: skip
 STEPS_TO = Column("steps to {threshold}", "steps_to", "steps_low", "steps_high", "steps to reach the threshold")
 SPEEDUP = Column("speed-up", "speedup", "speedup_low", "speedup_high", f"{BASELINE}'s steps to the threshold over the variant's",
                  count="pairs")  # fmt: skip
@@ -202,7 +206,8 @@ def sentence(row: dict, metric: str) -> str:
         judgement = "no detectable difference"
     if isinstance(row.get("sequential"), str):
         judgement += f" ({row['sequential']})"
-    text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}" + power_clause(row, low, high)
+    text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}"
+    text += f"; P(improvement) {P_IMPROVE.cell(row, {'pairs': pairs})}" + power_clause(row, low, high)
     speedup, fast_low, fast_high = _get(row, "speedup"), _get(row, "speedup_low"), _get(row, "speedup_high")
     if np.isfinite(speedup):
         text += f"; {interval(speedup, fast_low, fast_high, pairs)}× as fast to the threshold"
@@ -281,7 +286,7 @@ def markdown_table(study: Study) -> str:
 
 def summary_metrics(study: Study, prefixed: frozenset[str] | set[str] = frozenset()) -> dict[str, float]:
     """Per variant: mean, IQM, paired difference (with its interval's ends, `diff_lo` and `diff_hi`, from
-    MIN_SEEDS pairs on) and P(improvement), rounded; and `<variant>/seeds`.
+    MIN_SEEDS pairs on) and P(improvement) (from MIN_SEEDS pairs on), rounded; and `<variant>/seeds`.
     Variants in `prefixed` (found in several protocols) are named `<protocol>/<variant>`."""
     out: dict[str, float] = {}
     for r in study.results.to_dict("records"):
@@ -292,10 +297,11 @@ def summary_metrics(study: Study, prefixed: frozenset[str] | set[str] = frozense
         out[f"{name}/seeds"] = float(r["seeds"])
         if not math.isnan(_get(r, "diff")):
             out[f"{name}/diff_vs_{BASELINE}"] = round(_get(r, "diff"), digits)
-            out[f"{name}/p_improve"] = round(_get(r, "p_improve"), 2)
             low, high = _get(r, "diff_low"), _get(r, "diff_high")
-            if _get(r, "pairs") >= MIN_SEEDS and np.isfinite(low) and np.isfinite(high):  # the runs table shows the interval
-                out[f"{name}/diff_lo"], out[f"{name}/diff_hi"] = round(low, digits), round(high, digits)
+            if _get(r, "pairs") >= MIN_SEEDS:  # below that no interval and no P(improvement), as in the table
+                out[f"{name}/p_improve"] = round(_get(r, "p_improve"), 2)
+                if np.isfinite(low) and np.isfinite(high):  # the runs table shows the interval
+                    out[f"{name}/diff_lo"], out[f"{name}/diff_hi"] = round(low, digits), round(high, digits)
     return out
 
 

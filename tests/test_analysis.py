@@ -182,6 +182,24 @@ def test_a_study_without_dqn_takes_the_experiments_dqn_runs_of_its_protocol_or_s
     assert f"seed 0: {baseline[0]}" in text and "from outside this study" in text
 
 
+def test_an_experiment_wide_report_compares_only_the_seeds_both_sides_have_and_says_how_to_add_the_rest(fresh_store, tmp_path):
+    _, client, experiment, _ = fresh_store
+    for seed in range(3):  # daqn-background on seeds 0-2, dqn on seed 0 and on seed 5, which no variant has
+        run = add_run(client, experiment, "daqn-background", seed, [0.9 + seed / 10], steps=[500])
+        client.log_param(run, "overrides", f"env=rps preset=rps_small pretrain=background seed={seed}")
+    for seed in (0, 5):
+        add_run(client, experiment, "dqn", seed, [0.8 + seed / 10], steps=[500])
+    results, text = report.report(client, ["daqn-cartpole"], tmp_path, {})
+    rows = results.set_index("variant")
+    assert rows.loc["daqn-background", "seeds"] == 1 and rows.loc["dqn", "seeds"] == 1  # seed 0 alone, on both sides
+    assert rows.loc["daqn-background", "mean"] == pytest.approx(0.9) and rows.loc["dqn", "mean"] == pytest.approx(0.8)
+    assert "seeds 1, 2 have no dqn run of this protocol, so 2 seeds left out of the comparison" in text
+    assert "`python run.py env=rps preset=rps_small pretrain=none -m seed=1,2`" in text
+    assert "dqn's seed 5 left out: no variant has it" in text
+    # one pair: the difference alone, no interval and no P(improvement), in the table and the summary metrics
+    assert "| daqn-background | 1 | 0.900 | 0.900 | +0.100 | – |" in (tmp_path / "results.md").read_text()
+
+
 def test_preexperiment_runs_feed_the_classifier_table(tmp_path):
     from hydra import compose, initialize_config_dir
 

@@ -199,6 +199,9 @@ def test_games_tables_normalise_per_game_and_aggregate_across_games():
     assert by_variant.loc["dqn", "iqm_low"] <= by_variant.loc["dqn", "iqm"] <= by_variant.loc["dqn", "iqm_high"]
     text = multigame.markdown(found, per_game, aggregate)
     assert "| game | step | random | dqn | daqn-all |" in text and "| daqn-all |" in text and "random policy 0, test 1" in text
+    # 3 seeds, below verdict.MIN_SEEDS: the values alone, no interval and no P(better), in the table and the figure
+    assert "| a | 100 | 1 | 3.00 | 6.00; Δ 3.00 |" in text
+    assert "| daqn-all | " in text and text.partition("| daqn-all | ")[2].partition("\n")[0].endswith("| – |")
 
 
 def test_a_game_whose_reference_does_not_beat_random_is_left_out_of_the_aggregate():
