@@ -342,8 +342,8 @@ def seeds(repeats: int) -> None:
     """Issue 38: one DQN update of K replicates as one (daqn.nets.stacked), per replicate, against the update a
     single-seed run takes (K = 1: learner.updater, the dense path for CartPole), each network with its own agent's
     optimiser, on a ready batch of 32 per replicate. Goal: at most 0.5x at K = 8 on MinAtar and CartPole."""
-    for name in ("CartPole 4", "MinAtar Breakout 10x10x4", "Breakout 88x88x4", "RPS 120x120"):
-        seeds_case(name, STACKED[name], repeats)
+    for name, calls in (("CartPole 4", 200), ("MinAtar Breakout 10x10x4", 50), ("Breakout 88x88x4", 5), ("RPS 120x120", 3)):
+        seeds_case(name, STACKED[name], repeats, calls)
 
 
 def seeds_case(name: str, case: Case, repeats: int, calls: int = 30) -> None:
