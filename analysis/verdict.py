@@ -156,6 +156,9 @@ def compare(study: Study) -> pd.DataFrame:
             P_IMPROVE.fill(row, stats.probability_of_improvement_ci(values, base))
             if study.threshold is not None:
                 SPEEDUP.fill(row, stats.speedup_ci(baseline, table, study.threshold))
+                row["threshold"] = study.threshold
+                earlier = {r["variant"]: r for r in rows}  # the baseline's row comes first (`order`)
+                row["baseline_steps_to"] = earlier[against].get("steps_to", math.nan) if against in earlier else math.nan
         if paper_metric == study.metric and method_of(variant) in paper:
             row["paper"], row["paper_step"] = paper[method_of(variant)], paper_step
         rows.append(row)
@@ -206,14 +209,30 @@ def sentence(row: dict, metric: str) -> str:
         judgement = "no detectable difference"
     if isinstance(row.get("sequential"), str):
         judgement += f" ({row['sequential']})"
-    text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}"
-    text += f"; P(improvement) {P_IMPROVE.cell(row, {'pairs': pairs})}" + power_clause(row, low, high)
+    text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}" + power_clause(row, low, high)
+    if np.isfinite(_get(row, "p_improve")):
+        text += f"; P(improvement) {P_IMPROVE.cell(row, {'pairs': pairs})}"
+    text += reach_clause(row)
     speedup, fast_low, fast_high = _get(row, "speedup"), _get(row, "speedup_low"), _get(row, "speedup_high")
     if np.isfinite(speedup):
         text += f"; {interval(speedup, fast_low, fast_high, pairs)}× as fast to the threshold"
         if not (np.isfinite(fast_low) and np.isfinite(fast_high)):
             text += " (no interval: in some resamples of the seeds one of them never reaches it)"
     return text
+
+
+def reach_clause(row: dict) -> str:
+    """Where one side never reaches the threshold (in the mean curve over its seeds), the verdict says so: no speed-up
+    exists to give."""
+    mine, theirs = _get(row, "steps_to"), _get(row, "baseline_steps_to")
+    if math.isnan(mine) or math.isnan(theirs) or (np.isfinite(mine) and np.isfinite(theirs)):
+        return ""
+    level = _number(row["threshold"], stats.decimals(math.nan, row["threshold"]))
+    if np.isfinite(theirs):
+        return f"; never reaches the threshold {level} ({row['baseline']} does, at step {theirs:,.0f})"
+    if np.isfinite(mine):
+        return f"; reaches the threshold {level} at step {mine:,.0f}, which {row['baseline']} never does"
+    return f"; neither reaches the threshold {level}"
 
 
 def power_clause(row: dict, low: float, high: float) -> str:

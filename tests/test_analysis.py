@@ -200,6 +200,18 @@ def test_an_experiment_wide_report_compares_only_the_seeds_both_sides_have_and_s
     assert "| daqn-background | 1 | 0.900 | 0.900 | +0.100 | – |" in (tmp_path / "results.md").read_text()
 
 
+def test_the_verdict_says_when_a_variant_never_reaches_the_threshold_that_dqn_reaches(fresh_store, tmp_path):
+    _, client, experiment, parent = fresh_store
+    for seed in range(SEEDS):
+        add_run(client, experiment, "dqn", seed, [seed, 50.0 + seed, 100.0 + seed], parent=parent)
+        add_run(client, experiment, "daqn-all", seed, [seed, 10.0 + seed, 20.0 + seed], parent=parent)
+    results, text = report.report(client, ["daqn-cartpole"], tmp_path, {"parent": parent})
+    reached = results.set_index("variant").loc["dqn", "steps_to"]
+    assert np.isfinite(reached) and results.set_index("variant").loc["daqn-all", "steps_to"] == np.inf
+    level = verdict.RELATIVE_THRESHOLD * (100.0 + np.mean(range(SEEDS)))  # the default: 90% of the best final mean
+    assert f"; never reaches the threshold {level:.1f} (dqn does, at step {reached:,.0f})" in text
+
+
 def test_preexperiment_runs_feed_the_classifier_table(tmp_path):
     from hydra import compose, initialize_config_dir
 

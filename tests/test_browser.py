@@ -118,7 +118,8 @@ def test_a_run_shows_its_learning_curve(study, page):
 def test_the_sweep_parent_holds_the_studys_figure_table_and_summaries(study, page):
     uri, experiment_id, runs = study
     parent = next(r for name, r in runs.items() if name.startswith("sweep-"))
-    assert {"dqn/eval/reward", "daqn-all/eval/reward", "daqn-all/p_improve"} <= set(parent.data.metrics)
+    assert {"dqn/eval/reward", "daqn-all/eval/reward", "daqn-all/diff_vs_dqn"} <= set(parent.data.metrics)
+    assert "daqn-all/p_improve" not in parent.data.metrics  # 2 seeds: below verdict.MIN_SEEDS, no P(improvement)
     page.goto(f"{uri}/#/experiments/{experiment_id}/runs/{parent.info.run_id}")
     page.get_by_text("A sweep on").first.wait_for()
     body = page.inner_text("body")
