@@ -386,7 +386,7 @@ def seeds_case(name: str, case: Case, repeats: int, calls: int = 30) -> None:
         def step() -> float:
             start = time.perf_counter()
             for _ in range(calls):
-                learner.stacked_update(online, target, opt, batch, agent.gamma, agent.double_dqn, agent.delta_clip, None)
+                learner.update(online, target, opt, batch, agent.gamma, agent.double_dqn, agent.delta_clip, None)
             return (time.perf_counter() - start) / calls * 1000 / k
 
         return step

@@ -1,4 +1,4 @@
-"""K replicates trained as one (daqn.nets.stacked, learner.stacked_update) take each replicate's own step:
+"""K replicates trained as one (daqn.nets.stacked, learner.update) take each replicate's own step:
 the same as K separate updates of K networks from the same states, within 1e-5."""
 
 import copy
@@ -86,7 +86,7 @@ def assert_same_steps(network: str, optimizer: str, updates: int = 2, double_dqn
             learner.update(net, tgt, opt, batch, 0.99, double_dqn, 1.0, grad_clip)
             for net, tgt, opt, batch in zip(separate, separate_targets, separate_optimizers, batches, strict=True)
         ]
-        together = learner.stacked_update(online, target, stacked_optimizer, learner.stack_batches(batches), 0.99,
+        together = learner.update(online, target, stacked_optimizer, learner.stack_batches(batches), 0.99,
                                           double_dqn, 1.0, grad_clip)  # fmt: skip
         for key in ("loss", "mean_q"):
             close(together[key], torch.stack([out[key] for out in one_by_one]), TOLERANCE, key)

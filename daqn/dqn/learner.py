@@ -29,7 +29,7 @@ def td_target(batch: Batch, online: Callable, target: Callable, gamma: float, do
         return batch.reward.clone()
     assert batch.next_obs is not None, "a batch that bootstraps carries its next observations"
     live = batch.terminal == 0
-    # Actions on the last axis: a batch [B] or K replicates' batches [K, B] (stacked_update).
+    # Actions on the last axis: a batch [B] or K replicates' batches [K, B] (daqn.nets.stacked).
     # The whole batch through the target (a masked subset costs more in indexing than its rows
     # in compute); the terminal rows' bootstrap is then dropped, not multiplied by zero (inf * 0).
     next_q = target(batch.next_obs)
@@ -41,8 +41,8 @@ def td_target(batch: Batch, online: Callable, target: Callable, gamma: float, do
 
 
 def update(
-    online: nn.Module,
-    target: nn.Module,
+    online: nn.Module | Stacked,
+    target: nn.Module | Stacked,
     optimizer: torch.optim.Optimizer,
     batch: Batch,
     gamma: float,
@@ -56,22 +56,32 @@ def update(
 
     As in Keras, targets are predicted in inference mode and the loss in training mode (dropout).
     The forward passes run in `forward` (daqn.precision); the loss and backward in fp32.
+
+    K replicates stacked as one (daqn.nets.stacked) take their K steps at once: `batch` is [K, B, ...]
+    (stack_batches), and the loss and mean Q are [K]. The loss summed over replicates has, for each
+    replicate's parameters, exactly that replicate's gradient: no term of one depends on another's weights.
     """
     with forward():
         with evaluating(online):
             y = td_target(batch, online, target, gamma, double_dqn)
         if not online.training:
             online.train()
-        q = online(batch.obs).gather(1, batch.action.unsqueeze(1)).squeeze(1)
+        q = online(batch.obs).gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)
     q, y = q.float(), y.float()
-    # PyTorch's Huber kernel (one op forward and back): the mean over the batch; inf gives 0.5 * x^2
-    loss = nn.functional.huber_loss(q, y, delta=float(delta_clip))
+    stacked = isinstance(online, Stacked)
+    if stacked:  # each replicate's own mean over its batch
+        loss = nn.functional.huber_loss(q, y, delta=float(delta_clip), reduction="none").mean(dim=-1)
+    else:  # PyTorch's Huber kernel (one op forward and back): the mean over the batch; inf gives 0.5 * x^2
+        loss = nn.functional.huber_loss(q, y, delta=float(delta_clip))
     optimizer.zero_grad(set_to_none=True)
-    loss.backward()
+    (loss.sum() if stacked else loss).backward()
     if grad_clip is not None:
-        nn.utils.clip_grad_norm_(online.parameters(), grad_clip)
+        if isinstance(online, Stacked):
+            clip_each([p.grad for p in online.trainable() if p.grad is not None], grad_clip)
+        else:
+            nn.utils.clip_grad_norm_(online.parameters(), grad_clip)
     optimizer.step()
-    return {"loss": loss.detach(), "mean_q": q.detach().mean()}
+    return {"loss": loss.detach(), "mean_q": q.detach().mean(dim=-1)}
 
 
 def updater(
@@ -132,36 +142,6 @@ def clip_each(grads: list[torch.Tensor], max_norm: float) -> None:
     scale = (max_norm / (squares.sqrt() + 1e-6)).clamp(max=1.0)
     for g in grads:
         g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
-
-
-def stacked_update(
-    online: Stacked,
-    target: Stacked,
-    optimizer: torch.optim.Optimizer,
-    batch: Batch,
-    gamma: float,
-    double_dqn: bool,
-    delta_clip: float,
-    grad_clip: float | None,
-    forward: Forward = contextlib.nullcontext,
-) -> dict[str, torch.Tensor]:
-    """`update` for K replicates at once (daqn.nets.stacked): `batch` is [K, B, ...] (stack_batches); returns
-    each replicate's loss and mean Q, [K] each. The loss summed over replicates has, for each replicate's
-    parameters, exactly that replicate's gradient: no term of one depends on another's weights."""
-    with forward():
-        with evaluating(online):
-            y = td_target(batch, online, target, gamma, double_dqn)
-        if not online.training:
-            online.train()
-        q = online(batch.obs).gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)
-    q, y = q.float(), y.float()
-    losses = nn.functional.huber_loss(q, y, delta=float(delta_clip), reduction="none").mean(dim=1)
-    optimizer.zero_grad(set_to_none=True)
-    losses.sum().backward()
-    if grad_clip is not None:
-        clip_each([p.grad for p in online.trainable() if p.grad is not None], grad_clip)
-    optimizer.step()
-    return {"loss": losses.detach(), "mean_q": q.detach().mean(dim=1)}
 
 
 @torch.no_grad()
