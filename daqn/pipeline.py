@@ -279,7 +279,7 @@ def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run
     }
     name = f"{job.method.name}-seed{cfg.seed}"
     run = record.start(cfg, job.store, job.context, "dqn", name, tags | job.method.tags(), job.out, job.names)
-    record.describe(run, job.context, record.dqn_notes(run, cfg, job.method, job.names, lineage, data))
+    record.describe(run, job.context, record.dqn_notes(run, cfg, job.method, job.names, lineage, data, tags["protocol"]))
     return run, data
 
 

@@ -39,6 +39,9 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     description = tags[ui.DESCRIPTION]
     assert f"**{method}**, seed 3, on {env}" in description and f"runs:/{run.info.run_id}/{method}-seed3" in description
     assert tags["protocol"] and tags["run_key"] and tags["replicate"] == "newest"
+    params = run.data.params  # its protocol in words, beside its key
+    assert f"{int(params['train.steps']):,} DQN steps" in description and f"(protocol `{tags['protocol'][:8]}`)" in description
+    assert f"{params['eval.episodes']} greedy test episodes every {int(params['eval.every']):,} steps" in description
     # the machine: the same seed takes another path on another CPU
     assert tags["machine.cpu"] and tags["machine.isa"] == machine.isa() and tags["machine.torch"] == torch.__version__
     inputs = {d.dataset.name: (d.dataset.digest, d.tags[0].value) for d in run.inputs.dataset_inputs}

@@ -151,11 +151,30 @@ def pretraining_notes(
     }
 
 
+def protocol_words(cfg: DictConfig, key: str) -> str:
+    """The protocol a reviewer reads, not its hash: e.g. `3,000 DQN steps, 100 greedy test episodes every 250 steps,
+    keras-rl's loop (protocol fdf9a955)`."""
+    loop = "keras-rl's loop" if cfg.semantics.name == "keras_rl" else f"the {cfg.semantics.name} loop"
+    game = f" of {cfg.env.game}" if "game" in cfg.env else ""
+    return (
+        f"{cfg.train.steps:,} DQN steps{game}, {cfg.eval.episodes} greedy test episodes every {cfg.eval.every:,} steps, {loop}"
+        + f" (protocol `{key[:8]}`)"
+    )
+
+
 def dqn_notes(
-    run: runs.Run, cfg: DictConfig, method: Method, names: Names, lineage: dict[str, str], data: list[datasets.Record]
+    run: runs.Run,
+    cfg: DictConfig,
+    method: Method,
+    names: Names,
+    lineage: dict[str, str],
+    data: list[datasets.Record],
+    protocol: str,
 ) -> dict[str, str]:
-    """A DQN run's description: what it is, where its encoder and data come from, where its model is."""
+    """A DQN run's description: what it is, its protocol in words (`protocol`: its key), where its encoder and data
+    come from, where its model is."""
     items = {"run": f"**{method.name}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
+    items["protocol"] = protocol_words(cfg, protocol)
     if lineage:
         reused = " (reused)" if lineage["pretrain_reused"] == "true" else ""
         items["encoder"] = (
