@@ -174,7 +174,6 @@ def dqn_notes(
     """A DQN run's description: what it is, its protocol in words (`protocol`: its key), where its encoder and data
     come from, where its model is."""
     items = {"run": f"**{method.name}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
-    items["protocol"] = protocol_words(cfg, protocol)
     if lineage:
         reused = " (reused)" if lineage["pretrain_reused"] == "true" else ""
         items["encoder"] = (
@@ -186,4 +185,5 @@ def dqn_notes(
     items["data"] = ", ".join(f"`{d.name}` ({d.context}, digest `{d.digest}`)" for d in data) or "the env itself"
     items["model"] = f"`{names.model}` under Models: `runs:/{run.id}/{names.model}`"
     items["compare"] = f"[all methods side by side]({ui.experiment_link(run.experiment_id, viewStateShareKey=VIEW_KEY)})"
+    items["protocol"] = protocol_words(cfg, protocol)  # last: MLflow folds a long description, and the links come first
     return items
