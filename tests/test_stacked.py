@@ -117,7 +117,7 @@ def test_a_frozen_layer_stays_frozen_in_every_replicate():
     assert_same_steps("cartpole", "adam", freeze_first=True)
 
 
-def test_the_hard_target_copy_and_unstack_round_trip_every_replicate():
+def test_the_hard_target_copy_reaches_every_replicate():
     nets, *_ = replicates("minatar")
     online = Stacked(nets)
     target = Stacked([copy.deepcopy(net) for net in reversed(nets)]).requires_grad_(False)
@@ -125,8 +125,3 @@ def test_the_hard_target_copy_and_unstack_round_trip_every_replicate():
     for k, net in enumerate(nets):
         for mine, theirs in zip(target.unstack(k, copy.deepcopy(net)).parameters(), net.parameters(), strict=True):
             assert torch.equal(mine, theirs)
-    changed = copy.deepcopy(nets[0])
-    torch.nn.init.zeros_(changed.head.weight)
-    online.restack(1, changed)
-    assert torch.equal(online.unstack(1, copy.deepcopy(nets[0])).head.weight, changed.head.weight)
-    assert not torch.equal(online.unstack(0, copy.deepcopy(nets[0])).head.weight, changed.head.weight)

@@ -86,10 +86,3 @@ class Stacked:
         """Replicate `k`'s weights copied into `into` (a network of the same architecture)."""
         into.load_state_dict({name: tensor[k] for name, tensor in self.state_dict().items()})
         return into
-
-    @torch.no_grad()
-    def restack(self, k: int, source: nn.Module) -> None:
-        """Replicate `k`'s weights set from `source` (a network of the same architecture), in place."""
-        state = source.state_dict()
-        for name, tensor in self.state_dict().items():
-            tensor[k].copy_(state[name])
