@@ -10,6 +10,7 @@ the same numbers in about 60% of autograd's time.
 
 import contextlib
 from collections.abc import Callable, Sequence
+from typing import Protocol
 
 import torch
 from torch import nn
@@ -21,6 +22,14 @@ from daqn.nets.stacked import Stacked
 from daqn.precision import Forward
 
 Update = Callable[[Batch], dict[str, torch.Tensor]]
+
+
+class Stepper(Protocol):
+    """What `update` asks of its optimiser: a torch one, or a lockstep group's step (daqn.dqn.lockstep)."""
+
+    def zero_grad(self, set_to_none: bool = True) -> None: ...
+
+    def step(self) -> object: ...
 
 
 @torch.no_grad()
@@ -43,7 +52,7 @@ def td_target(batch: Batch, online: Callable, target: Callable, gamma: float, do
 def update(
     online: nn.Module | Stacked,
     target: nn.Module | Stacked,
-    optimizer: torch.optim.Optimizer,
+    optimizer: Stepper,
     batch: Batch,
     gamma: float,
     double_dqn: bool,

@@ -59,8 +59,8 @@ class TrainState:
     def state_dict(self, with_replay: bool = True) -> dict:
         """Everything to continue; without the replay, a resumed run refills it (and is no longer exact)."""
         return {
-            "qnet": self.qnet.state_dict(),
-            "target": self.target.state_dict(),
+            "qnet": own(self.qnet.state_dict()),
+            "target": own(self.target.state_dict()),
             "optimizer": self.optimizer.state_dict(),
             "replay": self.replay.state_dict() if with_replay else None,
             "rng": self.rng.bit_generator.state,
@@ -87,6 +87,12 @@ class TrainState:
         self.history, self.window = state["history"], state["window"]
         self.checkpointed, self.env_rng = state["checkpointed"], state["env_rng"]
         self.recent = deque(state.get("recent", []), maxlen=RECENT)
+
+
+def own(weights: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The tensors of a state dict that views another's storage copied (a seed of a lockstep group, daqn.dqn.lockstep,
+    holds slices of its group's stacked weights): saving a view would save the whole group's."""
+    return {name: t.clone() if t._base is not None else t for name, t in weights.items()}
 
 
 def init_state(
@@ -126,18 +132,47 @@ class Schedule:
     checkpoint_every: int = 0
 
 
+class Pending:
+    """One seed's losses still on the device (a gradient step's, or its row `index` of a lockstep group's, daqn.dqn.lockstep),
+    read into its log window by `settle`: one wait per log window, not one per update."""
+
+    def __init__(self, state: TrainState, index: int | None = None):
+        self.state, self.index = state, index
+        self.entries: list[tuple[int, int, dict[str, torch.Tensor]]] = []  # (step, update, losses)
+
+    def add(self, step: int, update: int, losses: dict[str, torch.Tensor]) -> None:
+        self.entries.append((step, update, losses))
+
+    def settle(self) -> None:
+        """Read the pending losses into the log window. A loss that is not finite stops the run,
+        naming the step and update it came from."""
+        if not self.entries:
+            return
+        stacked = {key: torch.stack([out[key] for _, _, out in self.entries]) for key in ("loss", "mean_q")}
+        if self.index is not None:
+            stacked = {key: values[:, self.index] for key, values in stacked.items()}
+        losses, mean_q = stacked["loss"].tolist(), stacked["mean_q"].tolist()
+        for (step, number, _), loss in zip(self.entries, losses, strict=True):
+            if not math.isfinite(loss):
+                raise FloatingPointError(
+                    f"the DQN loss became {loss} at step {step} (update {number}); "
+                    "lower agent.lr or set agent.grad_clip / agent.delta_clip"
+                )
+        self.state.window["loss"] += losses
+        self.state.window["mean_q"] += mean_q
+        self.entries.clear()
+
+
 class Learner:
     """The learning side of a step, keras-rl's `backward()` after a transition is stored: a gradient
     step when one is due, then the target network's sync. Losses stay on the device until `settle`
-    reads them (one wait per log window, not one per update)."""
+    reads them (Pending)."""
 
     def __init__(self, state: TrainState, agent: DictConfig, forward: Forward = contextlib.nullcontext):
         self.state = state
         self.device = next(state.qnet.parameters()).device
-        # Plain values: a config lookup per step costs as much as a small network's forward pass.
-        self.warmup, self.train_interval = int(agent.warmup), int(agent.train_interval)
+        self.due = Due(agent)
         self.batch_size = int(agent.batch_size)
-        self.hard_every = int(agent.target_update) if agent.target_update >= 1 else 0
         self.tau = float(agent.target_update)
         self.target_params: list[torch.Tensor] = list(state.target.parameters())
         self.online_params: list[torch.Tensor] = list(state.qnet.parameters())
@@ -146,38 +181,39 @@ class Learner:
             state.qnet, state.target, state.optimizer, float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip),
             grad_clip, forward,
         )  # fmt: skip
-        self.pending: list[tuple[int, int, dict[str, torch.Tensor]]] = []  # (step, update, losses) still on the device
+        self.pending = Pending(state)
+        self.settle = self.pending.settle
 
     def learn(self, step: int) -> None:
-        """At keras-rl's step `step`: a gradient step if step > warmup and step % train_interval == 0
-        (a replay without a complete transition, refilling after a resume without it, waits), then the
-        hard target copy every `target_update` steps, or the soft one after every gradient step."""
+        """At keras-rl's step `step`: a gradient step when one is due (Due), then the hard target copy
+        every `target_update` steps, or the soft one after every gradient step."""
         state = self.state
-        if step > self.warmup and step % self.train_interval == 0 and len(state.replay) >= 2:
+        if self.due.update(step, state):
             batch = state.replay.sample(self.batch_size, state.rng, self.device)
             losses = self.update(batch)
             state.updates += 1
-            self.pending.append((step, state.updates, losses))
-            if not self.hard_every:
+            self.pending.add(step, state.updates, losses)
+            if not self.due.hard_every:
                 dqn_update.soft_update(self.target_params, self.online_params, self.tau)
-        if self.hard_every and step % self.hard_every == 0:
+        if self.due.copy(step):
             dqn_update.hard_update(state.target, state.qnet)
 
-    def settle(self) -> None:
-        """Read the pending losses into the log window. A loss that is not finite stops the run,
-        naming the step and update it came from."""
-        if not self.pending:
-            return
-        losses, mean_q = (torch.stack([out[key] for _, _, out in self.pending]).tolist() for key in ("loss", "mean_q"))
-        for (step, number, _), loss in zip(self.pending, losses, strict=True):
-            if not math.isfinite(loss):
-                raise FloatingPointError(
-                    f"the DQN loss became {loss} at step {step} (update {number}); "
-                    "lower agent.lr or set agent.grad_clip / agent.delta_clip"
-                )
-        self.state.window["loss"] += losses
-        self.state.window["mean_q"] += mean_q
-        self.pending.clear()
+
+class Due:
+    """When a seed learns, in keras-rl's steps: a gradient step if step > warmup and step % train_interval == 0
+    (a replay without a complete transition, refilling after a resume without it, waits); the hard target
+    copy every `target_update` steps (>= 1; below 1 it is a soft update's rate, after every gradient step)."""
+
+    def __init__(self, agent: DictConfig):
+        # Plain values: a config lookup per step costs as much as a small network's forward pass.
+        self.warmup, self.train_interval = int(agent.warmup), int(agent.train_interval)
+        self.hard_every = int(agent.target_update) if agent.target_update >= 1 else 0
+
+    def update(self, step: int, state: TrainState) -> bool:
+        return step > self.warmup and step % self.train_interval == 0 and len(state.replay) >= 2
+
+    def copy(self, step: int) -> bool:
+        return bool(self.hard_every) and step % self.hard_every == 0
 
 
 class Actor:
@@ -204,9 +240,10 @@ class Actor:
         return self.explorer.act(partial(self.q_values, observation, step), self.n_actions, step, self.state.rng)
 
 
-def evaluate_now(state: TrainState, learner: Learner, evaluate: Callable[[nn.Module], dict], log_metrics, steps: int) -> None:
+def evaluate_now(state: TrainState, settle: Callable[[], None], evaluate: Callable[[nn.Module], dict], log_metrics,
+                 steps: int) -> None:  # fmt: skip
     """Test the network as it is (in eval mode) and log the metrics at this step."""
-    learner.settle()  # no evaluation of a network whose loss already diverged
+    settle()  # no evaluation of a network whose loss already diverged
     with evaluating(state.qnet), stopwatch.stage("evaluation"):
         metrics = evaluate(state.qnet)
     for name, value in metrics.items():
@@ -219,9 +256,9 @@ def evaluate_now(state: TrainState, learner: Learner, evaluate: Callable[[nn.Mod
     log.info("step %d/%d: %s", state.step, steps, "  ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
 
 
-def log_window(state: TrainState, learner: Learner, actor: Actor, log_metrics, steps_per_sec: float) -> None:
+def log_window(state: TrainState, settle: Callable[[], None], actor: Actor, log_metrics, steps_per_sec: float) -> None:
     """Means over the window since the last log (`train/episode_reward` over the episodes that ended in it)."""
-    learner.settle()
+    settle()
     metrics = {f"train/{k}": float(np.mean(v)) for k, v in state.window.items() if v}
     metrics |= {
         "train/exploration": actor.explorer.value(state.step),
@@ -244,6 +281,101 @@ def first_observation(state: TrainState, game: gym.Env, seed: int, steps: int) -
     game.unwrapped.np_random = np.random.Generator(np.random.PCG64())
     game.unwrapped.np_random.bit_generator.state = state.env_rng
     return None
+
+
+class Replicate:
+    """One seed's side of the loop, around its learning: `act` (act, step the env, store), then the learner's
+    step, then `end_episode` (and keras-rl's post-episode learning), then `close_step` (log, evaluate, checkpoint).
+    `train` runs one; daqn.dqn.lockstep runs K seeds' in lockstep, their learning batched."""
+
+    def __init__(
+        self,
+        state: TrainState,
+        game: gym.Env,
+        agent: DictConfig,
+        semantics: DictConfig,
+        schedule: Schedule,
+        evaluate: Callable[[nn.Module], dict],
+        log_metrics: Callable[[dict, int], None],
+        seed: int,
+        checkpoint: Callable[[TrainState], None] | None,
+        settle: Callable[[], None],
+    ):
+        self.state, self.game, self.schedule, self.evaluate, self.log_metrics = state, game, schedule, evaluate, log_metrics
+        self.checkpoint, self.settle = checkpoint, settle
+        self.timelimit_terminal = bool(semantics.timelimit_terminal)
+        self.episode_end_update = bool(semantics.episode_end_update)
+        self.actor = Actor(state, agent, int(game.action_space.n))  # type: ignore[attr-defined]
+        if state.step == 0:
+            evaluate_now(state, settle, evaluate, log_metrics, schedule.steps)
+        self.obs = first_observation(state, game, seed, schedule.steps)
+        self.episode_reward, self.restartable, self.ended = 0.0, True, False
+        self.next_obs: np.ndarray | None = None
+        self.info: dict = {}
+        self.clock, self.clock_step = time.perf_counter(), state.step
+
+    @property
+    def done(self) -> bool:
+        return self.state.step >= self.schedule.steps
+
+    def act(self) -> int:
+        """Act, step the env and store the transition; the step it was (the learner's step number)."""
+        state, step = self.state, self.state.step
+        if self.obs is None:
+            self.obs, _ = self.game.reset()
+        action = self.actor.act(self.obs, step)
+        next_obs, reward, terminated, truncated, self.info = self.game.step(action)
+        if not math.isfinite(reward):
+            raise FloatingPointError(f"the env's reward at step {step} is {reward}")
+        state.replay.add(self.obs, action, float(reward), next_obs, terminated or (truncated and self.timelimit_terminal))
+        self.episode_reward += float(reward)
+        self.obs, self.next_obs, self.ended = next_obs, next_obs, bool(terminated or truncated)
+        return step
+
+    def end_episode(self) -> bool:
+        """After the step's learning: if its episode ended, count it and close it in the replay; whether keras-rl
+        learns once more now (its post-episode backward(), after its step counter moved on)."""
+        if not self.ended:
+            return False
+        state = self.state
+        state.episodes += 1
+        state.window["episode_reward"].append(self.episode_reward)
+        state.recent.append(self.episode_reward)
+        self.episode_reward = 0.0
+        state.replay.end_episode(self.next_obs, padding=self.episode_end_update)
+        self.obs = None  # the next step starts with a reset
+        self.restartable = self.info.get("game_over", True)
+        return self.episode_end_update
+
+    def close_step(self) -> None:
+        """The step done: log its window, evaluate and checkpoint when due."""
+        state, schedule = self.state, self.schedule
+        state.step += 1
+        steps = schedule.steps
+        if state.step % schedule.log_every == 0 or state.step == steps:
+            speed = (state.step - self.clock_step) / max(time.perf_counter() - self.clock, 1e-9)
+            log_window(state, self.settle, self.actor, self.log_metrics, speed)
+        if state.step % schedule.eval_every == 0 or state.step == steps:
+            evaluate_now(state, self.settle, self.evaluate, self.log_metrics, steps)
+        every = schedule.checkpoint_every
+        due = every and state.step // every > state.checkpointed // every
+        if self.checkpoint and due and self.obs is None and self.restartable and state.step < steps:
+            self.save()
+        if state.step % schedule.log_every == 0 or state.step % schedule.eval_every == 0:
+            self.clock, self.clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
+
+    def save(self) -> None:
+        """A checkpoint, taken between episodes: it holds numbers, and only of a run that has not diverged."""
+        assert self.checkpoint is not None
+        self.settle()
+        self.state.checkpointed, self.state.env_rng = self.state.step, self.game.unwrapped.np_random.bit_generator.state
+        self.checkpoint(self.state)
+
+    def finish(self) -> None:
+        """The last losses read; the final checkpoint (like every one, it holds all that resume restores)."""
+        self.settle()
+        if self.checkpoint:
+            self.save()
 
 
 def train(
@@ -269,54 +401,15 @@ def train(
     Training metrics are means over each `log_every` window, so one-step RPS episodes do not log a
     point per step. The update's forward passes run in `forward` (daqn.precision).
     """
-    steps = schedule.steps
-    timelimit_terminal, episode_end_update = bool(semantics.timelimit_terminal), bool(semantics.episode_end_update)
-    learner, actor = Learner(state, agent, forward), Actor(state, agent, int(game.action_space.n))  # type: ignore[attr-defined]
-    if state.step == 0:
-        evaluate_now(state, learner, evaluate, log_metrics, steps)
-    obs = first_observation(state, game, seed, steps)
-    episode_reward, restartable = 0.0, True
-    clock, clock_step = time.perf_counter(), state.step
-    with Progress(steps, "DQN training", "steps", start=state.step) as progress:
-        while state.step < steps:
-            step = state.step
-            if obs is None:
-                obs, _ = game.reset()
-            action = actor.act(obs, step)
-            next_obs, reward, terminated, truncated, info = game.step(action)
-            if not math.isfinite(reward):
-                raise FloatingPointError(f"the env's reward at step {step} is {reward}")
-            state.replay.add(obs, action, float(reward), next_obs, terminated or (truncated and timelimit_terminal))
-            episode_reward += float(reward)
+    learner = Learner(state, agent, forward)
+    replicate = Replicate(state, game, agent, semantics, schedule, evaluate, log_metrics, seed, checkpoint, learner.settle)
+    with Progress(schedule.steps, "DQN training", "steps", start=state.step) as progress:
+        while not replicate.done:
+            step = replicate.act()
             learner.learn(step)
-            obs = next_obs
-            if terminated or truncated:
-                state.episodes += 1
-                state.window["episode_reward"].append(episode_reward)
-                state.recent.append(episode_reward)
-                episode_reward = 0.0
-                state.replay.end_episode(next_obs, padding=episode_end_update)
-                if episode_end_update:  # keras-rl's post-episode backward(), after its step counter moved on
-                    learner.learn(step + 1)
-                obs = None  # the next step starts with a reset
-                restartable = info.get("game_over", True)
-            state.step = step + 1
+            if replicate.end_episode():
+                learner.learn(step + 1)
+            replicate.close_step()
             progress.advance()
-
-            if state.step % schedule.log_every == 0 or state.step == steps:
-                log_window(state, learner, actor, log_metrics, (state.step - clock_step) / max(time.perf_counter() - clock, 1e-9))
-            if state.step % schedule.eval_every == 0 or state.step == steps:
-                evaluate_now(state, learner, evaluate, log_metrics, steps)
-            every = schedule.checkpoint_every
-            due = every and state.step // every > state.checkpointed // every
-            if checkpoint and due and obs is None and restartable and state.step < steps:
-                learner.settle()  # a checkpoint holds numbers, and only of a run that has not diverged
-                state.checkpointed, state.env_rng = state.step, game.unwrapped.np_random.bit_generator.state
-                checkpoint(state)
-            if state.step % schedule.log_every == 0 or state.step % schedule.eval_every == 0:
-                clock, clock_step = time.perf_counter(), state.step  # evaluation time is not training speed
-    learner.settle()
-    if checkpoint:  # like every checkpoint, it holds all that resume restores, the env's RNG included
-        state.checkpointed, state.env_rng = state.step, game.unwrapped.np_random.bit_generator.state
-        checkpoint(state)
+    replicate.finish()
     return state

@@ -82,6 +82,17 @@ class Stacked:
             tensor.copy_(state[name])
 
     @torch.no_grad()
+    def share(self, networks: Sequence[nn.Module]) -> "Stacked":
+        """Network k's parameters and buffers become views of replicate k's slices: it reads what the stacked
+        update writes, and what is loaded into it (a resumed checkpoint) is what the replicate computes with."""
+        if len(networks) != self.size:
+            raise ValueError(f"{len(networks)} networks for {self.size} replicates")
+        for k, network in enumerate(networks):
+            for name, tensor in [*network.named_parameters(), *network.named_buffers()]:
+                tensor.data = self.state_dict()[name].detach()[k]
+        return self
+
+    @torch.no_grad()
     def unstack(self, k: int, into: nn.Module) -> nn.Module:
         """Replicate `k`'s weights copied into `into` (a network of the same architecture)."""
         into.load_state_dict({name: tensor[k] for name, tensor in self.state_dict().items()})

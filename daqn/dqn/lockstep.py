@@ -1,0 +1,183 @@
+"""K seeds of one variant trained in one process (`launch.seeds_per_process`, issue 38), their learning batched.
+
+Each seed stays a replicate: its own env and episode seeds, its own exploration draws and replay sampled with its
+own generator, its own initial network, evaluations, checkpoints and MLflow run. Only the arithmetic is shared: the
+K Q-networks' weights are slices of stacked tensors (daqn.nets.stacked), the seeds whose gradient step is due take it
+as one vmapped forward and backward and one optimiser step over all of them, and a seed whose step is not due (a
+keras-rl episode end of another seed, a seed resumed at another step, one that failed) keeps its weights and its
+optimiser's state, step count included.
+
+A seed's networks and optimiser are still its own objects (loop.TrainState), viewing the group's numbers: acting,
+evaluation and checkpoints read them as a single-seed run's, and a seed's checkpoint is the one a single-seed run
+of it would write, so either resumes it.
+"""
+
+import contextlib
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import partial
+
+import gymnasium as gym
+import torch
+from omegaconf import DictConfig
+from torch import nn
+
+from daqn import optim
+from daqn.dqn import learner as dqn_update
+from daqn.dqn.loop import Due, Pending, Replicate, Schedule, TrainState
+from daqn.nets.stacked import Stacked
+from daqn.precision import Forward
+from daqn.terminal import Progress
+
+log = logging.getLogger(__name__)
+
+
+class GroupStep:
+    """The optimiser step of the seeds that update: the stacked gradients handed to their own parameters (views of
+    their slices), then one step of one optimiser over every seed's parameters; a seed whose parameters get no
+    gradient is skipped by it, as PyTorch's optimisers skip any parameter without one."""
+
+    def __init__(self, online: Stacked, networks: Sequence[nn.Module], optimizer: torch.optim.Optimizer):
+        self.stacked = [(name, tensor) for name, tensor in online.params.items() if tensor.requires_grad]
+        self.own = [[dict(network.named_parameters())[name] for name, _ in self.stacked] for network in networks]
+        self.optimizer = optimizer
+        self.updating: frozenset[int] = frozenset()
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        for _, tensor in self.stacked:
+            tensor.grad = None
+
+    def step(self) -> None:
+        grads = [tensor.grad.contiguous() if tensor.grad is not None else None for _, tensor in self.stacked]
+        for k, params in enumerate(self.own):
+            for param, grad in zip(params, grads, strict=True):
+                param.grad = grad[k] if grad is not None and k in self.updating else None
+        self.optimizer.step()
+
+
+class GroupLearner:
+    """The learning side of K seeds' steps (loop.Learner's, for a group): the gradient steps due at the seeds'
+    steps in one batched update, then each seed's target sync. Build it after any checkpoint is loaded into the
+    seeds' states: it stacks their weights as they are."""
+
+    def __init__(self, states: Sequence[TrainState], agent: DictConfig, forward: Forward = contextlib.nullcontext,
+                 compile_optimizer: bool = False):  # fmt: skip
+        self.states = list(states)
+        networks, targets = [s.qnet for s in states], [s.target for s in states]
+        self.online = Stacked(networks).share(networks)
+        self.target = Stacked(targets).share(targets)
+        self.device = next(states[0].qnet.parameters()).device
+        self.due = Due(agent)
+        self.batch_size, self.tau = int(agent.batch_size), float(agent.target_update)
+        self.gamma, self.double_dqn, self.delta_clip = float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip)
+        self.grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
+        self.forward = forward
+        every = [p for network in networks for p in network.parameters()]
+        optimizer = optim.make(agent.optimizer, every, agent.lr, "agent", agent.get("optimizer_options"), compile_optimizer)
+        for state in states:  # each seed's optimiser holds the same per-parameter state the group's steps
+            for param in state.optimizer.param_groups[0]["params"]:
+                optimizer.state[param] = state.optimizer.state[param]
+        self.step = GroupStep(self.online, networks, optimizer)
+        self.pending = [Pending(state, k) for k, state in enumerate(states)]
+        self.own_params = [(list(t.parameters()), list(q.parameters())) for t, q in zip(targets, networks, strict=True)]
+        self.stacked_params = (list(self.target.params.values()), list(self.online.params.values()))
+
+    def settle(self, k: int) -> Callable[[], None]:
+        """Seed k's `settle`: its pending losses read into its log window."""
+        return self.pending[k].settle
+
+    def learn(self, due: Sequence[tuple[int, int]]) -> None:
+        """For each (seed k, its step): the gradient step if it is due at that step (Due), all of them in one
+        update, then the soft target update of those that stepped, or the hard copy of those whose step it is."""
+        states = self.states
+        updating = [(k, step) for k, step in due if self.due.update(step, states[k])]
+        if updating:
+            self._update(updating)
+        copying = [k for k, step in due if self.due.copy(step)]
+        if len(copying) == len(states):
+            dqn_update.hard_update(self.target, self.online)
+        else:
+            for k in copying:
+                dqn_update.hard_update(states[k].target, states[k].qnet)
+
+    def _update(self, updating: Sequence[tuple[int, int]]) -> None:
+        states = self.states
+        batches = {k: states[k].replay.sample(self.batch_size, states[k].rng, self.device) for k, _ in updating}
+        filler = next(iter(batches.values()))  # what a seed that does not update computes on, its step then discarded
+        batch = dqn_update.stack_batches([batches.get(k, filler) for k in range(len(states))])
+        self.step.updating = frozenset(batches)
+        losses = dqn_update.update(self.online, self.target, self.step, batch, self.gamma, self.double_dqn,
+                                   self.delta_clip, self.grad_clip, self.forward)  # fmt: skip
+        for k, step in updating:
+            states[k].updates += 1
+            self.pending[k].add(step, states[k].updates, losses)
+        if self.due.hard_every:
+            return
+        if len(updating) == len(states):
+            dqn_update.soft_update(*self.stacked_params, self.tau)
+        else:
+            stepped = [self.own_params[k] for k, _ in updating]
+            dqn_update.soft_update([p for t, _ in stepped for p in t], [p for _, q in stepped for p in q], self.tau)
+
+
+@dataclass
+class Seat:
+    """What one seed of a group brings to it: loop.train's arguments that are its own."""
+
+    state: TrainState
+    game: gym.Env
+    evaluate: Callable[[nn.Module], dict]
+    log_metrics: Callable[[dict, int], None]
+    seed: int
+    checkpoint: Callable[[TrainState], None] | None = None
+
+
+def train_group(
+    seats: Sequence[Seat],
+    agent: DictConfig,
+    semantics: DictConfig,
+    schedule: Schedule,
+    failed: Callable[[int, Exception], None],
+    forward: Forward = contextlib.nullcontext,
+    compile_optimizer: bool = False,
+) -> list[int]:
+    """loop.train for K seeds at once, each seed's steps in the same order as its own run's, from wherever its state
+    is (a resumed seed may be at another step). A seed whose own work raises (its loss or test reward not finite, its
+    run's logging) is handed to `failed(k, error)` and drops out; the others go on (`failed` may raise to stop them
+    all). The seeds that finished, by index."""
+    learner = GroupLearner([seat.state for seat in seats], agent, forward, compile_optimizer)
+    replicates: dict[int, Replicate] = {}
+    dropped: set[int] = set()
+
+    def alone(k: int, work: Callable[[], object]) -> object:
+        try:
+            return work()
+        except Exception as error:  # one seed's failure is its own; failed() re-raises what is not
+            dropped.add(k)
+            failed(k, error)
+            return None
+
+    def seated(k: int, seat: Seat) -> Replicate:  # a fresh seed's first evaluation is in here
+        return Replicate(seat.state, seat.game, agent, semantics, schedule, seat.evaluate, seat.log_metrics, seat.seed,
+                         seat.checkpoint, learner.settle(k))  # fmt: skip
+
+    for k, seat in enumerate(seats):
+        if isinstance(made := alone(k, partial(seated, k, seat)), Replicate):
+            replicates[k] = made
+    remaining = sum(schedule.steps - seat.state.step for seat in seats)
+    with Progress(remaining, f"DQN training, {len(seats)} seeds in lockstep", "steps") as progress:
+        while active := [k for k, r in replicates.items() if k not in dropped and not r.done]:
+            due = [(k, step) for k in active if isinstance(step := alone(k, replicates[k].act), int)]
+            due = [(k, step) for k, step in due if k not in dropped]
+            learner.learn(due)
+            ends = [(k, step + 1) for k, step in due if alone(k, replicates[k].end_episode)]
+            learner.learn([(k, step) for k, step in ends if k not in dropped])
+            for k, _ in due:
+                if k not in dropped:
+                    alone(k, replicates[k].close_step)
+            progress.advance(len(due))
+    for k, replicate in replicates.items():
+        if k not in dropped:
+            alone(k, replicate.finish)
+    return [k for k in replicates if k not in dropped]

@@ -1,0 +1,133 @@
+"""K seeds trained in lockstep (daqn.dqn.lockstep) are K replicates: each takes the steps its own single-seed run
+takes, its checkpoints are a single-seed run's, and a seed that fails drops out alone."""
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import DictConfig
+
+from daqn import envs, pipeline
+from daqn.dqn import lockstep, loop
+from tests.conftest import make_cfg
+
+SEEDS = (0, 1, 2)
+TOLERANCE = 1e-4  # weights after a few hundred updates: float rounding of batched against separate products
+# (overrides, steps): CartPole as the paper ran it (keras-rl: soft target updates, episode-end updates) and
+# MinAtar as MinAtar runs it (standard loop, hard target copies, centered RMSprop, a conv network)
+CASES = {
+    "cartpole keras_rl": (["env=cartpole", "agent.warmup=20", "agent.batch_size=8"], 300),
+    "minatar standard": (["env=minatar", "agent.warmup=20", "agent.batch_size=8", "agent.target_update=25"], 120),
+}
+
+
+def config(case: str) -> tuple[DictConfig, int]:
+    overrides, steps = CASES[case]
+    return make_cfg("pretrain=none", *overrides), steps
+
+
+def probe(cfg: DictConfig):
+    """A test as cheap as a forward pass: the Q-values of fixed observations, a function of the weights alone."""
+    game = envs.plugin(cfg.env).make()
+    observations = torch.as_tensor(np.stack([game.reset(seed=100 + i)[0] for i in range(4)]))
+    return lambda qnet: {"eval/q": float(qnet(observations).detach().sum())}
+
+
+def seat(cfg: DictConfig, seed: int, logged: list, saved: list | None = None) -> lockstep.Seat:
+    game = envs.plugin(cfg.env).make()
+    qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, seed, game)
+    state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, seed)
+    checkpoint = None if saved is None else (lambda s: saved.append(copy.deepcopy(s.state_dict())))
+    return lockstep.Seat(state, game, probe(cfg), lambda m, s: logged.append((s, m)), seed, checkpoint)
+
+
+def schedule(steps: int, checkpoint_every: int = 0) -> loop.Schedule:
+    return loop.Schedule(steps, eval_every=steps // 3, log_every=steps // 3, checkpoint_every=checkpoint_every)
+
+
+def alone(cfg: DictConfig, one: lockstep.Seat, steps: int, checkpoint_every: int = 0) -> loop.TrainState:
+    loop.train(one.state, one.game, cfg.agent, cfg.semantics, schedule(steps, checkpoint_every), one.evaluate,
+               one.log_metrics, one.seed, one.checkpoint)  # fmt: skip
+    return one.state
+
+
+def group(cfg: DictConfig, seats: list[lockstep.Seat], steps: int, checkpoint_every: int = 0) -> tuple[list[int], dict]:
+    failures: dict[int, Exception] = {}
+    finished = lockstep.train_group(seats, cfg.agent, cfg.semantics, schedule(steps, checkpoint_every),
+                                    lambda k, error: failures.__setitem__(k, error))  # fmt: skip
+    return finished, failures
+
+
+def assert_same_run(mine: loop.TrainState, theirs: loop.TrainState, mine_logged: list, theirs_logged: list) -> None:
+    assert (mine.step, mine.updates, mine.episodes) == (theirs.step, theirs.updates, theirs.episodes)
+    assert mine.replay.state_dict()["action"].tolist() == theirs.replay.state_dict()["action"].tolist()
+    for (name, a), b in zip(mine.qnet.state_dict().items(), theirs.qnet.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, atol=TOLERANCE, rtol=TOLERANCE, msg=lambda m, name=name: f"{name}: {m}")
+    torch.testing.assert_close(mine.target.state_dict(), theirs.target.state_dict(), atol=TOLERANCE, rtol=TOLERANCE)
+    assert [s for s, _ in mine_logged] == [s for s, _ in theirs_logged]
+    for (_, a), (_, b) in zip(mine_logged, theirs_logged, strict=True):
+        assert a.keys() == b.keys()
+        for key in a:
+            if not key.startswith("perf/"):
+                assert a[key] == pytest.approx(b[key], rel=1e-3, abs=1e-3), key
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_each_seed_of_a_group_takes_the_steps_of_its_own_run(case):
+    cfg, steps = config(case)
+    single_logs: list[list] = [[] for _ in SEEDS]
+    singles = [alone(cfg, seat(cfg, seed, single_logs[i]), steps) for i, seed in enumerate(SEEDS)]
+    group_logs: list[list] = [[] for _ in SEEDS]
+    seats = [seat(cfg, seed, group_logs[i]) for i, seed in enumerate(SEEDS)]
+    finished, failures = group(cfg, seats, steps)
+    assert finished == list(range(len(SEEDS))) and not failures
+    assert singles[0].updates > 50  # enough learning to tell the seeds apart
+    for i in range(len(SEEDS)):
+        assert_same_run(seats[i].state, singles[i], group_logs[i], single_logs[i])
+    first_layers = [next(iter(s.state.qnet.state_dict().values())) for s in seats]
+    assert not torch.equal(first_layers[0], first_layers[1])  # replicates, not copies of one
+
+
+def test_a_seeds_checkpoint_from_a_group_resumes_alone_and_a_single_runs_resumes_in_a_group_at_another_step():
+    cfg, steps = config("cartpole keras_rl")
+    whole_logs: list[list] = [[] for _ in SEEDS]
+    wholes = [alone(cfg, seat(cfg, seed, whole_logs[i]), steps) for i, seed in enumerate(SEEDS)]
+    # seed 1 was checkpointed by a single-seed run: it joins the group at its own step, the others from 0
+    saved: list = []
+    alone(cfg, seat(cfg, 1, [], saved), steps, checkpoint_every=100)
+    seats = [seat(cfg, seed, []) for seed in SEEDS]
+    seats[1].state.load_state_dict(saved[0])
+    assert 100 <= seats[1].state.step < steps
+    grouped_saves: list = []
+    seats[2].checkpoint = lambda s: grouped_saves.append(copy.deepcopy(s.state_dict()))
+    finished, _ = group(cfg, seats, steps, checkpoint_every=100)
+    assert finished == [0, 1, 2]
+    for i in range(len(SEEDS)):
+        assert_same_run(seats[i].state, wholes[i], [], [])
+    # seed 2's checkpoint from the group resumes in a single-seed run to the same end
+    first = grouped_saves[0]
+    assert all(t._base is None for t in first["qnet"].values())  # its own weights, not views of the group's
+    resumed = seat(cfg, 2, [])
+    resumed.state.load_state_dict(first)
+    assert_same_run(alone(cfg, resumed, steps), wholes[2], [], [])
+
+
+def test_a_seed_that_fails_drops_out_alone_and_the_others_finish_as_their_own_runs():
+    cfg, steps = config("minatar standard")
+    logs: list[list] = [[] for _ in SEEDS]
+    singles = [alone(cfg, seat(cfg, seed, logs[i]), steps) for i, seed in enumerate(SEEDS)]
+    seats = [seat(cfg, seed, []) for seed in SEEDS]
+
+    def diverges(qnet):
+        if seats[1].state.step >= steps // 3:
+            return {"eval/q": float("nan")}
+        return {"eval/q": 0.0}
+
+    seats[1].evaluate = diverges
+    finished, failures = group(cfg, seats, steps)
+    assert finished == [0, 2] and list(failures) == [1]
+    assert isinstance(failures[1], FloatingPointError) and "eval/q is nan" in str(failures[1])
+    assert seats[1].state.step == steps // 3
+    for i in (0, 2):
+        assert_same_run(seats[i].state, singles[i], [], [])
