@@ -17,6 +17,9 @@ launch:
   mem_gb: 8                    # memory per job (ray, submitit)
   timeout_min: 720             # submitit: wall-clock limit per job; a job that hits it is requeued and resumes
   sweep: ${daqn_sweep_token:}  # drawn once per sweep, the same in all its jobs: how they find its parent run
+  seeds_per_process: 1         # a sweep's seeds of one variant trained K at a time in one process, their updates batched
+                               # (daqn/dqn/lockstep.py); the same runs as one by one, within rounding
+  group: null                  # set by the sweeper: the seeds this job trains in lockstep (its `seed` is the first)
 
 # How a sweep grows into a study (daqn/study/plan.py). Not part of a run's identity.
 study:

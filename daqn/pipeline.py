@@ -13,6 +13,7 @@ Names: `plugin` is the env's plug-in (daqn.envs.plugin), `game` the gymnasium en
 an MLflow run.
 """
 
+import contextlib
 import dataclasses
 import logging
 import tempfile
@@ -33,10 +34,11 @@ from daqn import config_check, envs, machine, optim, precision, pretraining, res
 from daqn.corpora import Corpus
 from daqn.data import augment, datasets
 from daqn.data.contact_sheet import save_png
-from daqn.dqn import explore, loop
+from daqn.dqn import explore, lockstep, loop
 from daqn.dqn import replay as replays
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, boolean, non_negative_int, number_in, positive_int, positive_number
+from daqn.evaluate import Evaluator
 from daqn.nets import EncoderModel, QNetwork, initialise
 from daqn.objectives import Objective
 from daqn.policy import mlflow_model
@@ -306,9 +308,9 @@ def reopen_run(job: Job, previous_id: str, qnet: QNetwork, transfer: Transfer) -
                            system_metrics=job.store.system_metrics, flush_when=record.at_evaluation)  # fmt: skip
 
 
-def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict | None) -> loop.TrainState:
-    """DQN from the start or from the checkpoint `resumed`, evaluated every `eval.every` steps and
-    checkpointed every `train.checkpoint_every`; the evaluator's files are logged at the end."""
+def seat(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict | None) -> tuple[lockstep.Seat, Evaluator]:
+    """What DQN trains from: the state, fresh or from the checkpoint `resumed`, the evaluator (its floor, the random
+    policy's score, logged for a new run), the checkpoint that saves into the run, the metrics that reach it."""
     cfg = job.cfg
     storage = replays.storage_for(cfg.replay_storage, job.device)
     stack = job.plugin.frame_stack()
@@ -324,17 +326,32 @@ def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict 
     def checkpoint(s: loop.TrainState) -> None:
         resume.save_checkpoint(s, cfg, job.data, job.out, run)
 
-    schedule = loop.Schedule(cfg.train.steps, cfg.eval.every, cfg.train.log_every, cfg.train.checkpoint_every)
     log_metrics = pruning.watched(run.log_metrics, cfg, job.store.uri)  # a tuning trial's job: its pruner sees each evaluation
+    return lockstep.Seat(state, game, evaluator, log_metrics, cfg.seed, checkpoint), evaluator
+
+
+def schedule(cfg: DictConfig) -> loop.Schedule:
+    """DQN's steps, evaluated every `eval.every` and checkpointed every `train.checkpoint_every`."""
+    return loop.Schedule(cfg.train.steps, cfg.eval.every, cfg.train.log_every, cfg.train.checkpoint_every)
+
+
+def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict | None) -> loop.TrainState:
+    """DQN from the start or from the checkpoint `resumed`; the evaluator's files are logged at the end."""
+    cfg = job.cfg
+    trains, evaluator = seat(job, run, game, qnet, resumed)
     with stopwatch.stage("DQN"):
         loop.train(
-            state, game, cfg.agent, cfg.semantics, schedule, evaluator, log_metrics, cfg.seed, checkpoint,
-            precision.forward(cfg.precision, job.device),
+            trains.state, game, cfg.agent, cfg.semantics, schedule(cfg), evaluator, trains.log_metrics, cfg.seed,
+            trains.checkpoint, precision.forward(cfg.precision, job.device),
         )  # fmt: skip
-    for path in evaluator.artifacts(qnet, job.out):
+    log_evaluator_files(run, qnet, evaluator, job.out)
+    return trains.state
+
+
+def log_evaluator_files(run: runs.Run, qnet: QNetwork, evaluator: Evaluator, out: Path) -> None:
+    for path in evaluator.artifacts(qnet, out):
         run.log_artifact(path)
     evaluator.close()
-    return state
 
 
 def finish(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, state: loop.TrainState) -> None:
@@ -381,12 +398,12 @@ def _give_way(run: runs.Run, older: StoredRun) -> None:
                 older.info.run_id, claim.holder(older), run.id)  # fmt: skip
 
 
-def run_job(cfg: DictConfig) -> dict:
+def run_job(cfg: DictConfig) -> dict | list[dict]:
     """The Hydra task: one job. A store that stops answering mid-job loses nothing (see the message)."""
     stopwatch.start_job()
     out = _output_dir()
     try:
-        return _stages(cfg, out)
+        return _group_stages(cfg, out) if cfg.launch.group else _stages(cfg, out)
     except (MlflowException, SQLAlchemyError) as error:
         if not store.is_outage(error):
             raise
@@ -397,41 +414,168 @@ def run_job(cfg: DictConfig) -> dict:
         ) from error
 
 
-def _stages(cfg: DictConfig, out: Path) -> dict:
-    """The stages, with this process the one writer of its run: a run another process works on is
-    waited for (resume.previous_run); a stopped or dead one is taken over before it is continued;
-    of two new runs of one config started at once, the younger gives way to the older."""
+@dataclasses.dataclass
+class Opened:
+    """A job whose run is open, new or taken over, with what it trains: built, its checkpoint read."""
+
+    job: Job
+    run: runs.Run
+    game: gym.Env
+    qnet: QNetwork
+    resumed: dict | None  # the checkpoint it continues from
+    data: list[datasets.Record]  # a new run's data sets, recorded once training starts
+
+
+def _open(cfg: DictConfig, out: Path) -> Opened | dict:
+    """A job's run, with this process its one writer: a run another process works on is waited for
+    (resume.previous_run); a stopped or dead one is taken over before it is continued; of two new runs
+    of one config started at once, the younger gives way to the older. A run already finished is the
+    result (a dict), reused."""
     job = plan(cfg, out)
     previous = resume.previous_run(job.store, cfg.resume, job.key)
     if previous is not None and previous.info.status == "FINISHED":
         sweep.enroll(job.store, job.context, previous.info.run_id, "reused", job.names.variant)
         return resume.already_finished(cfg, previous, job.method.name)
     if previous is not None and not claim.take_over(job.store, previous.info.run_id):
-        return _stages(cfg, out)  # another job took it over first: wait for that one
+        return _open(cfg, out)  # another job took it over first: wait for that one
     resumed = resume.checkpoint_of(previous, job.store, cfg, job.data, out) if previous is not None else None
     if previous is not None and resumed is None:
         resume.close_orphan(job.store, previous)
 
     game, qnet, transfer = build(job)
+    data: list[datasets.Record] = []
     if resumed is None:
         run, data = open_new_run(job, qnet, transfer)
         older = claim.first_claim(job.store, resume.run_tags(job.key), run.id) if cfg.resume else None
         if older is not None:
             _give_way(run, older)
-            return _stages(cfg, out)
+            return _open(cfg, out)
     else:
         assert previous is not None
         run = reopen_run(job, previous.info.run_id, qnet, transfer)
     sweep.enroll(job.store, job.context, run.id, "ran" if resumed is None else "resumed", job.names.variant)
+    return Opened(job, run, game, qnet, resumed, data)
+
+
+def _pruned(opened: Opened, pruned: pruning.Pruned) -> dict:
+    """A tuning trial's run its pruner stopped: it ended KILLED, never a result, and the trial is told so."""
+    job, run = opened.job, opened.run
+    run.client.set_tag(run.id, "pruned", str(pruned))
+    print(f"\n{job.method.name} seed {job.cfg.seed}: pruned ({pruned}); MLflow run {run.id}\n", flush=True)
+    return {"run_id": run.id, "method": job.method.name, "pruned": str(pruned)}
+
+
+def _finished(opened: Opened, state: loop.TrainState) -> dict:
+    record.mark_newest(opened.job.store.client, opened.job.store.experiment_id, opened.run.id, opened.job.key)
+    return summary(opened.job, opened.run, state)
+
+
+def _stages(cfg: DictConfig, out: Path) -> dict:
+    """The stages of one job: its run opened (_open), trained, finished."""
+    opened = _open(cfg, out)
+    if isinstance(opened, dict):
+        return opened
+    job, run = opened.job, opened.run
     try:
         with run, claim.Heartbeat(run.client, run.id):
-            if resumed is None:
-                record_inputs(job, run, data)
-            state = train(job, run, game, qnet, resumed)
-            finish(job, run, game, qnet, state)
-    except pruning.Pruned as pruned:  # the run ended KILLED: never a result, and the trial is told so
-        run.client.set_tag(run.id, "pruned", str(pruned))
-        print(f"\n{job.method.name} seed {cfg.seed}: pruned ({pruned}); MLflow run {run.id}\n", flush=True)
-        return {"run_id": run.id, "method": job.method.name, "pruned": str(pruned)}
-    record.mark_newest(job.store.client, job.store.experiment_id, run.id, job.key)
-    return summary(job, run, state)
+            if opened.resumed is None:
+                record_inputs(job, run, opened.data)
+            state = train(job, run, opened.game, opened.qnet, opened.resumed)
+            finish(job, run, opened.game, opened.qnet, state)
+    except pruning.Pruned as pruned:
+        return _pruned(opened, pruned)
+    return _finished(opened, state)
+
+
+def seed_config(cfg: DictConfig, seed: int) -> DictConfig:
+    """One seed's config of a lockstep group: the group's, at that seed (a run's identity has no `launch`)."""
+    own = cfg.copy()
+    own.seed, own.launch.group = seed, None
+    return own
+
+
+def _group_stages(cfg: DictConfig, out: Path) -> list[dict]:
+    """The seeds of `launch.group` in one process (daqn.dqn.lockstep): each seed's run opened as its own job's would
+    be (a finished one reused, a crashed one resumed from its checkpoint), then the open ones trained in lockstep,
+    each finished as its own job's. A seed that fails ends FAILED alone; the job then fails, naming it, after the
+    others have finished. A network the lockstep does not speed up (EnvPlugin.lockstep) trains its seeds one by one."""
+    seeds = list(lockstep.check_group(cfg.launch.group))
+    if not envs.plugin(cfg.env).lockstep:
+        log.warning("%s: K seeds in lockstep cost more than one by one for this network (benchmarks.speed --only seeds); "
+                    "the %d seeds of this job train one after another", cfg.env.name, len(seeds))  # fmt: skip
+        one_by_one = []
+        for seed in seeds:
+            with provenance.replicate(seed):
+                one_by_one.append(_stages(seed_config(cfg, seed), _seed_folder(out, seed)))
+        return one_by_one
+    results: dict[int, dict] = {}
+    opened: dict[int, Opened] = {}
+    for seed in seeds:
+        with provenance.replicate(seed):
+            got = _open(seed_config(cfg, seed), _seed_folder(out, seed))
+        if isinstance(got, dict):
+            results[seed] = got
+        else:
+            opened[seed] = got
+    if opened:
+        try:
+            results |= _train_group(cfg, opened)
+        except lockstep.SeedsFailed as failed:  # with the results of the seeds found finished before
+            raise lockstep.SeedsFailed(failed.failures, results | failed.results) from None
+    return [results[seed] for seed in seeds]
+
+
+def _seed_folder(out: Path, seed: int) -> Path:
+    folder = out / f"seed{seed}"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def _train_group(cfg: DictConfig, opened: dict[int, Opened]) -> dict[int, dict]:
+    first = next(iter(opened.values()))
+    game = first.game
+    space = game.observation_space
+    assert space.shape is not None and space.dtype is not None
+    replays.check_fits(cfg.agent.memory, space.shape, space.dtype, first.job.plugin.frame_stack(),
+                       psutil.virtual_memory().available, replicates=len(opened))  # fmt: skip
+    seeds = list(opened)
+    results: dict[int, dict] = {}
+    failures: dict[int, Exception] = {}
+    with contextlib.ExitStack() as every:
+        stacks: dict[int, contextlib.ExitStack] = {}
+        seats, evaluators = [], []
+        for seed, one in opened.items():
+            stacks[seed] = every.enter_context(contextlib.ExitStack())
+            stacks[seed].enter_context(one.run)
+            stacks[seed].enter_context(claim.Heartbeat(one.run.client, one.run.id))
+            with provenance.replicate(seed):
+                if one.resumed is None:
+                    record_inputs(one.job, one.run, one.data)
+                trains, evaluator = seat(one.job, one.run, one.game, one.qnet, one.resumed)
+            seats.append(trains)
+            evaluators.append(evaluator)
+
+        def failed(k: int, error: Exception) -> None:
+            if isinstance(error, (MlflowException, SQLAlchemyError)) and store.is_outage(error):
+                raise error  # the store, not the seed: every run goes offline (run_job says what to do)
+            seed = seeds[k]
+            stacks[seed].__exit__(type(error), error, error.__traceback__)  # its run ends FAILED (KILLED if pruned)
+            if isinstance(error, pruning.Pruned):
+                results[seed] = _pruned(opened[seed], error)
+            else:
+                failures[seed] = error
+                log.error("seed %d of this job failed; the others go on", seed, exc_info=error)
+
+        print(f"training seeds {', '.join(map(str, seeds))} in lockstep", flush=True)
+        with stopwatch.stage("DQN"):
+            done = lockstep.train_group(seats, cfg.agent, cfg.semantics, schedule(cfg), failed,
+                                        precision.forward(cfg.precision, first.job.device), cfg.compile_optimizer)  # fmt: skip
+        for k in done:
+            seed, one = seeds[k], opened[seeds[k]]
+            log_evaluator_files(one.run, one.qnet, evaluators[k], one.job.out)
+            finish(one.job, one.run, one.game, one.qnet, seats[k].state)
+            stacks[seed].close()  # its run ends FINISHED
+            results[seed] = _finished(one, seats[k].state)
+    if failures:
+        raise lockstep.SeedsFailed(failures, results)
+    return results

@@ -2,7 +2,9 @@
 takes, its checkpoints are a single-seed run's, and a seed that fails drops out alone."""
 
 import copy
+import uuid
 
+import mlflow
 import numpy as np
 import pytest
 import torch
@@ -10,7 +12,9 @@ from omegaconf import DictConfig
 
 from daqn import envs, pipeline
 from daqn.dqn import lockstep, loop
-from tests.conftest import make_cfg
+from daqn.tracking import sweep
+from tests.conftest import TINY, make_cfg
+from tests.jobs import history, run_cli
 
 SEEDS = (0, 1, 2)
 TOLERANCE = 1e-4  # weights after a few hundred updates: float rounding of batched against separate products
@@ -131,3 +135,64 @@ def test_a_seed_that_fails_drops_out_alone_and_the_others_finish_as_their_own_ru
     assert seats[1].state.step == steps // 3
     for i in (0, 2):
         assert_same_run(seats[i].state, singles[i], [], [])
+
+
+def histories_close(mine: dict, theirs: dict) -> None:
+    assert mine.keys() == theirs.keys()
+    for key in mine:
+        assert [s for s, _ in mine[key]] == [s for s, _ in theirs[key]], key
+        assert [v for _, v in mine[key]] == pytest.approx([v for _, v in theirs[key]], rel=1e-3, abs=1e-3), key
+
+
+def test_a_sweep_with_seeds_per_process_trains_them_in_one_job_each_seed_its_own_run(store, tmp_path):
+    experiment = f"test-lockstep-{uuid.uuid4().hex[:8]}"
+    common = ["env=cartpole", "pretrain=none", *TINY, f"tracking.uri={store}"]
+    out = run_cli(*common, f"tracking.experiment={experiment}", "-m", "seed=0,1,2", "launch.seeds_per_process=3",
+                  f"hydra.sweep.dir={tmp_path}")  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "training seeds 0, 1, 2 in lockstep" in out.stdout and "#1 :" not in out.stderr  # one job
+    client = mlflow.MlflowClient(store)
+    found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    parent = next(r for r in found if r.data.tags.get("stage") == "sweep")
+    runs = sorted((r for r in found if r.data.tags.get("stage") == "dqn"), key=lambda r: r.info.run_name)
+    assert [r.info.run_name for r in runs] == ["dqn-seed0", "dqn-seed1", "dqn-seed2"]
+    assert all(r.info.status == "FINISHED" for r in runs) and parent.info.status == "FINISHED"
+    assert all(r.data.tags.get(sweep.member_tag(parent.info.run_id)) == "member" for r in runs)
+    for seed, run in enumerate(runs):  # each seed's run as its own job would have recorded it
+        assert run.data.params["seed"] == str(seed) and f"seed={seed}" in run.data.params["overrides"]
+        assert "launch.group" not in run.data.params["overrides"]
+    alone = f"{experiment}-alone"
+    for seed, run in enumerate(runs):
+        single = pipeline.run_job(make_cfg(*common, f"tracking.experiment={alone}", f"seed={seed}"))
+        assert run.data.tags["run_key"] == client.get_run(single["run_id"]).data.tags["run_key"]  # the same identity
+        histories_close(history(client, run.info.run_id), history(client, single["run_id"]))
+
+
+def test_grouping_puts_seeds_of_one_variant_k_to_a_job_and_answers_one_result_per_seed():
+    from hydra.core.utils import JobReturn, JobStatus
+
+    from hydra_plugins.daqn_study_sweeper import grouping
+
+    jobs = [["seed=0", "arm=a"], ["seed=0", "arm=b"], ["seed=1", "arm=a"], ["seed=1", "arm=b"], ["seed=2", "arm=a"], ["x=1"]]
+    assert grouping.groups(jobs, 2) == [[0, 2], [1, 3], [4], [5]]
+    launched = []
+
+    class Launcher:
+        def launch(self, batch, initial_job_idx):
+            launched.extend(batch)
+            failed = JobReturn(overrides=batch[0], status=JobStatus.FAILED)
+            failed._return_value = lockstep.SeedsFailed({1: FloatingPointError("nan")}, {0: {"run_id": "a0"}})
+            done = [JobReturn(overrides=b, status=JobStatus.COMPLETED) for b in batch[1:]]
+            done[0]._return_value = [{"run_id": "b0"}, {"run_id": "b1"}]
+            for one in done[1:]:
+                one._return_value = {"run_id": one.overrides[0]}
+            return [failed, *done]
+
+    answers = grouping.wrap(Launcher(), 2).launch(jobs, 0)
+    assert launched == [["seed=0", "arm=a", "launch.group=[0,1]"], ["seed=0", "arm=b", "launch.group=[0,1]"],
+                        ["seed=2", "arm=a"], ["x=1"]]  # fmt: skip
+    assert [a.overrides for a in answers] == jobs  # in the order asked, each seed's own
+    assert [a.status for a in answers] == [JobStatus.COMPLETED] * 2 + [JobStatus.FAILED] + [JobStatus.COMPLETED] * 3
+    assert [answers[i].return_value["run_id"] for i in (0, 1, 3, 4, 5)] == ["a0", "b0", "b1", "seed=2", "x=1"]
+    with pytest.raises(FloatingPointError, match="nan"):  # the failed seed's own error
+        _ = answers[2].return_value

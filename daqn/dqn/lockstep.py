@@ -20,12 +20,13 @@ from functools import partial
 
 import gymnasium as gym
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, ListConfig
 from torch import nn
 
 from daqn import optim
 from daqn.dqn import learner as dqn_update
 from daqn.dqn.loop import Due, Pending, Replicate, Schedule, TrainState
+from daqn.errors import ConfigError
 from daqn.nets.stacked import Stacked
 from daqn.precision import Forward
 from daqn.terminal import Progress
@@ -82,6 +83,12 @@ class GroupLearner:
         self.pending = [Pending(state, k) for k, state in enumerate(states)]
         self.own_params = [(list(t.parameters()), list(q.parameters())) for t, q in zip(targets, networks, strict=True)]
         self.stacked_params = (list(self.target.params.values()), list(self.online.params.values()))
+
+    def release(self) -> None:
+        """Every seed's networks take their own copy of their weights, as a single-seed run's hold them (to save, to log)."""
+        for state in self.states:
+            for tensor in [*state.qnet.parameters(), *state.qnet.buffers(), *state.target.parameters(), *state.target.buffers()]:
+                tensor.data = tensor.data.clone()
 
     def settle(self, k: int) -> Callable[[], None]:
         """Seed k's `settle`: its pending losses read into its log window."""
@@ -180,4 +187,26 @@ def train_group(
     for k, replicate in replicates.items():
         if k not in dropped:
             alone(k, replicate.finish)
+    learner.release()
     return [k for k in replicates if k not in dropped]
+
+
+class SeedsFailed(RuntimeError):
+    """Seeds of a group whose runs failed, each seed's error in one line; `results`: the others', which finished."""
+
+    def __init__(self, failures: dict[int, Exception], results: dict[int, dict]):
+        self.failures, self.results = failures, results
+        lines = [f"seed {seed}: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+                 for seed, error in failures.items()]  # fmt: skip
+        super().__init__(f"{len(failures)} seed(s) of this lockstep job failed, the others finished: " + "; ".join(lines))
+
+    def __reduce__(self):  # across a launcher's process boundary, with its parts
+        return SeedsFailed, (self.failures, self.results)
+
+
+def check_group(group: object) -> list[int]:
+    """`launch.group` (set by the sweeper for `launch.seeds_per_process`): distinct non-negative integer seeds."""
+    seeds = list(group) if isinstance(group, Sequence | ListConfig) and not isinstance(group, str) else None
+    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds) or len(set(seeds)) < len(seeds):
+        raise ConfigError(f"launch.group={group!r}: it lists the distinct seeds (non-negative integers) one job trains together")
+    return seeds

@@ -263,9 +263,17 @@ def bytes_per_transition(obs_shape: tuple[int, ...], obs_dtype: np.dtype, frame_
     return observations + 8 + 4 + 4 + 1  # action int64, reward and terminal float32, padding bool
 
 
-def check_fits(capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, frame_stack: int, available: int) -> None:
-    """Refuse a memory of `capacity` slots that needs more than `available` bytes, naming the sizes."""
+def check_fits(capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, frame_stack: int, available: int,
+               replicates: int = 1) -> None:  # fmt: skip
+    """Refuse a memory of `capacity` slots (one for each of `replicates` seeds trained in one process) that needs more
+    than `available` bytes, naming the sizes."""
     per = bytes_per_transition(obs_shape, obs_dtype, frame_stack)
+    if replicates > 1 and replicates * capacity * per > available:
+        raise ConfigError(
+            f"launch.seeds_per_process={replicates}: {replicates} replays of agent.memory={capacity} need about "
+            f"{replicates * capacity * per / 2**30:.1f} GiB; this machine has {available / 2**30:.1f} GiB available: "
+            f"at most launch.seeds_per_process={max(1, available // (capacity * per))}"
+        )
     if capacity * per > available:
         raise ConfigError(
             f"agent.memory={capacity} needs about {capacity * per / 2**30:.1f} GiB ({per:,} bytes per transition); "

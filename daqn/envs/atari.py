@@ -138,6 +138,8 @@ class Breakout(gym.Env):
 
 
 class Atari(EnvPlugin):
+    lockstep = False  # its convolutions batched by vmap cost more than separate ones (benchmarks.speed --only seeds)
+
     def gym_kwargs(self) -> dict:
         """The game as evaluation and data collection see it: whole games, rewards as scored."""
         return {

@@ -19,6 +19,10 @@ from daqn.evaluate import Evaluator, GreedyEpisodes, episode_seeds
 
 
 class EnvPlugin:
+    # Whether K seeds of this env's network train faster per seed in lockstep (daqn.dqn.lockstep) than one by one, as
+    # `python -m benchmarks.speed --only seeds` measures it on a CPU: the dense and MinAtar networks do.
+    lockstep = True
+
     def __init__(self, env: DictConfig):
         self.env = env  # the `env` section of the config
 

@@ -120,6 +120,8 @@ PRETRAIN_CLASSES = {"all": CLASSES, "background": ("background",)}
 
 
 class RockPaperScissors(EnvPlugin):
+    lockstep = False  # its convolutions batched by vmap cost more than separate ones (benchmarks.speed --only seeds)
+
     def image_set(self) -> imageset.ImageSet:
         return imageset.for_env(self.env)
 

@@ -1,8 +1,10 @@
 """Where a run comes from: the code's git commit, the command that ran and the overrides that made its config."""
 
+import contextlib
 import functools
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
@@ -21,8 +23,26 @@ def git_commit() -> str:
         return "unknown"
 
 
+_REPLICATE: list[int] = []  # the seed of a lockstep group (launch.group) whose run is being written, if any
+
+
 def hydra_overrides() -> list[str]:
-    return list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+    """The command line's overrides; for one seed of a lockstep group, the ones its own job would have had."""
+    given = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+    if not _REPLICATE:
+        return given
+    own = [o for o in given if not o.startswith(("seed=", "launch.group="))]
+    return [f"seed={_REPLICATE[-1]}", *own]
+
+
+@contextlib.contextmanager
+def replicate(seed: int) -> Iterator[None]:
+    """While one seed of a lockstep group plans or records its run: overrides as its own job's."""
+    _REPLICATE.append(seed)
+    try:
+        yield
+    finally:
+        _REPLICATE.pop()
 
 
 def source_tags() -> dict[str, str]:

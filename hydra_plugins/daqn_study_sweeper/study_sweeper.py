@@ -17,11 +17,14 @@ import mlflow
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.utils import JobReturn
+from hydra.types import HydraContext, TaskFunction
+from omegaconf import DictConfig
 
 from daqn.errors import ConfigError
 from daqn.study import plan, sweep_run, tune
 from daqn.tracking import sweep
 from daqn.tracking.store import Store
+from hydra_plugins.daqn_study_sweeper import grouping
 from hydra_plugins.daqn_study_sweeper.tuning import Check, TuningStudy
 
 log = logging.getLogger(__name__)
@@ -40,6 +43,14 @@ class StudySweeper(BasicSweeper):
     ):
         super().__init__(max_batch_size, params)
         self.look, self.check = look, check
+
+    def setup(self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig) -> None:
+        super().setup(hydra_context=hydra_context, task_function=task_function, config=config)
+        assert self.launcher is not None
+        try:  # the seeds of one variant K to a process (launch.seeds_per_process), in every kind of sweep
+            self.launcher = grouping.wrap(self.launcher, config.launch.seeds_per_process)
+        except ConfigError as error:
+            sweep_run.refuse(error)
 
     def sweep(self, arguments: list[str]) -> Any:
         assert self.config is not None
