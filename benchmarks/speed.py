@@ -3,6 +3,7 @@
     python -m benchmarks.speed [--repeats 3] [--only cartpole,conv,ae,latency,replay] [--threads 1]
     python -m benchmarks.speed --only levers --repeats 5 --threads 2  # issue 27's table
     python -m benchmarks.speed --only seeds --threads 1   # issue 38: K seeds' updates as one, K = 1, 4, 8, 16
+    python -m benchmarks.speed --only lockstep --threads 1   # issue 38: K seeds' whole training loops in one process
     python -m benchmarks.speed --only sweep [--sweep-seeds 50]      # the 150-job CartPole sweep (long)
 
 Every figure is a median over `--repeats` runs, with its range. The sections:
@@ -21,6 +22,9 @@ Every figure is a median over `--repeats` runs, with its range. The sections:
             step in channels-last), the ratio taken within each round
   seeds     one DQN update per seed with K replicates stacked (daqn.nets.stacked), K = 1, 4, 8, 16, against the
             update of a single-seed run, per network with its agent's optimiser
+  lockstep  a DQN training loop's time per seed and step with K seeds in lockstep (daqn.dqn.lockstep: acting,
+            env steps, replays, batched updates, target syncs), K = 1, 4, 8, 16, against one seed's loop.train:
+            CartPole as the paper ran it and MinAtar Breakout as MinAtar runs it
   ae        auto-encoder pretraining throughput (images/s): RPS with its augmentation, Atari
   latency   one RPS decision at 120x120, as `python -m daqn.camera play` makes and times it
   replay    bytes per stored Atari transition (FrameReplay)
@@ -45,12 +49,12 @@ from omegaconf import DictConfig
 
 import daqn.cli  # noqa: F401  (prepares the configs on import)
 from daqn import envs, optim, paths, pipeline, precision
-from daqn.dqn import learner, loop, replay
+from daqn.dqn import learner, lockstep, loop, replay
 from daqn.nets import QNetwork, evaluating
 from daqn.nets.stacked import Stacked
 from daqn.objectives.ae import AutoEncoding
 
-SECTIONS = ("cartpole", "conv", "levers", "seeds", "ae", "latency", "replay", "sweep")
+SECTIONS = ("cartpole", "conv", "levers", "seeds", "lockstep", "ae", "latency", "replay", "sweep")
 CARTPOLE_STEPS = 10_000
 MATCHED = ["env=cartpole", "pretrain=none", "semantics=standard", "agent.exploration.kind=eps_greedy", "agent.double_dqn=false",
            "++agent.exploration.eps_start=1.0", "++agent.exploration.eps_end=0.05", "++agent.exploration.eps_steps=1000",
@@ -402,6 +406,62 @@ def seeds_case(name: str, case: Case, repeats: int, calls: int = 30) -> None:
         row(label, figure, "ms", "" if column == 0 else f"{statistics.median(ratios):.2f}x one seed per process")
 
 
+# (overrides, steps timed): past the warm-up, so every step learns
+LOCKSTEP = {
+    "CartPole, keras-rl loop": (["env=cartpole", "agent.warmup=200"], 1500),
+    "MinAtar Breakout, standard loop": (["env=minatar", "agent.warmup=200", "agent.memory=10000"], 500),
+}
+
+
+def lockstep_loops(repeats: int) -> None:
+    """Issue 38: whole training loops, per seed and step, K seeds in lockstep against one seed alone (loop.train,
+    the dense path for CartPole). No evaluation: it is each seed's own either way. Goal: at most 0.5x at K = 8."""
+    for name, (overrides, steps) in LOCKSTEP.items():
+        lockstep_case(name, config(*overrides, "pretrain=none"), steps, repeats)
+
+
+def lockstep_case(name: str, cfg: DictConfig, steps: int, repeats: int) -> None:
+    schedule = loop.Schedule(steps, eval_every=steps, log_every=steps)
+
+    def seats(k: int) -> list[lockstep.Seat]:
+        made = []
+        for seed in range(k):
+            game = envs.plugin(cfg.env).make()
+            qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, seed, game)
+            state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, seed)
+            made.append(lockstep.Seat(state, game, lambda q: {}, lambda m, s: None, seed))
+        return made
+
+    def alone() -> float:
+        (one,) = seats(1)
+        start = time.perf_counter()
+        loop.train(one.state, one.game, cfg.agent, cfg.semantics, schedule, one.evaluate, one.log_metrics, one.seed)
+        return (time.perf_counter() - start) / steps * 1000
+
+    def grouped(k: int) -> Callable[[], float]:
+        def work() -> float:
+            group = seats(k)
+            start = time.perf_counter()
+            lockstep.train_group(group, cfg.agent, cfg.semantics, schedule, failed=_reraise)
+            return (time.perf_counter() - start) / steps / k * 1000
+
+        return work
+
+    works = [alone, *(grouped(k) for k in SEED_GROUPS)]
+    for work in works[:2]:  # warm: vmap's and the optimiser's one-off set-up
+        work()
+    rounds = [[work() for work in works] for _ in range(repeats)]
+    labels = [f"DQN loop step per seed, {name}, one seed per process"]
+    labels += [f"DQN loop step per seed, {name}, {k} in lockstep" for k in SEED_GROUPS]
+    for column, (label, figure) in enumerate(zip(labels, summaries(rounds), strict=True)):
+        ratios = [r[column] / r[0] for r in rounds]
+        row(label, figure, "ms", "" if column == 0 else f"{statistics.median(ratios):.2f}x one seed per process")
+
+
+def _reraise(k: int, error: Exception) -> None:
+    raise error
+
+
 def ae(repeats: int) -> None:
     for name, overrides, shape in (
         ("RPS 120x120 (augmented)", ["env=rps"], (120, 120, 3)),
@@ -496,7 +556,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s), medians of {args.repeats}\n")
     print("| measure | median | range | against |\n|---|---|---|---|")
-    run = {"cartpole": cartpole, "conv": conv, "levers": levers, "seeds": seeds, "ae": ae, "latency": latency}
+    run = {"cartpole": cartpole, "conv": conv, "levers": levers, "seeds": seeds, "lockstep": lockstep_loops, "ae": ae,
+           "latency": latency}  # fmt: skip
     for section in chosen:
         if section == "replay":
             replay_bytes()

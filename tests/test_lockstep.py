@@ -2,6 +2,9 @@
 takes, its checkpoints are a single-seed run's, and a seed that fails drops out alone."""
 
 import copy
+import subprocess
+import sys
+import time
 import uuid
 
 import mlflow
@@ -13,8 +16,8 @@ from omegaconf import DictConfig
 from daqn import envs, pipeline
 from daqn.dqn import lockstep, loop
 from daqn.tracking import sweep
-from tests.conftest import TINY, make_cfg
-from tests.jobs import history, run_cli
+from tests.conftest import CEILING, ROOT, TINY, make_cfg
+from tests.jobs import RESUMABLE, history, run_cli
 
 SEEDS = (0, 1, 2)
 TOLERANCE = 1e-4  # weights after a few hundred updates: float rounding of batched against separate products
@@ -137,11 +140,14 @@ def test_a_seed_that_fails_drops_out_alone_and_the_others_finish_as_their_own_ru
         assert_same_run(seats[i].state, singles[i], [], [])
 
 
-def histories_close(mine: dict, theirs: dict) -> None:
+def histories_close(mine: dict, theirs: dict, until: float = float("inf")) -> None:
+    """Every metric at the same steps (no gap, no repeat), and the same values within rounding up to step `until`:
+    batched products round otherwise than separate ones, and after enough updates a test episode goes another way."""
     assert mine.keys() == theirs.keys()
     for key in mine:
         assert [s for s, _ in mine[key]] == [s for s, _ in theirs[key]], key
-        assert [v for _, v in mine[key]] == pytest.approx([v for _, v in theirs[key]], rel=1e-3, abs=1e-3), key
+        early = [(v, w) for (s, v), (_, w) in zip(mine[key], theirs[key], strict=True) if s <= until]
+        assert [v for v, _ in early] == pytest.approx([w for _, w in early], rel=1e-3, abs=1e-3), key
 
 
 def test_a_sweep_with_seeds_per_process_trains_them_in_one_job_each_seed_its_own_run(store, tmp_path):
@@ -196,3 +202,31 @@ def test_grouping_puts_seeds_of_one_variant_k_to_a_job_and_answers_one_result_pe
     assert [answers[i].return_value["run_id"] for i in (0, 1, 3, 4, 5)] == ["a0", "b0", "b1", "seed=2", "x=1"]
     with pytest.raises(FloatingPointError, match="nan"):  # the failed seed's own error
         _ = answers[2].return_value
+
+
+def test_a_lockstep_job_killed_mid_run_resumes_every_seed_to_the_histories_of_their_own_runs(store, tmp_path):
+    experiment, client = f"test-lockstep-kill-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
+    where = [*RESUMABLE, "train.steps=1200", f"tracking.uri={store}"]
+    command = [sys.executable, "run.py", *where, f"tracking.experiment={experiment}", "seed=0", "launch.group=[0,1]"]
+    job = subprocess.Popen([*command, f"hydra.run.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.PIPE)  # fmt: skip
+    deadline, seen = time.monotonic() + CEILING, 0
+    while job.poll() is None and seen < 500 and time.monotonic() < deadline:
+        found = client.get_experiment_by_name(experiment) and client.search_runs(
+            [client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'"
+        )
+        steps = [max([m.step for m in client.get_metric_history(r.info.run_id, "train/updates")], default=0) for r in found or []]
+        seen = min(steps) if len(steps) == 2 else 0
+        time.sleep(0.2)
+    job.kill()  # SIGKILL: both runs stay RUNNING, each with its own checkpoints
+    assert job.wait() == -9, f"the job ended before both seeds reached step 500: {job.stderr.read().decode()[-2000:]}"
+    again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
+                           timeout=CEILING)  # fmt: skip
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert again.stdout.count("resuming MLflow run") == 2 and "training seeds 0, 1 in lockstep" in again.stdout
+    resumed = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'")
+    assert len(resumed) == 2 and all(r.info.status == "FINISHED" for r in resumed)  # the same two runs, finished
+    for run in resumed:
+        seed = int(run.data.params["seed"])
+        single = pipeline.run_job(make_cfg(*where, f"tracking.experiment={experiment}-alone", f"seed={seed}"))
+        histories_close(history(client, run.info.run_id), history(client, single["run_id"]), until=500)

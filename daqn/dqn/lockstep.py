@@ -17,8 +17,10 @@ import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
+from typing import TypeVar
 
 import gymnasium as gym
+import numpy as np
 import torch
 from omegaconf import DictConfig, ListConfig
 from torch import nn
@@ -27,11 +29,13 @@ from daqn import optim
 from daqn.dqn import learner as dqn_update
 from daqn.dqn.loop import Due, Pending, Replicate, Schedule, TrainState
 from daqn.errors import ConfigError
+from daqn.nets import evaluating
 from daqn.nets.stacked import Stacked
 from daqn.precision import Forward
 from daqn.terminal import Progress
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 class GroupStep:
@@ -80,7 +84,7 @@ class GroupLearner:
             for param in state.optimizer.param_groups[0]["params"]:
                 optimizer.state[param] = state.optimizer.state[param]
         self.step = GroupStep(self.online, networks, optimizer)
-        self.pending = [Pending(state, k) for k, state in enumerate(states)]
+        self.pending = [Pending(state) for state in states]
         self.own_params = [(list(t.parameters()), list(q.parameters())) for t, q in zip(targets, networks, strict=True)]
         self.stacked_params = (list(self.target.params.values()), list(self.online.params.values()))
 
@@ -89,6 +93,16 @@ class GroupLearner:
         for state in self.states:
             for tensor in [*state.qnet.parameters(), *state.qnet.buffers(), *state.target.parameters(), *state.target.buffers()]:
                 tensor.data = tensor.data.clone()
+
+    @torch.inference_mode()
+    def q_values(self, seeds: Sequence[int], observations: Sequence[np.ndarray]) -> np.ndarray:
+        """The seeds' Q-values of their observations, one batched forward pass, in eval mode: [seeds, actions]."""
+        if not seeds:
+            return np.empty((0, 0))
+        online = self.online if len(seeds) == len(self.states) else self.online.select(seeds)
+        obs = torch.as_tensor(np.stack(observations), device=self.device).unsqueeze(1)
+        with evaluating(online):
+            return online(obs)[:, 0].cpu().numpy()
 
     def settle(self, k: int) -> Callable[[], None]:
         """Seed k's `settle`: its pending losses read into its log window."""
@@ -109,22 +123,24 @@ class GroupLearner:
                 dqn_update.hard_update(states[k].target, states[k].qnet)
 
     def _update(self, updating: Sequence[tuple[int, int]]) -> None:
-        states = self.states
-        batches = {k: states[k].replay.sample(self.batch_size, states[k].rng, self.device) for k, _ in updating}
-        filler = next(iter(batches.values()))  # what a seed that does not update computes on, its step then discarded
-        batch = dqn_update.stack_batches([batches.get(k, filler) for k in range(len(states))])
-        self.step.updating = frozenset(batches)
-        losses = dqn_update.update(self.online, self.target, self.step, batch, self.gamma, self.double_dqn,
-                                   self.delta_clip, self.grad_clip, self.forward)  # fmt: skip
-        for k, step in updating:
+        """One update of the seeds in `updating`: all K stacked, or (a keras-rl episode end, a seed resumed at another
+        step) only their rows, computed at their cost, their gradients reaching their rows alone."""
+        states, rows = self.states, [k for k, _ in updating]
+        batch = dqn_update.stack_batches([states[k].replay.sample(self.batch_size, states[k].rng, self.device) for k in rows])
+        every = len(rows) == len(states)
+        online, target = (self.online, self.target) if every else (self.online.select(rows), self.target.select(rows))
+        self.step.updating = frozenset(rows)
+        losses = dqn_update.update(online, target, self.step, batch, self.gamma, self.double_dqn, self.delta_clip,
+                                   self.grad_clip, self.forward)  # fmt: skip
+        for row, (k, step) in enumerate(updating):
             states[k].updates += 1
-            self.pending[k].add(step, states[k].updates, losses)
+            self.pending[k].add(step, states[k].updates, losses, row)
         if self.due.hard_every:
             return
-        if len(updating) == len(states):
+        if every:
             dqn_update.soft_update(*self.stacked_params, self.tau)
         else:
-            stepped = [self.own_params[k] for k, _ in updating]
+            stepped = [self.own_params[k] for k in rows]
             dqn_update.soft_update([p for t, _ in stepped for p in t], [p for _, q in stepped for p in q], self.tau)
 
 
@@ -157,7 +173,7 @@ def train_group(
     replicates: dict[int, Replicate] = {}
     dropped: set[int] = set()
 
-    def alone(k: int, work: Callable[[], object]) -> object:
+    def alone(k: int, work: Callable[[], T]) -> T | None:
         try:
             return work()
         except Exception as error:  # one seed's failure is its own; failed() re-raises what is not
@@ -175,7 +191,11 @@ def train_group(
     remaining = sum(schedule.steps - seat.state.step for seat in seats)
     with Progress(remaining, f"DQN training, {len(seats)} seeds in lockstep", "steps") as progress:
         while active := [k for k, r in replicates.items() if k not in dropped and not r.done]:
-            due = [(k, step) for k in active if isinstance(step := alone(k, replicates[k].act), int)]
+            observed = {k: obs for k in active if (obs := alone(k, replicates[k].observation)) is not None}
+            active = list(observed)
+            q_values = learner.q_values(active, list(observed.values()))
+            due = [(k, step) for k, q in zip(active, q_values, strict=True)
+                   if isinstance(step := alone(k, partial(replicates[k].act, q)), int)]  # fmt: skip
             due = [(k, step) for k, step in due if k not in dropped]
             learner.learn(due)
             ends = [(k, step + 1) for k, step in due if alone(k, replicates[k].end_episode)]

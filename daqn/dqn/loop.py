@@ -133,26 +133,25 @@ class Schedule:
 
 
 class Pending:
-    """One seed's losses still on the device (a gradient step's, or its row `index` of a lockstep group's, daqn.dqn.lockstep),
+    """One seed's losses still on the device (a gradient step's, or its `row` of a lockstep group's, daqn.dqn.lockstep),
     read into its log window by `settle`: one wait per log window, not one per update."""
 
-    def __init__(self, state: TrainState, index: int | None = None):
-        self.state, self.index = state, index
-        self.entries: list[tuple[int, int, dict[str, torch.Tensor]]] = []  # (step, update, losses)
+    def __init__(self, state: TrainState):
+        self.state = state
+        self.entries: list[tuple[int, int, dict[str, torch.Tensor], int | None]] = []  # (step, update, losses, row)
 
-    def add(self, step: int, update: int, losses: dict[str, torch.Tensor]) -> None:
-        self.entries.append((step, update, losses))
+    def add(self, step: int, update: int, losses: dict[str, torch.Tensor], row: int | None = None) -> None:
+        self.entries.append((step, update, losses, row))
 
     def settle(self) -> None:
         """Read the pending losses into the log window. A loss that is not finite stops the run,
         naming the step and update it came from."""
         if not self.entries:
             return
-        stacked = {key: torch.stack([out[key] for _, _, out in self.entries]) for key in ("loss", "mean_q")}
-        if self.index is not None:
-            stacked = {key: values[:, self.index] for key, values in stacked.items()}
+        stacked = {key: torch.stack([out[key] if row is None else out[key][row] for _, _, out, row in self.entries])
+                   for key in ("loss", "mean_q")}  # fmt: skip
         losses, mean_q = stacked["loss"].tolist(), stacked["mean_q"].tolist()
-        for (step, number, _), loss in zip(self.entries, losses, strict=True):
+        for (step, number, _, _), loss in zip(self.entries, losses, strict=True):
             if not math.isfinite(loss):
                 raise FloatingPointError(
                     f"the DQN loss became {loss} at step {step} (update {number}); "
@@ -229,15 +228,21 @@ class Actor:
     def q_values(self, observation: np.ndarray, step: int) -> np.ndarray:
         with evaluating(self.state.qnet):
             q = self.network(torch.as_tensor(observation, device=self.device).unsqueeze(0))[0].cpu().numpy()
-        if not np.isfinite(q).all():
-            raise FloatingPointError(
-                f"the Q-values at step {step} are {q.tolist()}: the network diverged; "
-                "lower agent.lr or set agent.grad_clip / agent.delta_clip"
-            )
-        return q
+        return finite_q(q, step)
 
-    def act(self, observation: np.ndarray, step: int) -> int:
-        return self.explorer.act(partial(self.q_values, observation, step), self.n_actions, step, self.state.rng)
+    def act(self, observation: np.ndarray, step: int, q_values: np.ndarray | None = None) -> int:
+        """The action at `step`; `q_values`: the network's, computed already (a lockstep group's, for all its seeds at once)."""
+        q = partial(self.q_values, observation, step) if q_values is None else partial(finite_q, q_values, step)
+        return self.explorer.act(q, self.n_actions, step, self.state.rng)
+
+
+def finite_q(q: np.ndarray, step: int) -> np.ndarray:
+    if not np.isfinite(q).all():
+        raise FloatingPointError(
+            f"the Q-values at step {step} are {q.tolist()}: the network diverged; "
+            "lower agent.lr or set agent.grad_clip / agent.delta_clip"
+        )
+    return q
 
 
 def evaluate_now(state: TrainState, settle: Callable[[], None], evaluate: Callable[[nn.Module], dict], log_metrics,
@@ -318,12 +323,18 @@ class Replicate:
     def done(self) -> bool:
         return self.state.step >= self.schedule.steps
 
-    def act(self) -> int:
-        """Act, step the env and store the transition; the step it was (the learner's step number)."""
-        state, step = self.state, self.state.step
+    def observation(self) -> np.ndarray:
+        """What the agent sees before its next action (a new episode's first observation after an end)."""
         if self.obs is None:
             self.obs, _ = self.game.reset()
-        action = self.actor.act(self.obs, step)
+        return self.obs
+
+    def act(self, q_values: np.ndarray | None = None) -> int:
+        """Act (on `q_values` where they are computed already), step the env and store the transition; the step it
+        was (the learner's step number)."""
+        state, step = self.state, self.state.step
+        action = self.actor.act(self.observation(), step, q_values)
+        assert self.obs is not None
         next_obs, reward, terminated, truncated, self.info = self.game.step(action)
         if not math.isfinite(reward):
             raise FloatingPointError(f"the env's reward at step {step} is {reward}")

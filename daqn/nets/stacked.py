@@ -35,6 +35,7 @@ class Stacked:
         self.params = {name: p.detach().requires_grad_(trainable[name]) for name, p in params.items()}
         self.buffers = buffers
         self.size = len(networks)
+        self.leaves = self.params  # the tensors an optimiser steps (a `select`ion computes with their rows)
         # The architecture without storage: functional_call runs its forward on the stacked slices.
         self.base = copy.deepcopy(networks[0]).to("meta")
         self._batched = vmap(self._one, randomness="different")
@@ -64,7 +65,17 @@ class Stacked:
         return list(self.params.values())
 
     def trainable(self) -> list[torch.Tensor]:
-        return [p for p in self.params.values() if p.requires_grad]
+        return [p for p in self.leaves.values() if p.requires_grad]
+
+    def select(self, rows: Sequence[int]) -> "Stacked":
+        """Replicates `rows` alone, computing with these tensors' rows: their gradients reach this Stacked's own
+        trainable tensors (zero in the other rows), at the cost of len(rows) networks, not K."""
+        index = torch.tensor(list(rows))
+        chosen = copy.copy(self)
+        chosen.params = {name: p.index_select(0, index) for name, p in self.params.items()}
+        chosen.buffers = {name: b.index_select(0, index) for name, b in self.buffers.items()}
+        chosen.size = len(index)
+        return chosen
 
     def requires_grad_(self, requires_grad: bool = True) -> "Stacked":
         for p in self.params.values():
