@@ -1,9 +1,8 @@
 """DAQN entry point: `python run.py --help` lists every command, the config groups and their options."""
 
-from daqn import pipeline
-from daqn.cli import hydra_app
+from daqn.cli import hydra_app, run_experiment
 
-main = hydra_app("config", pipeline.run_job)
+main = hydra_app("config", run_experiment)
 
 if __name__ == "__main__":
     main()

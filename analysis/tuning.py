@@ -1,4 +1,4 @@
-"""A tuned study's verdict (`tune.trials`, hydra_plugins/daqn_study_sweeper/tuning.py): how each method was
+"""A tuned study's verdict (`tune.trials`, hydra_plugins/daqn_study_sweeper/_tuning.py): how each method was
 tuned, its verdict at its best on the test seeds, the verdict at the defaults on the same seeds beside it,
 and whether tuning changed the conclusion. The sweep's report calls it when the parent run says the study
 was tuned (tag `tuning`); `python -m analysis.report --parent RUN_ID` redraws it.

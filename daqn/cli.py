@@ -21,7 +21,6 @@ from collections.abc import Callable
 from typing import Any
 
 import hydra
-import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
@@ -32,11 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from daqn import envs, paths, signals, terminal
-from daqn.errors import ConfigError
-from daqn.torchfile import UnwritableFile
-from daqn.tracking import sweep
-from daqn.tracking.offline import StoreOutage
-from daqn.tracking.store import StoreFault
+from daqn.errors import ConfigError, StoreFault, StoreOutage, UnwritableFile
 
 COMMANDS = (
     ("python run.py [group=option ...] [key=value ...]", "one run (defaults: CartPole, daqn-all, seed 0)"),
@@ -119,7 +114,7 @@ def prepare_configs() -> None:
         OmegaConf.register_new_resolver("daqn_tenth", lambda steps: max(1, int(steps) // 10))
         OmegaConf.register_new_resolver("daqn_minatar_id", envs.minatar_id)
         OmegaConf.register_new_resolver("daqn_minatar_games", lambda: ",".join(envs.MINATAR_GAMES))  # a sweep's axis
-        OmegaConf.register_new_resolver("daqn_sweep_token", sweep.new_token, use_cache=True)
+        OmegaConf.register_new_resolver("daqn_sweep_token", paths.new_token, use_cache=True)
     Plugins.instance()  # Hydra's plug-in scan registers the launchers' own configs: ours must come after
     for name, (schema, _) in LAUNCHERS.items():
         module, _, attribute = schema.partition(":")
@@ -150,6 +145,8 @@ def launcher_installed(args: list[str]) -> str | None:
 def share_cores(cfg: DictConfig) -> None:
     """Jobs of a sweep that run side by side here split the cores, unless `threads` says otherwise:
     torch's default (every core per job) would make them fight over each one."""
+    import torch  # here, not on import: `--help` and config errors need no torch
+
     parallel = cfg.get("launch", {}).get("parallel", 1)
     if cfg.get("threads") is None and parallel > 1:
         torch.set_num_threads(max(1, paths.cores() // parallel))
@@ -171,6 +168,14 @@ def stop_with_parent(every: float = 2.0, grace: float = 10.0) -> None:
         os._exit(128 + signal.SIGTERM)  # and the worker goes, whatever its pool does after the job
 
     threading.Thread(target=watch, name="stop-with-parent", daemon=True).start()
+
+
+def run_experiment(cfg: DictConfig) -> Any:
+    """run.py's task, one DAQN job (daqn.pipeline): imported when a job runs, so that `--help` and a refused override
+    answer without torch and MLflow (seconds)."""
+    from daqn import pipeline
+
+    return pipeline.run_job(cfg)
 
 
 def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | None = None) -> Callable[[], Any]:

@@ -41,3 +41,32 @@ def positive_number(value: object, key: str, none: str | None = None) -> float |
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
         raise ConfigError(f"{key}={value!r}; it must be a positive number" + (f", or null ({none})" if none else ""))
     return float(value)
+
+
+# The errors a command reports in one line (daqn.cli), here so that catching them imports neither torch nor MLflow.
+
+
+class UnwritableFile(OSError):
+    """A file DAQN could not write: the disk is full or the folder refuses it."""
+
+
+class StoreFault(RuntimeError):
+    """The store cannot be opened, or stopped answering where no journal can stand in: one line, with what to do."""
+
+
+class StoreOutage(RuntimeError):
+    """A run finished (or stopped) while its store was not answering; its journal holds what the store lacks."""
+
+
+class SeedsFailed(RuntimeError):
+    """Seeds of a lockstep group (daqn.dqn.lockstep) whose runs failed, each seed's error in one line; `results`: the
+    others', which finished."""
+
+    def __init__(self, failures: dict[int, Exception], results: dict[int, dict]):
+        self.failures, self.results = failures, results
+        lines = [f"seed {seed}: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+                 for seed, error in failures.items()]  # fmt: skip
+        super().__init__(f"{len(failures)} seed(s) of this lockstep job failed, the others finished: " + "; ".join(lines))
+
+    def __reduce__(self):  # across a launcher's process boundary, with its parts
+        return SeedsFailed, (self.failures, self.results)

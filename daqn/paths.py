@@ -4,6 +4,7 @@ and the one way a kept file, or a value, is fingerprinted."""
 import hashlib
 import json
 import os
+import uuid
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent  # the project checkout (run.py, conf/, sweeps/)
@@ -32,3 +33,8 @@ def json_digest(value: object, length: int = 20) -> str:
     hex digits: every identity, reuse and cache key is one (their lengths are as first released, so
     stored keys still match: 16 for the corpus and the image cache, 20 for the rest)."""
     return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()[:length]
+
+
+def new_token() -> str:
+    """The `daqn_sweep_token` resolver (cached: one value per composed config, copied into its jobs')."""
+    return uuid.uuid4().hex

@@ -37,7 +37,7 @@ from daqn.data.contact_sheet import save_png
 from daqn.dqn import explore, lockstep, loop
 from daqn.dqn import replay as replays
 from daqn.envs.plugin import EnvPlugin
-from daqn.errors import ConfigError, boolean, non_negative_int, number_in, positive_int, positive_number
+from daqn.errors import ConfigError, SeedsFailed, StoreFault, boolean, non_negative_int, number_in, positive_int, positive_number
 from daqn.evaluate import Evaluator
 from daqn.nets import EncoderModel, QNetwork, initialise
 from daqn.objectives import Objective
@@ -408,7 +408,7 @@ def run_job(cfg: DictConfig) -> dict | list[dict]:
         if not store.is_outage(error):
             raise
         kept = ", ".join(sorted(p.name for p in out.iterdir() if p.is_file())) or "nothing yet"
-        raise store.StoreFault(
+        raise StoreFault(
             f"the MLflow store stopped accepting this job's data ({store.first_line(error)}). Its files are kept in {out} "
             f"({kept}); once the store answers, the same command resumes from the last uploaded checkpoint"
         ) from error
@@ -520,8 +520,8 @@ def _group_stages(cfg: DictConfig, out: Path) -> list[dict]:
     if opened:
         try:
             results |= _train_group(cfg, opened)
-        except lockstep.SeedsFailed as failed:  # with the results of the seeds found finished before
-            raise lockstep.SeedsFailed(failed.failures, results | failed.results) from None
+        except SeedsFailed as failed:  # with the results of the seeds found finished before
+            raise SeedsFailed(failed.failures, results | failed.results) from None
     return [results[seed] for seed in seeds]
 
 
@@ -577,5 +577,5 @@ def _train_group(cfg: DictConfig, opened: dict[int, Opened]) -> dict[int, dict]:
             stacks[seed].close()  # its run ends FINISHED
             results[seed] = _finished(one, seats[k].state)
     if failures:
-        raise lockstep.SeedsFailed(failures, results)
+        raise SeedsFailed(failures, results)
     return results

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from daqn.errors import ConfigError
+from daqn.errors import ConfigError, UnwritableFile
 
 # What numpy arrays and scalars unpickle through: rebuilding them runs no code of the file's choosing.
 NUMPY_GLOBALS = [
@@ -41,10 +41,6 @@ def load(path: Path, what: str) -> Any:
         raise UnreadableFile(
             f"{path} is not a {what} DAQN wrote, or it is damaged ({reason}); it was not loaded and nothing in it ran"
         ) from error
-
-
-class UnwritableFile(OSError):
-    """A file DAQN could not write: the disk is full or the folder refuses it."""
 
 
 def save(obj: Any, path: Path, what: str) -> Path:

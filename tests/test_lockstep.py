@@ -15,6 +15,7 @@ from omegaconf import DictConfig
 
 from daqn import envs, pipeline
 from daqn.dqn import lockstep, loop
+from daqn.errors import SeedsFailed
 from daqn.tracking import sweep
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import RESUMABLE, history, run_cli
@@ -177,7 +178,7 @@ def test_a_sweep_with_seeds_per_process_trains_them_in_one_job_each_seed_its_own
 def test_grouping_puts_seeds_of_one_variant_k_to_a_job_and_answers_one_result_per_seed():
     from hydra.core.utils import JobReturn, JobStatus
 
-    from hydra_plugins.daqn_study_sweeper import grouping
+    from hydra_plugins.daqn_study_sweeper import _grouping as grouping
 
     jobs = [["seed=0", "arm=a"], ["seed=0", "arm=b"], ["seed=1", "arm=a"], ["seed=1", "arm=b"], ["seed=2", "arm=a"], ["x=1"]]
     assert grouping.groups(jobs, 2) == [[0, 2], [1, 3], [4], [5]]
@@ -187,7 +188,7 @@ def test_grouping_puts_seeds_of_one_variant_k_to_a_job_and_answers_one_result_pe
         def launch(self, batch, initial_job_idx):
             launched.extend(batch)
             failed = JobReturn(overrides=batch[0], status=JobStatus.FAILED)
-            failed._return_value = lockstep.SeedsFailed({1: FloatingPointError("nan")}, {0: {"run_id": "a0"}})
+            failed._return_value = SeedsFailed({1: FloatingPointError("nan")}, {0: {"run_id": "a0"}})
             done = [JobReturn(overrides=b, status=JobStatus.COMPLETED) for b in batch[1:]]
             done[0]._return_value = [{"run_id": "b0"}, {"run_id": "b1"}]
             for one in done[1:]:

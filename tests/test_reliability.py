@@ -341,6 +341,7 @@ def test_a_damaged_store_or_a_failing_server_is_one_line_before_any_work(tmp_pat
     assert done.returncode == 3 and done.stderr.count("\n") == 1, done.stderr[-3000:]
     assert "cannot be read (file is not a database): it is damaged or not an MLflow database" in done.stderr
 
+    from daqn.errors import StoreFault
     from daqn.tracking import store
 
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")  # one answer is enough to judge
@@ -349,7 +350,7 @@ def test_a_damaged_store_or_a_failing_server_is_one_line_before_any_work(tmp_pat
     uri = f"http://127.0.0.1:{server.server_address[1]}"
     try:
         store.check_reachable(uri)  # it answers its health check
-        with pytest.raises(store.StoreFault, match=rf"^the MLflow store {uri} does not answer \(.*\): check the server"):
+        with pytest.raises(StoreFault, match=rf"^the MLflow store {uri} does not answer \(.*\): check the server"):
             store.client_for(OmegaConf.create({"uri": uri, "artifacts": None, "experiment": "x"}))
     finally:
         server.shutdown()
@@ -358,7 +359,7 @@ def test_a_damaged_store_or_a_failing_server_is_one_line_before_any_work(tmp_pat
 def test_a_full_disk_under_a_journal_names_the_stores_refusal_first(store, tmp_path, monkeypatch):
     from mlflow.exceptions import MlflowException
 
-    from daqn.torchfile import UnwritableFile
+    from daqn.errors import UnwritableFile
 
     client, experiment = store_client(store, f"test-full-{uuid.uuid4().hex[:8]}")
     run = runs.Run(client, experiment, "offline", {}, local=tmp_path)

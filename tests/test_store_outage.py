@@ -12,8 +12,7 @@ import pytest
 from mlflow.artifacts import list_artifacts
 
 from daqn import pipeline
-from daqn.errors import ConfigError
-from daqn.tracking import store as stores
+from daqn.errors import ConfigError, StoreFault
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
 from tests.jobs import JOB_ON_A_NEW_STORE, RESUMABLE, dqn_run, history, run_cli, store_client, tiny_run
 
@@ -112,7 +111,7 @@ def test_a_store_that_stops_answering_before_a_run_exists_says_where_the_jobs_fi
 
     monkeypatch.setattr(pipeline, "_output_dir", lambda: tmp_path)
     monkeypatch.setattr(mlflow.MlflowClient, "create_run", unreachable)
-    with pytest.raises(stores.StoreFault, match=r"stopped accepting .* kept in .* resumes from the last uploaded"):
+    with pytest.raises(StoreFault, match=r"stopped accepting .* kept in .* resumes from the last uploaded"):
         tiny_run(store, "pretrain=none")
 
 
@@ -122,7 +121,7 @@ def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes
     from mlflow.exceptions import MlflowException
 
     from daqn.commands import upload
-    from daqn.tracking.offline import StoreOutage
+    from daqn.errors import StoreOutage
 
     batches, original = [], mlflow.MlflowClient.log_batch
 

@@ -12,7 +12,7 @@ import torch
 
 from daqn import pretraining, resume, torchfile
 from daqn.data import mnist
-from daqn.errors import ConfigError
+from daqn.errors import ConfigError, UnwritableFile
 from daqn.nets import QNetwork
 from daqn.objectives.ae import AutoEncoding
 from daqn.policy.files import load_policy, save_policy
@@ -138,6 +138,6 @@ def test_a_full_disk_is_said_in_one_line_and_leaves_no_half_file(tmp_path, monke
 
     monkeypatch.setattr(torch, "save", full)
     message = r"could not write the checkpoint .* MiB free there: free some space"
-    with pytest.raises(torchfile.UnwritableFile, match=message) as refused:
+    with pytest.raises(UnwritableFile, match=message) as refused:
         torchfile.save({"a": 1}, tmp_path / "checkpoint.pt", "checkpoint")
     assert "\n" not in str(refused.value) and not (tmp_path / "checkpoint.pt").exists()

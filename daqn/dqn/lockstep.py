@@ -211,19 +211,6 @@ def train_group(
     return [k for k in replicates if k not in dropped]
 
 
-class SeedsFailed(RuntimeError):
-    """Seeds of a group whose runs failed, each seed's error in one line; `results`: the others', which finished."""
-
-    def __init__(self, failures: dict[int, Exception], results: dict[int, dict]):
-        self.failures, self.results = failures, results
-        lines = [f"seed {seed}: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
-                 for seed, error in failures.items()]  # fmt: skip
-        super().__init__(f"{len(failures)} seed(s) of this lockstep job failed, the others finished: " + "; ".join(lines))
-
-    def __reduce__(self):  # across a launcher's process boundary, with its parts
-        return SeedsFailed, (self.failures, self.results)
-
-
 def check_group(group: object) -> list[int]:
     """`launch.group` (set by the sweeper for `launch.seeds_per_process`): distinct non-negative integer seeds."""
     seeds = list(group) if isinstance(group, Sequence | ListConfig) and not isinstance(group, str) else None

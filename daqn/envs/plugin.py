@@ -7,15 +7,18 @@ the env's protocol and network. The defaults fit an episodic env whose own pretr
 """
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
 from omegaconf import DictConfig
 
-from daqn.data import datasets
 from daqn.data.rollouts import random_policy_observations
 from daqn.errors import positive_int
-from daqn.evaluate import Evaluator, GreedyEpisodes, episode_seeds
+
+if TYPE_CHECKING:  # torch and MLflow: imported where a plug-in tests or records, not by every command's config resolvers
+    from daqn.data import datasets
+    from daqn.evaluate import Evaluator
 
 
 class EnvPlugin:
@@ -77,7 +80,7 @@ class EnvPlugin:
         meanings = getattr(env.unwrapped, "get_action_meanings", None)
         return list(meanings()) if meanings else [str(a) for a in range(env.action_space.n)]  # type: ignore[attr-defined]
 
-    def data_sets(self) -> list[datasets.Record]:
+    def data_sets(self) -> "list[datasets.Record]":
         """The env's own data (an image set), recorded as inputs of its DQN runs."""
         return []
 
@@ -85,7 +88,9 @@ class EnvPlugin:
         """Observations whose reconstructions the auto-encoder run shows as an image grid (images only)."""
         return corpus[:8] if corpus.ndim == 4 else None
 
-    def evaluator(self, evaluation: DictConfig, seed: int) -> Evaluator:
+    def evaluator(self, evaluation: DictConfig, seed: int) -> "Evaluator":
+        from daqn.evaluate import GreedyEpisodes, episode_seeds
+
         seeds = episode_seeds(seed, evaluation.episodes, evaluation.seed_offset)
         return GreedyEpisodes(self.make_vec, seeds)
 

@@ -1,7 +1,7 @@
 """A tuning trial's job reports its evaluations to its Optuna trial and stops when the pruner says its
 curve is hopeless (`tune.pruner`, the same for every arm of a study).
 
-The sweeper (hydra_plugins/daqn_study_sweeper/tuning.py) gives each trial job `tune.trial`: its study,
+The sweeper (hydra_plugins/daqn_study_sweeper/_tuning.py) gives each trial job `tune.trial`: its study,
 its trial and which of the tuning seeds it runs. Each seed reports on its own steps (seed i's step s is
 the trial's step i * (train.steps + 1) + s), so the pruner compares a seed's curve with the other
 trials' curves of the same seed at the same step. The first job of a trial that is pruned marks it,

@@ -29,10 +29,6 @@ log = logging.getLogger(__name__)
 RUN_FILE, PARAMS_FILE, TAGS_FILE, METRICS_FILE, ARTIFACTS = "run.json", "params.json", "tags.json", "metrics.jsonl", "artifacts"
 
 
-class StoreOutage(RuntimeError):
-    """A run finished (or stopped) while its store was not answering; its journal holds what the store lacks."""
-
-
 class DamagedJournal(ValueError):
     """A journal that is not what Journal writes (a planted link or file, a damaged record): nothing of it was sent."""
 

@@ -24,7 +24,7 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from daqn import signals, stopwatch
 from daqn.data import datasets
-from daqn.torchfile import UnwritableFile
+from daqn.errors import StoreOutage, UnwritableFile
 from daqn.tracking import manifest, offline, provenance, store, ui
 from daqn.tracking.store import Store
 
@@ -58,7 +58,7 @@ class Run:
     a crash loses at most those seconds of training metrics.
 
     With `local` (a folder), a write the store refuses (after MLflow's bounded retries) moves the
-    run to a journal in `local`: the job goes on, and ends with `offline.StoreOutage` naming it.
+    run to a journal in `local`: the job goes on, and ends with `StoreOutage` (daqn.errors) naming it.
     """
 
     def __init__(
@@ -236,7 +236,7 @@ class Run:
                 return
         if self.journal is not None:
             if exc_type is None:
-                raise offline.StoreOutage(self.journal.message())
+                raise StoreOutage(self.journal.message())
             log.error("%s", self.journal.message())
 
 

@@ -17,17 +17,13 @@ from omegaconf import DictConfig
 from sqlalchemy.exc import SQLAlchemyError
 
 from daqn import paths
-from daqn.errors import ConfigError
+from daqn.errors import ConfigError, StoreFault
 
 # MLflow's answers that a request was wrong (a bad name, a missing run), not that the store failed.
 REFUSALS = frozenset(
     {"INVALID_PARAMETER_VALUE", "RESOURCE_ALREADY_EXISTS", "RESOURCE_DOES_NOT_EXIST", "INVALID_STATE", "BAD_REQUEST",
      "PERMISSION_DENIED", "UNAUTHENTICATED"}
 )  # fmt: skip
-
-
-class StoreFault(RuntimeError):
-    """The store cannot be opened, or stopped answering where no journal can stand in: one line, with what to do."""
 
 
 def is_outage(error: BaseException) -> bool:

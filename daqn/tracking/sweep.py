@@ -9,7 +9,6 @@ Nothing goes through the sweep folder, so jobs on machines without a shared disk
 import functools
 import json
 import logging
-import uuid
 from dataclasses import dataclass, field
 
 import mlflow
@@ -20,11 +19,6 @@ from daqn.paths import json_digest
 from daqn.tracking.store import Store
 
 log = logging.getLogger(__name__)
-
-
-def new_token() -> str:
-    """The `daqn_sweep_token` resolver (cached: one value per composed config, copied into its jobs')."""
-    return uuid.uuid4().hex
 
 
 @dataclass(frozen=True)

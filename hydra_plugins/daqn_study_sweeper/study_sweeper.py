@@ -6,14 +6,16 @@ through the configured launcher (joblib, Ray, Slurm) like any other sweep's jobs
 `look` (the analysis's `report.sweep_look`, given in conf/hydra/sweeper/study.yaml, so the study
 never imports the analysis) reads the finished runs from MLflow, records the look on the sweep's
 parent run and says whether every variant is decided.
+
+Hydra imports every module of `hydra_plugins` on every start, `--help` included: this one imports MLflow, Optuna
+and the study's modules (seconds) only when it sweeps; its helpers' names start with `_`, which Hydra's scan skips.
 """
 
 import logging
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import mlflow
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.utils import JobReturn
@@ -21,16 +23,16 @@ from hydra.types import HydraContext, TaskFunction
 from omegaconf import DictConfig
 
 from daqn.errors import ConfigError
-from daqn.study import plan, sweep_run, tune
-from daqn.tracking import sweep
-from daqn.tracking.store import Store
-from hydra_plugins.daqn_study_sweeper import grouping
-from hydra_plugins.daqn_study_sweeper.tuning import Check, TuningStudy
+
+if TYPE_CHECKING:
+    import mlflow
 
 log = logging.getLogger(__name__)
 
 # look(client, parent run id, experiment, design, seeds so far) -> whether every variant is decided
-Look = Callable[[mlflow.MlflowClient, str, str, dict, int], bool]
+Look = Callable[["mlflow.MlflowClient", str, str, dict, int], bool]
+# check(job config, reference) raises ConfigError on a value the job would refuse (pipeline.validate)
+Check = Callable[[DictConfig, DictConfig], object]
 
 
 class StudySweeper(BasicSweeper):
@@ -45,6 +47,9 @@ class StudySweeper(BasicSweeper):
         self.look, self.check = look, check
 
     def setup(self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig) -> None:
+        from daqn.study import sweep_run
+        from hydra_plugins.daqn_study_sweeper import _grouping as grouping
+
         super().setup(hydra_context=hydra_context, task_function=task_function, config=config)
         assert self.launcher is not None
         try:  # the seeds of one variant K to a process (launch.seeds_per_process), in every kind of sweep
@@ -53,6 +58,11 @@ class StudySweeper(BasicSweeper):
             sweep_run.refuse(error)
 
     def sweep(self, arguments: list[str]) -> Any:
+        from daqn.study import plan, sweep_run, tune
+        from daqn.tracking import sweep
+        from daqn.tracking.store import Store
+        from hydra_plugins.daqn_study_sweeper._tuning import TuningStudy
+
         assert self.config is not None
         design = plan.sequential_design(self.config)
         tuning = tune.tuning(self.config)
@@ -80,6 +90,10 @@ class StudySweeper(BasicSweeper):
 
     def _failures(self) -> list[tuple[str, str]]:
         """The jobs this sweep's parent run records as failed (daqn.study.sweep_run), each with its one-line cause."""
+        from daqn.study import sweep_run
+        from daqn.tracking import sweep
+        from daqn.tracking.store import Store
+
         assert self.config is not None
         opened = Store.open(self.config.tracking)
         parent = sweep.parent_run(opened.uri, self.config.launch.sweep)
@@ -87,6 +101,10 @@ class StudySweeper(BasicSweeper):
         return sorted((k.partition(".")[2], v.splitlines()[0]) for k, v in tags.items() if k.startswith(sweep_run.FAILED_JOB))
 
     def _sequential(self, design: dict, arguments: list[str]) -> list[Sequence[JobReturn]]:
+        from daqn.study import plan
+        from daqn.tracking import sweep
+        from daqn.tracking.store import Store
+
         assert self.config is not None and self.launcher is not None and self.hydra_context is not None and self.look
         parser = OverridesParser.create(config_loader=self.hydra_context.config_loader)
         given = [f"{k}={v}" for k, v in self.params.items() if k != "seed"] + list(arguments)

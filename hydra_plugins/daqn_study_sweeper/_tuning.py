@@ -20,7 +20,7 @@ import sys
 import tempfile
 import uuid
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -40,11 +40,10 @@ from daqn.study import naming, tune
 from daqn.study.tune import Tuning
 from daqn.tracking import sweep, ui
 from daqn.tracking.store import Store
+from hydra_plugins.daqn_study_sweeper.study_sweeper import Check
 
 log = logging.getLogger(__name__)
 
-# check(job config, reference) raises ConfigError on a value the job would refuse (pipeline.validate)
-Check = Callable[[DictConfig, DictConfig], object]
 ENDED = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL, optuna.trial.TrialState.PRUNED)
 FAILED_ATTR = "failed_runs"  # on a trial that ended FAIL because a run failed (not one a kill left running)
 

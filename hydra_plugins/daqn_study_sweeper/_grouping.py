@@ -13,8 +13,7 @@ from typing import Any
 from hydra.core.utils import JobReturn, JobStatus
 from hydra.plugins.launcher import Launcher
 
-from daqn.dqn.lockstep import SeedsFailed
-from daqn.errors import positive_int
+from daqn.errors import SeedsFailed, positive_int
 
 
 def groups(jobs: Sequence[Sequence[str]], size: int) -> list[list[int]]:
