@@ -1,5 +1,7 @@
 import os
 import re
+import threading
+import time
 
 import cv2
 import gymnasium as gym
@@ -42,10 +44,34 @@ def test_generated_set_is_deterministic_balanced_and_independent_of_workers():
     assert np.bincount(labels).tolist() == [6, 6, 6, 6]
 
 
+def entries(folder):
+    return [p for p in folder.iterdir() if p.suffix != ".lock"]
+
+
+def test_two_jobs_that_need_one_image_set_build_it_once_the_second_waiting(tmp_path):
+    from daqn.data import cache
+
+    built, started = [], threading.Event()
+
+    def build():
+        started.set()
+        built.append(1)
+        time.sleep(0.5)  # the other job asks meanwhile
+        return {"images": np.zeros((2, 3), np.uint8)}
+
+    key = {"source": "test", "n": 2}
+    first = threading.Thread(target=cache.cached_arrays, args=(tmp_path, key, build))
+    first.start()
+    started.wait()
+    second = cache.cached_arrays(tmp_path, key, build)
+    first.join()
+    assert len(built) == 1 and second["images"].shape == (2, 3)
+
+
 def test_generated_set_is_cached_and_split_stratified(tmp_path):
     cfg = rps_cfg(tmp_path)
     first = imageset.load(cfg.env.images, 36)
-    assert len(list((tmp_path / "cache").iterdir())) == 1
+    assert len(entries(tmp_path / "cache")) == 1
     again = imageset.load(cfg.env.images, 36)
     np.testing.assert_array_equal(first.images, again.images)
     assert set(first.train).isdisjoint(first.test) and len(first.train) + len(first.test) == 80
@@ -55,7 +81,7 @@ def test_generated_set_is_cached_and_split_stratified(tmp_path):
 def test_a_damaged_image_cache_entry_is_detected_by_its_digest_and_rebuilt(tmp_path, caplog):
     cfg = rps_cfg(tmp_path)
     first = np.array(imageset.load(cfg.env.images, 36).images)
-    (entry,) = (tmp_path / "cache").iterdir()
+    (entry,) = entries(tmp_path / "cache")
     images = entry / "images.npy"
     images.write_bytes(images.read_bytes()[: images.stat().st_size // 2])  # cut short, as a full disk leaves it
     rebuilt = imageset.load(cfg.env.images, 36)

@@ -4,12 +4,14 @@ Each entry keeps the SHA-256 of every array file (`digests.json`): an entry that
 emptied or changed on disk is detected when it is read, set aside and built again.
 """
 
+import fcntl
 import json
 import logging
 import shutil
 import tempfile
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -49,9 +51,29 @@ def _write(folder: Path, entry: Path, key: dict, arrays: dict[str, np.ndarray]) 
         shutil.rmtree(staging)
 
 
+@contextmanager
+def _one_builder(folder: Path, entry: Path) -> Iterator[None]:
+    """While held, no other process on this machine builds or checks `entry`: two jobs that need the same image set
+    build it once, the second waiting for the first (an OS lock, released when its holder ends, however it ends)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / f"{entry.name}.lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log.info("another job is building %s: waiting for it rather than building it twice", entry.name)
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
+
+
 def cached_arrays(folder: Path, key: dict, build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """The arrays `build()` returns, stored once per `key` under `folder`; `images` comes back memory-mapped."""
     entry = folder / f"{key['source']}-{digest(key)}"
+    with _one_builder(folder, entry):
+        _ensure(folder, entry, key, build)
+    return {p.stem: np.load(p, mmap_mode="r" if p.stem == "images" else None) for p in entry.glob("*.npy")}
+
+
+def _ensure(folder: Path, entry: Path, key: dict, build: Callable[[], dict[str, np.ndarray]]) -> None:
     if entry.exists() and not (entry / DIGESTS).exists():  # written before entries kept digests: adopted as it is
         (entry / DIGESTS).write_text(json.dumps({p.name: file_sha256(p) for p in sorted(entry.glob("*.npy"))}, indent=1))
     if entry.exists() and not _intact(entry):
@@ -61,4 +83,3 @@ def cached_arrays(folder: Path, key: dict, build: Callable[[], dict[str, np.ndar
         entry.rename(damaged)
     if not entry.exists():
         _write(folder, entry, key, build())
-    return {p.stem: np.load(p, mmap_mode="r" if p.stem == "images" else None) for p in entry.glob("*.npy")}
