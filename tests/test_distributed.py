@@ -97,8 +97,10 @@ def ray_cluster():
     """A real Ray cluster on this machine, started as a user would (`ray start --head`)."""
     ray, port = str(Path(sys.executable).parent / "ray"), free_port()
     # A throwaway cluster without token auth, whatever ~/.ray/auth_token an earlier local ray.init() left.
-    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_MODE", "RAY_USAGE_STATS_ENABLED")}
-    os.environ.update(RAY_AUTH_MODE="disabled", RAY_USAGE_STATS_ENABLED="0")  # the sweep's driver inherits them
+    # Ray runs its workers at niceness 15: beside two busy cores (make test-loaded, a CI runner's other work) a
+    # job there gets about 2% of a core, and a 40-step CartPole job had not finished its imports after 4 minutes.
+    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_MODE", "RAY_USAGE_STATS_ENABLED", "RAY_worker_niceness")}
+    os.environ.update(RAY_AUTH_MODE="disabled", RAY_USAGE_STATS_ENABLED="0", RAY_worker_niceness="0")  # the driver inherits them
     env = dict(os.environ)
     started = subprocess.run([ray, "start", "--head", f"--port={port}", "--num-cpus=4", "--include-dashboard=false",
                               "--disable-usage-stats"], env=env, capture_output=True, text=True, timeout=CEILING)  # fmt: skip
