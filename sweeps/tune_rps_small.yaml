@@ -1,7 +1,8 @@
 # @package _global_
 # RPS on the reduced protocol (preset rps_small): dqn against daqn-all, each with the same number of Optuna
 # trials over the learning rate and the exploration schedule on tuning seeds 100-102, then tested at its own
-# best on seeds 0-4, beside both at the defaults. 12 trials each fill about 2 hours on 2 cores.
+# best on seeds 0-4, beside both at the defaults. A job takes about 4 minutes two at a time on 2 cores (AMD EPYC,
+# AVX2, 53 steps/s), so 12 trials each are 92 jobs, about 3 hours; tune.trials=6 'tune.seeds=[100,101]' about 1.5.
 # Run: python run.py sweeps=tune_rps_small -m
 defaults:
   - override /preset: rps_small
