@@ -280,7 +280,11 @@ def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job
         command = [sys.executable, str(ROOT / "run.py"), "pretrain=none", "train.steps=60", "eval.every=30",
                    "eval.episodes=2", "agent.warmup=5", "tracking=server", f"tracking.uri={uri}",
                    "tracking.experiment=team", f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
-        job = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING, env=os.environ | credentials)
+        # The CLI gives each request to a server 10 s (daqn.cli): a loaded machine's basic-auth server, which checks the
+        # password on every request, has taken longer (make test-loaded); here the job's requests get the ceiling.
+        patient = {"MLFLOW_HTTP_REQUEST_TIMEOUT": str(CEILING)}
+        job = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING,
+                             env=os.environ | credentials | patient)  # fmt: skip
         assert job.returncode == 0, job.stderr[-3000:]
         os.environ.update(credentials)
         try:

@@ -377,3 +377,27 @@ def test_a_full_disk_under_a_journal_names_the_stores_refusal_first(store, tmp_p
     message = str(lost.value)
     assert "\n" not in message and message.index("connection refused") < message.index("No space left on device")
     assert client.get_run(run.id).info.status == "RUNNING"  # the store refuses: the job's command resumes it
+
+
+def test_two_jobs_logging_one_data_set_at_once_both_record_it(store, monkeypatch):
+    """MLflow looks a data set up, then inserts it: of two jobs doing so at once, one hits the unique constraint
+    (seen under load: sqlite3.IntegrityError in a tuning study's parallel test jobs). It logs it again, found."""
+    from mlflow.exceptions import MlflowException
+
+    from daqn.data import datasets
+    from daqn.tracking import runs
+
+    client, experiment = store_client(store, f"test-inputs-{uuid.uuid4().hex[:8]}")
+    real, calls = client.log_inputs, []
+
+    def clashing_once(run_id, inputs):
+        calls.append(run_id)
+        if len(calls) == 1:
+            real(run_id, inputs)  # the other job's insert landed between this one's lookup and its insert
+            raise MlflowException("(sqlite3.IntegrityError) UNIQUE constraint failed: datasets.experiment_id, datasets.name")
+        return real(run_id, inputs)
+
+    monkeypatch.setattr(client, "log_inputs", clashing_once)
+    with runs.Run(client, experiment, "inputs", {}) as run:
+        run.log_inputs([datasets.Record("cartpole-all", "abc123", "a random policy on CartPole")])
+    assert len(calls) == 2 and [d.dataset.name for d in client.get_run(run.id).inputs.dataset_inputs] == ["cartpole-all"]

@@ -46,6 +46,10 @@ def flatten(cfg: DictConfig) -> dict[str, str]:
     return flat
 
 
+# What SQLite and PostgreSQL say when two writers insert the same row at once
+UNIQUE_CLASHES = ("UNIQUE constraint failed", "duplicate key value violates unique constraint")
+
+
 class Stopped(Exception):
     """A run stopped on purpose before its end (a tuning study's pruner): it ends KILLED, not FAILED."""
 
@@ -164,10 +168,18 @@ class Run:
 
     def log_inputs(self, records: list[datasets.Record]) -> None:
         """Data sets the run read (its Dataset column); a run gone offline names them in its description."""
-        self._send(
-            partial(self.client.log_inputs, self.id, [r.as_input() for r in records]),
-            lambda journal: None,  # not kept offline: the run's params (its config) still say what they were
-        )
+        inputs = [r.as_input() for r in records]
+
+        def send() -> None:
+            try:
+                self.client.log_inputs(self.id, inputs)
+            except (MlflowException, SQLAlchemyError) as error:
+                if not any(clash in str(error) for clash in UNIQUE_CLASHES):
+                    raise
+                # MLflow looks a data set up, then inserts it: a job that logged the same one in between made it exist
+                self.client.log_inputs(self.id, inputs)
+
+        self._send(send, lambda journal: None)  # not kept offline: the run's params (its config) still say what they were
 
     def log_model(self, write: Callable[[], Any], keep: Callable[[offline.Journal], None]) -> None:
         """Log a model with `write` (after the buffered metrics, so a model's page shows them); once
