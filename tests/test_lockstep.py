@@ -157,7 +157,8 @@ def test_a_sweep_with_seeds_per_process_trains_them_in_one_job_each_seed_its_own
     out = run_cli(*common, f"tracking.experiment={experiment}", "-m", "seed=0,1,2", "launch.seeds_per_process=3",
                   f"hydra.sweep.dir={tmp_path}")  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
-    assert "training seeds 0, 1, 2 in lockstep" in out.stdout and "#1 :" not in out.stderr  # one job
+    assert "training seeds 0, 1, 2 in lockstep" in out.stdout
+    assert "launch.group=[0,1,2]" in out.stdout and "#1 :" not in out.stdout  # Hydra lists one job, the group
     client = mlflow.MlflowClient(store)
     found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
     parent = next(r for r in found if r.data.tags.get("stage") == "sweep")

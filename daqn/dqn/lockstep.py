@@ -13,7 +13,6 @@ of it would write, so either resumes it.
 """
 
 import contextlib
-import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -34,7 +33,6 @@ from daqn.nets.stacked import Stacked
 from daqn.precision import Forward
 from daqn.terminal import Progress
 
-log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 
