@@ -166,13 +166,17 @@ def checkpoint_of(previous: StoredRun, store: Store, cfg: DictConfig, data: dict
 def save_checkpoint(state: loop.TrainState, cfg: DictConfig, data: dict, out: Path, run: runs.Run) -> None:
     """Written aside, then renamed (a crash mid-write leaves the previous one whole), with its manifest
     (step, checksum); then both uploaded (replacing the last), so that the same command can resume
-    the run on any machine that reaches the store."""
+    the run on any machine that reaches the store.
+
+    Both are whole in the job folder before either is uploaded: a kill between the two uploads leaves
+    the store's checkpoint newer than its manifest, and the job folder's pair is then the one that verifies."""
     partial = out / f"{CHECKPOINT}.partial"
     state_and_config = {"state": state.state_dict(with_replay=cfg.train.checkpoint_replay), "config": identity(cfg, data)}
     torchfile.save(state_and_config, partial, "checkpoint")
     partial.replace(out / CHECKPOINT)
+    written = manifest.write(out / CHECKPOINT, state.step)
     run.log_artifact(out / CHECKPOINT)
-    run.log_artifact(manifest.write(out / CHECKPOINT, state.step))
+    run.log_artifact(written)
 
 
 def already_finished(cfg: DictConfig, previous: StoredRun, method: str) -> dict:

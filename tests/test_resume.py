@@ -108,3 +108,40 @@ def test_a_damaged_checkpoint_in_the_store_gives_way_to_the_job_folders_copy_or_
     with pytest.raises(ConfigError, match=r"is damaged .* in the store and in its job folder .*marked FAILED") as refused:
         resume.checkpoint_of(previous, Store.open(cfg.tracking), cfg, {}, tmp_path / "b")
     assert "\n" not in str(refused.value) and client.get_run(previous.info.run_id).info.status == "FAILED"
+
+
+def test_a_kill_between_the_checkpoints_upload_and_its_manifests_resumes_from_the_job_folders_new_pair(store, tmp_path):
+    from types import SimpleNamespace
+
+    from daqn import resume
+    from daqn.tracking import manifest
+
+    cfg = make_cfg(*TINY, f"tracking.uri={store}", "tracking.experiment=cut-between-uploads")
+    client = mlflow.MlflowClient(store)
+    experiment = client.get_experiment_by_name("cut-between-uploads") or client.get_experiment(
+        client.create_experiment("cut-between-uploads")
+    )
+    job = tmp_path / "job"
+    job.mkdir()
+    previous = client.create_run(experiment.experiment_id, tags={"stage": "dqn", "job_folder": str(job)})
+
+    class KilledAfter:
+        """A run whose process dies (SIGKILL: nothing after it runs) once it has uploaded `name`."""
+
+        def __init__(self, name: str | None):
+            self.name = name
+
+        def log_artifact(self, path):
+            client.log_artifact(previous.info.run_id, str(path))
+            if path.name == self.name:
+                raise SystemExit("killed")
+
+    def state_at(step):
+        return SimpleNamespace(step=step, state_dict=lambda with_replay: {"step": step})
+
+    resume.save_checkpoint(state_at(100), cfg, {}, job, KilledAfter(None))
+    with pytest.raises(SystemExit):
+        resume.save_checkpoint(state_at(200), cfg, {}, job, KilledAfter(manifest.CHECKPOINT))
+    assert manifest.step_of(job / manifest.MANIFEST) == 200  # the job folder's pair was whole before either upload
+    saved = resume.checkpoint_of(previous, Store.open(cfg.tracking), cfg, {}, tmp_path / "resume")
+    assert saved["state"]["step"] == 200  # the store's new checkpoint fails its old manifest; the folder's pair verifies
