@@ -12,7 +12,7 @@ import numpy as np
 
 from analysis import stats, words
 from analysis.paper import CHANCE
-from analysis.verdict import BASELINE, IQM, MIN_SEEDS, P_IMPROVE, Study, order
+from analysis.verdict import BASELINE, DIFF, IQM, MIN_SEEDS, P_IMPROVE, Study, order
 
 
 def _save(fig, out: Path, stem: str) -> list[Path]:
@@ -22,6 +22,22 @@ def _save(fig, out: Path, stem: str) -> list[Path]:
         fig.savefig(path, dpi=150)
     plt.close(fig)
     return paths
+
+
+STAR_SPACING = 0.015  # of the x range, between the paper's stars that share a step
+
+
+def star_positions(rows: list[dict], last: float) -> list[tuple[str, float, float]]:
+    """(variant, x, value) of each paper value at a step the curves reach; stars that share a step
+    stand side by side, so that none hides another."""
+    shown = [r for r in rows if r.get("paper_step") is not None and np.isfinite(r["paper_step"])]
+    shown = [r for r in shown if r["paper_step"] <= 1.05 * last]
+    positions = []
+    for step in sorted({r["paper_step"] for r in shown}):
+        together = [r for r in shown if r["paper_step"] == step]
+        for k, row in enumerate(together):
+            positions.append((row["variant"], step + (k - (len(together) - 1) / 2) * STAR_SPACING * last, row["paper"]))
+    return positions
 
 
 def curves(study: Study, out: Path, stem: str, title: str | None = None) -> list[Path]:
@@ -44,17 +60,17 @@ def curves(study: Study, out: Path, stem: str, title: str | None = None) -> list
         ax.fill_between([], [], [], color="grey", alpha=0.18, label=band)
     if min(counts) < MIN_SEEDS:
         ax.plot([], [], color="grey", alpha=0.3, linewidth=0.8, label=f"each seed (under {MIN_SEEDS}: no interval)")
-    for row in study.results.to_dict("records"):
-        paper_step = row.get("paper_step")
-        if paper_step is not None and np.isfinite(paper_step) and paper_step <= 1.05 * last:
-            ax.scatter([paper_step], [row["paper"]], marker="*", s=90, color=colours[row["variant"]], zorder=3)
-    if any(np.isfinite(r.get("paper_step", np.nan)) and r["paper_step"] <= 1.05 * last for r in study.results.to_dict("records")):
+    stars = star_positions(study.results.to_dict("records"), last)
+    for variant, x, value in stars:
+        ax.scatter([x], [value], marker="*", s=90, color=colours[variant], zorder=3, edgecolors="white", linewidths=0.5)
+    if stars:
         ax.scatter([], [], marker="*", s=90, color="grey", label="the paper's value")
     chance = CHANCE.get(study.env or "")
     if chance and chance[0] == study.metric:
         ax.axhline(chance[1], color="black", linestyle=":", linewidth=1, label=f"chance ({chance[1]:.2f})")
     if study.threshold is not None:
-        ax.axhline(study.threshold, color="grey", linestyle="--", linewidth=1, label=f"threshold ({study.threshold:.3g})")
+        ax.axhline(study.threshold, color="grey", linestyle="--", linewidth=1,
+                   label=f"threshold {study.threshold:.3g}: {study.threshold_how}")  # fmt: skip
     ax.set_xlabel("DQN training steps")
     ax.set_ylabel(words.on_axis(study.metric))
     ax.set_title(title or f"{words.env_name(study.env)}: {words.on_axis(study.metric).lower()} while training")
@@ -64,30 +80,40 @@ def curves(study: Study, out: Path, stem: str, title: str | None = None) -> list
 
 
 def aggregates(study: Study, out: Path, stem: str) -> list[Path]:
-    """Per variant, the IQM at the table's step and the probability of improving on the baseline, with intervals."""
+    return _save(aggregates_figure(study), out, stem)
+
+
+def aggregates_figure(study: Study):
+    """Per variant, with intervals: the paired difference from the baseline (the headline), the IQM at the
+    table's step and the probability of improving on the baseline; each variant named with its seeds."""
     rows = study.results.to_dict("records")
-    variants = [r["variant"] for r in rows]
-    fig, (left, right) = plt.subplots(1, 2, figsize=(9.0, 0.5 * len(rows) + 1.8), sharey=True)
+    on_metric = words.in_sentence(study.metric)
+    panels = (
+        (DIFF, f"paired difference from {BASELINE}", f"{on_metric} at step {study.step}", 0.0),
+        (IQM, "interquartile mean", f"{on_metric} at step {study.step}", None),
+        (P_IMPROVE, f"P(variant > {BASELINE})", "probability over seed pairs", 0.5),
+    )
+    fig, axes = plt.subplots(1, len(panels), figsize=(12.0, 0.5 * len(rows) + 2.0), sharey=True)
     y = np.arange(len(rows))[::-1]
-    for axis, key, low, high, label in (
-        (left, IQM.key, IQM.low, IQM.high, f"IQM of {words.in_sentence(study.metric)} at step {study.step}"),
-        (right, P_IMPROVE.key, P_IMPROVE.low, P_IMPROVE.high, f"P(variant > {BASELINE})"),
-    ):
+    for axis, (column, title, label, reference) in zip(axes, panels, strict=True):
         for k, (yi, r) in enumerate(zip(y, rows, strict=True)):
-            value = r.get(key, np.nan)
+            value = r.get(column.key, np.nan)
             if value is None or not np.isfinite(value):
                 continue
-            lo, hi = r[low], r[high]
+            lo, hi = r[column.low], r[column.high]
             if r["seeds"] >= MIN_SEEDS and np.isfinite(lo) and np.isfinite(hi):  # a variant keeps its curve's colour
                 axis.plot([lo, hi], [yi, yi], linewidth=6, alpha=0.35, solid_capstyle="butt", color=f"C{k}")
             axis.plot([value], [yi], "k|", markersize=14)
+        if reference is not None:
+            axis.axvline(reference, color="grey", linestyle="--", linewidth=1)
+        axis.set_title(title, fontsize=10)
         axis.set_xlabel(label)
         axis.grid(axis="x", alpha=0.3)
-    right.axvline(0.5, color="grey", linestyle="--", linewidth=1)
-    right.set_xlim(0, 1)
-    left.set_yticks(y, variants)
-    left.set_ylim(-0.6, len(rows) - 0.4)
+    axes[-1].set_xlim(0, 1)
+    axes[0].set_yticks(y, [f"{r['variant']} ({r['seeds']} seeds)" for r in rows])
+    axes[0].set_ylim(-0.6, len(rows) - 0.4)
     fig.suptitle(
-        f"{words.env_name(study.env)}: bars are 95% bootstrap intervals over seeds (from {MIN_SEEDS} seeds on)", fontsize=9
-    )
-    return _save(fig, out, stem)
+        f"{words.env_name(study.env)}: each variant against {BASELINE}; bars are 95% bootstrap intervals over seeds "
+        f"(from {MIN_SEEDS} seeds on; fewer seeds: the value alone)", fontsize=10
+    )  # fmt: skip
+    return fig

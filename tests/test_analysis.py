@@ -326,3 +326,32 @@ def test_a_verdict_names_the_machine_its_runs_ran_on_and_warns_when_they_are_sev
     assert mixed.startswith("warning: the runs come from 2 machines")
     assert "Intel Xeon (AVX512) (2 runs); AMD EPYC (AVX2) (1 run)" in mixed
     assert report.machines_line([Stored()]) == "ran on not recorded"  # runs from before the tags
+
+
+def test_the_aggregates_figure_leads_with_the_paired_difference_in_titled_panels_naming_each_variants_seeds():
+    import pandas as pd
+
+    from analysis import figures
+
+    base = pd.Series(np.linspace(100.0, 150.0, 6))
+    tables = {"dqn": pd.DataFrame({3000: base}), "daqn-all": pd.DataFrame({3000: base + np.array([9.0, 1, 4, 6, 2, 5])})}
+    study = verdict.Study("p", "cartpole", "eval/reward", tables, 3000, None, "none")
+    study.results = verdict.compare(study)
+    fig = figures.aggregates_figure(study)
+    titles = [axis.get_title() for axis in fig.axes]
+    assert titles == ["paired difference from dqn", "interquartile mean", "P(variant > dqn)"]
+    assert {t.get_text() for t in fig.axes[0].get_yticklabels()} == {"dqn (6 seeds)", "daqn-all (6 seeds)"}
+    difference = study.results.set_index("variant").loc["daqn-all", "diff"]
+    assert difference in {x for line in fig.axes[0].get_lines() for x in line.get_xdata()}  # drawn where computed
+
+
+def test_the_papers_stars_at_one_step_stand_apart_and_stars_past_the_curves_are_left_out():
+    from analysis import figures
+
+    rows = [{"variant": "dqn", "paper_step": 3000.0, "paper": 176.8},
+            {"variant": "daqn-all", "paper_step": 3000.0, "paper": 189.6},
+            {"variant": "first-layer-all", "paper_step": 9000.0, "paper": 150.0}]  # fmt: skip
+    stars = figures.star_positions(rows, last=3000.0)
+    assert [variant for variant, _, _ in stars] == ["dqn", "daqn-all"]  # 9000 is past the curves' last step
+    (_, x_dqn, y_dqn), (_, x_daqn, y_daqn) = stars
+    assert x_dqn != x_daqn and (x_dqn + x_daqn) / 2 == 3000.0 and (y_dqn, y_daqn) == (176.8, 189.6)
