@@ -132,3 +132,34 @@ def test_the_sweep_parent_holds_the_studys_figure_table_and_summaries(study, pag
     page.get_by_text("results.md").first.click()
     page.get_by_text("P(improve)").first.wait_for()
     assert parent.data.params["pretrain"] == "none,all" and parent.data.params["train.steps"] == "40"
+
+
+def test_a_reviewer_reaches_the_verdict_from_the_experiments_list_in_at_most_three_clicks(study, page):
+    """A fresh profile (a new browser context): the experiments list, then clicks, counted, until the verdict
+    (each variant's paired difference and its seeds) shows in the page; each page a screenshot."""
+    uri, _, runs = study
+    parent = next(r for name, r in runs.items() if name.startswith("sweep-"))
+    clicks = 0
+
+    def click(target) -> None:
+        nonlocal clicks
+        target.first.click()
+        clicks += 1
+
+    page.goto(f"{uri}/#/experiments")
+    page.get_by_text("daqn-cartpole").first.wait_for()
+    page.screenshot(path=str(page.shots / "reviewer_1_experiments_list.png"))
+    # MLflow 3.18 opens every experiment in the mode of its global GenAI / Model training switch, GenAI for a new
+    # profile, whatever the experiment's kind tag says; the switch is one click, and the browser keeps it.
+    click(page.get_by_text("Model training", exact=True))
+    click(page.get_by_role("link", name="daqn-cartpole"))
+    page.get_by_text(parent.info.run_name).first.wait_for()  # it lands on the runs table, not on the GenAI overview
+    assert "workflowType=genai" not in page.url and page.get_by_text("Send your first trace").count() == 0
+    page.screenshot(path=str(page.shots / "reviewer_2_landing.png"))
+    click(page.get_by_role("link", name=parent.info.run_name))
+    verdict_line = page.get_by_text(re.compile(r"daqn-all vs dqn: .* over 2 seeds"))
+    verdict_line.first.wait_for()
+    assert verdict_line.first.is_visible() and verdict_line.first.bounding_box()["y"] < 1000  # above the fold
+    page.screenshot(path=str(page.shots / "reviewer_3_parent_run.png"))
+    print(f"{clicks} clicks from the experiments list to the verdict")
+    assert clicks <= 3

@@ -18,7 +18,7 @@ import torch
 from omegaconf import OmegaConf
 
 from daqn import pipeline
-from daqn.tracking import claim, offline, runs
+from daqn.tracking import claim, offline, runs, sweep
 from daqn.tracking.store import Store
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import history, store_client
@@ -136,9 +136,9 @@ def test_a_parallel_sweep_whose_jobs_share_the_dqn_arm_trains_it_once(store, tmp
     finished = [r for r in dqn_runs(client, experiment) if r.info.status == "FINISHED"]
     assert len(finished) == 1  # both jobs are plain DQN seed 0: one run, trained once
     (parent,) = client.search_runs([finished[0].info.experiment_id], "tags.stage = 'sweep'")
-    jobs = sorted(v for k, v in parent.data.tags.items() if k.startswith("job."))
-    assert [v.split()[0] for v in jobs] == [finished[0].info.run_id] * 2  # each job names it, one ran it, one reused it
-    assert sorted(v.split()[1] for v in jobs) == ["ran", "reused"]
+    jobs = sweep.jobs_of(client, parent.info.run_id)
+    assert [run_id for _, run_id, _ in jobs] == [finished[0].info.run_id] * 2  # each job names it, one ran it, one reused it
+    assert sorted(how for _, _, how in jobs) == ["ran", "reused"]
 
 
 def test_ctrl_c_again_while_a_run_ends_still_ends_it_killed(store, monkeypatch):

@@ -41,8 +41,10 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run_and_counts_the_jobs_
     member, label = sweep.member_tag(parent.info.run_id), sweep.variant_tag(parent.info.run_id)
     assert all(r.data.tags.get(member) == "member" for r in children)
     assert sorted(r.data.tags[label] for r in children) == sorted(["dqn[semantics=keras_rl]", "dqn[semantics=standard]"] * 2)
-    jobs = sorted(v.split()[1] for k, v in parent.data.tags.items() if k.startswith("job."))
-    assert jobs == ["ran", "ran", "ran", "reused"]
+    jobs = sweep.jobs_of(client, parent.info.run_id)
+    assert sorted(how for _, _, how in jobs) == ["ran", "ran", "ran", "reused"]
+    assert {run_id for _, run_id, _ in jobs} == {r.info.run_id for r in children}
+    assert parent.data.tags["jobs"] == "4: 3 ran, 1 reused (jobs.csv)" and not any(k.startswith("job.") for k in parent.data.tags)
     # the method stays derived; what the sweep varies besides seeds labels the variant the analysis groups by
     assert {r.data.tags["method"] for r in children} == {"dqn"}
     ran_here = [r for r in children if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id]

@@ -163,6 +163,8 @@ class SweepParentRun(Callback):
             heartbeat.stop()
         try:
             run = client.get_run(run_id)
+            if run.info.status == "RUNNING":
+                sweep.fold_jobs(client, run_id)
         except (MlflowException, OSError) as outage:
             log.warning("parent run %s left RUNNING: its store does not answer (%s)", run_id, outage)
             return

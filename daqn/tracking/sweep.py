@@ -6,10 +6,14 @@ it through MLflow by that token (`job_context`) to hang its runs under it and na
 Nothing goes through the sweep folder, so jobs on machines without a shared disk find it too.
 """
 
+import collections
+import csv
 import functools
 import json
 import logging
+import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import mlflow
 from hydra.core.hydra_config import HydraConfig
@@ -79,13 +83,48 @@ def variant_tag(parent: str) -> str:
 
 def enroll(store: Store, job: JobContext, run_id: str, how: str, variant: str) -> None:
     """Make DQN run `run_id` (this job's, `how`: ran, resumed or reused from an earlier run) a
-    member of this job's sweep, as `variant`: the parent lists it (tag `job.<n>`), the run carries
+    member of this job's sweep, as `variant`: the parent lists it (tag `job.<n>`, see jobs_of), the run carries
     the sweep's member and variant tags. A reused run is thereby in every sweep that asked for it,
     and a sweep's analysis covers exactly its jobs, not only the runs it created."""
     if not job.parent:
         return
-    store.client.set_tag(job.parent, f"job.{HydraConfig.get().job.num}", f"{run_id} {how}")
+    store.client.set_tag(job.parent, f"{JOB}{HydraConfig.get().job.num}", f"{run_id} {how}")
     store.client.log_batch(run_id, tags=[RunTag(member_tag(job.parent), "member"), RunTag(variant_tag(job.parent), variant)])
+
+
+JOB = "job."  # tag prefix on a running sweep's parent: job.<n> = "<run id> ran|resumed|reused"
+JOBS_FILE = "jobs.csv"  # where an ended sweep's parent keeps that list, so its page opens on its description
+
+
+def jobs_of(client: mlflow.MlflowClient, parent: str) -> list[tuple[int, str, str]]:
+    """(job number, DQN run id, how: ran, resumed or reused) of each job of the sweep whose parent is
+    `parent`: from its `job.<n>` tags while it runs, from its `jobs.csv` once it has ended."""
+    tags = client.get_run(parent).data.tags
+    listed = [(int(k.removeprefix(JOB)), *v.partition(" ")[::2]) for k, v in tags.items() if k.startswith(JOB)]
+    if not listed and JOBS_FILE in {a.path for a in client.list_artifacts(parent)}:
+        with tempfile.TemporaryDirectory() as folder, open(client.download_artifacts(parent, JOBS_FILE, folder)) as rows:
+            listed = [(int(r["job"]), r["run_id"], r["how"]) for r in csv.DictReader(rows)]
+    return sorted(listed)
+
+
+def fold_jobs(client: mlflow.MlflowClient, parent: str) -> None:
+    """An ending sweep's `job.<n>` tags become its `jobs.csv` and one `jobs` tag that counts them: a
+    study of 30 jobs would otherwise stack 30 tags above the verdict on the parent's page."""
+    listed = jobs_of(client, parent)
+    if not listed or not any(k.startswith(JOB) for k in client.get_run(parent).data.tags):
+        return
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / JOBS_FILE
+        with path.open("w", newline="") as rows:
+            writer = csv.writer(rows)
+            writer.writerow(["job", "run_id", "how"])
+            writer.writerows(listed)
+        client.log_artifact(parent, str(path))
+    counts = collections.Counter(how for _, _, how in listed)
+    counted = ", ".join(f"{n} {how}" for how, n in sorted(counts.items()))
+    client.set_tag(parent, "jobs", f"{len(listed)}: {counted} ({JOBS_FILE})")
+    for job, _, _ in listed:
+        client.delete_tag(parent, f"{JOB}{job}")
 
 
 def sweep_key(given: dict[str, str]) -> str:
