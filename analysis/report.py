@@ -25,12 +25,13 @@ import mlflow
 import numpy as np
 import pandas as pd
 from mlflow.entities import Metric
+from mlflow.exceptions import MlflowException
 
 from analysis import figures, stats, tuning, verdict
 from analysis import frame as frames
 from analysis.sequential import Design, Sequential
-from analysis.verdict import BASELINE, Study
-from daqn import terminal
+from analysis.verdict import BASELINE, Study, order
+from daqn import terminal, video
 from daqn.study import naming, plan
 from daqn.study.naming import METHOD_KEYS, METHOD_SECTIONS, VERDICT_END
 from daqn.tracking import ui
@@ -293,8 +294,44 @@ def report(
     if echo:
         print(terminal.plain(text) + "\n" + tables + f"\nfigures and tables in {out}/", flush=True)
     if parent:
+        text += side_by_side(client, parent, studies, histories, out)
         write_to_parent(client, parent, studies, files, text)
     return results, text
+
+
+def side_by_side(client: mlflow.MlflowClient, parent: str, studies: list[Study], histories: list[pd.DataFrame],
+                 out: Path) -> str:  # fmt: skip
+    """Each study's methods filmed at their last evaluation on one seed they all ran, in one artifact of the parent
+    (`videos/`), and the line of the verdict that links it; nothing where a method's runs filmed nothing."""
+    lines = []
+    for found_study, data in zip(studies, histories, strict=True):
+        seeds = set.intersection(*(set(data.seed[data.variant == v]) for v in found_study.tables))
+        if not seeds:
+            continue
+        seed, variants = min(seeds), order(found_study.tables)
+        files = []
+        for variant in variants:
+            run_id = data.run[(data.variant == variant) & (data.seed == seed)].iloc[0]
+            filmed = [f"{video.FOLDER}/{Path(a.path).name}" for a in client.list_artifacts(run_id, video.FOLDER)]
+            if not filmed:
+                break
+            last = max(filmed, key=video.step_of)
+            into = out / "films" / variant
+            into.mkdir(parents=True, exist_ok=True)
+            try:
+                files.append(Path(client.download_artifacts(run_id, last, str(into))))
+            except (MlflowException, OSError) as error:  # a picture, not a result: the verdict goes on without it
+                log.warning("no side-by-side film: %s of run %s could not be read (%s)", last, run_id, error)
+                break
+        if len(files) != len(variants):
+            continue
+        step = video.step_of(files[0].name)
+        stem = f"side_by_side-seed{seed}" + ("" if len(studies) == 1 else f"-{found_study.protocol[:8]}")
+        tiled = video.side_by_side(files, variants, out / stem, video.FPS, video.MAX_BYTES * len(files))
+        client.log_artifact(parent, str(tiled), video.FOLDER)
+        link = ui.artifact_link(client.get_run(parent).info.experiment_id, parent, f"{video.FOLDER}/{tiled.name}")
+        lines.append(f"- [{', '.join(variants)} side by side]({link}): seed {seed} at step {step:,}, as each was tested")
+    return "\n\n**Watch them**\n" + "\n".join(lines) + "\n" if lines else ""
 
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:

@@ -37,3 +37,11 @@ train:                     # train.steps: set by the env's protocol
 eval:                      # eval.every: set by the env's protocol
   episodes: 100            # greedy test episodes, for envs evaluated by episodes (the default evaluator)
   seed_offset: 10000       # seed k evaluates on episode seeds seed_offset + k*episodes + i: its own block, shared by its methods
+
+video:                     # the agent at chosen evaluations (daqn/video.py): one of its test episodes as a GIF in the run's videos/
+  record: false            # on for the image envs (their env files), off here for CartPole; not part of a run's identity
+  at: [first, middle, last]   # which evaluations: first | middle | last | a step at which the run evaluates
+  max_frames: 600          # frames at most (the rest of the episode is played, not filmed)
+  max_bytes: 3000000       # bytes at most per file: frames are thinned until it fits
+  fps: 15
+  hands: 12                # RPS: its one-step rounds as a strip of the evaluation's last test hands, not a video

@@ -30,7 +30,7 @@ from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, OmegaConf
 from sqlalchemy.exc import SQLAlchemyError
 
-from daqn import config_check, envs, machine, optim, precision, pretraining, resume, semantics, stopwatch, torchfile
+from daqn import config_check, envs, machine, optim, precision, pretraining, resume, semantics, stopwatch, torchfile, video
 from daqn.corpora import Corpus
 from daqn.data import augment, datasets
 from daqn.data.contact_sheet import save_png
@@ -92,6 +92,8 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
     if cfg.compile_optimizer:
         optim.check_compiler()
     _check_training(cfg.train, cfg.eval)
+    video.check(cfg.video, cfg.train.steps, cfg.eval.every, plugin.can_film() if cfg.video.record else True, cfg.env.name,
+                envs.filmable() if cfg.video.record else [])  # fmt: skip
     _check_agent(cfg.agent)
     if corpus.pretrains:
         _check_autoencoder(cfg.autoencoder)
@@ -322,6 +324,10 @@ def seat(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict |
     if resumed is None:  # the floor on the run's own test episodes, so the analysis reads it instead of playing the game
         floor = evaluator(UniformQ(int(game.action_space.n), cfg.seed))  # type: ignore[attr-defined]
         run.log_metrics({naming.random_metric(k): v for k, v in floor.items()}, 0)
+    if cfg.video.record:  # after the floor: what is filmed is the agent
+        evaluator = video.Filmed(evaluator, job.plugin.film(cfg.eval, cfg.seed, cfg.video),
+                                 video.filmed_steps(cfg.video.at, cfg.train.steps, cfg.eval.every), lambda: state.step,
+                                 job.out, lambda path: run.log_artifact(path, video.FOLDER))  # fmt: skip
 
     def checkpoint(s: loop.TrainState) -> None:
         resume.save_checkpoint(s, cfg, job.data, job.out, run)

@@ -38,8 +38,9 @@ CHECKPOINT, MANIFEST = manifest.CHECKPOINT, manifest.MANIFEST
 
 
 # Config sections that say how a run is launched and recorded, not what it computes.
-# compile_optimizer, like threads, changes no more than the rounding of the same arithmetic.
-NOT_IDENTITY = ("tracking", "launch", "study", "tune", "analysis", "threads", "resume", "replay_storage", "compile_optimizer")
+# compile_optimizer, like threads, changes no more than the rounding of the same arithmetic; videos only watch.
+NOT_IDENTITY = ("tracking", "launch", "study", "tune", "analysis", "threads", "resume", "replay_storage", "compile_optimizer",
+                "video")  # fmt: skip
 
 
 def identity(cfg: DictConfig, data: dict) -> dict:

@@ -40,6 +40,9 @@ train:
   checkpoint_every: 50000
   checkpoint_replay: false       # ours: a full replay is 7.2 GiB; a resumed game refills it instead of uploading it each time
 
+video:
+  record: true                   # the agent's test episodes in the run (daqn/video.py)
+
 eval:
   every: 50000                   # ours: points of the score curve
   episodes: 20                   # paper: 20 test episodes

@@ -36,6 +36,9 @@ train:
   checkpoint_every: 250000
   checkpoint_replay: true         # 100k transitions of 10x10xn uint8: a few MiB
 
+video:
+  record: true                   # the agent's test episodes in the run (daqn/video.py)
+
 eval:
   every: 250000                   # ours: 20 points of the learning curve
   episodes: 30                    # ours: greedy test episodes per point; MinAtar reports training returns, which every run

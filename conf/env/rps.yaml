@@ -35,6 +35,9 @@ train:
   log_every: 500
   checkpoint_every: 10000      # the whole training state, to the job's output folder
 
+video:
+  record: true                   # a strip of the agent's last test hands at chosen evaluations (daqn/video.py)
+
 eval:
   every: 5000                  # ours: points of the win-ratio curve
   trials: 4000                 # paper: 4,000 test trials on held-out images

@@ -48,3 +48,21 @@ def plugin(env: DictConfig) -> EnvPlugin:
     if not (isinstance(cls, type) and issubclass(cls, EnvPlugin)):
         raise ConfigError(f"env.plugin={env.plugin!r} is not an EnvPlugin subclass")
     return cls(env)
+
+
+def filmable() -> list[str]:
+    """The shipped envs (conf/env) whose frames `video.record` can film."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    from daqn.paths import CONF
+
+    found = []
+    for path in sorted((CONF / "env").glob("*.yaml")):
+        try:
+            env = OmegaConf.load(path).env
+            if plugin(env).can_film():
+                found.append(str(env.name))
+        except (ConfigError, OmegaConfBaseException, gym.error.Error):  # an env file not readable alone: left out of a hint
+            continue
+    return found

@@ -27,10 +27,30 @@ def _observation_space(angle_limit_deg: float, x_threshold: float) -> spaces.Box
 
 
 class PaperCartPole(CartPoleEnv):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}  # noqa: RUF012  (gymnasium: per instance)
+
     def __init__(self, angle_limit_deg: float = 12.0, render_mode: str | None = None):
         super().__init__(render_mode=render_mode)
         self.theta_threshold_radians = _failure_angle(angle_limit_deg)
         self.observation_space = _observation_space(angle_limit_deg, self.x_threshold)
+
+    def render(self) -> np.ndarray:
+        """The cart and pole as gymnasium draws them (600x400, its geometry and colours), drawn with OpenCV:
+        gymnasium's own render needs pygame, which nothing else here does."""
+        import cv2
+
+        assert self.state is not None, "reset first"
+        x, _, theta, _ = (float(v) for v in self.state)
+        width, height, cart_y = 600, 400, 300  # the cart's top, from the top of the picture
+        scale = width / (2 * self.x_threshold)
+        picture = np.full((height, width, 3), 255, np.uint8)
+        cart_x = int(x * scale + width / 2)
+        cv2.line(picture, (0, cart_y + 15), (width, cart_y + 15), (0, 0, 0), 1)
+        cv2.rectangle(picture, (cart_x - 25, cart_y), (cart_x + 25, cart_y + 30), (0, 0, 0), -1)
+        tip = (int(cart_x + scale * 2 * self.length * math.sin(theta)), int(cart_y - scale * 2 * self.length * math.cos(theta)))
+        cv2.line(picture, (cart_x, cart_y), tip, (202, 152, 101), 10)
+        cv2.circle(picture, (cart_x, cart_y), 5, (129, 132, 203), -1)
+        return picture
 
 
 class PaperCartPoleVector(CartPoleVectorEnv):

@@ -19,6 +19,7 @@ from daqn.errors import positive_int
 if TYPE_CHECKING:  # torch and MLflow: imported where a plug-in tests or records, not by every command's config resolvers
     from daqn.data import datasets
     from daqn.evaluate import Evaluator
+    from daqn.video import Film
 
 
 class EnvPlugin:
@@ -97,3 +98,22 @@ class EnvPlugin:
     def artifacts(self, out: Path) -> list[Path]:
         """Files that show what the agent sees (written to `out`), logged with the DQN run."""
         return []
+
+    def can_film(self) -> bool:
+        """Whether `video.record` can film this env: its gymnasium class renders `rgb_array` frames."""
+        entry = gym.spec(self.env.id).entry_point
+        creator = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
+        return "rgb_array" in getattr(creator, "metadata", {}).get("render_modes", [])
+
+    def film(self, evaluation: DictConfig, seed: int, video: DictConfig) -> "Film":
+        """What `video.record` films at an evaluation: its first test episode (the evaluator's own start
+        seed and policy), played again alone in an env like the evaluator's that renders its frames."""
+        from daqn.evaluate import episode_seeds
+        from daqn.video import Episode
+
+        first = episode_seeds(seed, evaluation.episodes, evaluation.seed_offset)[0]
+
+        def make() -> gym.Env:
+            return gym.make(self.env.id, render_mode="rgb_array", **self.gym_kwargs())
+
+        return Episode(make, first, self.action_names, video, float(evaluation.get("epsilon", 0.0)))

@@ -8,6 +8,7 @@ or on MNIST, and tests by the greedy win ratio on held-out hand images.
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
@@ -21,6 +22,9 @@ from daqn.data.subset import subset
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, positive_int
 from daqn.policy.files import greedy_actions
+
+if TYPE_CHECKING:
+    from daqn.video import Strip
 
 
 def outcome(opponent: np.ndarray | int, chosen: np.ndarray | int) -> np.ndarray:
@@ -178,6 +182,14 @@ class RockPaperScissors(EnvPlugin):
 
     def evaluator(self, evaluation: DictConfig, seed: int) -> WinRatio:
         return WinRatio(self.image_set().split("test", HANDS), evaluation.trials, evaluation.seed_offset + seed)
+
+    def film(self, evaluation: DictConfig, seed: int, video: DictConfig) -> "Strip":
+        """The evaluation's last `video.hands` rounds as a strip: a video of one-step rounds says little."""
+        from daqn.video import Strip
+
+        rounds = self.evaluator(evaluation, seed)
+        last = rounds.inverse[-video.hands :]
+        return Strip(rounds.images[last], rounds.opponents[-video.hands :], list(HANDS), outcome)
 
     def artifacts(self, out: Path) -> list[Path]:
         """The contact sheet, and how many images each class and split holds (`image_counts.json`)."""

@@ -46,6 +46,7 @@ class SweepParentRun(Callback):
 
     def __init__(self, report: Report | None = None):
         self.report = report
+        self.closing: tuple | None = None  # what _close takes, once the parent exists
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         try:  # before anything is stored; Hydra turns a callback's error into a warning: one line and the exit here
@@ -106,10 +107,20 @@ class SweepParentRun(Callback):
             sweep.forget_parent_runs()
             log.info("adopting MLflow parent run %s of the same sweep (launched before as %s)", run_id,
                      adopted.data.tags.get("sweep_id"))  # fmt: skip
-        # Hydra skips on_multirun_end when a job failed; the parent still gets its report and is closed at exit.
-        heartbeat = claim.Heartbeat(client, run_id).start()  # until the parent closes, at exit
-        atexit.register(self._close, client, run_id, config.tracking.experiment, sweep_dir / "analysis", self.report, heartbeat)
+        # The parent is reported on and closed when the sweep ends, or, since Hydra skips on_multirun_end when a job
+        # failed, at exit (where no thread pool takes work any more: MLflow downloads nothing there).
+        heartbeat = claim.Heartbeat(client, run_id).start()  # until the parent closes
+        self.closing = (client, run_id, config.tracking.experiment, sweep_dir / "analysis", self.report, heartbeat)
+        atexit.register(self._close, *self.closing)
         log.info("MLflow parent run %s for sweep %s", run_id, sweep_dir)
+
+    def __getstate__(self) -> dict:
+        """What a launcher sends its workers with each job's config: the parent's closing stays in this process."""
+        return {"report": self.report, "closing": None}
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        if self.closing is not None:
+            self._close(*self.closing)
 
     @staticmethod
     def description(config: DictConfig, swept: dict[str, str], experiment_id: str, run_id: str) -> str:

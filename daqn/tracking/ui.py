@@ -38,6 +38,11 @@ def run_link(experiment_id: str, run_id: str) -> str:
     return f"#/experiments/{experiment_id}/runs/{run_id}?workflowType=machine_learning"
 
 
+def artifact_link(experiment_id: str, run_id: str, path: str) -> str:
+    """A run's artifact `path`, shown in place on the run's Artifacts tab (see experiment_link)."""
+    return f"#/experiments/{experiment_id}/runs/{run_id}/artifacts/{path}?workflowType=machine_learning"
+
+
 def absolute(link: str, tracking_uri: str) -> str | None:
     """A link as a browser address, when the store is a server (for `mlflow ui` it depends on its port)."""
     if tracking_uri.startswith(("http://", "https://")):

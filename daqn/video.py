@@ -1,0 +1,313 @@
+"""Watching the agent (`video.*`): at chosen evaluations, one of that evaluation's own test episodes,
+played again alone from the same start seed, as an animated GIF in the run's `videos/`. Each frame
+is captioned with the step, the return so far and the chosen action, over a bar of the Q-values
+per action. The camera game's rounds are one step each, so there it is a strip of the last test
+hands instead (the photo, the agent's hand, the outcome, the Q-values): a picture read at once.
+
+GIF, not MP4: MLflow's artifact view shows a GIF in place, as an image, and Pillow (matplotlib's
+own dependency) writes it, so no ffmpeg. Filming happens at the chosen evaluations only, never in
+the training loop. Each file keeps to `video.max_frames` frames and `video.max_bytes` bytes (frames
+are thinned until it fits). A file that cannot be written warns once and the run goes on: a video
+is a picture, not a result. Files are named by their step, so a resumed run that films an
+evaluation again replaces its file; it never holds two.
+"""
+
+import io
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+from omegaconf import DictConfig
+from PIL import Image, ImageDraw, ImageFont, ImageSequence
+
+from daqn import stopwatch
+from daqn.errors import ConfigError, boolean, positive_int
+
+if TYPE_CHECKING:  # torch and gymnasium: imported where a film is made, not by the analysis that tiles films
+    import gymnasium as gym
+    from torch import nn
+
+    from daqn.evaluate import Evaluator
+
+log = logging.getLogger(__name__)
+
+FOLDER = "videos"  # the run's artifact folder
+FPS, MAX_BYTES = 15, 3_000_000  # a study's side-by-side film (each run's follow video.fps and video.max_bytes)
+WHEN = ("first", "middle", "last")  # evaluations `video.at` may name besides a step
+WIDTH = 320  # every picture is scaled to about this width (whole multiples up, halves down), so captions stay legible
+STRIP_TILE, STRIP_ROW = 192, 6  # a strip's hands: pixels wide each, and how many to a row
+INK, PAPER, CHOSEN, OTHER = (20, 20, 20), (250, 250, 250), (214, 96, 77), (160, 160, 160)
+
+
+def file_name(step: int, suffix: str = ".gif") -> str:
+    return f"step{step:08d}{suffix}"
+
+
+def step_of(name: str) -> int:
+    """The DQN step a video's file name gives (file_name's inverse)."""
+    return int(Path(name).stem.removeprefix("step"))
+
+
+def evaluation_steps(steps: int, every: int) -> list[int]:
+    """The DQN steps at which a run evaluates (daqn.dqn.loop: 0, every `every`, and the last)."""
+    return sorted(set(range(0, steps + 1, every)) | {steps})
+
+
+def filmed_steps(at: Sequence[str | int], steps: int, every: int) -> set[int]:
+    """The evaluations `video.at` chooses: first, middle, last, or a step at which the run evaluates."""
+    evaluations = evaluation_steps(steps, every)
+    named = {"first": evaluations[0], "middle": evaluations[len(evaluations) // 2], "last": evaluations[-1]}
+    return {named[item] if isinstance(item, str) else int(item) for item in at}
+
+
+def check(video: DictConfig, steps: int, every: int, can_film: bool, env: str, filmable: list[str]) -> None:
+    """Refuse, before any work, settings no run could film with; with `video.record` on an env that
+    cannot render its frames (`can_film`), name the envs that can (`filmable`)."""
+    boolean(video.record, "video.record")
+    for key in ("max_frames", "max_bytes", "fps", "hands"):
+        positive_int(video[key], f"video.{key}")
+    evaluations = evaluation_steps(steps, every)
+    for item in video.at:
+        if not (item in WHEN or (isinstance(item, int) and not isinstance(item, bool) and item in evaluations)):
+            shown = ", ".join(map(str, evaluations[:6])) + (", …" if len(evaluations) > 6 else "")
+            raise ConfigError(
+                f"video.at holds {item!r}; valid: {', '.join(WHEN)}, or a step at which the run evaluates ({shown})"
+            )
+    if video.record and not can_film:
+        raise ConfigError(f"video.record=true but env {env} cannot render its frames; envs that can: {', '.join(filmable)}")
+
+
+@dataclass
+class Frame:
+    picture: np.ndarray  # what the agent faced, HxWx3 uint8
+    q: np.ndarray  # its Q-values there
+    action: int  # the action it took
+    returned: float  # the return so far, this step's reward included
+
+
+class Film(Protocol):
+    """What `video.record` makes of an evaluation: a file in `out`, named by the DQN step."""
+
+    def __call__(self, qnet: "nn.Module", step: int, out: Path) -> Path: ...
+
+    def close(self) -> None: ...
+
+
+def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
+    return ImageFont.load_default(size)
+
+
+def scaled(picture: np.ndarray, width: int = WIDTH) -> np.ndarray:
+    """`picture` at about `width` pixels wide: a whole multiple up (crisp cells), or halved down."""
+    factor = max(1, width // picture.shape[1])
+    picture = np.kron(picture, np.ones((factor, factor, 1), np.uint8)) if factor > 1 else picture
+    while picture.shape[1] > 1.5 * width:
+        picture = picture[::2, ::2]
+    return np.ascontiguousarray(picture)
+
+
+def q_bars(draw: ImageDraw.ImageDraw, box: tuple[int, int, int, int], q: np.ndarray, chosen: int, names: list[str]) -> None:
+    """One bar per action in `box` (left, top, right, bottom), its length the Q-value's place between
+    the lowest and the highest here; the chosen action's in colour."""
+    left, top, right, _ = box
+    font, label_width, row = _font(11), 78, 14
+    low, high = float(q.min()), float(q.max())
+    span = high - low or 1.0
+    for a, value in enumerate(q):
+        y = top + a * row
+        draw.text((left, y), names[a][:12], fill=INK, font=font)
+        length = int((right - left - label_width - 48) * (0.1 + 0.9 * (float(value) - low) / span))
+        draw.rectangle((left + label_width, y + 2, left + label_width + length, y + row - 3),
+                       fill=CHOSEN if a == chosen else OTHER)  # fmt: skip
+        draw.text((left + label_width + length + 4, y), f"{float(value):.3g}", fill=INK, font=font)
+
+
+def captioned(picture: np.ndarray, line: str, q: np.ndarray, chosen: int, names: list[str], width: int = WIDTH) -> Image.Image:
+    """`picture` (scaled to about `width`) over its caption: one line of text, then the Q-values' bars."""
+    picture = scaled(picture, width)
+    width = picture.shape[1]
+    caption = 22 + 14 * len(q)
+    canvas = Image.new("RGB", (width, picture.shape[0] + caption), PAPER)
+    canvas.paste(Image.fromarray(picture), (0, 0))
+    draw = ImageDraw.Draw(canvas)
+    draw.text((4, picture.shape[0] + 3), line, fill=INK, font=_font(12))
+    q_bars(draw, (4, picture.shape[0] + 20, width - 4, picture.shape[0] + caption), q, chosen, names)
+    return canvas
+
+
+def write_gif(pictures: list[Image.Image], path: Path, fps: int, max_bytes: int) -> Path:
+    """An animated GIF of `pictures` at `fps`, looping; every other frame dropped (and each shown
+    twice as long) until it fits in `max_bytes`."""
+    kept, duration = pictures, 1000 / fps
+    while True:
+        buffer = io.BytesIO()
+        kept[0].save(buffer, "GIF", save_all=True, append_images=kept[1:], duration=int(duration), loop=0)
+        if buffer.tell() <= max_bytes or len(kept) == 1:
+            break
+        kept, duration = kept[::2], duration * 2
+    if len(kept) < len(pictures):
+        log.info("video %s: %d of %d frames kept to fit %d bytes", path.name, len(kept), len(pictures), max_bytes)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(buffer.getvalue())
+    return path
+
+
+class Episode:
+    """One test episode played again alone (`make` a rendering env like the evaluation's, the start
+    seed `seed`, the same greedy policy, or with `epsilon` its random actions from a generator of
+    that seed), filmed from the env's own render, at most `max_frames` frames."""
+
+    def __init__(self, make: Callable[[], "gym.Env"], seed: int, names: Callable[["gym.Env"], list[str]], video: DictConfig,
+                 epsilon: float = 0.0):  # fmt: skip
+        self.make, self.seed, self.names, self.video, self.epsilon = make, seed, names, video, epsilon
+        self.env: gym.Env | None = None  # made at the first film, kept
+
+    def play(self, qnet: "nn.Module") -> list[Frame]:
+        import torch
+
+        from daqn import dense
+
+        if self.env is None:
+            self.env = self.make()
+        env = self.env
+        device = next(qnet.parameters()).device
+        forward = dense.forward_of(qnet)
+        rng = np.random.default_rng(self.seed)
+        obs, _ = env.reset(seed=self.seed)
+        frames: list[Frame] = []
+        returned, done = 0.0, False
+        while not done and len(frames) < self.video.max_frames:
+            picture = env.render()
+            with torch.no_grad():
+                q = forward(torch.as_tensor(np.asarray(obs)[None], device=device))[0].cpu().numpy()
+            action = int(q.argmax())
+            if self.epsilon > 0 and rng.random() < self.epsilon:
+                action = int(rng.integers(len(q)))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            returned += float(reward)
+            frames.append(Frame(np.asarray(picture), q, action, returned))
+            done = terminated or truncated
+        return frames
+
+    def __call__(self, qnet: "nn.Module", step: int, out: Path) -> Path:
+        frames = self.play(qnet)
+        assert self.env is not None
+        names = self.names(self.env)
+        pictures = [
+            captioned(f.picture, f"step {step:,}  t {t}  return {f.returned:g}  {names[f.action]}", f.q, f.action, names)
+            for t, f in enumerate(frames, start=1)
+        ]
+        return write_gif(pictures, out / file_name(step), self.video.fps, self.video.max_bytes)
+
+    def close(self) -> None:
+        if self.env is not None:
+            self.env.close()
+
+
+class Strip:
+    """The last `len(pictures)` rounds of a one-step game's evaluation, side by side in one PNG: each
+    photo with the agent's hand, the opponent's, the outcome and the Q-values."""
+
+    def __init__(self, pictures: np.ndarray, opponents: np.ndarray, names: list[str],
+                 outcome: Callable[[int, int], "np.ndarray | int"]):  # fmt: skip
+        self.pictures, self.opponents, self.names, self.outcome = pictures, opponents, names, outcome
+
+    def __call__(self, qnet: "nn.Module", step: int, out: Path) -> Path:
+        import torch
+
+        from daqn import dense
+
+        device = next(qnet.parameters()).device
+        with torch.no_grad():
+            q = dense.forward_of(qnet)(torch.as_tensor(self.pictures, device=device)).cpu().numpy()
+        words = {1: "win", 0: "draw", -1: "loss"}
+        tiles = []
+        for picture, values, opponent in zip(self.pictures, q, self.opponents, strict=True):
+            chosen = int(values.argmax())
+            result = words[int(self.outcome(int(opponent), chosen))]
+            line = f"step {step:,}  {self.names[chosen]} vs {self.names[int(opponent)]}: {result}"
+            tiles.append(captioned(picture, line, values, chosen, self.names, STRIP_TILE))
+        width, height = tiles[0].size
+        rows = -(-len(tiles) // STRIP_ROW)
+        strip = Image.new("RGB", (width * min(len(tiles), STRIP_ROW), height * rows), PAPER)
+        for k, tile in enumerate(tiles):
+            strip.paste(tile, (width * (k % STRIP_ROW), height * (k // STRIP_ROW)))
+        path = out / file_name(step, ".png")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        strip.save(path)
+        return path
+
+    def close(self) -> None:
+        pass
+
+
+class Filmed:
+    """An evaluator that, at the chosen steps, also films (`film`) and logs the file to the run (`log`) before
+    the loop goes on, so that a checkpoint after the evaluation never precedes its video."""
+
+    def __init__(self, evaluator: "Evaluator", film: Film, steps: set[int], step_now: Callable[[], int], out: Path,
+                 log_file: Callable[[Path], None]):  # fmt: skip
+        self.evaluator, self.film, self.steps, self.step_now = evaluator, film, steps, step_now
+        self.out, self.log_file, self.warned = out / FOLDER, log_file, False
+
+    def __call__(self, qnet: "nn.Module") -> dict[str, float]:
+        metrics = self.evaluator(qnet)
+        step = self.step_now()
+        if step in self.steps:
+            with stopwatch.stage("video"):
+                try:
+                    self.log_file(self.film(qnet, step, self.out))
+                except OSError as error:  # a full disk or an unwritable folder: the run goes on
+                    if not self.warned:
+                        log.warning("no video of step %d (%s); the run goes on, and this warning is not repeated", step, error)
+                        self.warned = True
+        return metrics
+
+    def artifacts(self, qnet: "nn.Module", out: Path) -> list[Path]:
+        return self.evaluator.artifacts(qnet, out)
+
+    def close(self) -> None:
+        self.evaluator.close()
+        self.film.close()
+
+
+def frames_of(path: Path) -> list[Image.Image]:
+    """A GIF's frames, or a still picture as one frame."""
+    with Image.open(path) as opened:
+        return [frame.convert("RGB") for frame in ImageSequence.Iterator(opened)]
+
+
+def side_by_side(files: list[Path], labels: list[str], out: Path, fps: int, max_bytes: int) -> Path:
+    """The methods' films in one artifact, under a caption row naming each: GIFs side by side, frame by
+    frame (a shorter one holds its last frame), or stills (strips) one above another."""
+    films = [frames_of(f) for f in files]
+    moving = any(len(frames) > 1 for frames in films)
+    font, label_height = _font(14), 22
+    if moving:
+        width = sum(frames[0].width for frames in films)
+        height = label_height + max(frames[0].height for frames in films)
+        pictures = []
+        for k in range(max(len(frames) for frames in films)):
+            canvas = Image.new("RGB", (width, height), PAPER)
+            draw, x = ImageDraw.Draw(canvas), 0
+            for frames, label in zip(films, labels, strict=True):
+                canvas.paste(frames[min(k, len(frames) - 1)], (x, label_height))
+                draw.text((x + 4, 3), label, fill=INK, font=font)
+                if x:
+                    draw.line((x, 0, x, height), fill=INK)
+                x += frames[0].width
+            pictures.append(canvas)
+        return write_gif(pictures, out.with_suffix(".gif"), fps, max_bytes)
+    stills = [frames[0] for frames in films]
+    canvas = Image.new("RGB", (max(s.width for s in stills), sum(label_height + s.height for s in stills)), PAPER)
+    draw, y = ImageDraw.Draw(canvas), 0
+    for still, label in zip(stills, labels, strict=True):
+        draw.text((4, y + 3), label, fill=INK, font=font)
+        canvas.paste(still, (0, y + label_height))
+        y += label_height + still.height
+    path = out.with_suffix(".png")
+    canvas.save(path)
+    return path

@@ -1,0 +1,133 @@
+"""Watching the agent: which evaluations are filmed, that a film is the evaluation's own episode, its caps,
+the RPS strip, a film that cannot be written, and a sweep whose parent shows its methods side by side."""
+
+import logging
+import uuid
+
+import mlflow
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+from torch import nn
+
+from daqn import envs, video
+from daqn.errors import ConfigError
+from tests.conftest import TINY, make_cfg
+from tests.jobs import run_cli
+
+
+def test_the_default_films_are_the_first_middle_and_last_evaluation():
+    assert video.filmed_steps(["first", "middle", "last"], 3000, 250) == {0, 1500, 3000}
+    evaluations = video.evaluation_steps(1000, 300)  # the loop's: every 300 and the last
+    assert evaluations == [0, 300, 600, 900, 1000]
+    assert video.filmed_steps(["middle", 900], 1000, 300) == {evaluations[len(evaluations) // 2], 900}
+
+
+def test_a_bad_video_setting_is_one_error_naming_what_is_valid():
+    cfg = make_cfg("video.at=[first,midle]").video
+    with pytest.raises(ConfigError, match=r"video.at holds 'midle'; valid: first, middle, last, or a step .*\(0, 250, 500"):
+        video.check(cfg, 3000, 250, True, "cartpole", [])
+    with pytest.raises(ConfigError, match=r"video.at holds 260"):
+        video.check(make_cfg("video.at=[260]").video, 3000, 250, True, "cartpole", [])
+    with pytest.raises(ConfigError, match=r"video.max_frames"):
+        video.check(make_cfg("video.max_frames=0").video, 3000, 250, True, "cartpole", [])
+    filmable = envs.filmable()
+    assert filmable == ["atari", "cartpole", "minatar", "rps"]  # every shipped env renders its frames
+    on = make_cfg("video.record=true").video
+    with pytest.raises(ConfigError, match=r"env blackbox cannot render its frames; envs that can: atari, cartpole, minatar, rps"):
+        video.check(on, 3000, 250, False, "blackbox", filmable)
+
+
+def a_qnet(inputs: int, actions: int, seed: int = 3) -> nn.Module:
+    torch.manual_seed(seed)
+    return nn.Sequential(nn.Linear(inputs, 16), nn.ReLU(), nn.Linear(16, actions)).eval()
+
+
+def test_a_filmed_episode_is_the_first_episode_the_evaluation_scored():
+    cfg = make_cfg("env=cartpole", "eval.episodes=3", "video.record=true")
+    plugin = envs.plugin(cfg.env)
+    qnet = a_qnet(4, 2)
+    evaluator = plugin.evaluator(cfg.eval, cfg.seed)
+    returns, _ = evaluator._play(qnet, evaluator.seeds)
+    film = plugin.film(cfg.eval, cfg.seed, cfg.video)
+    frames = film.play(qnet)
+    film.close()
+    assert frames[-1].returned == returns[0]  # the same start seed and policy: the same episode
+    assert len(frames) == int(returns[0])  # CartPole: one point per step, one frame per step
+    assert all(f.picture.shape == (400, 600, 3) and f.q.shape == (2,) and f.action == int(f.q.argmax()) for f in frames)
+
+
+def test_a_gif_keeps_to_its_byte_cap_by_thinning_its_frames(tmp_path):
+    rng = np.random.default_rng(0)
+    noise = [Image.fromarray(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)) for _ in range(40)]
+    whole = video.write_gif(noise, tmp_path / "whole.gif", 15, 10**9)
+    capped = video.write_gif(noise, tmp_path / "capped.gif", 15, whole.stat().st_size // 3)
+    assert len(video.frames_of(whole)) == 40 and capped.stat().st_size <= whole.stat().st_size // 3
+    assert 1 <= len(video.frames_of(capped)) < 40
+
+
+def test_the_camera_game_is_filmed_as_a_strip_of_its_last_test_hands(tmp_path):
+    from daqn.envs.rps import HANDS, outcome
+
+    rng = np.random.default_rng(1)
+    pictures = rng.integers(0, 255, (8, 64, 64, 3), dtype=np.uint8)
+    opponents = np.array([0, 1, 2, 0, 1, 2, 0, 1])
+
+    class Photos(nn.Module):  # takes the game's uint8 photos, as its Q-network does
+        def forward(self, x):
+            return x.flatten(1).float() / 255
+
+    qnet = nn.Sequential(Photos(), a_qnet(64 * 64 * 3, 3))
+    strip = video.Strip(pictures, opponents, list(HANDS), outcome)
+    path = strip(qnet, 5000, tmp_path)
+    tile = video.captioned(pictures[0], "", np.zeros(3), 0, list(HANDS), video.STRIP_TILE)
+    assert path.name == video.file_name(5000, ".png")
+    with Image.open(path) as written:  # 8 hands, 6 to a row: two rows
+        assert written.size == (tile.width * video.STRIP_ROW, tile.height * 2)
+
+
+def test_a_film_that_cannot_be_written_warns_once_and_the_evaluation_goes_on(tmp_path, caplog):
+    class Scores:
+        def __call__(self, qnet):
+            return {"eval/reward": 1.0}
+
+        def close(self):
+            pass
+
+    written, logged, step = [], [], {"now": 0}
+
+    def film(qnet, at, out):
+        if at == 40:
+            raise OSError(28, "No space left on device")
+        written.append(at)
+        return out / video.file_name(at)
+
+    film.close = lambda: None  # type: ignore[attr-defined]
+    filmed = video.Filmed(Scores(), film, {0, 40, 60}, lambda: step["now"], tmp_path, logged.append)
+    with caplog.at_level(logging.WARNING):
+        for step["now"] in (0, 20, 40, 60, 40):
+            assert filmed(None) == {"eval/reward": 1.0}
+    assert written == [0, 60] and [p.name for p in logged] == [video.file_name(0), video.file_name(60)]
+    assert sum("No space left on device" in r.getMessage() for r in caplog.records) == 1
+
+
+def test_a_sweeps_runs_film_their_evaluations_and_its_parent_shows_the_methods_side_by_side(store, tmp_path):
+    experiment = f"test-video-{uuid.uuid4().hex[:8]}"
+    out = run_cli("-m", "pretrain=none,all", "seed=0", *TINY, "video.record=true", f"tracking.uri={store}",
+                  f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}")  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    client = mlflow.MlflowClient(store)
+    found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    (parent,) = [r for r in found if r.data.tags.get("stage") == "sweep"]
+    for run in (r for r in found if r.data.tags.get("stage") == "dqn"):
+        assert sorted(a.path for a in client.list_artifacts(run.info.run_id, video.FOLDER)) == [
+            f"{video.FOLDER}/{video.file_name(step)}" for step in sorted(video.filmed_steps(["first", "middle", "last"], 40, 20))
+        ]
+    tiled = [a.path for a in client.list_artifacts(parent.info.run_id, video.FOLDER)]
+    assert tiled == [f"{video.FOLDER}/side_by_side-seed0.gif"], parent.data.tags.get("report_error")
+    with Image.open(client.download_artifacts(parent.info.run_id, tiled[0], str(tmp_path / "got"))) as shown:
+        assert shown.n_frames > 1
+    description = client.get_run(parent.info.run_id).data.tags["mlflow.note.content"]
+    assert "**Watch them**" in description and "dqn, daqn-all side by side" in description
+    assert description.index("Watch them") < description.index("A sweep on")  # with the verdict, above what was swept
