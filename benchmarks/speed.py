@@ -5,6 +5,7 @@
     python -m benchmarks.speed --only seeds --threads 1   # issue 38: K seeds' updates as one, K = 1, 4, 8, 16
     python -m benchmarks.speed --only lockstep --threads 1   # issue 38: K seeds' whole training loops in one process
     python -m benchmarks.speed --only sweep [--sweep-seeds 50]      # the 150-job CartPole sweep (long)
+    python -m benchmarks.speed --only video   # issue 40: what filming adds to a Breakout and a MinAtar run
 
 Every figure is a median over `--repeats` runs, with its range. The sections:
   cartpole  DQN training throughput (steps/s), one gradient step per env step, matched settings
@@ -54,7 +55,7 @@ from daqn.nets import QNetwork, evaluating
 from daqn.nets.stacked import Stacked
 from daqn.objectives.ae import AutoEncoding
 
-SECTIONS = ("cartpole", "conv", "levers", "seeds", "lockstep", "ae", "latency", "replay", "sweep")
+SECTIONS = ("cartpole", "conv", "levers", "seeds", "lockstep", "ae", "latency", "replay", "sweep", "video")
 CARTPOLE_STEPS = 10_000
 MATCHED = ["env=cartpole", "pretrain=none", "semantics=standard", "agent.exploration.kind=eps_greedy", "agent.double_dqn=false",
            "++agent.exploration.eps_start=1.0", "++agent.exploration.eps_end=0.05", "++agent.exploration.eps_steps=1000",
@@ -458,6 +459,54 @@ def lockstep_case(name: str, cfg: DictConfig, steps: int, repeats: int) -> None:
         row(label, figure, "ms", "" if column == 0 else f"{statistics.median(ratios):.2f}x one seed per process")
 
 
+# (overrides of the protocol, steps timed past the warm-up): Breakout and MinAtar, full and as their CPU presets
+FILMED = {
+    "Breakout": (["env=atari"], 300),
+    "Breakout, preset atari_small": (["env=atari", "preset=atari_small"], 300),
+    "MinAtar Breakout": (["env=minatar"], 500),
+    "MinAtar Breakout, preset minatar_small": (["env=minatar", "preset=minatar_small"], 500),
+}
+
+
+def videos(repeats: int) -> None:
+    """Issue 40: what `video.record` adds to a run, as a share of its DQN steps' time (evaluations left out of the
+    run's time, so the share is an upper bound): its films (at most video.max_frames frames each, an untrained
+    agent's episode, the longest), against train.steps steps of the training loop. Goal: under 2%."""
+    for name, (overrides, steps) in FILMED.items():
+        video_case(name, config(*overrides, "pretrain=none", "agent.warmup=100", "agent.memory=10000", "video.record=true"),
+                   steps, repeats)  # fmt: skip
+
+
+def video_case(name: str, cfg: DictConfig, steps: int, repeats: int) -> None:
+    from daqn import video
+
+    plugin = envs.plugin(cfg.env)
+    game = plugin.make()
+    qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, 0, game)
+    schedule = loop.Schedule(steps, eval_every=steps, log_every=steps)
+    film = plugin.film(cfg.eval, 0, cfg.video)
+
+    def stepping() -> float:
+        state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, 0)
+        start = time.perf_counter()
+        loop.train(state, game, cfg.agent, cfg.semantics, schedule, lambda q: {}, lambda m, s: None, 0)
+        return (time.perf_counter() - start) / steps
+
+    def filming() -> float:
+        with tempfile.TemporaryDirectory() as folder, evaluating(qnet):
+            start = time.perf_counter()
+            film(qnet, cfg.train.steps, Path(folder))
+            return time.perf_counter() - start
+
+    step, one_film = summaries([[stepping(), filming()] for _ in range(repeats)])
+    films = len(video.filmed_steps(cfg.video.at, cfg.train.steps, cfg.eval.every))
+    run = step[0] * cfg.train.steps
+    row(f"one film, {name} (at most {cfg.video.max_frames} frames)", one_film, "s")
+    print(f"| {films} films over {cfg.train.steps:,} DQN steps ({run / 3600:.2f} h at {step[0] * 1000:.2f} ms a step), "
+          f"{name} | {films * one_film[0] / run:.3%} | | goal: under 2% |", flush=True)  # fmt: skip
+    film.close()
+
+
 def _reraise(k: int, error: Exception) -> None:
     raise error
 
@@ -557,7 +606,7 @@ def main() -> None:
     print(f"torch {torch.__version__}, {args.threads} thread(s), medians of {args.repeats}\n")
     print("| measure | median | range | against |\n|---|---|---|---|")
     run = {"cartpole": cartpole, "conv": conv, "levers": levers, "seeds": seeds, "lockstep": lockstep_loops, "ae": ae,
-           "latency": latency}  # fmt: skip
+           "latency": latency, "video": videos}  # fmt: skip
     for section in chosen:
         if section == "replay":
             replay_bytes()

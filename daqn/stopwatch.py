@@ -1,4 +1,4 @@
-"""Where a job's time goes: seconds per stage (start-up, data, auto-encoder, DQN, evaluation,
+"""Where a job's time goes: seconds per stage (start-up, data, auto-encoder, DQN, evaluation, video,
 tracking), each counted exclusively: a stage entered inside another (an evaluation inside DQN
 training, an MLflow write inside either) pauses the outer one; `other` is the rest of the job
 (building the env and networks, checkpoints, the final artifacts). The DQN run logs them as
@@ -12,7 +12,7 @@ from contextlib import contextmanager
 
 import psutil
 
-STAGES = ("start-up", "data", "auto-encoder", "DQN", "evaluation", "tracking", "other")
+STAGES = ("start-up", "data", "auto-encoder", "DQN", "evaluation", "video", "tracking", "other")
 
 _spent: Counter[str] = Counter()
 _open: list[list] = []  # [stage, started] of the stages entered and not left, innermost last

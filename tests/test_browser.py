@@ -35,7 +35,7 @@ def study(tmp_path_factory):
     folder = tmp_path_factory.mktemp("browser")
     with mlflow_server(folder, free_port()) as uri:
         command = [sys.executable, "run.py", "-m", "tracking=server", f"tracking.uri={uri}", "pretrain=none,all",
-                   "seed=0,1", *TINY, f"hydra.sweep.dir={folder / 'sweep'}"]  # fmt: skip
+                   "seed=0,1", *TINY, "video.record=true", f"hydra.sweep.dir={folder / 'sweep'}"]  # fmt: skip
         out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
         assert out.returncode == 0, out.stderr[-3000:]
         client = mlflow.MlflowClient(uri)
@@ -163,3 +163,22 @@ def test_a_reviewer_reaches_the_verdict_from_the_experiments_list_in_at_most_thr
     page.screenshot(path=str(page.shots / "reviewer_3_parent_run.png"))
     print(f"{clicks} clicks from the experiments list to the verdict")
     assert clicks <= 3
+
+
+def test_a_run_shows_its_test_episode_in_place_and_the_parent_links_its_methods_side_by_side(study, page):
+    """MLflow 3.18's artifact view shows a GIF as an image (it plays); the parent's description links the tiled one."""
+    from daqn import video
+    from daqn.tracking import ui
+
+    uri, experiment_id, runs = study
+    run = runs["daqn-all-seed0"]
+    last = video.file_name(max(video.filmed_steps(["last"], 40, 20)))
+    page.goto(f"{uri}/{ui.artifact_link(experiment_id, run.info.run_id, f'{video.FOLDER}/{last}')}")
+    page.locator("img[src^='blob:']").first.wait_for()  # the GIF itself, in place
+    page.screenshot(path=str(page.shots / "run_video.png"))
+    parent = next(r for name, r in runs.items() if name.startswith("sweep-"))
+    page.goto(f"{uri}/{ui.run_link(experiment_id, parent.info.run_id)}")
+    tiled = follow(page, "dqn, daqn-all side by side")
+    tiled.locator("img[src^='blob:']").first.wait_for()
+    assert "side_by_side-seed0.gif" in tiled.url
+    tiled.screenshot(path=str(page.shots / "parent_side_by_side.png"))
