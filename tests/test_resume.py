@@ -5,12 +5,13 @@ import subprocess
 import sys
 import time
 import uuid
+from pathlib import Path
 
 import mlflow
 import pytest
 import torch
 
-from daqn import pipeline
+from daqn import pipeline, video
 from daqn.errors import ConfigError
 from daqn.tracking.store import Store
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
@@ -47,7 +48,8 @@ def test_a_stopped_run_ends_killed_and_a_crashed_one_failed(store):
 
 def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_history(store, tmp_path):
     experiment, client = f"test-resume-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
-    command = [sys.executable, "run.py", *RESUMABLE, f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    command = [sys.executable, "run.py", *RESUMABLE, "video.record=true", f"tracking.uri={store}",
+               f"tracking.experiment={experiment}"]  # fmt: skip
     kill_after = random.randrange(500, 2000)  # a random step, whatever the checkpoint cadence
     job = subprocess.Popen(
         [*command, f"hydra.run.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
@@ -69,6 +71,8 @@ def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_hist
     assert "resuming MLflow run" in again.stdout
     resumed = dqn_run(client, experiment)  # still one run: the same one, finished
     assert resumed is not None and resumed.info.status == "FINISHED"
+    filmed = sorted(Path(a.path).name for a in client.list_artifacts(resumed.info.run_id, video.FOLDER))
+    assert filmed == [video.file_name(step) for step in sorted(video.filmed_steps(["first", "middle", "last"], 3000, 250))]
 
     whole = f"{experiment}-whole"
     done = subprocess.run([*command[:-1], f"tracking.experiment={whole}", f"hydra.run.dir={tmp_path / 'c'}"], cwd=ROOT,
