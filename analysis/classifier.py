@@ -6,6 +6,21 @@ python -m analysis.classifier --out reports/classifier [--experiment rps-classif
 import argparse
 from pathlib import Path
 
+
+def options() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m analysis.classifier", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--experiment", default="rps-classifier")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--tracking-uri", default=None)
+    return parser
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the imports below, which take seconds on a busy machine
+    options().parse_args()
+
+
 import mlflow
 import pandas as pd
 
@@ -46,12 +61,7 @@ def markdown(table: pd.DataFrame) -> str:
 
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:
-    parser = argparse.ArgumentParser(
-        prog="python -m analysis.classifier", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--experiment", default="rps-classifier")
-    parser.add_argument("--out", required=True)
-    parser.add_argument("--tracking-uri", default=None)
+    parser = options()
     args = parser.parse_args(argv)
     table = accuracy_table(tracking_uri(args.tracking_uri), args.experiment)
     if table.empty:

@@ -23,6 +23,33 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+# What a table can measure: the greedy test return (the headline metric), or MinAtar's published measure, the mean
+# return of the last 100 training episodes that every DQN run logs at its evaluations (daqn.dqn.loop.RECENT_RETURN).
+MEASURES = {"greedy": None, "training": "train/return_last100"}
+
+
+def options() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m analysis.games", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
+    parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs, and the table is logged to it")
+    parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")
+    parser.add_argument("--metric", default=None, help="the greedy measure's metric (default: the env's headline metric)")
+    parser.add_argument(
+        "--measure", default="greedy", choices=list(MEASURES),
+        help="greedy: the test return (default); training: the last 100 training episodes' mean return, MinAtar's published",
+    )  # fmt: skip
+    parser.add_argument("--reference", type=Path, default=None, help="JSON {env id: score} for 1 (default: the best method here)")
+    parser.add_argument("--out", required=True, help="folder for the table and figure")
+    parser.add_argument("--tracking-uri", default=None)
+    return parser
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the imports below, which take seconds on a busy machine
+    options().parse_args()
+
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -39,9 +66,6 @@ from daqn.study.naming import random_metric
 from daqn.tracking import store
 
 BEST_HERE = "the best method's mean here"
-# What a table can measure: the greedy test return (the headline metric), or MinAtar's published measure, the mean
-# return of the last 100 training episodes that every DQN run logs at its evaluations (daqn.dqn.loop.RECENT_RETURN).
-MEASURES = {"greedy": None, "training": "train/return_last100"}
 MEASURED = {False: "the greedy test return", True: "the mean return of the last 100 training episodes (exploration on)"}
 PUBLISHED = Path(__file__).parent / "references" / "minatar_dqn.json"
 AGGREGATE_COLUMNS = ["variant", "iqm", "iqm_low", "iqm_high", "p_improve", "p_low", "p_high"]
@@ -343,20 +367,7 @@ def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out:
 
 
 def main(argv: list[str] | None = None) -> str:
-    parser = argparse.ArgumentParser(
-        prog="python -m analysis.games", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
-    parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs, and the table is logged to it")
-    parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")
-    parser.add_argument("--metric", default=None, help="the greedy measure's metric (default: the env's headline metric)")
-    parser.add_argument(
-        "--measure", default="greedy", choices=list(MEASURES),
-        help="greedy: the test return (default); training: the last 100 training episodes' mean return, MinAtar's published",
-    )  # fmt: skip
-    parser.add_argument("--reference", type=Path, default=None, help="JSON {env id: score} for 1 (default: the best method here)")
-    parser.add_argument("--out", required=True, help="folder for the table and figure")
-    parser.add_argument("--tracking-uri", default=None)
+    parser = options()
     args = parser.parse_args(argv)
     client = mlflow.MlflowClient(store.tracking_uri(args.tracking_uri))
     found = frames.search(client, args.experiment, sweep_id=args.sweep_id, parent=args.parent)

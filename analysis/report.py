@@ -21,6 +21,33 @@ import time
 from collections import Counter
 from pathlib import Path
 
+
+def options() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m analysis.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
+    parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs, and the analysis is logged to it")
+    parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")
+    parser.add_argument("--protocol", default=None, help="one protocol (tag protocol) of a selection that spans several")
+    parser.add_argument("--filter", default=None, help="extra MLflow filter, e.g. \"tags.corpus = 'all'\"")
+    parser.add_argument("--metric", default=None, help="default: the env's headline metric (its runs' env.headline_metric)")
+    parser.add_argument("--at-step", type=int, default=None, help="step of the table (default: the last all variants logged)")
+    parser.add_argument("--threshold", type=float, default=None, help="default: 90%% of the best variant's mean at that step")
+    parser.add_argument(
+        "--effect", type=float, default=None,
+        help="a difference in the metric: the verdict names the seeds that would detect it (default: the one measured)",
+    )  # fmt: skip
+    parser.add_argument("--title", default=None)
+    parser.add_argument("--out", required=True, help="folder for the figures and tables")
+    parser.add_argument("--tracking-uri", default=None)
+    return parser
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the imports below, which take seconds on a busy machine
+    options().parse_args()
+
+
 import mlflow
 import numpy as np
 import pandas as pd
@@ -335,24 +362,7 @@ def side_by_side(client: mlflow.MlflowClient, parent: str, studies: list[Study],
 
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:
-    parser = argparse.ArgumentParser(
-        prog="python -m analysis.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
-    parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs, and the analysis is logged to it")
-    parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")
-    parser.add_argument("--protocol", default=None, help="one protocol (tag protocol) of a selection that spans several")
-    parser.add_argument("--filter", default=None, help="extra MLflow filter, e.g. \"tags.corpus = 'all'\"")
-    parser.add_argument("--metric", default=None, help="default: the env's headline metric (its runs' env.headline_metric)")
-    parser.add_argument("--at-step", type=int, default=None, help="step of the table (default: the last all variants logged)")
-    parser.add_argument("--threshold", type=float, default=None, help="default: 90%% of the best variant's mean at that step")
-    parser.add_argument(
-        "--effect", type=float, default=None,
-        help="a difference in the metric: the verdict names the seeds that would detect it (default: the one measured)",
-    )  # fmt: skip
-    parser.add_argument("--title", default=None)
-    parser.add_argument("--out", required=True, help="folder for the figures and tables")
-    parser.add_argument("--tracking-uri", default=None)
+    parser = options()
     args = parser.parse_args(argv)
     if args.effect is not None and not (np.isfinite(args.effect) and args.effect > 0):
         parser.exit(2, f"error: --effect {args.effect}: it must be a positive difference in the metric, e.g. --effect 10\n")

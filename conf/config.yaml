@@ -62,9 +62,3 @@ hydra:
       report:                  # the sweep's verdict, table and figures, when it ends (analysis/report.py)
         _target_: analysis.report.sweep_report
         _partial_: true
-  help:
-    app_name: DAQN
-    header: ${daqn_help:}
-    footer: |
-      Print the resolved config with --cfg job; the defaults tree with --info defaults.
-      Powered by Hydra (https://hydra.cc)

@@ -53,6 +53,10 @@ COMMANDS = (
     ("python -m analysis.classifier", "the pre-experiment table from MLflow"),
     ("mlflow ui --backend-store-uri sqlite:///mlruns/mlflow.db", "browse the runs"),
 )
+HELP_FOOTER = (
+    "Print the resolved config with --cfg job; the defaults tree with --info defaults. Powered by Hydra (https://hydra.cc)."
+)
+COMMAND_FOOTER = "Print its resolved settings with --cfg job; python run.py --help lists the config groups and commands."
 MULTIRUN_FLAGS = ("-m", "--multirun")
 # Hydra's launcher plug-ins, their config schemas and the project extra that installs each; each
 # is registered again with LAUNCH's fields taken from the job's launch.* (conf/config.yaml).
@@ -100,15 +104,37 @@ def usage() -> str:
     return "\n".join(lines) + "\n"
 
 
+def config_groups() -> str:
+    """Each of conf/'s groups with its options, read from the folder: Hydra's own listing composes every group
+    (most of a second), which `--help` does without."""
+    groups = sorted(d for d in paths.CONF.iterdir() if d.is_dir() and d.name != "hydra" and any(d.glob("*.yaml")))
+    return "\n".join(f"{d.name}: {', '.join(sorted(p.stem for p in d.glob('*.yaml')))}" for d in groups) + "\n"
+
+
+def whole_help() -> str:
+    """run.py's `--help`: the commands, the sweeps, the config groups."""
+    return (
+        f"{usage()}\n== Configuration groups ==\nCompose your configuration from those groups (group=option)\n\n"
+        f"{config_groups()}\n{HELP_FOOTER}"
+    )
+
+
+def answer_help(usage: str | None = None) -> None:
+    """`--help` answered before Hydra, torch and MLflow load (seconds on a busy machine): a command's own `usage`,
+    or run.py's whole help."""
+    if {"--help", "-h"} & set(sys.argv[1:]):
+        print(f"{usage.strip()}\n\n{COMMAND_FOOTER}" if usage else whole_help(), flush=True)
+        sys.exit(0)
+
+
 def prepare_configs() -> None:
-    """What the configs need before Hydra reads them: the project root (searchpath) and the help text."""
+    """What the configs need before Hydra reads them: the project root (searchpath) and our resolvers."""
     os.environ.setdefault("DAQN_ROOT", str(paths.ROOT))
     # A tracking server that stops answering costs about half a minute, not MLflow's default of
     # minutes of retries (7 retries, 120 s timeouts); set the variables to choose otherwise.
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "3")
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
-    if not OmegaConf.has_resolver("daqn_help"):
-        OmegaConf.register_new_resolver("daqn_help", usage)
+    if not OmegaConf.has_resolver("daqn_gib_to_bytes"):
         OmegaConf.register_new_resolver("daqn_gib_to_bytes", lambda gib: int(float(gib) * 2**30))
         OmegaConf.register_new_resolver("daqn_cores", paths.cores)
         OmegaConf.register_new_resolver("daqn_tenth", lambda steps: max(1, int(steps) // 10))
@@ -180,7 +206,7 @@ def run_experiment(cfg: DictConfig) -> Any:
 
 def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | None = None) -> Callable[[], Any]:
     """A command-line entry point running `task` on the composed `config_name` config; `usage`: its own
-    `--help` (a command that borrows run.py's config would otherwise print run.py's whole help)."""
+    `--help` (without one, run.py's whole help)."""
 
     @hydra.main(version_base="1.3", config_path=str(paths.CONF), config_name=config_name)
     def main(cfg: DictConfig) -> Any:
@@ -200,10 +226,8 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | 
     def entry() -> Any:
         # Hydra's argparse takes overrides as one positional list, so `a=1 -m seed=0,1` would fail;
         # moving the value-less multirun flag to the front lets users write it anywhere.
+        answer_help(usage)
         args = sys.argv[1:]
-        if usage is not None and {"--help", "-h"} & set(args):
-            print(usage.strip() + "\n\nIts settings are run.py's: python run.py --help lists them.", flush=True)
-            sys.exit(0)
         refused = launcher_installed(args)
         if refused:
             print(f"error: {refused}", file=sys.stderr, flush=True)

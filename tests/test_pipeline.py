@@ -1,6 +1,9 @@
 """End to end, one job at a time: every env and method lands in MLflow with its tags, params, metrics,
 artifacts and model; seeds repeat exactly; transfer and auto-encoder reuse do what they say."""
 
+import re
+import subprocess
+import sys
 import uuid
 import warnings
 
@@ -11,7 +14,7 @@ import pytest
 import torch
 from mlflow.artifacts import list_artifacts
 
-from daqn import envs, machine, pipeline, stopwatch
+from daqn import cli, envs, machine, pipeline, stopwatch
 from daqn.tracking import provenance, ui
 from tests.conftest import CEILING, ROOT, TINY, make_cfg, options
 from tests.jobs import (
@@ -185,3 +188,19 @@ def test_auto_encoder_is_reused_when_a_job_asks_for_exactly_the_same_one(store):
     assert tags[1]["pretrain_run_id"] == tags[0]["pretrain_run_id"] != tags[2]["pretrain_run_id"]
     ae_runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'autoencoder'")
     assert len(ae_runs) == 2
+
+
+HEAVY = {"torch", "mlflow", "matplotlib", "scipy", "cv2"}
+
+
+@pytest.mark.parametrize(
+    "module", sorted({m.group(1) for command, _ in cli.COMMANDS if (m := re.match(r"python -m (\S+)", command))} | {"run"})
+)
+def test_every_commands_help_answers_without_loading_torch_or_mlflow(module):
+    probe = (  # the command as `python -m` runs it, then what it had imported when --help ended it
+        f"import runpy, sys\nsys.argv = [{module!r}, '--help']\ntry:\n    runpy.run_module({module!r}, run_name='__main__')\n"
+        f"except SystemExit as done:\n    assert done.code in (0, None)\nprint(sorted({HEAVY!r} & set(sys.modules)))"
+    )
+    helped = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
+    assert helped.returncode == 0, helped.stderr
+    assert helped.stdout.strip().splitlines()[-1] == "[]", helped.stdout[-500:]

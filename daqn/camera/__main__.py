@@ -7,8 +7,6 @@ A source is a camera index, a video file, a stream URL (anything cv2.VideoCaptur
 import argparse
 import sys
 
-from daqn.camera.capture import capture
-from daqn.camera.play import play
 from daqn.data.classes import CLASSES
 from daqn.errors import ConfigError
 
@@ -28,7 +26,6 @@ def parser() -> argparse.ArgumentParser:
     cap.add_argument("--per-class", type=int, default=100)
     cap.add_argument("--countdown", type=int, default=3, help="seconds before each class starts")
     cap.add_argument("--interval", type=float, default=0.1, help="seconds between frames")
-    cap.set_defaults(run=capture)
     ply = commands.add_parser("play", help="a trained policy picks its hand on live frames")
     ply.add_argument(
         "--model",
@@ -39,14 +36,17 @@ def parser() -> argparse.ArgumentParser:
     ply.add_argument("--tracking-uri", default=None, help="MLflow store of the run (default: $MLFLOW_TRACKING_URI or mlruns/)")
     ply.add_argument("--save", default=None, help="write the frames with the chosen hand overlaid to this .avi")
     ply.add_argument("--max-frames", type=int, default=None)
-    ply.set_defaults(run=play)
     return top
 
 
 def main(argv: list[str] | None = None) -> object:
     args = parser().parse_args(argv)
+    # Here, not on import: --help and a bad flag answer without loading OpenCV, torch and MLflow.
+    from daqn.camera.capture import capture
+    from daqn.camera.play import play
+
     try:
-        return args.run(args)
+        return {"capture": capture, "play": play}[args.command](args)
     except ConfigError as error:  # a bad source, or a model file refused (a planted payload never runs)
         print(f"error: {error}", file=sys.stderr, flush=True)
         sys.exit(2)

@@ -5,6 +5,11 @@ python -m daqn.commands.preexperiment [overrides]   trains networks i-v (paper T
 accuracy table beside the paper's.
 """
 
+if __name__ == "__main__":  # --help answers before the imports below, which load torch (seconds on a busy machine)
+    from daqn.cli import answer_help
+
+    answer_help(__doc__)
+
 import logging
 
 import numpy as np
@@ -85,7 +90,7 @@ def run(cfg: DictConfig) -> dict[str, list[float]]:
     return results
 
 
-main = hydra_app("preexperiment", run)
+main = hydra_app("preexperiment", run, usage=__doc__)
 
 
 if __name__ == "__main__":

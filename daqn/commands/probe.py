@@ -19,6 +19,11 @@ scene pixels a classic skin-colour detector accepts), since real cameras show no
 Writes probe.md and filters.png to probe.out.
 """
 
+if __name__ == "__main__":  # --help answers before the imports below, which load torch (seconds on a busy machine)
+    from daqn.cli import answer_help
+
+    answer_help(__doc__)
+
 import math
 from pathlib import Path
 
@@ -214,7 +219,7 @@ def run(probe_cfg: DictConfig) -> dict[str, dict[str, float]]:
     return results
 
 
-main = hydra_app("probe", run)
+main = hydra_app("probe", run, usage=__doc__)
 
 if __name__ == "__main__":
     main()

@@ -7,6 +7,11 @@ clear: in Breakout's test games holding LEFT scores about 10 points where random
 so a score near 10 says nothing about learning on its own.
 """
 
+if __name__ == "__main__":  # --help answers before the imports below, which load torch (seconds on a busy machine)
+    from daqn.cli import answer_help
+
+    answer_help(__doc__)
+
 from omegaconf import DictConfig
 from torch import nn
 

@@ -4,6 +4,11 @@ python -m daqn.commands.sheet [sheet.out=contact_sheet.png] [sheet.per_class=8] 
 e.g.  python -m daqn.commands.sheet preset=rps_small      or      python -m daqn.commands.sheet env.images.path=photos/
 """
 
+if __name__ == "__main__":  # --help answers before the imports below, which load torch (seconds on a busy machine)
+    from daqn.cli import answer_help
+
+    answer_help(__doc__)
+
 import time
 from pathlib import Path
 
@@ -26,7 +31,7 @@ def run(cfg: DictConfig) -> Path:
     return path
 
 
-main = hydra_app("sheet", run)
+main = hydra_app("sheet", run, usage=__doc__)
 
 if __name__ == "__main__":
     main()

@@ -10,6 +10,23 @@ import argparse
 import sys
 from pathlib import Path
 
+
+def options() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m daqn.commands.upload", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("folders", nargs="+", type=Path, help="journal folders, or folders holding them")
+    parser.add_argument(
+        "--tracking-uri",
+        help="the store to send to (default: yours, $MLFLOW_TRACKING_URI or the project's; a journal naming another is refused)",
+    )
+    return parser
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the imports below, which take seconds on a busy machine
+    options().parse_args()
+
+
 from mlflow.exceptions import MlflowException
 
 from daqn.policy import mlflow_model
@@ -23,14 +40,7 @@ def journals(folder: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m daqn.commands.upload", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("folders", nargs="+", type=Path, help="journal folders, or folders holding them")
-    parser.add_argument(
-        "--tracking-uri",
-        help="the store to send to (default: yours, $MLFLOW_TRACKING_URI or the project's; a journal naming another is refused)",
-    )
+    parser = options()
     args = parser.parse_args(argv)
     found = [journal for folder in args.folders for journal in journals(folder)]
     if not found:
