@@ -134,6 +134,8 @@ def prepare_configs() -> None:
     # minutes of retries (7 retries, 120 s timeouts); set the variables to choose otherwise.
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "3")
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
+    # MLflow's own bars for its artifact transfers would be a second progress bar in every job's output.
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     if not OmegaConf.has_resolver("daqn_gib_to_bytes"):
         OmegaConf.register_new_resolver("daqn_gib_to_bytes", lambda gib: int(float(gib) * 2**30))
         OmegaConf.register_new_resolver("daqn_cores", paths.cores)

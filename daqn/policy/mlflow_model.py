@@ -15,6 +15,7 @@ dynamic dimensions. Our own loader (`fetch_policy`, e.g. for the camera) does no
 stored model file: it reads the `qnetwork` artifact with weights only.
 """
 
+import logging
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -51,21 +52,28 @@ def log_policy(
     # MLflow's model logging reads the fluent (process-wide) store and experiment, not a client's.
     mlflow.set_tracking_uri(tracking_uri)
     mlflow.set_experiment(experiment_id=experiment_id)
-    with warnings.catch_warnings():  # MLflow asks for type hints it validates lists and frames with; ours are arrays
-        warnings.filterwarnings("ignore", message=".*type hints to the `predict` method")
-        info = Model.log(  # what mlflow.pyfunc.log_model calls, which takes no run id
-            artifact_path=None,
-            flavor=mlflow.pyfunc,
-            name=name,
-            python_model=str(MODEL_CODE),
-            artifacts={WEIGHTS: str(weights)},
-            run_id=run_id,
-            step=step,
-            signature=infer_signature(examples, actions),
-            input_example=examples[:1],
-            pip_requirements=[f"torch=={torch.__version__}", f"numpy=={np.__version__}", f"mlflow=={mlflow.__version__}", "daqn"],
-            metadata={"actions": action_names, "observation_shape": list(qnet.obs_shape)},
-        )
+    requirements = [f"torch=={torch.__version__}", f"numpy=={np.__version__}", f"mlflow=={mlflow.__version__}", "daqn"]
+    pyfunc_log = logging.getLogger("mlflow.pyfunc")  # its "Validating input example" line, once per job, says nothing
+    level = pyfunc_log.level
+    pyfunc_log.setLevel(logging.WARNING)
+    try:
+        with warnings.catch_warnings():  # MLflow asks for type hints it validates lists and frames with; ours are arrays
+            warnings.filterwarnings("ignore", message=".*type hints to the `predict` method")
+            info = Model.log(  # what mlflow.pyfunc.log_model calls, which takes no run id
+                artifact_path=None,
+                flavor=mlflow.pyfunc,
+                name=name,
+                python_model=str(MODEL_CODE),
+                artifacts={WEIGHTS: str(weights)},
+                run_id=run_id,
+                step=step,
+                signature=infer_signature(examples, actions),
+                input_example=examples[:1],
+                pip_requirements=requirements,
+                metadata={"actions": action_names, "observation_shape": list(qnet.obs_shape)},
+            )
+    finally:
+        pyfunc_log.setLevel(level)
     return info.model_uri
 
 
