@@ -7,7 +7,7 @@ CACHE := .cache/daqn
 MNIST_PICKLE := $(CACHE)/wheels/mnist.pkl.gz
 MNIST := $(CACHE)/mnist.npz
 
-.PHONY: setup run lint test test-loaded test-slow browser browser-check clean
+.PHONY: setup run lint docs test test-unit test-loaded test-slow browser browser-check clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -44,9 +44,18 @@ browser:
 	  || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1) \
 	  || echo "chromium could not be installed here: the browser check will be skipped"
 
-# The checks and the fast suite (CI runs exactly this, the browser check included); paper-scale checks are marked slow.
-test: lint browser
-	$(BIN)/python -m pytest -q $(ARGS)
+# The documentation site (mkdocs.yml) into .cache/site, strictly: a broken link, page or anchor fails.
+docs: setup
+	$(BIN)/mkdocs build --strict --quiet
+
+# The checks, the site and the fast suite (CI runs exactly this, the browser check included); paper-scale checks are
+# marked slow.
+test: lint docs browser
+	$(BIN)/python -m pytest -q --durations=25 $(ARGS)
+
+# The unit tests alone (no subprocess, server or network port: tests/conftest.py holds them to it), in minutes.
+test-unit: setup
+	$(BIN)/python -m pytest -q -m 'unit and not slow' $(ARGS)
 
 # What a reviewer sees in MLflow's UI, in headless Chromium: a tiny sweep on a real server (about a minute).
 browser-check: setup browser
@@ -54,11 +63,9 @@ browser-check: setup browser
 
 # The integration tests (servers, Ray, submitit, subprocess jobs, kills) beside two busy cores, as on a CI runner that
 # does other work: every wait in them polls for readiness under one ceiling (tests/conftest.py CEILING), never a clock.
-INTEGRATION := tests/test_distributed.py tests/test_sweeps.py tests/test_resume.py tests/test_reliability.py \
-	tests/test_store_outage.py tests/test_tuning.py
 test-loaded: setup
 	@hogs=""; for core in 1 2; do $(BIN)/python -c "while True: pass" & hogs="$$hogs $$!"; done; \
-	trap 'kill $$hogs' EXIT; $(BIN)/python -m pytest -q $(INTEGRATION) $(ARGS)
+	trap 'kill $$hogs' EXIT; $(BIN)/python -m pytest -q -m "integration and not browser" $(ARGS)
 
 test-slow: setup
 	$(BIN)/python -m pytest -q -m slow $(ARGS)

@@ -152,13 +152,23 @@ def _output_dir() -> Path:
     return Path(tempfile.mkdtemp(prefix="daqn-"))
 
 
+def _method(cfg: DictConfig, corpus: Corpus, objective: Objective) -> Method:
+    return Method.of(corpus.pretrains, corpus.name, None if objective.is_default else objective.name, cfg.transfer)
+
+
+def method_of(cfg: DictConfig) -> Method:
+    """The method a config trains, as its job names and tags it (the README's methods table is tested with it)."""
+    _, corpus, objective = validate(cfg)
+    return _method(cfg, corpus, objective)
+
+
 def plan(cfg: DictConfig, out: Path) -> Job:
     plugin, corpus, objective = validate(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     opened = Store.open(cfg.tracking)
     context = record.job_context(cfg, opened)
-    method = Method.of(corpus.pretrains, corpus.name, None if objective.is_default else objective.name, cfg.transfer)
+    method = _method(cfg, corpus, objective)
     names = Names.of(method, cfg.seed, context.swept, provenance.hydra_overrides())
     data = resume.data_fingerprint(plugin, corpus)
     key = resume.run_key(cfg, data)

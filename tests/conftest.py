@@ -23,6 +23,44 @@ CONF = ROOT / "conf"
 # work), never a measure of speed. Every wait polls for what it waits for and ends as soon as it is there.
 CEILING = int(os.environ.get("DAQN_TEST_CEILING", "1800"))
 
+# What a unit test may not do: start a process or open a network socket (make test-unit runs only them).
+INTEGRATION = "integration"
+UNIT = "unit"
+
+
+def pytest_collection_modifyitems(items):
+    """Every test is `integration` (jobs, sweeps, servers, Ray, the browser: marked so in its file) or `unit`."""
+    for item in items:
+        if item.get_closest_marker("browser") and not item.get_closest_marker(INTEGRATION):
+            item.add_marker(INTEGRATION)
+        if not item.get_closest_marker(INTEGRATION):
+            item.add_marker(UNIT)
+
+
+class StartedProcess(AssertionError):
+    pass
+
+
+@pytest.fixture(autouse=True)
+def unit_tests_start_no_process(request, monkeypatch):
+    """A test marked unit that starts a process or opens a socket fails, naming what it did, so the marks stay true."""
+    if not request.node.get_closest_marker(UNIT):
+        return
+
+    def refuse(what):
+        def refused(*args, **kwargs):
+            raise StartedProcess(f"a unit test {what}: mark it pytest.mark.integration")
+
+        return refused
+
+    import multiprocessing.process
+
+    monkeypatch.setattr(subprocess.Popen, "__init__", refuse("started a subprocess"))
+    monkeypatch.setattr(multiprocessing.process.BaseProcess, "start", refuse("started a process"))
+    monkeypatch.setattr(socket.socket, "connect", refuse("opened a network connection"))
+    monkeypatch.setattr(socket.socket, "bind", refuse("bound a network port"))
+
+
 TINY = [
     "train.steps=40",
     "train.log_every=10",

@@ -82,6 +82,7 @@ def test_key_follows_the_code_of_networks_auto_encoder_and_data(code_copy):
     assert key() == keys[-1]
 
 
+@pytest.mark.integration
 def test_changed_code_trains_a_new_auto_encoder_instead_of_reusing(store, code_copy):
     # resume=false: the same config runs again (by default a finished run is not repeated)
     common = [*TINY, "resume=false", f"tracking.uri={store}", f"tracking.experiment=test-stale-{uuid.uuid4().hex[:8]}"]

@@ -212,6 +212,7 @@ def test_the_verdict_says_when_a_variant_never_reaches_the_threshold_that_dqn_re
     assert f"; never reaches the threshold {level:.1f} (dqn does, at step {reached:,.0f})" in text
 
 
+@pytest.mark.integration
 def test_preexperiment_runs_feed_the_classifier_table(tmp_path):
     from hydra import compose, initialize_config_dir
 

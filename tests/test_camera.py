@@ -4,6 +4,7 @@ import time
 
 import cv2
 import numpy as np
+import pytest
 import torch
 
 from daqn.camera import play
@@ -91,6 +92,7 @@ def test_play_latency_times_the_decision(tmp_path, monkeypatch):
     assert all(20 <= ms < 1000 for _, ms in decisions)  # the 20 ms decision is in the measured time
 
 
+@pytest.mark.integration
 def test_sheet_command_writes_a_png(tmp_path):
     path = tmp_path / "sheet.png"
     done = subprocess.run(

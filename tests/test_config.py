@@ -1,3 +1,4 @@
+import copy
 import itertools
 import subprocess
 import sys
@@ -91,6 +92,7 @@ def test_every_sweep_file_composes_into_a_valid_sweep(name):
             pipeline.validate(job)
 
 
+@pytest.mark.integration
 def test_sweeps_run_from_any_folder_and_a_wrong_name_is_refused(tmp_path):
     run = [sys.executable, str(ROOT / "run.py")]
     done = subprocess.run(
@@ -133,8 +135,10 @@ def test_every_numeric_and_boolean_knob_refuses_a_bad_value_before_any_work(env)
     assert len(knobs) >= 40 and {"seed", "resume", "agent.lr", "train.checkpoint_every"} <= set(knobs)  # the whole config
     for key, value in knobs.items():
         bad = "maybe" if isinstance(value, bool) else -1
+        cfg = copy.deepcopy(reference)  # `key=bad` as Hydra would set it (-1 an int, maybe a string), without composing again
+        OmegaConf.update(cfg, key, bad)
         with pytest.raises(ConfigError, match=rf"^{key}=.*; it must"):
-            pipeline.validate(make_cfg(f"env={env}", f"{key}={bad}"), reference)
+            pipeline.validate(cfg, reference)
     for key in ("threads", "agent.grad_clip"):  # null by default: no type to hold them to, their own rules
         with pytest.raises(ConfigError, match=rf"^{key}=-1"):
             pipeline.validate(make_cfg(f"env={env}", f"{key}=-1"), reference)
@@ -142,6 +146,7 @@ def test_every_numeric_and_boolean_knob_refuses_a_bad_value_before_any_work(env)
         pipeline.validate(make_cfg(f"env={env}", "+foo=1"), reference)
 
 
+@pytest.mark.integration
 def test_hydras_own_config_errors_are_one_line_with_status_2():
     for args, line in [
         (["agent.lrr=0.1"], "error: agent.lrr is not a setting; nearest: agent.lr"),

@@ -17,6 +17,8 @@ from omegaconf import OmegaConf
 from daqn import cli
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
 
+pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
+
 TINY_SWEEP = ["-m", "pretrain=none", "train.steps=100", "train.log_every=10", "eval.every=50", "eval.episodes=2",
               "agent.warmup=5", "threads=1", "launch.mem_gb=1"]  # fmt: skip
 

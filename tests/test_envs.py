@@ -123,6 +123,7 @@ def test_embedded_set_defaults_are_the_rps_config():
     assert {k: images[k] for k in imageset.EMBEDDED} == imageset.EMBEDDED
 
 
+@pytest.mark.integration
 def test_tracking_and_analysis_import_without_opencv_gymnasium_or_the_generator():
     code = (
         "import sys, daqn.tracking.runs, daqn.tracking.store, daqn.tracking.sweep, analysis.report, analysis.classifier; "
@@ -323,6 +324,7 @@ def test_any_number_of_test_episodes_plays_a_bounded_number_at_a_time_with_the_s
     assert sorted(made) == [50, 100]  # kept for the next evaluation
 
 
+@pytest.mark.integration
 def test_random_plays_help_is_its_own():
     helped = subprocess.run([sys.executable, "-m", "daqn.commands.random_play", "--help"], cwd=ROOT, capture_output=True,
                             text=True, timeout=CEILING)  # fmt: skip

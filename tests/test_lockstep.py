@@ -151,6 +151,7 @@ def histories_close(mine: dict, theirs: dict, until: float = float("inf")) -> No
         assert [v for v, _ in early] == pytest.approx([w for _, w in early], rel=1e-3, abs=1e-3), key
 
 
+@pytest.mark.integration
 def test_a_sweep_with_seeds_per_process_trains_them_in_one_job_each_seed_its_own_run(store, tmp_path):
     experiment = f"test-lockstep-{uuid.uuid4().hex[:8]}"
     common = ["env=cartpole", "pretrain=none", *TINY, f"tracking.uri={store}"]
@@ -206,6 +207,7 @@ def test_grouping_puts_seeds_of_one_variant_k_to_a_job_and_answers_one_result_pe
         _ = answers[2].return_value
 
 
+@pytest.mark.integration
 def test_a_lockstep_job_killed_mid_run_resumes_every_seed_to_the_histories_of_their_own_runs(store, tmp_path):
     experiment, client = f"test-lockstep-kill-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
     where = [*RESUMABLE, "train.steps=1200", f"tracking.uri={store}"]

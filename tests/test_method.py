@@ -5,6 +5,7 @@ import itertools
 import uuid
 
 import mlflow
+import pytest
 from omegaconf import OmegaConf
 
 from daqn import pipeline
@@ -32,6 +33,7 @@ def test_a_frozen_transfer_is_a_variant_apart_in_a_sweep_of_transfer_modes():
     assert frozen.tags() == {"method": "daqn-all-frozen", "transfer": "all", "frozen": "true"}
 
 
+@pytest.mark.integration
 def test_a_frozen_run_beside_fine_tuned_ones_is_reported_as_its_own_method(store, tmp_path):
     from analysis import report
 

@@ -157,6 +157,7 @@ def test_an_optimizer_option_the_optimizer_lacks_is_refused_naming_its_options()
         optim.check("adam", 0.001, "agent", {"centered": True})
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("game", GAMES)
 def test_tiny_daqn_job_per_game_lands_in_mlflow_with_its_encoders_lineage(store, game):
     result, client = tiny_run(store, "env=minatar", f"env.game={game}", "pretrain=all", "seed=1")
@@ -212,6 +213,7 @@ def test_a_game_whose_reference_does_not_beat_random_is_left_out_of_the_aggregat
     assert "Left out, their reference no better than the random policy: b." in multigame.markdown(found, per_game, aggregate)
 
 
+@pytest.mark.integration
 def test_minatar_sweep_reports_each_game_and_the_table_across_games_on_its_parent(store, tmp_path):
     experiment = f"test-games-{uuid.uuid4().hex[:8]}"
     # episodes of at most 15 steps: the 40 training steps end some, so the training measure has points
@@ -266,6 +268,7 @@ def _train(qnet, target, optimizer, steps: int, seed: int) -> None:
         learner.update(qnet, target, optimizer, memory.sample(32, rng, torch.device("cpu")), 0.99, False, 1.0, None)
 
 
+@pytest.mark.integration
 def test_compile_optimizer_fuses_rmsprops_step_to_rounding_and_its_state_resumes_it_exactly():
     eager, compiled = _minatar_learner(False), _minatar_learner(True)
     for learner_ in (eager, compiled):

@@ -97,6 +97,7 @@ def test_a_bad_objective_value_is_refused_before_any_work_naming_the_valid_ones(
         pipeline.validate(make_cfg("objective=contrastive", "pretrain.objective.positives=future"))
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("objective", ["vae", "contrastive"])
 def test_a_daqn_job_names_and_tags_its_objective_on_both_runs(store, objective):
     experiment = f"test-objective-{objective}"

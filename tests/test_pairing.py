@@ -2,6 +2,7 @@
 
 import uuid
 
+import pytest
 import torch
 
 from daqn import envs, pipeline
@@ -44,6 +45,7 @@ def test_every_method_of_a_seed_starts_from_the_same_q_network():
     assert initial("pretrain=none", "seed=2", "semantics=standard")["head.bias"].any()
 
 
+@pytest.mark.integration
 def test_pretraining_leaves_the_fresh_head_of_a_seed_unchanged(store, monkeypatch):
     """Through the real pipeline: the Q head DQN starts from is the same with and without an auto-encoder."""
     heads = []

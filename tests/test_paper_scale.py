@@ -9,7 +9,7 @@ from daqn import pipeline
 from daqn.commands import random_play
 from tests.conftest import make_cfg
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.integration]
 
 
 def first_and_last(store, result, metric):

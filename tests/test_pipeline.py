@@ -28,6 +28,8 @@ from tests.jobs import (
     tiny_run,
 )
 
+pytestmark = pytest.mark.integration  # whole jobs, in this process or in run.py's
+
 
 @pytest.mark.parametrize("env, pretrain, transfer, method", JOBS)
 def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path, env, pretrain, transfer, method):

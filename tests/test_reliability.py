@@ -24,6 +24,8 @@ from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import history, store_client
 from tests.test_loop import Corridor, agent, make_state, train
 
+pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
+
 QUICK = ["pretrain=none", "train.steps=300", "eval.every=100", "eval.episodes=3", "agent.warmup=20"]
 
 

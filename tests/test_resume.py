@@ -17,6 +17,8 @@ from daqn.tracking.store import Store
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import RESUMABLE, dqn_run, history, store_client
 
+pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
+
 
 def test_a_seed_run_again_with_resume_false_supersedes_the_older_run_and_counts_once(store, tmp_path):
     from analysis import report

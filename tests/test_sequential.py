@@ -107,6 +107,7 @@ def parent_of(client, experiment):
     return runs[0]
 
 
+@pytest.mark.integration
 def test_a_sequential_sweep_stops_at_the_first_look_that_decides_and_its_verdict_says_so(store, tmp_path):
     experiment = f"test-seq-{uuid.uuid4().hex[:8]}"
     out = run_cli(*sweep_args(store, experiment, tmp_path, "study.until=decided", "study.batch=5", "study.max_seeds=10",
@@ -126,6 +127,7 @@ def test_a_sequential_sweep_stops_at_the_first_look_that_decides_and_its_verdict
     assert metrics["first-layer-all/diff_lo"] <= metrics["first-layer-all/diff_vs_dqn"] <= metrics["first-layer-all/diff_hi"]
 
 
+@pytest.mark.integration
 def test_a_finished_study_grows_by_more_seeds_under_the_same_parent_and_refuses_another_protocol(store, tmp_path):
     experiment = f"test-extend-{uuid.uuid4().hex[:8]}"
     first = run_cli(*sweep_args(store, experiment, tmp_path / "a", "arm=dqn", "seed=0,1"))
@@ -184,6 +186,7 @@ def test_a_bad_study_setting_names_itself_and_what_is_valid(overrides, message):
     assert str(refused.value).startswith(message)
 
 
+@pytest.mark.integration
 def test_a_bad_study_setting_is_one_error_line_before_any_job_runs(store, tmp_path):
     experiment = f"test-bad-{uuid.uuid4().hex[:8]}"
     out = run_cli(*sweep_args(store, experiment, tmp_path, "arm=dqn", "study.until=decided", "study.max_seeds=3"))

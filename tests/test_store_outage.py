@@ -16,6 +16,8 @@ from daqn.errors import ConfigError, StoreFault
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
 from tests.jobs import JOB_ON_A_NEW_STORE, RESUMABLE, dqn_run, history, run_cli, store_client, tiny_run
 
+pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
+
 
 class RecordingClient:
     """An MLflow client that records what reaches the store."""

@@ -21,6 +21,8 @@ from tests.jobs import (
     workers_of,
 )
 
+pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
+
 
 def test_multirun_sweep_puts_every_job_under_one_parent_run_and_counts_the_jobs_it_reused(store, tmp_path):
     experiment = f"test-sweep-{uuid.uuid4().hex[:8]}"

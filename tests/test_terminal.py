@@ -3,6 +3,8 @@ import logging
 import subprocess
 import sys
 
+import pytest
+
 from daqn import terminal
 from tests.conftest import ROOT
 
@@ -37,6 +39,7 @@ def test_elsewhere_progress_is_a_log_line_with_rate_and_eta(monkeypatch, caplog)
     assert 1 < len(lines) < 200  # paced by the clock, not one per step
 
 
+@pytest.mark.integration
 def test_every_line_of_a_labelled_job_says_which_job_wrote_it():
     script = (
         "import logging, sys; logging.basicConfig(level=logging.INFO, stream=sys.stdout)\n"

@@ -21,6 +21,8 @@ from daqn.tracking import sweep, ui
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import run_cli, tiny_run
 
+pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
+
 SPACE = "tune.space={agent.lr: {low: 1e-4, high: 1e-2, log: true}, autoencoder.epochs: {low: 1, high: 3}}"
 
 

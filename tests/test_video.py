@@ -112,6 +112,7 @@ def test_a_film_that_cannot_be_written_warns_once_and_the_evaluation_goes_on(tmp
     assert sum("No space left on device" in r.getMessage() for r in caplog.records) == 1
 
 
+@pytest.mark.integration
 def test_a_sweeps_runs_film_their_evaluations_and_its_parent_shows_the_methods_side_by_side(store, tmp_path):
     experiment = f"test-video-{uuid.uuid4().hex[:8]}"
     out = run_cli("-m", "pretrain=none,all", "seed=0", *TINY, "video.record=true", f"tracking.uri={store}",

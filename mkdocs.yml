@@ -1,0 +1,32 @@
+# The documentation site: `make docs` builds it into .cache/site, `make test` builds it with --strict
+# (a broken link, a missing page or anchor fails CI). Plain MkDocs and its readthedocs theme: no
+# plug-ins, so the site needs nothing the test extra does not pin.
+site_name: DAQN
+site_description: Deep Auto-encoder and Q-Network (Kimura, 2018), reproduced and extended
+docs_dir: docs
+site_dir: .cache/site
+theme: readthedocs
+exclude_docs: |
+  hooks.py
+hooks:
+  - docs/hooks.py
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+nav:
+  - Home: index.md
+  - Using DAQN: usage.md
+  - The camera game (RPS): rps.md
+  - Atari Breakout: breakout.md
+  - MinAtar: minatar.md
+  - Pretraining objectives: objectives.md
+  - Sweeps and studies: sweeps.md
+  - Analysis and the verdict: analysis.md
+  - Tracking and reviewing: tracking.md
+  - Reliability: reliability.md
+  - Beyond one machine: scale-out.md
+  - Benchmarks: benchmarks.md
+  - Results: results.md
+  - Developing DAQN: development.md
