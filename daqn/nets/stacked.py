@@ -7,7 +7,7 @@ replicate's numbers stay its own: a replicate's slice of every stacked tensor is
 parameters, no operation mixes slices, and an elementwise optimiser (SGD, Adam, RMSprop) over the
 stacked tensors takes each replicate's own step.
 
-Measured on a 2-core CPU (`python -m benchmarks.speed --only seeds`, README "Benchmarks"): it pays for dense networks
+Measured on a 2-core CPU (`python -m benchmarks.speed --only seeds`, docs/results.md): it pays for dense networks
 (CartPole: 0.39x a single seed's update at K = 16) and barely for MinAtar's (0.83x), while vmap's batched
 convolutions cost more than separate ones for the Breakout and RPS networks.
 """

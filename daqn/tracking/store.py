@@ -172,7 +172,7 @@ def check_reachable(configured: str | None, timeout: float = 5.0) -> None:
     except (urllib.error.URLError, OSError, ValueError) as error:
         reason = getattr(error, "reason", error)
         raise ConfigError(
-            f"tracking.uri={uri} does not answer ({reason}); start the server (see the README) or use tracking=local"
+            f"tracking.uri={uri} does not answer ({reason}); start the server (see docs/scale-out.md) or use tracking=local"
         ) from error
 
 
