@@ -28,13 +28,11 @@ from pathlib import Path
 MEASURES = {"greedy": None, "training": "train/return_last100"}
 
 
+from analysis import command_parser
+
+
 def options() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m analysis.games", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
-    parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs, and the table is logged to it")
-    parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")
+    parser = command_parser("python -m analysis.games", __doc__, "the table")
     parser.add_argument("--metric", default=None, help="the greedy measure's metric (default: the env's headline metric)")
     parser.add_argument(
         "--measure", default="greedy", choices=list(MEASURES),

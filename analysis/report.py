@@ -21,14 +21,11 @@ import time
 from collections import Counter
 from pathlib import Path
 
+from analysis import command_parser
+
 
 def options() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m analysis.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--experiment", action="append", required=True, help="MLflow experiment (repeatable)")
-    parser.add_argument("--parent", default=None, help="a sweep's parent run id: its jobs, and the analysis is logged to it")
-    parser.add_argument("--sweep-id", default=None, help="a sweep's folder (tag sweep_id): the runs it created")
+    parser = command_parser("python -m analysis.report", __doc__, "the analysis")
     parser.add_argument("--protocol", default=None, help="one protocol (tag protocol) of a selection that spans several")
     parser.add_argument("--filter", default=None, help="extra MLflow filter, e.g. \"tags.corpus = 'all'\"")
     parser.add_argument("--metric", default=None, help="default: the env's headline metric (its runs' env.headline_metric)")
