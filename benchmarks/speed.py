@@ -4,7 +4,7 @@
     python -m benchmarks.speed --only levers --repeats 5 --threads 2  # issue 27's table
     python -m benchmarks.speed --only seeds --threads 1   # issue 38: K seeds' updates as one, K = 1, 4, 8, 16
     python -m benchmarks.speed --only lockstep --threads 1   # issue 38: K seeds' whole training loops in one process
-    python -m benchmarks.speed --only sweep [--sweep-seeds 50]      # the 150-job CartPole sweep (long)
+    python -m benchmarks.speed --only sweep [--sweep-seeds 50] [--seeds-per-process 1,10]  # the 150-job CartPole sweep
     python -m benchmarks.speed --only video   # issue 40: what filming adds to a Breakout and a MinAtar run
 
 Every figure is a median over `--repeats` runs, with its range. The sections:
@@ -29,7 +29,8 @@ Every figure is a median over `--repeats` runs, with its range. The sections:
   ae        auto-encoder pretraining throughput (images/s): RPS with its augmentation, Atari
   latency   one RPS decision at 120x120, as `python -m daqn.camera play` makes and times it
   replay    bytes per stored Atari transition (FrameReplay)
-  sweep     wall time of `sweeps=cartpole_paper` with --sweep-seeds seeds per method
+  sweep     wall time of `sweeps=cartpole_paper` with --sweep-seeds seeds per method, once per
+            --seeds-per-process K (issue 38), each with its verdict, which must agree within their intervals
 """
 
 import argparse
@@ -569,26 +570,40 @@ def replay_bytes() -> None:
     print(f"| Atari replay, bytes per transition | {per:,.0f} B | {per * 1e6 / 2**30:.2f} GiB per 1M | |", flush=True)
 
 
-def sweep(seeds: int) -> None:
-    """The sweep's wall time, and where its jobs' time went (each DQN run's `perf/time/<stage>` metrics, summed)."""
+def sweep(seeds: int, groups: list[int]) -> None:
+    """The sweep's wall time at each group size K, where its jobs' time went (each DQN run's `perf/time/<stage>`
+    metrics, summed), and the verdict it reached."""
     import mlflow
 
     from daqn import stopwatch
 
-    with tempfile.TemporaryDirectory() as folder:
-        store = f"sqlite:///{folder}/mlflow.db"
-        command = [sys.executable, str(paths.ROOT / "run.py"), "sweeps=cartpole_paper", "-m", f"seed=range({seeds})",
-                   f"tracking.uri={store}", f"hydra.sweep.dir={folder}/sweep"]  # fmt: skip
-        start = time.perf_counter()
-        subprocess.run(command, check=True, capture_output=True)
-        wall = time.perf_counter() - start
-        client = mlflow.MlflowClient(store)
-        runs = client.search_runs([e.experiment_id for e in client.search_experiments()], "tags.stage = 'dqn'")
-        spent = {name: sum(r.data.metrics.get(f"perf/time/{name}", 0.0) for r in runs) for name in stopwatch.STAGES}
-    print(f"| CartPole paper sweep, {3 * seeds} jobs | {wall / 60:.1f} min | one run | target: 6 min for 150 |", flush=True)
-    total = sum(spent.values())
-    print(f"| its jobs' time, summed over {len(runs)} jobs | {total:.0f} s | "
-          + ", ".join(f"{name} {value / total:.0%}" for name, value in spent.items()) + " | |", flush=True)  # fmt: skip
+    verdicts = {}
+    for k in groups:
+        with tempfile.TemporaryDirectory() as folder:
+            store = f"sqlite:///{folder}/mlflow.db"
+            command = [sys.executable, str(paths.ROOT / "run.py"), "sweeps=cartpole_paper", "-m", f"seed=range({seeds})",
+                       f"launch.seeds_per_process={k}", f"tracking.uri={store}", f"hydra.sweep.dir={folder}/sweep"]  # fmt: skip
+            start = time.perf_counter()
+            done = subprocess.run(command, check=True, capture_output=True, text=True)
+            wall = time.perf_counter() - start
+            client = mlflow.MlflowClient(store)
+            runs = client.search_runs([e.experiment_id for e in client.search_experiments()], "tags.stage = 'dqn'")
+            spent = {name: sum(r.data.metrics.get(f"perf/time/{name}", 0.0) for r in runs) for name in stopwatch.STAGES}
+        verdicts[k] = _verdict_printed(done.stdout)
+        total = sum(spent.values())
+        print(f"| CartPole paper sweep, {3 * seeds} runs, {k} seed(s) per process | {wall / 60:.1f} min | one run | "
+              f"target: 6 min for 150, half of K = 1's with K > 1 |", flush=True)  # fmt: skip
+        print(f"| its runs' time, summed over {len(runs)} runs | {total:.0f} s | "
+              + ", ".join(f"{name} {value / total:.0%}" for name, value in spent.items()) + " | |", flush=True)  # fmt: skip
+    for k, text in verdicts.items():
+        print(f"\nThe verdict with {k} seed(s) per process:\n{text}", flush=True)
+
+
+def _verdict_printed(stdout: str) -> str:
+    """The verdict a sweep printed as it ended: from its heading to the line that says where it is logged."""
+    start = stdout.rfind("Verdict on")
+    end = stdout.find("The table, figures", start)
+    return stdout[start:end].strip() if start >= 0 else "(no verdict printed)"
 
 
 def main() -> None:
@@ -597,6 +612,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--only", default="cartpole,conv,ae,latency,replay", help=f"comma list of: {', '.join(SECTIONS)}")
     parser.add_argument("--sweep-seeds", type=int, default=50)
+    parser.add_argument("--seeds-per-process", default="1", help="sweep: comma list of K, the study timed at each")
     args = parser.parse_args()
     chosen = args.only.split(",")
     unknown = sorted(set(chosen) - set(SECTIONS))
@@ -611,7 +627,7 @@ def main() -> None:
         if section == "replay":
             replay_bytes()
         elif section == "sweep":
-            sweep(args.sweep_seeds)
+            sweep(args.sweep_seeds, [int(k) for k in args.seeds_per_process.split(",")])
         else:
             run[section](args.repeats)
 
