@@ -588,12 +588,13 @@ def sweep(seeds: int, groups: list[int]) -> None:
             wall = time.perf_counter() - start
             client = mlflow.MlflowClient(store)
             runs = client.search_runs([e.experiment_id for e in client.search_experiments()], "tags.stage = 'dqn'")
-            spent = {name: sum(r.data.metrics.get(f"perf/time/{name}", 0.0) for r in runs) for name in stopwatch.STAGES}
+            # a group's runs each record their job's stopwatch (daqn/stopwatch.py counts a process): one in K counts
+            spent = {name: sum(r.data.metrics.get(f"perf/time/{name}", 0.0) for r in runs) / k for name in stopwatch.STAGES}
         verdicts[k] = _verdict_printed(done.stdout)
         total = sum(spent.values())
         print(f"| CartPole paper sweep, {3 * seeds} runs, {k} seed(s) per process | {wall / 60:.1f} min | one run | "
               f"target: 6 min for 150, half of K = 1's with K > 1 |", flush=True)  # fmt: skip
-        print(f"| its runs' time, summed over {len(runs)} runs | {total:.0f} s | "
+        print(f"| its jobs' time, summed over {len(runs) // k} jobs | {total:.0f} s | "
               + ", ".join(f"{name} {value / total:.0%}" for name, value in spent.items()) + " | |", flush=True)  # fmt: skip
     for k, text in verdicts.items():
         print(f"\nThe verdict with {k} seed(s) per process:\n{text}", flush=True)
