@@ -45,7 +45,8 @@ class GreedyEpisodes:
 
     The same start seeds are used at every evaluation, so curves compare policies, not luck.
     With `epsilon` > 0 each action is a uniformly random one with that probability (keras-rl's
-    v0.2.x test policy on Atari), drawn from a generator seeded like the episodes.
+    v0.2.x test policy on Atari), drawn from the episode's own generator, seeded with its start seed,
+    so that one episode played again alone (daqn.video.Episode, a film) takes the same actions.
     With `clipped_reward`, `eval/reward` sums the rewards clipped to [-1, 1], as keras-rl's test()
     summed them after the Atari example's processor (Breakout: bricks broken, the paper's unit),
     and `eval/score` sums the game's own points beside it.
@@ -75,14 +76,14 @@ class GreedyEpisodes:
         obs, _ = envs.reset(seed=seeds)  # type: ignore[arg-type]  # gymnasium takes one seed per env
         returns, clipped = np.zeros(len(seeds)), np.zeros(len(seeds))
         done = np.zeros(len(seeds), dtype=bool)
-        rng = np.random.default_rng(seeds)
+        rngs = [np.random.default_rng(seed) for seed in seeds]
         n_actions = int(envs.single_action_space.n)  # type: ignore[attr-defined]
         forward = dense.forward_of(qnet)
         while not done.all():
             actions = forward(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
-            if self.epsilon > 0:
-                explore = rng.random(len(actions)) < self.epsilon
-                actions = np.where(explore, rng.integers(n_actions, size=len(actions)), actions)
+            if self.epsilon > 0:  # each episode's draws in the order Episode.play makes them
+                actions = np.array([rng.integers(n_actions) if rng.random() < self.epsilon else a
+                                    for rng, a in zip(rngs, actions, strict=True)])  # fmt: skip
             obs, reward, terminated, truncated, _ = envs.step(actions)
             returns += np.where(done, 0.0, reward)
             clipped += np.where(done, 0.0, np.clip(reward, -1.0, 1.0))

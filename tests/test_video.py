@@ -13,6 +13,7 @@ from torch import nn
 
 from daqn import envs, video
 from daqn.errors import ConfigError
+from daqn.evaluate import GreedyEpisodes
 from tests.conftest import TINY, make_cfg
 from tests.jobs import run_cli
 
@@ -56,6 +57,21 @@ def test_a_filmed_episode_is_the_first_episode_the_evaluation_scored():
     assert frames[-1].returned == returns[0]  # the same start seed and policy: the same episode
     assert len(frames) == int(returns[0])  # CartPole: one point per step, one frame per step
     assert all(f.picture.shape == (400, 600, 3) and f.q.shape == (2,) and f.action == int(f.q.argmax()) for f in frames)
+
+
+def test_with_exploration_each_filmed_episode_takes_the_actions_its_evaluation_took():
+    cfg = make_cfg("env=cartpole", "eval.episodes=3", "video.record=true")
+    plugin = envs.plugin(cfg.env)
+    qnet = a_qnet(4, 2)
+    seeds = plugin.evaluator(cfg.eval, cfg.seed).seeds
+    greedy, _ = GreedyEpisodes(plugin.make_vec, seeds)._play(qnet, seeds)
+    exploring, _ = GreedyEpisodes(plugin.make_vec, seeds, epsilon=0.5)._play(qnet, seeds)
+    assert not np.array_equal(exploring, greedy)  # the random actions changed what was scored
+    greedy_film = plugin.film(cfg.eval, cfg.seed, cfg.video)
+    for seed, scored in zip(seeds, exploring, strict=True):
+        film = video.Episode(greedy_film.make, seed, greedy_film.names, cfg.video, epsilon=0.5)
+        assert film.play(qnet)[-1].returned == scored  # the same start seed, policy and draws: the same episode
+        film.close()
 
 
 def test_a_gif_keeps_to_its_byte_cap_by_thinning_its_frames(tmp_path):
