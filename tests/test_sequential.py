@@ -142,6 +142,9 @@ def test_a_finished_study_grows_by_more_seeds_under_the_same_parent_and_refuses_
     assert sorted(int(m.data.tags["seed"]) for m in members) == [0, 1, 2]
     assert after.info.status == "FINISHED" and "- **grown** " in after.data.tags[ui.DESCRIPTION]
     assert after.data.metrics["dqn/seeds"] == 3  # its verdict recomputed over every seed
+    jobs = sweep.jobs_of(client, after.info.run_id)  # the first sweep's jobs and the extension's, seed 1 once
+    assert sorted(m.info.run_id for m in members) == sorted(run_id for _, run_id, _ in jobs)
+    assert [job for job, _, _ in jobs] == [0, 1, 2] and after.data.tags["jobs"] == "3: 2 ran, 1 reused (jobs.csv)"
     task = [a for a in sweep_args(store, experiment, tmp_path / "c", "arm=dqn", "seed=3", "train.steps=60") if a != "-m"]
     composed = OmegaConf.create({"hydra": {"sweeper": {"params": {}}, "overrides": {"task": task}}})
     given = naming.sweep_overrides(composed, swept_only=False)

@@ -97,22 +97,30 @@ JOBS_FILE = "jobs.csv"  # where an ended sweep's parent keeps that list, so its 
 
 
 def jobs_of(client: mlflow.MlflowClient, parent: str) -> list[tuple[int, str, str]]:
-    """(job number, DQN run id, how: ran, resumed or reused) of each job of the sweep whose parent is
-    `parent`: from its `job.<n>` tags while it runs, from its `jobs.csv` once it has ended."""
+    """(job number, DQN run id, how: ran, resumed or reused) of each job of the sweeps under parent run
+    `parent`: those of the sweeps that ended under it (its `jobs.csv`), then the running sweep's (its
+    `job.<n>` tags), numbered on after them. A job of a study grown with more seeds (`study.extend`) thus
+    adds to the list; a run that the running sweep lists again (a rerun, an extension that reuses
+    it) is listed once, as the running sweep has it."""
     tags = client.get_run(parent).data.tags
-    listed = [(int(k.removeprefix(JOB)), *v.partition(" ")[::2]) for k, v in tags.items() if k.startswith(JOB)]
-    if not listed and JOBS_FILE in {a.path for a in client.list_artifacts(parent)}:
+    running = sorted((int(k.removeprefix(JOB)), *v.partition(" ")[::2]) for k, v in tags.items() if k.startswith(JOB))
+    ended: list[tuple[int, str, str]] = []
+    if JOBS_FILE in {a.path for a in client.list_artifacts(parent)}:
         with tempfile.TemporaryDirectory() as folder, open(client.download_artifacts(parent, JOBS_FILE, folder)) as rows:
-            listed = [(int(r["job"]), r["run_id"], r["how"]) for r in csv.DictReader(rows)]
-    return sorted(listed)
+            ended = [(int(r["job"]), r["run_id"], r["how"]) for r in csv.DictReader(rows)]
+    listed_again = {run_id for _, run_id, _ in running}
+    ended = [row for row in ended if row[1] not in listed_again]
+    after = max((job for job, _, _ in ended), default=-1) + 1
+    return ended + [(after + job, run_id, how) for job, run_id, how in running]
 
 
 def fold_jobs(client: mlflow.MlflowClient, parent: str) -> None:
-    """An ending sweep's `job.<n>` tags become its `jobs.csv` and one `jobs` tag that counts them: a
+    """An ending sweep's `job.<n>` tags join its parent's `jobs.csv`, and one `jobs` tag counts them: a
     study of 30 jobs would otherwise stack 30 tags above the verdict on the parent's page."""
-    listed = jobs_of(client, parent)
-    if not listed or not any(k.startswith(JOB) for k in client.get_run(parent).data.tags):
+    tagged = [k for k in client.get_run(parent).data.tags if k.startswith(JOB)]
+    if not tagged:
         return
+    listed = jobs_of(client, parent)
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / JOBS_FILE
         with path.open("w", newline="") as rows:
@@ -123,8 +131,8 @@ def fold_jobs(client: mlflow.MlflowClient, parent: str) -> None:
     counts = collections.Counter(how for _, _, how in listed)
     counted = ", ".join(f"{n} {how}" for how, n in sorted(counts.items()))
     client.set_tag(parent, "jobs", f"{len(listed)}: {counted} ({JOBS_FILE})")
-    for job, _, _ in listed:
-        client.delete_tag(parent, f"{JOB}{job}")
+    for tag in tagged:
+        client.delete_tag(parent, tag)
 
 
 def sweep_key(given: dict[str, str]) -> str:
