@@ -65,7 +65,7 @@ browser-check: setup browser
 # does other work: every wait in them polls for readiness under one ceiling (tests/conftest.py CEILING), never a clock.
 test-loaded: setup
 	@hogs=""; for core in 1 2; do $(BIN)/python -c "while True: pass" & hogs="$$hogs $$!"; done; \
-	trap 'kill $$hogs' EXIT; $(BIN)/python -m pytest -q -m "integration and not browser" $(ARGS)
+	trap 'kill $$hogs' EXIT; $(BIN)/python -m pytest -q -m "integration and not browser and not slow" $(ARGS)
 
 test-slow: setup
 	$(BIN)/python -m pytest -q -m slow $(ARGS)
