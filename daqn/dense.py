@@ -11,6 +11,11 @@ A network is a chain when it is `Preprocess` (vector observations) followed by L
 with ReLU, Sigmoid or no activation: `DenseChain.of` returns None for anything else (convolutions,
 dropout, ...), which keeps autograd.
 
+K replicates of a chain stacked as one (daqn.nets.stacked, a lockstep group's seeds) are a chain too
+(`DenseChain.of_stacked`): weights [K, out, in], inputs [K, B, in], the same steps as batched matrix
+products. vmap and autograd's bookkeeping cost a CartPole group more than its arithmetic; this is each
+replicate's step within rounding (bmm's kernels are not mm's), checked by tests/test_stacked.py.
+
 The trainers reach it through one seam each, and keep one code path whatever the network:
 `forward_of` (acting and evaluation), `reconstruction_step_of` (the auto-encoder) and, for DQN,
 daqn.dqn.learner.updater.
@@ -26,7 +31,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from daqn import optim
-from daqn.nets import AutoEncoder, Preprocess, QNetwork
+from daqn.nets import AutoEncoder, QNetwork
+from daqn.nets.stacked import Stacked
 
 
 @dataclass(frozen=True)
@@ -59,15 +65,17 @@ def _layers(modules: Iterable[nn.Module]) -> list[Layer] | None:
 
 
 class DenseChain:
-    """A network as its dense layers; callable like the network (no graph is recorded)."""
+    """A network as its dense layers; callable like the network (no graph is recorded). Stacked replicates'
+    layers hold [K, ...] tensors; `trainable`: which layers learn (their tensors' own flag where not given)."""
 
-    def __init__(self, preprocess: Preprocess, layers: list[Layer]):
-        self.scale = preprocess.scale
+    def __init__(self, scale: float, layers: list[Layer], trainable: list[bool] | None = None):
+        self.scale = scale
         self.layers = layers
         self.params = [p for layer in layers for p in (layer.weight, layer.bias)]
+        self.trainable = [layer.weight.requires_grad for layer in layers] if trainable is None else trainable
         # Autograd computes no gradient below the lowest trainable parameter (frozen layers copied from an AE).
-        trainable = [i for i, layer in enumerate(layers) if layer.weight.requires_grad]
-        self.lowest = min(trainable, default=len(layers))
+        self.lowest = min((i for i, learns in enumerate(self.trainable) if learns), default=len(layers))
+        self.stacked = bool(layers) and layers[0].weight.dim() == 3
 
     @classmethod
     def of(cls, network: nn.Module) -> "DenseChain | None":
@@ -78,7 +86,37 @@ class DenseChain:
             layers = _layers([network.encoder, network.decoder])
         else:
             return None
-        return cls(network.preprocess, layers) if layers else None
+        return cls(network.preprocess.scale, layers) if layers else None
+
+    @classmethod
+    def of_stacked(cls, stacked: Stacked) -> "DenseChain | None":
+        """The chain of replicates stacked as one, computing with the stacked tensors, or None if their network
+        is not a chain."""
+        chain = cls.of(stacked.base)
+        if chain is None:
+            return None
+        names = {id(p): name for name, p in stacked.base.named_parameters()}
+        params = stacked.params
+        layers = [Layer(params[names[id(layer.weight)]], params[names[id(layer.bias)]], layer.activation)
+                  for layer in chain.layers]  # fmt: skip
+        return cls(chain.scale, layers, [params[names[id(layer.weight)]].requires_grad for layer in chain.layers])
+
+    @torch.no_grad()
+    def select(self, rows: torch.Tensor) -> "DenseChain":
+        """Stacked replicates `rows` alone, as copies: `gradients` sets theirs, `scatter_gradients` hands them back."""
+        layers = [Layer(layer.weight.index_select(0, rows), layer.bias.index_select(0, rows), layer.activation)
+                  for layer in self.layers]  # fmt: skip
+        return DenseChain(self.scale, layers, self.trainable)
+
+    def scatter_gradients(self, rows: torch.Tensor, selected: "DenseChain") -> None:
+        """The gradients of `selected` (this chain's `select(rows)`) as this chain's, zero in the other rows."""
+        for mine, theirs in zip(self.learning_params(), selected.learning_params(), strict=True):
+            mine.grad = torch.zeros_like(mine).index_copy_(0, rows, gradient(theirs))
+
+    def learning_params(self) -> list[torch.Tensor]:
+        """The trainable layers' weights and biases."""
+        learning = [layer for layer, learns in zip(self.layers, self.trainable, strict=True) if learns]
+        return [p for layer in learning for p in (layer.weight, layer.bias)]
 
     def input(self, obs: torch.Tensor) -> torch.Tensor:
         """What `Preprocess` makes of vector observations."""
@@ -90,7 +128,10 @@ class DenseChain:
         Call it, and `gradients`, under no_grad: the parameters require gradients, and no graph is wanted."""
         outputs = [x]
         for layer in self.layers:
-            z = F.linear(outputs[-1], layer.weight, layer.bias)
+            if self.stacked:
+                z = torch.baddbmm(layer.bias.unsqueeze(1), outputs[-1], layer.weight.transpose(1, 2))
+            else:
+                z = F.linear(outputs[-1], layer.weight, layer.bias)
             outputs.append(
                 torch.relu(z) if layer.activation == "relu" else torch.sigmoid(z) if layer.activation == "sigmoid" else z
             )
@@ -108,18 +149,26 @@ class DenseChain:
                 grad = torch.where(out > 0, grad, 0.0)  # threshold_backward's values, without an aten call's dispatch
             elif layer.activation == "sigmoid":
                 grad = torch.ops.aten.sigmoid_backward(grad, out)
-            if layer.weight.requires_grad:
+            if self.trainable[i]:
                 # addmm(bias, x, weight.t())'s backward: weight.t() is column-major, so autograd takes grad.t() @ x.
-                layer.weight.grad = grad.t().mm(outputs[i])
-                layer.bias.grad = grad.sum(0)
+                layer.weight.grad = grad.transpose(-2, -1).matmul(outputs[i])
+                layer.bias.grad = grad.sum(-2)
             if i > self.lowest:
-                grad = grad.mm(layer.weight)
+                grad = grad.matmul(layer.weight)
+
+
+def gradient(param: torch.Tensor) -> torch.Tensor:
+    """A parameter's gradient, which `DenseChain.gradients` has set."""
+    if param.grad is None:
+        raise RuntimeError("DenseChain.gradients has not set this parameter's gradient")
+    return param.grad
 
 
 def huber_gradient(q: torch.Tensor, y: torch.Tensor, delta: float) -> torch.Tensor:
-    """d mean(Huber_delta(q - y)) / dq; delta = inf is 0.5 * x^2. huber_loss_backward's expression
-    (x clipped to +-delta, times 1/N in the tensor's dtype) without an aten call's dispatch."""
-    return torch.clamp(q - y, -delta, delta) * (1.0 / q.numel())
+    """d mean(Huber_delta(q - y)) / dq, the mean over the last axis (a batch, or each stacked replicate's batch);
+    delta = inf is 0.5 * x^2. huber_loss_backward's expression (x clipped to +-delta, times 1/N in the tensor's dtype)
+    without an aten call's dispatch."""
+    return torch.clamp(q - y, -delta, delta) * (1.0 / q.shape[-1])
 
 
 def reconstruction_step(chain: DenseChain, optimizer: torch.optim.Optimizer, x: torch.Tensor) -> float:

@@ -1,5 +1,6 @@
-"""K replicates trained as one (daqn.nets.stacked, learner.update) take each replicate's own step:
-the same as K separate updates of K networks from the same states, within 1e-5."""
+"""K replicates trained as one (daqn.nets.stacked, learner.group_updater) take each replicate's own step:
+the same as K separate updates of K networks from the same states (learner.updater), within 1e-5. Dense
+networks take both written out (daqn.dense), the others autograd's."""
 
 import copy
 
@@ -7,6 +8,7 @@ import pytest
 import torch
 
 from daqn import optim
+from daqn.dense import DenseChain
 from daqn.dqn import learner
 from daqn.dqn.replay import Batch
 from daqn.nets import QNetwork, initialise
@@ -67,7 +69,9 @@ def close(mine: torch.Tensor, theirs: torch.Tensor, tolerance: float, what: str)
 
 
 def assert_same_steps(network: str, optimizer: str, updates: int = 2, double_dqn: bool = False,
-                      grad_clip: float | None = None, freeze_first: bool = False) -> None:  # fmt: skip
+                      grad_clip: float | None = None, freeze_first: bool = False,
+                      rows: list[int] | None = None) -> None:  # fmt: skip
+    """`rows`: only these replicates update (their batches alone); the others keep their weights."""
     nets, shape, actions, dtype = replicates(network, freeze_first)
     name, lr, options = OPTIMIZERS[optimizer]
     separate = [copy.deepcopy(net) for net in nets]
@@ -75,6 +79,8 @@ def assert_same_steps(network: str, optimizer: str, updates: int = 2, double_dqn
     separate_optimizers = [optim.make(name, net.parameters(), lr, "agent", options) for net in separate]
     online, target = Stacked(nets), Stacked(separate_targets).requires_grad_(False)
     stacked_optimizer = optim.make(name, online.trainable(), lr, "agent", options)
+    together_update = learner.group_updater(online, target, stacked_optimizer, 0.99, double_dqn, 1.0, grad_clip)
+    updating = list(range(REPLICATES)) if rows is None else rows
     generator = torch.Generator().manual_seed(7)
     # Adam's step is lr * m / (sqrt(v) + 1e-8): a gradient within rounding of zero may step by up to lr either way,
     # so Adam's weights are held to lr per update, and its gradients to 1e-5 where the states are the same (the first).
@@ -83,16 +89,20 @@ def assert_same_steps(network: str, optimizer: str, updates: int = 2, double_dqn
     for update in range(updates):
         batches = [random_batch(shape, dtype, actions, generator, bootstraps) for _ in nets]
         one_by_one = [
-            learner.update(net, tgt, opt, batch, 0.99, double_dqn, 1.0, grad_clip)
-            for net, tgt, opt, batch in zip(separate, separate_targets, separate_optimizers, batches, strict=True)
+            learner.updater(separate[k], separate_targets[k], separate_optimizers[k], 0.99, double_dqn, 1.0, grad_clip)(
+                batches[k]
+            )
+            for k in updating
         ]
-        together = learner.update(online, target, stacked_optimizer, learner.stack_batches(batches), 0.99,
-                                          double_dqn, 1.0, grad_clip)  # fmt: skip
+        together = together_update(learner.stack_batches([batches[k] for k in updating]), rows)
         for key in ("loss", "mean_q"):
             close(together[key], torch.stack([out[key] for out in one_by_one]), TOLERANCE, key)
         for k, net in enumerate(separate):
             for param, theirs in net.named_parameters():
                 mine = online.params[param]
+                if k not in updating:  # a replicate that did not update keeps its weights
+                    assert torch.equal(mine[k], dict(nets[k].named_parameters())[param].detach()), param
+                    continue
                 if theirs.grad is not None and (update == 0 or name != "adam"):
                     close(mine.grad[k], theirs.grad, TOLERANCE, f"replicate {k}'s gradient of {param}")
                 close(mine[k], theirs, step_tolerance, f"replicate {k}'s {param}")
@@ -108,13 +118,21 @@ def test_one_stacked_update_equals_separate_updates_of_each_replicate(network, o
     assert_same_steps(network, optimizer)
 
 
-def test_double_dqn_and_gradient_clipping_act_on_each_replicate_alone():
+@pytest.mark.parametrize("network", ["cartpole", "minatar"])
+def test_double_dqn_and_gradient_clipping_act_on_each_replicate_alone(network):
     # clipped at a norm small enough to bind: each replicate is scaled by its own norm, not the group's
-    assert_same_steps("minatar", "sgd", double_dqn=True, grad_clip=0.01)
+    assert_same_steps(network, "sgd", double_dqn=True, grad_clip=0.01)
 
 
-def test_a_frozen_layer_stays_frozen_in_every_replicate():
-    assert_same_steps("cartpole", "adam", freeze_first=True)
+@pytest.mark.parametrize("network", ["cartpole", "minatar"])  # written out and autograd's
+def test_a_frozen_layer_stays_frozen_in_every_replicate(network):
+    assert_same_steps(network, "adam", freeze_first=True)
+
+
+@pytest.mark.parametrize("network", ["cartpole", "minatar"])
+def test_the_replicates_that_update_alone_take_their_own_steps_and_the_others_keep_their_weights(network):
+    # a keras-rl episode end of one seed, or seeds resumed at other steps; SGD: a zero gradient moves no weight
+    assert_same_steps(network, "sgd", rows=[0, 2], double_dqn=True, grad_clip=0.01)
 
 
 def test_the_hard_target_copy_reaches_every_replicate():
@@ -125,3 +143,11 @@ def test_the_hard_target_copy_reaches_every_replicate():
     for k, net in enumerate(nets):
         for mine, theirs in zip(target.unstack(k, copy.deepcopy(net)).parameters(), net.parameters(), strict=True):
             assert torch.equal(mine, theirs)
+
+
+def test_stacked_dense_networks_are_one_chain_and_others_are_not():
+    # so the cases above check the written-out step for CartPole and autograd's for the image networks
+    assert DenseChain.of_stacked(Stacked(replicates("cartpole")[0])) is not None
+    assert DenseChain.of_stacked(Stacked(replicates("minatar")[0])) is None
+    frozen = DenseChain.of_stacked(Stacked(replicates("cartpole", freeze_first=True)[0]))
+    assert frozen is not None and frozen.trainable[0] is False and all(frozen.trainable[1:])

@@ -15,7 +15,7 @@ from typing import Protocol
 import torch
 from torch import nn
 
-from daqn.dense import DenseChain, huber_gradient
+from daqn.dense import DenseChain, gradient, huber_gradient
 from daqn.dqn.replay import Batch
 from daqn.nets import evaluating
 from daqn.nets.stacked import Stacked
@@ -110,21 +110,75 @@ def updater(
         return lambda batch: update(online, target, optimizer, batch, gamma, double_dqn, delta_clip, grad_clip, forward)
     chain, delta = online_chain, float(delta_clip)
 
-    @torch.no_grad()
     def dense_update(batch: Batch) -> dict[str, torch.Tensor]:
-        y = td_target(batch, chain, target_chain, gamma, double_dqn)
-        outputs = chain.forward(chain.input(batch.obs))
-        index = batch.action.unsqueeze(1)
-        q = outputs[-1].gather(1, index).squeeze(1)
-        loss = nn.functional.huber_loss(q, y, delta=delta)
-        grad_q = huber_gradient(q, y, delta).unsqueeze(1)
-        chain.gradients(outputs, torch.zeros_like(outputs[-1]).scatter_add_(1, index, grad_q))  # gather's backward first
-        if grad_clip is not None:
-            nn.utils.clip_grad_norm_(chain.params, grad_clip)
+        losses = dense_gradients(chain, target_chain, batch, gamma, double_dqn, delta, grad_clip)
         optimizer.step()
-        return {"loss": loss, "mean_q": q.mean()}
+        return losses
 
     return dense_update
+
+
+GroupUpdate = Callable[[Batch, Sequence[int] | None], dict[str, torch.Tensor]]
+
+
+def group_updater(
+    online: Stacked,
+    target: Stacked,
+    optimizer: Stepper,
+    gamma: float,
+    double_dqn: bool,
+    delta_clip: float,
+    grad_clip: float | None,
+    forward: Forward = contextlib.nullcontext,
+) -> GroupUpdate:
+    """`updater` for replicates stacked as one (a lockstep group, daqn.dqn.lockstep): called with their batches
+    [K, B, ...] and the rows that update (None: all K; else only theirs, at their cost, gradients reaching their
+    rows alone). Dense chains take their steps written out (daqn.dense), as one seed's do; other networks autograd's."""
+    online_chain, target_chain = DenseChain.of_stacked(online), DenseChain.of_stacked(target)
+    if online_chain is None or target_chain is None:
+
+        def autograd_update(batch: Batch, rows: Sequence[int] | None) -> dict[str, torch.Tensor]:
+            chosen = (online, target) if rows is None else (online.select(rows), target.select(rows))
+            return update(*chosen, optimizer, batch, gamma, double_dqn, delta_clip, grad_clip, forward)
+
+        return autograd_update
+    chain, targets, delta = online_chain, target_chain, float(delta_clip)
+
+    def dense_update(batch: Batch, rows: Sequence[int] | None) -> dict[str, torch.Tensor]:
+        if rows is None:
+            losses = dense_gradients(chain, targets, batch, gamma, double_dqn, delta, grad_clip)
+        else:
+            index = torch.tensor(list(rows))
+            chosen = chain.select(index)
+            losses = dense_gradients(chosen, targets.select(index), batch, gamma, double_dqn, delta, grad_clip)
+            chain.scatter_gradients(index, chosen)
+        optimizer.step()
+        return losses
+
+    return dense_update
+
+
+@torch.no_grad()
+def dense_gradients(chain: DenseChain, target: DenseChain, batch: Batch, gamma: float, double_dqn: bool, delta: float,
+                    grad_clip: float | None) -> dict[str, torch.Tensor]:  # fmt: skip
+    """`update`'s gradients, set on a dense chain's parameters, written out (daqn.dense): one network's with
+    autograd's kernels, or stacked replicates' (each its own mean over its batch, its own clipping norm)."""
+    y = td_target(batch, chain, target, gamma, double_dqn)
+    outputs = chain.forward(chain.input(batch.obs))
+    index = batch.action.unsqueeze(-1)
+    q = outputs[-1].gather(-1, index).squeeze(-1)
+    if chain.stacked:
+        loss = nn.functional.huber_loss(q, y, delta=delta, reduction="none").mean(dim=-1)
+    else:
+        loss = nn.functional.huber_loss(q, y, delta=delta)
+    grad_q = huber_gradient(q, y, delta).unsqueeze(-1)
+    chain.gradients(outputs, torch.zeros_like(outputs[-1]).scatter_add_(-1, index, grad_q))  # gather's backward first
+    if grad_clip is not None:
+        if chain.stacked:
+            clip_each([gradient(p) for p in chain.learning_params()], grad_clip)
+        else:
+            nn.utils.clip_grad_norm_(chain.params, grad_clip)
+    return {"loss": loss, "mean_q": q.mean(dim=-1)}
 
 
 def stack_batches(batches: Sequence[Batch]) -> Batch:

@@ -3,7 +3,8 @@
 Each seed stays a replicate: its own env and episode seeds, its own exploration draws and replay sampled with its
 own generator, its own initial network, evaluations, checkpoints and MLflow run. Only the arithmetic is shared: the
 K Q-networks' weights are slices of stacked tensors (daqn.nets.stacked), the seeds whose gradient step is due take it
-as one vmapped forward and backward and one optimiser step over all of them, and a seed whose step is not due (a
+as one batched forward and backward (dense networks' written out as batched matrix products, daqn.dense; others
+vmapped) and one optimiser step over all of them, and a seed whose step is not due (a
 keras-rl episode end of another seed, a seed resumed at another step, one that failed) keeps its weights and its
 optimiser's state, step count included.
 
@@ -25,6 +26,7 @@ from omegaconf import DictConfig, ListConfig
 from torch import nn
 
 from daqn import optim
+from daqn.dense import DenseChain
 from daqn.dqn import learner as dqn_update
 from daqn.dqn.loop import Due, Pending, Replicate, Schedule, TrainState
 from daqn.errors import ConfigError
@@ -73,15 +75,16 @@ class GroupLearner:
         self.device = next(states[0].qnet.parameters()).device
         self.due = Due(agent)
         self.batch_size, self.tau = int(agent.batch_size), float(agent.target_update)
-        self.gamma, self.double_dqn, self.delta_clip = float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip)
-        self.grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
-        self.forward = forward
         every = [p for network in networks for p in network.parameters()]
         optimizer = optim.make(agent.optimizer, every, agent.lr, "agent", agent.get("optimizer_options"), compile_optimizer)
         for state in states:  # each seed's optimiser holds the same per-parameter state the group's steps
             for param in state.optimizer.param_groups[0]["params"]:
                 optimizer.state[param] = state.optimizer.state[param]
         self.step = GroupStep(self.online, networks, optimizer)
+        grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
+        self.update = dqn_update.group_updater(self.online, self.target, self.step, float(agent.gamma),
+                                               bool(agent.double_dqn), float(agent.delta_clip), grad_clip, forward)  # fmt: skip
+        self.chain = DenseChain.of_stacked(self.online)  # acting: a dense group's Q-values with no vmap
         self.pending = [Pending(state) for state in states]
         self.own_params = [(list(t.parameters()), list(q.parameters())) for t, q in zip(targets, networks, strict=True)]
         self.stacked_params = (list(self.target.params.values()), list(self.online.params.values()))
@@ -97,8 +100,12 @@ class GroupLearner:
         """The seeds' Q-values of their observations, one batched forward pass, in eval mode: [seeds, actions]."""
         if not seeds:
             return np.empty((0, 0))
-        online = self.online if len(seeds) == len(self.states) else self.online.select(seeds)
+        every = len(seeds) == len(self.states)
         obs = torch.as_tensor(np.stack(observations), device=self.device).unsqueeze(1)
+        if self.chain is not None:  # a chain has no mode to switch
+            chain = self.chain if every else self.chain.select(torch.tensor(list(seeds)))
+            return chain(obs)[:, 0].cpu().numpy()
+        online = self.online if every else self.online.select(seeds)
         with evaluating(online):
             return online(obs)[:, 0].cpu().numpy()
 
@@ -126,10 +133,8 @@ class GroupLearner:
         states, rows = self.states, [k for k, _ in updating]
         batch = dqn_update.stack_batches([states[k].replay.sample(self.batch_size, states[k].rng, self.device) for k in rows])
         every = len(rows) == len(states)
-        online, target = (self.online, self.target) if every else (self.online.select(rows), self.target.select(rows))
         self.step.updating = frozenset(rows)
-        losses = dqn_update.update(online, target, self.step, batch, self.gamma, self.double_dqn, self.delta_clip,
-                                   self.grad_clip, self.forward)  # fmt: skip
+        losses = self.update(batch, None if every else rows)
         for row, (k, step) in enumerate(updating):
             states[k].updates += 1
             self.pending[k].add(step, states[k].updates, losses, row)
