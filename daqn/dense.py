@@ -171,13 +171,24 @@ def huber_gradient(q: torch.Tensor, y: torch.Tensor, delta: float) -> torch.Tens
     return torch.clamp(q - y, -delta, delta) * (1.0 / q.shape[-1])
 
 
-def reconstruction_step(chain: DenseChain, optimizer: torch.optim.Optimizer, x: torch.Tensor) -> float:
-    """One auto-encoder step on the MSE of reconstructing `x` (already preprocessed); the loss's value.
-    mse_loss_backward's expression: (prediction - x) times 2/N in the tensor's dtype."""
-    with torch.no_grad():
-        outputs = chain.forward(x)
+@torch.no_grad()
+def reconstruction_gradients(chain: DenseChain, x: torch.Tensor) -> torch.Tensor:
+    """The MSE of reconstructing `x` (already preprocessed; stacked replicates': each its own over its batch,
+    [K]), its gradients set on the chain's parameters. mse_loss_backward's expression: (prediction - x)
+    times 2/N in the tensor's dtype."""
+    outputs = chain.forward(x)
+    if chain.stacked:
+        loss = F.mse_loss(outputs[-1], x, reduction="none").flatten(1).mean(dim=1)
+        chain.gradients(outputs, (outputs[-1] - x) * (2.0 / x[0].numel()))
+    else:
         loss = F.mse_loss(outputs[-1], x)
         chain.gradients(outputs, (outputs[-1] - x) * (2.0 / x.numel()))
+    return loss
+
+
+def reconstruction_step(chain: DenseChain, optimizer: torch.optim.Optimizer, x: torch.Tensor) -> float:
+    """One auto-encoder step on the MSE of reconstructing `x` (already preprocessed); the loss's value."""
+    loss = reconstruction_gradients(chain, x)
     optimizer.step()
     return loss.item()
 

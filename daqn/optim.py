@@ -43,7 +43,7 @@ def check(name: str, lr: object, where: str, options: Mapping | None = None) -> 
 
 def make(
     name: str,
-    params: Iterable[torch.nn.Parameter],
+    params: Iterable[torch.Tensor],
     lr: float,
     where: str = "optimizer",
     options: Mapping | None = None,

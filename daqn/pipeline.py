@@ -17,6 +17,7 @@ import contextlib
 import dataclasses
 import logging
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import gymnasium as gym
@@ -199,14 +200,36 @@ def build(job: Job) -> tuple[gym.Env, QNetwork, Transfer]:
     return game, qnet, transfer
 
 
-def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, str], datasets.Record]:
+def pretrain(job: Job, qnet: QNetwork, transfer: Transfer, trained_here: frozenset[str] = frozenset()
+             ) -> tuple[dict[str, str], datasets.Record]:  # fmt: skip
     """Fit (or reuse) the auto-encoder, copy its encoder into `qnet`; return lineage tags for the
-    DQN run and the corpus's data set record.
+    DQN run and the corpus's data set record. `trained_here`: pretraining runs this job trained before
+    (a lockstep group's, _pretrain_together), taken from the store but not reused from another job.
 
     An auto-encoder with exactly the same corpus, network, settings and seed is found through
     MLflow (tag `ae_key`) and reused, so sweeps on one tracking server train each one once; a job
     that needs one another job is training waits for it (daqn.tracking.claim).
     """
+    key, corpus_data, reused, run = _claim_pretraining(job, qnet.obs_shape)
+    if reused:
+        weights = job.store.download(reused, "autoencoder.pt", job.out)
+        ae = pretraining.load(job.objective, job.cfg.env.network, qnet.obs_shape, weights, job.device)
+        log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
+    else:
+        assert run is not None
+        ae, corpus_data = _pretrain(job, run, corpus_data)
+    copied = transfer.copy(ae.encoder, qnet.encoder)
+    lineage = {
+        "pretrain_run_id": reused or run.id,  # type: ignore[union-attr]
+        "pretrain_reused": str(bool(reused) and reused not in trained_here).lower(),
+        "transferred_layers": ",".join(copied),
+    }
+    return lineage, dataclasses.replace(corpus_data, context="pretraining")
+
+
+def _claim_pretraining(job: Job, obs_shape: tuple) -> tuple[str, datasets.Record, str | None, runs.Run | None]:
+    """The auto-encoder's key and corpus record, and either a finished run of it to reuse (its id) or a new
+    pretraining run this job owns (claimed, so that other jobs wait for it: autoencoder.reuse)."""
     cfg, corpus = job.cfg, job.corpus
     fingerprint = corpus.fingerprint(job.plugin)
     key = pretraining.cache_key(cfg, fingerprint)
@@ -217,7 +240,7 @@ def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, st
     def start() -> runs.Run:
         tags = {"ae_key": key, "objective": job.objective.name} | claim.claimant()
         run = record.start(cfg, job.store, job.context, "autoencoder", f"{_pretraining_name(job)}-seed{cfg.seed}", tags, job.out)
-        shows = job.objective.shows() if len(qnet.obs_shape) == 3 else None  # vector observations get no picture
+        shows = job.objective.shows() if len(obs_shape) == 3 else None  # vector observations get no picture
         record.describe(
             run, job.context, record.pretraining_notes(run, cfg, job.objective.name, job.corpus.name, key, corpus_data, shows)
         )
@@ -226,22 +249,8 @@ def pretrain(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[dict[str, st
     if cfg.autoencoder.reuse:
         wanted = {"stage": "autoencoder", "ae_key": key}
         reused, run = claim.finished_or_claimed(job.store, wanted, start, cfg.autoencoder.wait_minutes, "auto-encoder")
-    else:
-        reused, run = None, start()
-    if reused:
-        weights = job.store.download(reused, "autoencoder.pt", job.out)
-        ae = pretraining.load(job.objective, cfg.env.network, qnet.obs_shape, weights, job.device)
-        log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
-    else:
-        assert run is not None
-        ae, corpus_data = _pretrain(job, run, corpus_data)
-    copied = transfer.copy(ae.encoder, qnet.encoder)
-    lineage = {
-        "pretrain_run_id": reused or run.id,  # type: ignore[union-attr]
-        "pretrain_reused": str(bool(reused)).lower(),
-        "transferred_layers": ",".join(copied),
-    }
-    return lineage, dataclasses.replace(corpus_data, context="pretraining")
+        return key, corpus_data, reused, run
+    return key, corpus_data, None, start()
 
 
 def _pretraining_name(job: Job) -> str:
@@ -253,34 +262,93 @@ def _pretrain(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[En
     """Pretrain in its own MLflow run: its corpus, params, loss curves, weights and a picture of what it learnt."""
     cfg = job.cfg
     with run, claim.Heartbeat(run.client, run.id):
-        with stopwatch.stage("data"):
-            observations = job.corpus.observations(job.plugin, cfg.seed)
-        profile = {"samples": len(observations), "shape": list(observations.shape[1:])}
-        corpus_data = dataclasses.replace(corpus_data, profile=profile)
-        run.log_inputs([corpus_data])
-        run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
+        observations, corpus_data = _pretraining_inputs(job, run, corpus_data)
         with stopwatch.stage("auto-encoder"):
             ae = pretraining.fit(
                 job.objective, cfg.env.network, observations, cfg.autoencoder, cfg.seed, job.device, run.log_metrics,
                 cfg.semantics.init, job.corpus.stride(job.plugin), cfg.precision,
             )  # fmt: skip
-        torchfile.save(ae.state_dict(), job.out / "autoencoder.pt", "auto-encoder")
-        run.log_artifact(job.out / "autoencoder.pt")
-        shown = job.plugin.reconstruction_inputs(observations)
-        if shown is not None:
-            grid = pretraining.picture(job.objective, ae, shown, observations[:POOL], job.device)
-            run.log_artifact(save_png(grid, job.out / f"{job.objective.shows()}.png"))
+        _publish_pretrained(job, run, ae, observations)
     return ae, corpus_data
 
 
-def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer) -> tuple[runs.Run, list[datasets.Record]]:
+def _pretraining_inputs(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[np.ndarray, datasets.Record]:
+    """The corpus collected for this seed, logged with the pretraining run's params; its record, profiled."""
+    cfg = job.cfg
+    with stopwatch.stage("data"):
+        observations = job.corpus.observations(job.plugin, cfg.seed)
+    profile = {"samples": len(observations), "shape": list(observations.shape[1:])}
+    corpus_data = dataclasses.replace(corpus_data, profile=profile)
+    run.log_inputs([corpus_data])
+    run.log_params(runs.flatten(OmegaConf.masked_copy(cfg, ["env", "pretrain", "autoencoder", "seed"])))
+    return observations, corpus_data
+
+
+def _publish_pretrained(job: Job, run: runs.Run, ae: EncoderModel, observations: np.ndarray) -> None:
+    """The pretrained weights and the picture of what they learnt, in the pretraining run."""
+    torchfile.save(ae.state_dict(), job.out / "autoencoder.pt", "auto-encoder")
+    run.log_artifact(job.out / "autoencoder.pt")
+    shown = job.plugin.reconstruction_inputs(observations)
+    if shown is not None:
+        grid = pretraining.picture(job.objective, ae, shown, observations[:POOL], job.device)
+        run.log_artifact(save_png(grid, job.out / f"{job.objective.shows()}.png"))
+
+
+def _pretrain_together(cfg: DictConfig, out: Path, seeds: Sequence[int]) -> frozenset[str]:
+    """A lockstep group's new auto-encoders trained as one (pretraining.fit_together), each in its own pretraining
+    run as its seed's own job would train it; each seed's job then takes its own from the store (`autoencoder.reuse`).
+    Only where the model `fits_together` and for seeds with no DQN run yet (one to reuse or resume needs none); the
+    others, and all of them should the joint fit fail, pretrain seed by seed. The ids of the runs trained here."""
+    first = plan(seed_config(cfg, seeds[0]), _seed_folder(out, seeds[0]))
+    game = first.plugin.make()
+    shape = game.observation_space.shape
+    game.close()
+    assert shape is not None
+    if not (first.method.pretrains and cfg.autoencoder.reuse and
+            pretraining.fits_together(first.objective, cfg.env.network, shape, cfg.autoencoder, cfg.precision)):  # fmt: skip
+        return frozenset()
+    claimed: list[tuple[Job, runs.Run, datasets.Record]] = []
+    for seed in seeds:
+        with provenance.replicate(seed):
+            job = plan(seed_config(cfg, seed), _seed_folder(out, seed))
+            if resume.previous_run(job.store, cfg.resume, job.key) is None:
+                _, corpus_data, _, run = _claim_pretraining(job, shape)
+                if run is not None:  # else a finished one to reuse
+                    claimed.append((job, run, corpus_data))
+    if not claimed:
+        return frozenset()
+    together = [job.cfg.seed for job, _, _ in claimed]
+    try:
+        with contextlib.ExitStack() as every:
+            for _, run, _ in claimed:
+                every.enter_context(run)
+                every.enter_context(claim.Heartbeat(run.client, run.id))
+            corpora = []
+            for job, run, corpus_data in claimed:
+                with provenance.replicate(job.cfg.seed):
+                    corpora.append(_pretraining_inputs(job, run, corpus_data)[0])
+            print(f"pretraining seeds {', '.join(map(str, together))} together", flush=True)
+            with stopwatch.stage("auto-encoder"):
+                models = pretraining.fit_together(first.objective, cfg.env.network, corpora, cfg.autoencoder, together,
+                                                  first.device, [run.log_metrics for _, run, _ in claimed],
+                                                  cfg.semantics.init)  # fmt: skip
+            for (job, run, _), ae, observations in zip(claimed, models, corpora, strict=True):
+                _publish_pretrained(job, run, ae, observations)
+    except Exception as error:  # their runs ended FAILED; a seed that fails alone too says why in its own job
+        log.warning("pretraining seeds %s together failed (%s); each pretrains alone", together, error)
+        return frozenset()
+    return frozenset(run.id for _, run, _ in claimed)
+
+
+def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer, trained_here: frozenset[str] = frozenset()
+                 ) -> tuple[runs.Run, list[datasets.Record]]:  # fmt: skip
     """Pretrain (when the method does), then the DQN run with its lineage, identity and description;
     the data sets it reads."""
     cfg = job.cfg
     data = job.plugin.data_sets()
     lineage: dict[str, str] = {}
     if job.method.pretrains:
-        lineage, corpus_data = pretrain(job, qnet, transfer)
+        lineage, corpus_data = pretrain(job, qnet, transfer, trained_here)
         data.append(corpus_data)
     tags = lineage | {
         "objective": job.objective.name if job.method.pretrains else "none",
@@ -442,7 +510,7 @@ class Opened:
     data: list[datasets.Record]  # a new run's data sets, recorded once training starts
 
 
-def _open(cfg: DictConfig, out: Path) -> Opened | dict:
+def _open(cfg: DictConfig, out: Path, trained_here: frozenset[str] = frozenset()) -> Opened | dict:
     """A job's run, with this process its one writer: a run another process works on is waited for
     (resume.previous_run); a stopped or dead one is taken over before it is continued; of two new runs
     of one config started at once, the younger gives way to the older. A run already finished is the
@@ -453,7 +521,7 @@ def _open(cfg: DictConfig, out: Path) -> Opened | dict:
         sweep.enroll(job.store, job.context, previous.info.run_id, "reused", job.names.variant)
         return resume.already_finished(cfg, previous, job.method.name)
     if previous is not None and not claim.take_over(job.store, previous.info.run_id):
-        return _open(cfg, out)  # another job took it over first: wait for that one
+        return _open(cfg, out, trained_here)  # another job took it over first: wait for that one
     resumed = resume.checkpoint_of(previous, job.store, cfg, job.data, out) if previous is not None else None
     if previous is not None and resumed is None:
         resume.close_orphan(job.store, previous)
@@ -461,11 +529,11 @@ def _open(cfg: DictConfig, out: Path) -> Opened | dict:
     game, qnet, transfer = build(job)
     data: list[datasets.Record] = []
     if resumed is None:
-        run, data = open_new_run(job, qnet, transfer)
+        run, data = open_new_run(job, qnet, transfer, trained_here)
         older = claim.first_claim(job.store, resume.run_tags(job.key), run.id) if cfg.resume else None
         if older is not None:
             _give_way(run, older)
-            return _open(cfg, out)
+            return _open(cfg, out, trained_here)
     else:
         assert previous is not None
         run = reopen_run(job, previous.info.run_id, qnet, transfer)
@@ -526,9 +594,10 @@ def _group_stages(cfg: DictConfig, out: Path) -> list[dict]:
         return one_by_one
     results: dict[int, dict] = {}
     opened: dict[int, Opened] = {}
+    trained_here = _pretrain_together(cfg, out, seeds)
     for seed in seeds:
         with provenance.replicate(seed):
-            got = _open(seed_config(cfg, seed), _seed_folder(out, seed))
+            got = _open(seed_config(cfg, seed), _seed_folder(out, seed), trained_here)
         if isinstance(got, dict):
             results[seed] = got
         else:

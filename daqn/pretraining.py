@@ -6,7 +6,7 @@ import functools
 import hashlib
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import cv2
@@ -15,9 +15,11 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from daqn import optim, paths, precision, torchfile
+from daqn import dense, optim, paths, precision, torchfile
 from daqn.data.augment import augment
+from daqn.dense import DenseChain
 from daqn.nets import EncoderModel, initialise
+from daqn.nets.stacked import Stacked
 from daqn.objectives import Objective
 from daqn.terminal import Progress
 
@@ -47,8 +49,7 @@ def fit(
     sees it. `init` is `semantics.init` (nets.initialise); `arithmetic` is `precision` (daqn.precision).
     """
     with torch.random.fork_rng(devices=[]):  # leave the caller's RNG stream untouched
-        torch.manual_seed(seed)
-        model = precision.prepare(initialise(objective.build(network, corpus.shape[1:]), init).to(device), arithmetic)
+        model = initial_model(objective, network, corpus.shape[1:], seed, init, device, arithmetic)
         optimizer = optim.make(ae_cfg.optimizer, model.parameters(), ae_cfg.lr, where="autoencoder")
         data = torch.from_numpy(corpus)
         step = objective.step(model, optimizer, data, stride, precision.forward(arithmetic, device))
@@ -73,6 +74,71 @@ def fit(
                 log.info("%s epoch %d/%d: %s", objective.name, epoch, ae_cfg.epochs,
                          "  ".join(f"{k} {v:.5g}" for k, v in means.items()))  # fmt: skip
     return model
+
+
+def initial_model(objective: Objective, network: DictConfig, obs_shape: tuple, seed: int, init: str,
+                  device: torch.device, arithmetic: str = "fp32") -> EncoderModel:  # fmt: skip
+    """Seed `seed`'s model before pretraining (it draws from torch's global generator: fork it around the call)."""
+    torch.manual_seed(seed)
+    return precision.prepare(initialise(objective.build(network, obs_shape), init).to(device), arithmetic)
+
+
+def fits_together(objective: Objective, network: DictConfig, obs_shape: tuple, ae_cfg: DictConfig, arithmetic: str) -> bool:
+    """Whether a lockstep group's seeds can pretrain as one (`fit_together`): the paper's auto-encoder on a dense
+    chain (CartPole's), in fp32, without augmentation. Other models train seed by seed (`fit`)."""
+    if not objective.is_default or ae_cfg.augment or arithmetic != "fp32":
+        return False
+    return DenseChain.of(objective.build(network, obs_shape)) is not None
+
+
+def fit_together(
+    objective: Objective,
+    network: DictConfig,
+    corpora: Sequence[np.ndarray],
+    ae_cfg: DictConfig,
+    seeds: Sequence[int],
+    device: torch.device,
+    log_metrics: Sequence[Callable[[dict, int], None]],
+    init: str = "keras",
+) -> list[EncoderModel]:
+    """`fit` for K seeds at once (where `fits_together`), one model each, as `fit` would train it within rounding:
+    its own initial weights, corpus and batch order (its seed's generator), its own loss logged to its own
+    `log_metrics`. The K auto-encoders are stacked (daqn.nets.stacked) and take the written-out dense step
+    (daqn.dense) as one batched computation, one optimiser step over the stacked tensors (elementwise: each
+    replicate's own). The corpora must be of one size, so that every seed's epoch has the same batches."""
+    sizes = {len(corpus) for corpus in corpora}
+    if len(sizes) != 1:
+        raise ValueError(f"the seeds' corpora differ in size ({sorted(sizes)}): they cannot pretrain together")
+    with torch.random.fork_rng(devices=[]):
+        models = [initial_model(objective, network, corpora[0].shape[1:], seed, init, device) for seed in seeds]
+    stacked = Stacked(models)
+    chain = DenseChain.of_stacked(stacked)
+    assert chain is not None, "fits_together says which models can"
+    optimizer = optim.make(ae_cfg.optimizer, stacked.trainable(), ae_cfg.lr, where="autoencoder")
+    data = [torch.from_numpy(corpus) for corpus in corpora]
+    orders = [torch.Generator().manual_seed(seed) for seed in seeds]
+    (samples,) = sizes
+    batches = math.ceil(samples / ae_cfg.batch_size)
+    with Progress(ae_cfg.epochs * batches, f"pretraining {len(seeds)} seeds together", "batches") as progress:
+        for epoch in range(1, ae_cfg.epochs + 1):
+            losses: list[torch.Tensor] = []
+            epoch_orders = [torch.randperm(samples, generator=order).split(ae_cfg.batch_size) for order in orders]
+            for indices in zip(*epoch_orders, strict=True):
+                x = chain.input(torch.stack([own[idx] for own, idx in zip(data, indices, strict=True)]).to(device))
+                losses.append(dense.reconstruction_gradients(chain, x))
+                optimizer.step()
+                progress.advance()
+            means = torch.stack(losses).double().mean(dim=0).tolist()
+            for seed, mean in zip(seeds, means, strict=True):
+                if not math.isfinite(mean):
+                    raise FloatingPointError(f"seed {seed}: ae/loss is {mean} at epoch {epoch}; lower autoencoder.lr")
+            for log_to, mean in zip(log_metrics, means, strict=True):
+                log_to({"ae/loss": mean}, epoch)
+            log.info("%s epoch %d/%d, seeds %s: loss %s", objective.name, epoch, ae_cfg.epochs,
+                     ", ".join(map(str, seeds)), " ".join(f"{m:.5g}" for m in means))  # fmt: skip
+    for k, model in enumerate(models):
+        stacked.unstack(k, model)
+    return models
 
 
 @torch.no_grad()

@@ -234,3 +234,49 @@ def test_a_lockstep_job_killed_mid_run_resumes_every_seed_to_the_histories_of_th
         seed = int(run.data.params["seed"])
         single = pipeline.run_job(make_cfg(*where, f"tracking.experiment={experiment}-alone", f"seed={seed}"))
         histories_close(history(client, run.info.run_id), history(client, single["run_id"]), until=500)
+
+
+@pytest.mark.integration
+def test_a_groups_auto_encoders_train_together_each_in_its_own_run_and_its_seed_takes_its_own(store, capsys):
+    experiment, client = f"test-lockstep-ae-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
+    common = ["env=cartpole", "pretrain=all", *TINY, f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    results = pipeline.run_job(make_cfg(*common, "seed=0", "launch.group=[0,1]"))
+    assert "pretraining seeds 0, 1 together" in capsys.readouterr().out
+    found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    aes = {r.data.params["seed"]: r for r in found if r.data.tags.get("stage") == "autoencoder"}
+    assert sorted(aes) == ["0", "1"] and all(r.info.status == "FINISHED" for r in aes.values())
+    for seed, result in enumerate(results):
+        dqn = client.get_run(result["run_id"])
+        ae = aes[str(seed)]
+        assert dqn.data.tags["pretrain_run_id"] == ae.info.run_id  # its own seed's auto-encoder
+        assert dqn.data.tags["pretrain_reused"] == "false"  # trained by this job, not another's
+        assert [m.step for m in client.get_metric_history(ae.info.run_id, "ae/loss")] == [1, 2]  # each epoch logged
+        assert "autoencoder.pt" in [a.path for a in client.list_artifacts(ae.info.run_id)]
+    # the weights each DQN run started from are its own seed's, as a single-seed job pretrains them
+    alone = pipeline.run_job(make_cfg(*common, "seed=1", f"tracking.experiment={experiment}-alone"))
+    ae_alone = client.get_run(client.get_run(alone["run_id"]).data.tags["pretrain_run_id"])
+    assert ae_alone.info.run_id != aes["1"].info.run_id  # trained anew in its own experiment,
+    assert ae_alone.data.tags["ae_key"] == aes["1"].data.tags["ae_key"]  # under the same identity
+    mine = [m.value for m in client.get_metric_history(aes["1"].info.run_id, "ae/loss")]
+    theirs = [m.value for m in client.get_metric_history(ae_alone.info.run_id, "ae/loss")]
+    assert mine == pytest.approx(theirs, rel=1e-4)
+
+
+@pytest.mark.integration
+def test_a_joint_pretraining_that_fails_leaves_each_seed_to_pretrain_alone(store, monkeypatch, caplog):
+    experiment, client = f"test-lockstep-ae-fails-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
+
+    def fails(*args, **kwargs):
+        raise FloatingPointError("ae/loss is nan")
+
+    monkeypatch.setattr(pipeline.pretraining, "fit_together", fails)
+    cfg = make_cfg("env=cartpole", "pretrain=all", *TINY, f"tracking.uri={store}", f"tracking.experiment={experiment}",
+                   "seed=0", "launch.group=[0,1]")  # fmt: skip
+    results = pipeline.run_job(cfg)
+    assert "pretraining seeds [0, 1] together failed (ae/loss is nan); each pretrains alone" in caplog.text
+    found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    aes = [r for r in found if r.data.tags.get("stage") == "autoencoder"]
+    assert sorted(r.info.status for r in aes) == ["FAILED", "FAILED", "FINISHED", "FINISHED"]
+    for result in results:
+        ae = client.get_run(client.get_run(result["run_id"]).data.tags["pretrain_run_id"])
+        assert ae.info.status == "FINISHED"

@@ -1,18 +1,23 @@
 """K replicates trained as one (daqn.nets.stacked, learner.group_updater) take each replicate's own step:
 the same as K separate updates of K networks from the same states (learner.updater), within 1e-5. Dense
-networks take both written out (daqn.dense), the others autograd's."""
+networks take both written out (daqn.dense), the others autograd's. A group's dense auto-encoders pretrain
+as one the same way (pretraining.fit_together)."""
 
 import copy
 
+import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
-from daqn import optim
+from daqn import optim, pretraining
 from daqn.dense import DenseChain
 from daqn.dqn import learner
 from daqn.dqn.replay import Batch
 from daqn.nets import QNetwork, initialise
 from daqn.nets.stacked import Stacked
+from daqn.objectives.ae import AutoEncoding
+from daqn.objectives.denoising import Denoising
 from tests.conftest import make_cfg
 
 REPLICATES = 3
@@ -151,3 +156,42 @@ def test_stacked_dense_networks_are_one_chain_and_others_are_not():
     assert DenseChain.of_stacked(Stacked(replicates("minatar")[0])) is None
     frozen = DenseChain.of_stacked(Stacked(replicates("cartpole", freeze_first=True)[0]))
     assert frozen is not None and frozen.trainable[0] is False and all(frozen.trainable[1:])
+
+
+def test_a_groups_auto_encoders_trained_together_are_each_seeds_own_fit():
+    # pretraining.fit_together against pretraining.fit seed by seed: the same initial weights, corpus and batch
+    # order per seed (a last batch of 10 included), so the same models and logged losses within rounding
+    spec = OmegaConf.create({"input_scale": 0.5, "decoder_output": "linear",
+                             "encoder": [{"kind": "dense", "units": 16}, {"kind": "dense", "units": 8}]})  # fmt: skip
+    cfg = OmegaConf.create({"epochs": 3, "batch_size": 30, "optimizer": "adam", "lr": 0.01, "augment": None})
+    seeds = [3, 5, 8]
+    corpora = [np.random.default_rng(seed).normal(size=(100, 4)).astype(np.float32) for seed in seeds]
+    cpu, ae = torch.device("cpu"), AutoEncoding("ae")
+    logged: dict[str, dict[int, list[float]]] = {"alone": {}, "together": {}}
+
+    def logger(how: str, seed: int):
+        return lambda metrics, epoch: logged[how].setdefault(seed, []).append(metrics["ae/loss"])
+
+    alone = [pretraining.fit(ae, spec, corpus, cfg, seed, cpu, logger("alone", seed))
+             for seed, corpus in zip(seeds, corpora, strict=True)]  # fmt: skip
+    together = pretraining.fit_together(ae, spec, corpora, cfg, seeds, cpu, [logger("together", seed) for seed in seeds])
+    for seed, mine, theirs in zip(seeds, together, alone, strict=True):
+        for (name, p), q in zip(mine.named_parameters(), theirs.parameters(), strict=True):
+            close(p, q, TOLERANCE, f"seed {seed}'s {name}")
+        assert len(logged["together"][seed]) == cfg.epochs
+        close(torch.tensor(logged["together"][seed]), torch.tensor(logged["alone"][seed]), TOLERANCE, f"seed {seed}'s loss")
+    assert not torch.equal(together[0].encoder[0][0].weight, together[1].encoder[0][0].weight)  # each seed its own
+
+
+def test_only_the_papers_dense_auto_encoder_in_fp32_pretrains_together():
+    dense_net = OmegaConf.create({"input_scale": 1.0, "decoder_output": "linear", "encoder": [{"kind": "dense", "units": 4}]})
+    conv = [{"kind": "conv", "filters": 2, "kernel": 3}, {"kind": "dense", "units": 4}]
+    conv_net = OmegaConf.create({"input_scale": 1.0, "decoder_output": "linear", "decoder": "transposed", "encoder": conv})
+    plain = OmegaConf.create({"augment": None})
+    assert pretraining.fits_together(AutoEncoding("ae"), dense_net, (4,), plain, "fp32")
+    assert not pretraining.fits_together(AutoEncoding("ae"), conv_net, (8, 8, 1), plain, "fp32")
+    assert not pretraining.fits_together(AutoEncoding("ae"), dense_net, (4,), plain, "bf16")
+    assert not pretraining.fits_together(
+        AutoEncoding("ae"), dense_net, (4,), OmegaConf.create({"augment": {"flip": True}}), "fp32"
+    )
+    assert not pretraining.fits_together(Denoising("denoising"), dense_net, (4,), plain, "fp32")
