@@ -299,18 +299,20 @@ def _pretrain_together(cfg: DictConfig, out: Path, seeds: Sequence[int]) -> froz
     run as its seed's own job would train it; each seed's job then takes its own from the store (`autoencoder.reuse`).
     Only where the model `fits_together` and for seeds with no DQN run yet (one to reuse or resume needs none); the
     others, and all of them should the joint fit fail, pretrain seed by seed. The ids of the runs trained here."""
-    first = plan(seed_config(cfg, seeds[0]), _seed_folder(out, seeds[0]))
+    if not (cfg.autoencoder.reuse and method_of(cfg).pretrains):  # decided before any store is opened
+        return frozenset()
+    with provenance.replicate(seeds[0]):  # planned as its own job would be: its overrides name its seed
+        first = plan(seed_config(cfg, seeds[0]), _seed_folder(out, seeds[0]))
     game = first.plugin.make()
     shape = game.observation_space.shape
     game.close()
     assert shape is not None
-    if not (first.method.pretrains and cfg.autoencoder.reuse and
-            pretraining.fits_together(first.objective, cfg.env.network, shape, cfg.autoencoder, cfg.precision)):  # fmt: skip
+    if not pretraining.fits_together(first.objective, cfg.env.network, shape, cfg.autoencoder, cfg.precision):
         return frozenset()
     claimed: list[tuple[Job, runs.Run, datasets.Record]] = []
     for seed in seeds:
         with provenance.replicate(seed):
-            job = plan(seed_config(cfg, seed), _seed_folder(out, seed))
+            job = first if seed == seeds[0] else plan(seed_config(cfg, seed), _seed_folder(out, seed))
             if resume.previous_run(job.store, cfg.resume, job.key) is None:
                 _, corpus_data, _, run = _claim_pretraining(job, shape)
                 if run is not None:  # else a finished one to reuse

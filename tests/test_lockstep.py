@@ -252,6 +252,7 @@ def test_a_groups_auto_encoders_train_together_each_in_its_own_run_and_its_seed_
         assert dqn.data.tags["pretrain_reused"] == "false"  # trained by this job, not another's
         assert [m.step for m in client.get_metric_history(ae.info.run_id, "ae/loss")] == [1, 2]  # each epoch logged
         assert "autoencoder.pt" in [a.path for a in client.list_artifacts(ae.info.run_id)]
+        assert f"`seed={seed}" in ae.data.tags["mlflow.note.content"]  # its overrides, as its own job's
     # the weights each DQN run started from are its own seed's, as a single-seed job pretrains them
     alone = pipeline.run_job(make_cfg(*common, "seed=1", f"tracking.experiment={experiment}-alone"))
     ae_alone = client.get_run(client.get_run(alone["run_id"]).data.tags["pretrain_run_id"])
