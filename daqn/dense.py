@@ -96,10 +96,10 @@ class DenseChain:
         if chain is None:
             return None
         names = {id(p): name for name, p in stacked.base.named_parameters()}
-        params = stacked.params
+        params = stacked.params  # each requires grad as the replicates' layer does (a frozen transferred one not)
         layers = [Layer(params[names[id(layer.weight)]], params[names[id(layer.bias)]], layer.activation)
                   for layer in chain.layers]  # fmt: skip
-        return cls(chain.scale, layers, [params[names[id(layer.weight)]].requires_grad for layer in chain.layers])
+        return cls(chain.scale, layers)
 
     @torch.no_grad()
     def select(self, rows: torch.Tensor) -> "DenseChain":
