@@ -42,6 +42,8 @@ tune:
   storage: null                # Optuna's database; null: mlruns/optuna.db beside a local store (a server: give its own)
   pruner: none                 # none | median | halving: a trial whose curve is behind the others' at the same step stops
                                # (Optuna's pruners on each evaluation; the same for every arm); a pruned trial is never a result
+  prune_after: 0.25            # no trial is pruned before this fraction of its steps; the pruner compares the objective
+                               # of each curve so far (auc: its mean height up to the step), not a single evaluation
   tested: false                # set by the sweeper on a test job: the space's keys are its method's tuned choice, not the protocol
   trial: null                  # set by the sweeper on a trial's job: {study, id, number, index} for the pruner
 

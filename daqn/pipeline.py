@@ -412,7 +412,11 @@ def seat(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict |
     def checkpoint(s: loop.TrainState) -> None:
         resume.save_checkpoint(s, cfg, job.data, job.out, run)
 
-    log_metrics = pruning.watched(run.log_metrics, cfg, job.store.uri)  # a tuning trial's job: its pruner sees each evaluation
+    def logged(metric: str) -> list[tuple[int, float]]:  # what a resumed run had logged before its kill
+        return [] if resumed is None else [(m.step, m.value) for m in run.client.get_metric_history(run.id, metric)]
+
+    # A tuning trial's job: its pruner sees each evaluation.
+    log_metrics = pruning.watched(run.log_metrics, cfg, job.store.uri, logged)
     return lockstep.Seat(state, game, evaluator, log_metrics, cfg.seed, checkpoint), evaluator
 
 

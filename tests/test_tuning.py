@@ -166,6 +166,8 @@ def test_a_value_no_job_would_run_is_one_line_before_any_trial_runs(tmp_path, ov
         ("tune.space={agent.lr: {lo: 0, high: 1e-2}}", "give {low: L, high: H}"),
         ("tune.objective=speed", "tune.objective=speed; valid: auc, final"),
         ("tune.trials=0", "tune.trials=0: it must be a whole number of trials per arm, at least 1"),
+        ("tune.prune_after=1.0", "tune.prune_after=1.0: it must be the fraction of a trial's steps"),
+        ("tune.prune_after=-0.1", "at least 0 and below 1"),
     ],
 )  # fmt: skip
 def test_a_bad_tuning_setting_names_itself_and_what_is_valid(override, message):
@@ -195,12 +197,13 @@ def test_a_stored_study_with_other_settings_is_named_not_resumed():
         tune.resumable(wanted | {"trials": 20}, wanted, "old")
 
 
-def hopeless_trial(storage: str, name: str) -> optuna.trial.Trial:
-    """A study with five finished trials scoring 100 at step 20, and a new trial asked beside them."""
+def hopeless_trial(storage: str, name: str, steps=(20,)) -> optuna.trial.Trial:
+    """A study with five finished trials scoring 100 at `steps`, and a new trial asked beside them."""
     study = optuna.create_study(study_name=name, storage=storage, direction="maximize")
     for _ in range(5):
         done = study.ask()
-        done.report(100.0, 20)
+        for step in steps:
+            done.report(100.0, step)
         study.tell(done, 100.0)
     return study.ask()
 
@@ -223,6 +226,40 @@ def test_a_trial_job_behind_the_others_is_pruned_and_its_siblings_stop_too(tmp_p
     with pytest.raises(pruning.Pruned, match=f"another seed of trial {trial.number} was pruned"):
         second({"eval/reward": 500.0}, 20)  # its sibling was pruned: it stops at its next evaluation
     assert logged == [(0, 0), (0, 20), (1, 20)]  # each evaluation is logged before the pruner sees it
+
+
+def trial_job(storage: str, name: str, trial: optuna.trial.Trial, logged, *overrides: str, earlier=()):
+    """Seed 0's watched metric logging for `trial`, each call kept in `logged`."""
+    cfg = make_cfg("tune.pruner=median", f"tune.storage={storage}", "train.steps=40", *overrides)
+    cfg.tune.trial = {"study": name, "id": trial._trial_id, "number": trial.number, "index": 0}
+    return pruning.watched(lambda metrics, step: logged.append(step), cfg, "sqlite:///unused.db", lambda metric: earlier)
+
+
+def test_no_trial_is_pruned_before_prune_after_of_its_steps(tmp_path):
+    storage = f"sqlite:///{tmp_path}/optuna.db"
+    trial, logged = hopeless_trial(storage, "warm-up", steps=(20, 30)), []
+    job = trial_job(storage, "warm-up", trial, logged, "tune.prune_after=0.75")  # pruning from step 30 of 40
+    job({"eval/reward": 1.0}, 0)
+    job({"eval/reward": 1.0}, 20)  # far behind the finished trials, but within its first 75%
+    with pytest.raises(pruning.Pruned, match="up to step 30 is behind the other trials'"):
+        job({"eval/reward": 1.0}, 30)
+    assert logged == [0, 20, 30]
+
+
+def test_the_pruner_judges_the_curve_so_far_not_one_evaluation(tmp_path):
+    """A trial that scored well until one poor evaluation is not pruned for it: what it reports is the
+    objective of its curve up to the step (auc: its mean height), the score it would get if it ended there."""
+    storage = f"sqlite:///{tmp_path}/optuna.db"
+    study = optuna.create_study(study_name="so-far", storage=storage, direction="maximize")
+    for _ in range(5):  # five finished trials whose curves reached a mean height of 50 by step 20
+        done = study.ask()
+        done.report(50.0, 20)
+        study.tell(done, 50.0)
+    trial, logged = study.ask(), []
+    job = trial_job(storage, "so-far", trial, logged, earlier=[(0, 100.0), (10, 100.0)])  # a resumed run's first points
+    job({"eval/reward": 20.0}, 20)  # alone, far below 50; its curve so far: (100 + 100)/2 * 10 + (100 + 20)/2 * 10 over 20
+    reported = optuna.load_study(study_name="so-far", storage=storage).trials[-1].intermediate_values
+    assert reported == {20: pytest.approx(np.trapezoid([100.0, 100.0, 20.0], [0, 10, 20]) / 20)}
 
 
 def test_a_pruned_job_ends_its_run_killed_and_says_so(store):

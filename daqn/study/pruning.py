@@ -4,11 +4,16 @@ curve is hopeless (`tune.pruner`, the same for every arm of a study).
 The sweeper (hydra_plugins/daqn_study_sweeper/_tuning.py) gives each trial job `tune.trial`: its study,
 its trial and which of the tuning seeds it runs. Each seed reports on its own steps (seed i's step s is
 the trial's step i * (train.steps + 1) + s), so the pruner compares a seed's curve with the other
-trials' curves of the same seed at the same step. The first job of a trial that is pruned marks it,
-and the trial's other jobs stop at their next evaluation.
+trials' curves of the same seed at the same step. What it reports is the objective of the curve so far
+(for `auc`, its mean height up to this step), the score the trial would get if it ended here: one
+evaluation alone is mostly noise early on (on CartPole, 9 to 11 for nearly every trial at step 250),
+and a pruner reading single points stops trials by chance. Before `tune.prune_after` of its steps no
+trial is pruned. The first job of a trial that is pruned marks it, and the trial's other jobs stop
+at their next evaluation.
 """
 
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Iterable
 
 import optuna
 from omegaconf import DictConfig
@@ -25,8 +30,8 @@ class Pruned(Stopped):
 
 
 def pruner(name: str) -> optuna.pruners.BasePruner:
-    if name == "median":  # after 5 finished trials, from the second evaluation on
-        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=1)
+    if name == "median":  # after 5 finished trials; from which step on: `tune.prune_after` (watched)
+        return optuna.pruners.MedianPruner(n_startup_trials=5)
     if name == "halving":
         return optuna.pruners.SuccessiveHalvingPruner()
     if name == "none":
@@ -34,27 +39,39 @@ def pruner(name: str) -> optuna.pruners.BasePruner:
     raise ConfigError(f"tune.pruner={name}; valid: {', '.join(tune.PRUNERS)}")
 
 
-def watched(log_metrics: Callable[[dict, int], None], cfg: DictConfig, tracking_uri: str) -> Callable[[dict, int], None]:
-    """`log_metrics`, reporting each evaluation of the headline metric to the job's trial (a tuning trial's
-    job only, with a pruner), raising Pruned when the trial should stop."""
+def watched(
+    log_metrics: Callable[[dict, int], None],
+    cfg: DictConfig,
+    tracking_uri: str,
+    logged: Callable[[str], Iterable[tuple[int, float]]] = lambda metric: (),
+) -> Callable[[dict, int], None]:
+    """`log_metrics`, reporting the curve of the headline metric so far to the job's trial at each evaluation (a
+    tuning trial's job only, with a pruner), raising Pruned when the trial should stop. `logged(metric)`: the
+    (step, value) points a resumed run had logged before its kill, so that its curve so far is whole."""
     trial_of = cfg.tune.trial
     if trial_of is None or cfg.tune.pruner == "none":
         return log_metrics
     storage = tune.storage_url(cfg, tracking_uri)
     study = optuna.load_study(study_name=str(trial_of.study), storage=storage, pruner=pruner(str(cfg.tune.pruner)))
     trial, number = optuna.trial.Trial(study, int(trial_of.id)), int(trial_of.number)
-    offset, metric = int(trial_of.index) * (int(cfg.train.steps) + 1), str(cfg.env.headline_metric)
+    offset, metric, objective = int(trial_of.index) * (int(cfg.train.steps) + 1), str(cfg.env.headline_metric), cfg.tune.objective
+    warmup = max(1, math.ceil(float(cfg.tune.prune_after) * int(cfg.train.steps)))  # step 0 is the untrained network's
+    curve = dict(logged(metric))
 
     def log(metrics: dict, step: int) -> None:
         log_metrics(metrics, step)
-        if metric not in metrics or step == 0:  # step 0 is the untrained network's: nothing to compare yet
+        if metric not in metrics:
+            return
+        curve[step] = float(metrics[metric])  # a resumed run logs again what it logged after its last checkpoint
+        if step < warmup:
             return
         marks = [t.user_attrs for t in study.get_trials(deepcopy=False) if t.number == number]  # read fresh: a sibling's
         if marks and PRUNED_AT in marks[0]:
             raise Pruned(f"another seed of trial {number} was pruned at trial step {marks[0][PRUNED_AT]}")
-        trial.report(float(metrics[metric]), offset + step)
+        so_far = tune.curve_score(sorted((s, v) for s, v in curve.items() if s <= step), objective)
+        trial.report(so_far, offset + step)
         if trial.should_prune():
             trial.set_user_attr(PRUNED_AT, offset + step)
-            raise Pruned(f"trial {number}: {metric}={metrics[metric]:.4g} at step {step} is behind the other trials'")
+            raise Pruned(f"trial {number}: {objective} of {metric} {so_far:.4g} up to step {step} is behind the other trials'")
 
     return log

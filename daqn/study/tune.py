@@ -74,6 +74,7 @@ class Tuning:
     per_round: int
     untuned: bool
     pruner: str
+    prune_after: float
 
     def space_for(self, pretrains: bool) -> tuple[Dimension, ...]:
         return tuple(d for d in self.space if pretrains or not d.key.startswith(PRETRAINING_SECTIONS))
@@ -81,7 +82,8 @@ class Tuning:
     def settings(self) -> dict:
         """What a stored study must share with this one to be resumed by it."""
         return {"trials": self.trials, "seeds": list(self.seeds), "objective": self.objective, "metric": self.metric,
-                "pruner": self.pruner, "space": {d.key: d.as_json() for d in self.space}}  # fmt: skip
+                "pruner": self.pruner, "prune_after": self.prune_after,
+                "space": {d.key: d.as_json() for d in self.space}}  # fmt: skip
 
 
 def seed_span(seeds) -> str:
@@ -115,8 +117,12 @@ def tuning(config: DictConfig) -> Tuning | None:
                           "tune.space='{agent.lr: {low: 1e-4, high: 1e-2, log: true}}'")  # fmt: skip
     if tune.pruner not in PRUNERS:
         raise ConfigError(f"tune.pruner={tune.pruner}; valid: {', '.join(PRUNERS)}")
+    after = tune.prune_after
+    if not isinstance(after, (int, float)) or isinstance(after, bool) or not 0 <= after < 1:
+        raise ConfigError(f"tune.prune_after={after}: it must be the fraction of a trial's steps before which it is never "
+                          "pruned, at least 0 and below 1 (e.g. 0.25)")  # fmt: skip
     return Tuning(trials, seeds, str(tune.objective), space, str(config.env.headline_metric), str(tune.name), per_round,
-                  bool(tune.untuned), str(tune.pruner))  # fmt: skip
+                  bool(tune.untuned), str(tune.pruner), float(after))  # fmt: skip
 
 
 def _dimension(config: DictConfig, key: str, spec) -> Dimension:
@@ -177,8 +183,13 @@ def override(key: str, value) -> str:
 
 
 def score(client: mlflow.MlflowClient, run_id: str, metric: str, objective: str) -> float:
-    """One run's score: its evaluation curve's mean height over its steps (`auc`, trapezoids) or its last value."""
-    points = sorted((m.step, m.value) for m in client.get_metric_history(run_id, metric))
+    """One run's score, from its logged evaluation curve."""
+    return curve_score(sorted((m.step, m.value) for m in client.get_metric_history(run_id, metric)), objective)
+
+
+def curve_score(points: list[tuple[int, float]], objective: str) -> float:
+    """An evaluation curve's score (its points in step order): its mean height over its steps (`auc`, trapezoids)
+    or its last value; NaN for no points."""
     if not points:
         return math.nan
     if objective == "final" or len(points) == 1:
