@@ -49,7 +49,7 @@ def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unsee
     out = run_cli(*tuning_args(store, experiment, tmp_path / "a"), timeout=CEILING)
     assert out.returncode == 0, out.stderr[-3000:]
     said = out.stdout + out.stderr
-    assert "tuning arm=dqn: trial 2 of 2" in said and "tuning arm=first_layer_all: best of 2 trials" in said
+    assert "tuning arm=dqn: trial #1 (2 of 2 ended)" in said and "tuning arm=first_layer_all: best of 2 trials" in said
     client = mlflow.MlflowClient(store)
     experiment_id = client.get_experiment_by_name(experiment).experiment_id
     (parent,) = client.search_runs([experiment_id], "tags.stage = 'sweep'")
@@ -128,7 +128,7 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp
     job.wait()
     resumed = run_cli(*args, timeout=CEILING)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
-    assert "tuning arm=dqn: 1 trial(s) a kill cut short asked again: 0" in resumed.stdout + resumed.stderr
+    assert "tuning arm=dqn: 1 trial(s) a kill cut short asked again: #0" in resumed.stdout + resumed.stderr
     (trials,) = studies(store).values()
     states = [t.state for t in trials]
     assert states == [optuna.trial.TrialState.FAIL, optuna.trial.TrialState.COMPLETE]
@@ -223,7 +223,7 @@ def test_a_trial_job_behind_the_others_is_pruned_and_its_siblings_stop_too(tmp_p
     first({"eval/reward": 1.0}, 0)  # the untrained network's evaluation: never compared
     with pytest.raises(pruning.Pruned, match="is behind the other trials'"):
         first({"eval/reward": 1.0}, 20)  # far below the finished trials' 100 at the same step
-    with pytest.raises(pruning.Pruned, match=f"another seed of trial {trial.number} was pruned"):
+    with pytest.raises(pruning.Pruned, match="another seed of its trial was pruned"):
         second({"eval/reward": 500.0}, 20)  # its sibling was pruned: it stops at its next evaluation
     assert logged == [(0, 0), (0, 20), (1, 20)]  # each evaluation is logged before the pruner sees it
 

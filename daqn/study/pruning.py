@@ -67,11 +67,11 @@ def watched(
             return
         marks = [t.user_attrs for t in study.get_trials(deepcopy=False) if t.number == number]  # read fresh: a sibling's
         if marks and PRUNED_AT in marks[0]:
-            raise Pruned(f"another seed of trial {number} was pruned at trial step {marks[0][PRUNED_AT]}")
+            raise Pruned(f"another seed of its trial was pruned at trial step {marks[0][PRUNED_AT]}")
         so_far = tune.curve_score(sorted((s, v) for s, v in curve.items() if s <= step), objective)
         trial.report(so_far, offset + step)
         if trial.should_prune():
             trial.set_user_attr(PRUNED_AT, offset + step)
-            raise Pruned(f"trial {number}: {objective} of {metric} {so_far:.4g} up to step {step} is behind the other trials'")
+            raise Pruned(f"{objective} of {metric} {so_far:.4g} up to step {step} is behind the other trials'")
 
     return log

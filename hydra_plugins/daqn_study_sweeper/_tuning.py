@@ -204,7 +204,7 @@ class TuningStudy:
             arm.study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
         if cut:
             log.info("tuning %s: %d trial(s) a kill cut short asked again: %s", arm.label, len(cut),
-                     ", ".join(str(t.number) for t in cut))  # fmt: skip
+                     ", ".join(f"#{t.number}" for t in cut))  # fmt: skip
 
     def _round(self, arms: list[Arm]) -> None:
         asked: list[tuple[Arm, optuna.trial.Trial, slice]] = []
@@ -226,18 +226,22 @@ class TuningStudy:
                 why = "; ".join(cause(r)[:300] for r in failed) or "no score"
                 trial.set_user_attr(FAILED_ATTR, why)
                 arm.study.tell(trial, state=optuna.trial.TrialState.FAIL)
-                log.warning("tuning %s: trial %d failed (%s)", arm.label, trial.number, why)
+                log.warning("tuning %s: trial #%d failed (%s): %s", arm.label, trial.number, self._progress(arm), why)
                 continue
             pruned = [r.return_value["pruned"] for r in ran if r.return_value.get("pruned")]
             if pruned:  # never a result: its runs ended KILLED
                 arm.study.tell(trial, state=optuna.trial.TrialState.PRUNED)
-                log.info("tuning %s: trial %d of %d pruned: %s", arm.label, trial.number + 1, self.tuning.trials, pruned[0])
+                log.info("tuning %s: trial #%d pruned (%s): %s", arm.label, trial.number, self._progress(arm), pruned[0])
                 continue
             value = sum(scores) / len(scores)
             arm.study.tell(trial, value)
             shown = ", ".join(tune.override(k, v) for k, v in trial.params.items())
-            log.info("tuning %s: trial %d of %d: %s -> %s %.4g (best %.4g)", arm.label, trial.number + 1, self.tuning.trials,
+            log.info("tuning %s: trial #%d (%s): %s -> %s %.4g (best %.4g)", arm.label, trial.number, self._progress(arm),
                      shown, self.tuning.objective, value, arm.study.best_value)  # fmt: skip
+
+    def _progress(self, arm: Arm) -> str:
+        """How far the arm's budget is spent (Optuna numbers trials from 0, and a trial a kill cut short takes a number)."""
+        return f"{arm.ended()} of {self.tuning.trials} ended"
 
     def _close_tuning(self, arm: Arm) -> tuple[dict, float]:
         """The arm's best configuration and score, logged on its tuning parent with the history and plots."""
