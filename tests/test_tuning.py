@@ -246,6 +246,13 @@ def test_no_trial_is_pruned_before_prune_after_of_its_steps(tmp_path):
     assert logged == [0, 20, 30]
 
 
+def test_a_trial_at_its_last_evaluation_is_never_pruned(tmp_path):
+    storage = f"sqlite:///{tmp_path}/optuna.db"
+    trial, logged = hopeless_trial(storage, "last", steps=(40,)), []
+    trial_job(storage, "last", trial, logged)({"eval/reward": 1.0}, 40)  # train.steps=40: its budget is spent, a result
+    assert logged == [40] and optuna.load_study(study_name="last", storage=storage).trials[-1].intermediate_values == {}
+
+
 def test_the_pruner_judges_the_curve_so_far_not_one_evaluation(tmp_path):
     """A trial that scored well until one poor evaluation is not pruned for it: what it reports is the
     objective of its curve up to the step (auc: its mean height), the score it would get if it ended there."""

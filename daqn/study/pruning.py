@@ -54,8 +54,9 @@ def watched(
     storage = tune.storage_url(cfg, tracking_uri)
     study = optuna.load_study(study_name=str(trial_of.study), storage=storage, pruner=pruner(str(cfg.tune.pruner)))
     trial, number = optuna.trial.Trial(study, int(trial_of.id)), int(trial_of.number)
-    offset, metric, objective = int(trial_of.index) * (int(cfg.train.steps) + 1), str(cfg.env.headline_metric), cfg.tune.objective
-    warmup = max(1, math.ceil(float(cfg.tune.prune_after) * int(cfg.train.steps)))  # step 0 is the untrained network's
+    steps = int(cfg.train.steps)
+    offset, metric, objective = int(trial_of.index) * (steps + 1), str(cfg.env.headline_metric), cfg.tune.objective
+    warmup = max(1, math.ceil(float(cfg.tune.prune_after) * steps))  # step 0 is the untrained network's
     curve = dict(logged(metric))
 
     def log(metrics: dict, step: int) -> None:
@@ -63,7 +64,7 @@ def watched(
         if metric not in metrics:
             return
         curve[step] = float(metrics[metric])  # a resumed run logs again what it logged after its last checkpoint
-        if step < warmup:
+        if not warmup <= step < steps:  # at its last evaluation a trial has spent its budget: a result, never pruned
             return
         marks = [t.user_attrs for t in study.get_trials(deepcopy=False) if t.number == number]  # read fresh: a sibling's
         if marks and PRUNED_AT in marks[0]:
