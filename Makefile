@@ -6,6 +6,9 @@ STAMP := $(VENV)/.installed
 CACHE := .cache/daqn
 MNIST_PICKLE := $(CACHE)/wheels/mnist.pkl.gz
 MNIST := $(CACHE)/mnist.npz
+# The suite on every core (pytest-xdist); a module whose servers or cluster must start once is kept to one worker
+# (pytest.mark.xdist_group). WORKERS= runs it in one process.
+WORKERS ?= -n auto --dist loadgroup
 
 .PHONY: setup run lint docs test test-unit test-loaded test-slow browser browser-check clean
 
@@ -51,11 +54,11 @@ docs: setup
 # The checks, the site and the fast suite (CI runs exactly this, the browser check included); paper-scale checks are
 # marked slow.
 test: lint docs browser
-	$(BIN)/python -m pytest -q --durations=25 $(ARGS)
+	$(BIN)/python -m pytest -q $(WORKERS) --durations=25 $(ARGS)
 
 # The unit tests alone (no subprocess, server or network port: tests/conftest.py holds them to it), in minutes.
 test-unit: setup
-	$(BIN)/python -m pytest -q -m 'unit and not slow' $(ARGS)
+	$(BIN)/python -m pytest -q $(WORKERS) -m 'unit and not slow' $(ARGS)
 
 # What a reviewer sees in MLflow's UI, in headless Chromium: a tiny sweep on a real server (about a minute).
 browser-check: setup browser
@@ -65,7 +68,7 @@ browser-check: setup browser
 # does other work: every wait in them polls for readiness under one ceiling (tests/conftest.py CEILING), never a clock.
 test-loaded: setup
 	@hogs=""; for core in 1 2; do $(BIN)/python -c "while True: pass" & hogs="$$hogs $$!"; done; \
-	trap 'kill $$hogs' EXIT; $(BIN)/python -m pytest -q -m "integration and not browser and not slow" $(ARGS)
+	trap 'kill $$hogs' EXIT; $(BIN)/python -m pytest -q $(WORKERS) -m "integration and not browser and not slow" $(ARGS)
 
 test-slow: setup
 	$(BIN)/python -m pytest -q -m slow $(ARGS)

@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+import tempfile
 import uuid
 from pathlib import Path
 
@@ -83,7 +84,11 @@ def artifact(client, run_id, name, tmp_path):
 
 
 def run_cli(*args, timeout=CEILING):
-    return subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    """`python run.py *args` from the project folder; its Hydra output in a folder of its own unless `args` name one
+    (the default, a timestamp, is shared by two jobs that start in the same second on two test workers)."""
+    named = any(a.startswith(("hydra.run.dir=", "hydra.sweep.dir=")) for a in args) or any(a.startswith("--") for a in args)
+    where = [] if named else [f"hydra.{'sweep' if '-m' in args else 'run'}.dir={tempfile.mkdtemp(prefix='daqn-test-')}"]
+    return subprocess.run([sys.executable, "run.py", *args, *where], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
 JOB_ON_A_NEW_STORE = """
