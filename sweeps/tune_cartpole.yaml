@@ -3,6 +3,7 @@
 # trials on tuning seeds 100-102, then tested at its own best on seeds 0-19, beside all three at the defaults.
 # Scored by how fast it learns (the mean of eval/reward over its curve), the paper's claim.
 # Run: python run.py sweeps=tune_cartpole -m     (watch: optuna-dashboard sqlite:///mlruns/optuna.db)
+# About 15 min on 2 cores (AMD EPYC, AVX2): docs/results.md#a-tuned-cartpole-study.
 defaults:
   - override /env: cartpole
 
@@ -10,12 +11,15 @@ threads: 1
 
 launch:
   parallel: 2
+  seeds_per_process: 3       # a trial's three tuning seeds in lockstep, in one process
 
 tune:
   trials: 30
   seeds: [100, 101, 102]
   objective: auc
-  pruner: median             # a trial behind the finished trials' median at the same evaluation stops (after 5 finished)
+  per_round: 2               # two trials per arm at a time: six processes a round for two cores
+  pruner: median             # a trial whose curve so far is behind the finished trials' median stops (after 5 finished,
+                             # from a quarter of its steps on)
   space:
     agent.lr: {low: 1.0e-4, high: 1.0e-2, log: true}      # keras-rl's example: 1e-3
     agent.target_update: {low: 1.0e-3, high: 1.0e-1, log: true}   # a soft update's rate; keras-rl's example: 1e-2
