@@ -6,9 +6,9 @@ STAMP := $(VENV)/.installed
 CACHE := .cache/daqn
 MNIST_PICKLE := $(CACHE)/wheels/mnist.pkl.gz
 MNIST := $(CACHE)/mnist.npz
-# The suite on every core (pytest-xdist); a module whose servers or cluster must start once is kept to one worker
-# (pytest.mark.xdist_group). WORKERS= runs it in one process.
-WORKERS ?= -n auto --dist loadgroup
+# The suite on every core (pytest-xdist), each test file on one worker: a module's server, Ray cluster or browser
+# starts once, and only the worker that started the Ray cluster stops it. WORKERS= runs it in one process.
+WORKERS ?= -n auto --dist loadfile
 
 .PHONY: setup run lint docs test test-unit test-loaded test-slow browser browser-check clean
 

@@ -61,6 +61,4 @@ hydra:
   callbacks:
     sweep_parent_run:
       _target_: daqn.study.sweep_run.SweepParentRun
-      report:                  # the sweep's verdict, table and figures, when it ends (analysis/report.py)
-        _target_: analysis.report.sweep_report
-        _partial_: true
+      report: analysis.report.sweep_report   # the sweep's verdict, table and figures, imported when it ends

@@ -18,8 +18,7 @@ launch:
 hydra:
   callbacks:
     sweep_parent_run:
-      report:                  # each game's comparison, then the table across games (analysis/games.py)
-        _target_: analysis.games.sweep_report
+      report: analysis.games.sweep_report   # each game's comparison, then the table across games
   sweeper:
     params:
       seed: range(5)           # outermost: a study stopped early still has whole seeds of every game and method

@@ -24,7 +24,6 @@ playwright = pytest.importorskip(
 )
 pytestmark = [
     pytest.mark.browser,
-    pytest.mark.xdist_group("browser"),  # one test worker: its server, sweep and Chromium start once
     pytest.mark.skipif(CHROMIUM is None, reason="the browser check needs Chromium: apt-get install -y chromium"),
 ]
 LOAD_MS = 60_000  # the UI's first load on a busy 2-core machine

@@ -17,9 +17,7 @@ from omegaconf import OmegaConf
 from daqn import cli
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
 
-# jobs in processes, sweeps, servers; on one test worker (pytest-xdist), so that its server and its Ray cluster start
-# once and no other worker's `ray stop` ends the cluster under it
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("distributed")]
+pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
 
 TINY_SWEEP = ["-m", "pretrain=none", "train.steps=100", "train.log_every=10", "eval.every=50", "eval.episodes=2",
               "agent.warmup=5", "threads=1", "launch.mem_gb=1"]  # fmt: skip

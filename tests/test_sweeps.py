@@ -136,16 +136,21 @@ def test_the_sweep_parent_callback_outlives_a_store_that_went_away(monkeypatch, 
     assert "parent run parent-id left RUNNING" in caplog.text
 
 
-def test_a_report_that_raises_anything_is_named_on_the_parent_which_still_closes(store, tmp_path):
+def broken_report(*args):
+    raise TypeError("a bug in a report callback")
+
+
+@pytest.mark.parametrize(
+    "report, error",
+    [("tests.test_sweeps.broken_report", "TypeError: a bug in a report callback"),
+     ("analysis.no_such_module.sweep_report", "ImportError: Error loading 'analysis.no_such_module.sweep_report'")],
+)  # fmt: skip
+def test_a_report_that_raises_anything_is_named_on_the_parent_which_still_closes(store, tmp_path, report, error):
     client = mlflow.MlflowClient(store)
     run = client.create_run(client.create_experiment(f"test-report-{uuid.uuid4().hex[:8]}"))
-
-    def broken(*args):
-        raise TypeError("a bug in a report callback")
-
-    sweep_run.SweepParentRun._close(client, run.info.run_id, "unused", tmp_path, broken)
+    sweep_run.SweepParentRun._close(client, run.info.run_id, "unused", tmp_path, report)
     after = client.get_run(run.info.run_id)
-    assert after.info.status == "FINISHED" and after.data.tags["report_error"] == "TypeError: a bug in a report callback"
+    assert after.info.status == "FINISHED" and after.data.tags["report_error"].startswith(error)
 
 
 def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the_parent(store, tmp_path):

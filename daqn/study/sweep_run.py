@@ -1,8 +1,9 @@
 """The Hydra callback that gives a multirun its parent MLflow run: what the sweep compares, its
 jobs' membership (daqn.tracking.sweep) and, when it ends, its report.
 
-The report is a callback of its own (`report`, in conf/config.yaml: analysis.report.sweep_report),
-so the study never imports the analysis.
+The report is a callback of its own (`report`, in conf/config.yaml: analysis.report.sweep_report), named
+by its dotted path and imported when the sweep ends: the study never imports the analysis, and a job's
+process never pays for its plotting libraries (about 1.5 s of each job's start-up).
 """
 
 import atexit
@@ -17,6 +18,7 @@ from typing import Any, NoReturn
 import mlflow
 from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
+from hydra.utils import get_method
 from mlflow.entities import Param, RunTag
 from mlflow.entities import Run as StoredRun
 from mlflow.exceptions import MlflowException
@@ -34,17 +36,17 @@ log = logging.getLogger(__name__)
 
 FAILED_JOB = "failed_job."  # tag prefix on a sweep's parent run: failed_job.<n> = "<its overrides> -> <its error>"
 
-# report(client, parent run id, experiment name, output folder) -> the verdict's text
+# `report` names a function report(client, parent run id, experiment name, output folder) -> the verdict's text
 Report = Callable[[mlflow.MlflowClient, str, str, Path], str]
 
 
 class SweepParentRun(Callback):
     """A failed job is recorded on the parent (tag `failed_job.<n>` with its overrides) while the
-    other jobs go on; the parent ends FAILED if any job failed, FINISHED otherwise. `report`
-    writes the sweep's analysis before the parent closes; a failing report is named on the parent
+    other jobs go on; the parent ends FAILED if any job failed, FINISHED otherwise. `report` (a
+    Report's dotted name) writes the sweep's analysis before the parent closes; a failing report is named on the parent
     (tag `report_error`) and in the log, and the parent still closes."""
 
-    def __init__(self, report: Report | None = None):
+    def __init__(self, report: str | None = None):
         self.report = report
         self.closing: tuple | None = None  # what _close takes, once the parent exists
 
@@ -165,7 +167,7 @@ class SweepParentRun(Callback):
         run_id: str,
         experiment: str,
         out: Path,
-        report: Report | None = None,
+        report: str | None = None,
         heartbeat: claim.Heartbeat | None = None,
     ) -> None:
         """The parent's report and status, at exit: a sweep stopped by Ctrl-C or SIGTERM ends KILLED
@@ -189,11 +191,12 @@ class SweepParentRun(Callback):
             SweepParentRun._report_and_end(client, run, experiment, out, report)
 
     @staticmethod
-    def _report_and_end(client: mlflow.MlflowClient, run, experiment: str, out: Path, report: Report | None) -> None:
+    def _report_and_end(client: mlflow.MlflowClient, run, experiment: str, out: Path, report: str | None) -> None:
         run_id = run.info.run_id
         if report is not None:
             try:
-                text = report(client, run_id, experiment, out)
+                written: Report = get_method(report)
+                text = written(client, run_id, experiment, out)
                 page = ui.where(ui.run_link(run.info.experiment_id, run_id), client.tracking_uri)
                 where = f"The table, figures and this verdict: {out}/ and the sweep's parent run, {page}"
                 print(f"\n{terminal.plain(text)}\n{where}\n", flush=True)
