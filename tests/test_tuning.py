@@ -110,10 +110,11 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp
     experiment = f"test-tune-kill-{uuid.uuid4().hex[:8]}"
     args = tuning_args(store, experiment, tmp_path / "a", arms="dqn", seeds="0", trials=1, steps=400)
     said = tmp_path / "first.log"
+    client = mlflow.MlflowClient(store)
+    client.search_experiments()  # the new store's tables, made before the job opens it: two processes making them collide
     with open(said, "w") as log:
         job = subprocess.Popen([sys.executable, "run.py", *args], cwd=ROOT, start_new_session=True, stdout=log,
                                stderr=subprocess.STDOUT)  # fmt: skip
-    client = mlflow.MlflowClient(store)
     deadline = time.monotonic() + CEILING
     training = []
     # Read MLflow, not Optuna's file: two processes creating its schema at once would collide
