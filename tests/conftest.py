@@ -83,9 +83,13 @@ def make_cfg(*overrides: str) -> DictConfig:
 
 @pytest.fixture(scope="session")
 def store(tmp_path_factory) -> str:
-    """One SQLite MLflow store for the session (creating one costs seconds); tests use own experiments."""
-    path = tmp_path_factory.mktemp("mlruns") / "mlflow.db"
-    return f"sqlite:///{path}"
+    """One SQLite MLflow store for the session (creating one costs seconds); tests use own experiments. Its tables
+    are made here: a test's client and the job it starts would otherwise both make them at once, and collide."""
+    import mlflow
+
+    uri = f"sqlite:///{tmp_path_factory.mktemp('mlruns') / 'mlflow.db'}"
+    mlflow.MlflowClient(uri).search_experiments()
+    return uri
 
 
 def free_port() -> int:
