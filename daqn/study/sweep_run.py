@@ -3,7 +3,7 @@ jobs' membership (daqn.tracking.sweep) and, when it ends, its report.
 
 The report is a callback of its own (`report`, in conf/config.yaml: analysis.report.sweep_report), named
 by its dotted path and imported when the sweep ends: the study never imports the analysis, and a job's
-process never pays for its plotting libraries (about 1.5 s of each job's start-up).
+process never pays for its plotting libraries (about 1.2 s of each job's start-up).
 """
 
 import atexit
