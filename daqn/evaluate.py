@@ -6,7 +6,7 @@ evaluates on its own block of episode seeds, disjoint from every other seed's an
 for every method of that seed, so methods stay paired.
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol
 
@@ -69,18 +69,17 @@ class GreedyEpisodes:
             self.vectors[size] = self.make_vec(size)
         return self.vectors[size]
 
-    def _play(self, qnet: nn.Module, seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """The returns of the episodes started from `seeds`, as played and with rewards clipped to [-1, 1]."""
+    def play(self, greedy: Callable[[np.ndarray], np.ndarray], seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """The returns of the episodes started from `seeds`, as played and with rewards clipped to [-1, 1];
+        `greedy`: the greedy actions of a batch of observations, one per episode."""
         envs = self._vector(len(seeds))
-        device = next(qnet.parameters()).device
         obs, _ = envs.reset(seed=seeds)  # type: ignore[arg-type]  # gymnasium takes one seed per env
         returns, clipped = np.zeros(len(seeds)), np.zeros(len(seeds))
         done = np.zeros(len(seeds), dtype=bool)
         rngs = [np.random.default_rng(seed) for seed in seeds]
         n_actions = int(envs.single_action_space.n)  # type: ignore[attr-defined]
-        forward = dense.forward_of(qnet)
         while not done.all():
-            actions = forward(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
+            actions = greedy(obs)
             if self.epsilon > 0:  # each episode's draws in the order Episode.play makes them
                 actions = np.array([rng.integers(n_actions) if rng.random() < self.epsilon else a
                                     for rng, a in zip(rngs, actions, strict=True)])  # fmt: skip
@@ -90,10 +89,8 @@ class GreedyEpisodes:
             done |= terminated | truncated
         return returns, clipped
 
-    @torch.no_grad()
-    def __call__(self, qnet: nn.Module) -> dict[str, float]:
-        played = [self._play(qnet, chunk) for chunk in self.chunks]
-        returns, clipped = (np.concatenate(parts) for parts in zip(*played, strict=True))
+    def metrics(self, returns: np.ndarray, clipped: np.ndarray) -> dict[str, float]:
+        """The evaluation's metrics from its episodes' returns (as played, and clipped)."""
         if self.clipped_reward:
             return {
                 "eval/reward": float(clipped.mean()),
@@ -103,9 +100,73 @@ class GreedyEpisodes:
             }
         return {"eval/reward": float(returns.mean()), "eval/reward_std": float(returns.std())}
 
+    @torch.no_grad()
+    def __call__(self, qnet: nn.Module) -> dict[str, float]:
+        device, forward = next(qnet.parameters()).device, dense.forward_of(qnet)
+
+        def greedy(obs: np.ndarray) -> np.ndarray:
+            return forward(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
+
+        played = [self.play(greedy, chunk) for chunk in self.chunks]
+        returns, clipped = (np.concatenate(parts) for parts in zip(*played, strict=True))
+        return self.metrics(returns, clipped)
+
     def artifacts(self, qnet: nn.Module, out: Path) -> list[Path]:
         return []
 
     def close(self) -> None:
         for envs in self.vectors.values():
             envs.close()
+
+
+GROUP_ENVS = 1000  # a lockstep group's episodes played side by side at most: its seeds' blocks, a part at a time
+
+
+class Together:
+    """A lockstep group's greedy evaluations (daqn.dqn.lockstep) played as one: every seed's episodes, from its own
+    start seeds, in one vector env, their actions from one batched forward pass of the seeds' networks, so that a
+    group tests at about one seed's cost per step of play. A seed's metrics are those its own evaluation computes
+    from the same episodes, its network's greedy actions batched (equal but for float rounding). `evaluators` may
+    wrap their GreedyEpisodes (`.evaluator`, as video.Filmed does): the wrapper's `scored(qnet, metrics)` follows."""
+
+    def __init__(self, evaluators: Sequence[object], networks: Sequence[nn.Module]):
+        self.wrappers, self.networks = list(evaluators), list(networks)
+        self.episodes = [inner for e in evaluators if isinstance(inner := getattr(e, "evaluator", e), GreedyEpisodes)]
+        assert len(self.episodes) == len(self.wrappers), "GreedyEpisodes or a wrapper of one each (Together.of checks)"
+        first = self.episodes[0]
+        self.size = len(first.seeds)
+        self.played = GreedyEpisodes(first.make_vec, [], first.epsilon, first.clipped_reward)  # vector envs by size
+
+    @classmethod
+    def of(cls, evaluators: Sequence[object], networks: Sequence[nn.Module]) -> "Together | None":
+        """Together for two or more evaluators of the same GreedyEpisodes settings, each of one chunk; else None
+        (each seed evaluates alone)."""
+        episodes = [inner for e in evaluators if isinstance(inner := getattr(e, "evaluator", e), GreedyEpisodes)]
+        if len(episodes) < 2 or len(episodes) < len(evaluators):
+            return None
+        kinds = {(e.epsilon, e.clipped_reward, len(e.seeds), len(e.chunks)) for e in episodes}
+        return cls(evaluators, networks) if len(kinds) == 1 and len(episodes[0].chunks) == 1 else None
+
+    @torch.no_grad()
+    def __call__(self, rows: Sequence[int], q_values: Callable[[Sequence[int], np.ndarray], np.ndarray]) -> dict[int, dict]:
+        """The metrics of the seeds `rows` (indices into the evaluators); `q_values(rows, observations)`: their
+        networks' Q-values of observations [rows, n, ...], as [rows, n, actions]."""
+        scores: dict[int, dict] = {}
+        per = max(1, GROUP_ENVS // self.size)
+        for start in range(0, len(rows), per):
+            part = list(rows[start : start + per])
+
+            def greedy(obs: np.ndarray, part: list[int] = part) -> np.ndarray:
+                q = q_values(part, obs.reshape(len(part), self.size, *obs.shape[1:]))
+                return q.argmax(axis=-1).reshape(-1)
+
+            returns, clipped = self.played.play(greedy, [s for k in part for s in self.episodes[k].seeds])
+            for j, k in enumerate(part):
+                block = slice(j * self.size, (j + 1) * self.size)
+                metrics = self.episodes[k].metrics(returns[block], clipped[block])
+                scored = getattr(self.wrappers[k], "scored", None)
+                scores[k] = metrics if scored is None else scored(self.networks[k], metrics)
+        return scores
+
+    def close(self) -> None:
+        self.played.close()

@@ -254,7 +254,11 @@ class Filmed:
         self.out, self.log_file, self.warned = out / FOLDER, log_file, False
 
     def __call__(self, qnet: "nn.Module") -> dict[str, float]:
-        metrics = self.evaluator(qnet)
+        return self.scored(qnet, self.evaluator(qnet))
+
+    def scored(self, qnet: "nn.Module", metrics: dict[str, float]) -> dict[str, float]:
+        """After the wrapped evaluator's `metrics` (computed here, or by a lockstep group's evaluation, evaluate.Together):
+        the film, where this step is filmed."""
         step = self.step_now()
         if step in self.steps:
             with stopwatch.stage("video"):

@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 from daqn import envs, pipeline
 from daqn.dqn import lockstep, loop
 from daqn.errors import SeedsFailed
+from daqn.evaluate import Together
 from daqn.tracking import sweep
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import RESUMABLE, history, run_cli
@@ -42,12 +43,16 @@ def probe(cfg: DictConfig):
     return lambda qnet: {"eval/q": float(qnet(observations).detach().sum())}
 
 
-def seat(cfg: DictConfig, seed: int, logged: list, saved: list | None = None) -> lockstep.Seat:
-    game = envs.plugin(cfg.env).make()
+def seat(cfg: DictConfig, seed: int, logged: list, saved: list | None = None, episodes: bool = False) -> lockstep.Seat:
+    """A seed's seat, tested by `probe`, or with `episodes` by its env's own greedy test episodes (a group plays
+    them together, evaluate.Together)."""
+    plugin = envs.plugin(cfg.env)
+    game = plugin.make()
     qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, seed, game)
     state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, seed)
     checkpoint = None if saved is None else (lambda s: saved.append(copy.deepcopy(s.state_dict())))
-    return lockstep.Seat(state, game, probe(cfg), lambda m, s: logged.append((s, m)), seed, checkpoint)
+    evaluate = plugin.evaluator(cfg.eval, seed) if episodes else probe(cfg)
+    return lockstep.Seat(state, game, evaluate, lambda m, s: logged.append((s, m)), seed, checkpoint)
 
 
 def schedule(steps: int, checkpoint_every: int = 0) -> loop.Schedule:
@@ -81,15 +86,19 @@ def assert_same_run(mine: loop.TrainState, theirs: loop.TrainState, mine_logged:
                 assert a[key] == pytest.approx(b[key], rel=1e-3, abs=1e-3), key
 
 
+@pytest.mark.parametrize("episodes", [False, True], ids=["probed", "test episodes"])
 @pytest.mark.parametrize("case", CASES)
-def test_each_seed_of_a_group_takes_the_steps_of_its_own_run(case):
+def test_each_seed_of_a_group_takes_the_steps_of_its_own_run(case, episodes, caplog):
+    """With its env's test episodes, the group plays every seed's together: each seed's scores are its own run's."""
     cfg, steps = config(case)
     single_logs: list[list] = [[] for _ in SEEDS]
-    singles = [alone(cfg, seat(cfg, seed, single_logs[i]), steps) for i, seed in enumerate(SEEDS)]
+    singles = [alone(cfg, seat(cfg, seed, single_logs[i], episodes=episodes), steps) for i, seed in enumerate(SEEDS)]
     group_logs: list[list] = [[] for _ in SEEDS]
-    seats = [seat(cfg, seed, group_logs[i]) for i, seed in enumerate(SEEDS)]
+    seats = [seat(cfg, seed, group_logs[i], episodes=episodes) for i, seed in enumerate(SEEDS)]
+    assert (Together.of([s.evaluate for s in seats], [s.state.qnet for s in seats]) is not None) == episodes
     finished, failures = group(cfg, seats, steps)
     assert finished == list(range(len(SEEDS))) and not failures
+    assert "joint evaluation failed" not in caplog.text  # played together, not seed by seed after a failure
     assert singles[0].updates > 50  # enough learning to tell the seeds apart
     for i in range(len(SEEDS)):
         assert_same_run(seats[i].state, singles[i], group_logs[i], single_logs[i])

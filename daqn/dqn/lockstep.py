@@ -14,6 +14,7 @@ of it would write, so either resumes it.
 """
 
 import contextlib
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -25,16 +26,18 @@ import torch
 from omegaconf import DictConfig, ListConfig
 from torch import nn
 
-from daqn import optim
+from daqn import optim, stopwatch
 from daqn.dense import DenseChain
 from daqn.dqn import learner as dqn_update
 from daqn.dqn.loop import Due, Pending, Replicate, Schedule, TrainState
 from daqn.errors import ConfigError
+from daqn.evaluate import Together
 from daqn.nets import evaluating
 from daqn.nets.stacked import Stacked
 from daqn.precision import Forward
 from daqn.terminal import Progress
 
+log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 
@@ -96,18 +99,17 @@ class GroupLearner:
                 tensor.data = tensor.data.clone()
 
     @torch.inference_mode()
-    def q_values(self, seeds: Sequence[int], observations: Sequence[np.ndarray]) -> np.ndarray:
-        """The seeds' Q-values of their observations, one batched forward pass, in eval mode: [seeds, actions]."""
-        if not seeds:
-            return np.empty((0, 0))
+    def q_values(self, seeds: Sequence[int], observations: np.ndarray) -> np.ndarray:
+        """The seeds' Q-values of their observations ([seeds, n, ...]: n each), one batched forward pass, in eval
+        mode: [seeds, n, actions]."""
         every = len(seeds) == len(self.states)
-        obs = torch.as_tensor(np.stack(observations), device=self.device).unsqueeze(1)
+        obs = torch.as_tensor(observations, device=self.device)
         if self.chain is not None:  # a chain has no mode to switch
             chain = self.chain if every else self.chain.select(torch.tensor(list(seeds)))
-            return chain(obs)[:, 0].cpu().numpy()
+            return chain(obs).cpu().numpy()
         online = self.online if every else self.online.select(seeds)
         with evaluating(online):
-            return online(obs)[:, 0].cpu().numpy()
+            return online(obs).cpu().numpy()
 
     def settle(self, k: int) -> Callable[[], None]:
         """Seed k's `settle`: its pending losses read into its log window."""
@@ -173,6 +175,7 @@ def train_group(
     run's logging) is handed to `failed(k, error)` and drops out; the others go on (`failed` may raise to stop them
     all). The seeds that finished, by index."""
     learner = GroupLearner([seat.state for seat in seats], agent, forward, compile_optimizer)
+    together = Together.of([seat.evaluate for seat in seats], [seat.state.qnet for seat in seats])
     replicates: dict[int, Replicate] = {}
     dropped: set[int] = set()
 
@@ -195,8 +198,9 @@ def train_group(
     with Progress(remaining, f"DQN training, {len(seats)} seeds in lockstep", "steps") as progress:
         while active := [k for k, r in replicates.items() if k not in dropped and not r.done]:
             observed = {k: obs for k in active if (obs := alone(k, replicates[k].observation)) is not None}
-            active = list(observed)
-            q_values = learner.q_values(active, list(observed.values()))
+            if not (active := list(observed)):
+                continue
+            q_values = learner.q_values(active, np.stack(list(observed.values()))[:, None])[:, 0]
             due = [(k, step) for k, q in zip(active, q_values, strict=True)
                    if isinstance(step := alone(k, partial(replicates[k].act, q)), int)]  # fmt: skip
             due = [(k, step) for k, step in due if k not in dropped]
@@ -205,13 +209,36 @@ def train_group(
             learner.learn([(k, step) for k, step in ends if k not in dropped])
             for k, _ in due:
                 if k not in dropped:
-                    alone(k, replicates[k].close_step)
+                    alone(k, replicates[k].count_step)
+            closing = [k for k, _ in due if k not in dropped]
+            testing = [k for k in closing if replicates[k].testing]
+            for k in testing:  # no evaluation of a seed whose loss diverged: it drops out here
+                alone(k, replicates[k].settle)
+            tested = tested_together(together, learner, [k for k in testing if k not in dropped])
+            for k in closing:
+                if k not in dropped:
+                    alone(k, partial(replicates[k].finish_step, tested.get(k)))
             progress.advance(len(due))
     for k, replicate in replicates.items():
         if k not in dropped:
             alone(k, replicate.finish)
+    if together is not None:
+        together.close()
     learner.release()
     return [k for k in replicates if k not in dropped]
+
+
+def tested_together(together: Together | None, learner: GroupLearner, rows: list[int]) -> dict[int, dict]:
+    """The evaluations due of seeds `rows`, played as one (evaluate.Together), or {} where they cannot be: each of
+    them then evaluates alone (a failure of the joint evaluation included, so that a seed's own fails it alone)."""
+    if together is None or len(rows) < 2:
+        return {}
+    try:
+        with stopwatch.stage("evaluation"):
+            return together(rows, learner.q_values)
+    except Exception as error:
+        log.warning("the seeds' joint evaluation failed (%s: %s); each evaluates alone", type(error).__name__, error)
+        return {}
 
 
 def check_group(group: object) -> list[int]:

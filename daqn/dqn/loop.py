@@ -246,11 +246,14 @@ def finite_q(q: np.ndarray, step: int) -> np.ndarray:
 
 
 def evaluate_now(state: TrainState, settle: Callable[[], None], evaluate: Callable[[nn.Module], dict], log_metrics,
-                 steps: int) -> None:  # fmt: skip
-    """Test the network as it is (in eval mode) and log the metrics at this step."""
+                 steps: int, tested: dict | None = None) -> None:  # fmt: skip
+    """Test the network as it is (in eval mode) and log the metrics at this step; `tested`: its metrics, where
+    computed already (a lockstep group's evaluation, after each seed's `settle`)."""
     settle()  # no evaluation of a network whose loss already diverged
-    with evaluating(state.qnet), stopwatch.stage("evaluation"):
-        metrics = evaluate(state.qnet)
+    if tested is None:
+        with evaluating(state.qnet), stopwatch.stage("evaluation"):
+            tested = evaluate(state.qnet)
+    metrics = tested
     for name, value in metrics.items():
         if not math.isfinite(value):  # never a result: a sweep would average it
             raise FloatingPointError(f"{name} is {value} at step {state.step}: the test reward or the network is not finite")
@@ -360,14 +363,30 @@ class Replicate:
 
     def close_step(self) -> None:
         """The step done: log its window, evaluate and checkpoint when due."""
+        self.count_step()
+        self.finish_step()
+
+    def count_step(self) -> None:
+        """The step done, its window logged when due; `finish_step` follows (`testing` says whether it evaluates)."""
         state, schedule = self.state, self.schedule
         state.step += 1
-        steps = schedule.steps
-        if state.step % schedule.log_every == 0 or state.step == steps:
+        if state.step % schedule.log_every == 0 or state.step == schedule.steps:
             speed = (state.step - self.clock_step) / max(time.perf_counter() - self.clock, 1e-9)
             log_window(state, self.settle, self.actor, self.log_metrics, speed)
-        if state.step % schedule.eval_every == 0 or state.step == steps:
-            evaluate_now(state, self.settle, self.evaluate, self.log_metrics, steps)
+
+    @property
+    def testing(self) -> bool:
+        """Whether the step just counted is one the run evaluates at."""
+        step, schedule = self.state.step, self.schedule
+        return step % schedule.eval_every == 0 or step == schedule.steps
+
+    def finish_step(self, tested: dict | None = None) -> None:
+        """After `count_step`: evaluate when due (`tested`: the metrics, computed already by a lockstep group), then
+        checkpoint when due."""
+        state, schedule = self.state, self.schedule
+        steps = schedule.steps
+        if self.testing:
+            evaluate_now(state, self.settle, self.evaluate, self.log_metrics, steps, tested)
         every = schedule.checkpoint_every
         due = every and state.step // every > state.checkpointed // every
         if self.checkpoint and due and self.obs is None and self.restartable and state.step < steps:
