@@ -76,7 +76,7 @@ class GreedyEpisodes:
         obs, _ = envs.reset(seed=seeds)  # type: ignore[arg-type]  # gymnasium takes one seed per env
         returns, clipped = np.zeros(len(seeds)), np.zeros(len(seeds))
         done = np.zeros(len(seeds), dtype=bool)
-        rngs = [np.random.default_rng(seed) for seed in seeds]
+        rngs = [np.random.default_rng(seed) for seed in seeds] if self.epsilon > 0 else []  # a greedy test draws none
         n_actions = int(envs.single_action_space.n)  # type: ignore[attr-defined]
         while not done.all():
             actions = greedy(obs)

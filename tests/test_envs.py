@@ -69,6 +69,26 @@ def test_cartpoles_as_one_array_return_what_separate_envs_return(num_envs, seed,
     np.testing.assert_array_equal(*lists)
 
 
+def test_the_test_episodes_cartpoles_play_each_envs_first_episode_as_separate_envs_do():
+    """The evaluator's vector CartPole skips each env's own restart draws: its first episodes (all a test reads)
+    are a SyncVectorEnv's, step for step, and the evaluator plays in it."""
+    kwargs = {"angle_limit_deg": 12, "max_episode_steps": 40}
+    cfg = make_cfg(*(f"env.{key}={value}" for key, value in kwargs.items()))
+    plugin = envs.plugin(cfg.env)
+    tests = plugin.make_test_vec(9)
+    separate = gym.make_vec("daqn/CartPole300-v1", num_envs=9, vectorization_mode="sync", **kwargs)
+    np.testing.assert_array_equal(tests.reset(seed=list(range(3, 12)))[0], separate.reset(seed=list(range(3, 12)))[0])
+    done = np.zeros(9, dtype=bool)
+    for action in np.random.default_rng(0).integers(2, size=(60, 9)):
+        ours, theirs = tests.step(action)[:4], separate.step(action)[:4]
+        for a, b in zip(ours, theirs, strict=True):
+            np.testing.assert_array_equal(a[~done], b[~done])
+        done |= theirs[2] | theirs[3]
+    assert done.all()
+    evaluator = plugin.evaluator(cfg.eval, 0)
+    assert evaluator.make_vec == plugin.make_test_vec
+
+
 DAQN_IDS = sorted(i for i in gym.registry if i.startswith("daqn/"))
 
 

@@ -59,8 +59,13 @@ class PaperCartPoleVector(CartPoleVectorEnv):
     expressions on arrays), because each env keeps its own generator, seeded as SyncVectorEnv
     seeds its envs, for its first and every later start state (gymnasium's shares one)."""
 
-    def __init__(self, num_envs: int = 1, angle_limit_deg: float = 12.0, max_episode_steps: int = 300, render_mode=None):
+    def __init__(self, num_envs: int = 1, angle_limit_deg: float = 12.0, max_episode_steps: int = 300, render_mode=None,
+                 first_episodes_only: bool = False):  # fmt: skip
+        """`first_episodes_only` (test episodes, daqn.evaluate): an env that ends starts again from the shared
+        generator, as gymnasium's vector CartPole does, not from its own: its first episode is SyncVectorEnv's,
+        its later ones are not, and the per-env draws (most of an evaluation's time) are saved."""
         super().__init__(num_envs=num_envs, max_episode_steps=max_episode_steps, render_mode=render_mode)
+        self.first_episodes_only = first_episodes_only
         self.theta_threshold_radians = _failure_angle(angle_limit_deg)
         self.single_observation_space = _observation_space(angle_limit_deg, self.x_threshold)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -80,7 +85,7 @@ class PaperCartPoleVector(CartPoleVectorEnv):
         return state.T.astype(np.float32), {}
 
     def step(self, action):
-        restarting = np.flatnonzero(self.prev_done)
+        restarting = np.flatnonzero(self.prev_done) if not self.first_episodes_only else np.empty(0, dtype=np.intp)
         obs, reward, terminated, truncated, info = super().step(action)
         state = self.state
         assert state is not None, "reset first"  # the parent's step asserts it too
@@ -97,6 +102,10 @@ class PaperCartPoleVector(CartPoleVectorEnv):
 class CartPole(EnvPlugin):
     def make_vec(self, num_envs: int) -> gym.vector.VectorEnv:
         return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="vector_entry_point", **self.gym_kwargs())
+
+    def make_test_vec(self, num_envs: int) -> gym.vector.VectorEnv:
+        return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                            first_episodes_only=True, **self.gym_kwargs())  # fmt: skip
 
     def gym_kwargs(self) -> dict:
         return {"angle_limit_deg": self.env.angle_limit_deg, "max_episode_steps": self.env.max_episode_steps}

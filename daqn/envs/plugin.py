@@ -93,7 +93,12 @@ class EnvPlugin:
         from daqn.evaluate import GreedyEpisodes, episode_seeds
 
         seeds = episode_seeds(seed, evaluation.episodes, evaluation.seed_offset)
-        return GreedyEpisodes(self.make_vec, seeds)
+        return GreedyEpisodes(self.make_test_vec, seeds)
+
+    def make_test_vec(self, num_envs: int) -> gym.vector.VectorEnv:
+        """The vector env test episodes are played in: only each env's first episode is read, so an env may start
+        its later ones as it likes."""
+        return self.make_vec(num_envs)
 
     def artifacts(self, out: Path) -> list[Path]:
         """Files that show what the agent sees (written to `out`), logged with the DQN run."""
