@@ -215,8 +215,8 @@ def dqn_step(cfg: DictConfig, qnet: QNetwork, frames: np.ndarray, memory: replay
     def update(batch: replay.Batch) -> dict[str, torch.Tensor]:
         return learner.update(qnet, target, opt, batch, agent.gamma, agent.double_dqn, agent.delta_clip, None, forward)
 
-    if compiled:
-        update = torch.compile(update)
+    if compiled:  # one batch shape: dynamic shapes would only recompile (and fail on MinAtar's, torch 2.13)
+        update = torch.compile(update, dynamic=False)
     if compiled or compile_optimizer:
         start = time.perf_counter()
         for _ in range(3):  # the first calls compile (a recompile may follow the first)
