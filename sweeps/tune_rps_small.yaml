@@ -1,9 +1,12 @@
 # @package _global_
 # RPS on the reduced protocol (preset rps_small): dqn against daqn-all, each with the same number of Optuna
 # trials over the learning rate and the exploration schedule on tuning seeds 100-102, then tested at its own
-# best on seeds 0-4, beside both at the defaults. A job takes about 4 minutes two at a time on 2 cores (AMD EPYC,
-# AVX2, 53 steps/s), so 12 trials each are 92 jobs, about 3 hours; tune.trials=6 'tune.seeds=[100,101]' about 1.5.
+# best on seeds 0-4, beside both at the defaults: 12 trials each are 92 jobs (and 8 auto-encoders). What a job costs
+# depends on the CPU 5-fold: about 4 minutes two at a time on one 2-core AMD EPYC (AVX2, 53 steps/s, 2026-12-18),
+# 16 on another (AVX2, 12.5 steps/s: one 64x64 update 39 ms on one thread, 2026-12-23; its auto-encoders 10 min each).
 # Run: python run.py sweeps=tune_rps_small -m
+# Cut to fit 80 minutes of the slower one (as run for docs/results.md): 3k steps, 4 trials on 2 seeds, tested on 3:
+#   python run.py sweeps=tune_rps_small -m tune.trials=4 'tune.seeds=[100,101]' tune.per_round=2 train.steps=3000 'seed=range(3)'
 defaults:
   - override /preset: rps_small
 
