@@ -9,6 +9,7 @@ import json
 import mlflow
 import pandas as pd
 
+from analysis import verdict
 from daqn.study import tune
 from daqn.study.naming import VERDICT_END
 from daqn.tracking import ui
@@ -35,25 +36,21 @@ def heading(record: dict) -> str:
     ])  # fmt: skip
 
 
-def decision(row: dict) -> str:
-    low, high = row.get("diff_low"), row.get("diff_high")
-    if not (isinstance(low, float) and isinstance(high, float)) or pd.isna(low) or pd.isna(high):
-        return "undecided (too few seeds)"
-    return "better" if low > 0 else "worse" if high < 0 else "no difference"
-
-
 def changes(tuned: pd.DataFrame, untuned: pd.DataFrame) -> str:
     """Per variant, its call against the baseline at the defaults and at its best, and whether it moved."""
     calls = {}
     for name, frame in (("untuned", untuned), ("tuned", tuned)):
         for row in frame.to_dict("records"):
             if isinstance(row.get("baseline"), str):
-                calls.setdefault(f"{row['variant']} vs {row['baseline']}", {})[name] = decision(row)
+                calls.setdefault(f"{row['variant']} vs {row['baseline']}", {})[name] = verdict.call(row)
     lines = ["**Did tuning change the conclusion?**"]
     for pair, found in sorted(calls.items()):
         before, after = found.get("untuned", "not run"), found.get("tuned", "not run")
-        moved = "held" if before == after else "changed"
-        lines.append(f"- {pair}: at the defaults {before}; each at its best {after}: the conclusion {moved}")
+        if verdict.UNDECIDED in (before, after):
+            moved = "cannot be told from these seeds (from 5 on, the verdict gives intervals)"
+        else:
+            moved = "the conclusion held" if before == after else "the conclusion changed"
+        lines.append(f"- {pair}: at the defaults {before}; each at its best {after}: {moved}")
     return "\n".join(lines) + "\n"
 
 

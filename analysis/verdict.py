@@ -185,6 +185,24 @@ def _get(row: dict, key: str) -> float:
     return math.nan if value is None or (isinstance(value, float) and math.isnan(value)) else float(value)
 
 
+UNDECIDED = "undecided (too few seeds)"
+
+
+def call(row: dict) -> str:
+    """A variant's call against its baseline, as its sentence makes it: better, worse, equivalent, no difference,
+    or, under MIN_SEEDS pairs (the verdict then gives no interval) or without an interval, UNDECIDED."""
+    pairs, low, high = _get(row, "pairs"), _get(row, "diff_low"), _get(row, "diff_high")
+    if math.isnan(pairs) or pairs < MIN_SEEDS or math.isnan(low) or math.isnan(high):
+        return UNDECIDED
+    if low > 0:
+        return "better"
+    if high < 0:
+        return "worse"
+    if row.get("decision") == "equivalent" and isinstance(row.get("margin"), float):
+        return "equivalent"
+    return "no difference"
+
+
 def sentence(row: dict, metric: str) -> str:
     """One variant's answer, e.g.
     `daqn-all vs dqn: +4.1 [−8.0, 15.9] reward at step 3000 over 10 seeds: no detectable difference`."""
@@ -199,11 +217,10 @@ def sentence(row: dict, metric: str) -> str:
             f"{head}{means} ({interval(diff, math.nan, math.nan, pairs, signed=True)}) {unit}: "
             "too few seeds for an interval, or to estimate power"
         )
-    if low > 0:
-        judgement = f"better than {row['baseline']}"
-    elif high < 0:
-        judgement = f"worse than {row['baseline']}"
-    elif row.get("decision") == "equivalent" and isinstance(row.get("margin"), float):
+    made = call(row)
+    if made in ("better", "worse"):
+        judgement = f"{made} than {row['baseline']}"
+    elif made == "equivalent":
         judgement = f"equivalent to {row['baseline']} within ±{row['margin']:g}"
     else:
         judgement = "no detectable difference"

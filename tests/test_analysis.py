@@ -3,11 +3,12 @@ import time
 
 import mlflow
 import numpy as np
+import pandas as pd
 import pytest
 from mlflow.artifacts import list_artifacts
 from scipy import stats as scipy_stats
 
-from analysis import frame, report, stats, verdict
+from analysis import frame, report, stats, tuning, verdict
 from daqn.tracking import sweep, ui
 
 STEPS = [0, 100, 200]
@@ -356,3 +357,19 @@ def test_the_papers_stars_at_one_step_stand_apart_and_stars_past_the_curves_are_
     assert [variant for variant, _, _ in stars] == ["dqn", "daqn-all"]  # 9000 is past the curves' last step
     (_, x_dqn, y_dqn), (_, x_daqn, y_daqn) = stars
     assert x_dqn != x_daqn and (x_dqn + x_daqn) / 2 == 3000.0 and (y_dqn, y_daqn) == (176.8, 189.6)
+
+
+def row(pairs: int, low: float, high: float) -> dict:
+    return {"variant": "daqn-all", "baseline": "dqn", "pairs": pairs, "diff_low": low, "diff_high": high}
+
+
+def test_whether_tuning_changed_the_conclusion_is_not_told_from_seeds_too_few_for_an_interval():
+    """Under 5 test seeds the verdict gives no interval, so neither side is "no difference": the line says the
+    seeds cannot tell, even where a t interval over them could be computed."""
+    few = tuning.changes(pd.DataFrame([row(3, -0.01, 0.04)]), pd.DataFrame([row(3, -0.02, 0.03)]))
+    assert f"at the defaults {verdict.UNDECIDED}; each at its best {verdict.UNDECIDED}" in few
+    assert "cannot be told from these seeds" in few and "held" not in few
+    enough = tuning.changes(pd.DataFrame([row(20, -81.0, -10.0)]), pd.DataFrame([row(20, 10.0, 45.0)]))
+    assert "at the defaults better; each at its best worse: the conclusion changed" in enough
+    same = tuning.changes(pd.DataFrame([row(20, -32.0, 34.0)]), pd.DataFrame([row(20, -39.0, 7.0)]))
+    assert "at the defaults no difference; each at its best no difference: the conclusion held" in same
