@@ -101,7 +101,8 @@ class GreedyEpisodes:
         return {"eval/reward": float(returns.mean()), "eval/reward_std": float(returns.std())}
 
     @torch.no_grad()
-    def __call__(self, qnet: nn.Module) -> dict[str, float]:
+    def returns(self, qnet: nn.Module) -> tuple[np.ndarray, np.ndarray]:
+        """Every episode's return under `qnet`, as played and clipped to [-1, 1], in the order of `seeds`."""
         device, forward = next(qnet.parameters()).device, dense.forward_of(qnet)
 
         def greedy(obs: np.ndarray) -> np.ndarray:
@@ -109,7 +110,10 @@ class GreedyEpisodes:
 
         played = [self.play(greedy, chunk) for chunk in self.chunks]
         returns, clipped = (np.concatenate(parts) for parts in zip(*played, strict=True))
-        return self.metrics(returns, clipped)
+        return returns, clipped
+
+    def __call__(self, qnet: nn.Module) -> dict[str, float]:
+        return self.metrics(*self.returns(qnet))
 
     def artifacts(self, qnet: nn.Module, out: Path) -> list[Path]:
         return []

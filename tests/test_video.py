@@ -50,7 +50,7 @@ def test_a_filmed_episode_is_the_first_episode_the_evaluation_scored():
     plugin = envs.plugin(cfg.env)
     qnet = a_qnet(4, 2)
     evaluator = plugin.evaluator(cfg.eval, cfg.seed)
-    returns, _ = evaluator._play(qnet, evaluator.seeds)
+    returns, _ = evaluator.returns(qnet)
     film = plugin.film(cfg.eval, cfg.seed, cfg.video)
     frames = film.play(qnet)
     film.close()
@@ -64,8 +64,8 @@ def test_with_exploration_each_filmed_episode_takes_the_actions_its_evaluation_t
     plugin = envs.plugin(cfg.env)
     qnet = a_qnet(4, 2)
     seeds = plugin.evaluator(cfg.eval, cfg.seed).seeds
-    greedy, _ = GreedyEpisodes(plugin.make_vec, seeds)._play(qnet, seeds)
-    exploring, _ = GreedyEpisodes(plugin.make_vec, seeds, epsilon=0.5)._play(qnet, seeds)
+    greedy, _ = GreedyEpisodes(plugin.make_vec, seeds).returns(qnet)
+    exploring, _ = GreedyEpisodes(plugin.make_vec, seeds, epsilon=0.5).returns(qnet)
     assert not np.array_equal(exploring, greedy)  # the random actions changed what was scored
     greedy_film = plugin.film(cfg.eval, cfg.seed, cfg.video)
     for seed, scored in zip(seeds, exploring, strict=True):
