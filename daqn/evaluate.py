@@ -123,6 +123,11 @@ class GreedyEpisodes:
             envs.close()
 
 
+def played_episodes(evaluators: Sequence[object]) -> list[GreedyEpisodes]:
+    """The GreedyEpisodes each evaluator plays (itself, or what a wrapper such as video.Filmed wraps), where it plays one."""
+    return [inner for e in evaluators if isinstance(inner := getattr(e, "evaluator", e), GreedyEpisodes)]
+
+
 GROUP_ENVS = 1000  # a lockstep group's episodes played side by side at most: its seeds' blocks, a part at a time
 
 
@@ -135,7 +140,7 @@ class Together:
 
     def __init__(self, evaluators: Sequence[object], networks: Sequence[nn.Module]):
         self.wrappers, self.networks = list(evaluators), list(networks)
-        self.episodes = [inner for e in evaluators if isinstance(inner := getattr(e, "evaluator", e), GreedyEpisodes)]
+        self.episodes = played_episodes(evaluators)
         assert len(self.episodes) == len(self.wrappers), "GreedyEpisodes or a wrapper of one each (Together.of checks)"
         first = self.episodes[0]
         self.size = len(first.seeds)
@@ -145,7 +150,7 @@ class Together:
     def of(cls, evaluators: Sequence[object], networks: Sequence[nn.Module]) -> "Together | None":
         """Together for two or more evaluators of the same GreedyEpisodes settings, each of one chunk; else None
         (each seed evaluates alone)."""
-        episodes = [inner for e in evaluators if isinstance(inner := getattr(e, "evaluator", e), GreedyEpisodes)]
+        episodes = played_episodes(evaluators)
         if len(episodes) < 2 or len(episodes) < len(evaluators):
             return None
         kinds = {(e.epsilon, e.clipped_reward, len(e.seeds), len(e.chunks)) for e in episodes}
