@@ -23,6 +23,10 @@ from tests.conftest import make_cfg
 REPLICATES = 3
 BATCH = 6
 TOLERANCE = 1e-5
+# After the first update the replicates' weights differ by rounding, and a conv layer's gradient (a sum over thousands
+# of terms) carries that to about 1e-4 of its size: 3.4e-5 of 0.13 on RPS under centered RMSprop, with one thread's
+# kernels (AMD EPYC, AVX2; two threads' kernels stayed within 1e-5).
+DRIFTED = 1e-4
 # (overrides, one observation's shape, actions, dtype): every network the project trains
 NETWORKS = {
     "cartpole": (["env=cartpole"], (4,), 2, torch.float32),
@@ -69,8 +73,8 @@ def replicates(network: str, freeze_first: bool = False) -> tuple[list[QNetwork]
     return nets, shape, actions, dtype
 
 
-def close(mine: torch.Tensor, theirs: torch.Tensor, tolerance: float, what: str) -> None:
-    torch.testing.assert_close(mine, theirs, atol=tolerance, rtol=TOLERANCE, msg=lambda m: f"{what}: {m}")
+def close(mine: torch.Tensor, theirs: torch.Tensor, tolerance: float, what: str, rtol: float = TOLERANCE) -> None:
+    torch.testing.assert_close(mine, theirs, atol=tolerance, rtol=rtol, msg=lambda m: f"{what}: {m}")
 
 
 def assert_same_steps(network: str, optimizer: str, updates: int = 2, double_dqn: bool = False,
@@ -109,7 +113,8 @@ def assert_same_steps(network: str, optimizer: str, updates: int = 2, double_dqn
                     assert torch.equal(mine[k], dict(nets[k].named_parameters())[param].detach()), param
                     continue
                 if theirs.grad is not None and (update == 0 or name != "adam"):
-                    close(mine.grad[k], theirs.grad, TOLERANCE, f"replicate {k}'s gradient of {param}")
+                    within = TOLERANCE if update == 0 else DRIFTED  # from the same weights: 1e-5
+                    close(mine.grad[k], theirs.grad, within, f"replicate {k}'s gradient of {param}", within)
                 close(mine[k], theirs, step_tolerance, f"replicate {k}'s {param}")
     if freeze_first:
         first = next(iter(online.params))
