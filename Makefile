@@ -6,9 +6,10 @@ STAMP := $(VENV)/.installed
 CACHE := .cache/daqn
 MNIST_PICKLE := $(CACHE)/wheels/mnist.pkl.gz
 MNIST := $(CACHE)/mnist.npz
-# The suite on every core (pytest-xdist), each test file on one worker: a module's server, Ray cluster or browser
-# starts once, and only the worker that started the Ray cluster stops it. WORKERS= runs it in one process.
-WORKERS ?= -n auto --dist loadfile
+# The suite on every core (pytest-xdist), each test on whichever worker is free (tests/conftest.py keeps the browser's
+# tests together): the MLflow server, Ray cluster and browser that tests share are session fixtures, started at most
+# once per worker, and only the worker that started the Ray cluster stops it. WORKERS= runs it in one process.
+WORKERS ?= -n auto --dist load
 
 .PHONY: setup run lint docs test test-unit test-loaded test-slow browser browser-check clean
 

@@ -9,6 +9,13 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+# Each pytest-xdist worker gets its share of the cores for torch, and so do the jobs it starts (they inherit it): two
+# workers of two threads each on two cores spin-wait for one another, and the small networks here ran several times
+# slower for it. Set before anything imports torch; a job's own `threads` still overrides it.
+if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
+    xdist_workers = int(os.environ["PYTEST_XDIST_WORKER_COUNT"])
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, len(os.sched_getaffinity(0)) // xdist_workers)))
+
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
@@ -35,6 +42,27 @@ def pytest_collection_modifyitems(items):
             item.add_marker(INTEGRATION)
         if not item.get_closest_marker(INTEGRATION):
             item.add_marker(UNIT)
+
+
+# The files whose tests share a costly fixture they would otherwise each build on both workers (the browser's server
+# with its sweep: about 80 s here). The rest go test by test to whichever worker is free, so that no long file holds
+# up the run (pytest-xdist's own `loadgroup` does not group under pytest 9.2: it renames `item._nodeid`, which pytest
+# no longer reads).
+KEPT_TOGETHER = {"tests/test_browser.py"}
+
+
+def pytest_xdist_make_scheduler(config, log):
+    """`--dist load` (make test), each test alone except the files of KEPT_TOGETHER, each one work unit."""
+    if config.getvalue("dist") != "load":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class EachTestOrItsFile(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            file = nodeid.split("::", 1)[0]
+            return file if file in KEPT_TOGETHER else nodeid
+
+    return EachTestOrItsFile(config, log)
 
 
 class StartedProcess(AssertionError):

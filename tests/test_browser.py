@@ -29,7 +29,7 @@ pytestmark = [
 LOAD_MS = 60_000  # the UI's first load on a busy 2-core machine
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # once per worker (tests/test_distributed.py says why)
 def study(tmp_path_factory):
     """A server holding a finished two-method, two-seed sweep; its URI and the runs by name."""
     folder = tmp_path_factory.mktemp("browser")
@@ -44,7 +44,7 @@ def study(tmp_path_factory):
         yield uri, experiment.experiment_id, runs
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # once per worker (tests/test_distributed.py says why)
 def browser():
     with playwright.sync_playwright() as driver:
         chromium = driver.chromium.launch(
