@@ -3,6 +3,7 @@
 import subprocess
 import sys
 import tempfile
+import time
 import uuid
 from pathlib import Path
 
@@ -104,6 +105,52 @@ runs.Run(client, experiment, "job", {}).end()
 """
 
 
+# `python run.py ARGS` whose jobs each stop after the log window at or past step AT (argv[1]) and wait there until the
+# folder GATE (argv[2]) holds a file `go`, having written `reached-<pid>` (the step) into it: a test kills a job, a
+# sweep or a server at a step it chose, however fast or loaded the machine, and no job need be longer than that step.
+# The task is defined here, in __main__, so that a sweep's workers (joblib pickles it by value) are held too.
+HELD_AT_STEP = """
+import os, sys, time
+from pathlib import Path
+from daqn.cli import hydra_app, run_experiment
+at, gate = int(sys.argv[1]), Path(sys.argv[2])
+
+def held_experiment(cfg):
+    from daqn.dqn import loop
+    logged = loop.log_window
+    def log_then_wait(state, *args, **kwargs):
+        logged(state, *args, **kwargs)
+        if state.step >= at and not (gate / "go").exists():
+            (gate / f"reaching-{os.getpid()}").write_text(str(state.step))
+            (gate / f"reaching-{os.getpid()}").rename(gate / f"reached-{os.getpid()}")  # whole when seen
+            while not (gate / "go").exists():
+                time.sleep(0.05)
+    loop.log_window = log_then_wait
+    return run_experiment(cfg)
+
+sys.argv = ["run.py", *sys.argv[3:]]
+hydra_app("config", held_experiment)()
+"""
+
+
+def held_job(at: int, gate: Path, *args: str, jobs: int = 1, **popen) -> tuple[subprocess.Popen, list[int]]:
+    """`python run.py *args` with its jobs held after step `at` (HELD_AT_STEP); the process, and the steps its `jobs`
+    jobs are held at once they all are."""
+    gate.mkdir(parents=True, exist_ok=True)
+    job = subprocess.Popen([sys.executable, "-c", HELD_AT_STEP, str(at), str(gate), *args], cwd=ROOT, **popen)
+    deadline = time.monotonic() + CEILING
+    while len(reached := sorted(gate.glob("reached-*"))) < jobs:
+        if job.poll() is not None or time.monotonic() > deadline:
+            job.kill()
+            raise AssertionError(f"the job ended or hung before step {at}: {job.communicate()[1]!s:.3000}")
+        time.sleep(0.05)
+    return job, [int(p.read_text()) for p in reached]
+
+
+def release(gate: Path) -> None:
+    (gate / "go").write_text("")
+
+
 def store_client(uri, experiment, artifacts=None):
     from omegaconf import OmegaConf
 
@@ -112,8 +159,9 @@ def store_client(uri, experiment, artifacts=None):
     return store.client_for(OmegaConf.create({"uri": uri, "artifacts": artifacts, "experiment": experiment}))
 
 
-RESUMABLE = ["pretrain=none", "train.steps=3000", "train.log_every=50", "train.checkpoint_every=100", "eval.every=250",
-             "eval.episodes=5", "agent.batch_size=256"]  # fmt: skip
+# A job long enough for a kill, checkpoints on either side of it and an evaluation between them.
+RESUMABLE = ["pretrain=none", "train.steps=1000", "train.log_every=50", "train.checkpoint_every=100", "eval.every=250",
+             "eval.episodes=5"]  # fmt: skip
 
 
 def dqn_run(client, experiment):

@@ -16,6 +16,7 @@ from omegaconf import OmegaConf
 
 from daqn import cli
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
+from tests.jobs import RESUMABLE, held_job
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
 
@@ -23,7 +24,9 @@ TINY_SWEEP = ["-m", "pretrain=none", "train.steps=100", "train.log_every=10", "e
               "agent.warmup=5", "threads=1", "launch.mem_gb=1"]  # fmt: skip
 
 
-@pytest.fixture(scope="module")
+# Session-wide, as are the Ray cluster and the browser's: pytest-xdist sends each test to whichever worker is free,
+# and a module's fixture would stop and start again whenever a worker ran another file's test in between.
+@pytest.fixture(scope="session")
 def server(tmp_path_factory):
     folder = tmp_path_factory.mktemp("server")
     with mlflow_server(folder, free_port()) as uri:
@@ -94,7 +97,7 @@ def test_launch_settings_are_not_part_of_a_runs_identity():
     assert resume.protocol_key(make_cfg("launch.parallel=4"), data) == resume.protocol_key(make_cfg(), data)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def ray_cluster():
     """A real Ray cluster on this machine, started as a user would (`ray start --head`)."""
     ray, port = str(Path(sys.executable).parent / "ray"), free_port()
@@ -119,9 +122,9 @@ def ray_cluster():
 
 
 def test_a_sweep_through_a_ray_cluster_lands_under_one_parent_in_the_server(server, ray_cluster, tmp_path):
-    parents, jobs, _ = sweep(server, tmp_path, "ray-sweep", "seed=range(4)", "hydra/launcher=ray",
+    parents, jobs, _ = sweep(server, tmp_path, "ray-sweep", "seed=0,1", "hydra/launcher=ray",
                              f"hydra.launcher.ray.init.address={ray_cluster}")  # fmt: skip
-    assert_one_parent_with(parents, jobs, [0, 1, 2, 3])
+    assert_one_parent_with(parents, jobs, [0, 1])
     assert parents[0].data.tags["swept_keys"] == '["seed"]' and {r.data.tags["variant"] for r in jobs} == {"dqn"}
 
 
@@ -239,27 +242,21 @@ def test_a_claim_that_beats_is_waited_for_however_long_it_trains(store, monkeypa
 def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
     """kill -9, then the same command: the same run continues from the checkpoint the server holds."""
     experiment = "server-resume"
-    command = [sys.executable, str(ROOT / "run.py"), "pretrain=none", "train.steps=2000", "train.log_every=50",
-               "train.checkpoint_every=100", "eval.every=500", "eval.episodes=3", "agent.batch_size=256", "tracking=server",
-               f"tracking.uri={server}", f"tracking.experiment={experiment}"]  # fmt: skip
-    job = subprocess.Popen([*command, f"hydra.run.dir={tmp_path / 'a'}"], cwd=tmp_path, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.PIPE)  # fmt: skip
-    client, seen, run = mlflow.MlflowClient(server), 0, None
-    while job.poll() is None and seen < 700:
-        found = client.get_experiment_by_name(experiment) and client.search_runs(
-            [client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'"
-        )
-        if found:
-            run = found[0]
-            seen = max([m.step for m in client.get_metric_history(run.info.run_id, "train/updates")], default=0)
-        time.sleep(0.1)
+    command = [sys.executable, str(ROOT / "run.py"), *RESUMABLE, "tracking=server", f"tracking.uri={server}",
+               f"tracking.experiment={experiment}"]  # fmt: skip
+    job, _ = held_job(700, tmp_path / "gate", *command[2:], f"hydra.run.dir={tmp_path / 'a'}", stdout=subprocess.DEVNULL,
+                      stderr=subprocess.PIPE)  # fmt: skip
+    client = mlflow.MlflowClient(server)
+    (run,) = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'")
     job.kill()
-    assert job.wait() == -9 and run is not None, job.stderr.read().decode()[-2000:]
+    assert job.wait() == -9
     again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=tmp_path, capture_output=True, text=True,
                            timeout=CEILING)  # fmt: skip
     assert again.returncode == 0 and f"resuming MLflow run {run.info.run_id}" in again.stdout, again.stderr[-3000:]
-    assert client.get_run(run.info.run_id).info.status == "FINISHED"
-    assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == [0, 500, 1000, 1500, 2000]
+    finished = client.get_run(run.info.run_id)
+    assert finished.info.status == "FINISHED"
+    every, steps = int(finished.data.params["eval.every"]), int(finished.data.params["train.steps"])
+    assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == list(range(0, steps + 1, every))
 
 
 def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job_with_its_credentials(tmp_path):

@@ -4,7 +4,6 @@ takes, its checkpoints are a single-seed run's, and a seed that fails drops out 
 import copy
 import subprocess
 import sys
-import time
 import uuid
 
 import mlflow
@@ -19,7 +18,7 @@ from daqn.errors import SeedsFailed
 from daqn.evaluate import Together
 from daqn.tracking import sweep
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
-from tests.jobs import RESUMABLE, history, run_cli
+from tests.jobs import RESUMABLE, held_job, history, run_cli
 
 SEEDS = (0, 1, 2)
 TOLERANCE = 1e-4  # weights after a few hundred updates: float rounding of batched against separate products
@@ -219,20 +218,12 @@ def test_grouping_puts_seeds_of_one_variant_k_to_a_job_and_answers_one_result_pe
 @pytest.mark.integration
 def test_a_lockstep_job_killed_mid_run_resumes_every_seed_to_the_histories_of_their_own_runs(store, tmp_path):
     experiment, client = f"test-lockstep-kill-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
-    where = [*RESUMABLE, "train.steps=1200", f"tracking.uri={store}"]
+    where = [*RESUMABLE, f"tracking.uri={store}"]
     command = [sys.executable, "run.py", *where, f"tracking.experiment={experiment}", "seed=0", "launch.group=[0,1]"]
-    job = subprocess.Popen([*command, f"hydra.run.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.PIPE)  # fmt: skip
-    deadline, seen = time.monotonic() + CEILING, 0
-    while job.poll() is None and seen < 500 and time.monotonic() < deadline:
-        found = client.get_experiment_by_name(experiment) and client.search_runs(
-            [client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'"
-        )
-        steps = [max([m.step for m in client.get_metric_history(r.info.run_id, "train/updates")], default=0) for r in found or []]
-        seen = min(steps) if len(steps) == 2 else 0
-        time.sleep(0.2)
-    job.kill()  # SIGKILL: both runs stay RUNNING, each with its own checkpoints
-    assert job.wait() == -9, f"the job ended before both seeds reached step 500: {job.stderr.read().decode()[-2000:]}"
+    job, _ = held_job(500, tmp_path / "gate", *command[2:], f"hydra.run.dir={tmp_path / 'a'}", stdout=subprocess.DEVNULL,
+                      stderr=subprocess.PIPE)  # fmt: skip
+    job.kill()  # SIGKILL at step 500: both runs stay RUNNING, each with its own checkpoints
+    assert job.wait() == -9
     again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
                            timeout=CEILING)  # fmt: skip
     assert again.returncode == 0, again.stderr[-3000:]

@@ -3,7 +3,6 @@
 import random
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 
@@ -15,7 +14,7 @@ from daqn import pipeline, video
 from daqn.errors import ConfigError
 from daqn.tracking.store import Store
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
-from tests.jobs import RESUMABLE, dqn_run, history, store_client
+from tests.jobs import RESUMABLE, dqn_run, held_job, history, store_client
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
 
@@ -50,20 +49,13 @@ def test_a_stopped_run_ends_killed_and_a_crashed_one_failed(store):
 
 def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_history(store, tmp_path):
     experiment, client = f"test-resume-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
-    command = [sys.executable, "run.py", *RESUMABLE, "video.record=true", f"tracking.uri={store}",
-               f"tracking.experiment={experiment}"]  # fmt: skip
-    kill_after = random.randrange(500, 2000)  # a random step, whatever the checkpoint cadence
-    job = subprocess.Popen(
-        [*command, f"hydra.run.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
-    )
-    seen = 0
-    while job.poll() is None and seen < kill_after:
-        run = client.get_experiment_by_name(experiment) and dqn_run(client, experiment)
-        if run is not None:
-            seen = max([m.step for m in client.get_metric_history(run.info.run_id, "train/updates")], default=0)
-        time.sleep(0.05)
+    where = [*RESUMABLE, "video.record=true", f"tracking.uri={store}"]
+    command = [sys.executable, "run.py", *where, f"tracking.experiment={experiment}"]
+    kill_after = random.randrange(150, 850)  # a random step, whatever the checkpoint cadence
+    job, (held,) = held_job(kill_after, tmp_path / "gate", *command[2:], f"hydra.run.dir={tmp_path / 'a'}",
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
     job.kill()  # SIGKILL: no handler runs, the MLflow run stays RUNNING
-    assert job.wait() == -9, f"the job ended before step {kill_after}: {job.stderr.read().decode()[-2000:]}"
+    assert job.wait() == -9
     assert dqn_run(client, experiment).info.status == "RUNNING"
 
     again = subprocess.run(
@@ -73,21 +65,16 @@ def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_hist
     assert "resuming MLflow run" in again.stdout
     resumed = dqn_run(client, experiment)  # still one run: the same one, finished
     assert resumed is not None and resumed.info.status == "FINISHED"
+    steps = int(resumed.data.params["train.steps"])
     filmed = sorted(Path(a.path).name for a in client.list_artifacts(resumed.info.run_id, video.FOLDER))
-    assert filmed == [video.file_name(step) for step in sorted(video.filmed_steps(["first", "middle", "last"], 3000, 250))]
+    assert filmed == [video.file_name(step) for step in sorted(video.filmed_steps(["first", "middle", "last"], steps, 250))]
 
-    whole = f"{experiment}-whole"
-    done = subprocess.run([*command[:-1], f"tracking.experiment={whole}", f"hydra.run.dir={tmp_path / 'c'}"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=CEILING)  # fmt: skip
-    assert done.returncode == 0, done.stderr[-3000:]
-    uninterrupted = dqn_run(client, whole)
-    assert history(client, resumed.info.run_id) == history(client, uninterrupted.info.run_id)  # no gap, no repeat
-    print(f"killed after step {seen} (aimed at {kill_after}); resumed; histories equal")
+    uninterrupted = pipeline.run_job(make_cfg(*where, f"tracking.experiment={experiment}-whole"))
+    assert history(client, resumed.info.run_id) == history(client, uninterrupted["run_id"])  # no gap, no repeat
+    print(f"killed after step {held}; resumed; histories equal")
 
-    finished_again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'd'}"], cwd=ROOT, capture_output=True, text=True,
-                                    timeout=CEILING)  # fmt: skip
-    assert finished_again.returncode == 0 and "already finished as MLflow run " + resumed.info.run_id in finished_again.stdout
-    assert dqn_run(client, experiment) is not None  # not run a second time
+    finished_again = pipeline.run_job(make_cfg(*where, f"tracking.experiment={experiment}"))
+    assert finished_again["already_finished"] and finished_again["run_id"] == resumed.info.run_id  # not run a second time
 
 
 def test_a_damaged_checkpoint_in_the_store_gives_way_to_the_job_folders_copy_or_fails_the_run_in_one_line(store, tmp_path):

@@ -14,7 +14,7 @@ from mlflow.artifacts import list_artifacts
 from daqn import pipeline
 from daqn.errors import ConfigError, StoreFault
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
-from tests.jobs import JOB_ON_A_NEW_STORE, RESUMABLE, dqn_run, history, run_cli, store_client, tiny_run
+from tests.jobs import JOB_ON_A_NEW_STORE, RESUMABLE, dqn_run, held_job, history, release, run_cli, store_client, tiny_run
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
 
@@ -201,16 +201,10 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
     command = [sys.executable, "run.py", *RESUMABLE, "tracking=server", f"tracking.uri=http://127.0.0.1:{port}",
                f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
     with mlflow_server(tmp_path, port) as uri:
+        job, (seen,) = held_job(500, tmp_path / "gate", *command[2:], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         client = mlflow.MlflowClient(uri)
-        job = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        seen = 0
-        while job.poll() is None and seen < 500:
-            run = client.get_experiment_by_name(experiment) and dqn_run(client, experiment)
-            if run is not None:
-                seen = max([m.step for m in client.get_metric_history(run.info.run_id, "train/updates")], default=0)
-            time.sleep(0.1)
-        assert job.poll() is None, f"the job ended before the server went: {job.stderr.read()[-2000:]}"
-        run_id = run.info.run_id
+        run_id = dqn_run(client, experiment).info.run_id
+    release(tmp_path / "gate")  # the server is gone: the job trains on
     killed = time.monotonic()
     _, stderr = job.communicate(timeout=CEILING)
     print(f"server killed at step {seen}; the job ended {time.monotonic() - killed:.1f} s later")
@@ -225,8 +219,10 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
                               text=True, timeout=CEILING)  # fmt: skip
         assert sent.returncode == 0 and f"run {run_id}: " in sent.stdout, sent.stdout + sent.stderr
         assert client.get_run(run_id).info.status == "FINISHED"
+        params = client.get_run(run_id).data.params
+        end, log, test = (int(params[k]) for k in ("train.steps", "train.log_every", "eval.every"))
         steps = {k: [m.step for m in client.get_metric_history(run_id, k)] for k in ("train/loss", "eval/reward")}
-        assert steps == {"train/loss": list(range(50, 3001, 50)), "eval/reward": list(range(0, 3001, 250))}
+        assert steps == {"train/loss": list(range(log, end + 1, log)), "eval/reward": list(range(0, end + 1, test))}
         assert {a.path for a in client.list_artifacts(run_id)} >= {"checkpoint.pt", "qnetwork.pt", "config.yaml"}
 
 

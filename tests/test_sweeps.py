@@ -15,11 +15,7 @@ from analysis import stats, verdict
 from daqn.study import record, sweep_run
 from daqn.tracking import sweep, ui
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
-from tests.jobs import (
-    alive,
-    run_cli,
-    workers_of,
-)
+from tests.jobs import alive, held_job, run_cli, workers_of
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
 
@@ -157,18 +153,11 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
     experiment = f"test-adopt-{uuid.uuid4().hex[:8]}"
     client = mlflow.MlflowClient(store)
     command = [sys.executable, "run.py", "-m", "env=cartpole", "pretrain=none", "seed=0,1", "launch.parallel=2", "threads=1",
-               "train.steps=15000", "train.log_every=50", "eval.every=15000", "eval.episodes=2",
+               "train.steps=400", "train.log_every=50", "eval.every=400", "eval.episodes=2",
                f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
-    sweep_job = subprocess.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT,
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    deadline = time.monotonic() + CEILING
-    while time.monotonic() < deadline:
-        found = client.get_experiment_by_name(experiment) and client.search_runs(
-            [client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'"
-        )
-        if found and len(found) == 2 and all("train/loss" in r.data.metrics for r in found):
-            break
-        time.sleep(0.5)
+    # both jobs training, held at step 200
+    sweep_job, _ = held_job(200, tmp_path / "gate", *command[2:], f"hydra.sweep.dir={tmp_path / 'a'}", jobs=2,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
     workers = workers_of(sweep_job.pid)
     assert len(workers) == 2
     sweep_job.kill()  # kill -9 of the sweep: its joblib workers must not train on

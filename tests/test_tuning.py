@@ -5,8 +5,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
-import time
 import uuid
 
 import mlflow
@@ -18,8 +16,8 @@ from omegaconf import OmegaConf
 from daqn.errors import ConfigError
 from daqn.study import pruning, tune
 from daqn.tracking import sweep, ui
-from tests.conftest import CEILING, ROOT, TINY, make_cfg
-from tests.jobs import run_cli, tiny_run
+from tests.conftest import CEILING, TINY, make_cfg
+from tests.jobs import held_job, run_cli, tiny_run
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
 
@@ -112,19 +110,8 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp
     said = tmp_path / "first.log"
     client = mlflow.MlflowClient(store)
     client.search_experiments()  # the new store's tables, made before the job opens it: two processes making them collide
-    with open(said, "w") as log:
-        job = subprocess.Popen([sys.executable, "run.py", *args], cwd=ROOT, start_new_session=True, stdout=log,
-                               stderr=subprocess.STDOUT)  # fmt: skip
-    deadline = time.monotonic() + CEILING
-    training = []
-    # Read MLflow, not Optuna's file: two processes creating its schema at once would collide
-    while time.monotonic() < deadline and not training:
-        assert job.poll() is None, said.read_text()[-3000:]  # it ended before a trial's job trained: say why
-        time.sleep(1)
-        found = client.get_experiment_by_name(experiment)
-        runs = client.search_runs([found.experiment_id], "tags.stage = 'dqn'") if found else []
-        training = [r for r in runs if r.info.status == "RUNNING" and "train/loss" in r.data.metrics]
-    assert training, f"no trial job trained within {CEILING} s"
+    with open(said, "w") as log:  # held once a trial's job has trained 200 steps
+        job, _ = held_job(200, tmp_path / "gate", *args, start_new_session=True, stdout=log, stderr=subprocess.STDOUT)
     os.killpg(job.pid, signal.SIGKILL)  # the sweeper and its workers, as a crash would
     job.wait()
     resumed = run_cli(*args, timeout=CEILING)
