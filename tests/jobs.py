@@ -133,16 +133,20 @@ hydra_app("config", held_experiment)()
 """
 
 
-def held_job(at: int, gate: Path, *args: str, jobs: int = 1, **popen) -> tuple[subprocess.Popen, list[int]]:
+def held_job(
+    at: int, gate: Path, *args: str, jobs: int = 1, log: Path | None = None, **popen
+) -> tuple[subprocess.Popen, list[int]]:
     """`python run.py *args` with its jobs held after step `at` (HELD_AT_STEP); the process, and the steps its `jobs`
-    jobs are held at once they all are."""
+    jobs are held at once they all are. `log`: the file its output goes to, quoted should it end or hang first."""
     gate.mkdir(parents=True, exist_ok=True)
     job = subprocess.Popen([sys.executable, "-c", HELD_AT_STEP, str(at), str(gate), *args], cwd=ROOT, **popen)
     deadline = time.monotonic() + CEILING
     while len(reached := sorted(gate.glob("reached-*"))) < jobs:
         if job.poll() is not None or time.monotonic() > deadline:
             job.kill()
-            raise AssertionError(f"the job ended or hung before step {at}: {job.communicate()[1]!s:.3000}")
+            said = job.communicate()[1]
+            said = log.read_text()[-3000:] if log else said
+            raise AssertionError(f"the job ended or hung before step {at}: {said!s:.3000}")
         time.sleep(0.05)
     return job, [int(p.read_text()) for p in reached]
 

@@ -111,7 +111,7 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp
     client = mlflow.MlflowClient(store)
     client.search_experiments()  # the new store's tables, made before the job opens it: two processes making them collide
     with open(said, "w") as log:  # held once a trial's job has trained 200 steps
-        job, _ = held_job(200, tmp_path / "gate", *args, start_new_session=True, stdout=log, stderr=subprocess.STDOUT)
+        job, _ = held_job(200, tmp_path / "gate", *args, log=said, start_new_session=True, stdout=log, stderr=subprocess.STDOUT)
     os.killpg(job.pid, signal.SIGKILL)  # the sweeper and its workers, as a crash would
     job.wait()
     resumed = run_cli(*args, timeout=CEILING)
