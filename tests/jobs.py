@@ -86,10 +86,26 @@ def artifact(client, run_id, name, tmp_path):
 
 def run_cli(*args, timeout=CEILING):
     """`python run.py *args` from the project folder; its Hydra output in a folder of its own unless `args` name one
-    (the default, a timestamp, is shared by two jobs that start in the same second on two test workers)."""
+    (the default, a timestamp, is shared by two jobs that start in the same second on two test workers). A sweep runs
+    its jobs one after another in its own process (SEQUENTIAL) unless `args` choose its launcher or parallelism."""
     named = any(a.startswith(("hydra.run.dir=", "hydra.sweep.dir=")) for a in args) or any(a.startswith("--") for a in args)
     where = [] if named else [f"hydra.{'sweep' if '-m' in args else 'run'}.dir={tempfile.mkdtemp(prefix='daqn-test-')}"]
-    return subprocess.run([sys.executable, "run.py", *args, *where], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    command = [sys.executable, "run.py", *args, *where, *sequential(args)]
+    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+# A sweep's jobs in the sweep's process, one after another (joblib with one job runs them in the caller): a test whose
+# assertions are about the study, not its launcher, then pays no worker processes' start (imports, first job: about
+# 10 s each here), and its second job on runs warm. The parallel launch is what the tests that set
+# `launch.parallel` or a launcher prove (test_sweeps, test_store_outage, test_reliability, test_distributed).
+SEQUENTIAL = ["launch.parallel=1"]
+
+
+def sequential(args) -> list[str]:
+    """SEQUENTIAL for a sweep (`-m` in `args`) that chooses neither its launcher nor its parallelism (the command line
+    overrides a sweep file's); nothing otherwise."""
+    chosen = any(a.startswith(("launch.parallel=", "hydra/launcher=", "hydra.launcher.")) for a in args)
+    return SEQUENTIAL if "-m" in args and not chosen else []
 
 
 JOB_ON_A_NEW_STORE = """
@@ -139,7 +155,7 @@ def held_job(
     """`python run.py *args` with its jobs held after step `at` (HELD_AT_STEP); the process, and the steps its `jobs`
     jobs are held at once they all are. `log`: the file its output goes to, quoted should it end or hang first."""
     gate.mkdir(parents=True, exist_ok=True)
-    job = subprocess.Popen([sys.executable, "-c", HELD_AT_STEP, str(at), str(gate), *args], cwd=ROOT, **popen)
+    job = subprocess.Popen([sys.executable, "-c", HELD_AT_STEP, str(at), str(gate), *args, *sequential(args)], cwd=ROOT, **popen)
     deadline = time.monotonic() + CEILING
     while len(reached := sorted(gate.glob("reached-*"))) < jobs:
         if job.poll() is not None or time.monotonic() > deadline:

@@ -98,7 +98,7 @@ def test_a_sequential_study_that_ended_before_its_first_look_is_read_as_a_fixed_
 
 def sweep_args(store, experiment, tmp_path, *extra):
     return ["-m", "env=cartpole", *TINY, "arm=dqn,first_layer_all", f"tracking.uri={store}",
-            f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}", "launch.parallel=2", *extra]  # fmt: skip
+            f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}", *extra]  # fmt: skip
 
 
 def parent_of(client, experiment):

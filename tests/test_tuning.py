@@ -26,7 +26,7 @@ SPACE = "tune.space={agent.lr: {low: 1e-4, high: 1e-2, log: true}, autoencoder.e
 
 def tuning_args(store, experiment, folder, *extra, arms="dqn,first_layer_all", seeds="0,1", trials=2, steps=40, space=SPACE):
     return ["-m", "env=cartpole", *TINY, f"train.steps={steps}", f"arm={arms}", f"seed={seeds}", f"tracking.uri={store}",
-            f"tracking.experiment={experiment}", f"hydra.sweep.dir={folder}", "launch.parallel=2", f"tune.trials={trials}",
+            f"tracking.experiment={experiment}", f"hydra.sweep.dir={folder}", f"tune.trials={trials}",
             "tune.seeds=[100,101]", space, *extra]  # fmt: skip
 
 
