@@ -17,6 +17,7 @@ import mlflow
 import pytest
 
 from tests.conftest import CEILING, ROOT, TINY, free_port, mlflow_server
+from tests.jobs import SEQUENTIAL
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 playwright = pytest.importorskip(
@@ -35,7 +36,7 @@ def study(tmp_path_factory):
     folder = tmp_path_factory.mktemp("browser")
     with mlflow_server(folder, free_port()) as uri:
         command = [sys.executable, "run.py", "-m", "tracking=server", f"tracking.uri={uri}", "pretrain=none,all",
-                   "seed=0,1", *TINY, "video.record=true", f"hydra.sweep.dir={folder / 'sweep'}"]  # fmt: skip
+                   "seed=0,1", *TINY, "video.record=true", f"hydra.sweep.dir={folder / 'sweep'}", *SEQUENTIAL]  # fmt: skip
         out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
         assert out.returncode == 0, out.stderr[-3000:]
         client = mlflow.MlflowClient(uri)

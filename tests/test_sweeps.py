@@ -87,6 +87,7 @@ def test_paper_sweep_definition_runs_every_arm_in_parallel_and_survives_a_failin
     out = run_cli(
         "-m",
         "sweeps=cartpole_paper",
+        "launch.parallel=2",  # a failing job in a worker process, as the paper sweep runs them
         "seed=0",
         "agent.lr=0.001,-1",
         *TINY,
