@@ -22,7 +22,8 @@ Every figure is a median over `--repeats` runs, with its range. The sections:
             SGD step (forward, backward, step) of the same network on a ready batch of 32 (and that
             step in channels-last), the ratio taken within each round
   seeds     one DQN update per seed with K replicates stacked (daqn.nets.stacked), K = 1, 4, 8, 16, against the
-            update of a single-seed run, per network with its agent's optimiser
+            update of a single-seed run, per network with its agent's optimiser; and the share of a one-seed update
+            that is its matrix products and convolutions, which K seeds compute K times however they are batched
   lockstep  a DQN training loop's time per seed and step with K seeds in lockstep (daqn.dqn.lockstep: acting,
             env steps, replays, batched updates, target syncs), K = 1, 4, 8, 16, against one seed's loop.train:
             CartPole as the paper ran it and MinAtar Breakout as MinAtar runs it
@@ -406,6 +407,26 @@ def seeds_case(name: str, case: Case, repeats: int, calls: int = 30) -> None:
     for column, (label, figure) in enumerate(zip(labels, summaries(rounds), strict=True)):
         ratios = [r[column] / r[0] for r in rounds]
         row(label, figure, "ms", "" if column == 0 else f"{statistics.median(ratios):.2f}x one seed per process")
+    share = products_share(works[0], calls)
+    print(
+        f"| the matrix products and convolutions of a one-seed update, {name} | {share:.0%} of its time | "
+        f"K seeds pay them K times however they are batched: a floor under the ratio |"
+    )
+
+
+# The kernels of the arithmetic itself (forward and backward): what K replicates compute K times over, stacked or not.
+PRODUCTS = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::mkldnn_convolution", "aten::convolution_backward",
+            "aten::_slow_conv2d_forward", "aten::_slow_conv2d_backward"}  # fmt: skip
+
+
+def products_share(update: Callable[[], float], calls: int) -> float:
+    """The share of an update's time (`update` runs `calls` of them and returns ms per call) spent in PRODUCTS'
+    kernels: their self time under the profiler, over the update's time measured without it."""
+    plain = statistics.median(update() for _ in range(3))
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as profiled:
+        update()
+    kernels = sum(e.self_cpu_time_total for e in profiled.key_averages() if e.key in PRODUCTS) / 1000 / calls
+    return kernels / plain
 
 
 # (overrides, steps timed): past the warm-up, so every step learns
