@@ -126,10 +126,15 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
+# MLflow's own job runner (its GenAI scorers; DAQN runs none): eight huey consumers that each import MLflow as the
+# server starts, about 28 CPU-seconds that a 2-core machine took from the server and the jobs under test.
+NO_JOB_RUNNER = {"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+
+
 @contextmanager
 def mlflow_server(folder: Path, port: int, backend: str | None = None, app: str | None = None, env=None) -> Iterator[str]:
     """A real `mlflow server` on `port` (its store `backend`, else SQLite in `folder`; artifacts in
-    `folder`, served through it; the app `app`, e.g. basic-auth, with `env` added), as the README
+    `folder`, served through it; the app `app`, e.g. basic-auth, with `env` added), as docs/scale-out.md
     starts one; its URI."""
     command = [str(Path(sys.executable).parent / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(port),
                "--workers", "1", "--backend-store-uri", backend or f"sqlite:///{folder / 'mlflow.db'}",
@@ -138,7 +143,7 @@ def mlflow_server(folder: Path, port: int, backend: str | None = None, app: str 
         command += ["--app-name", app]
     with open(folder / f"server-{port}.log", "ab") as log:
         server = subprocess.Popen(
-            command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, env=os.environ | (env or {})
+            command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, env=os.environ | NO_JOB_RUNNER | (env or {})
         )
     uri = f"http://127.0.0.1:{port}"
     try:

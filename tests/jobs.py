@@ -109,11 +109,13 @@ def sequential(args) -> list[str]:
 
 
 JOB_ON_A_NEW_STORE = """
-import sys, time
+import os, sys, time
+from pathlib import Path
 from omegaconf import OmegaConf
 from daqn.tracking import runs, store
-start = float(sys.argv[2])
-while time.time() < start:  # every process reaches the new store at the same moment
+gate = Path(sys.argv[2])
+(gate / f"ready-{os.getpid()}").touch()  # imported: only the store is left
+while not (gate / "go").exists():  # every process reaches the new store at the same moment
     time.sleep(0.01)
 tracking = OmegaConf.create({"uri": sys.argv[1], "artifacts": None, "experiment": "together"})
 client, experiment = store.client_for(tracking)
@@ -182,6 +184,8 @@ def store_client(uri, experiment, artifacts=None):
 # A job long enough for a kill, checkpoints on either side of it and an evaluation between them.
 RESUMABLE = ["pretrain=none", "train.steps=1000", "train.log_every=50", "train.checkpoint_every=100", "eval.every=250",
              "eval.episodes=5"]  # fmt: skip
+# The same, shorter, for a job whose every window and checkpoint goes through an HTTP server (Hydra takes the later value).
+RESUMABLE_VIA_SERVER = [*RESUMABLE, "train.steps=400", "eval.every=100"]
 
 
 def dqn_run(client, experiment):

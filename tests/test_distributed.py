@@ -16,7 +16,7 @@ from omegaconf import OmegaConf
 
 from daqn import cli
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
-from tests.jobs import RESUMABLE, held_job
+from tests.jobs import RESUMABLE_VIA_SERVER, held_job
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
 
@@ -242,9 +242,9 @@ def test_a_claim_that_beats_is_waited_for_however_long_it_trains(store, monkeypa
 def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
     """kill -9, then the same command: the same run continues from the checkpoint the server holds."""
     experiment = "server-resume"
-    command = [sys.executable, str(ROOT / "run.py"), *RESUMABLE, "tracking=server", f"tracking.uri={server}",
+    command = [sys.executable, str(ROOT / "run.py"), *RESUMABLE_VIA_SERVER, "tracking=server", f"tracking.uri={server}",
                f"tracking.experiment={experiment}"]  # fmt: skip
-    job, _ = held_job(700, tmp_path / "gate", *command[2:], f"hydra.run.dir={tmp_path / 'a'}", stdout=subprocess.DEVNULL,
+    job, _ = held_job(300, tmp_path / "gate", *command[2:], f"hydra.run.dir={tmp_path / 'a'}", stdout=subprocess.DEVNULL,
                       stderr=subprocess.PIPE)  # fmt: skip
     client = mlflow.MlflowClient(server)
     (run,) = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'")

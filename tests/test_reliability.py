@@ -21,7 +21,7 @@ from daqn import pipeline
 from daqn.tracking import claim, offline, runs, sweep
 from daqn.tracking.store import Store
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
-from tests.jobs import history, store_client
+from tests.jobs import SEQUENTIAL, history, store_client
 from tests.test_loop import Corridor, agent, make_state, train
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
@@ -164,7 +164,7 @@ def test_ctrl_c_again_while_a_run_ends_still_ends_it_killed(store, monkeypatch):
 def test_a_sweep_already_running_is_refused_and_a_stopped_sweep_ends_killed_without_a_verdict(store, tmp_path):
     experiment = f"test-sweep-stop-{uuid.uuid4().hex[:8]}"
     command = [sys.executable, "run.py", "-m", *QUICK, "train.steps=100000", "eval.every=50000", "seed=0,1",
-               f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
+               f"tracking.uri={store}", f"tracking.experiment={experiment}", *SEQUENTIAL]  # fmt: skip
     first = subprocess.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)  # fmt: skip
     client = mlflow.MlflowClient(store)

@@ -14,7 +14,17 @@ from mlflow.artifacts import list_artifacts
 from daqn import pipeline
 from daqn.errors import ConfigError, StoreFault
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
-from tests.jobs import JOB_ON_A_NEW_STORE, RESUMABLE, dqn_run, held_job, history, release, run_cli, store_client, tiny_run
+from tests.jobs import (
+    JOB_ON_A_NEW_STORE,
+    RESUMABLE_VIA_SERVER,
+    dqn_run,
+    held_job,
+    history,
+    release,
+    run_cli,
+    store_client,
+    tiny_run,
+)
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
 
@@ -52,11 +62,18 @@ def test_metrics_reach_the_store_at_every_evaluation_and_within_seconds(monkeypa
 
 def test_jobs_that_start_together_on_a_new_store_all_land(tmp_path):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    start = str(time.time() + 15)  # after every interpreter has imported MLflow
+    gate = tmp_path / "gate"
+    gate.mkdir()
     jobs = [
-        subprocess.Popen([sys.executable, "-c", JOB_ON_A_NEW_STORE, uri, start], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        subprocess.Popen([sys.executable, "-c", JOB_ON_A_NEW_STORE, uri, str(gate)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
         for _ in range(6)
     ]
+    deadline = time.monotonic() + CEILING
+    while len(list(gate.glob("ready-*"))) < len(jobs):  # every interpreter has imported MLflow
+        ended = [job.communicate()[1][-2000:] for job in jobs if job.poll() is not None]
+        assert time.monotonic() < deadline and not ended, ended
+        time.sleep(0.05)
+    (gate / "go").touch()
     errors = [job.communicate(timeout=CEILING)[1] for job in jobs]
     assert [job.returncode for job in jobs] == [0] * 6, "\n".join(errors)
     client = mlflow.MlflowClient(uri)
@@ -83,13 +100,13 @@ def test_parallel_jobs_of_a_sweep_into_one_new_store_land_every_point(tmp_path):
     # Through the CLI and joblib, end to end; the race itself (six processes released at one
     # instant) is test_jobs_that_start_together_on_a_new_store_all_land's.
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"  # a store that does not exist yet
-    out = run_cli("-m", "pretrain=none", "seed=range(4)", "hydra/launcher=joblib", "hydra.launcher.n_jobs=4", "threads=1",
+    out = run_cli("-m", "pretrain=none", "seed=range(2)", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "threads=1",
                   "train.steps=100", "train.log_every=10", "eval.every=50", "eval.episodes=3", "agent.warmup=5",
                   f"tracking.uri={uri}", "tracking.experiment=parallel", f"hydra.sweep.dir={tmp_path / 'sweep'}")  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     client = mlflow.MlflowClient(uri)
     found = client.search_runs([client.get_experiment_by_name("parallel").experiment_id], "tags.stage = 'dqn'")
-    assert sorted(int(r.data.tags["seed"]) for r in found) == list(range(4)) and {r.info.status for r in found} == {"FINISHED"}
+    assert sorted(int(r.data.tags["seed"]) for r in found) == list(range(2)) and {r.info.status for r in found} == {"FINISHED"}
     for run in found:  # every point of every job: 10 training windows, evaluations at 0, 50 and 100
         assert [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")] == list(range(10, 101, 10))
         assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == [0, 50, 100]
@@ -198,10 +215,10 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
     """A real `mlflow server`, killed while a job trains: the job trains on, ends with the upload command
     (exit 3), and that command, once a server answers again, completes the run point for point."""
     port, experiment = free_port(), "server-outage"
-    command = [sys.executable, "run.py", *RESUMABLE, "tracking=server", f"tracking.uri=http://127.0.0.1:{port}",
+    command = [sys.executable, "run.py", *RESUMABLE_VIA_SERVER, "tracking=server", f"tracking.uri=http://127.0.0.1:{port}",
                f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
     with mlflow_server(tmp_path, port) as uri:
-        job, (seen,) = held_job(500, tmp_path / "gate", *command[2:], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        job, (seen,) = held_job(200, tmp_path / "gate", *command[2:], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         client = mlflow.MlflowClient(uri)
         run_id = dqn_run(client, experiment).info.run_id
     release(tmp_path / "gate")  # the server is gone: the job trains on
