@@ -6,6 +6,7 @@ refused. Rules a type cannot say (at least 1, a choice among names) are the stag
 """
 
 import difflib
+import functools
 import math
 from typing import Any
 
@@ -26,10 +27,17 @@ def reference() -> DictConfig | None:
         return None
     hydra = HydraConfig.get()
     choices = [f"{group}={option}" for group, option in hydra.runtime.choices.items() if option and not group.startswith("hydra")]
+    return _composed(hydra.job.config_name, tuple(choices))
+
+
+# A sweep that runs its jobs in its own process composes each job's reference; its jobs share a few group choices, and
+# each composition reads and parses every config file again (a third of a second here). Read-only: check() copies it.
+@functools.lru_cache(maxsize=16)
+def _composed(config_name: str, choices: tuple[str, ...]) -> DictConfig:
     if GlobalHydra.instance().is_initialized():
-        return compose(hydra.job.config_name, overrides=choices)
+        return compose(config_name, overrides=list(choices))
     with initialize_config_dir(config_dir=str(paths.CONF), version_base="1.3"):
-        return compose(hydra.job.config_name, overrides=choices)
+        return compose(config_name, overrides=list(choices))
 
 
 def _leaves(node: Any, prefix: str = "") -> dict[str, Any]:

@@ -94,7 +94,7 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
         optim.check_compiler()
     _check_training(cfg.train, cfg.eval)
     video.check(cfg.video, cfg.train.steps, cfg.eval.every, plugin.can_film() if cfg.video.record else True, cfg.env.name,
-                envs.filmable() if cfg.video.record else [])  # fmt: skip
+                envs.filmable)  # fmt: skip
     _check_agent(cfg.agent)
     if corpus.pretrains:
         _check_autoencoder(cfg.autoencoder)

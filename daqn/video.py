@@ -63,9 +63,10 @@ def filmed_steps(at: Sequence[str | int], steps: int, every: int) -> set[int]:
     return {named[item] if isinstance(item, str) else int(item) for item in at}
 
 
-def check(video: DictConfig, steps: int, every: int, can_film: bool, env: str, filmable: list[str]) -> None:
+def check(video: DictConfig, steps: int, every: int, can_film: bool, env: str, filmable: Callable[[], list[str]]) -> None:
     """Refuse, before any work, settings no run could film with; with `video.record` on an env that
-    cannot render its frames (`can_film`), name the envs that can (`filmable`)."""
+    cannot render its frames (`can_film`), name the envs that can (`filmable()`: it loads every shipped env's
+    plug-in, seconds, so only for the refusal)."""
     boolean(video.record, "video.record")
     for key in ("max_frames", "max_bytes", "fps", "hands"):
         positive_int(video[key], f"video.{key}")
@@ -77,7 +78,7 @@ def check(video: DictConfig, steps: int, every: int, can_film: bool, env: str, f
                 f"video.at holds {item!r}; valid: {', '.join(WHEN)}, or a step at which the run evaluates ({shown})"
             )
     if video.record and not can_film:
-        raise ConfigError(f"video.record=true but env {env} cannot render its frames; envs that can: {', '.join(filmable)}")
+        raise ConfigError(f"video.record=true but env {env} cannot render its frames; envs that can: {', '.join(filmable())}")
 
 
 @dataclass
@@ -138,10 +139,17 @@ def captioned(picture: np.ndarray, line: str, q: np.ndarray, chosen: int, names:
     return canvas
 
 
+def paletted(pictures: list[Image.Image]) -> list[Image.Image]:
+    """`pictures` as GIF frames, each with its own fast-octree palette: with Pillow's own conversion of an RGB frame
+    (median cut) a Breakout film's frame took 16 ms to write here, most of a filmed evaluation's time; with this, 7 ms,
+    and the frames keep their look (a mean error of 0.3 in 255, the most 15, on the captions' anti-aliased text)."""
+    return [picture.convert("RGB").quantize(256, method=Image.Quantize.FASTOCTREE) for picture in pictures]
+
+
 def write_gif(pictures: list[Image.Image], path: Path, fps: int, max_bytes: int) -> Path:
     """An animated GIF of `pictures` at `fps`, looping; every other frame dropped (and each shown
     twice as long) until it fits in `max_bytes`."""
-    kept, duration = pictures, 1000 / fps
+    kept, duration = paletted(pictures), 1000 / fps
     while True:
         buffer = io.BytesIO()
         kept[0].save(buffer, "GIF", save_all=True, append_images=kept[1:], duration=int(duration), loop=0)

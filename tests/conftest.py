@@ -36,12 +36,15 @@ UNIT = "unit"
 
 
 def pytest_collection_modifyitems(items):
-    """Every test is `integration` (jobs, sweeps, servers, Ray, the browser: marked so in its file) or `unit`."""
+    """Every test is `integration` (jobs, sweeps, servers, Ray, the browser: marked so in its file) or `unit`; the
+    integration tests go first, so that the workers end on the short unit tests, not one on a long job the other
+    waits for (xdist hands out tests in this order)."""
     for item in items:
         if item.get_closest_marker("browser") and not item.get_closest_marker(INTEGRATION):
             item.add_marker(INTEGRATION)
         if not item.get_closest_marker(INTEGRATION):
             item.add_marker(UNIT)
+    items.sort(key=lambda item: item.get_closest_marker(UNIT) is not None)  # stable: each file's order kept
 
 
 # The files whose tests share a costly fixture they would otherwise each build on both workers (the browser's server

@@ -28,16 +28,15 @@ def test_the_default_films_are_the_first_middle_and_last_evaluation():
 def test_a_bad_video_setting_is_one_error_naming_what_is_valid():
     cfg = make_cfg("video.at=[first,midle]").video
     with pytest.raises(ConfigError, match=r"video.at holds 'midle'; valid: first, middle, last, or a step .*\(0, 250, 500"):
-        video.check(cfg, 3000, 250, True, "cartpole", [])
+        video.check(cfg, 3000, 250, True, "cartpole", list)
     with pytest.raises(ConfigError, match=r"video.at holds 260"):
-        video.check(make_cfg("video.at=[260]").video, 3000, 250, True, "cartpole", [])
+        video.check(make_cfg("video.at=[260]").video, 3000, 250, True, "cartpole", list)
     with pytest.raises(ConfigError, match=r"video.max_frames"):
-        video.check(make_cfg("video.max_frames=0").video, 3000, 250, True, "cartpole", [])
-    filmable = envs.filmable()
-    assert filmable == ["atari", "cartpole", "minatar", "rps"]  # every shipped env renders its frames
+        video.check(make_cfg("video.max_frames=0").video, 3000, 250, True, "cartpole", list)
+    assert envs.filmable() == ["atari", "cartpole", "minatar", "rps"]  # every shipped env renders its frames
     on = make_cfg("video.record=true").video
     with pytest.raises(ConfigError, match=r"env blackbox cannot render its frames; envs that can: atari, cartpole, minatar, rps"):
-        video.check(on, 3000, 250, False, "blackbox", filmable)
+        video.check(on, 3000, 250, False, "blackbox", envs.filmable)
 
 
 def a_qnet(inputs: int, actions: int, seed: int = 3) -> nn.Module:
