@@ -1,4 +1,5 @@
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -123,6 +124,26 @@ def store(tmp_path_factory) -> str:
     return uri
 
 
+@pytest.fixture(scope="session")
+def migrated_store_file(tmp_path_factory) -> Path:
+    """A SQLite MLflow store that holds MLflow's tables and nothing else: making them (MLflow's migrations) took 3-5 s
+    on the 2-core machines here, a copy of this file milliseconds."""
+    import mlflow
+
+    path = tmp_path_factory.mktemp("migrated") / "mlflow.db"
+    mlflow.MlflowClient(f"sqlite:///{path}").search_experiments()
+    return path
+
+
+@pytest.fixture
+def own_store(migrated_store_file, tmp_path) -> str:
+    """A store of this test's own (its Optuna studies, its experiments' ids and names), empty but for MLflow's tables;
+    the tests of a store that does not exist yet make theirs themselves."""
+    copy = tmp_path / "mlflow.db"
+    shutil.copyfile(migrated_store_file, copy)
+    return f"sqlite:///{copy}"
+
+
 def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
@@ -135,10 +156,13 @@ NO_JOB_RUNNER = {"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
 
 
 @contextmanager
-def mlflow_server(folder: Path, port: int, backend: str | None = None, app: str | None = None, env=None) -> Iterator[str]:
-    """A real `mlflow server` on `port` (its store `backend`, else SQLite in `folder`; artifacts in
-    `folder`, served through it; the app `app`, e.g. basic-auth, with `env` added), as docs/scale-out.md
-    starts one; its URI."""
+def mlflow_server(folder: Path, port: int, backend: str | None = None, app: str | None = None, env=None,
+                  tables: Path | None = None) -> Iterator[str]:  # fmt: skip
+    """A real `mlflow server` on `port` (its store `backend`, else SQLite in `folder`, begun as a copy of the store
+    file `tables` where given and the folder has none; artifacts in `folder`, served through it; the app `app`, e.g.
+    basic-auth, with `env` added), as docs/scale-out.md starts one; its URI."""
+    if backend is None and tables is not None and not (folder / "mlflow.db").exists():
+        shutil.copyfile(tables, folder / "mlflow.db")
     command = [str(Path(sys.executable).parent / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(port),
                "--workers", "1", "--backend-store-uri", backend or f"sqlite:///{folder / 'mlflow.db'}",
                "--artifacts-destination", str(folder / "artifacts")]  # fmt: skip

@@ -135,8 +135,8 @@ def test_an_experiment_wide_report_writes_nothing_into_a_sweep(synthetic_store, 
 
 
 @pytest.fixture
-def fresh_store(tmp_path):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+def fresh_store(own_store):
+    uri = own_store
     client = mlflow.MlflowClient(uri)
     experiment = client.create_experiment("daqn-cartpole")
     parent = client.create_run(experiment, run_name="sweep", tags={"stage": "sweep"}).info.run_id
@@ -214,14 +214,14 @@ def test_the_verdict_says_when_a_variant_never_reaches_the_threshold_that_dqn_re
 
 
 @pytest.mark.integration
-def test_preexperiment_runs_feed_the_classifier_table(tmp_path):
+def test_preexperiment_runs_feed_the_classifier_table(own_store, tmp_path):
     from hydra import compose, initialize_config_dir
 
     from analysis import classifier
     from daqn.commands import preexperiment
     from tests.conftest import CONF
 
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = own_store
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(
             config_name="preexperiment",
@@ -244,8 +244,8 @@ def test_preexperiment_runs_feed_the_classifier_table(tmp_path):
     assert "| iii | 2 |" in (tmp_path / "out" / "classifier.md").read_text()
 
 
-def test_ablation_variants_of_one_method_stay_apart(tmp_path):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+def test_ablation_variants_of_one_method_stay_apart(own_store, tmp_path):
+    uri = own_store
     client = mlflow.MlflowClient(uri)
     experiment = client.create_experiment("daqn-cartpole")
     for samples, value in [(100, 10.0), (10000, 90.0)]:

@@ -31,10 +31,10 @@ LOAD_MS = 60_000  # the UI's first load on a busy 2-core machine
 
 
 @pytest.fixture(scope="session")  # once per worker (tests/test_distributed.py says why)
-def study(tmp_path_factory):
+def study(tmp_path_factory, migrated_store_file):
     """A server holding a finished two-method, two-seed sweep; its URI and the runs by name."""
     folder = tmp_path_factory.mktemp("browser")
-    with mlflow_server(folder, free_port()) as uri:
+    with mlflow_server(folder, free_port(), tables=migrated_store_file) as uri:
         command = [sys.executable, "run.py", "-m", "tracking=server", f"tracking.uri={uri}", "pretrain=none,all",
                    "seed=0,1", *TINY, "video.record=true", f"hydra.sweep.dir={folder / 'sweep'}", *SEQUENTIAL]  # fmt: skip
         out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)

@@ -27,9 +27,9 @@ TINY_SWEEP = ["-m", "pretrain=none", "train.steps=100", "train.log_every=10", "e
 # Session-wide, as are the Ray cluster and the browser's: pytest-xdist sends each test to whichever worker is free,
 # and a module's fixture would stop and start again whenever a worker ran another file's test in between.
 @pytest.fixture(scope="session")
-def server(tmp_path_factory):
+def server(tmp_path_factory, migrated_store_file):
     folder = tmp_path_factory.mktemp("server")
-    with mlflow_server(folder, free_port()) as uri:
+    with mlflow_server(folder, free_port(), tables=migrated_store_file) as uri:
         yield uri
 
 
@@ -259,7 +259,9 @@ def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
     assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/reward")] == list(range(0, steps + 1, every))
 
 
-def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job_with_its_credentials(tmp_path):
+def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job_with_its_credentials(
+    migrated_store_file, tmp_path
+):
     import urllib.error
     import urllib.request
 
@@ -271,7 +273,7 @@ def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job
     )
     secrets = {"MLFLOW_AUTH_CONFIG_PATH": str(ini), "MLFLOW_AUTH_ADMIN_PASSWORD": "a-long-test-password",
                "MLFLOW_FLASK_SERVER_SECRET_KEY": uuid.uuid4().hex}  # fmt: skip
-    with mlflow_server(tmp_path, free_port(), app="basic-auth", env=secrets) as uri:
+    with mlflow_server(tmp_path, free_port(), app="basic-auth", env=secrets, tables=migrated_store_file) as uri:
         with pytest.raises(urllib.error.HTTPError) as refused:  # no credentials: no runs
             urllib.request.urlopen(f"{uri}/api/2.0/mlflow/experiments/search?max_results=1", timeout=CEILING)
         assert refused.value.code == 401

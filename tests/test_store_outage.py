@@ -211,13 +211,13 @@ def test_a_stale_journal_never_moves_a_finished_run_back_nor_replaces_its_newer_
     assert [(m.step, m.value) for m in client.get_metric_history(run_id, "eval/reward")] == [(600, 50.0)]
 
 
-def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_completes_the_run(tmp_path):
+def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_completes_the_run(migrated_store_file, tmp_path):
     """A real `mlflow server`, killed while a job trains: the job trains on, ends with the upload command
     (exit 3), and that command, once a server answers again, completes the run point for point."""
     port, experiment = free_port(), "server-outage"
     command = [sys.executable, "run.py", *RESUMABLE_VIA_SERVER, "tracking=server", f"tracking.uri=http://127.0.0.1:{port}",
                f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
-    with mlflow_server(tmp_path, port) as uri:
+    with mlflow_server(tmp_path, port, tables=migrated_store_file) as uri:
         job, (seen,) = held_job(200, tmp_path / "gate", *command[2:], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         client = mlflow.MlflowClient(uri)
         run_id = dqn_run(client, experiment).info.run_id

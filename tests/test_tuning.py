@@ -41,8 +41,8 @@ def studies(store: str) -> dict[str, list]:
             for s in found}  # fmt: skip
 
 
-def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unseen_seeds(tmp_path):
-    store = f"sqlite:///{tmp_path}/mlflow.db"
+def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unseen_seeds(own_store, tmp_path):
+    store = own_store
     experiment = f"test-tune-{uuid.uuid4().hex[:8]}"
     out = run_cli(*tuning_args(store, experiment, tmp_path / "a"), timeout=CEILING)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -103,13 +103,11 @@ def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unsee
     assert 'objective: "final" here, "auc" in the study' in changed.stderr and "tune.name=<a new name>" in changed.stderr
 
 
-def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp_path):
-    store = f"sqlite:///{tmp_path}/mlflow.db"
+def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(own_store, tmp_path):
+    store = own_store
     experiment = f"test-tune-kill-{uuid.uuid4().hex[:8]}"
     args = tuning_args(store, experiment, tmp_path / "a", arms="dqn", seeds="0", trials=1, steps=400)
     said = tmp_path / "first.log"
-    client = mlflow.MlflowClient(store)
-    client.search_experiments()  # the new store's tables, made before the job opens it: two processes making them collide
     with open(said, "w") as log:  # held once a trial's job has trained 200 steps
         job, _ = held_job(200, tmp_path / "gate", *args, log=said, start_new_session=True, stdout=log, stderr=subprocess.STDOUT)
     os.killpg(job.pid, signal.SIGKILL)  # the sweeper and its workers, as a crash would
@@ -133,8 +131,8 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(tmp
         ("tune.seeds=[0,5]", "tune.seeds and the test seeds share seed 0: a method tuned on a seed it is then tested on"),
     ],
 )  # fmt: skip
-def test_a_value_no_job_would_run_is_one_line_before_any_trial_runs(tmp_path, override, message):
-    store = f"sqlite:///{tmp_path}/mlflow.db"
+def test_a_value_no_job_would_run_is_one_line_before_any_trial_runs(own_store, tmp_path, override, message):
+    store = own_store
     replaced = {"space": override} if override.startswith("tune.space=") else {}
     extra = [] if replaced else [override]
     out = run_cli(*tuning_args(store, "test-tune-bad", tmp_path / "a", *extra, arms="dqn", **replaced))
