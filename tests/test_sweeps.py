@@ -178,8 +178,9 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
     parents = client.search_runs([experiment_id], "tags.stage = 'sweep'")
     assert len(parents) == 1 and parents[0].info.status == "RUNNING"  # as the kill left it
 
-    again = subprocess.run([*command, f"hydra.sweep.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
-                           timeout=CEILING)  # fmt: skip
+    # the same sweep launched otherwise (its jobs in its own process: how a sweep is launched is not what it is)
+    relaunched = [*command, "launch.parallel=1", f"hydra.sweep.dir={tmp_path / 'b'}"]
+    again = subprocess.run(relaunched, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
     assert again.returncode == 0, again.stderr[-3000:]
     parents = client.search_runs([experiment_id], "tags.stage = 'sweep'")
     assert [p.info.run_id for p in parents] == [parents[0].info.run_id] and parents[0].info.status == "FINISHED"
