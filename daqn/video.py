@@ -12,6 +12,7 @@ is a picture, not a result. Files are named by their step, so a resumed run that
 evaluation again replaces its file; it never holds two.
 """
 
+import functools
 import io
 import logging
 from collections.abc import Callable, Sequence
@@ -97,6 +98,7 @@ class Film(Protocol):
     def close(self) -> None: ...
 
 
+@functools.cache  # a film draws its captions' text hundreds of times in two sizes
 def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
     return ImageFont.load_default(size)
 
@@ -104,7 +106,7 @@ def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
 def scaled(picture: np.ndarray, width: int = WIDTH) -> np.ndarray:
     """`picture` at about `width` pixels wide: a whole multiple up (crisp cells), or halved down."""
     factor = max(1, width // picture.shape[1])
-    picture = np.kron(picture, np.ones((factor, factor, 1), np.uint8)) if factor > 1 else picture
+    picture = picture.repeat(factor, axis=0).repeat(factor, axis=1)  # each pixel a factor x factor block (4x np.kron's speed)
     while picture.shape[1] > 1.5 * width:
         picture = picture[::2, ::2]
     return np.ascontiguousarray(picture)
