@@ -30,8 +30,9 @@ def reference() -> DictConfig | None:
     return _composed(hydra.job.config_name, tuple(choices))
 
 
-# A sweep that runs its jobs in its own process composes each job's reference; its jobs share a few group choices, and
-# each composition reads and parses every config file again (a third of a second here). Read-only: check() copies it.
+# A sweep that runs its jobs in its own process composes each job's reference; its jobs share a few group choices,
+# and each composition reads and parses every config file again (a third to half a second on the 2-core machines
+# here). Read-only: check() copies it.
 @functools.lru_cache(maxsize=16)
 def _composed(config_name: str, choices: tuple[str, ...]) -> DictConfig:
     if GlobalHydra.instance().is_initialized():

@@ -82,6 +82,19 @@ def test_a_gif_keeps_to_its_byte_cap_by_thinning_its_frames(tmp_path):
     assert 1 <= len(video.frames_of(capped)) < 40
 
 
+def test_a_films_frames_read_back_as_the_captioned_pictures_it_was_given(tmp_path):
+    cells = np.random.default_rng(2).integers(0, 4, (8, 10, 10))  # a MinAtar-like board: a few colours in cells
+    colours = np.array([[0, 0, 0], [200, 40, 40], [40, 200, 40], [250, 250, 90]], np.uint8)
+    names = ["left", "right", "fire"]
+    pictures = [video.captioned(colours[board], f"step 100  t {t}", np.array([0.1, t, -0.5]), t % 3, names)
+                for t, board in enumerate(cells)]  # fmt: skip
+    read = video.frames_of(video.write_gif(pictures, tmp_path / "film.gif", 15, 10**9))
+    assert len(read) == len(pictures)
+    for picture, frame in zip(pictures, read, strict=True):
+        error = np.abs(np.asarray(frame, int) - np.asarray(picture, int))
+        assert error.mean() < 1 and error.max() <= 32  # the palette's rounding, on the captions' anti-aliased text
+
+
 def test_the_camera_game_is_filmed_as_a_strip_of_its_last_test_hands(tmp_path):
     from daqn.envs.rps import HANDS, outcome
 
