@@ -106,7 +106,8 @@ def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
 def scaled(picture: np.ndarray, width: int = WIDTH) -> np.ndarray:
     """`picture` at about `width` pixels wide: a whole multiple up (crisp cells), or halved down."""
     factor = max(1, width // picture.shape[1])
-    picture = picture.repeat(factor, axis=0).repeat(factor, axis=1)  # each pixel a factor x factor block (4x np.kron's speed)
+    if factor > 1:  # each pixel a factor x factor block (4x np.kron's speed)
+        picture = picture.repeat(factor, axis=0).repeat(factor, axis=1)
     while picture.shape[1] > 1.5 * width:
         picture = picture[::2, ::2]
     return np.ascontiguousarray(picture)
