@@ -14,6 +14,7 @@ import torch
 from daqn import pipeline
 from daqn.policy.files import greedy_actions, load_policy
 from daqn.study import naming
+from tests import warm
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 
 JOBS = [  # (env, pretrain, transfer, expected method)
@@ -91,7 +92,7 @@ def run_cli(*args, timeout=CEILING):
     named = any(a.startswith(("hydra.run.dir=", "hydra.sweep.dir=")) for a in args) or any(a.startswith("--") for a in args)
     where = [] if named else [f"hydra.{'sweep' if '-m' in args else 'run'}.dir={tempfile.mkdtemp(prefix='daqn-test-')}"]
     command = [sys.executable, "run.py", *args, *where, *sequential(args)]
-    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    return warm.run(command, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
 # A sweep's jobs in the sweep's process, one after another (joblib with one job runs them in the caller): a test whose
@@ -157,7 +158,7 @@ def held_job(
     """`python run.py *args` with its jobs held after step `at` (HELD_AT_STEP); the process, and the steps its `jobs`
     jobs are held at once they all are. `log`: the file its output goes to, quoted should it end or hang first."""
     gate.mkdir(parents=True, exist_ok=True)
-    job = subprocess.Popen([sys.executable, "-c", HELD_AT_STEP, str(at), str(gate), *args, *sequential(args)], cwd=ROOT, **popen)
+    job = warm.Popen([sys.executable, "-c", HELD_AT_STEP, str(at), str(gate), *args, *sequential(args)], cwd=ROOT, **popen)
     deadline = time.monotonic() + CEILING
     while len(reached := sorted(gate.glob("reached-*"))) < jobs:
         if job.poll() is not None or time.monotonic() > deadline:

@@ -9,13 +9,13 @@ $DAQN_BROWSER_SHOTS (default: the test's temporary folder). `make browser-check`
 import os
 import re
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import mlflow
 import pytest
 
+from tests import warm
 from tests.conftest import CEILING, ROOT, TINY, free_port, mlflow_server
 from tests.jobs import SEQUENTIAL
 
@@ -37,7 +37,7 @@ def study(tmp_path_factory, migrated_store_file):
     with mlflow_server(folder, free_port(), tables=migrated_store_file) as uri:
         command = [sys.executable, "run.py", "-m", "tracking=server", f"tracking.uri={uri}", "pretrain=none,all",
                    "seed=0,1", *TINY, "video.record=true", f"hydra.sweep.dir={folder / 'sweep'}", *SEQUENTIAL]  # fmt: skip
-        out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
+        out = warm.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
         assert out.returncode == 0, out.stderr[-3000:]
         client = mlflow.MlflowClient(uri)
         experiment = client.get_experiment_by_name("daqn-cartpole")

@@ -15,6 +15,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from daqn import cli
+from tests import warm
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
 from tests.jobs import RESUMABLE_VIA_SERVER, held_job
 
@@ -38,7 +39,7 @@ def sweep(server, tmp_path, experiment, *overrides, timeout=CEILING):
     command = [sys.executable, str(ROOT / "run.py"), *TINY_SWEEP, "tracking=server", f"tracking.uri={server}",
                f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path / 'sweep'}", *overrides]  # fmt: skip
     start = time.perf_counter()
-    done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=timeout)  # not the project folder
+    done = warm.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=timeout)  # not the project folder
     assert done.returncode == 0, (done.stdout + done.stderr)[-4000:]
     client = mlflow.MlflowClient(server)
     found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
@@ -250,7 +251,7 @@ def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
     (run,) = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'")
     job.kill()
     assert job.wait() == -9
-    again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=tmp_path, capture_output=True, text=True,
+    again = warm.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=tmp_path, capture_output=True, text=True,
                            timeout=CEILING)  # fmt: skip
     assert again.returncode == 0 and f"resuming MLflow run {run.info.run_id}" in again.stdout, again.stderr[-3000:]
     finished = client.get_run(run.info.run_id)
@@ -284,7 +285,7 @@ def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job
         # The CLI gives each request to a server 10 s (daqn.cli): a loaded machine's basic-auth server, which checks the
         # password on every request, has taken longer (make test-loaded); here the job's requests get the ceiling.
         patient = {"MLFLOW_HTTP_REQUEST_TIMEOUT": str(CEILING)}
-        job = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING,
+        job = warm.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING,
                              env=os.environ | credentials | patient)  # fmt: skip
         assert job.returncode == 0, job.stderr[-3000:]
         os.environ.update(credentials)

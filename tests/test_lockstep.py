@@ -17,6 +17,7 @@ from daqn.dqn import lockstep, loop
 from daqn.errors import SeedsFailed
 from daqn.evaluate import Together
 from daqn.tracking import sweep
+from tests import warm
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import RESUMABLE, held_job, history, run_cli
 
@@ -224,7 +225,7 @@ def test_a_lockstep_job_killed_mid_run_resumes_every_seed_to_the_histories_of_th
                       stderr=subprocess.PIPE)  # fmt: skip
     job.kill()  # SIGKILL at step 500: both runs stay RUNNING, each with its own checkpoints
     assert job.wait() == -9
-    again = subprocess.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
+    again = warm.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
                            timeout=CEILING)  # fmt: skip
     assert again.returncode == 0, again.stderr[-3000:]
     assert again.stdout.count("resuming MLflow run") == 2 and "training seeds 0, 1 in lockstep" in again.stdout

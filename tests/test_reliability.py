@@ -20,6 +20,7 @@ from omegaconf import OmegaConf
 from daqn import pipeline
 from daqn.tracking import claim, offline, runs, sweep
 from daqn.tracking.store import Store
+from tests import warm
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import SEQUENTIAL, history, store_client
 from tests.test_loop import Corridor, agent, make_state, train
@@ -49,7 +50,7 @@ pipeline.run_job(make_cfg(*sys.argv[1:]))
 def test_a_job_killed_after_its_final_checkpoint_resumes_there_and_finishes(store, tmp_path, checkpoint_every):
     experiment = f"test-final-{uuid.uuid4().hex[:8]}"
     where = [*QUICK, f"train.checkpoint_every={checkpoint_every}", f"tracking.uri={store}", f"tracking.experiment={experiment}"]
-    killed = subprocess.run(
+    killed = warm.run(
         [sys.executable, "-c", KILLED_AFTER_THE_FINAL_CHECKPOINT, *where],
         cwd=ROOT,
         capture_output=True,
@@ -111,7 +112,7 @@ def test_the_same_command_started_twice_at_once_trains_once_into_one_run(store, 
     command = [sys.executable, "run.py", *QUICK, "train.steps=1500", f"train.checkpoint_every={checkpoint_every}",
                f"tracking.uri={store}", f"tracking.experiment={experiment}"]  # fmt: skip
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
-    jobs = [subprocess.Popen([*command, f"hydra.run.dir={tmp_path / str(i)}"], cwd=ROOT, **pipes) for i in range(2)]
+    jobs = [warm.Popen([*command, f"hydra.run.dir={tmp_path / str(i)}"], cwd=ROOT, **pipes) for i in range(2)]
     outputs = [job.communicate(timeout=CEILING) for job in jobs]
     assert [job.returncode for job in jobs] == [0, 0], "\n".join(err[-2000:] for _, err in outputs)
     client = mlflow.MlflowClient(store)
@@ -128,7 +129,7 @@ def test_the_same_command_started_twice_at_once_trains_once_into_one_run(store, 
 
 def test_a_parallel_sweep_whose_jobs_share_the_dqn_arm_trains_it_once(store, tmp_path):
     experiment = f"test-shared-arm-{uuid.uuid4().hex[:8]}"
-    done = subprocess.run(
+    done = warm.run(
         [sys.executable, "run.py", "-m", *QUICK, "objective=ae,denoising", "seed=0", "launch.parallel=2",
          f"tracking.uri={store}", f"tracking.experiment={experiment}", f"hydra.sweep.dir={tmp_path}"],
         cwd=ROOT, capture_output=True, text=True, timeout=CEILING,
@@ -165,14 +166,14 @@ def test_a_sweep_already_running_is_refused_and_a_stopped_sweep_ends_killed_with
     experiment = f"test-sweep-stop-{uuid.uuid4().hex[:8]}"
     command = [sys.executable, "run.py", "-m", *QUICK, "train.steps=100000", "eval.every=50000", "seed=0,1",
                f"tracking.uri={store}", f"tracking.experiment={experiment}", *SEQUENTIAL]  # fmt: skip
-    first = subprocess.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.PIPE,
+    first = warm.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)  # fmt: skip
     client = mlflow.MlflowClient(store)
     deadline = time.monotonic() + CEILING
     while time.monotonic() < deadline and not any(r.info.status == "RUNNING" for r in dqn_runs(client, experiment)):
         assert first.poll() is None, first.communicate()[1][-3000:]
         time.sleep(0.5)
-    second = subprocess.run([*command, f"hydra.sweep.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
+    second = warm.run([*command, f"hydra.sweep.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
                             timeout=CEILING)  # fmt: skip
     assert second.returncode == 2 and second.stderr.count("\n") == 1, second.stderr[-3000:]
     assert "error: the same sweep is running in process " in second.stderr
@@ -294,7 +295,7 @@ def test_a_diverged_auto_encoder_fails_its_run_and_is_never_reused(store):
 
 def test_a_diverging_dqn_job_is_one_error_line_and_a_failed_run(store, tmp_path):
     experiment = f"test-dqn-nan-{uuid.uuid4().hex[:8]}"
-    done = subprocess.run(
+    done = warm.run(
         [sys.executable, "run.py", *TINY, "pretrain=none", "agent.lr=1e10", "train.steps=200", f"tracking.uri={store}",
          f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True, text=True,
         timeout=CEILING)  # fmt: skip
@@ -339,7 +340,7 @@ def test_a_damaged_store_or_a_failing_server_is_one_line_before_any_work(tmp_pat
     damaged = tmp_path / "mlflow.db"
     damaged.write_bytes(os.urandom(5000))
     command = [sys.executable, "run.py", "pretrain=none", f"tracking.uri=sqlite:///{damaged}", f"hydra.run.dir={tmp_path}"]
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
+    done = warm.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
     assert done.returncode == 3 and done.stderr.count("\n") == 1, done.stderr[-3000:]
     assert "cannot be read (file is not a database): it is damaged or not an MLflow database" in done.stderr
 

@@ -13,6 +13,7 @@ import torch
 from daqn import pipeline, video
 from daqn.errors import ConfigError
 from daqn.tracking.store import Store
+from tests import warm
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import RESUMABLE, dqn_run, held_job, history, store_client
 
@@ -58,9 +59,7 @@ def test_a_killed_run_resumes_in_the_same_mlflow_run_with_the_uninterrupted_hist
     assert job.wait() == -9
     assert dqn_run(client, experiment).info.status == "RUNNING"
 
-    again = subprocess.run(
-        [*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True, timeout=CEILING
-    )
+    again = warm.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "resuming MLflow run" in again.stdout
     resumed = dqn_run(client, experiment)  # still one run: the same one, finished

@@ -13,6 +13,7 @@ from mlflow.artifacts import list_artifacts
 
 from daqn import pipeline
 from daqn.errors import ConfigError, StoreFault
+from tests import warm
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
 from tests.jobs import (
     JOB_ON_A_NEW_STORE,
@@ -65,7 +66,7 @@ def test_jobs_that_start_together_on_a_new_store_all_land(tmp_path):
     gate = tmp_path / "gate"
     gate.mkdir()
     jobs = [
-        subprocess.Popen([sys.executable, "-c", JOB_ON_A_NEW_STORE, uri, str(gate)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        warm.Popen([sys.executable, "-c", JOB_ON_A_NEW_STORE, uri, str(gate)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
         for _ in range(6)
     ]
     deadline = time.monotonic() + CEILING
@@ -232,7 +233,7 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
     with mlflow_server(tmp_path, port) as uri:  # the same store, back again
         client = mlflow.MlflowClient(uri)
         assert client.get_run(run_id).info.status == "RUNNING"
-        sent = subprocess.run([sys.executable, "-m", "daqn.commands.upload", *command], cwd=ROOT, capture_output=True,
+        sent = warm.run([sys.executable, "-m", "daqn.commands.upload", *command], cwd=ROOT, capture_output=True,
                               text=True, timeout=CEILING)  # fmt: skip
         assert sent.returncode == 0 and f"run {run_id}: " in sent.stdout, sent.stdout + sent.stderr
         assert client.get_run(run_id).info.status == "FINISHED"

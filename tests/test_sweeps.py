@@ -14,6 +14,7 @@ import pytest
 from analysis import stats, verdict
 from daqn.study import record, sweep_run
 from daqn.tracking import sweep, ui
+from tests import warm
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import alive, held_job, run_cli, workers_of
 
@@ -180,7 +181,7 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
 
     # the same sweep launched otherwise (its jobs in its own process: how a sweep is launched is not what it is)
     relaunched = [*command, "launch.parallel=1", f"hydra.sweep.dir={tmp_path / 'b'}"]
-    again = subprocess.run(relaunched, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
+    again = warm.run(relaunched, cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
     assert again.returncode == 0, again.stderr[-3000:]
     parents = client.search_runs([experiment_id], "tags.stage = 'sweep'")
     assert [p.info.run_id for p in parents] == [parents[0].info.run_id] and parents[0].info.status == "FINISHED"

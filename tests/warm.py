@@ -1,0 +1,219 @@
+"""`python ...` processes for the integration tests, forked from an interpreter that has already imported what a job
+imports (torch with its compiler, MLflow, Hydra, DAQN), and that ends without tearing every module down: about 4.5 s
+of each job here (3.5 s of imports, 1 s of teardown), more on a slower CPU.
+
+`Popen` and `run` take the arguments of `subprocess.Popen` and `subprocess.run` for a command
+`[sys.executable, "run.py" | "-c" code | "-m" module, *args]`. The process is a real one, a child of the warm
+interpreter (one per pytest worker, started on first use): its own pid, session, working folder, environment, standard
+streams and exit status, killed by a signal as any other, its atexit handlers and threads ended as at a normal exit.
+What it skips is only the imports, so a test about what a command imports (tests/test_pipeline.py, tests/test_envs.py),
+or about the interpreter's start, runs `subprocess` itself.
+"""
+
+import atexit
+import contextlib
+import json
+import os
+import select
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from tests.conftest import CEILING, ROOT
+
+# What a job's process imports before its first step (torch's optimiser imports its compiler on first use).
+PRELOADED = ("torch", "torch._dynamo", "mlflow", "mlflow.pyfunc", "daqn.cli", "daqn.pipeline", "daqn.study.sweep_run")
+
+SERVE = """
+import sys
+from tests import warm
+warm.serve(sys.argv[1])
+"""
+
+_started: dict[str, object] = {}
+_lock = threading.Lock()
+
+
+def _socket_path() -> str:
+    """The warm interpreter of this process, started on first use; the path of its socket."""
+    with _lock:
+        if "path" in _started:
+            return str(_started["path"])
+        folder = Path(tempfile.mkdtemp(prefix="daqn-warm-"))
+        path, log = folder / "socket", folder / "warm.log"
+        with open(log, "wb") as out:
+            server = subprocess.Popen([sys.executable, "-c", SERVE, str(path)], cwd=ROOT, stdin=subprocess.DEVNULL,
+                                      stdout=out, stderr=subprocess.STDOUT)  # fmt: skip
+        atexit.register(server.kill)
+        deadline = time.monotonic() + CEILING
+        while not path.exists():
+            if server.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the warm interpreter did not start (exit code {server.poll()}): {log.read_text()[-3000:]}")
+            time.sleep(0.05)
+        _started["path"] = path
+        return str(path)
+
+
+class Popen(subprocess.Popen):
+    """subprocess.Popen, the process forked from the warm interpreter (the module's docstring)."""
+
+    def _execute_child(self, args, executable, preexec_fn, close_fds, pass_fds, cwd, env, startupinfo, creationflags,
+                       shell, p2cread, p2cwrite, c2pread, c2pwrite, errread, errwrite, restore_signals, gid, gids, uid,
+                       umask, start_new_session, process_group):  # fmt: skip
+        args = [os.fspath(a) for a in args]
+        if args[0] != sys.executable or len(args) < 2 or shell or executable or preexec_fn:
+            raise ValueError(f"a warm process runs `{sys.executable} script|-c|-m ...`, not {args[:2]}")
+        request = {"argv": args[1:], "cwd": os.fspath(cwd or os.getcwd()), "env": dict(os.environ if env is None else env),
+                   "new_session": bool(start_new_session)}  # fmt: skip
+        # The test's own standard streams where a stream is not redirected, as a child of the test would inherit them
+        fds = [fd if fd != -1 else standard for standard, fd in enumerate((p2cread, c2pwrite, errwrite))]
+        self._warm = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        try:
+            self._warm.connect(_socket_path())
+            socket.send_fds(self._warm, [json.dumps(request).encode()], fds)
+            self.pid = int(self._warm.recv(64))
+        finally:
+            self._close_pipe_fds(p2cread, p2cwrite, c2pread, c2pwrite, errread, errwrite)
+        self._child_created = True
+
+    def _try_wait(self, wait_flags):
+        """(pid, wait status) once the warm interpreter has reaped the process, else (0, 0) under WNOHANG."""
+        if wait_flags & os.WNOHANG and not select.select([self._warm], [], [], 0)[0]:
+            return 0, 0
+        status = self._warm.recv(64)
+        self._warm.close()
+        if not status:
+            raise ChildProcessError(f"the warm interpreter ended before its process {self.pid} did")
+        return self.pid, int(status)
+
+    def _internal_poll(self, _deadstate=None, **_):
+        if self.returncode is None and self._waitpid_lock.acquire(False):
+            try:
+                if self.returncode is None:
+                    pid, status = self._try_wait(os.WNOHANG)
+                    if pid:
+                        self._handle_exitstatus(status)
+            except OSError:
+                if _deadstate is not None:
+                    self.returncode = _deadstate
+            finally:
+                self._waitpid_lock.release()
+        return self.returncode
+
+
+def run(args, *, input=None, capture_output=False, timeout=None, check=False, **kwargs) -> subprocess.CompletedProcess:
+    """subprocess.run, the process forked from the warm interpreter."""
+    if capture_output:
+        kwargs["stdout"] = kwargs["stderr"] = subprocess.PIPE
+    if input is not None:
+        kwargs["stdin"] = subprocess.PIPE
+    with Popen(args, **kwargs) as process:
+        try:
+            stdout, stderr = process.communicate(input, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.communicate()
+            raise
+    done = subprocess.CompletedProcess(process.args, process.poll(), stdout, stderr)
+    if check:
+        done.check_returncode()
+    return done
+
+
+def serve(path: str) -> None:
+    """Import PRELOADED, then fork one child per request on the socket at `path` and send each its exit status."""
+    import importlib
+
+    for module in PRELOADED:
+        importlib.import_module(module)
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    listener.bind(path + ".new")
+    listener.listen(64)
+    os.rename(path + ".new", path)  # bound and listening once seen
+    parent, children = os.getppid(), {}
+    while os.getppid() == parent:  # a warm interpreter whose pytest worker has gone ends too
+        if select.select([listener], [], [], 0.02)[0]:
+            connection, _ = listener.accept()
+            message, fds, _, _ = socket.recv_fds(connection, 1 << 20, 3)
+            sys.stdout.flush()  # nothing of this interpreter's output may be written again by a child
+            sys.stderr.flush()
+            pid = os.fork()
+            if pid == 0:
+                listener.close()
+                for other in children.values():
+                    other.close()
+                connection.close()
+                _exit(_child(json.loads(message), fds))
+            for fd in fds:
+                os.close(fd)
+            connection.send(str(pid).encode())
+            children[pid] = connection
+        while children:
+            pid, status = os.waitpid(-1, os.WNOHANG)
+            if pid == 0:
+                break
+            connection = children.pop(pid)
+            with contextlib.suppress(OSError):  # its test has gone
+                connection.send(str(status).encode())
+            connection.close()
+
+
+def _exit(code: object) -> None:
+    """End this child as the interpreter ends a program (its threads joined, then its atexit handlers, its streams
+    flushed), less the teardown of every module, which a process about to end need not do (about 1 s here)."""
+    import atexit
+
+    threading._shutdown()  # type: ignore[attr-defined]  # what the interpreter's own exit calls first
+    atexit._run_exitfuncs()
+    if code is not None and not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a stream its reader has closed
+            stream.flush()
+    os._exit(code or 0)
+
+
+def _child(request: dict, fds: list[int]) -> object:
+    """Run the request's command in this freshly forked child, as `python *argv` would; its exit code."""
+    import random
+    import runpy
+    import traceback
+    import types
+
+    import numpy as np
+
+    if request["new_session"]:
+        os.setsid()
+    for standard, fd in enumerate(fds):
+        os.dup2(fd, standard)
+    for fd in set(fds) - {0, 1, 2}:
+        os.close(fd)
+    os.chdir(request["cwd"])
+    os.environ.clear()
+    os.environ.update(request["env"])
+    random.seed()  # a fresh process draws its own seeds: not the warm interpreter's
+    np.random.seed()  # noqa: NPY002  (numpy's global state: what a fresh process seeds from the OS)
+    argv = request["argv"]
+    try:
+        if argv[0] == "-c":
+            sys.argv, sys.path[0] = ["-c", *argv[2:]], ""
+            main = types.ModuleType("__main__")
+            sys.modules["__main__"] = main
+            exec(compile(argv[1], "<string>", "exec"), main.__dict__)
+        elif argv[0] == "-m":
+            sys.argv, sys.path[0] = [argv[1], *argv[2:]], os.getcwd()
+            runpy.run_module(argv[1], run_name="__main__", alter_sys=True)
+        else:
+            sys.argv, sys.path[0] = argv, os.path.dirname(os.path.abspath(argv[0]))
+            runpy.run_path(argv[0], run_name="__main__")
+    except SystemExit as done:
+        return done.code
+    except BaseException:
+        traceback.print_exc()
+        return 1
+    return 0
