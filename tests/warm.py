@@ -1,12 +1,12 @@
 """`python ...` processes for the integration tests, forked from an interpreter that has already imported what a job
-imports (torch with its compiler, MLflow, Hydra, DAQN), and that ends without tearing every module down: about 4.5 s
-of each job here (3.5 s of imports, 1 s of teardown), more on a slower CPU.
+imports (torch with its compiler, MLflow, Hydra, DAQN), each ending without tearing every module down (on an AVX-512
+EPYC: those imports 3.8 s, the teardown about 1 s; a tiny CartPole job 3.9 s cold, 0.9 s warm).
 
 `Popen` and `run` take the arguments of `subprocess.Popen` and `subprocess.run` for a command
 `[sys.executable, "run.py" | "-c" code | "-m" module, *args]`. The process is a real one, a child of the warm
 interpreter (one per pytest worker, started on first use): its own pid, session, working folder, environment, standard
 streams and exit status, killed by a signal as any other, its atexit handlers and threads ended as at a normal exit.
-What it skips is only the imports, so a test about what a command imports (tests/test_pipeline.py, tests/test_envs.py),
+What it skips is only those imports and that teardown, so a test about what a command imports (tests/test_pipeline.py, tests/test_envs.py),
 or about the interpreter's start, runs `subprocess` itself.
 """
 
