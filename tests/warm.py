@@ -4,10 +4,10 @@ EPYC: those imports 3.8 s, the teardown about 1 s; a tiny CartPole job 3.9 s col
 
 `Popen` and `run` take the arguments of `subprocess.Popen` and `subprocess.run` for a command
 `[sys.executable, "run.py" | "-c" code | "-m" module, *args]`. The process is a real one, a child of the warm
-interpreter (one per pytest worker, started on first use): its own pid, session, working folder, environment, standard
-streams and exit status, killed by a signal as any other, its atexit handlers and threads ended as at a normal exit.
-What it skips is only those imports and that teardown, so a test about what a command imports (tests/test_pipeline.py, tests/test_envs.py),
-or about the interpreter's start, runs `subprocess` itself.
+interpreter (one per pytest worker, started on first use): its own pid, session, working folder, environment,
+standard streams and exit status, killed by a signal as any other, its atexit handlers and threads ended as at a
+normal exit. What it skips is only those imports and that teardown, so a test about what a command imports
+(tests/test_pipeline.py, tests/test_envs.py), or about the interpreter's start, runs `subprocess` itself.
 """
 
 import atexit
