@@ -24,6 +24,10 @@ def test_a_warm_process_has_its_arguments_folder_environment_streams_and_exit_co
     fresh = subprocess.run([sys.executable, "-c", code, "a", "b"], cwd=tmp_path, env={"ONLY": "this"}, input="typed",
                            capture_output=True, text=True)  # fmt: skip
     assert (fresh.returncode, fresh.stdout, fresh.stderr) == (done.returncode, done.stdout, done.stderr)
+    # a folder that is not there: subprocess raises it in the test, a warm process says it and ends (code 1)
+    missing = warm.run([sys.executable, "-c", "pass"], cwd=tmp_path / "absent", capture_output=True, text=True)
+    assert missing.returncode == 1 and "FileNotFoundError" in missing.stderr
+    assert warm.run([sys.executable, "-c", "pass"]).returncode == 0  # and the warm interpreter serves on
 
 
 def test_a_warm_process_ends_as_a_program_ends_its_threads_joined_then_its_atexit_handlers(tmp_path):

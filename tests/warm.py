@@ -7,7 +7,9 @@ EPYC: those imports 3.8 s, the teardown about 1 s; a tiny CartPole job 3.9 s col
 interpreter (one per pytest worker, started on first use): its own pid, session, working folder, environment,
 standard streams and exit status, killed by a signal as any other, its atexit handlers and threads ended as at a
 normal exit. What it skips is only those imports and that teardown, so a test about what a command imports
-(tests/test_pipeline.py, tests/test_envs.py), or about the interpreter's start, runs `subprocess` itself.
+(tests/test_pipeline.py, tests/test_envs.py), or about the interpreter's start, runs `subprocess` itself. Where
+subprocess raises in the test before a process starts (a working folder that does not exist), a warm process says
+so on its stderr and ends with code 1.
 """
 
 import atexit
@@ -139,6 +141,11 @@ def serve(path: str) -> None:
         if select.select([listener], [], [], 0.02)[0]:
             connection, _ = listener.accept()
             message, fds, _, _ = socket.recv_fds(connection, 1 << 20, 3)
+            if not message or len(fds) != 3:  # a test that went before it asked
+                for fd in fds:
+                    os.close(fd)
+                connection.close()
+                continue
             sys.stdout.flush()  # nothing of this interpreter's output may be written again by a child
             sys.stderr.flush()
             pid = os.fork()
@@ -179,7 +186,8 @@ def _exit(code: object) -> None:
 
 
 def _child(request: dict, fds: list[int]) -> object:
-    """Run the request's command in this freshly forked child, as `python *argv` would; its exit code."""
+    """Run the request's command in this freshly forked child, as `python *argv` would; its exit code (whatever
+    fails here, a folder that does not exist included, ends this child: it never serves as the warm interpreter)."""
     import random
     import runpy
     import traceback
@@ -187,19 +195,19 @@ def _child(request: dict, fds: list[int]) -> object:
 
     import numpy as np
 
-    if request["new_session"]:
-        os.setsid()
-    for standard, fd in enumerate(fds):
-        os.dup2(fd, standard)
-    for fd in set(fds) - {0, 1, 2}:
-        os.close(fd)
-    os.chdir(request["cwd"])
-    os.environ.clear()
-    os.environ.update(request["env"])
-    random.seed()  # a fresh process draws its own seeds: not the warm interpreter's
-    np.random.seed()  # noqa: NPY002  (numpy's global state: what a fresh process seeds from the OS)
-    argv = request["argv"]
     try:
+        if request["new_session"]:
+            os.setsid()
+        for standard, fd in enumerate(fds):
+            os.dup2(fd, standard)
+        for fd in set(fds) - {0, 1, 2}:
+            os.close(fd)
+        os.chdir(request["cwd"])
+        os.environ.clear()
+        os.environ.update(request["env"])
+        random.seed()  # a fresh process draws its own seeds: not the warm interpreter's
+        np.random.seed()  # noqa: NPY002  (numpy's global state: what a fresh process seeds from the OS)
+        argv = request["argv"]
         if argv[0] == "-c":
             sys.argv, sys.path[0] = ["-c", *argv[2:]], ""
             main = types.ModuleType("__main__")
