@@ -36,28 +36,29 @@ from tests import warm
 warm.serve(sys.argv[1])
 """
 
-_started: dict[str, object] = {}
-_lock = threading.Lock()
+_socket: Path | None = None
+_starting = threading.Lock()
 
 
 def _socket_path() -> str:
-    """The warm interpreter of this process, started on first use; the path of its socket."""
-    with _lock:
-        if "path" in _started:
-            return str(_started["path"])
-        folder = Path(tempfile.mkdtemp(prefix="daqn-warm-"))
-        path, log = folder / "socket", folder / "warm.log"
-        with open(log, "wb") as out:
-            server = subprocess.Popen([sys.executable, "-c", SERVE, str(path)], cwd=ROOT, stdin=subprocess.DEVNULL,
-                                      stdout=out, stderr=subprocess.STDOUT)  # fmt: skip
-        atexit.register(server.kill)
-        deadline = time.monotonic() + CEILING
-        while not path.exists():
-            if server.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the warm interpreter did not start (exit code {server.poll()}): {log.read_text()[-3000:]}")
-            time.sleep(0.05)
-        _started["path"] = path
-        return str(path)
+    """The socket of this process's warm interpreter, started on first use."""
+    global _socket
+    with _starting:
+        if _socket is None:
+            folder = Path(tempfile.mkdtemp(prefix="daqn-warm-"))
+            path, log = folder / "socket", folder / "warm.log"
+            with open(log, "wb") as out:
+                interpreter = subprocess.Popen([sys.executable, "-c", SERVE, str(path)], cwd=ROOT,
+                                               stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)  # fmt: skip
+            atexit.register(interpreter.kill)
+            deadline = time.monotonic() + CEILING
+            while not path.exists():
+                if interpreter.poll() is not None or time.monotonic() > deadline:
+                    said = log.read_text()[-3000:]
+                    raise RuntimeError(f"the warm interpreter did not start (exit code {interpreter.poll()}): {said}")
+                time.sleep(0.05)
+            _socket = path
+        return str(_socket)
 
 
 class Popen(subprocess.Popen):
@@ -93,6 +94,7 @@ class Popen(subprocess.Popen):
         return self.pid, int(status)
 
     def _internal_poll(self, _deadstate=None, **_):
+        """poll(): the exit code once the warm interpreter has sent it, else None."""
         if self.returncode is None and self._waitpid_lock.acquire(False):
             try:
                 if self.returncode is None:
@@ -157,7 +159,8 @@ def serve(path: str) -> None:
                 _exit(_child(json.loads(message), fds))
             for fd in fds:
                 os.close(fd)
-            connection.send(str(pid).encode())
+            with contextlib.suppress(OSError):  # its test has gone: the child is reaped all the same
+                connection.send(str(pid).encode())
             children[pid] = connection
         while children:
             pid, status = os.waitpid(-1, os.WNOHANG)
