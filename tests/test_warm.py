@@ -30,7 +30,7 @@ def test_a_warm_process_has_its_arguments_folder_environment_streams_and_exit_co
     assert warm.run([sys.executable, "-c", "pass"]).returncode == 0  # and the warm interpreter serves on
 
 
-def test_a_warm_process_ends_as_a_program_ends_its_threads_joined_then_its_atexit_handlers(tmp_path):
+def test_a_warm_process_ends_as_a_program_ends_its_threads_joined_then_its_atexit_handlers():
     code = (
         "import atexit, threading, time\n"
         "atexit.register(lambda: print('atexit'))\n"
@@ -45,7 +45,7 @@ def test_a_warm_process_ends_as_a_program_ends_its_threads_joined_then_its_atexi
     assert crashed.returncode == 1 and crashed.stderr.rstrip().endswith("ValueError: wrong")
 
 
-def test_a_warm_process_is_its_own_process_killed_by_a_signal_in_its_own_session(tmp_path):
+def test_a_warm_process_is_its_own_process_killed_by_a_signal_in_its_own_session():
     job = warm.Popen([sys.executable, "-c", "import os, time; print(os.getpid(), os.getsid(0), flush=True); time.sleep(60)"],
                      stdout=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
     pid, session = map(int, job.stdout.readline().split())
@@ -57,7 +57,7 @@ def test_a_warm_process_is_its_own_process_killed_by_a_signal_in_its_own_session
     job.stdout.close()
 
 
-def test_warm_processes_draw_their_own_seeds_and_run_scripts_and_modules_from_their_own_folder():
+def test_warm_processes_draw_their_own_seeds_run_scripts_and_modules_and_are_killed_at_their_timeout():
     draw = "import random, numpy; print(random.random(), numpy.random.random())"
     draws = {warm.run([sys.executable, "-c", draw], capture_output=True, text=True).stdout for _ in range(2)}
     assert len(draws) == 2
