@@ -114,17 +114,6 @@ def make_cfg(*overrides: str) -> DictConfig:
 
 
 @pytest.fixture(scope="session")
-def store(tmp_path_factory) -> str:
-    """One SQLite MLflow store for the session (creating one costs seconds); tests use own experiments. Its tables
-    are made here: a test's client and the job it starts would otherwise both make them at once, and collide."""
-    import mlflow
-
-    uri = f"sqlite:///{tmp_path_factory.mktemp('mlruns') / 'mlflow.db'}"
-    mlflow.MlflowClient(uri).search_experiments()
-    return uri
-
-
-@pytest.fixture(scope="session")
 def migrated_store_file(tmp_path_factory) -> Path:
     """A SQLite MLflow store that holds MLflow's tables and nothing else: making them (MLflow's migrations) took 3-5 s
     on the 2-core machines here, a copy of this file milliseconds."""
@@ -135,13 +124,25 @@ def migrated_store_file(tmp_path_factory) -> Path:
     return path
 
 
+def copy_of(migrated: Path, folder: Path) -> Path:
+    """A new store in `folder` begun with MLflow's tables (a copy of `migrated`), its file."""
+    copy = folder / "mlflow.db"
+    shutil.copyfile(migrated, copy)
+    return copy
+
+
+@pytest.fixture(scope="session")
+def store(migrated_store_file, tmp_path_factory) -> str:
+    """One SQLite MLflow store for the session; tests use own experiments. It begins with its tables: a test's client
+    and the job it starts would otherwise both make them at once, and collide."""
+    return f"sqlite:///{copy_of(migrated_store_file, tmp_path_factory.mktemp('mlruns'))}"
+
+
 @pytest.fixture
 def own_store(migrated_store_file, tmp_path) -> str:
     """A store of this test's own (its Optuna studies, its experiments' ids and names), empty but for MLflow's tables;
     the tests of a store that does not exist yet make theirs themselves."""
-    copy = tmp_path / "mlflow.db"
-    shutil.copyfile(migrated_store_file, copy)
-    return f"sqlite:///{copy}"
+    return f"sqlite:///{copy_of(migrated_store_file, tmp_path)}"
 
 
 def free_port() -> int:
@@ -162,7 +163,7 @@ def mlflow_server(folder: Path, port: int, backend: str | None = None, app: str 
     file `tables` where given and the folder has none; artifacts in `folder`, served through it; the app `app`, e.g.
     basic-auth, with `env` added), as docs/scale-out.md starts one; its URI."""
     if backend is None and tables is not None and not (folder / "mlflow.db").exists():
-        shutil.copyfile(tables, folder / "mlflow.db")
+        copy_of(tables, folder)
     command = [str(Path(sys.executable).parent / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(port),
                "--workers", "1", "--backend-store-uri", backend or f"sqlite:///{folder / 'mlflow.db'}",
                "--artifacts-destination", str(folder / "artifacts")]  # fmt: skip

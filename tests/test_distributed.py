@@ -252,7 +252,7 @@ def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
     job.kill()
     assert job.wait() == -9
     again = warm.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=tmp_path, capture_output=True, text=True,
-                           timeout=CEILING)  # fmt: skip
+                     timeout=CEILING)  # fmt: skip
     assert again.returncode == 0 and f"resuming MLflow run {run.info.run_id}" in again.stdout, again.stderr[-3000:]
     finished = client.get_run(run.info.run_id)
     assert finished.info.status == "FINISHED"
@@ -286,7 +286,7 @@ def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job
         # password on every request, has taken longer (make test-loaded); here the job's requests get the ceiling.
         patient = {"MLFLOW_HTTP_REQUEST_TIMEOUT": str(CEILING)}
         job = warm.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING,
-                             env=os.environ | credentials | patient)  # fmt: skip
+                       env=os.environ | credentials | patient)  # fmt: skip
         assert job.returncode == 0, job.stderr[-3000:]
         os.environ.update(credentials)
         try:

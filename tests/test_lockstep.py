@@ -226,7 +226,7 @@ def test_a_lockstep_job_killed_mid_run_resumes_every_seed_to_the_histories_of_th
     job.kill()  # SIGKILL at step 500: both runs stay RUNNING, each with its own checkpoints
     assert job.wait() == -9
     again = warm.run([*command, f"hydra.run.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
-                           timeout=CEILING)  # fmt: skip
+                     timeout=CEILING)  # fmt: skip
     assert again.returncode == 0, again.stderr[-3000:]
     assert again.stdout.count("resuming MLflow run") == 2 and "training seeds 0, 1 in lockstep" in again.stdout
     resumed = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'")

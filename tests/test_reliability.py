@@ -167,14 +167,14 @@ def test_a_sweep_already_running_is_refused_and_a_stopped_sweep_ends_killed_with
     command = [sys.executable, "run.py", "-m", *QUICK, "train.steps=100000", "eval.every=50000", "seed=0,1",
                f"tracking.uri={store}", f"tracking.experiment={experiment}", *SEQUENTIAL]  # fmt: skip
     first = warm.Popen([*command, f"hydra.sweep.dir={tmp_path / 'a'}"], cwd=ROOT, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+                       stderr=subprocess.PIPE, text=True)  # fmt: skip
     client = mlflow.MlflowClient(store)
     deadline = time.monotonic() + CEILING
     while time.monotonic() < deadline and not any(r.info.status == "RUNNING" for r in dqn_runs(client, experiment)):
         assert first.poll() is None, first.communicate()[1][-3000:]
         time.sleep(0.5)
     second = warm.run([*command, f"hydra.sweep.dir={tmp_path / 'b'}"], cwd=ROOT, capture_output=True, text=True,
-                            timeout=CEILING)  # fmt: skip
+                      timeout=CEILING)  # fmt: skip
     assert second.returncode == 2 and second.stderr.count("\n") == 1, second.stderr[-3000:]
     assert "error: the same sweep is running in process " in second.stderr
 

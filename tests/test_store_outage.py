@@ -234,7 +234,7 @@ def test_a_tracking_server_that_dies_mid_run_costs_bounded_time_and_the_upload_c
         client = mlflow.MlflowClient(uri)
         assert client.get_run(run_id).info.status == "RUNNING"
         sent = warm.run([sys.executable, "-m", "daqn.commands.upload", *command], cwd=ROOT, capture_output=True,
-                              text=True, timeout=CEILING)  # fmt: skip
+                        text=True, timeout=CEILING)  # fmt: skip
         assert sent.returncode == 0 and f"run {run_id}: " in sent.stdout, sent.stdout + sent.stderr
         assert client.get_run(run_id).info.status == "FINISHED"
         params = client.get_run(run_id).data.params

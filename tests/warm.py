@@ -27,8 +27,9 @@ from pathlib import Path
 
 from tests.conftest import CEILING, ROOT
 
-# What a job's process imports before its first step (torch's optimiser imports its compiler on first use).
-PRELOADED = ("torch", "torch._dynamo", "mlflow", "mlflow.pyfunc", "daqn.cli", "daqn.pipeline", "daqn.study.sweep_run")
+# What a job's process imports before its first step (torch's optimiser imports its compiler on first use), with
+# what they import in turn (torch, MLflow, Hydra).
+PRELOADED = ("torch._dynamo", "mlflow.pyfunc", "daqn.cli", "daqn.pipeline", "daqn.study.sweep_run")
 
 SERVE = """
 import sys
