@@ -7,8 +7,8 @@ hands instead (the photo, the agent's hand, the outcome, the Q-values): a pictur
 GIF, not MP4: MLflow's artifact view shows a GIF in place, as an image, and Pillow (matplotlib's
 own dependency) writes it, so no ffmpeg. Filming happens at the chosen evaluations only, never in
 the training loop. Each file keeps to `video.max_frames` frames and `video.max_bytes` bytes (frames
-are thinned until it fits). A file that cannot be written warns once and the run goes on: a video
-is a picture, not a result. Files are named by their step, so a resumed run that films an
+are thinned until it fits). A film that fails, however (a full disk, an env whose render raises), warns once and
+the run goes on without videos: a video is a picture, not a result. Files are named by their step, so a resumed run that films an
 evaluation again replaces its file; it never holds two.
 """
 
@@ -40,6 +40,10 @@ FPS, MAX_BYTES = 15, 3_000_000  # a study's side-by-side film (each run's follow
 WHEN = ("first", "middle", "last")  # evaluations `video.at` may name besides a step
 WIDTH = 320  # every picture is scaled to about this width (whole multiples up, halves down), so captions stay legible
 STRIP_TILE, STRIP_ROW = 192, 6  # a strip's hands: pixels wide each, and how many to a row
+# A caption's Q-value bars: each action's name and value keep this room (an 11-pixel font: 12 letters of a name,
+# "-1.23e+05" of a value), and no caption is narrower than what leaves its bars 40 pixels
+LABEL_WIDTH, VALUE_WIDTH = 78, 60
+MIN_CAPTION_WIDTH = 8 + LABEL_WIDTH + 40 + VALUE_WIDTH
 INK, PAPER, CHOSEN, OTHER = (20, 20, 20), (250, 250, 250), (214, 96, 77), (160, 160, 160)
 
 
@@ -113,33 +117,78 @@ def scaled(picture: np.ndarray, width: int = WIDTH) -> np.ndarray:
     return np.ascontiguousarray(picture)
 
 
+def value_text(value: float) -> str:
+    return f"{value:.3g}"
+
+
+def bar_fraction(value: float, low: float, high: float) -> float:
+    """How much of a bar's room `value` fills: a tenth for the lowest Q-value here, all of it for the highest; equal,
+    infinite or NaN values (a diverged network is still filmed) a tenth."""
+    span = high - low
+    if not (np.isfinite(value) and np.isfinite(span)) or span <= 0:
+        return 0.1
+    return 0.1 + 0.9 * min(1.0, max(0.0, (value - low) / span))
+
+
 def q_bars(draw: ImageDraw.ImageDraw, box: tuple[int, int, int, int], q: np.ndarray, chosen: int, names: list[str]) -> None:
     """One bar per action in `box` (left, top, right, bottom), its length the Q-value's place between
-    the lowest and the highest here; the chosen action's in colour."""
+    the lowest and the highest here; the chosen action's in colour. The names and values keep their room, the bars
+    get what is left (none in a box too narrow: never a negative length)."""
     left, top, right, _ = box
-    font, label_width, row = _font(11), 78, 14
-    low, high = float(q.min()), float(q.max())
-    span = high - low or 1.0
+    font, label_width, row = _font(11), LABEL_WIDTH, 14
+    finite = q[np.isfinite(q)]
+    low, high = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
+    room = max(0, right - left - label_width - VALUE_WIDTH)
     for a, value in enumerate(q):
         y = top + a * row
         draw.text((left, y), names[a][:12], fill=INK, font=font)
-        length = int((right - left - label_width - 48) * (0.1 + 0.9 * (float(value) - low) / span))
-        draw.rectangle((left + label_width, y + 2, left + label_width + length, y + row - 3),
-                       fill=CHOSEN if a == chosen else OTHER)  # fmt: skip
-        draw.text((left + label_width + length + 4, y), f"{float(value):.3g}", fill=INK, font=font)
+        length = int(room * bar_fraction(float(value), low, high))
+        if length > 0:
+            draw.rectangle((left + label_width, y + 2, left + label_width + length - 1, y + row - 3),
+                           fill=CHOSEN if a == chosen else OTHER)  # fmt: skip
+        draw.text((left + label_width + length + 4, y), value_text(float(value)), fill=INK, font=font)
+
+
+def wrapped(line: str, width: float, font: ImageFont.ImageFont | ImageFont.FreeTypeFont) -> list[str]:
+    """`line` in lines that fit `width` pixels, broken where its parts are (two spaces), never inside a part."""
+    lines: list[str] = []
+    for part in line.split("  "):
+        if lines and font.getlength(f"{lines[-1]}  {part}") <= width:
+            lines[-1] = f"{lines[-1]}  {part}"
+        else:
+            lines.append(part)
+    return lines
 
 
 def captioned(picture: np.ndarray, line: str, q: np.ndarray, chosen: int, names: list[str], width: int = WIDTH) -> Image.Image:
-    """`picture` (scaled to about `width`) over its caption: one line of text, then the Q-values' bars."""
+    """`picture` (scaled to about `width`) over its caption: the line of text (wrapped to fit), then the Q-values'
+    bars. The caption is at least `width` wide whatever the picture's size (a narrower picture is centred over it),
+    so a small photo's bars keep their room."""
     picture = scaled(picture, width)
-    width = picture.shape[1]
-    caption = 22 + 14 * len(q)
-    canvas = Image.new("RGB", (width, picture.shape[0] + caption), PAPER)
-    canvas.paste(Image.fromarray(picture), (0, 0))
+    width = max(picture.shape[1], width, MIN_CAPTION_WIDTH)
+    font = _font(12)
+    lines = wrapped(line, width - 8, font)
+    text_height = 3 + 16 * len(lines)
+    canvas = Image.new("RGB", (width, picture.shape[0] + text_height + 2 + 14 * len(q)), PAPER)
+    canvas.paste(Image.fromarray(picture), ((width - picture.shape[1]) // 2, 0))
     draw = ImageDraw.Draw(canvas)
-    draw.text((4, picture.shape[0] + 3), line, fill=INK, font=_font(12))
-    q_bars(draw, (4, picture.shape[0] + 20, width - 4, picture.shape[0] + caption), q, chosen, names)
+    draw.multiline_text((4, picture.shape[0] + 3), "\n".join(lines), fill=INK, font=font, spacing=4)
+    q_bars(draw, (4, picture.shape[0] + text_height + 1, width - 4, canvas.height), q, chosen, names)
     return canvas
+
+
+def padded(pictures: Sequence[Image.Image]) -> list[Image.Image]:
+    """`pictures` on canvases of one size, the largest's (each in its top left corner): a GIF's frames and a strip's
+    tiles must match, though a caption that wraps makes one taller."""
+    width, height = max(p.width for p in pictures), max(p.height for p in pictures)
+    if all(p.size == (width, height) for p in pictures):
+        return list(pictures)
+    out = []
+    for picture in pictures:
+        canvas = Image.new("RGB", (width, height), PAPER)
+        canvas.paste(picture, (0, 0))
+        out.append(canvas)
+    return out
 
 
 def paletted(pictures: list[Image.Image]) -> list[Image.Image]:
@@ -152,7 +201,7 @@ def paletted(pictures: list[Image.Image]) -> list[Image.Image]:
 def write_gif(pictures: list[Image.Image], path: Path, fps: int, max_bytes: int) -> Path:
     """An animated GIF of `pictures` at `fps`, looping; every other frame dropped (and each shown
     twice as long) until it fits in `max_bytes`."""
-    kept, duration = paletted(pictures), 1000 / fps
+    kept, duration = paletted(padded(pictures)), 1000 / fps
     while True:
         buffer = io.BytesIO()
         kept[0].save(buffer, "GIF", save_all=True, append_images=kept[1:], duration=int(duration), loop=0)
@@ -241,6 +290,7 @@ class Strip:
             result = words[int(self.outcome(int(opponent), chosen))]
             line = f"step {step:,}  {self.names[chosen]} vs {self.names[int(opponent)]}: {result}"
             tiles.append(captioned(picture, line, values, chosen, self.names, STRIP_TILE))
+        tiles = padded(tiles)
         width, height = tiles[0].size
         rows = -(-len(tiles) // STRIP_ROW)
         strip = Image.new("RGB", (width * min(len(tiles), STRIP_ROW), height * rows), PAPER)
@@ -262,7 +312,7 @@ class Filmed:
     def __init__(self, evaluator: "Evaluator", film: Film, steps: set[int], step_now: Callable[[], int], out: Path,
                  log_file: Callable[[Path], None]):  # fmt: skip
         self.evaluator, self.film, self.steps, self.step_now = evaluator, film, steps, step_now
-        self.out, self.log_file, self.warned = out / FOLDER, log_file, False
+        self.out, self.log_file, self.failed = out / FOLDER, log_file, False
 
     def __call__(self, qnet: "nn.Module") -> dict[str, float]:
         return self.scored(qnet, self.evaluator(qnet))
@@ -271,14 +321,15 @@ class Filmed:
         """After the wrapped evaluator's `metrics` (computed here, or by a lockstep group's evaluation, evaluate.Together):
         the film, where this step is filmed."""
         step = self.step_now()
-        if step in self.steps:
+        if step in self.steps and not self.failed:
             with stopwatch.stage("video"):
                 try:
                     self.log_file(self.film(qnet, step, self.out))
-                except OSError as error:  # a full disk or an unwritable folder: the run goes on
-                    if not self.warned:
-                        log.warning("no video of step %d (%s); the run goes on, and this warning is not repeated", step, error)
-                        self.warned = True
+                except Exception as error:  # a full disk, an env whose render fails, a bug of ours: a video is no result
+                    log.warning("no video of step %d (%s: %s); the run goes on without videos", step,
+                                type(error).__name__, error)  # fmt: skip
+                    log.debug("the film's failure", exc_info=True)
+                    self.failed = True
         return metrics
 
     def artifacts(self, qnet: "nn.Module", out: Path) -> list[Path]:

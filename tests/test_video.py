@@ -109,10 +109,154 @@ def test_the_camera_game_is_filmed_as_a_strip_of_its_last_test_hands(tmp_path):
     qnet = nn.Sequential(Photos(), a_qnet(64 * 64 * 3, 3))
     strip = video.Strip(pictures, opponents, list(HANDS), outcome)
     path = strip(qnet, 5000, tmp_path)
-    tile = video.captioned(pictures[0], "", np.zeros(3), 0, list(HANDS), video.STRIP_TILE)
+    tile = video.captioned(pictures[0], "step 5,000", np.zeros(3), 0, list(HANDS), video.STRIP_TILE)
     assert path.name == video.file_name(5000, ".png")
     with Image.open(path) as written:  # 8 hands, 6 to a row: two rows
         assert written.size == (tile.width * video.STRIP_ROW, tile.height * 2)
+
+
+def default_pictures() -> dict[str, np.ndarray]:
+    """What each shipped env's film captions, at its default settings (as a user types `env=NAME`): a frame its film's
+    env renders, or, for the camera game, a photo of its image size (the paper's 120 and rps_small's 64)."""
+    found = {}
+    for name in ("cartpole", "atari", "minatar"):
+        cfg = make_cfg(f"env={name}")
+        film = envs.plugin(cfg.env).film(cfg.eval, cfg.seed, cfg.video)
+        env = film.make()
+        env.reset(seed=0)
+        found[name] = np.asarray(env.render())
+        env.close()
+    for preset in ("", "preset=rps_small"):
+        size = make_cfg("env=rps", *filter(None, [preset])).env.image_size
+        found[f"rps{size}"] = np.random.default_rng(size).integers(0, 255, (size, size, 3), dtype=np.uint8)
+    return found
+
+
+@pytest.fixture(scope="module")
+def pictures():
+    return default_pictures()
+
+
+# Q-values a film meets: equal (an untrained head), negative, tiny, large, far apart, and what a diverged network gives
+Q_VALUES = {
+    "equal": [0.0, 0.0, 0.0, 0.0],
+    "negative": [-3.0, -1.5, -2.0, -7.0],
+    "tiny": [1e-9, -2e-9, 3e-9, 0.0],
+    "large": [2.5e7, -1.2e5, 9.9e6, 3.3e7],
+    "non-finite": [np.nan, np.inf, -np.inf, 1.0],
+}
+
+
+def bar_lengths(caption: Image.Image, rows_from: int, actions: int) -> list[int]:
+    """Each action's bar length in a caption, read off its pixels (the chosen bar's colour or the others')."""
+    pixels = np.asarray(caption)
+    lengths = []
+    for a in range(actions):
+        row = pixels[rows_from + a * 14 + 6]
+        coloured = np.all(row == video.CHOSEN, axis=1) | np.all(row == video.OTHER, axis=1)
+        lengths.append(int(coloured.sum()))
+    return lengths
+
+
+def test_the_paper_s_120_pixel_photo_leaves_its_caption_room_for_its_bars(pictures):
+    """The design card's command died here: a 120-pixel photo in a strip's tile left -14 pixels for a bar."""
+    q = np.array([0.3, -0.2, 0.9])
+    tile = video.captioned(pictures["rps120"], "step 5,000  scissors vs rock: loss", q, 2, ["rock", "paper", "scissors"],
+                           video.STRIP_TILE)  # fmt: skip
+    assert tile.width >= video.MIN_CAPTION_WIDTH
+    lengths = bar_lengths(tile, tile.height - 14 * 3, 3)
+    assert lengths[1] < lengths[0] < lengths[2] and lengths[1] > 0  # ordered as the values, the lowest still shown
+
+
+@pytest.mark.parametrize("values", Q_VALUES)
+@pytest.mark.parametrize("width", [video.WIDTH, video.STRIP_TILE], ids=["episode", "strip"])
+def test_every_shipped_env_s_default_picture_is_captioned_whatever_its_q_values(pictures, values, width):
+    names = ["NOOP", "FIRE", "RIGHT", "LEFTFIRE-and-more"]
+    q = np.array(Q_VALUES[values])
+    line = f"step 1,250,000  t 27000  return {q[0]:g}  {names[int(np.nanargmax(q))]}"
+    for name, picture in pictures.items():
+        caption = video.captioned(picture, line, q, int(np.nanargmax(q)), names, width)
+        shown = video.scaled(picture, width)
+        assert caption.width >= max(shown.shape[1], video.MIN_CAPTION_WIDTH), name
+        left = (caption.width - shown.shape[1]) // 2
+        assert np.array_equal(np.asarray(caption)[: shown.shape[0], left : left + shown.shape[1]], shown), name
+        lengths = bar_lengths(caption, caption.height - 14 * len(q), len(q))
+        room = caption.width - 8 - video.LABEL_WIDTH - video.VALUE_WIDTH
+        assert all(0 < n <= room for n in lengths), (name, lengths)
+        finite = np.isfinite(q)
+        if np.ptp(q[finite]) > 0:  # the highest finite value has the longest bar, the lowest the shortest
+            assert lengths[int(np.argmax(np.where(finite, q, -np.inf)))] == max(lengths), name
+            assert lengths[int(np.argmin(np.where(finite, q, np.inf)))] == min(lengths), name
+
+
+def test_a_caption_too_long_for_its_picture_wraps_between_its_parts():
+    font = video._font(12)
+    line = "step 200,000  scissors vs scissors: draw  return 1"
+    lines = video.wrapped(line, video.STRIP_TILE - 8, font)
+    assert "  ".join(lines) == line and len(lines) > 1
+    assert all(font.getlength(part) <= video.STRIP_TILE - 8 for part in lines)
+    one = video.captioned(np.zeros((64, 64, 3), np.uint8), "step 1", np.zeros(3), 0, ["a", "b", "c"], video.STRIP_TILE)
+    wrapped = video.captioned(np.zeros((64, 64, 3), np.uint8), line, np.zeros(3), 0, ["a", "b", "c"], video.STRIP_TILE)
+    assert wrapped.width == one.width and wrapped.height == one.height + 16 * (len(lines) - 1)
+
+
+@pytest.mark.parametrize("size", ["rps120", "rps64"])
+def test_each_film_kind_is_written_at_every_default_picture_size(pictures, size, tmp_path):
+    """The RPS strip at the paper's and rps_small's image sizes, an episode's GIF of each env's frames, and the sweep
+    parent's side-by-side tile of both kinds: every one written and read back whole."""
+    from daqn.envs.rps import HANDS, outcome
+
+    photos = np.stack([pictures[size]] * 8)
+
+    class Values(nn.Module):  # a Q-network of the game's uint8 photos: the values differ per photo
+        def __init__(self):
+            super().__init__()
+            self.scale = nn.Parameter(torch.tensor([1.0, -2.0, 0.5]))
+
+        def forward(self, x):
+            return x.flatten(1).float().mean(1, keepdim=True) * self.scale
+
+    strip = video.Strip(photos, np.arange(8) % 3, list(HANDS), outcome)(Values(), 5000, tmp_path / "strip")
+    with Image.open(strip) as written:
+        rows = -(-8 // video.STRIP_ROW)
+        assert written.width >= video.STRIP_ROW * video.MIN_CAPTION_WIDTH and written.height > rows * photos.shape[1]
+    gifs = []
+    for name in ("cartpole", "atari", "minatar"):
+        frames = [video.captioned(pictures[name], f"step 0  t {t}  return {t}", np.array([t, -t, 0.5]), t % 3,
+                                  ["a", "b", "c"]) for t in range(3)]  # fmt: skip
+        gifs.append(video.write_gif(frames, tmp_path / f"{name}.gif", 15, 10**9))
+        assert len(video.frames_of(gifs[-1])) == 3
+    moving = video.side_by_side(gifs, ["cartpole", "atari", "minatar"], tmp_path / "moving", 15, 10**9)
+    still = video.side_by_side([strip, strip], ["dqn", "daqn-background"], tmp_path / "still", 15, 10**9)
+    assert len(video.frames_of(moving)) == 3 and len(video.frames_of(still)) == 1
+    with Image.open(still) as tiled, Image.open(strip) as one:
+        assert tiled.width == one.width and tiled.height > 2 * one.height
+
+
+def test_a_film_that_fails_in_any_way_warns_once_and_the_run_goes_on_without_films(tmp_path, caplog):
+    class Scores:
+        def __call__(self, qnet):
+            return {"eval/reward": 1.0}
+
+        def close(self):
+            pass
+
+    tried, logged, step = [], [], {"now": 0}
+
+    def film(qnet, at, out):
+        tried.append(at)
+        if at == 40:
+            raise ValueError("x1 must be greater than or equal to x0")
+        return out / video.file_name(at)
+
+    film.close = lambda: None  # type: ignore[attr-defined]
+    filmed = video.Filmed(Scores(), film, {0, 40, 60}, lambda: step["now"], tmp_path, logged.append)
+    with caplog.at_level(logging.WARNING):
+        for step["now"] in (0, 20, 40, 60):
+            assert filmed(None) == {"eval/reward": 1.0}
+    assert tried == [0, 40] and [p.name for p in logged] == [video.file_name(0)]  # no film tried after the failure
+    (warning,) = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert "no video of step 40 (ValueError: x1 must be" in warning and "without videos" in warning
 
 
 def test_a_film_that_cannot_be_written_warns_once_and_the_evaluation_goes_on(tmp_path, caplog):
@@ -136,7 +280,7 @@ def test_a_film_that_cannot_be_written_warns_once_and_the_evaluation_goes_on(tmp
     with caplog.at_level(logging.WARNING):
         for step["now"] in (0, 20, 40, 60, 40):
             assert filmed(None) == {"eval/reward": 1.0}
-    assert written == [0, 60] and [p.name for p in logged] == [video.file_name(0), video.file_name(60)]
+    assert written == [0] and [p.name for p in logged] == [video.file_name(0)]  # none tried after the full disk
     assert sum("No space left on device" in r.getMessage() for r in caplog.records) == 1
 
 
