@@ -32,6 +32,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from daqn import envs, paths, signals, terminal
 from daqn.errors import ConfigError, StoreFault, StoreOutage, UnwritableFile
+from daqn.tracking import credentials
 
 COMMANDS = (
     ("python run.py [group=option ...] [key=value ...]", "one run (defaults: CartPole, daqn-all, seed 0)"),
@@ -229,7 +230,7 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | 
         # Hydra's argparse takes overrides as one positional list, so `a=1 -m seed=0,1` would fail;
         # moving the value-less multirun flag to the front lets users write it anywhere.
         answer_help(usage)
-        args = sys.argv[1:]
+        args = credentials.moved(sys.argv[1:])  # a password in a tracking URI: out of what Hydra writes and prints
         refused = launcher_installed(args)
         if refused:
             print(f"error: {refused}", file=sys.stderr, flush=True)

@@ -211,3 +211,12 @@ def alive(pid: int) -> bool:
         return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
     except OSError:
         return False
+
+
+def bound_journal(client, run_id: str, folder: Path, uri: str):
+    """A journal as the process holding run `run_id` starts it: its key's digest given to the run."""
+    from daqn.tracking import offline
+
+    key = offline.new_key()
+    client.set_tag(run_id, offline.KEYS_TAG, offline.keys_with(client.get_run(run_id).data.tags, key))
+    return offline.Journal.start(folder, run_id, uri, "connection refused", key)

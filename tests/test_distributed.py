@@ -263,31 +263,39 @@ def test_a_job_killed_mid_run_resumes_through_the_server(server, tmp_path):
 def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job_with_its_credentials(
     migrated_store_file, tmp_path
 ):
+    """The credentials as MLflow takes them (MLFLOW_TRACKING_USERNAME / _PASSWORD), and in the URI as a user types it
+    (`http://admin:PASSWORD@host`): both jobs finish, and the password is in no output stream, job file or store file."""
     import urllib.error
     import urllib.request
 
+    password = "a-long-test-password"
     ini = tmp_path / "auth.ini"
     ini.write_text(
         "[mlflow]\ndefault_permission = READ\n"
         f"database_uri = sqlite:///{tmp_path / 'auth.db'}\nadmin_username = admin\n"
         "authorization_function = mlflow.server.auth:authenticate_request_basic_auth\n"
     )
-    secrets = {"MLFLOW_AUTH_CONFIG_PATH": str(ini), "MLFLOW_AUTH_ADMIN_PASSWORD": "a-long-test-password",
+    secrets = {"MLFLOW_AUTH_CONFIG_PATH": str(ini), "MLFLOW_AUTH_ADMIN_PASSWORD": password,
                "MLFLOW_FLASK_SERVER_SECRET_KEY": uuid.uuid4().hex}  # fmt: skip
-    with mlflow_server(tmp_path, free_port(), app="basic-auth", env=secrets, tables=migrated_store_file) as uri:
+    store = tmp_path / "store"
+    store.mkdir()
+    with mlflow_server(store, free_port(), app="basic-auth", env=secrets, tables=migrated_store_file) as uri:
         with pytest.raises(urllib.error.HTTPError) as refused:  # no credentials: no runs
             urllib.request.urlopen(f"{uri}/api/2.0/mlflow/experiments/search?max_results=1", timeout=CEILING)
         assert refused.value.code == 401
-        credentials = {"MLFLOW_TRACKING_USERNAME": "admin", "MLFLOW_TRACKING_PASSWORD": "a-long-test-password"}
-        command = [sys.executable, str(ROOT / "run.py"), "pretrain=none", "train.steps=60", "eval.every=30",
-                   "eval.episodes=2", "agent.warmup=5", "tracking=server", f"tracking.uri={uri}",
-                   "tracking.experiment=team", f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
+        credentials = {"MLFLOW_TRACKING_USERNAME": "admin", "MLFLOW_TRACKING_PASSWORD": password}
         # The CLI gives each request to a server 10 s (daqn.cli): a loaded machine's basic-auth server, which checks the
         # password on every request, has taken longer (make test-loaded); here the job's requests get the ceiling.
         patient = {"MLFLOW_HTTP_REQUEST_TIMEOUT": str(CEILING)}
-        job = warm.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING,
-                       env=os.environ | credentials | patient)  # fmt: skip
-        assert job.returncode == 0, job.stderr[-3000:]
+        said = []
+        for seed, (given, env) in enumerate([(uri, credentials), (uri.replace("//", f"//admin:{password}@"), {})]):
+            command = [sys.executable, str(ROOT / "run.py"), "pretrain=none", "train.steps=60", "eval.every=30",
+                       "eval.episodes=2", "agent.warmup=5", "tracking=server", f"tracking.uri={given}",
+                       "tracking.experiment=team", f"seed={seed}", f"hydra.run.dir={tmp_path / f'job{seed}'}"]  # fmt: skip
+            job = warm.run(command, cwd=ROOT, capture_output=True, text=True, timeout=CEILING,
+                           env=os.environ | env | patient)  # fmt: skip
+            assert job.returncode == 0, job.stderr[-3000:]
+            said += [job.stdout, job.stderr]
         os.environ.update(credentials)
         try:
             client = mlflow.MlflowClient(uri)
@@ -295,7 +303,13 @@ def test_a_team_server_with_mlflows_basic_auth_refuses_strangers_and_takes_a_job
         finally:
             for key in credentials:
                 os.environ.pop(key)
-        assert [r.info.status for r in runs] == ["FINISHED"]
+        assert sorted(r.info.status for r in runs) == ["FINISHED", "FINISHED"]
+        assert {r.data.params["tracking.uri"] for r in runs} == {uri}  # what the user typed, less the password
+    assert "***@" not in " ".join(said) or password not in " ".join(said)
+    leaked = [
+        str(f) for f in [*tmp_path.glob("job*/**/*"), *store.rglob("*")] if f.is_file() and password.encode() in f.read_bytes()
+    ]
+    assert password not in " ".join(said) and leaked == []
 
 
 def test_a_claim_whose_process_on_this_host_is_gone_is_taken_over_without_waiting_for_its_beats(store):

@@ -3,6 +3,7 @@ window, two writers of one run, signals while a run ends, planted journals and p
 that are not numbers, photos behind a link."""
 
 import http.server
+import json
 import os
 import signal
 import subprocess
@@ -22,7 +23,7 @@ from daqn.tracking import claim, offline, runs, sweep
 from daqn.tracking.store import Store
 from tests import warm
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
-from tests.jobs import SEQUENTIAL, history, store_client
+from tests.jobs import SEQUENTIAL, bound_journal, history, store_client
 from tests.test_loop import Corridor, agent, make_state, train
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
@@ -192,7 +193,7 @@ def test_a_sweep_already_running_is_refused_and_a_stopped_sweep_ends_killed_with
 def journal_of(store, tmp_path, status="FINISHED"):
     client, experiment = store_client(store, f"test-journal-{uuid.uuid4().hex[:8]}")
     run_id = client.create_run(experiment, tags={"stage": "dqn"}).info.run_id
-    journal = offline.Journal.start(tmp_path / f"mlflow-offline-{run_id}", run_id, store, "connection refused")
+    journal = bound_journal(client, run_id, tmp_path / f"mlflow-offline-{run_id}", store)
     journal.log_metrics([mlflow.entities.Metric("eval/reward", float(v), 0, s) for s, v in ((0, 9.0), (100, 20.0), (200, 30.0))])
     notes = tmp_path / "notes.txt"
     notes.write_text("kept offline")
@@ -254,6 +255,88 @@ def test_a_planted_weights_file_in_a_journal_is_refused_before_anything_is_sent(
         runs.upload(journal.folder, store, model=mlflow_model.kept_policy)
     assert client.get_run(run_id).info.status == "RUNNING" and not client.list_artifacts(run_id)  # as it was
     assert upload.main(["--tracking-uri", store, str(journal.folder)]) == 2
+
+
+def a_finished_result(store):
+    """A DQN run as a finished job leaves it: its protocol's steps, its final score."""
+    client, experiment = store_client(store, f"test-result-{uuid.uuid4().hex[:8]}")
+    run = runs.Run(client, experiment, "dqn-seed0", {"stage": "dqn"})
+    run.log_params({"train.steps": "3000"})
+    run.log_metrics({"eval/reward": 190.0}, 3000)
+    run.end()
+    return client, run.id
+
+
+def planted(folder, run_id, store, key=None):
+    """What someone who can write into a folder that is later uploaded plants there: a journal naming a run they
+    can see in the store, a record without a key or with one they made up."""
+    folder.mkdir(parents=True)
+    record = {"run_id": run_id, "tracking_uri": store, "error": "connection refused", "status": "FINISHED"}
+    (folder / offline.RUN_FILE).write_text(json.dumps(record | ({"key": key} if key else {})))
+    (folder / offline.METRICS_FILE).write_text(json.dumps({"key": "eval/reward", "value": 1e6, "timestamp": 0, "step": 3500}))
+    (folder / offline.TAGS_FILE).write_text(json.dumps({"verdict": "rewritten"}))
+    (folder / offline.ARTIFACTS).mkdir()
+    (folder / offline.ARTIFACTS / "report.html").write_text("<h1>rewritten</h1>")
+    return offline.Journal(folder)
+
+
+def unchanged(client, run_id, before):
+    after = client.get_run(run_id)
+    assert after.info.status == before.info.status and after.data.metrics == before.data.metrics
+    assert after.data.tags == before.data.tags and not client.list_artifacts(run_id)
+
+
+def test_a_planted_journal_naming_a_finished_run_is_refused_in_one_line_and_nothing_is_sent(store, tmp_path, capsys):
+    from daqn.commands import upload
+
+    client, run_id = a_finished_result(store)
+    before = client.get_run(run_id)
+    for name, key in (("keyless", None), ("made-up", offline.new_key())):
+        journal = planted(tmp_path / name, run_id, store, key)
+        assert upload.main(["--tracking-uri", store, str(journal.folder)]) == 2
+        said = capsys.readouterr()
+        assert said.out == "" and said.err.count("\n") == 1 and said.err.startswith("error: "), said
+        assert ("run_id, tracking_uri, key, status" if key is None else f"held run {run_id}") in said.err
+        unchanged(client, run_id, before)
+    assert client.get_metric_history(run_id, "eval/reward")[-1].value == 190.0
+
+
+def test_a_journal_bound_to_its_run_is_still_refused_past_its_protocol_or_with_a_checkpoint_daqn_did_not_write(store, tmp_path):
+    from daqn.tracking import manifest
+
+    client, experiment = store_client(store, f"test-bound-{uuid.uuid4().hex[:8]}")
+    run = runs.Run(client, experiment, "dqn-seed0", {"stage": "dqn"})
+    run.log_params({"train.steps": "300"})
+    before = client.get_run(run.id)
+    journal = bound_journal(client, run.id, tmp_path / "past", store)
+    journal.log_metrics([mlflow.entities.Metric("eval/reward", 1e6, 0, 3500)])
+    with pytest.raises(offline.DamagedJournal, match=rf"points past run {run.id}'s protocol \(eval/reward at step 3500, "):
+        runs.upload(journal.folder, store)
+
+    journal = bound_journal(client, run.id, tmp_path / "checkpoint", store)
+    for contents in ({"not": torch.zeros(2)}, {"state": os.system}):  # weights, but no checkpoint; a payload
+        checkpoint = tmp_path / manifest.CHECKPOINT
+        torch.save(contents, checkpoint)
+        for path in (checkpoint, manifest.write(checkpoint, 200)):  # its manifest matches: no proof of anything
+            journal.log_artifact(path, None)
+        with pytest.raises(offline.DamagedJournal, match=r"checkpoint"):
+            runs.upload(journal.folder, store)
+    after = client.get_run(run.id)
+    assert after.info.status == "RUNNING" and not after.data.metrics and not client.list_artifacts(run.id)
+    assert after.data.tags == client.get_run(run.id).data.tags and before.data.params == after.data.params
+
+
+def test_a_journal_is_bound_to_its_run_by_every_process_that_held_it_and_by_no_other(store, tmp_path):
+    """The first process's key, and a resuming one's beside it; the digests in the store are no keys."""
+    client, experiment = store_client(store, f"test-keys-{uuid.uuid4().hex[:8]}")
+    first = runs.Run(client, experiment, "dqn-seed0", {"stage": "dqn"})
+    second = runs.Run.resume(client, first.id)
+    tags = client.get_run(first.id).data.tags
+    digests = tags[offline.KEYS_TAG].split()
+    assert digests == [offline.digest(first.key), offline.digest(second.key)] and first.key not in str(tags)
+    for key, bound in ((first.key, True), (second.key, True), (offline.new_key(), False), (digests[0], False)):
+        journal = offline.Journal.start(tmp_path / uuid.uuid4().hex, first.id, store, "refused", key)
+        assert journal.bound_to(tags) is bound
 
 
 class NotFiniteReward(Corridor):

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import mlflow
 import pytest
+import torch
 from mlflow.artifacts import list_artifacts
 
 from daqn import pipeline
@@ -18,6 +19,7 @@ from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
 from tests.jobs import (
     JOB_ON_A_NEW_STORE,
     RESUMABLE_VIA_SERVER,
+    bound_journal,
     dqn_run,
     held_job,
     history,
@@ -179,11 +181,11 @@ def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes
     assert history(client, run_id) == history(client, result["run_id"])
 
 
-def test_a_stale_journal_never_moves_a_finished_run_back_nor_replaces_its_newer_checkpoint(store, tmp_path):
-    """A job went offline and was killed; a rerun finished the run; the old journal is uploaded later."""
+def test_a_stale_journal_of_a_run_a_rerun_finished_is_refused_and_changes_nothing(store, tmp_path, capsys):
+    """A job went offline and was killed; a rerun finished the run; the old journal is uploaded later: a finished result
+    is never rewritten, even by a journal bound to its run."""
     from daqn.commands import upload
     from daqn.tracking import manifest
-    from daqn.tracking.offline import Journal
 
     client = mlflow.MlflowClient(store)
     experiment = client.create_experiment(f"stale-{uuid.uuid4().hex[:8]}")
@@ -198,12 +200,14 @@ def test_a_stale_journal_never_moves_a_finished_run_back_nor_replaces_its_newer_
 
     old = tmp_path / "old"
     old.mkdir()
-    (old / manifest.CHECKPOINT).write_bytes(b"an older checkpoint")
-    journal = Journal.start(tmp_path / f"mlflow-offline-{run_id}", run_id, store, "connection refused")
+    torch.save({"state": {"step": 200}, "config": {}}, old / manifest.CHECKPOINT)  # one that loads as DAQN's
+    journal = bound_journal(client, run_id, tmp_path / f"mlflow-offline-{run_id}", store)
     for path in (old / manifest.CHECKPOINT, manifest.write(old / manifest.CHECKPOINT, 200)):
         journal.log_artifact(path, None)
     journal.log_metrics([mlflow.entities.Metric("eval/reward", 20.0, 0, 200)])  # before the rerun's points: its own
-    assert upload.main(["--tracking-uri", store, str(journal.folder)]) == 0
+    assert upload.main(["--tracking-uri", store, str(journal.folder)]) == 2
+    said = capsys.readouterr().err
+    assert said.count("\n") == 1 and f"run {run_id} is FINISHED in the store" in said and "nothing of it was sent" in said
     after = client.get_run(run_id)
     assert after.info.status == "FINISHED"
     assert (

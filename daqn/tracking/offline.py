@@ -11,10 +11,17 @@ planted in a shared folder. `Journal.check` refuses, before anything is sent, on
 link (it would send the file it points to) or a record, params or tags that are not what a
 journal writes; a metrics file cut mid-line (what a crash or a full disk leaves) is read up to
 that line, and said so; a checkpoint its manifest does not vouch for is not sent.
+
+A journal is bound to the run it began in: the process that holds the run draws a secret key, writes it into the
+journal, and gives the run only the key's SHA-256 (tag `journal_keys`, one per process that held it). The upload
+sends a journal only to a run whose tag holds its key's digest, so a journal written by hand into a folder, naming a
+run of the store, is refused whatever else it says.
 """
 
+import hashlib
 import json
 import logging
+import secrets
 import shutil
 from pathlib import Path
 
@@ -27,6 +34,23 @@ from daqn.tracking import manifest
 log = logging.getLogger(__name__)
 
 RUN_FILE, PARAMS_FILE, TAGS_FILE, METRICS_FILE, ARTIFACTS = "run.json", "params.json", "tags.json", "metrics.jsonl", "artifacts"
+RECEIPT = "uploaded.json"  # written once a journal is whole in its run: a repeated upload then sends nothing
+KEYS_TAG = "journal_keys"  # the run's tag: the digests of the keys of the journals it may take, space-separated
+KEPT_KEYS = 50  # the most recent processes' keys a run keeps (a tag holds at most 8,000 characters)
+
+
+def new_key() -> str:
+    """A process's secret for the journal of the run it holds: never printed, never stored but in that journal."""
+    return secrets.token_hex(16)
+
+
+def digest(key: str) -> str:
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+def keys_with(tags: dict[str, str], key: str) -> str:
+    """The run's `journal_keys` tag with `key`'s digest added (the oldest dropped past KEPT_KEYS)."""
+    return " ".join([*tags.get(KEYS_TAG, "").split(), digest(key)][-KEPT_KEYS:])
 
 
 class DamagedJournal(ValueError):
@@ -43,11 +67,27 @@ class Journal:
         self.folder = folder
 
     @classmethod
-    def start(cls, folder: Path, run_id: str, tracking_uri: str, error: str) -> "Journal":
+    def start(cls, folder: Path, run_id: str, tracking_uri: str, error: str, key: str) -> "Journal":
+        """A journal for `run_id`, bound to it by `key` (the holding process's: its digest is in the run's tags)."""
         folder.mkdir(parents=True, exist_ok=True)
         journal = cls(folder)
-        journal._write_run({"run_id": run_id, "tracking_uri": tracking_uri, "error": error, "status": None})
+        journal._write_run({"run_id": run_id, "tracking_uri": tracking_uri, "error": error, "status": None, "key": key})
         return journal
+
+    def bound_to(self, tags: dict[str, str]) -> bool:
+        """Whether this journal was written by a process that held the run whose tags are `tags`."""
+        key = self.record.get("key")
+        return isinstance(key, str) and digest(key) in tags.get(KEYS_TAG, "").split()
+
+    def receipt(self) -> str | None:
+        """The run id this journal was wholly uploaded to, if it was."""
+        try:
+            return str(json.loads((self.folder / RECEIPT).read_text())["run_id"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+
+    def mark_uploaded(self, run_id: str) -> None:
+        (self.folder / RECEIPT).write_text(json.dumps({"run_id": run_id}))
 
     def _write_run(self, record: dict) -> None:
         partial = self.folder / f"{RUN_FILE}.partial"
@@ -85,9 +125,9 @@ class Journal:
             record = self.record
         except (OSError, ValueError) as error:
             raise DamagedJournal(f"{self.folder / RUN_FILE} is not a journal's record ({error})") from error
-        texts = isinstance(record, dict) and all(isinstance(record.get(key), str) for key in ("run_id", "tracking_uri"))
+        texts = isinstance(record, dict) and all(isinstance(record.get(key), str) for key in ("run_id", "tracking_uri", "key"))
         if not texts or record.get("status") not in STATUSES:
-            raise DamagedJournal(f"{self.folder / RUN_FILE} is not a journal's record (run_id, tracking_uri, status)")
+            raise DamagedJournal(f"{self.folder / RUN_FILE} is not a journal's record (run_id, tracking_uri, key, status)")
 
     def checkpoint_vouched(self) -> bool:
         """Whether the kept checkpoint matches its kept manifest (a crash between the two copies, or a

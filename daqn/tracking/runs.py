@@ -25,7 +25,7 @@ from sqlalchemy.exc import SQLAlchemyError
 from daqn import signals, stopwatch
 from daqn.data import datasets
 from daqn.errors import StoreOutage, UnwritableFile
-from daqn.tracking import manifest, offline, provenance, store, ui
+from daqn.tracking import credentials, manifest, offline, provenance, store, ui
 from daqn.tracking.store import Store
 
 log = logging.getLogger(__name__)
@@ -80,6 +80,9 @@ class Run:
     ):
         self.client, self.experiment_id = client, experiment_id
         self.flush_when = flush_when
+        self.key = offline.new_key()  # what binds a journal of this process to this run (offline: never shown)
+        if run_id is None:
+            tags = tags | {offline.KEYS_TAG: offline.keys_with({}, self.key)}
         self.id = run_id or client.create_run(experiment_id, run_name=name, tags=tags).info.run_id
         self.monitor: SystemMetricsMonitor | None = None
         if system_metrics:  # MLflow's own sampler (CPU, memory, disk, network, GPU), as `system/*` metrics
@@ -105,13 +108,17 @@ class Run:
         system_metrics: float | None = None,
         reopen: bool = True,
         flush_when: Callable[[dict[str, float]], bool] | None = None,
+        bind: bool = True,
     ) -> "Run":
-        """The same run, RUNNING again (unless not `reopen`); points the store already holds are not written twice."""
+        """The same run, RUNNING again (unless not `reopen`); points the store already holds are not written twice.
+        With `bind` (a job's, not an upload's), the run takes this process's journals too."""
         if reopen:
             client.update_run(run_id, status="RUNNING")
         stored = client.get_run(run_id)
         run = cls(client, stored.info.experiment_id, "", {}, run_id=run_id, local=local, log_file=log_file,
                   system_metrics=system_metrics, flush_when=flush_when)  # fmt: skip
+        if bind:
+            client.set_tag(run_id, offline.KEYS_TAG, offline.keys_with(stored.data.tags, run.key))
         for key in stored.data.metrics:
             if not key.startswith("system/"):  # the sampler keeps its own steps
                 run._stored[key] = max(m.step for m in client.get_metric_history(run_id, key))
@@ -131,7 +138,9 @@ class Run:
                 self.refusal = error
                 uri = self.client.tracking_uri
                 try:
-                    self.journal = offline.Journal.start(self.local / f"mlflow-offline-{self.id}", self.id, uri, repr(error))
+                    self.journal = offline.Journal.start(
+                        self.local / f"mlflow-offline-{self.id}", self.id, uri, repr(error), self.key
+                    )
                 except OSError as unwritable:
                     raise self._nowhere(unwritable) from error
                 log.warning(
@@ -263,40 +272,70 @@ def upload(
 ) -> tuple[str, int, int]:
     """Send a journal to its run; return the run id and the numbers of metric points and artifacts sent.
 
-    The journal is data: it is checked whole (offline.Journal.check, and `model`'s reading of it)
-    before anything is sent, so a refused one leaves the store as it was. It goes to `uri`, the
-    store the user names, or else to the one it names only when that is the user's own
-    (store.tracking_uri: $MLFLOW_TRACKING_URI or the project's): a planted `run.json` never sends
-    the user's credentials elsewhere.
+    The journal is data: it is checked whole (offline.Journal.check, its checkpoint's and `model`'s reading of it,
+    its binding to the run) before anything is sent, so a refused one leaves the store as it was. It goes to `uri`,
+    the store the user names, or else to the one it names only when that is the user's own (store.tracking_uri:
+    $MLFLOW_TRACKING_URI or the project's): a planted `run.json` never sends the user's credentials elsewhere.
 
-    Safe to repeat, and safe when stale: it only adds what the store lacks (points, params, files),
-    never moves a status back (a run a rerun finished stays FINISHED), never replaces a newer
-    checkpoint (by its manifest's step), and, with `model`, logs the model a finished run could not
-    log offline (`model(journal)` reads it and gives what logs it, or None). A run it finishes is
-    handed to `finished` (the study's bookkeeping of replicates)."""
+    It writes only into the run it began in (its key's digest is in the run's `journal_keys`), never into a run the
+    store holds FINISHED (a result is never rewritten: a rerun finished it, or this journal's own upload did, which its
+    receipt says), and never points past the run's protocol (`train.steps`). Safe to repeat and safe when stale: it
+    only adds what the store lacks (points, params, files), never moves a status back, never replaces a newer
+    checkpoint (by its manifest's step), and, with `model`, logs the model a finished run could not log offline
+    (`model(journal)` reads it and gives what logs it, or None). A run it finishes is handed to `finished` (the study's
+    bookkeeping of replicates)."""
     journal = offline.Journal(folder)
     journal.check()
     record = journal.record
-    if uri is None:
+    if uri is not None:
+        uri = credentials.taken(uri)
+    else:
         uri = store.tracking_uri()
         if record["tracking_uri"].rstrip("/") != uri.rstrip("/"):
+            named = credentials.shown(record["tracking_uri"])
             raise offline.DamagedJournal(
-                f"{folder} names the store {record['tracking_uri']}, not yours ({uri}); nothing was sent. If that store "
-                f"is the run's, send it there: python -m daqn.commands.upload --tracking-uri {record['tracking_uri']} {folder}"
+                f"{folder} names the store {named}, not yours ({credentials.shown(uri)}); nothing was sent. If that "
+                f"store is the run's, send it there: python -m daqn.commands.upload --tracking-uri {named} {folder}"
             )
     params, tags, points = journal.params(), journal.tags(), journal.metrics()
+    vouched = journal.checkpoint_vouched()
+    if vouched:  # a checkpoint goes only if it is one DAQN wrote: its manifest is no proof (a planted pair matches)
+        _checked_checkpoint(journal)
     log_model = model(journal) if model is not None and record["status"] == "FINISHED" else None
     client = mlflow.MlflowClient(tracking_uri=uri)
-    stored = client.get_run(record["run_id"])
+    run_id = record["run_id"]
+    try:
+        stored = client.get_run(run_id)
+    except MlflowException as error:
+        if error.error_code != "RESOURCE_DOES_NOT_EXIST":
+            raise
+        raise offline.DamagedJournal(f"{folder} names run {run_id}, which the store does not hold") from error
+    if not journal.bound_to(stored.data.tags):
+        raise offline.DamagedJournal(
+            f"{folder} was not written by a process that held run {run_id} (its key matches none the run was given)"
+        )
+    if stored.info.status == "FINISHED":
+        if journal.receipt() == run_id:
+            return run_id, 0, 0  # uploaded before: a repeat adds nothing
+        raise offline.DamagedJournal(
+            f"run {run_id} is FINISHED in the store, and a finished result is never rewritten (a rerun finished it "
+            f"after {folder} was written)"
+        )
+    steps = stored.data.params.get("train.steps", params.get("train.steps"))
+    if stored.data.tags.get("stage") == "dqn" and steps is not None:
+        past = [m for m in points if m.step > int(steps)]
+        if past:
+            raise offline.DamagedJournal(
+                f"{folder} holds points past run {run_id}'s protocol ({past[0].key} at step {past[0].step}, train.steps={steps})"
+            )
     ended = stored.info.status in TERMINAL
-    run = Run.resume(client, record["run_id"], reopen=not ended and record["status"] is not None)
+    run = Run.resume(client, run_id, reopen=not ended and record["status"] is not None, bind=False)
     run.log_params({k: v for k, v in params.items() if k not in stored.data.params})
     run.set_tags({k: v for k, v in tags.items() if k not in stored.data.tags})
     run.log_points(points)
     sent_points = len(run._metrics)
     run.flush()
     present = {a.path for a in client.list_artifacts(run.id)}
-    vouched = journal.checkpoint_vouched()
     sent = 0
     for path, artifact_folder in journal.artifacts():
         name = f"{artifact_folder}/{path.name}" if artifact_folder else path.name
@@ -316,7 +355,21 @@ def upload(
         client.set_terminated(run.id, record["status"])
         if record["status"] == "FINISHED" and finished is not None:
             finished(client, stored)
+    journal.mark_uploaded(run.id)
     return run.id, sent_points, sent
+
+
+def _checked_checkpoint(journal: offline.Journal) -> None:
+    """Refuse (DamagedJournal) a kept checkpoint that does not load as DAQN's: weights only, a state and a config."""
+    from daqn import torchfile
+
+    path = journal.folder / offline.ARTIFACTS / manifest.CHECKPOINT
+    try:
+        saved = torchfile.load(path, "checkpoint")
+    except torchfile.UnreadableFile as error:
+        raise offline.DamagedJournal(str(error)) from error
+    if not (isinstance(saved, dict) and isinstance(saved.get("state"), dict) and isinstance(saved.get("config"), dict)):
+        raise offline.DamagedJournal(f"{path} loads, but is not a DAQN checkpoint (a state and its config)")
 
 
 def _stored_checkpoint_step(client: mlflow.MlflowClient, run_id: str) -> int:

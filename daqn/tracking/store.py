@@ -18,6 +18,7 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from daqn import paths
 from daqn.errors import ConfigError, StoreFault
+from daqn.tracking import credentials
 
 # MLflow's answers that a request was wrong (a bad name, a missing run), not that the store failed.
 REFUSALS = frozenset(
@@ -40,10 +41,11 @@ def first_line(error: BaseException, most: int = 300) -> str:
 
 
 def tracking_uri(configured: str | None = None) -> str:
-    """`configured` (tracking.uri), else $MLFLOW_TRACKING_URI, else SQLite in the project's mlruns/."""
+    """`configured` (tracking.uri), else $MLFLOW_TRACKING_URI, else SQLite in the project's mlruns/; without user info
+    (daqn.tracking.credentials)."""
     uri = configured or os.environ.get("MLFLOW_TRACKING_URI")
     if uri:
-        return uri
+        return credentials.taken(uri)  # a password in it goes where MLflow reads one, never into a message
     return f"sqlite:///{paths.ROOT / 'mlruns' / 'mlflow.db'}"
 
 
@@ -167,7 +169,8 @@ def check_reachable(configured: str | None, timeout: float = 5.0) -> None:
     if not uri.startswith(("http://", "https://")):
         return
     try:
-        with urllib.request.urlopen(f"{uri.rstrip('/')}/health", timeout=timeout) as reply:
+        request = urllib.request.Request(f"{uri.rstrip('/')}/health", headers=credentials.basic_auth())
+        with urllib.request.urlopen(request, timeout=timeout) as reply:
             reply.read()
     except (urllib.error.URLError, OSError, ValueError) as error:
         reason = getattr(error, "reason", error)
