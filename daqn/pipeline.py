@@ -95,6 +95,8 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
     _check_training(cfg.train, cfg.eval)
     video.check(cfg.video, cfg.train.steps, cfg.eval.every, plugin.can_film() if cfg.video.record else True, cfg.env.name,
                 envs.filmable)  # fmt: skip
+    if cfg.video.record:
+        plugin.check_film()
     _check_agent(cfg.agent)
     if corpus.pretrains:
         _check_autoencoder(cfg.autoencoder)

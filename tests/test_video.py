@@ -4,6 +4,7 @@ the RPS strip, a film that cannot be written, and a sweep whose parent shows its
 import logging
 import uuid
 
+import gymnasium as gym
 import mlflow
 import numpy as np
 import pytest
@@ -231,6 +232,51 @@ def test_each_film_kind_is_written_at_every_default_picture_size(pictures, size,
     assert len(video.frames_of(moving)) == 3 and len(video.frames_of(still)) == 1
     with Image.open(still) as tiled, Image.open(strip) as one:
         assert tiled.width == one.width and tiled.height > 2 * one.height
+
+
+class BrokenRender(gym.Env):
+    """Says it renders frames, and fails when asked (a third-party env's bug)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012  (gymnasium's convention)
+    observation_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self, render_mode=None, gives=None):
+        self.render_mode, self.gives = render_mode, gives
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(4, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(4, np.float32), 1.0, True, False, {}
+
+    def render(self):
+        if self.gives is None:
+            raise RuntimeError("no display surface")
+        return self.gives
+
+
+gym.register("daqn-test/BrokenRender-v0", entry_point=BrokenRender, max_episode_steps=10)
+
+
+@pytest.mark.parametrize("gives", [None, "grey"], ids=["raises", "no-picture"])
+def test_an_env_whose_render_fails_is_refused_in_one_line_before_any_run_opens(gives, monkeypatch, store):
+    from daqn import pipeline
+
+    if gives == "grey":
+        monkeypatch.setattr(BrokenRender, "__init__", lambda self, render_mode=None: setattr(self, "gives", np.zeros((8, 8))))
+    experiment = f"test-render-{uuid.uuid4().hex[:8]}"
+    cfg = make_cfg(*TINY, "pretrain=none", "env.plugin=daqn.envs.plugin.EnvPlugin", "env.id=daqn-test/BrokenRender-v0",
+                   "video.record=true", f"tracking.uri={store}", f"tracking.experiment={experiment}")  # fmt: skip
+    expected = r"fails to render a frame \(RuntimeError: no display surface\)" if gives is None else r"not an RGB picture"
+    with pytest.raises(ConfigError, match=rf"video.record=true but env daqn-test/BrokenRender-v0.*{expected}"):
+        pipeline.validate(cfg)
+    with pytest.raises(ConfigError):
+        pipeline.run_job(cfg)
+    client = mlflow.MlflowClient(store)
+    found = client.get_experiment_by_name(experiment)
+    assert found is None or client.search_runs([found.experiment_id]) == []  # no run was opened
 
 
 def test_a_film_that_fails_in_any_way_warns_once_and_the_run_goes_on_without_films(tmp_path, caplog):

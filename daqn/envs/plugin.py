@@ -110,6 +110,33 @@ class EnvPlugin:
         creator = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
         return "rgb_array" in getattr(creator, "metadata", {}).get("render_modes", [])
 
+    def film_env(self) -> gym.Env:
+        """An env like the evaluator's that renders its frames (`rgb_array`)."""
+        return gym.make(self.env.id, render_mode="rgb_array", **self.gym_kwargs())
+
+    def check_film(self) -> None:
+        """Refuse, before any run opens, an env that says it renders frames but whose `render()` fails or gives no
+        picture: one frame rendered after a reset (the declared render mode is a promise, not a proof)."""
+        from daqn.errors import ConfigError
+
+        try:
+            env = self.film_env()
+            try:
+                env.reset(seed=0)
+                frame = np.asarray(env.render())
+            finally:
+                env.close()
+        except Exception as error:  # whatever a third-party env raises: the run would not film
+            raise ConfigError(
+                f"video.record=true but env {self.env.id} fails to render a frame ({type(error).__name__}: "
+                f"{str(error).strip()[:200]}); set video.record=false or fix its render()"
+            ) from error
+        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+            raise ConfigError(
+                f"video.record=true but env {self.env.id}'s render() gives {frame.dtype} of shape {frame.shape}, not an "
+                "RGB picture (height x width x 3, uint8); set video.record=false or fix its render()"
+            )
+
     def film(self, evaluation: DictConfig, seed: int, video: DictConfig) -> "Film":
         """What `video.record` films at an evaluation: its first test episode (the evaluator's own start
         seed and policy), played again alone in an env like the evaluator's that renders its frames."""
@@ -117,8 +144,4 @@ class EnvPlugin:
         from daqn.video import Episode
 
         first = episode_seeds(seed, evaluation.episodes, evaluation.seed_offset)[0]
-
-        def make() -> gym.Env:
-            return gym.make(self.env.id, render_mode="rgb_array", **self.gym_kwargs())
-
-        return Episode(make, first, self.action_names, video, float(evaluation.get("epsilon", 0.0)))
+        return Episode(self.film_env, first, self.action_names, video, float(evaluation.get("epsilon", 0.0)))

@@ -183,6 +183,10 @@ class RockPaperScissors(EnvPlugin):
     def evaluator(self, evaluation: DictConfig, seed: int) -> WinRatio:
         return WinRatio(self.image_set().split("test", HANDS), evaluation.trials, evaluation.seed_offset + seed)
 
+    def check_film(self) -> None:
+        """Nothing to render: the strip shows the test photos themselves (and making the env here would build the
+        image set before the config check ends)."""
+
     def film(self, evaluation: DictConfig, seed: int, video: DictConfig) -> "Strip":
         """The evaluation's last `video.hands` rounds as a strip: a video of one-step rounds says little."""
         from daqn.video import Strip
