@@ -16,6 +16,7 @@ are the replicates a comparison may pair; the analysis never averages across pro
 import contextlib
 import json
 import logging
+import tempfile
 from pathlib import Path
 
 from mlflow.entities import Run as StoredRun
@@ -131,37 +132,58 @@ def _verified(checkpoint: Path) -> dict | None:
 
 
 def checkpoint_of(previous: StoredRun, store: Store, cfg: DictConfig, data: dict, out: Path) -> dict | None:
-    """The last checkpoint of an unfinished run, verified against its checksum and checked against the
-    config; None if it uploaded none. A damaged copy in the store gives way to the copy in the run's
-    job folder (tag `job_folder`) when that one verifies; with neither, the run ends FAILED and the
+    """The last checkpoint of an unfinished run, verified against its checksum and checked against the config; None if
+    there is none. Two copies may exist: the store's and the one in the run's job folder (tag `job_folder`), written
+    whole before each upload. The newer that verifies wins (by its manifest's step): a kill between the local write
+    and the upload leaves the folder's newer, or the only one. With neither verifying, the run ends FAILED and the
     error names both and what to do."""
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out, prefix="stored-") as fetched:  # gone once read: it may be GiBs
+        return _newest_checkpoint(previous, store, cfg, data, _stored_checkpoint(store, previous.info.run_id, Path(fetched)))
+
+
+def _newest_checkpoint(previous: StoredRun, store: Store, cfg: DictConfig, data: dict, stored: Path | None) -> dict | None:
     run_id = previous.info.run_id
-    try:
-        path = store.download(run_id, CHECKPOINT, out)
-    except (MlflowException, OSError) as error:
-        log.warning("MLflow run %s has no checkpoint to resume from (%s); starting a new run", run_id, error)
-        return None
-    with contextlib.suppress(MlflowException, OSError):  # none: a checkpoint from before manifests, verified by loading it
-        store.download(run_id, MANIFEST, out)
-    saved = _verified(path)
     folder = previous.data.tags.get("job_folder")
-    if saved is None and folder:
-        saved = _verified(Path(folder) / CHECKPOINT)
-        if saved is not None:
-            log.warning("the checkpoint of MLflow run %s in the store is damaged; resuming from %s", run_id, folder)
-    if saved is None:
+    copies = {"the store": stored}
+    if folder and (Path(folder) / CHECKPOINT).is_file():
+        copies[f"its job folder {folder}"] = Path(folder) / CHECKPOINT
+    found = {where: path for where, path in copies.items() if path is not None}
+    if not found:
+        log.warning("MLflow run %s has no checkpoint to resume from; starting a new run", run_id)
+        return None
+    verified = {where: saved for where, path in found.items() if (saved := _verified(path)) is not None}
+    if not verified:
         store.client.set_tag(run_id, "unresumable", "its checkpoint is damaged")
         store.client.set_terminated(run_id, "FAILED")
         raise ConfigError(
-            f"the checkpoint of MLflow run {run_id} is damaged (checksum or contents) in the store"
-            + (f" and in its job folder {folder}" if folder else "")
-            + "; the run is marked FAILED: run the same command again to start it anew"
+            f"the checkpoint of MLflow run {run_id} is damaged (checksum or contents) in {' and in '.join(found)}"
+            "; the run is marked FAILED: run the same command again to start it anew"
         )
+    where = max(verified, key=lambda w: (manifest.step_of(found[w].with_name(MANIFEST)), w == "the store"))
+    saved = verified[where]
+    if where != "the store":
+        state = "damaged" if "the store" in found else "missing"
+        if "the store" in verified:
+            state = "older"
+        log.warning("resuming MLflow run %s from the checkpoint in %s (the store's is %s)", run_id, where, state)
     current = identity(cfg, data)
     differing = sorted(k for k in set(saved["config"]) | set(current) if saved["config"].get(k) != current.get(k))
     if differing:
         raise ConfigError(f"the checkpoint of MLflow run {run_id} differs from the config in: {', '.join(differing)}")
     return saved
+
+
+def _stored_checkpoint(store: Store, run_id: str, folder: Path) -> Path | None:
+    """The store's checkpoint of `run_id` with its manifest, fetched into `folder` (never over the job folder's pair,
+    which may be the newer); None if the run uploaded none."""
+    try:
+        path = store.download(run_id, CHECKPOINT, folder)
+    except (MlflowException, OSError):
+        return None
+    with contextlib.suppress(MlflowException, OSError):  # none: a checkpoint from before manifests, verified by loading it
+        store.download(run_id, MANIFEST, path.parent)
+    return path
 
 
 def save_checkpoint(state: loop.TrainState, cfg: DictConfig, data: dict, out: Path, run: runs.Run) -> None:
@@ -170,7 +192,9 @@ def save_checkpoint(state: loop.TrainState, cfg: DictConfig, data: dict, out: Pa
     the run on any machine that reaches the store.
 
     Both are whole in the job folder before either is uploaded: a kill between the two uploads leaves
-    the store's checkpoint newer than its manifest, and the job folder's pair is then the one that verifies."""
+    the store's checkpoint newer than its manifest, and the job folder's pair is then the one that verifies. The run's
+    buffered metrics go first: a run resumed from the job folder's copy (killed before its upload) misses none."""
+    run.flush()
     partial = out / f"{CHECKPOINT}.partial"
     state_and_config = {"state": state.state_dict(with_replay=cfg.train.checkpoint_replay), "config": identity(cfg, data)}
     torchfile.save(state_and_config, partial, "checkpoint")

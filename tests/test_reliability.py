@@ -18,12 +18,12 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from daqn import pipeline
+from daqn import envs, pipeline
 from daqn.tracking import claim, offline, runs, sweep
 from daqn.tracking.store import Store
 from tests import warm
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
-from tests.jobs import SEQUENTIAL, bound_journal, history, store_client
+from tests.jobs import SEQUENTIAL, assert_policy_model_serves_the_trained_network, bound_journal, history, store_client
 from tests.test_loop import Corridor, agent, make_state, train
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
@@ -36,23 +36,38 @@ def dqn_runs(client, experiment):
     return client.search_runs([found.experiment_id], "tags.stage = 'dqn'") if found else []
 
 
-# A job that dies by SIGKILL in the window after its final checkpoint, while it would log its model.
-KILLED_AFTER_THE_FINAL_CHECKPOINT = """
+# A job that dies by SIGKILL (nothing after it runs) in the final checkpoint's window (argv[1]): once the checkpoint is
+# whole in the job folder but before its upload, inside the policy model's logging (MLflow has made it, PENDING), or
+# after both, when the job would finish.
+KILLED_IN_THE_FINAL_CHECKPOINTS_WINDOW = """
 import os, signal, sys
 import daqn.cli  # noqa: F401  (the configs, as for every command)
 from daqn import pipeline
 from tests.conftest import make_cfg
-pipeline.finish = lambda *args: os.kill(os.getpid(), signal.SIGKILL)
-pipeline.run_job(make_cfg(*sys.argv[1:]))
+killed = lambda *args, **kwargs: os.kill(os.getpid(), signal.SIGKILL)
+if sys.argv[1] == "before-upload":
+    from daqn.tracking import runs
+    upload = runs.Run.log_artifact
+    runs.Run.log_artifact = lambda self, path, *rest: killed() if path.name == "checkpoint.pt" else upload(self, path, *rest)
+elif sys.argv[1] == "in-the-model":
+    import mlflow
+    mlflow.MlflowClient.log_model_artifacts = killed
+else:
+    pipeline.finish = killed
+pipeline.run_job(make_cfg(*sys.argv[2:]))
 """
 
 
-@pytest.mark.parametrize("checkpoint_every", [0, 1000])  # CartPole's default, and a cadence longer than the run
-def test_a_job_killed_after_its_final_checkpoint_resumes_there_and_finishes(store, tmp_path, checkpoint_every):
+@pytest.mark.parametrize(
+    ("window", "checkpoint_every"),
+    [("after", 0), ("after", 1000), ("before-upload", 0), ("in-the-model", 0)],  # 0: CartPole's default (the final only)
+)
+def test_a_job_killed_in_its_final_checkpoints_window_resumes_there_and_finishes(store, tmp_path, window, checkpoint_every):
     experiment = f"test-final-{uuid.uuid4().hex[:8]}"
-    where = [*QUICK, f"train.checkpoint_every={checkpoint_every}", f"tracking.uri={store}", f"tracking.experiment={experiment}"]
+    where = [*QUICK, f"train.checkpoint_every={checkpoint_every}", f"tracking.uri={store}", f"tracking.experiment={experiment}",
+             f"hydra.run.dir={tmp_path / 'job'}"]  # fmt: skip
     killed = warm.run(
-        [sys.executable, "-c", KILLED_AFTER_THE_FINAL_CHECKPOINT, *where],
+        [sys.executable, "-c", KILLED_IN_THE_FINAL_CHECKPOINTS_WINDOW, window, *where],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -62,12 +77,16 @@ def test_a_job_killed_after_its_final_checkpoint_resumes_there_and_finishes(stor
     client = mlflow.MlflowClient(store)
     (left,) = dqn_runs(client, experiment)
     assert left.info.status == "RUNNING"  # no handler ran
+    uploaded = {a.path for a in client.list_artifacts(left.info.run_id)}
+    assert ("checkpoint.pt" in uploaded) == (window != "before-upload")
 
     resumed = pipeline.run_job(make_cfg(*where))
     (run,) = dqn_runs(client, experiment)
     assert resumed["run_id"] == run.info.run_id == left.info.run_id and run.info.status == "FINISHED"
-    assert len(run.outputs.model_outputs) == 1
-    whole = pipeline.run_job(make_cfg(*where[:-1], f"tracking.experiment={experiment}-whole"))
+    models = client.search_logged_models([run.info.experiment_id], filter_string=f"source_run_id = '{run.info.run_id}'")
+    assert [str(m.status) for m in models] == ["READY"]  # the killed attempt's model completed, none left PENDING
+    assert_policy_model_serves_the_trained_network(client, store, run, envs.plugin(make_cfg(*where).env), tmp_path)
+    whole = pipeline.run_job(make_cfg(*where[:-2], f"tracking.experiment={experiment}-whole"))
     assert history(client, run.info.run_id) == history(client, whole["run_id"])  # nothing repeated, nothing missing
 
 

@@ -123,6 +123,9 @@ def test_a_kill_between_the_checkpoints_upload_and_its_manifests_resumes_from_th
         def __init__(self, name: str | None):
             self.name = name
 
+        def flush(self):
+            pass
+
         def log_artifact(self, path):
             client.log_artifact(previous.info.run_id, str(path))
             if path.name == self.name:

@@ -49,6 +49,16 @@ def log_policy(
     """Log `qnet`'s greedy policy (its weights saved at `weights`, a qnetwork.pt) as the run's MLflow
     model `name`, with the run's metrics at `step`; its URI."""
     actions = greedy_actions(qnet, examples)
+    # A process killed while it logged this model (a resumed run logs the same final weights again) left it PENDING,
+    # already linked to the run, or READY: a run keeps one model, so the earlier one is completed or kept, never doubled
+    client = mlflow.MlflowClient(tracking_uri)
+    earlier = client.search_logged_models([experiment_id], filter_string=f"source_run_id = '{run_id}' AND name = '{name}'")
+    ready = [m for m in earlier if str(m.status) == "READY"]
+    if ready:
+        return f"models:/{ready[0].model_id}"
+    into = earlier[0].model_id if earlier else None
+    outputs = client.get_run(run_id).outputs
+    linked = {o.model_id for o in (outputs.model_outputs if outputs else [])}
     # MLflow's model logging reads the fluent (process-wide) store and experiment, not a client's.
     mlflow.set_tracking_uri(tracking_uri)
     mlflow.set_experiment(experiment_id=experiment_id)
@@ -65,7 +75,8 @@ def log_policy(
                 name=name,
                 python_model=str(MODEL_CODE),
                 artifacts={WEIGHTS: str(weights)},
-                run_id=run_id,
+                model_id=into,
+                run_id=None if into in linked else run_id,  # MLflow links the model to a run given, a second time fails
                 step=step,
                 signature=infer_signature(examples, actions),
                 input_example=examples[:1],
