@@ -264,3 +264,35 @@ def test_a_pruned_job_ends_its_run_killed_and_says_so(store):
     assert "pruned" in result
     run = client.get_run(result["run_id"])
     assert run.info.status == "KILLED" and "behind the other trials'" in run.data.tags["pruned"]
+
+
+@pytest.mark.unit
+def test_a_study_killed_in_its_start_up_trials_asks_only_new_settings_when_resumed(tmp_path):
+    """Killed with trial #0 told and #1 running, then resumed, as the sweeper does it: #1 is asked again with its own
+    settings and every later trial's are new; as many distinct settings as the same study uninterrupted."""
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    space = {"agent.lr": optuna.distributions.FloatDistribution(1e-4, 1e-2, log=True),
+             "agent.batch_size": optuna.distributions.IntDistribution(16, 128)}  # fmt: skip
+
+    def ask(study):
+        return study.ask(space)
+
+    whole = tune.open_study("uninterrupted", storage)
+    for _ in range(4):
+        whole.tell(ask(whole), 1.0)
+    uninterrupted = {tuple(t.params.items()) for t in whole.trials}
+
+    study = tune.open_study("killed", storage)
+    study.tell(ask(study), 1.0)
+    running = ask(study)  # the kill: never told
+    resumed = tune.open_study("killed", storage)
+    assert tune.ask_again_what_a_kill_cut_short(resumed) == [running.number]
+    again = ask(resumed)
+    assert again.params == running.params  # the trial cut short, asked again
+    resumed.tell(again, 1.0)
+    for _ in range(2):
+        resumed.tell(ask(resumed), 1.0)
+    told = [t for t in resumed.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    settings = [tuple(t.params.items()) for t in told]
+    assert len(told) == 4 and len(set(settings)) == len(settings) == len(uninterrupted)  # no draw replayed
+    assert tune.open_study("uninterrupted", storage).trials[0].params == whole.trials[0].params  # the same draws anew

@@ -12,10 +12,12 @@ import difflib
 import itertools
 import json
 import math
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
 import mlflow
+import optuna
 from omegaconf import DictConfig, OmegaConf
 from optuna.distributions import BaseDistribution, CategoricalDistribution, FloatDistribution, IntDistribution
 
@@ -209,6 +211,28 @@ def storage_url(config: DictConfig, tracking_uri: str) -> str:
         f"tune.storage is unset and the tracking store {tracking_uri} is not a local SQLite file: give the Optuna studies a "
         "database of their own, e.g. tune.storage=postgresql://user@host/optuna (trials then run on any machine of the team)"
     )
+
+
+def open_study(name: str, storage: str) -> optuna.Study:
+    """The arm's study `name` in `storage`, new or as a kill left it, with a TPE sampler seeded by the name and by how
+    many trials the study has asked: the same command gives the same draws uninterrupted, and a resumed study never
+    replays the start-up draws it already asked (a sampler seeded by the name alone would draw them again, and spend
+    the arm's budget on repeats that then enter the TPE model and "best of N trials")."""
+    study = optuna.create_study(study_name=name, storage=storage, direction="maximize", load_if_exists=True)
+    asked = len(study.get_trials(deepcopy=False))
+    seed = uuid.uuid5(uuid.NAMESPACE_OID, f"{name}:{asked}" if asked else name).int % 2**31  # a new study: as before
+    study.sampler = optuna.samplers.TPESampler(seed=int(seed))
+    return study
+
+
+def ask_again_what_a_kill_cut_short(study: optuna.Study) -> list[int]:
+    """The trials a kill left RUNNING, failed and asked again with their own settings (their jobs resume or are reused);
+    their numbers."""
+    cut = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
+    for trial in cut:
+        study.enqueue_trial(trial.params)
+        study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
+    return [t.number for t in cut]
 
 
 def resumable(stored: dict, wanted: dict, name: str) -> None:

@@ -145,10 +145,7 @@ class TuningStudy:
         space = self.tuning.space_for(composed.pretrain.corpus != "none")
         label = self.label(overrides)
         name = f"{self.tuning.name}:{self.config.tracking.experiment}:{self.key}:{label}"
-        study = optuna.create_study(
-            study_name=name, storage=self.storage, direction="maximize", load_if_exists=True,
-            sampler=optuna.samplers.TPESampler(seed=int(uuid.uuid5(uuid.NAMESPACE_OID, name).int % 2**31)),
-        )  # fmt: skip
+        study = tune.open_study(name, self.storage)
         settings = self.tuning.settings() | {"space": {d.key: d.as_json() for d in space}}
         tune.resumable(study.user_attrs.get("settings", {}), settings, name)
         study.set_user_attr("settings", settings)
@@ -198,13 +195,10 @@ class TuningStudy:
                     raise ConfigError(f"tune.space.{dimension.key} reaches {value!r}, which {who} refuses: {error}") from None
 
     def _ask_again_what_a_kill_cut_short(self, arm: Arm) -> None:
-        cut = arm.study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
-        for trial in cut:
-            arm.study.enqueue_trial(trial.params)
-            arm.study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
+        cut = tune.ask_again_what_a_kill_cut_short(arm.study)
         if cut:
             log.info("tuning %s: %d trial(s) a kill cut short asked again: %s", arm.label, len(cut),
-                     ", ".join(f"#{t.number}" for t in cut))  # fmt: skip
+                     ", ".join(f"#{number}" for number in cut))  # fmt: skip
 
     def _round(self, arms: list[Arm]) -> None:
         asked: list[tuple[Arm, optuna.trial.Trial, slice]] = []
