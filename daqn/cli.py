@@ -21,6 +21,7 @@ from collections.abc import Callable
 from typing import Any
 
 import hydra
+import yaml
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
@@ -241,13 +242,24 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | 
         os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra then raises its config errors here instead of printing them
         try:
             return main()
-        except (HydraException, OmegaConfBaseException) as error:
+        except (HydraException, OmegaConfBaseException, yaml.YAMLError) as error:
             if full_trace:
                 raise
-            print(f"error: {config_error_line(error)} (HYDRA_FULL_ERROR=1 for the full trace)", file=sys.stderr, flush=True)
+            line = yaml_error_line(error) if isinstance(error, yaml.YAMLError) else config_error_line(error)
+            print(f"error: {line} (HYDRA_FULL_ERROR=1 for the full trace)", file=sys.stderr, flush=True)
             sys.exit(2)
 
     return entry
+
+
+def yaml_error_line(error: yaml.YAMLError) -> str:
+    """A config file YAML cannot read, or asks YAML to build an object (`!!python/...`: configs are data), in one line
+    naming the file and the place."""
+    problem = getattr(error, "problem", None) or str(error).strip().splitlines()[0]
+    mark = getattr(error, "problem_mark", None)
+    where = f" ({mark.name}, line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    tagged = "; configs hold values only, never Python tags" if "python/" in str(problem) else ""
+    return f"a config file is not plain YAML: {problem}{where}{tagged}"
 
 
 def config_error_line(error: BaseException) -> str:

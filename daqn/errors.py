@@ -5,6 +5,13 @@ class ConfigError(ValueError):
     """A config value or combination that cannot run; the message names the valid choices."""
 
 
+def shown(value: object, most: int = 80) -> str:
+    """`value` as a message shows it: quoted and escaped (a newline in a file name cannot forge a log line), and cut
+    to about `most` characters (a 10,000-character name is not a message)."""
+    text = repr(str(value))
+    return text if len(text) <= most else f"{text[: most - 1]}…' ({len(str(value)):,} characters)"
+
+
 def positive_int(value: object, key: str) -> int:
     """`value` if it is a whole number of at least 1, else a ConfigError naming `key`."""
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:

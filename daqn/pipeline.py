@@ -79,6 +79,8 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
     (daqn.config_check), inside a Hydra job its own."""
     config_check.check(cfg, reference if reference is not None else config_check.reference())
     plugin = envs.plugin(cfg.env)
+    envs.check_id(cfg.env.id)
+    store.check_experiment_name(cfg.tracking.experiment)
     corpus, objective = Corpus.of(cfg.pretrain), Objective.of(cfg.pretrain.objective)
     corpus.check(plugin)
     plugin.check(cfg.eval)

@@ -62,7 +62,12 @@ def test_unknown_choice_lists_available_options():
         ("agent.exploration.kind=softmax", "agent.exploration.kind='softmax'; valid: boltzmann, eps_greedy"),
         ("autoencoder.optimizer=lbfgs", "autoencoder.optimizer='lbfgs'; valid: adam, sgd, rmsprop"),
         ("env.plugin=daqn.envs.cartpole.Nope", "env.plugin='daqn.envs.cartpole.Nope' cannot be loaded"),
+        ("pretrain.objective=vae", r"pretrain.objective='vae' replaces .* with objective=vae \(a config group; valid: ae"),
+        ("env.id=CartPol-v1", r"env.id='CartPol-v1' is not a registered gymnasium id .*did you mean CartPole-v1"),
+        (f"env.id={'x' * 10000}", r"^env.id='x{70,}…' \(10,000 characters\) is not a registered gymnasium id"),
+        (f"tracking.experiment={'x' * 10000}", r"^tracking.experiment='x{70,}…' \(10,000 characters\) is longer than MLflow"),
     ],
+    ids=lambda value: str(value)[:50],  # a 10,000-character override is no test name
 )
 def test_bad_values_are_rejected_before_work(override, message):
     with pytest.raises(ConfigError, match=message):
@@ -164,3 +169,61 @@ def test_rps_explores_as_keras_rls_default_agent_and_keeps_the_annealed_schedule
     steps = annealed.train.steps
     assert (annealed.agent.exploration.eps_start, annealed.agent.warmup) == (1.0, 100)
     assert annealed.agent.exploration.eps_steps == steps // 10  # 10% of whatever the protocol's steps are
+
+
+def test_a_value_in_a_message_is_escaped_and_cut():
+    from daqn.errors import shown
+
+    assert shown("a\nforged line") == "'a\\nforged line'" and "\n" not in shown("a\nforged line")
+    long = shown("y" * 10000)
+    assert len(long) < 110 and long.endswith("…' (10,000 characters)")
+
+
+def test_mlflows_database_errors_are_held_to_one_line(caplog):
+    """MLflow logs each database error it catches at ERROR with its traceback and SQL before raising it."""
+    import logging
+
+    from daqn.tracking import store  # noqa: F401  (installs the filter)
+
+    try:
+        raise RuntimeError("(sqlite3.OperationalError) database is locked\n[SQL: SELECT runs.run_uuid FROM runs]")
+    except RuntimeError:
+        with caplog.at_level(logging.ERROR, "mlflow.store.db.utils"):
+            logging.getLogger("mlflow.store.db.utils").exception("SQLAlchemy database error. The following exception is caught.")
+    (record,) = caplog.records
+    assert caplog.text.count("\n") == 1 and record.exc_info is None
+    assert record.getMessage() == (
+        "SQLAlchemy database error. The following exception is caught: (sqlite3.OperationalError) database is locked"
+    )
+
+
+def test_a_store_locked_by_another_process_is_named_so_not_damaged(migrated_store_file, tmp_path):
+    import sqlite3
+
+    from daqn.errors import StoreFault
+    from daqn.tracking.store import Store
+    from tests.conftest import copy_of
+
+    database = copy_of(migrated_store_file, tmp_path)
+    holder = sqlite3.connect(database, isolation_level=None)
+    holder.execute("BEGIN EXCLUSIVE")  # as another process's long write holds it
+    try:
+        with pytest.raises(StoreFault, match=r"is locked by another process \(database is locked\): wait for it"):
+            Store.open(make_cfg(f"tracking.uri=sqlite:///{database}", "tracking.experiment=locked").tracking)
+    finally:
+        holder.close()
+
+
+@pytest.mark.integration
+def test_a_config_file_with_a_python_tag_is_one_line_and_nothing_runs(tmp_path):
+    (tmp_path / "sweeps").mkdir()
+    (tmp_path / "sweeps" / "planted.yaml").write_text(
+        f'# @package _global_\nseed: !!python/object/apply:os.system ["touch {tmp_path / "ran"}"]\n'
+    )
+    done = subprocess.run([sys.executable, str(ROOT / "run.py"), "-cd", str(tmp_path), "sweeps=planted", "-m"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=CEILING)  # fmt: skip
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr[-3000:]
+    assert (
+        "not plain YAML: could not determine a constructor for the tag" in done.stderr and "planted.yaml, line 2" in done.stderr
+    )
+    assert not (tmp_path / "ran").exists()

@@ -89,6 +89,25 @@ def test_a_damaged_image_cache_entry_is_detected_by_its_digest_and_rebuilt(tmp_p
     assert "is damaged" in caplog.text and any(p.name.startswith(f"{entry.name}.damaged-") for p in entry.parent.iterdir())
 
 
+def test_an_image_cache_entry_holding_a_pickled_object_is_set_aside_never_loaded_and_rebuilt(tmp_path, caplog):
+    import json
+
+    from daqn.data import cache
+    from daqn.paths import file_sha256
+
+    cfg = rps_cfg(tmp_path)
+    first = imageset.load(cfg.env.images, 36)
+    (entry,) = entries(tmp_path / "cache")
+    labels = entry / "labels.npy"
+    np.save(labels, np.array([print, *range(79)], dtype=object), allow_pickle=True)  # a planted object: a callable
+    digests = json.loads((entry / cache.DIGESTS).read_text())
+    (entry / cache.DIGESTS).write_text(json.dumps(digests | {labels.name: file_sha256(labels)}))  # its digest matches
+    rebuilt = imageset.load(cfg.env.images, 36)
+    np.testing.assert_array_equal(rebuilt.labels, first.labels)
+    assert "its files are not plain arrays: Object arrays cannot be loaded when allow_pickle=False" in caplog.text
+    assert any(p.name.startswith(f"{entry.name}.damaged-") for p in entry.parent.iterdir())
+
+
 def test_rps_env_passes_checker_and_pays_by_the_rules(tmp_path):
     env = envs.plugin(rps_cfg(tmp_path).env).make()
     check_env(env.unwrapped, skip_render_check=True)
@@ -224,8 +243,8 @@ def test_user_folder_explicit_train_test_split(tmp_path):
     "breakage, message",
     [
         ("missing_class", "lacks class sub-folder.*scissors"),
-        ("empty_class", "paper holds no images"),
-        ("bad_file", "could not be read:\n.*broken.jpg"),
+        ("empty_class", "paper' holds no images"),
+        ("bad_file", "could not be read: .*broken.jpg"),
         ("no_folder", "does not exist"),
     ],
 )
@@ -315,8 +334,29 @@ def test_a_photo_folder_with_a_fifo_or_a_looping_link_is_refused_in_one_line(tmp
             write_photo(root / name / f"{k}.png", (40 * c, 80, 200))
     plant(root / "paper" / "odd.png")
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
-    with pytest.raises(ConfigError, match=rf"^{root / 'paper' / 'odd.png'} {re.escape(message)}"):
+    with pytest.raises(ConfigError, match=rf"^'{root / 'paper' / 'odd.png'}' {re.escape(message)}"):
         envs.plugin(cfg.env).check(cfg.eval)
+
+
+def test_a_file_name_with_a_newline_is_shown_escaped_and_cannot_forge_a_log_line(tmp_path):
+    root = tmp_path / "photos"
+    for c, name in enumerate(["rock", "paper", "scissors"]):
+        write_photo(root / name / "a.png", (40 * c, 80, 200))
+    (root / "rock" / "x\n[2026-12-24 12:00:00,000][daqn][ERROR] - forged.jpg").write_bytes(b"not an image")
+    cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
+    with pytest.raises(ConfigError) as refused:
+        imageset.load(cfg.env.images, 36)
+    said = str(refused.value)
+    assert "\n" not in said and "x\\n[2026-12-24 12:00:00,000][daqn][ERROR] - forged.jpg" in said
+
+
+def test_one_photo_per_class_is_refused_at_validation_before_any_run_opens(tmp_path):
+    root = tmp_path / "photos"
+    for c, name in enumerate(["rock", "paper", "scissors"]):
+        write_photo(root / name / "a.png", (40 * c, 80, 200))
+    cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
+    with pytest.raises(ConfigError, match=r"its test split holds no hand images \(rock: 1 train, 0 test, paper: 1 train"):
+        envs.plugin(cfg.env).check(cfg.eval)  # the config check (pipeline.validate), which runs before a run opens
 
 
 def test_a_photo_set_without_test_hands_is_refused_before_any_run(tmp_path):
@@ -327,5 +367,5 @@ def test_a_photo_set_without_test_hands_is_refused_before_any_run(tmp_path):
     for name in ["rock", "paper"]:
         write_photo(root / "test" / name / "0.png", (5, 80, 200))
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
-    with pytest.raises(ConfigError, match=r"photos/test lacks class sub-folder\(s\) scissors"):  # at validation, not in a run
+    with pytest.raises(ConfigError, match=r"photos/test' lacks class sub-folder\(s\) scissors"):  # at validation, not in a run
         envs.plugin(cfg.env).check(cfg.eval)

@@ -70,16 +70,29 @@ def cached_arrays(folder: Path, key: dict, build: Callable[[], dict[str, np.ndar
     entry = folder / f"{key['source']}-{digest(key)}"
     with _one_builder(folder, entry):
         _ensure(folder, entry, key, build)
-    return {p.stem: np.load(p, mmap_mode="r" if p.stem == "images" else None) for p in entry.glob("*.npy")}
+        try:
+            return _read(entry)
+        except (OSError, ValueError) as error:  # its digests match, but it holds no plain arrays (a pickled object)
+            _set_aside(entry, f"its files are not plain arrays: {error}")
+            _write(folder, entry, key, build())
+            return _read(entry)
+
+
+def _read(entry: Path) -> dict[str, np.ndarray]:
+    """The entry's arrays, numbers only: an object array (which unpickling would build) is refused, never loaded."""
+    return {p.stem: np.load(p, mmap_mode="r" if p.stem == "images" else None, allow_pickle=False) for p in entry.glob("*.npy")}
+
+
+def _set_aside(entry: Path, why: str) -> None:
+    damaged = entry.with_name(f"{entry.name}.damaged-{uuid.uuid4().hex[:8]}")
+    log.warning("image cache entry %s is damaged (%s): set aside as %s, rebuilding", entry, why, damaged.name)
+    entry.rename(damaged)
 
 
 def _ensure(folder: Path, entry: Path, key: dict, build: Callable[[], dict[str, np.ndarray]]) -> None:
     if entry.exists() and not (entry / DIGESTS).exists():  # written before entries kept digests: adopted as it is
         (entry / DIGESTS).write_text(json.dumps({p.name: file_sha256(p) for p in sorted(entry.glob("*.npy"))}, indent=1))
     if entry.exists() and not _intact(entry):
-        damaged = entry.with_name(f"{entry.name}.damaged-{uuid.uuid4().hex[:8]}")
-        log.warning("image cache entry %s is damaged (its files do not match their digests): set aside as %s, rebuilding",
-                    entry, damaged.name)  # fmt: skip
-        entry.rename(damaged)
+        _set_aside(entry, "its files do not match their digests")
     if not entry.exists():
         _write(folder, entry, key, build())

@@ -16,7 +16,7 @@ import numpy as np
 
 from daqn.data.cache import cached_arrays
 from daqn.data.classes import CLASSES, HANDS
-from daqn.errors import ConfigError
+from daqn.errors import ConfigError, shown
 
 log = logging.getLogger(__name__)
 
@@ -42,22 +42,27 @@ def read_image(path: Path, size: int) -> np.ndarray:
     return square_rgb(bgr, size)
 
 
+def named(path: Path) -> str:
+    """A file's name as a message shows it: quoted, escaped (a newline in it cannot forge a log line)."""
+    return shown(path, 300)
+
+
 def class_files(folder: Path, top: Path | None = None) -> tuple[dict[str, list[Path]], list[str]]:
     """Image files per class sub-folder (the hand classes required, background optional), and every
     entry that is not read, named relative to `top` with the reason."""
     if not folder.is_dir():
-        raise ConfigError(f"image folder {folder} does not exist or is not a folder")
+        raise ConfigError(f"image folder {named(folder)} does not exist or is not a folder")
     missing = [c for c in HANDS if not (folder / c).is_dir()]
     if missing:
         found = sorted(p.name for p in folder.iterdir() if p.is_dir())
         raise ConfigError(
-            f"image folder {folder} lacks class sub-folder(s) {', '.join(missing)}; "
+            f"image folder {named(folder)} lacks class sub-folder(s) {', '.join(missing)}; "
             f"expected {', '.join(HANDS)} (and optionally background); found: {', '.join(found) or 'none'}"
         )
     top = top or folder
     files: dict[str, list[Path]] = {}
     skipped = [
-        f"{entry.relative_to(top)} (not a class: {', '.join(CLASSES)})"
+        f"{named(entry.relative_to(top))} (not a class: {', '.join(CLASSES)})"
         for entry in sorted(folder.iterdir())
         if entry.name not in CLASSES
     ]
@@ -69,13 +74,13 @@ def class_files(folder: Path, top: Path | None = None) -> tuple[dict[str, list[P
             if entry.suffix.lower() in IMAGE_SUFFIXES:
                 regular_file(entry)
             if entry.is_dir():
-                skipped.append(f"{entry.relative_to(top)} (a sub-folder: photos go directly in the class folder)")
+                skipped.append(f"{named(entry.relative_to(top))} (a sub-folder: photos go directly in the class folder)")
             elif entry.suffix.lower() not in IMAGE_SUFFIXES:
-                skipped.append(f"{entry.relative_to(top)} (not a format read here: {', '.join(IMAGE_SUFFIXES)})")
+                skipped.append(f"{named(entry.relative_to(top))} (not a format read here: {', '.join(IMAGE_SUFFIXES)})")
             else:
                 files[c].append(entry)
         if not files[c]:
-            raise ConfigError(f"{folder / c} holds no images (looked for {', '.join(IMAGE_SUFFIXES)})")
+            raise ConfigError(f"{named(folder / c)} holds no images (looked for {', '.join(IMAGE_SUFFIXES)})")
     return files, skipped
 
 
@@ -85,9 +90,9 @@ def regular_file(path: Path) -> Path:
     try:
         mode = path.stat().st_mode  # follows links: a looping one raises ELOOP
     except OSError as error:
-        raise ConfigError(f"{path} cannot be read ({error.strerror}): remove it, or point the link at a photo") from error
+        raise ConfigError(f"{named(path)} cannot be read ({error.strerror}): remove it, or point the link at a photo") from error
     if not stat.S_ISREG(mode):
-        raise ConfigError(f"{path} is not a regular file (a FIFO, socket or device named like a photo): remove it")
+        raise ConfigError(f"{named(path)} is not a regular file (a FIFO, socket or device named like a photo): remove it")
     return path
 
 
@@ -107,10 +112,10 @@ def read_folder(folder: Path, size: int) -> tuple[np.ndarray, np.ndarray]:
                 images.append(read_image(path, size))
                 labels.append(CLASSES.index(c))
             except ValueError as error:
-                bad.append(f"{path} ({error})")
+                bad.append(f"{named(path)} ({error})")
     if bad:
-        shown = "\n  ".join(bad[:20]) + (f"\n  … and {len(bad) - 20} more" if len(bad) > 20 else "")
-        raise ConfigError(f"{len(bad)} image file(s) could not be read:\n  {shown}")
+        listed = "; ".join(bad[:20]) + (f"; … and {len(bad) - 20} more" if len(bad) > 20 else "")
+        raise ConfigError(f"{len(bad)} image file(s) could not be read: {listed}")
     return np.stack(images), np.asarray(labels, dtype=np.int64)
 
 

@@ -7,13 +7,14 @@ Adding an environment: a module here subclassing envs.plugin.EnvPlugin, a conf/e
 naming it (`env.plugin`), and, for a new gymnasium id, one line below.
 """
 
+import difflib
 import importlib
 
 import gymnasium as gym
 from omegaconf import DictConfig
 
 from daqn.envs.plugin import EnvPlugin
-from daqn.errors import ConfigError
+from daqn.errors import ConfigError, shown
 
 # The cap is in the name: CartPole-v1 (the dynamics) stops at 500, the paper's CartPole at 300.
 gym.register(
@@ -34,6 +35,19 @@ def minatar_id(game: str) -> str:
 
 for _game in MINATAR_GAMES:
     gym.register(id=minatar_id(_game), entry_point="daqn.envs.minatar:MinAtarGame", kwargs={"game": _game})
+
+
+def check_id(env_id: str) -> None:
+    """Refuse, before any work, an `env.id` gymnasium has not registered, naming the nearest ids it has."""
+    try:
+        gym.spec(str(env_id))
+    except gym.error.Error as error:
+        near = difflib.get_close_matches(str(env_id)[:200], list(gym.registry), n=3, cutoff=0.6)
+        raise ConfigError(
+            f"env.id={shown(env_id)} is not a registered gymnasium id ({type(error).__name__})"
+            + (f"; did you mean {', '.join(near)}?" if near else ".")
+            + " `python -c 'import gymnasium, daqn.envs; gymnasium.pprint_registry()'` lists the registered ids"
+        ) from None
 
 
 def plugin(env: DictConfig) -> EnvPlugin:

@@ -137,7 +137,15 @@ class RockPaperScissors(EnvPlugin):
         super().check(evaluation)
         positive_int(self.env.image_size, "env.image_size")
         if self.env.images.path:  # a user's folder is read (and refused, if it must be) before any run exists
-            self.image_set()
+            image_set = self.image_set()
+            for part in ("train", "test"):  # opponents show training hands; the test plays on the test hands
+                if len(image_set.split(part, HANDS)[0]) == 0:
+                    counts = ", ".join(f"{c}: {n} train, {m} test" for c, (n, m) in image_set.counts().items())
+                    raise ConfigError(
+                        f"env.images.path={self.env.images.path}: its {part} split holds no hand images ({counts}); give "
+                        f"each class more photos (a tenth of them are held out for the test, env.images.test_fraction) or "
+                        "train/ and test/ folders of your own"
+                    )
 
     def check_evaluation(self, evaluation: DictConfig) -> None:
         positive_int(evaluation.trials, "eval.trials")

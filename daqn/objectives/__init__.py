@@ -24,6 +24,7 @@ from omegaconf import DictConfig
 
 from daqn.errors import ConfigError
 from daqn.nets import EncoderModel
+from daqn.paths import CONF
 from daqn.precision import Forward
 
 # A step: (preprocessed batch, its corpus indices, the run's torch generator) -> {term: value}
@@ -38,6 +39,12 @@ class Objective:
 
     @staticmethod
     def of(section: DictConfig) -> "Objective":
+        if not isinstance(section, DictConfig):  # `pretrain.objective=vae`: a value where the group's settings belong
+            valid = ", ".join(sorted(p.stem for p in (CONF / "objective").glob("*.yaml")))
+            raise ConfigError(
+                f"pretrain.objective={section!r} replaces the objective's settings with a value; choose an objective "
+                f"with objective={section} (a config group; valid: {valid}) and set its keys as pretrain.objective.KEY=..."
+            )
         objective = hydra.utils.instantiate(section)
         if not isinstance(objective, Objective):
             raise ConfigError(

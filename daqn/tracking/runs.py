@@ -139,13 +139,12 @@ class Run:
                 uri = self.client.tracking_uri
                 try:
                     self.journal = offline.Journal.start(
-                        self.local / f"mlflow-offline-{self.id}", self.id, uri, repr(error), self.key
+                        self.local / f"mlflow-offline-{self.id}", self.id, uri, store.first_line(error), self.key
                     )
                 except OSError as unwritable:
                     raise self._nowhere(unwritable) from error
-                log.warning(
-                    "MLflow store %s refused a write (%s); run %s goes on into %s", uri, error, self.id, self.journal.folder
-                )
+                log.warning("MLflow store %s refused a write (%s); run %s goes on into %s", uri, store.first_line(error),
+                            self.id, self.journal.folder)  # fmt: skip
         try:
             keep(self.journal)
         except OSError as unwritable:  # a full disk: the store's refusal stays the first error named

@@ -1,6 +1,7 @@
 """Where runs are stored, and reading them back: the local SQLite store or a tracking server."""
 
 import fcntl
+import logging
 import os
 import tempfile
 import urllib.error
@@ -13,11 +14,12 @@ from pathlib import Path
 import mlflow
 from mlflow.entities import Run
 from mlflow.exceptions import MlflowException
+from mlflow.utils.validation import MAX_EXPERIMENT_NAME_LENGTH
 from omegaconf import DictConfig
 from sqlalchemy.exc import SQLAlchemyError
 
 from daqn import paths
-from daqn.errors import ConfigError, StoreFault
+from daqn.errors import ConfigError, StoreFault, shown
 from daqn.tracking import credentials
 
 # MLflow's answers that a request was wrong (a bad name, a missing run), not that the store failed.
@@ -38,6 +40,22 @@ def first_line(error: BaseException, most: int = 300) -> str:
     """An error's message as one line (MLflow's and SQLAlchemy's run to dozens)."""
     text = str(getattr(error, "orig", None) or error).strip()
     return (text.splitlines()[0] if text else type(error).__name__)[:most]
+
+
+class OneLine(logging.Filter):
+    """MLflow's database layer logs each SQLAlchemy error it catches at ERROR with its traceback and SQL (65 lines for
+    a locked store) before raising it, and the project then explains the fault itself (its journal, a StoreFault):
+    its record is held to one line, the error's first line."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        said = record.getMessage().strip().splitlines()
+        caught = record.exc_info[1] if record.exc_info else None
+        record.msg = (said[0].rstrip(".") if said else "") + (f": {first_line(caught)}" if caught is not None else "")
+        record.args, record.exc_info, record.exc_text = (), None, None
+        return True
+
+
+logging.getLogger("mlflow.store.db.utils").addFilter(OneLine())
 
 
 def tracking_uri(configured: str | None = None) -> str:
@@ -115,16 +133,16 @@ def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
     except (MlflowException, SQLAlchemyError) as error:
         if not is_outage(error):
             raise
+        locked = "database is locked" in str(error)
         damaged = isinstance(error, SQLAlchemyError) or "DatabaseError" in str(error)
-        raise StoreFault(
-            f"the MLflow store {uri} "
-            + (
-                f"cannot be read ({first_line(error)}): it is damaged or not an MLflow database; move it aside "
-                "(its runs stay in it) or choose another tracking.uri"
-                if damaged
-                else f"does not answer ({first_line(error)}): check the server, or use tracking=local"
-            )
-        ) from error
+        if locked:
+            why = "is locked by another process (database is locked): wait for it, or stop the process that holds it"
+        elif damaged:
+            why = (f"cannot be read ({first_line(error)}): it is damaged or not an MLflow database; move it aside "
+                   "(its runs stay in it) or choose another tracking.uri")  # fmt: skip
+        else:
+            why = f"does not answer ({first_line(error)}): check the server, or use tracking=local"
+        raise StoreFault(f"the MLflow store {uri} {why}") from error
 
 
 def _client_for(tracking: DictConfig, uri: str) -> tuple[mlflow.MlflowClient, str]:
@@ -141,6 +159,15 @@ def _client_for(tracking: DictConfig, uri: str) -> tuple[mlflow.MlflowClient, st
                 )
             return client, experiment.experiment_id
         return client, client.create_experiment(tracking.experiment, artifact_location=_artifact_location(tracking, uri))
+
+
+def check_experiment_name(name: str) -> None:
+    """Refuse, before any work, an experiment name MLflow would refuse (its length limit)."""
+    if len(str(name)) > MAX_EXPERIMENT_NAME_LENGTH:
+        raise ConfigError(
+            f"tracking.experiment={shown(name)} is longer than MLflow's {MAX_EXPERIMENT_NAME_LENGTH} characters; "
+            "choose a shorter name"
+        )
 
 
 def writable(folder: Path, what: str) -> None:
