@@ -29,19 +29,13 @@ from daqn.dqn import loop
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 from daqn.paths import file_sha256, json_digest
-from daqn.study.naming import METHOD_SECTIONS
+from daqn.study.naming import METHOD_SECTIONS, NOT_IDENTITY
 from daqn.tracking import claim, manifest, runs
 from daqn.tracking.store import Store
 
 log = logging.getLogger(__name__)
 
 CHECKPOINT, MANIFEST = manifest.CHECKPOINT, manifest.MANIFEST
-
-
-# Config sections that say how a run is launched and recorded, not what it computes.
-# compile_optimizer, like threads, changes no more than the rounding of the same arithmetic; videos only watch.
-NOT_IDENTITY = ("tracking", "launch", "study", "tune", "analysis", "threads", "resume", "replay_storage", "compile_optimizer",
-                "video")  # fmt: skip
 
 
 def identity(cfg: DictConfig, data: dict) -> dict:

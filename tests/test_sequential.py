@@ -156,6 +156,10 @@ def test_a_finished_study_grows_by_more_seeds_under_the_same_parent_and_refuses_
     )
     with pytest.raises(ConfigError, match="that run is a dqn run, not a sweep's parent"):
         sweep_run.extension(client, members[0].info.run_id, given)
+    for aside in ("threads=1", "resume=false", "video.record=true", "compile_optimizer=true"):  # no part of a run's identity
+        other = [a for a in sweep_args(store, experiment, tmp_path / "d", "arm=dqn", "seed=3", aside) if a != "-m"]
+        composed = OmegaConf.create({"hydra": {"sweeper": {"params": {}}, "overrides": {"task": other}}})
+        assert sweep_run.extension(client, parent.info.run_id, naming.sweep_overrides(composed, swept_only=False)) is not None
 
 
 def study_config(*overrides: str):

@@ -14,6 +14,10 @@ from omegaconf import DictConfig
 METHOD_KEYS = {"arm", "pretrain", "objective", "transfer", "transfer.depth", "transfer.freeze"}
 # The config sections they live in, with the seed: a run's identity holds them, its protocol does not.
 METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
+# Config sections that say how a run is launched and recorded, not what it computes: no part of its identity
+# (daqn.resume). compile_optimizer, like threads, changes no more than the rounding of the same arithmetic; videos watch.
+NOT_IDENTITY = ("tracking", "launch", "study", "tune", "analysis", "threads", "resume", "replay_storage", "compile_optimizer",
+                "video")  # fmt: skip
 # ... and the task axis: each game of a multi-game study is its own protocol, where a method is compared with dqn
 TASK_KEYS = {"env.game"}
 VERDICT_END = "<!-- end of the verdict -->"  # what precedes it in a parent's description is the analysis's verdict

@@ -245,8 +245,9 @@ def study_tags(config: DictConfig) -> dict[str, str]:
     return tags
 
 
-# What may differ between a study and the sweep that extends it: its seeds, and how either is launched or read.
-EXTENSIBLE = ("seed", "hydra.", "hydra/", "launch.", "study.", "analysis.")
+# What may differ between a study and the sweep that extends it: its seeds, how either is launched, read or recorded,
+# and all else that is no part of a run's identity; but its tuning, which chose the settings its runs train with.
+EXTENSIBLE = ("seed", "hydra.", "hydra/", *(section for section in naming.NOT_IDENTITY if section != "tune"))
 
 
 def extension(client: mlflow.MlflowClient, parent_id: str, given: dict[str, str]) -> StoredRun:

@@ -37,6 +37,7 @@ log = logging.getLogger(__name__)
 POLL_SECONDS = 5.0
 HEARTBEAT_SECONDS = 30.0
 STALE_SECONDS = 4 * HEARTBEAT_SECONDS  # a few missed beats: the claiming job is gone
+WAIT_REPORT_SECONDS = 30.0  # how often a job waiting on another's run says it still waits
 HEARTBEAT = "heartbeat"  # tag: the claim's last beat, milliseconds since the epoch
 
 
@@ -172,18 +173,24 @@ def current(store: Store, tags: dict[str, str], what: str) -> StoredRun | None:
     """The newest run carrying `tags` that did not give way to another, whatever its status, once
     none of them is alive: a live one (another process works on it) is waited for, however long it
     takes, since continuing it here would make two writers of one run."""
-    waiting_for = None
+    waiting_for, said_at = None, 0.0
     while True:
         found = store.runs_with(tags)
         live = _oldest_first([r for r in found if alive(r)])
         if not live:
             return next((r for r in found if SUPERSEDED not in r.data.tags), None)
+        silent = time.time() - _last_sign_of_life(live[0]) / 1000
         if live[0].info.run_id != waiting_for:
-            waiting_for = live[0].info.run_id
+            waiting_for, since, said_at = live[0].info.run_id, time.monotonic(), time.monotonic()
             log.warning(
-                "waiting for MLflow run %s: %s is running the same %s; this job reports it when it ends "
-                "(or continues it, should that process die)", waiting_for, holder(live[0]), what,
+                "waiting for MLflow run %s: %s is running the same %s (its last beat %.0f s ago); this job reports it "
+                "when it ends, or continues it should that process die or stay silent for %.0f s",
+                waiting_for, holder(live[0]), what, silent, STALE_SECONDS,
             )  # fmt: skip
+        elif time.monotonic() - said_at >= WAIT_REPORT_SECONDS:  # a long wait says it is still one
+            said_at = time.monotonic()
+            log.warning("still waiting for MLflow run %s (%.0f s so far; its last beat %.0f s ago)", waiting_for,
+                        time.monotonic() - since, silent)  # fmt: skip
         time.sleep(POLL_SECONDS)
 
 
