@@ -21,6 +21,7 @@ nav:
   - The camera game (RPS): rps.md
   - Atari Breakout: breakout.md
   - MinAtar: minatar.md
+  - Your own environment: own-env.md
   - Pretraining objectives: objectives.md
   - Sweeps and studies: sweeps.md
   - Analysis and the verdict: analysis.md

@@ -80,6 +80,7 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
     config_check.check(cfg, reference if reference is not None else config_check.reference())
     plugin = envs.plugin(cfg.env)
     envs.check_id(cfg.env.id)
+    plugin.settle()
     store.check_experiment_name(cfg.tracking.experiment)
     corpus, objective = Corpus.of(cfg.pretrain), Objective.of(cfg.pretrain.objective)
     corpus.check(plugin)
@@ -104,7 +105,7 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
         _check_autoencoder(cfg.autoencoder)
         objective.check()
     for key in ("max_episode_steps", "collect_envs"):
-        if key in cfg.env:
+        if cfg.env.get(key) is not None:  # (env=gym: null is the env's own time limit)
             positive_int(cfg.env[key], f"env.{key}")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")

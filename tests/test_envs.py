@@ -95,7 +95,7 @@ DAQN_IDS = sorted(i for i in gym.registry if i.startswith("daqn/"))
 def test_every_env_config_names_a_registered_id_and_a_plugin():
     for env in options("env"):
         cfg = make_cfg(f"env={env}")
-        assert cfg.env.id in DAQN_IDS
+        assert cfg.env.id in (DAQN_IDS if env != "gym" else gym.registry)  # env=gym: any registered id, CartPole-v1 first
         assert isinstance(envs.plugin(cfg.env), EnvPlugin)
 
 

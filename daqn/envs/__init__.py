@@ -38,7 +38,17 @@ for _game in MINATAR_GAMES:
 
 
 def check_id(env_id: str) -> None:
-    """Refuse, before any work, an `env.id` gymnasium has not registered, naming the nearest ids it has."""
+    """Refuse, before any work, an `env.id` gymnasium has not registered, naming the nearest ids it has. gymnasium's
+    `module:EnvId` form imports `module` first (a researcher's own package, which registers its envs)."""
+    module, _, name = str(env_id).rpartition(":")
+    if module:
+        try:
+            importlib.import_module(module)
+        except Exception as error:  # whatever the module raises as it imports: its last line says why
+            last = (str(error).strip().splitlines() or [type(error).__name__])[-1]
+            raise ConfigError(f"env.id={shown(env_id)}: its module {module} fails to import ({type(error).__name__}: "
+                              f"{last[:200]})") from None  # fmt: skip
+        env_id = name
     try:
         gym.spec(str(env_id))
     except gym.error.Error as error:
@@ -76,7 +86,7 @@ def filmable() -> list[str]:
         try:
             env = OmegaConf.load(path).env
             if plugin(env).can_film():
-                found.append(str(env.name))
+                found.append(path.stem)  # what a user types: env=<name>
         except (ConfigError, OmegaConfBaseException, gym.error.Error):  # an env file not readable alone: left out of a hint
             continue
     return found

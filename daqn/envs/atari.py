@@ -138,6 +138,7 @@ class Breakout(gym.Env):
 
 
 class Atari(EnvPlugin):
+    protocol_id = "daqn/Breakout-v0"
     lockstep = False  # its convolutions batched by vmap cost more than separate ones (benchmarks.speed --only seeds)
 
     def gym_kwargs(self) -> dict:

@@ -100,6 +100,8 @@ class PaperCartPoleVector(CartPoleVectorEnv):
 
 
 class CartPole(EnvPlugin):
+    protocol_id = "daqn/CartPole300-v1"
+
     def make_vec(self, num_envs: int) -> gym.vector.VectorEnv:
         return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="vector_entry_point", **self.gym_kwargs())
 

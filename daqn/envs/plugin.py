@@ -14,7 +14,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from daqn.data.rollouts import random_policy_observations
-from daqn.errors import positive_int
+from daqn.errors import ConfigError, positive_int
 
 if TYPE_CHECKING:  # torch and MLflow: imported where a plug-in tests or records, not by every command's config resolvers
     from daqn.data import datasets
@@ -26,6 +26,9 @@ class EnvPlugin:
     # Whether K seeds of this env's network train faster per seed in lockstep (daqn.dqn.lockstep) than one by one, as
     # `python -m benchmarks.speed --only seeds` measures it on a CPU: the dense and MinAtar networks do.
     lockstep = True
+    # The one gymnasium id this plug-in's protocol is for (a shipped env's: its settings are the id's own keyword
+    # arguments); None: any id its config names (MinAtar's games, env=gym)
+    protocol_id: str | None = None
 
     def __init__(self, env: DictConfig):
         self.env = env  # the `env` section of the config
@@ -44,8 +47,17 @@ class EnvPlugin:
         """How many frames an observation stacks on its last axis (0: none): the replay stores frames once."""
         return 0
 
+    def settle(self) -> None:
+        """Decide, before the config is checked further or logged, what the env's family leaves to its spaces (the
+        generic plug-in's network); the shipped envs' configs say it all."""
+
     def check(self, evaluation: DictConfig) -> None:
         """Refuse, before any work, what this env cannot run: its own settings and the `eval` section."""
+        if self.protocol_id is not None and self.env.id != self.protocol_id:
+            raise ConfigError(
+                f"env.id={self.env.id} on env={self.env.name}: that config's protocol and settings belong to "
+                f"{self.protocol_id}; for another gymnasium env use env=gym env.id={self.env.id}"
+            )
         positive_int(evaluation.every, "eval.every")
         self.check_evaluation(evaluation)
 
@@ -117,8 +129,6 @@ class EnvPlugin:
     def check_film(self) -> None:
         """Refuse, before any run opens, an env that says it renders frames but whose `render()` fails or gives no
         picture: one frame rendered after a reset (the declared render mode is a promise, not a proof)."""
-        from daqn.errors import ConfigError
-
         try:
             env = self.film_env()
             try:

@@ -124,6 +124,7 @@ PRETRAIN_CLASSES = {"all": CLASSES, "background": ("background",)}
 
 
 class RockPaperScissors(EnvPlugin):
+    protocol_id = "daqn/RockPaperScissors-v0"
     lockstep = False  # its convolutions batched by vmap cost more than separate ones (benchmarks.speed --only seeds)
 
     def image_set(self) -> imageset.ImageSet:

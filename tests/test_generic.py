@@ -1,0 +1,108 @@
+"""Any gymnasium env by its id (`env=gym env.id=...`): the network its spaces call for, gymnasium's own wrappers for
+images, a researcher's own env package (tests/my_envs), and one error line for what DAQN cannot take."""
+
+import math
+import uuid
+
+import mlflow
+import numpy as np
+import pytest
+
+from daqn import envs, pipeline, video
+from daqn.errors import ConfigError
+from tests.conftest import make_cfg
+from tests.jobs import run_cli
+
+OWN = "tests.my_envs"
+
+
+def settled(*overrides: str):
+    cfg = make_cfg("env=gym", *overrides)
+    pipeline.validate(cfg)
+    return cfg
+
+
+@pytest.mark.parametrize(
+    ("env_id", "scale"),
+    [("Acrobot-v1", 1 / (9 * math.pi)), ("MountainCar-v0", 1 / 1.2), ("CartPole-v1", 1.0)],  # CartPole: unbounded
+)
+def test_a_vector_env_gets_the_dense_encoder_scaled_by_its_finite_bounds(env_id, scale):
+    cfg = settled(f"env.id={env_id}")
+    assert [layer.kind for layer in cfg.env.network.encoder] == ["dense", "dense"]
+    assert cfg.env.network.input_scale == pytest.approx(scale, rel=1e-6) and cfg.env.id == env_id
+    env = envs.plugin(cfg.env).make()
+    assert env.observation_space.shape == (len(env.observation_space.low),)
+
+
+def test_an_image_env_gets_the_conv_encoder_after_gymnasiums_own_wrappers():
+    cfg = settled(f"env.id={OWN}:Pixels-v0", "env.image.size=42", "env.image.grayscale=true", "env.image.frame_stack=3")
+    assert cfg.env.network.encoder[0].kind == "conv" and cfg.env.network.input_scale == pytest.approx(1 / 255)
+    plugin = envs.plugin(cfg.env)
+    single, vector = plugin.make(), plugin.make_vec(2)
+    first, _ = single.reset(seed=0)
+    assert first.shape == (42, 42, 3) and first.dtype == np.uint8  # grey frames, three stacked on the channels
+    assert vector.reset(seed=0)[0].shape == (2, 42, 42, 3)
+    later, *_ = single.step(1)
+    np.testing.assert_array_equal(later[..., :2], first[..., 1:])  # the oldest frame left, the newest came in last
+
+
+def test_a_wrapper_can_make_a_space_daqn_takes():
+    cfg = settled(f"env.id={OWN}:Rooms-v0", "env.wrappers=[{_target_: gymnasium.wrappers.FlattenObservation}]")
+    assert cfg.env.network.encoder[0].kind == "dense" and envs.plugin(cfg.env).make().observation_space.shape == (2,)
+
+
+def test_env_kwargs_and_wrappers_reach_the_env():
+    cfg = settled(f"env.id={OWN}:Maze-v0", "+env.kwargs.length=12",
+                  "env.wrappers=[{_target_: gymnasium.wrappers.TimeAwareObservation}]")  # fmt: skip
+    env = envs.plugin(cfg.env).make()
+    obs, _ = env.reset(seed=0)
+    assert env.unwrapped.length == 12 and obs.shape == (3,)  # the cell, the cells left, and the time
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["env.id=Pendulum-v1"], r"env.id=Pendulum-v1 has actions Box\(-2.0, 2.0, \(1,\), float32\); DAQN needs a Discrete"),
+        ([f"env.id={OWN}:Rooms-v0"], r"observes Dict\('cell': .*DAQN takes a Discrete .*FlattenObservation"),
+        (["env.id=Acrobat-v1"], r"env.id='Acrobat-v1' is not a registered gymnasium id .*did you mean Acrobot-v1"),
+        (["env.id=tests.no_such_envs:Maze-v0"], r"its module tests.no_such_envs fails to import \(ModuleNotFoundError: No "),
+        ([f"env.id={OWN}:Maze-v0", "+env.kwargs.width=3"], r"env.kwargs.width: gym.make\(tests.my_envs:Maze-v0\) refuses it"),
+        ([f"env.id={OWN}:Maze-v0", "env.wrappers=[{_target_: os.path.join}]"], r"env.wrappers\[0\]._target_='os.path.join' is"),
+        ([f"env.id={OWN}:Maze-v0", "env.wrappers=[{_target_: numpy.ndarray}]"], r"is not a gymnasium wrapper class"),
+    ],
+    ids=["continuous-actions", "dict-observations", "bad-id", "bad-module", "bad-kwarg", "not-a-class", "not-a-wrapper"],
+)
+def test_what_daqn_cannot_take_is_one_line_before_any_work(overrides, message):
+    with pytest.raises(ConfigError, match=message) as refused:
+        settled(*overrides)
+    assert "\n" not in str(refused.value)
+
+
+def test_an_id_on_a_paper_envs_config_is_refused_naming_env_gym():
+    with pytest.raises(ConfigError, match=r"env.id=Acrobot-v1 on env=cartpole: .* daqn/CartPole300-v1; for another "
+                                          "gymnasium env use env=gym env.id=Acrobot-v1"):  # fmt: skip
+        pipeline.validate(make_cfg("env.id=Acrobot-v1"))
+
+
+def test_a_corpus_the_env_has_not_is_refused_naming_the_ones_it_has():
+    with pytest.raises(ConfigError, match=r"pretrain=background makes no sense for env=gym; valid: none, all"):
+        settled("env.id=Acrobot-v1", "pretrain=background")
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize(
+    ("env_id", "extra"),
+    [("Acrobot-v1", ["objective=denoising", "transfer=first"]), (f"{OWN}:Pixels-v0", ["objective=vae"])],
+    ids=["vector", "image"],
+)
+def test_a_researchers_own_or_any_registered_env_runs_pretrains_and_films(env_id, extra, store):
+    experiment = f"test-gym-{uuid.uuid4().hex[:8]}"
+    done = run_cli("env=gym", f"env.id={env_id}", "pretrain=all", *extra, "train.steps=100", "eval.every=50",
+                   "eval.episodes=2", "pretrain.samples=128", "autoencoder.epochs=1", "agent.warmup=20", "video.record=true",
+                   "env.max_episode_steps=60", f"tracking.uri={store}", f"tracking.experiment={experiment}")  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    client = mlflow.MlflowClient(store)
+    (run,) = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'")
+    assert run.info.status == "FINISHED" and run.data.params["env.id"] == env_id
+    films = sorted(a.path for a in client.list_artifacts(run.info.run_id, video.FOLDER))
+    assert films == [f"{video.FOLDER}/{video.file_name(step)}" for step in (0, 50, 100)]
