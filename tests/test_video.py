@@ -36,7 +36,9 @@ def test_a_bad_video_setting_is_one_error_naming_what_is_valid():
         video.check(make_cfg("video.max_frames=0").video, 3000, 250, True, "cartpole", list)
     assert envs.filmable() == ["atari", "cartpole", "gym", "minatar", "rps"]  # every shipped env renders its frames
     on = make_cfg("video.record=true").video
-    with pytest.raises(ConfigError, match=r"env blackbox cannot render its frames; envs that can: atari, cartpole, gym, minatar, rps"):
+    with pytest.raises(
+        ConfigError, match=r"env blackbox cannot render its frames; envs that can: atari, cartpole, gym, minatar, rps"
+    ):
         video.check(on, 3000, 250, False, "blackbox", envs.filmable)
 
 
