@@ -6,6 +6,7 @@
     python -m benchmarks.speed --only lockstep --threads 1   # issue 38: K seeds' whole training loops in one process
     python -m benchmarks.speed --only sweep [--sweep-seeds 50] [--seeds-per-process 1,10]  # the 150-job CartPole sweep
     python -m benchmarks.speed --only video   # issue 40: what filming adds to a Breakout and a MinAtar run
+    python -m benchmarks.speed --only generic   # issue 56: CartPole's dynamics through env=gym and its own plug-in
 
 Every figure is a median over `--repeats` runs, with its range. The sections:
   cartpole  DQN training throughput (steps/s), one gradient step per env step, matched settings
@@ -30,6 +31,10 @@ Every figure is a median over `--repeats` runs, with its range. The sections:
   ae        auto-encoder pretraining throughput (images/s): RPS with its augmentation, Atari
   latency   one RPS decision at 120x120, as `python -m daqn.camera play` makes and times it
   replay    bytes per stored Atari transition (FrameReplay)
+  generic   CartPole's dynamics (a 300-step cap, the 3x16 network, the matched settings of `cartpole`) through the
+            generic plug-in (env=gym env.id=CartPole-v1) and through the hand-written one (env=cartpole): DQN training
+            steps/s, and the seconds of one evaluation of 100 greedy episodes (the hand-written one steps them as one
+            numpy array; the generic one as gymnasium's SyncVectorEnv)
   sweep     wall time of `sweeps=cartpole_paper` with --sweep-seeds seeds per method, once per
             --seeds-per-process K (issue 38), each with its verdict, which must agree within their intervals
 """
@@ -57,7 +62,7 @@ from daqn.nets import QNetwork, evaluating
 from daqn.nets.stacked import Stacked
 from daqn.objectives.ae import AutoEncoding
 
-SECTIONS = ("cartpole", "conv", "levers", "seeds", "lockstep", "ae", "latency", "replay", "sweep", "video")
+SECTIONS = ("cartpole", "conv", "levers", "seeds", "lockstep", "ae", "latency", "replay", "sweep", "video", "generic")
 CARTPOLE_STEPS = 10_000
 MATCHED = ["env=cartpole", "pretrain=none", "semantics=standard", "agent.exploration.kind=eps_greedy", "agent.double_dqn=false",
            "++agent.exploration.eps_start=1.0", "++agent.exploration.eps_end=0.05", "++agent.exploration.eps_steps=1000",
@@ -168,6 +173,41 @@ def cartpole(repeats: int) -> None:
     row("CartPole DQN: this project", ours, "steps/s", f"{ratio(1, 'SB3')}, {ratio(2, 'bare')}")
     row("CartPole DQN: Stable-Baselines3", sb3, "steps/s")
     row("CartPole DQN: bare PyTorch loop", bare, "steps/s")
+
+
+# CartPole's dynamics through the generic plug-in, as env=cartpole runs them: the same cap, network and agent
+GENERIC_CARTPOLE = ["env=gym", "agent=cartpole", "env.id=CartPole-v1", "env.max_episode_steps=300",
+                    "env.vector_network.encoder=[{kind: dense, units: 16}, {kind: dense, units: 16}, {kind: dense, units: 16}]",
+                    *MATCHED[1:]]  # fmt: skip
+
+
+def plugin_cartpole(overrides: list[str]) -> tuple[float, float]:
+    """DQN training steps/s over CARTPOLE_STEPS and the seconds of one 100-episode evaluation, through `overrides`' env."""
+    cfg = config(*overrides, "eval.episodes=100")
+    plugin = envs.plugin(cfg.env)
+    plugin.settle()
+    env = plugin.make()
+    qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, env)
+    state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, 0)
+    start = time.perf_counter()
+    schedule = loop.Schedule(CARTPOLE_STEPS, eval_every=10**9, log_every=1000)
+    loop.train(state, env, cfg.agent, cfg.semantics, schedule, lambda q: {}, lambda m, s: None, seed=0)
+    steps = CARTPOLE_STEPS / (time.perf_counter() - start)
+    evaluator = plugin.evaluator(cfg.eval, cfg.seed)
+    start = time.perf_counter()
+    evaluator(state.qnet)
+    return steps, time.perf_counter() - start
+
+
+def generic(repeats: int) -> None:
+    rounds = [[*plugin_cartpole(GENERIC_CARTPOLE), *plugin_cartpole(MATCHED)] for _ in range(repeats)]
+    gym_steps, gym_eval, own_steps, own_eval = summaries(rounds)
+    by_round = [r[0] / r[2] for r in rounds]
+    row("CartPole-v1 DQN, env=gym", gym_steps, "steps/s", f"{statistics.median(by_round):.2f}x env=cartpole "
+        f"({min(by_round):.2f}–{max(by_round):.2f} by round)")  # fmt: skip
+    row("CartPole DQN, env=cartpole", own_steps, "steps/s")
+    row("100 test episodes, env=gym", gym_eval, "s", f"{statistics.median(r[1] / r[3] for r in rounds):.2f}x env=cartpole")
+    row("100 test episodes, env=cartpole", own_eval, "s")
 
 
 class Case(NamedTuple):
@@ -644,7 +684,7 @@ def main() -> None:
     print(f"torch {torch.__version__}, {args.threads} thread(s), medians of {args.repeats}\n")
     print("| measure | median | range | against |\n|---|---|---|---|")
     run = {"cartpole": cartpole, "conv": conv, "levers": levers, "seeds": seeds, "lockstep": lockstep_loops, "ae": ae,
-           "latency": latency, "video": videos}  # fmt: skip
+           "latency": latency, "video": videos, "generic": generic}  # fmt: skip
     for section in chosen:
         if section == "replay":
             replay_bytes()
