@@ -143,6 +143,7 @@ def prepare_configs() -> None:
         OmegaConf.register_new_resolver("daqn_cores", paths.cores)
         OmegaConf.register_new_resolver("daqn_tenth", lambda steps: max(1, int(steps) // 10))
         OmegaConf.register_new_resolver("daqn_minatar_id", envs.minatar_id)
+        OmegaConf.register_new_resolver("daqn_atari_id", envs.atari_id)
         OmegaConf.register_new_resolver("daqn_minatar_games", lambda: ",".join(envs.MINATAR_GAMES))  # a sweep's axis
         OmegaConf.register_new_resolver("daqn_sweep_token", paths.new_token, use_cache=True)
     Plugins.instance()  # Hydra's plug-in scan registers the launchers' own configs: ours must come after

@@ -106,3 +106,38 @@ def test_a_researchers_own_or_any_registered_env_runs_pretrains_and_films(env_id
     assert run.info.status == "FINISHED" and run.data.params["env.id"] == env_id
     films = sorted(a.path for a in client.list_artifacts(run.info.run_id, video.FOLDER))
     assert films == [f"{video.FOLDER}/{video.file_name(step)}" for step in (0, 50, 100)]
+
+
+def noop_steps_until_the_end(make_vec) -> int:
+    """Steps of NOOP (a greedy agent that never serves) before the test env ends its game."""
+    envs_ = make_vec(1)
+    envs_.reset(seed=0)
+    for step in range(1, 10_000):
+        _, _, terminated, truncated, _ = envs_.step(np.zeros(1, np.int64))
+        if terminated[0] or truncated[0]:
+            return step
+    return 10_000
+
+
+def test_any_ale_game_plays_with_breakouts_preprocessing_and_an_unknown_one_names_the_nearest():
+    pong = make_cfg("env=atari", "env.game=pong")
+    pipeline.validate(pong)
+    env = envs.plugin(pong.env).make()
+    assert pong.env.id == "daqn/Atari-v0" and env.observation_space.shape == (88, 88, 4) and env.action_space.n == 6
+    assert make_cfg("env=atari").env.id == "daqn/Breakout-v0"  # the paper's game stays the default
+    with pytest.raises(ConfigError, match=r"env.game='pongg' is no ALE game; did you mean pong"):
+        pipeline.validate(make_cfg("env=atari", "env.game=pongg"))
+    with pytest.raises(ConfigError, match=r"env.fire_on_reset=true but freeway has no FIRE action \(NOOP, UP, DOWN\)"):
+        pipeline.validate(make_cfg("env=atari", "env.game=freeway", "env.fire_on_reset=true"))
+
+
+def test_evaluation_mnih_caps_a_stalled_test_game_and_is_refused_off_ale():
+    capped = make_cfg("env=atari", "evaluation=mnih", "eval.max_episode_steps=40")
+    assert (capped.eval.epsilon, make_cfg("env=atari", "evaluation=mnih").eval.max_episode_steps) == (0.05, 4500)
+    pipeline.validate(capped)
+    plugin = envs.plugin(capped.env)
+    assert noop_steps_until_the_end(plugin.evaluator(capped.eval, 0).make_vec) <= 40  # (the no-op start takes some)
+    paper = make_cfg("env=atari", "env.max_episode_steps=80")  # the paper's test: the training env's cap
+    assert 40 < noop_steps_until_the_end(envs.plugin(paper.env).evaluator(paper.eval, 0).make_vec) <= 80
+    with pytest.raises(ConfigError, match=r"eval.max_episode_steps=4500 \(evaluation=mnih\) is ALE's test protocol"):
+        pipeline.validate(make_cfg("env=cartpole", "evaluation=mnih"))

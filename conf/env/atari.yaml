@@ -4,7 +4,10 @@
 env:
   name: atari
   headline_metric: eval/reward   # what the paper reports; the MLflow comparison view shows it
-  id: daqn/Breakout-v0           # BreakoutDeterministic-v4's emulator settings, preprocessed
+  game: breakout                 # any ALE game (ale-py ships every ROM): env.game=pong plays it with this same
+                                 # preprocessing and protocol, which the paper fixed for Breakout only
+  id: ${daqn_atari_id:${env.game}}   # daqn/Breakout-v0 (BreakoutDeterministic-v4's emulator settings, preprocessed), or
+                                     # daqn/Atari-v0 for another game
   plugin: daqn.envs.atari.Atari  # what the pipeline asks of this env (daqn/envs/plugin.py)
   screen_size: 88                # paper: 88x88 (changed from Mnih's 84 for the auto-encoder)
   frame_stack: 4                 # Mnih 2015: the last 4 frames; the replay stores each frame once

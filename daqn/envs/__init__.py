@@ -24,8 +24,14 @@ gym.register(
     max_episode_steps=300,
 )
 gym.register(id="daqn/RockPaperScissors-v0", entry_point="daqn.envs.rps:RockPaperScissorsEnv")
-gym.register(id="daqn/Breakout-v0", entry_point="daqn.envs.atari:Breakout")
+gym.register(id="daqn/Breakout-v0", entry_point="daqn.envs.atari:AtariGame")  # the paper's game (the default)
+gym.register(id="daqn/Atari-v0", entry_point="daqn.envs.atari:AtariGame")  # any other ALE game: game=... (env.game)
 MINATAR_GAMES = ("asterix", "breakout", "freeway", "seaquest", "space_invaders")
+
+
+def atari_id(game: str) -> str:
+    """The id of an ALE game as DAQN preprocesses it: the paper's daqn/Breakout-v0, or daqn/Atari-v0 (any other)."""
+    return "daqn/Breakout-v0" if game == "breakout" else "daqn/Atari-v0"
 
 
 def minatar_id(game: str) -> str:

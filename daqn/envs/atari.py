@@ -8,6 +8,8 @@ uint8. The paper changed 84 to 88 for its auto-encoder. Its plug-in pretrains on
 frames, trains on rewards clipped to [-1, 1] and evaluates whole games with unclipped rewards.
 """
 
+import difflib
+import functools
 from typing import Literal
 
 import gymnasium as gym
@@ -17,7 +19,7 @@ from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation
 from omegaconf import DictConfig
 
 from daqn.envs.plugin import EnvPlugin
-from daqn.errors import number_in, positive_int
+from daqn.errors import ConfigError, number_in, positive_int, shown
 from daqn.evaluate import GreedyEpisodes, episode_seeds
 
 
@@ -58,8 +60,9 @@ class EpisodicLife(gym.Wrapper):
         return obs, info
 
 
-class Breakout(gym.Env):
-    """Breakout with BreakoutDeterministic-v4's settings, preprocessed; observations (size, size, stack) uint8.
+class AtariGame(gym.Env):
+    """An ALE game (`game`, Breakout by default) with BreakoutDeterministic-v4's settings, preprocessed; observations
+    (size, size, stack) uint8.
 
     `max_episode_steps` caps a game at 4x that many emulator frames (108k: 30 minutes of play, as
     ALE's v5 does); `clip_rewards` clips each reward to [-1, 1] (for training, as Mnih 2015);
@@ -71,6 +74,7 @@ class Breakout(gym.Env):
 
     def __init__(
         self,
+        game: str = "breakout",
         screen_size: int = 88,
         frame_stack: int = 4,
         noop_max: int = 30,
@@ -80,8 +84,8 @@ class Breakout(gym.Env):
         max_episode_steps: int = 27_000,
         render_mode: Literal["rgb_array"] | None = None,
     ):
-        game = AtariEnv(
-            game="breakout",
+        emulator = AtariEnv(
+            game=game,
             frameskip=4,
             repeat_action_probability=0.0,
             full_action_space=False,
@@ -89,16 +93,19 @@ class Breakout(gym.Env):
             render_mode=render_mode,
         )
         # frame_skip=1: the emulator already repeats each action for 4 frames (the Deterministic env's way).
-        preprocessed: gym.Env = AtariPreprocessing(game, noop_max=noop_max, frame_skip=1, screen_size=screen_size)
+        preprocessed: gym.Env = AtariPreprocessing(emulator, noop_max=noop_max, frame_skip=1, screen_size=screen_size)
         if terminal_on_life_loss:
             preprocessed = EpisodicLife(preprocessed)
         # Zeros before an episode's first frame, a continued game's episodes included (as FrameReplay rebuilds them)
         self._game = FrameStackObservation(preprocessed, frame_stack, padding_type="zero")
         # Frames last: DAQN's image observations are (H, W, C); the replay keeps the newest frame of each.
         self.observation_space = gym.spaces.Box(0, 255, (screen_size, screen_size, frame_stack), np.uint8)
-        self.action_space = game.action_space
+        self.action_space = emulator.action_space
         self.clip_rewards, self.render_mode = clip_rewards, render_mode
-        self._fire = game.get_action_meanings().index("FIRE") if fire_on_reset else None
+        meanings = emulator.get_action_meanings()
+        if fire_on_reset and "FIRE" not in meanings:
+            raise ValueError(f"fire_on_reset: {game} has no FIRE action ({', '.join(meanings)})")
+        self._fire = meanings.index("FIRE") if fire_on_reset else None
 
     def get_action_meanings(self) -> list[str]:
         """ALE's names of the actions (NOOP, FIRE, RIGHT, LEFT), as its own env gives them."""
@@ -138,12 +145,17 @@ class Breakout(gym.Env):
 
 
 class Atari(EnvPlugin):
-    protocol_id = "daqn/Breakout-v0"
+    def own_id(self) -> str:
+        from daqn.envs import atari_id
+
+        return atari_id(str(self.env.game))
+
     lockstep = False  # its convolutions batched by vmap cost more than separate ones (benchmarks.speed --only seeds)
 
     def gym_kwargs(self) -> dict:
         """The game as evaluation and data collection see it: whole games, rewards as scored."""
         return {
+            "game": self.env.game,
             "screen_size": self.env.screen_size,
             "frame_stack": self.env.frame_stack,
             "noop_max": self.env.noop_max,
@@ -163,13 +175,37 @@ class Atari(EnvPlugin):
     def frame_stack(self) -> int:
         return int(self.env.frame_stack)
 
+    def check(self, evaluation: DictConfig) -> None:
+        from ale_py.roms import get_all_rom_ids
+
+        games = get_all_rom_ids()
+        if self.env.game not in games:
+            near = difflib.get_close_matches(str(self.env.game), games, n=3)
+            raise ConfigError(f"env.game={shown(self.env.game)} is no ALE game" + (f"; did you mean {', '.join(near)}?" if near
+                              else f"; ale-py has {len(games)}: {', '.join(games[:8])}, …"))  # fmt: skip
+        if self.env.fire_on_reset:
+            try:
+                self.make().close()
+            except ValueError as error:  # the game's own refusal names its actions
+                raise ConfigError(f"env.fire_on_reset=true but {error.args[0].partition(': ')[2]}") from None
+        super().check(evaluation)
+
     def check_evaluation(self, evaluation: DictConfig) -> None:
         positive_int(evaluation.episodes, "eval.episodes")
         number_in(evaluation.epsilon, "eval.epsilon", 0.0, 1.0)
+        if evaluation.get("max_episode_steps") is not None:
+            positive_int(evaluation.max_episode_steps, "eval.max_episode_steps")
 
     def evaluator(self, evaluation: DictConfig, seed: int) -> GreedyEpisodes:
         """Whole games with `eval.epsilon` (0: greedy, as keras-rl's test() from v0.3.0 on; a greedy agent that
         never serves plays to the time limit; 0.05: what v0.2.x's training-policy test amounted to), scored
         as bricks broken (`eval/reward`, the paper's unit) and in game points (`eval/score`)."""
         seeds = episode_seeds(seed, evaluation.episodes, evaluation.seed_offset)
-        return GreedyEpisodes(self.make_vec, seeds, epsilon=evaluation.epsilon, clipped_reward=True)
+        cap = evaluation.get("max_episode_steps")
+        tests = self.make_vec if cap is None else functools.partial(self.make_vec, max_episode_steps=int(cap))
+        return GreedyEpisodes(tests, seeds, epsilon=evaluation.epsilon, clipped_reward=True)
+
+    def make_vec(self, num_envs: int, max_episode_steps: int | None = None) -> gym.vector.VectorEnv:
+        """The game as `num_envs` envs; `max_episode_steps`: a test episode's own cap (evaluation=mnih)."""
+        kwargs = self.gym_kwargs() | ({"max_episode_steps": max_episode_steps} if max_episode_steps else {})
+        return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="sync", **kwargs)

@@ -30,6 +30,10 @@ class EnvPlugin:
     # arguments); None: any id its config names (MinAtar's games, env=gym)
     protocol_id: str | None = None
 
+    def own_id(self) -> str | None:
+        """The id this config's protocol is for (`protocol_id`; a family of games derives it from `env.game`)."""
+        return self.protocol_id
+
     def __init__(self, env: DictConfig):
         self.env = env  # the `env` section of the config
 
@@ -53,10 +57,11 @@ class EnvPlugin:
 
     def check(self, evaluation: DictConfig) -> None:
         """Refuse, before any work, what this env cannot run: its own settings and the `eval` section."""
-        if self.protocol_id is not None and self.env.id != self.protocol_id:
+        own = self.own_id()
+        if own is not None and self.env.id != own:
             raise ConfigError(
-                f"env.id={self.env.id} on env={self.env.name}: that config's protocol and settings belong to "
-                f"{self.protocol_id}; for another gymnasium env use env=gym env.id={self.env.id}"
+                f"env.id={self.env.id} on env={self.env.name}: that config's protocol and settings belong to {own}; for "
+                f"another gymnasium env use env=gym env.id={self.env.id}"
             )
         positive_int(evaluation.every, "eval.every")
         self.check_evaluation(evaluation)
@@ -64,6 +69,9 @@ class EnvPlugin:
     def check_evaluation(self, evaluation: DictConfig) -> None:
         """The `eval` settings this env's evaluator reads."""
         positive_int(evaluation.episodes, "eval.episodes")
+        if evaluation.get("max_episode_steps") is not None:  # evaluation=mnih: ALE's test protocol, read by env=atari
+            raise ConfigError(f"eval.max_episode_steps={evaluation.max_episode_steps} (evaluation=mnih) is ALE's test "
+                              f"protocol, read by env=atari only; env={self.env.name} tests on its own episodes")  # fmt: skip
 
     def observations(self, corpus: str, samples: int, seed: int) -> np.ndarray:
         """`samples` reward-free observations of the env's own corpus `corpus` (one of `env.corpora`;
