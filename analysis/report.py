@@ -156,7 +156,8 @@ def study(
         raise SystemExit(f"the selected finished runs logged no {metric}; they have: {', '.join(logged)}")
     notes.append(machines_line(runs))
     envs = {r.data.tags.get("env") for r in runs} - {None}
-    games = {r.data.params.get("env.game") for r in runs}
+    # the game of an env of several: MinAtar's env.game, or env=gym's env.id
+    games = {r.data.params.get("env.id" if r.data.tags.get("env") == "gym" else "env.game") for r in runs}
     step = verdict.table_step(tables, at_step)
     level, how = verdict.threshold_for(tables, step, threshold)
     found = Study(protocol, envs.pop() if len(envs) == 1 else None, metric, tables, step, level, how, notes=notes, effect=effect,

@@ -18,7 +18,10 @@ def on_axis(metric: str) -> str:
 
 
 def env_name(env: str | None, game: str | None = None) -> str:
-    """`cartpole` -> CartPole; an env of several games names the game: (`minatar`, `space_invaders`) -> MinAtar Space Invaders."""
+    """`cartpole` -> CartPole; an env of several games names the game: (`minatar`, `space_invaders`) -> MinAtar Space Invaders,
+    (`gym`, `Acrobot-v1`) -> Acrobot-v1."""
     if env == "minatar" and game:
         return f"MinAtar {game.replace('_', ' ').title()}"
+    if env == "gym" and game:  # any gymnasium env: its id says it
+        return game
     return ENVS.get(env or "", env or "several envs")

@@ -16,6 +16,7 @@ defaults:
   - exploration: null      # a named exploration schedule and its warm-up over the agent's own: exploration=annealed | keras_rl
   - evaluation: null       # a named test protocol over the env's: evaluation=mnih (ALE: epsilon 0.05, 18,000 frames)
   - arm: null              # one (pretrain, transfer) pair of a comparison: arm=daqn_all
+  - task: null             # one task of a study across tasks (an env and its protocol): task=acrobot (sweeps=classic_control)
   - preset: null           # a reduced protocol: preset=rps_small
   - sweeps: null           # a whole study from sweeps/: sweeps=cartpole_paper -m
 

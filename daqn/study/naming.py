@@ -19,7 +19,7 @@ METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
 NOT_IDENTITY = ("tracking", "launch", "study", "tune", "analysis", "threads", "resume", "replay_storage", "compile_optimizer",
                 "video")  # fmt: skip
 # ... and the task axis: each game of a multi-game study is its own protocol, where a method is compared with dqn
-TASK_KEYS = {"env.game"}
+TASK_KEYS = {"env.game", "task"}
 VERDICT_END = "<!-- end of the verdict -->"  # what precedes it in a parent's description is the analysis's verdict
 CPU_TAG, ISA_TAG, GPU_TAG = "machine.cpu", "machine.isa", "machine.gpu"  # where a DQN run ran (daqn/machine.py)
 
