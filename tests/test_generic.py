@@ -141,3 +141,15 @@ def test_evaluation_mnih_caps_a_stalled_test_game_and_is_refused_off_ale():
     assert 40 < noop_steps_until_the_end(envs.plugin(paper.env).evaluator(paper.eval, 0).make_vec) <= 80
     with pytest.raises(ConfigError, match=r"eval.max_episode_steps=4500 \(evaluation=mnih\) is ALE's test protocol"):
         pipeline.validate(make_cfg("env=cartpole", "evaluation=mnih"))
+
+
+def test_every_task_of_the_cross_task_study_composes_and_validates_on_its_own_env():
+    from tests.conftest import options
+
+    ids = {}
+    for task in options("task"):
+        cfg = make_cfg(f"task={task}")
+        pipeline.validate(cfg)
+        ids[task] = cfg.env.id
+    assert ids["acrobot"] == "Acrobot-v1" and ids["lunar_lander"] == "LunarLander-v3"
+    assert ids["minatar_asterix"] == "daqn/MinAtar-Asterix-v0" and len(set(ids.values())) == len(ids)  # each its own task
