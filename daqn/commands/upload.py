@@ -29,10 +29,11 @@ if __name__ == "__main__":  # --help and a bad flag answer before the imports be
 
 from mlflow.exceptions import MlflowException
 
+from daqn.errors import shown
 from daqn.policy import mlflow_model
 from daqn.study import record
 from daqn.torchfile import UnreadableFile
-from daqn.tracking import offline, runs
+from daqn.tracking import offline, runs, store
 
 
 def journals(folder: Path) -> list[Path]:
@@ -44,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     found = [journal for folder in args.folders for journal in journals(folder)]
     if not found:
-        print(f"error: no run journal ({offline.RUN_FILE}) in {', '.join(map(str, args.folders))}", file=sys.stderr)
+        print(f"error: no run journal ({offline.RUN_FILE}) in {', '.join(map(shown, args.folders))}", file=sys.stderr)
         return 2
     for journal in found:
         try:
@@ -52,13 +53,13 @@ def main(argv: list[str] | None = None) -> int:
                 journal, args.tracking_uri, model=mlflow_model.kept_policy, finished=record.uploaded
             )
         except (offline.DamagedJournal, UnreadableFile) as refused:
-            print(f"error: {journal} refused, nothing of it was sent: {refused}", file=sys.stderr)
+            print(f"error: {shown(journal, 300)} refused, nothing of it was sent: {refused}", file=sys.stderr)
             return 2
         except (MlflowException, OSError) as error:
-            print(f"error: {journal}: the store still refuses it ({str(error)[:300]}); nothing is lost, try again later",
-                  file=sys.stderr)  # fmt: skip
+            print(f"error: {shown(journal, 300)}: the store still refuses it ({store.first_line(error)}); nothing is lost, "
+                  "try again later", file=sys.stderr)  # fmt: skip
             return 1
-        print(f"run {run_id}: {points} metric points and {files} artifacts sent from {journal}")
+        print(f"run {run_id}: {points} metric points and {files} artifacts sent from {shown(journal, 300)}")
     return 0
 
 
