@@ -58,6 +58,7 @@ from omegaconf import DictConfig
 import daqn.cli  # noqa: F401  (prepares the configs on import)
 from daqn import envs, optim, paths, pipeline, precision
 from daqn.dqn import learner, lockstep, loop, replay
+from daqn.envs.plugin import EnvPlugin
 from daqn.nets import QNetwork, evaluating
 from daqn.nets.stacked import Stacked
 from daqn.objectives.ae import AutoEncoding
@@ -96,16 +97,22 @@ def row(name: str, figure: tuple[float, float, float], unit: str, ratio: str = "
     print(f"| {name} | {median:,.2f} {unit} | {low:,.2f}–{high:,.2f} | {ratio} |", flush=True)
 
 
-def project_cartpole() -> float:
-    cfg = config(*MATCHED)
+def trained_cartpole(*overrides: str) -> tuple[DictConfig, EnvPlugin, loop.TrainState, float]:
+    """CARTPOLE_STEPS of DQN on `overrides`' env: its config, plug-in, trained state and steps/s."""
+    cfg = config(*overrides)
     plugin = envs.plugin(cfg.env)
+    plugin.settle()
     env = plugin.make()
     qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, env)
     state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, 0)
     start = time.perf_counter()
     schedule = loop.Schedule(CARTPOLE_STEPS, eval_every=10**9, log_every=1000)
     loop.train(state, env, cfg.agent, cfg.semantics, schedule, lambda q: {}, lambda m, s: None, seed=0)
-    return CARTPOLE_STEPS / (time.perf_counter() - start)
+    return cfg, plugin, state, CARTPOLE_STEPS / (time.perf_counter() - start)
+
+
+def project_cartpole() -> float:
+    return trained_cartpole(*MATCHED)[-1]
 
 
 def sb3_cartpole() -> float:
@@ -183,16 +190,7 @@ GENERIC_CARTPOLE = ["env=gym", "agent=cartpole", "env.id=CartPole-v1", "env.max_
 
 def plugin_cartpole(overrides: list[str]) -> tuple[float, float]:
     """DQN training steps/s over CARTPOLE_STEPS and the seconds of one 100-episode evaluation, through `overrides`' env."""
-    cfg = config(*overrides, "eval.episodes=100")
-    plugin = envs.plugin(cfg.env)
-    plugin.settle()
-    env = plugin.make()
-    qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, env)
-    state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, 0)
-    start = time.perf_counter()
-    schedule = loop.Schedule(CARTPOLE_STEPS, eval_every=10**9, log_every=1000)
-    loop.train(state, env, cfg.agent, cfg.semantics, schedule, lambda q: {}, lambda m, s: None, seed=0)
-    steps = CARTPOLE_STEPS / (time.perf_counter() - start)
+    cfg, plugin, state, steps = trained_cartpole(*overrides, "eval.episodes=100")
     evaluator = plugin.evaluator(cfg.eval, cfg.seed)
     start = time.perf_counter()
     evaluator(state.qnet)
