@@ -153,3 +153,23 @@ def test_every_task_of_the_cross_task_study_composes_and_validates_on_its_own_en
         ids[task] = cfg.env.id
     assert ids["acrobot"] == "Acrobot-v1" and ids["lunar_lander"] == "LunarLander-v3"
     assert ids["minatar_asterix"] == "daqn/MinAtar-Asterix-v0" and len(set(ids.values())) == len(ids)  # each its own task
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "CartPole-v0"])
+def test_cartpole_through_env_gym_is_stepped_as_one_array_with_the_sync_envs_numbers(env_id, monkeypatch):
+    """The array env returns what gymnasium's SyncVectorEnv of the same env does: the same evaluation, faster."""
+    import torch
+    from torch import nn
+
+    from daqn.envs import generic
+
+    cfg = settled(f"env.id={env_id}", "eval.episodes=30")
+    plugin = envs.plugin(cfg.env)
+    torch.manual_seed(3)
+    qnet = nn.Sequential(nn.Linear(4, 16), nn.ReLU(), nn.Linear(16, 2)).eval()
+    fast = plugin.evaluator(cfg.eval, 0)
+    assert "CartPole" in type(fast.make_vec(2).unwrapped).__name__ and fast.make_vec(2).num_envs == 2
+    returns, _ = fast.returns(qnet)
+    monkeypatch.setattr(generic, "ARRAY_ENVS", {})
+    synced, _ = plugin.evaluator(cfg.eval, 0).returns(qnet)
+    np.testing.assert_array_equal(returns, synced)

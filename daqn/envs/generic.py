@@ -22,6 +22,9 @@ from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, positive_int, shown
 
 SUPPORTED = "a Discrete action space and a Box of observations: 1-D (vectors) or height x width x channels (images)"
+# gymnasium's ids whose dynamics DAQN also steps as one numpy array (daqn.envs.cartpole.PaperCartPoleVector: gymnasium's
+# CartPole equations at its 12-degree limit, each env with SyncVectorEnv's own seeding), with their time limits
+ARRAY_ENVS = {"CartPole-v1": 500, "CartPole-v0": 200}
 
 
 class StackedOnChannels(gym.ObservationWrapper):
@@ -93,6 +96,20 @@ class Gym(EnvPlugin):
         return self._made()
 
     def make_vec(self, num_envs: int) -> gym.vector.VectorEnv:
+        return self._vector(num_envs)
+
+    def make_test_vec(self, num_envs: int) -> gym.vector.VectorEnv:
+        return self._vector(num_envs, first_episodes_only=True)
+
+    def _vector(self, num_envs: int, first_episodes_only: bool = False) -> gym.vector.VectorEnv:
+        """gymnasium's SyncVectorEnv of the env; for an env DAQN steps as one array (ARRAY_ENVS) with nothing
+        wrapping it, that array env, which returns what the SyncVectorEnv would, float for float, several times faster."""
+        limit = ARRAY_ENVS.get(self.env.id)
+        if limit is not None and not self.env.kwargs and not self.wrappers():
+            steps = int(self.env.max_episode_steps or limit)
+            return gym.make_vec("daqn/CartPole300-v1", num_envs=num_envs, vectorization_mode="vector_entry_point",
+                                angle_limit_deg=12.0, max_episode_steps=steps,
+                                first_episodes_only=first_episodes_only)  # fmt: skip
         return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="sync", wrappers=self.wrappers(),
                             **self.gym_kwargs())  # fmt: skip
 
