@@ -92,8 +92,12 @@ def test_a_corpus_the_env_has_not_is_refused_naming_the_ones_it_has():
 @pytest.mark.integration
 @pytest.mark.parametrize(
     ("env_id", "extra"),
-    [("Acrobot-v1", ["objective=denoising", "transfer=first"]), (f"{OWN}:Pixels-v0", ["objective=vae"])],
-    ids=["vector", "image"],
+    [
+        ("Acrobot-v1", ["objective=contrastive", "transfer=first"]),
+        (f"{OWN}:Pixels-v0", ["objective=vae"]),
+        (f"{OWN}:Maze-v0", ["objective=denoising", "transfer=frozen"]),
+    ],
+    ids=["vector", "image", "own"],
 )
 def test_a_researchers_own_or_any_registered_env_runs_pretrains_and_films(env_id, extra, store):
     experiment = f"test-gym-{uuid.uuid4().hex[:8]}"
