@@ -232,7 +232,7 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | 
         # Hydra's argparse takes overrides as one positional list, so `a=1 -m seed=0,1` would fail;
         # moving the value-less multirun flag to the front lets users write it anywhere.
         answer_help(usage)
-        args = credentials.moved(sys.argv[1:])  # a password in a tracking URI: out of what Hydra writes and prints
+        args = free_form(credentials.moved(sys.argv[1:]))  # a password in a tracking URI: out of what Hydra writes
         refused = launcher_installed(args)
         if refused:
             print(f"error: {refused}", file=sys.stderr, flush=True)
@@ -251,6 +251,15 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | 
             sys.exit(2)
 
     return entry
+
+
+# Free-form maps of settings (the env's own gym.make arguments): a key of theirs needs no Hydra `+`, as none is declared
+FREE_FORM = ("env.kwargs.",)
+
+
+def free_form(args: list[str]) -> list[str]:
+    """`env.kwargs.continuous=false` as Hydra's `++env.kwargs.continuous=false` (set it, whether the map has it or not)."""
+    return [f"++{a}" if a.startswith(FREE_FORM) else a for a in args]
 
 
 def yaml_error_line(error: yaml.YAMLError) -> str:

@@ -42,7 +42,7 @@ def _composed(config_name: str, choices: tuple[str, ...]) -> DictConfig:
 
 
 def _leaves(node: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(node, dict):
+    if isinstance(node, dict) and (node or not prefix):  # an empty map is a leaf: a free-form one (env.kwargs) takes keys
         out: dict[str, Any] = {}
         for key, value in node.items():
             out |= _leaves(value, f"{prefix}.{key}" if prefix else str(key))

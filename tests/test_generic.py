@@ -95,7 +95,7 @@ def test_a_corpus_the_env_has_not_is_refused_naming_the_ones_it_has():
     [
         ("Acrobot-v1", ["objective=contrastive", "transfer=first"]),
         (f"{OWN}:Pixels-v0", ["objective=vae"]),
-        (f"{OWN}:Maze-v0", ["objective=denoising", "transfer=frozen"]),
+        (f"{OWN}:Maze-v0", ["objective=denoising", "transfer=frozen", "env.kwargs.length=6"]),  # a gym.make argument
     ],
     ids=["vector", "image", "own"],
 )
@@ -108,6 +108,7 @@ def test_a_researchers_own_or_any_registered_env_runs_pretrains_and_films(env_id
     client = mlflow.MlflowClient(store)
     (run,) = client.search_runs([client.get_experiment_by_name(experiment).experiment_id], "tags.stage = 'dqn'")
     assert run.info.status == "FINISHED" and run.data.params["env.id"] == env_id
+    assert run.data.params.get("env.kwargs.length") == ("6" if "Maze" in env_id else None)  # as typed, no Hydra +
     films = sorted(a.path for a in client.list_artifacts(run.info.run_id, video.FOLDER))
     assert films == [f"{video.FOLDER}/{video.file_name(step)}" for step in (0, 50, 100)]
 
@@ -177,3 +178,10 @@ def test_cartpole_through_env_gym_is_stepped_as_one_array_with_the_sync_envs_num
     monkeypatch.setattr(generic, "ARRAY_ENVS", {})
     synced, _ = plugin.evaluator(cfg.eval, 0).returns(qnet)
     np.testing.assert_array_equal(returns, synced)
+
+
+def test_a_gym_make_argument_needs_no_plus_on_the_command_line():
+    from daqn.cli import free_form
+
+    assert free_form(["env.kwargs.continuous=false", "env.id=LunarLander-v3", "++env.kwargs.x=1"]) == [
+        "++env.kwargs.continuous=false", "env.id=LunarLander-v3", "++env.kwargs.x=1"]  # fmt: skip

@@ -8,7 +8,7 @@ env:
   headline_metric: eval/reward
   id: CartPole-v1              # any registered id, or module:EnvId (gymnasium imports the module, which registers it)
   plugin: daqn.envs.generic.Gym
-  kwargs: {}                   # passed to gym.make, e.g. +env.kwargs.continuous=false (a new key: Hydra's +)
+  kwargs: {}                   # passed to gym.make, e.g. env.kwargs.continuous=false
   wrappers: []                 # gymnasium wrappers applied in order, each a _target_ with its arguments, e.g.
                                # [{_target_: gymnasium.wrappers.TimeAwareObservation}]
   max_episode_steps: null      # null: the env's own time limit
