@@ -44,6 +44,8 @@ COMMANDS = (
         "python run.py env=minatar env.game=seaquest ...",
         "MinAtar's five games (asterix, breakout, freeway, seaquest, space_invaders)",
     ),
+    ("python run.py env=gym env.id=Acrobot-v1 ...", "any gymnasium env with discrete actions (or module:EnvId, your own)"),
+    ("python run.py env=atari env.game=pong ...", "any ALE game, Breakout's preprocessing (evaluation=mnih: Mnih 2015's test)"),
     ("python -m daqn.commands.preexperiment [overrides]", "RPS pre-experiment: paper Table I's networks as classifiers"),
     ("python -m daqn.commands.probe [overrides]", "what each pretraining corpus gives the RPS encoder, without DQN"),
     ("python -m daqn.commands.sheet [overrides]", "a contact sheet of the RPS image set"),
