@@ -40,7 +40,7 @@ from daqn.study import naming, tune
 from daqn.study.tune import Tuning
 from daqn.tracking import sweep, ui
 from daqn.tracking.store import Store
-from hydra_plugins.daqn_study_sweeper.study_sweeper import Check
+from hydra_plugins.daqn_study_sweeper._callables import Check
 
 log = logging.getLogger(__name__)
 

@@ -13,8 +13,8 @@ and the study's modules (seconds) only when it sweeps; its helpers' names start 
 
 import logging
 import sys
-from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from collections.abc import Sequence
+from typing import Any
 
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -23,16 +23,9 @@ from hydra.types import HydraContext, TaskFunction
 from omegaconf import DictConfig
 
 from daqn.errors import ConfigError
-
-if TYPE_CHECKING:
-    import mlflow
+from hydra_plugins.daqn_study_sweeper._callables import Check, Look
 
 log = logging.getLogger(__name__)
-
-# look(client, parent run id, experiment, design, seeds so far) -> whether every variant is decided
-Look = Callable[["mlflow.MlflowClient", str, str, dict, int], bool]
-# check(job config, reference) raises ConfigError on a value the job would refuse (pipeline.validate)
-Check = Callable[[DictConfig, DictConfig], object]
 
 
 class StudySweeper(BasicSweeper):
