@@ -11,7 +11,7 @@ MNIST := $(CACHE)/mnist.npz
 # once per worker, and only the worker that started the Ray cluster stops it. WORKERS= runs it in one process.
 WORKERS ?= -n auto --dist load
 
-.PHONY: setup run lint docs test test-unit test-loaded test-slow browser browser-check clean
+.PHONY: setup run lint docs test test-unit test-loaded test-cold test-slow browser browser-check clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -70,6 +70,11 @@ browser-check: setup browser
 test-loaded: setup
 	@hogs=""; for core in 1 2; do $(BIN)/python -c "while True: pass" & hogs="$$hogs $$!"; done; \
 	trap 'kill $$hogs' EXIT; $(BIN)/python -m pytest -q $(WORKERS) -m "integration and not browser and not slow" $(ARGS)
+
+# The same suite with every test process started cold (no warm interpreter, tests/warm.py): what a job's start costs
+# and does as a user's command does, for when the warm one is in doubt.
+test-cold: setup
+	DAQN_TEST_COLD=1 $(BIN)/python -m pytest -q $(WORKERS) --durations=25 $(ARGS)
 
 test-slow: setup
 	$(BIN)/python -m pytest -q -m slow $(ARGS)

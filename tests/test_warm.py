@@ -11,7 +11,8 @@ import pytest
 from tests import warm
 from tests.conftest import ROOT
 
-pytestmark = pytest.mark.integration  # processes
+COLD_ONLY = "every process starts cold (DAQN_TEST_COLD=1, or a Python whose internals tests/warm.py has not read)"
+pytestmark = [pytest.mark.integration, pytest.mark.skipif(warm.COLD, reason=COLD_ONLY)]  # processes
 
 
 def test_a_warm_process_has_its_arguments_folder_environment_streams_and_exit_code(tmp_path):
@@ -69,3 +70,22 @@ def test_warm_processes_draw_their_own_seeds_run_scripts_and_modules_and_are_kil
     with pytest.raises(subprocess.TimeoutExpired):
         warm.run([sys.executable, "-c", "import time; time.sleep(60)"], timeout=0.5)
     assert time.monotonic() - started < 30  # killed at its timeout, as subprocess.run kills it
+
+
+def test_a_warm_and_a_cold_run_of_one_job_log_the_same_history(store, tmp_path):
+    """The warm interpreter changes how a job's process starts, never what it computes or logs."""
+    import mlflow
+
+    from tests.conftest import TINY
+    from tests.jobs import dqn_run, history
+
+    logged = {}
+    for start, launch in (("warm", warm.run), ("cold", subprocess.run)):
+        experiment = f"test-{start}-{tmp_path.name}"
+        done = launch([sys.executable, "run.py", *TINY, "pretrain=all", f"tracking.uri={store}",
+                       f"tracking.experiment={experiment}", f"hydra.run.dir={tmp_path / start}"], cwd=ROOT,
+                      capture_output=True, text=True)  # fmt: skip
+        assert done.returncode == 0, done.stderr[-3000:]
+        client = mlflow.MlflowClient(store)
+        logged[start] = history(client, dqn_run(client, experiment).info.run_id)
+    assert logged["warm"] == logged["cold"] and logged["warm"]["eval/reward"]

@@ -30,6 +30,12 @@ from tests.conftest import CEILING, ROOT
 # What a job's process imports before its first step (torch's optimiser imports its compiler on first use), with
 # what they import in turn (torch, MLflow, Hydra).
 PRELOADED = ("torch._dynamo", "mlflow.pyfunc", "daqn.cli", "daqn.pipeline", "daqn.study.sweep_run")
+# The interpreter internals a warm child's end relies on (`_exit`: threading._shutdown, atexit._run_exitfuncs), read
+# for these versions; on another, or with DAQN_TEST_COLD=1 (`make test-cold`), every process starts cold, as
+# subprocess starts it
+KNOWN_PYTHONS = ((3, 11), (3, 12), (3, 13))
+COLD = (os.environ.get("DAQN_TEST_COLD") == "1" or sys.version_info[:2] not in KNOWN_PYTHONS
+        or not hasattr(threading, "_shutdown") or not hasattr(atexit, "_run_exitfuncs"))  # fmt: skip
 
 SERVE = """
 import sys
@@ -62,7 +68,7 @@ def _socket_path() -> str:
         return str(_socket)
 
 
-class Popen(subprocess.Popen):
+class WarmPopen(subprocess.Popen):
     """subprocess.Popen, the process forked from the warm interpreter (the module's docstring)."""
 
     def _execute_child(self, args, executable, preexec_fn, close_fds, pass_fds, cwd, env, startupinfo, creationflags,
@@ -110,6 +116,9 @@ class Popen(subprocess.Popen):
         return self.returncode
 
 
+Popen: type[subprocess.Popen] = subprocess.Popen if COLD else WarmPopen
+
+
 def run(args, *, input=None, capture_output=False, timeout=None, check=False, **kwargs) -> subprocess.CompletedProcess:
     """subprocess.run, the process forked from the warm interpreter."""
     if capture_output:
@@ -151,6 +160,9 @@ def serve(path: str) -> None:
                 continue
             sys.stdout.flush()  # nothing of this interpreter's output may be written again by a child
             sys.stderr.flush()
+            if threading.active_count() != 1:  # a fork copies one thread: another's locks would stay held in the child
+                raise RuntimeError(f"the warm interpreter runs {threading.active_count()} threads; it forks only with one: "
+                                   f"{', '.join(t.name for t in threading.enumerate())}")  # fmt: skip
             pid = os.fork()
             if pid == 0:
                 listener.close()
