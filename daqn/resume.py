@@ -157,9 +157,7 @@ def _newest_checkpoint(previous: StoredRun, store: Store, cfg: DictConfig, data:
     where = max(verified, key=lambda w: (manifest.step_of(found[w].with_name(MANIFEST)), w == "the store"))
     saved = verified[where]
     if where != "the store":
-        state = "damaged" if "the store" in found else "missing"
-        if "the store" in verified:
-            state = "older"
+        state = "older" if "the store" in verified else "damaged" if "the store" in found else "missing"
         log.warning("resuming MLflow run %s from the checkpoint in %s (the store's is %s)", run_id, where, state)
     current = identity(cfg, data)
     differing = sorted(k for k in set(saved["config"]) | set(current) if saved["config"].get(k) != current.get(k))

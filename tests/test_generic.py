@@ -7,6 +7,7 @@ import uuid
 import mlflow
 import numpy as np
 import pytest
+import torch
 
 from daqn import envs, pipeline, video
 from daqn.errors import ConfigError
@@ -31,7 +32,9 @@ def test_a_vector_env_gets_the_dense_encoder_scaled_by_its_finite_bounds(env_id,
     assert [layer.kind for layer in cfg.env.network.encoder] == ["dense", "dense"]
     assert cfg.env.network.input_scale == pytest.approx(scale, rel=1e-6) and cfg.env.id == env_id
     env = envs.plugin(cfg.env).make()
-    assert env.observation_space.shape == (len(env.observation_space.low),)
+    qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, env)
+    observation, _ = env.reset(seed=0)
+    assert qnet(torch.as_tensor(observation[None])).shape == (1, env.action_space.n)  # the settled network takes it
 
 
 def test_an_image_env_gets_the_conv_encoder_after_gymnasiums_own_wrappers():

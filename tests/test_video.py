@@ -281,14 +281,17 @@ def test_an_env_whose_render_fails_is_refused_in_one_line_before_any_run_opens(g
     assert found is None or client.search_runs([found.experiment_id]) == []  # no run was opened
 
 
+class Scores:
+    """An evaluator that scores 1 whatever it is shown: what a film wraps, in the tests of its failures."""
+
+    def __call__(self, qnet):
+        return {"eval/reward": 1.0}
+
+    def close(self):
+        pass
+
+
 def test_a_film_that_fails_in_any_way_warns_once_and_the_run_goes_on_without_films(tmp_path, caplog):
-    class Scores:
-        def __call__(self, qnet):
-            return {"eval/reward": 1.0}
-
-        def close(self):
-            pass
-
     tried, logged, step = [], [], {"now": 0}
 
     def film(qnet, at, out):
@@ -308,13 +311,6 @@ def test_a_film_that_fails_in_any_way_warns_once_and_the_run_goes_on_without_fil
 
 
 def test_a_film_that_cannot_be_written_warns_once_and_the_evaluation_goes_on(tmp_path, caplog):
-    class Scores:
-        def __call__(self, qnet):
-            return {"eval/reward": 1.0}
-
-        def close(self):
-            pass
-
     written, logged, step = [], [], {"now": 0}
 
     def film(qnet, at, out):

@@ -145,12 +145,12 @@ class AtariGame(gym.Env):
 
 
 class Atari(EnvPlugin):
+    lockstep = False  # its convolutions batched by vmap cost more than separate ones (benchmarks.speed --only seeds)
+
     def own_id(self) -> str:
-        from daqn.envs import atari_id
+        from daqn.envs import atari_id  # the package, which registers the ids, imports the plug-ins' module only later
 
         return atari_id(str(self.env.game))
-
-    lockstep = False  # its convolutions batched by vmap cost more than separate ones (benchmarks.speed --only seeds)
 
     def gym_kwargs(self) -> dict:
         """The game as evaluation and data collection see it: whole games, rewards as scored."""
@@ -184,10 +184,11 @@ class Atari(EnvPlugin):
             raise ConfigError(f"env.game={shown(self.env.game)} is no ALE game" + (f"; did you mean {', '.join(near)}?" if near
                               else f"; ale-py has {len(games)}: {', '.join(games[:8])}, …"))  # fmt: skip
         if self.env.fire_on_reset:
-            try:
-                self.make().close()
-            except ValueError as error:  # the game's own refusal names its actions
-                raise ConfigError(f"env.fire_on_reset=true but {error.args[0].partition(': ')[2]}") from None
+            env = gym.make(self.env.id, **(self.gym_kwargs() | {"fire_on_reset": False}))
+            meanings = self.action_names(env)
+            env.close()
+            if "FIRE" not in meanings:
+                raise ConfigError(f"env.fire_on_reset=true but {self.env.game} has no FIRE action ({', '.join(meanings)})")
         super().check(evaluation)
 
     def check_evaluation(self, evaluation: DictConfig) -> None:

@@ -42,8 +42,6 @@ class StackedOnChannels(gym.ObservationWrapper):
 
 
 class Gym(EnvPlugin):
-    lockstep = True
-
     def gym_kwargs(self) -> dict:
         kwargs = dict(OmegaConf.to_container(self.env.kwargs, resolve=True) or {})  # type: ignore[arg-type]
         if self.env.max_episode_steps is not None:
@@ -104,13 +102,13 @@ class Gym(EnvPlugin):
     def _vector(self, num_envs: int, first_episodes_only: bool = False) -> gym.vector.VectorEnv:
         """gymnasium's SyncVectorEnv of the env; for an env DAQN steps as one array (ARRAY_ENVS) with nothing
         wrapping it, that array env, which returns what the SyncVectorEnv would, float for float, several times faster."""
-        limit = ARRAY_ENVS.get(self.env.id)
-        if limit is not None and not self.env.kwargs and not self.wrappers():
+        limit, wrappers = ARRAY_ENVS.get(self.env.id), self.wrappers()
+        if limit is not None and not self.env.kwargs and not wrappers:
             steps = int(self.env.max_episode_steps or limit)
             return gym.make_vec("daqn/CartPole300-v1", num_envs=num_envs, vectorization_mode="vector_entry_point",
                                 angle_limit_deg=12.0, max_episode_steps=steps,
                                 first_episodes_only=first_episodes_only)  # fmt: skip
-        return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="sync", wrappers=self.wrappers(),
+        return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="sync", wrappers=wrappers,
                             **self.gym_kwargs())  # fmt: skip
 
     def film_env(self) -> gym.Env:

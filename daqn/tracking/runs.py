@@ -360,7 +360,7 @@ def upload(
 
 def _checked_checkpoint(journal: offline.Journal) -> None:
     """Refuse (DamagedJournal) a kept checkpoint that does not load as DAQN's: weights only, a state and a config."""
-    from daqn import torchfile
+    from daqn import torchfile  # torch, imported only for an upload: the analysis imports this module too
 
     path = journal.folder / offline.ARTIFACTS / manifest.CHECKPOINT
     try:
