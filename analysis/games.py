@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 # What a table can measure: the greedy test return (the headline metric), or MinAtar's published measure, the mean
-# return of the last 100 training episodes that every DQN run logs at its evaluations (daqn.dqn.loop.RECENT_RETURN).
+# return of the last 100 training episodes that every DQN run logs at its evaluations (daqn.dqn.state.RECENT_RETURN).
 MEASURES = {"greedy": None, "training": "train/return_last100"}
 
 

@@ -21,12 +21,22 @@ from pathlib import Path
 import mlflow
 
 ROOT = Path(__file__).resolve().parent.parent
+RPS_SMALL = "preset=rps_small train.steps=3000 env.images.count=1200 env.corpus_samples=1000 autoencoder.epochs=2"
 JOBS = {
     "cartpole-daqn": "env=cartpole pretrain=all seed=1",
-    "rps-daqn": "preset=rps_small pretrain=background seed=0 train.steps=3000 env.images.count=1200 "
-    "env.corpus_samples=1000 autoencoder.epochs=2",
+    "rps-daqn": f"{RPS_SMALL} pretrain=background seed=0",
+}
+# Lockstep groups (launch.group): K seeds in one process, of each kind the group path takes.
+GROUPS = {
+    "cartpole-group-daqn": "env=cartpole pretrain=all launch.group=[0,1,2]",  # auto-encoders fitted together
+    "cartpole-group-dqn": "env=cartpole pretrain=none launch.group=[3,4]",
+    "cartpole-group-denoising": "env=cartpole pretrain=all objective=denoising launch.group=[0,1]",  # fitted one by one
+    "minatar-group-daqn": "preset=minatar_small pretrain=all train.steps=3000 eval.every=1000 env.corpus_samples=2000 "
+    "autoencoder.epochs=1 launch.group=[0,1]",  # convolutions in lockstep
+    "rps-group-daqn": f"{RPS_SMALL} pretrain=background launch.group=[0,1]",  # trained one by one (EnvPlugin.lockstep)
 }
 UNTIMED = ("perf/", "system/")
+IDENTITY = ("run_key", "protocol", "ae_key", "method", "pretrain_run_id")  # tags that say which run is which
 
 
 def record_job(overrides: str, store: Path) -> dict[str, dict[str, list]]:
@@ -37,13 +47,16 @@ def record_job(overrides: str, store: Path) -> dict[str, dict[str, list]]:
     client = mlflow.MlflowClient(uri)
     record: dict[str, dict[str, list]] = {}
     for experiment in client.search_experiments():
-        for run in client.search_runs([experiment.experiment_id]):
+        stored = client.search_runs([experiment.experiment_id])
+        names = {run.info.run_id: run.info.run_name for run in stored}  # a run id differs from store to store
+        for run in stored:
             histories = {
                 key: [[m.step, m.value] for m in sorted(client.get_metric_history(run.info.run_id, key), key=_order)]
                 for key in sorted(run.data.metrics)
                 if not key.startswith(UNTIMED)
             }
-            record[run.info.run_name] = histories
+            tags = {f"tag/{t}": names.get(v, v) for t in IDENTITY if (v := run.data.tags.get(t)) is not None}
+            record[run.info.run_name] = histories | tags
     return record
 
 
@@ -95,12 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     rec = sub.add_parser("record", help="run the jobs and write their metric histories")
     rec.add_argument("out", type=Path)
     rec.add_argument("--job", action="append", help="run.py overrides of one job (default: the standard two)")
+    rec.add_argument("--groups", action="store_true", help="the lockstep groups too (GROUPS)")
     cmp = sub.add_parser("compare", help="compare two records; exit 1 on any difference")
     cmp.add_argument("before", type=Path)
     cmp.add_argument("after", type=Path)
     args = parser.parse_args(argv)
     if args.command == "record":
-        jobs = {f"job{i}": job for i, job in enumerate(args.job)} if args.job else JOBS
+        jobs = {f"job{i}": job for i, job in enumerate(args.job)} if args.job else JOBS | (GROUPS if args.groups else {})
         record(args.out, jobs)
         return 0
     before, after = (json.loads(p.read_text()) for p in (args.before, args.after))

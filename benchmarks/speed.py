@@ -57,7 +57,8 @@ from omegaconf import DictConfig
 
 import daqn.cli  # noqa: F401  (prepares the configs on import)
 from daqn import envs, optim, paths, pipeline, precision
-from daqn.dqn import learner, lockstep, loop, replay
+from daqn.dqn import learner, loop, replay
+from daqn.dqn import state as dqn_state
 from daqn.envs.plugin import EnvPlugin
 from daqn.nets import QNetwork, evaluating
 from daqn.nets.stacked import Stacked
@@ -97,17 +98,17 @@ def row(name: str, figure: tuple[float, float, float], unit: str, ratio: str = "
     print(f"| {name} | {median:,.2f} {unit} | {low:,.2f}–{high:,.2f} | {ratio} |", flush=True)
 
 
-def trained_cartpole(*overrides: str) -> tuple[DictConfig, EnvPlugin, loop.TrainState, float]:
+def trained_cartpole(*overrides: str) -> tuple[DictConfig, EnvPlugin, dqn_state.TrainState, float]:
     """CARTPOLE_STEPS of DQN on `overrides`' env: its config, plug-in, trained state and steps/s."""
     cfg = config(*overrides)
     plugin = envs.plugin(cfg.env)
     plugin.settle()
     env = plugin.make()
     qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, cfg.seed, env)
-    state = loop.init_state(qnet, env, cfg.agent, cfg.semantics, 0)
+    state = dqn_state.init_state(qnet, env, cfg.agent, cfg.semantics, 0)
     start = time.perf_counter()
-    schedule = loop.Schedule(CARTPOLE_STEPS, eval_every=10**9, log_every=1000)
-    loop.train(state, env, cfg.agent, cfg.semantics, schedule, lambda q: {}, lambda m, s: None, seed=0)
+    schedule = dqn_state.Schedule(CARTPOLE_STEPS, eval_every=10**9, log_every=1000)
+    loop.train([loop.Seat(state, env, lambda q: {}, lambda m, s: None, 0)], cfg.agent, cfg.semantics, schedule)
     return cfg, plugin, state, CARTPOLE_STEPS / (time.perf_counter() - start)
 
 
@@ -482,28 +483,28 @@ def lockstep_loops(repeats: int) -> None:
 
 
 def lockstep_case(name: str, cfg: DictConfig, steps: int, repeats: int) -> None:
-    schedule = loop.Schedule(steps, eval_every=steps, log_every=steps)
+    schedule = dqn_state.Schedule(steps, eval_every=steps, log_every=steps)
 
-    def seats(k: int) -> list[lockstep.Seat]:
+    def seats(k: int) -> list[loop.Seat]:
         made = []
         for seed in range(k):
             game = envs.plugin(cfg.env).make()
             qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, seed, game)
-            state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, seed)
-            made.append(lockstep.Seat(state, game, lambda q: {}, lambda m, s: None, seed))
+            state = dqn_state.init_state(qnet, game, cfg.agent, cfg.semantics, seed)
+            made.append(loop.Seat(state, game, lambda q: {}, lambda m, s: None, seed))
         return made
 
     def alone() -> float:
         (one,) = seats(1)
         start = time.perf_counter()
-        loop.train(one.state, one.game, cfg.agent, cfg.semantics, schedule, one.evaluate, one.log_metrics, one.seed)
+        loop.train([one], cfg.agent, cfg.semantics, schedule)
         return (time.perf_counter() - start) / steps * 1000
 
     def grouped(k: int) -> Callable[[], float]:
         def work() -> float:
             group = seats(k)
             start = time.perf_counter()
-            lockstep.train_group(group, cfg.agent, cfg.semantics, schedule, failed=_reraise)
+            loop.train(group, cfg.agent, cfg.semantics, schedule)
             return (time.perf_counter() - start) / steps / k * 1000
 
         return work
@@ -543,13 +544,13 @@ def video_case(name: str, cfg: DictConfig, steps: int, repeats: int) -> None:
     plugin = envs.plugin(cfg.env)
     game = plugin.make()
     qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, 0, game)
-    schedule = loop.Schedule(steps, eval_every=steps, log_every=steps)
+    schedule = dqn_state.Schedule(steps, eval_every=steps, log_every=steps)
     film = plugin.film(cfg.eval, 0, cfg.video)
 
     def stepping() -> float:
-        state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, 0)
+        state = dqn_state.init_state(qnet, game, cfg.agent, cfg.semantics, 0)
         start = time.perf_counter()
-        loop.train(state, game, cfg.agent, cfg.semantics, schedule, lambda q: {}, lambda m, s: None, 0)
+        loop.train([loop.Seat(state, game, lambda q: {}, lambda m, s: None, 0)], cfg.agent, cfg.semantics, schedule)
         return (time.perf_counter() - start) / steps
 
     def filming() -> float:
@@ -565,10 +566,6 @@ def video_case(name: str, cfg: DictConfig, steps: int, repeats: int) -> None:
     print(f"| {films} films over {cfg.train.steps:,} DQN steps ({run / 3600:.2f} h at {step[0] * 1000:.2f} ms a step), "
           f"{name} | {films * one_film[0] / run:.3%} | | goal: under 2% |", flush=True)  # fmt: skip
     film.close()
-
-
-def _reraise(k: int, error: Exception) -> None:
-    raise error
 
 
 def ae(repeats: int) -> None:

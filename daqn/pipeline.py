@@ -19,6 +19,7 @@ import logging
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -28,15 +29,16 @@ from hydra.core.hydra_config import HydraConfig
 from mlflow.entities import Run as StoredRun
 from mlflow.entities import RunStatus
 from mlflow.exceptions import MlflowException
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from sqlalchemy.exc import SQLAlchemyError
 
 from daqn import config_check, envs, machine, optim, precision, pretraining, resume, semantics, stopwatch, torchfile, video
 from daqn.corpora import Corpus
 from daqn.data import augment, datasets
 from daqn.data.contact_sheet import save_png
-from daqn.dqn import explore, lockstep, loop
+from daqn.dqn import explore, loop
 from daqn.dqn import replay as replays
+from daqn.dqn.state import Schedule, TrainState, init_state
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError, SeedsFailed, StoreFault, boolean, non_negative_int, number_in, positive_int, positive_number
 from daqn.evaluate import Evaluator
@@ -71,6 +73,11 @@ class Job:
     key: str  # its identity (resume.run_key): how the same command finds this run again
     out: Path  # its folder: files before they are logged, the journal if the store stops answering
     device: torch.device
+    grouped: bool = False  # one seed of a lockstep group (launch.group): its overrides are its own job's
+
+    def own(self) -> contextlib.AbstractContextManager:
+        """While this job plans or records its runs: a group's seed names its own overrides (provenance.replicate)."""
+        return provenance.replicate(self.cfg.seed) if self.grouped else contextlib.nullcontext()
 
 
 def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvPlugin, Corpus, Objective]:
@@ -168,7 +175,8 @@ def method_of(cfg: DictConfig) -> Method:
     return _method(cfg, corpus, objective)
 
 
-def plan(cfg: DictConfig, out: Path) -> Job:
+def plan(cfg: DictConfig, out: Path, grouped: bool = False) -> Job:
+    """The job of config `cfg` (a lockstep group's seed with `grouped`, run inside provenance.replicate of its seed)."""
     plugin, corpus, objective = validate(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -178,7 +186,8 @@ def plan(cfg: DictConfig, out: Path) -> Job:
     names = Names.of(method, cfg.seed, context.swept, provenance.hydra_overrides())
     data = resume.data_fingerprint(plugin, corpus)
     key = resume.run_key(cfg, data)
-    return Job(cfg, plugin, corpus, objective, method, opened, context, names, data, key, out, torch.device(cfg.device))
+    return Job(cfg, plugin, corpus, objective, method, opened, context, names, data, key, out, torch.device(cfg.device),
+               grouped)  # fmt: skip
 
 
 def initial_qnetwork(network: DictConfig, init: str, seed: int, game: gym.Env) -> QNetwork:
@@ -205,36 +214,61 @@ def build(job: Job) -> tuple[gym.Env, QNetwork, Transfer]:
     return game, qnet, transfer
 
 
-def pretrain(job: Job, qnet: QNetwork, transfer: Transfer, trained_here: frozenset[str] = frozenset()
-             ) -> tuple[dict[str, str], datasets.Record]:  # fmt: skip
-    """Fit (or reuse) the auto-encoder, copy its encoder into `qnet`; return lineage tags for the
-    DQN run and the corpus's data set record. `trained_here`: pretraining runs this job trained before
-    (a lockstep group's, _pretrain_together), taken from the store but not reused from another job.
+def pretrain(jobs: Sequence[tuple[Job, QNetwork, Transfer]]) -> dict[int, tuple[dict[str, str], datasets.Record]]:
+    """The encoders of new runs that pretrain, by seed: each job's auto-encoder reused or, claimed, fitted (K > 1
+    together where they can be: _fit) in its own pretraining run, and copied into its Q-network. Lineage tags for
+    each DQN run and its corpus's data set record.
 
     An auto-encoder with exactly the same corpus, network, settings and seed is found through
     MLflow (tag `ae_key`) and reused, so sweeps on one tracking server train each one once; a job
     that needs one another job is training waits for it (daqn.tracking.claim).
     """
-    key, corpus_data, reused, run = _claim_pretraining(job, qnet.obs_shape)
-    if reused:
-        weights = job.store.download(reused, "autoencoder.pt", job.out)
-        ae = pretraining.load(job.objective, job.cfg.env.network, qnet.obs_shape, weights, job.device)
-        log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
-    else:
-        assert run is not None
-        ae, corpus_data = _pretrain(job, run, corpus_data)
-    copied = transfer.copy(ae.encoder, qnet.encoder)
-    lineage = {
-        "pretrain_run_id": reused or run.id,  # type: ignore[union-attr]
-        "pretrain_reused": str(bool(reused) and reused not in trained_here).lower(),
-        "transferred_layers": ",".join(copied),
-    }
-    return lineage, dataclasses.replace(corpus_data, context="pretraining")
+    claims: dict[int, Claim] = {}
+    for job, qnet, _ in jobs:
+        with job.own():
+            claims[job.cfg.seed] = _claim_pretraining(job, qnet.obs_shape)
+    fitting = [(job, claims[job.cfg.seed]) for job, _, _ in jobs if claims[job.cfg.seed].run is not None]
+    try:
+        fitted = _fit(fitting)
+    except Exception as error:  # their runs ended FAILED
+        if len(fitting) < 2:
+            raise
+        log.warning("pretraining seeds %s together failed (%s); each pretrains alone", [j.cfg.seed for j, _ in fitting], error)
+        fitted, shapes = {}, {job.cfg.seed: qnet.obs_shape for job, qnet, _ in jobs}
+        for job, _ in fitting:  # in a new run each: one that fails again fails its job, saying why
+            with job.own():
+                claims[job.cfg.seed] = again = _claim_pretraining(job, shapes[job.cfg.seed])
+            fitted |= _fit([(job, again)]) if again.run is not None else {}
+    pretrained = {}
+    for job, qnet, transfer in jobs:
+        key, corpus_data, reused, run = claims[job.cfg.seed]
+        if reused:
+            weights = job.store.download(reused, "autoencoder.pt", job.out)
+            ae = pretraining.load(job.objective, job.cfg.env.network, qnet.obs_shape, weights, job.device)
+            log.info("reusing auto-encoder of MLflow run %s (ae_key %s)", reused, key)
+        else:
+            ae, corpus_data = fitted[job.cfg.seed]
+        copied = transfer.copy(ae.encoder, qnet.encoder)
+        lineage = {
+            "pretrain_run_id": reused or run.id,  # type: ignore[union-attr]
+            "pretrain_reused": str(bool(reused)).lower(),
+            "transferred_layers": ",".join(copied),
+        }
+        pretrained[job.cfg.seed] = lineage, dataclasses.replace(corpus_data, context="pretraining")
+    return pretrained
 
 
-def _claim_pretraining(job: Job, obs_shape: tuple) -> tuple[str, datasets.Record, str | None, runs.Run | None]:
-    """The auto-encoder's key and corpus record, and either a finished run of it to reuse (its id) or a new
+class Claim(NamedTuple):
+    """A job's auto-encoder: its key and corpus record, and either a finished run of it to reuse (its id) or a new
     pretraining run this job owns (claimed, so that other jobs wait for it: autoencoder.reuse)."""
+
+    key: str
+    corpus: datasets.Record
+    reused: str | None
+    run: runs.Run | None
+
+
+def _claim_pretraining(job: Job, obs_shape: tuple) -> Claim:
     cfg, corpus = job.cfg, job.corpus
     fingerprint = corpus.fingerprint(job.plugin)
     key = pretraining.cache_key(cfg, fingerprint)
@@ -254,8 +288,8 @@ def _claim_pretraining(job: Job, obs_shape: tuple) -> tuple[str, datasets.Record
     if cfg.autoencoder.reuse:
         wanted = {"stage": "autoencoder", "ae_key": key}
         reused, run = claim.finished_or_claimed(job.store, wanted, start, cfg.autoencoder.wait_minutes, "auto-encoder")
-        return key, corpus_data, reused, run
-    return key, corpus_data, None, start()
+        return Claim(key, corpus_data, reused, run)
+    return Claim(key, corpus_data, None, start())
 
 
 def _pretraining_name(job: Job) -> str:
@@ -263,18 +297,31 @@ def _pretraining_name(job: Job) -> str:
     return f"{job.objective.name}-{job.corpus.name}"
 
 
-def _pretrain(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[EncoderModel, datasets.Record]:
-    """Pretrain in its own MLflow run: its corpus, params, loss curves, weights and a picture of what it learnt."""
-    cfg = job.cfg
-    with run, claim.Heartbeat(run.client, run.id):
-        observations, corpus_data = _pretraining_inputs(job, run, corpus_data)
+def _fit(claimed: Sequence[tuple[Job, Claim]]) -> dict[int, tuple[EncoderModel, datasets.Record]]:
+    """The claimed auto-encoders fitted, each in its own pretraining run (its corpus, params, loss curves, weights and
+    a picture of what it learnt), K > 1 of them as one where they can be (pretraining.fit_seeds). By seed, with each
+    one's corpus record."""
+    if not claimed:
+        return {}
+    first, seeds = claimed[0][0], [job.cfg.seed for job, _ in claimed]
+    cfg, runs_of = first.cfg, [run for _, (_, _, _, run) in claimed if run is not None]
+    assert len(runs_of) == len(claimed), "only claimed auto-encoders are fitted"
+    with contextlib.ExitStack() as every:  # a failure ends every one of these runs FAILED
+        inputs = []
+        for (job, own), run in zip(claimed, runs_of, strict=True):
+            every.enter_context(run)
+            every.enter_context(claim.Heartbeat(run.client, run.id))
+            with job.own():
+                inputs.append(_pretraining_inputs(job, run, own.corpus))
         with stopwatch.stage("auto-encoder"):
-            ae = pretraining.fit(
-                job.objective, cfg.env.network, observations, cfg.autoencoder, cfg.seed, job.device, run.log_metrics,
-                cfg.semantics.init, job.corpus.stride(job.plugin), cfg.precision,
+            models = pretraining.fit_seeds(
+                first.objective, cfg.env.network, [observations for observations, _ in inputs], cfg.autoencoder,
+                seeds, first.device, [run.log_metrics for run in runs_of], cfg.semantics.init,
+                first.corpus.stride(first.plugin), cfg.precision,
             )  # fmt: skip
-        _publish_pretrained(job, run, ae, observations)
-    return ae, corpus_data
+        for (job, _), run, ae, (observations, _) in zip(claimed, runs_of, models, inputs, strict=True):
+            _publish_pretrained(job, run, ae, observations)
+    return {job.cfg.seed: (ae, corpus_data) for (job, _), ae, (_, corpus_data) in zip(claimed, models, inputs, strict=True)}
 
 
 def _pretraining_inputs(job: Job, run: runs.Run, corpus_data: datasets.Record) -> tuple[np.ndarray, datasets.Record]:
@@ -299,63 +346,14 @@ def _publish_pretrained(job: Job, run: runs.Run, ae: EncoderModel, observations:
         run.log_artifact(save_png(grid, job.out / f"{job.objective.shows()}.png"))
 
 
-def _pretrain_together(cfg: DictConfig, out: Path, seeds: Sequence[int]) -> frozenset[str]:
-    """A lockstep group's new auto-encoders trained as one (pretraining.fit_together), each in its own pretraining
-    run as its seed's own job would train it; each seed's job then takes its own from the store (`autoencoder.reuse`).
-    Only where the model `fits_together` and for seeds with no DQN run yet (one to reuse or resume needs none); the
-    others, and all of them should the joint fit fail, pretrain seed by seed. The ids of the runs trained here."""
-    if not (cfg.autoencoder.reuse and method_of(cfg).pretrains):  # decided before any store is opened
-        return frozenset()
-    with provenance.replicate(seeds[0]):  # planned as its own job would be: its overrides name its seed
-        first = plan(seed_config(cfg, seeds[0]), _seed_folder(out, seeds[0]))
-    game = first.plugin.make()
-    shape = game.observation_space.shape
-    game.close()
-    assert shape is not None
-    if not pretraining.fits_together(first.objective, cfg.env.network, shape, cfg.autoencoder, cfg.precision):
-        return frozenset()
-    claimed: list[tuple[Job, runs.Run, datasets.Record]] = []
-    for seed in seeds:
-        with provenance.replicate(seed):
-            job = first if seed == seeds[0] else plan(seed_config(cfg, seed), _seed_folder(out, seed))
-            if resume.previous_run(job.store, cfg.resume, job.key) is None:
-                _, corpus_data, _, run = _claim_pretraining(job, shape)
-                if run is not None:  # else a finished one to reuse
-                    claimed.append((job, run, corpus_data))
-    if not claimed:
-        return frozenset()
-    together = [job.cfg.seed for job, _, _ in claimed]
-    try:
-        with contextlib.ExitStack() as every:
-            for _, run, _ in claimed:
-                every.enter_context(run)
-                every.enter_context(claim.Heartbeat(run.client, run.id))
-            corpora = []
-            for job, run, corpus_data in claimed:
-                with provenance.replicate(job.cfg.seed):
-                    corpora.append(_pretraining_inputs(job, run, corpus_data)[0])
-            print(f"pretraining seeds {', '.join(map(str, together))} together", flush=True)
-            with stopwatch.stage("auto-encoder"):
-                models = pretraining.fit_together(first.objective, cfg.env.network, corpora, cfg.autoencoder, together,
-                                                  first.device, [run.log_metrics for _, run, _ in claimed],
-                                                  cfg.semantics.init)  # fmt: skip
-            for (job, run, _), ae, observations in zip(claimed, models, corpora, strict=True):
-                _publish_pretrained(job, run, ae, observations)
-    except Exception as error:  # their runs ended FAILED; a seed that fails alone too says why in its own job
-        log.warning("pretraining seeds %s together failed (%s); each pretrains alone", together, error)
-        return frozenset()
-    return frozenset(run.id for _, run, _ in claimed)
-
-
-def open_new_run(job: Job, qnet: QNetwork, transfer: Transfer, trained_here: frozenset[str] = frozenset()
-                 ) -> tuple[runs.Run, list[datasets.Record]]:  # fmt: skip
-    """Pretrain (when the method does), then the DQN run with its lineage, identity and description;
-    the data sets it reads."""
+def open_new_run(job: Job, pretrained: tuple[dict[str, str], datasets.Record] | None) -> tuple[runs.Run, list[datasets.Record]]:
+    """The DQN run with its lineage (`pretrained`: the lineage tags and corpus record of its encoder, where the
+    method pretrains), identity and description; the data sets it reads."""
     cfg = job.cfg
     data = job.plugin.data_sets()
     lineage: dict[str, str] = {}
-    if job.method.pretrains:
-        lineage, corpus_data = pretrain(job, qnet, transfer, trained_here)
+    if pretrained is not None:
+        lineage, corpus_data = pretrained
         data.append(corpus_data)
     tags = lineage | {
         "objective": job.objective.name if job.method.pretrains else "none",
@@ -395,13 +393,13 @@ def reopen_run(job: Job, previous_id: str, qnet: QNetwork, transfer: Transfer) -
                            system_metrics=job.store.system_metrics, flush_when=record.at_evaluation)  # fmt: skip
 
 
-def seat(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict | None) -> tuple[lockstep.Seat, Evaluator]:
+def seat(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict | None) -> tuple[loop.Seat, Evaluator]:
     """What DQN trains from: the state, fresh or from the checkpoint `resumed`, the evaluator (its floor, the random
     policy's score, logged for a new run), the checkpoint that saves into the run, the metrics that reach it."""
     cfg = job.cfg
     storage = replays.storage_for(cfg.replay_storage, job.device)
     stack = job.plugin.frame_stack()
-    state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, cfg.seed, stack, storage, cfg.compile_optimizer)
+    state = init_state(qnet, game, cfg.agent, cfg.semantics, cfg.seed, stack, storage, cfg.compile_optimizer)
     if resumed is not None:
         state.load_state_dict(resumed["state"])
         print(f"resuming MLflow run {run.id} from its checkpoint at DQN step {state.step}", flush=True)
@@ -414,7 +412,7 @@ def seat(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict |
                                  video.filmed_steps(cfg.video.at, cfg.train.steps, cfg.eval.every), lambda: state.step,
                                  job.out, lambda path: run.log_artifact(path, video.FOLDER))  # fmt: skip
 
-    def checkpoint(s: loop.TrainState) -> None:
+    def checkpoint(s: TrainState) -> None:
         resume.save_checkpoint(s, cfg, job.data, job.out, run)
 
     def logged(metric: str) -> list[tuple[int, float]]:  # what a resumed run had logged before its kill
@@ -422,25 +420,12 @@ def seat(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict |
 
     # A tuning trial's job: its pruner sees each evaluation.
     log_metrics = pruning.watched(run.log_metrics, cfg, job.store.uri, logged)
-    return lockstep.Seat(state, game, evaluator, log_metrics, cfg.seed, checkpoint), evaluator
+    return loop.Seat(state, game, evaluator, log_metrics, cfg.seed, checkpoint), evaluator
 
 
-def schedule(cfg: DictConfig) -> loop.Schedule:
+def schedule(cfg: DictConfig) -> Schedule:
     """DQN's steps, evaluated every `eval.every` and checkpointed every `train.checkpoint_every`."""
-    return loop.Schedule(cfg.train.steps, cfg.eval.every, cfg.train.log_every, cfg.train.checkpoint_every)
-
-
-def train(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict | None) -> loop.TrainState:
-    """DQN from the start or from the checkpoint `resumed`; the evaluator's files are logged at the end."""
-    cfg = job.cfg
-    trains, evaluator = seat(job, run, game, qnet, resumed)
-    with stopwatch.stage("DQN"):
-        loop.train(
-            trains.state, game, cfg.agent, cfg.semantics, schedule(cfg), evaluator, trains.log_metrics, cfg.seed,
-            trains.checkpoint, precision.forward(cfg.precision, job.device),
-        )  # fmt: skip
-    log_evaluator_files(run, qnet, evaluator, job.out)
-    return trains.state
+    return Schedule(cfg.train.steps, cfg.eval.every, cfg.train.log_every, cfg.train.checkpoint_every)
 
 
 def log_evaluator_files(run: runs.Run, qnet: QNetwork, evaluator: Evaluator, out: Path) -> None:
@@ -449,7 +434,7 @@ def log_evaluator_files(run: runs.Run, qnet: QNetwork, evaluator: Evaluator, out
     evaluator.close()
 
 
-def finish(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, state: loop.TrainState) -> None:
+def finish(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, state: TrainState) -> None:
     """The trained policy: its weights, its MLflow model (at the final evaluation's step, so the model's
     page shows the final metrics), and where the job's time went."""
     cfg, model = job.cfg, job.names.model
@@ -470,7 +455,7 @@ def finish(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, state: loop.T
     log.info("%s", stopwatch.line(seconds))
 
 
-def summary(job: Job, run: runs.Run, state: loop.TrainState) -> dict:
+def summary(job: Job, run: runs.Run, state: TrainState) -> dict:
     """The job's result, printed with where to see it."""
     cfg, names = job.cfg, job.names
     step, final = state.history[-1]
@@ -494,11 +479,12 @@ def _give_way(run: runs.Run, older: StoredRun) -> None:
 
 
 def run_job(cfg: DictConfig) -> dict | list[dict]:
-    """The Hydra task: one job. A store that stops answering mid-job loses nothing (see the message)."""
+    """The Hydra task: one job (a list of results for a lockstep group's, `launch.group`). A store that stops
+    answering mid-job loses nothing (see the message)."""
     stopwatch.start_job()
     out = _output_dir()
     try:
-        return _group_stages(cfg, out) if cfg.launch.group else _stages(cfg, out)
+        results = _stages(cfg, out)
     except (MlflowException, SQLAlchemyError) as error:
         if not store.is_outage(error):
             raise
@@ -507,6 +493,61 @@ def run_job(cfg: DictConfig) -> dict | list[dict]:
             f"the MLflow store stopped accepting this job's data ({store.first_line(error)}). Its files are kept in {out} "
             f"({kept}); once the store answers, the same command resumes from the last uploaded checkpoint"
         ) from error
+    return results if cfg.launch.group else results[0]
+
+
+def _stages(cfg: DictConfig, out: Path) -> list[dict]:
+    """A job's seeds: its `seed`, or a lockstep group's (`launch.group`), each planned as its own job would be
+    (seed_config) and in a folder of its own. A network the lockstep does not speed up (EnvPlugin.lockstep) trains
+    a group's seeds one by one."""
+    if not cfg.launch.group:
+        return _seats([plan(cfg, out)])
+    seeds = group_seeds(cfg.launch.group)
+
+    def planned(seed: int) -> Job:
+        with provenance.replicate(seed):  # planned as its own job would be: its overrides name its seed
+            return plan(seed_config(cfg, seed), _seed_folder(out, seed), grouped=True)
+
+    if len(seeds) > 1 and not envs.plugin(cfg.env).lockstep:
+        log.warning("%s: K seeds in lockstep cost more than one by one for this network (benchmarks.speed --only seeds); "
+                    "the %d seeds of this job train one after another", cfg.env.name, len(seeds))  # fmt: skip
+        return [result for seed in seeds for result in _seats([planned(seed)])]
+    return _seats([planned(seed) for seed in seeds])
+
+
+def group_seeds(group: object) -> list[int]:
+    """`launch.group` (set by the sweeper for `launch.seeds_per_process`): distinct non-negative integer seeds."""
+    seeds = list(group) if isinstance(group, Sequence | ListConfig) and not isinstance(group, str) else None
+    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds) or len(set(seeds)) < len(seeds):
+        raise ConfigError(f"launch.group={group!r}: it lists the distinct seeds (non-negative integers) one job trains together")
+    return seeds
+
+
+def seed_config(cfg: DictConfig, seed: int) -> DictConfig:
+    """One seed's config of a lockstep group: the group's, at that seed (a run's identity has no `launch`)."""
+    own = cfg.copy()
+    own.seed, own.launch.group = seed, None
+    return own
+
+
+def _seed_folder(out: Path, seed: int) -> Path:
+    folder = out / f"seed{seed}"
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def _seats(jobs: Sequence[Job]) -> list[dict]:
+    """The lifecycle of K >= 1 seeds' jobs, in one process: each one's run opened (_open: a finished one reused, a
+    crashed one resumed from its checkpoint, a new one pretrained first), the open ones trained together (_train),
+    each finished as its own job's. A seed that fails ends FAILED alone; with K > 1 the job then fails, naming it,
+    after the others have finished (SeedsFailed)."""
+    results, opened = _open(jobs)
+    if opened:
+        try:
+            results |= _train(opened)
+        except SeedsFailed as failed:  # with the results of the seeds found finished before
+            raise SeedsFailed(failed.failures, results | failed.results) from None
+    return [results[job.cfg.seed] for job in jobs]
 
 
 @dataclasses.dataclass
@@ -521,35 +562,115 @@ class Opened:
     data: list[datasets.Record]  # a new run's data sets, recorded once training starts
 
 
-def _open(cfg: DictConfig, out: Path, trained_here: frozenset[str] = frozenset()) -> Opened | dict:
-    """A job's run, with this process its one writer: a run another process works on is waited for
-    (resume.previous_run); a stopped or dead one is taken over before it is continued; of two new runs
-    of one config started at once, the younger gives way to the older. A run already finished is the
-    result (a dict), reused."""
-    job = plan(cfg, out)
-    previous = resume.previous_run(job.store, cfg.resume, job.key)
-    if previous is not None and previous.info.status == "FINISHED":
-        sweep.enroll(job.store, job.context, previous.info.run_id, "reused", job.names.variant)
-        return resume.already_finished(cfg, previous, job.method.name)
-    if previous is not None and not claim.take_over(job.store, previous.info.run_id):
-        return _open(cfg, out, trained_here)  # another job took it over first: wait for that one
-    resumed = resume.checkpoint_of(previous, job.store, cfg, job.data, out) if previous is not None else None
-    if previous is not None and resumed is None:
-        resume.close_orphan(job.store, previous)
+def _open(jobs: Sequence[Job]) -> tuple[dict[int, dict], dict[int, Opened]]:
+    """Each job's run, with this process its one writer (by seed: the results of runs found finished, and the runs
+    opened). A run another process works on is waited for (resume.previous_run); a stopped or dead one is taken over
+    before it is continued; the new runs' encoders are pretrained together (pretrain). Of two new runs of one config
+    started at once, the younger gives way to the older, and its job looks again."""
+    results: dict[int, dict] = {}
+    opened: dict[int, Opened] = {}
+    waiting = list(jobs)
+    while waiting:
+        fresh: list[tuple[Job, gym.Env, QNetwork, Transfer]] = []
+        for job in waiting:
+            with job.own():
+                found = _continued(job)
+            if isinstance(found, dict):
+                results[job.cfg.seed] = found
+                continue
+            game, qnet, transfer = build(job)
+            if found is None:
+                fresh.append((job, game, qnet, transfer))
+                continue
+            previous_id, resumed = found
+            run = reopen_run(job, previous_id, qnet, transfer)
+            sweep.enroll(job.store, job.context, run.id, "resumed", job.names.variant)
+            opened[job.cfg.seed] = Opened(job, run, game, qnet, resumed, [])
+        pretrained = pretrain([(job, qnet, transfer) for job, _, qnet, transfer in fresh if job.method.pretrains])
+        waiting = []
+        for job, game, qnet, _ in fresh:
+            with job.own():
+                run, data = open_new_run(job, pretrained.get(job.cfg.seed))
+            older = claim.first_claim(job.store, resume.run_tags(job.key), run.id) if job.cfg.resume else None
+            if older is not None:
+                _give_way(run, older)
+                game.close()
+                waiting.append(job)
+                continue
+            sweep.enroll(job.store, job.context, run.id, "ran", job.names.variant)
+            opened[job.cfg.seed] = Opened(job, run, game, qnet, None, data)
+    return results, opened
 
-    game, qnet, transfer = build(job)
-    data: list[datasets.Record] = []
-    if resumed is None:
-        run, data = open_new_run(job, qnet, transfer, trained_here)
-        older = claim.first_claim(job.store, resume.run_tags(job.key), run.id) if cfg.resume else None
-        if older is not None:
-            _give_way(run, older)
-            return _open(cfg, out, trained_here)
-    else:
-        assert previous is not None
-        run = reopen_run(job, previous.info.run_id, qnet, transfer)
-    sweep.enroll(job.store, job.context, run.id, "ran" if resumed is None else "resumed", job.names.variant)
-    return Opened(job, run, game, qnet, resumed, data)
+
+def _continued(job: Job) -> dict | tuple[str, dict] | None:
+    """What a job's config already has in the store: a finished run's result (reported, not run again); or the
+    unfinished run this process took over (another process took it first: wait for that one), with the checkpoint it
+    continues from; or None, for a new run (an unfinished one without a checkpoint is closed)."""
+    while (previous := resume.previous_run(job.store, job.cfg.resume, job.key)) is not None:
+        if previous.info.status == "FINISHED":
+            sweep.enroll(job.store, job.context, previous.info.run_id, "reused", job.names.variant)
+            return resume.already_finished(job.cfg, previous, job.method.name)
+        if claim.take_over(job.store, previous.info.run_id):
+            resumed = resume.checkpoint_of(previous, job.store, job.cfg, job.data, job.out)
+            if resumed is None:
+                resume.close_orphan(job.store, previous)
+                return None
+            return previous.info.run_id, resumed
+    return None
+
+
+def _train(opened: dict[int, Opened]) -> dict[int, dict]:
+    """The open runs trained, K >= 1 seeds through one loop (daqn.dqn.loop), each finished as its own job's: a seed
+    that fails is its run's alone (FAILED, or KILLED if pruned), the others go on; a store outage stops them all."""
+    first = next(iter(opened.values()))
+    cfg, seeds = first.job.cfg, list(opened)
+    space = first.game.observation_space
+    assert space.shape is not None and space.dtype is not None
+    replays.check_fits(cfg.agent.memory, space.shape, space.dtype, first.job.plugin.frame_stack(),
+                       psutil.virtual_memory().available, replicates=len(opened))  # fmt: skip
+    results: dict[int, dict] = {}
+    failures: dict[int, Exception] = {}
+    with contextlib.ExitStack() as every:
+        stacks: dict[int, contextlib.ExitStack] = {}
+        seats, evaluators = [], []
+        for seed, one in opened.items():
+            stacks[seed] = every.enter_context(contextlib.ExitStack())
+            stacks[seed].enter_context(one.run)
+            stacks[seed].enter_context(claim.Heartbeat(one.run.client, one.run.id))
+            with one.job.own():
+                if one.resumed is None:
+                    record_inputs(one.job, one.run, one.data)
+                trains, evaluator = seat(one.job, one.run, one.game, one.qnet, one.resumed)
+            seats.append(trains)
+            evaluators.append(evaluator)
+
+        def failed(k: int, error: Exception) -> None:
+            if isinstance(error, (MlflowException, SQLAlchemyError)) and store.is_outage(error):
+                raise error  # the store, not the seed: every run goes offline (run_job says what to do)
+            if len(seeds) == 1 and not isinstance(error, pruning.Pruned):
+                raise error  # a job of one seed fails with its error
+            seed = seeds[k]
+            stacks[seed].__exit__(type(error), error, error.__traceback__)  # its run ends FAILED (KILLED if pruned)
+            if isinstance(error, pruning.Pruned):
+                results[seed] = _pruned(opened[seed], error)
+            else:
+                failures[seed] = error
+                log.error("seed %d of this job failed; the others go on", seed, exc_info=error)
+
+        if len(seeds) > 1:
+            print(f"training seeds {', '.join(map(str, seeds))} in lockstep", flush=True)
+        with stopwatch.stage("DQN"):
+            done = loop.train(seats, cfg.agent, cfg.semantics, schedule(cfg), failed,
+                              precision.forward(cfg.precision, first.job.device), cfg.compile_optimizer)  # fmt: skip
+        for k in done:
+            seed, one = seeds[k], opened[seeds[k]]
+            log_evaluator_files(one.run, one.qnet, evaluators[k], one.job.out)
+            finish(one.job, one.run, one.game, one.qnet, seats[k].state)
+            stacks[seed].close()  # its run ends FINISHED
+            results[seed] = _finished(one, seats[k].state)
+    if failures:
+        raise SeedsFailed(failures, results)
+    return results
 
 
 def _pruned(opened: Opened, pruned: pruning.Pruned) -> dict:
@@ -560,118 +681,6 @@ def _pruned(opened: Opened, pruned: pruning.Pruned) -> dict:
     return {"run_id": run.id, "method": job.method.name, "pruned": str(pruned)}
 
 
-def _finished(opened: Opened, state: loop.TrainState) -> dict:
+def _finished(opened: Opened, state: TrainState) -> dict:
     record.mark_newest(opened.job.store.client, opened.job.store.experiment_id, opened.run.id, opened.job.key)
     return summary(opened.job, opened.run, state)
-
-
-def _stages(cfg: DictConfig, out: Path) -> dict:
-    """The stages of one job: its run opened (_open), trained, finished."""
-    opened = _open(cfg, out)
-    if isinstance(opened, dict):
-        return opened
-    job, run = opened.job, opened.run
-    try:
-        with run, claim.Heartbeat(run.client, run.id):
-            if opened.resumed is None:
-                record_inputs(job, run, opened.data)
-            state = train(job, run, opened.game, opened.qnet, opened.resumed)
-            finish(job, run, opened.game, opened.qnet, state)
-    except pruning.Pruned as pruned:
-        return _pruned(opened, pruned)
-    return _finished(opened, state)
-
-
-def seed_config(cfg: DictConfig, seed: int) -> DictConfig:
-    """One seed's config of a lockstep group: the group's, at that seed (a run's identity has no `launch`)."""
-    own = cfg.copy()
-    own.seed, own.launch.group = seed, None
-    return own
-
-
-def _group_stages(cfg: DictConfig, out: Path) -> list[dict]:
-    """The seeds of `launch.group` in one process (daqn.dqn.lockstep): each seed's run opened as its own job's would
-    be (a finished one reused, a crashed one resumed from its checkpoint), then the open ones trained in lockstep,
-    each finished as its own job's. A seed that fails ends FAILED alone; the job then fails, naming it, after the
-    others have finished. A network the lockstep does not speed up (EnvPlugin.lockstep) trains its seeds one by one."""
-    seeds = list(lockstep.check_group(cfg.launch.group))
-    if not envs.plugin(cfg.env).lockstep:
-        log.warning("%s: K seeds in lockstep cost more than one by one for this network (benchmarks.speed --only seeds); "
-                    "the %d seeds of this job train one after another", cfg.env.name, len(seeds))  # fmt: skip
-        one_by_one = []
-        for seed in seeds:
-            with provenance.replicate(seed):
-                one_by_one.append(_stages(seed_config(cfg, seed), _seed_folder(out, seed)))
-        return one_by_one
-    results: dict[int, dict] = {}
-    opened: dict[int, Opened] = {}
-    trained_here = _pretrain_together(cfg, out, seeds)
-    for seed in seeds:
-        with provenance.replicate(seed):
-            got = _open(seed_config(cfg, seed), _seed_folder(out, seed), trained_here)
-        if isinstance(got, dict):
-            results[seed] = got
-        else:
-            opened[seed] = got
-    if opened:
-        try:
-            results |= _train_group(cfg, opened)
-        except SeedsFailed as failed:  # with the results of the seeds found finished before
-            raise SeedsFailed(failed.failures, results | failed.results) from None
-    return [results[seed] for seed in seeds]
-
-
-def _seed_folder(out: Path, seed: int) -> Path:
-    folder = out / f"seed{seed}"
-    folder.mkdir(parents=True, exist_ok=True)
-    return folder
-
-
-def _train_group(cfg: DictConfig, opened: dict[int, Opened]) -> dict[int, dict]:
-    first = next(iter(opened.values()))
-    game = first.game
-    space = game.observation_space
-    assert space.shape is not None and space.dtype is not None
-    replays.check_fits(cfg.agent.memory, space.shape, space.dtype, first.job.plugin.frame_stack(),
-                       psutil.virtual_memory().available, replicates=len(opened))  # fmt: skip
-    seeds = list(opened)
-    results: dict[int, dict] = {}
-    failures: dict[int, Exception] = {}
-    with contextlib.ExitStack() as every:
-        stacks: dict[int, contextlib.ExitStack] = {}
-        seats, evaluators = [], []
-        for seed, one in opened.items():
-            stacks[seed] = every.enter_context(contextlib.ExitStack())
-            stacks[seed].enter_context(one.run)
-            stacks[seed].enter_context(claim.Heartbeat(one.run.client, one.run.id))
-            with provenance.replicate(seed):
-                if one.resumed is None:
-                    record_inputs(one.job, one.run, one.data)
-                trains, evaluator = seat(one.job, one.run, one.game, one.qnet, one.resumed)
-            seats.append(trains)
-            evaluators.append(evaluator)
-
-        def failed(k: int, error: Exception) -> None:
-            if isinstance(error, (MlflowException, SQLAlchemyError)) and store.is_outage(error):
-                raise error  # the store, not the seed: every run goes offline (run_job says what to do)
-            seed = seeds[k]
-            stacks[seed].__exit__(type(error), error, error.__traceback__)  # its run ends FAILED (KILLED if pruned)
-            if isinstance(error, pruning.Pruned):
-                results[seed] = _pruned(opened[seed], error)
-            else:
-                failures[seed] = error
-                log.error("seed %d of this job failed; the others go on", seed, exc_info=error)
-
-        print(f"training seeds {', '.join(map(str, seeds))} in lockstep", flush=True)
-        with stopwatch.stage("DQN"):
-            done = lockstep.train_group(seats, cfg.agent, cfg.semantics, schedule(cfg), failed,
-                                        precision.forward(cfg.precision, first.job.device), cfg.compile_optimizer)  # fmt: skip
-        for k in done:
-            seed, one = seeds[k], opened[seeds[k]]
-            log_evaluator_files(one.run, one.qnet, evaluators[k], one.job.out)
-            finish(one.job, one.run, one.game, one.qnet, seats[k].state)
-            stacks[seed].close()  # its run ends FINISHED
-            results[seed] = _finished(one, seats[k].state)
-    if failures:
-        raise SeedsFailed(failures, results)
-    return results

@@ -83,12 +83,46 @@ def initial_model(objective: Objective, network: DictConfig, obs_shape: tuple, s
     return precision.prepare(initialise(objective.build(network, obs_shape), init).to(device), arithmetic)
 
 
-def fits_together(objective: Objective, network: DictConfig, obs_shape: tuple, ae_cfg: DictConfig, arithmetic: str) -> bool:
-    """Whether a lockstep group's seeds can pretrain as one (`fit_together`): the paper's auto-encoder on a dense
-    chain (CartPole's), in fp32, without augmentation. Other models train seed by seed (`fit`)."""
-    if not objective.is_default or ae_cfg.augment or arithmetic != "fp32":
-        return False
-    return DenseChain.of(objective.build(network, obs_shape)) is not None
+def fit_seeds(
+    objective: Objective,
+    network: DictConfig,
+    corpora: Sequence[np.ndarray],
+    ae_cfg: DictConfig,
+    seeds: Sequence[int],
+    device: torch.device,
+    log_metrics: Sequence[Callable[[dict, int], None]],
+    init: str = "keras",
+    stride: int | None = None,
+    arithmetic: str = "fp32",
+) -> list[EncoderModel]:
+    """K >= 1 seeds' models, each pretrained on its own corpus as `fit` trains it: K > 1 as one (`fit_together`)
+    where `apart` finds nothing against it, else seed by seed, with one line saying why."""
+    if len(seeds) > 1:
+        why = apart(objective, network, corpora, ae_cfg, arithmetic)
+        shown = ", ".join(map(str, seeds))
+        if why is None:
+            print(f"pretraining seeds {shown} together", flush=True)
+            return fit_together(objective, network, corpora, ae_cfg, seeds, device, log_metrics, init)
+        print(f"pretraining seeds {shown} one by one: {why}", flush=True)
+    return [fit(objective, network, corpus, ae_cfg, seed, device, log_to, init, stride, arithmetic)
+            for corpus, seed, log_to in zip(corpora, seeds, log_metrics, strict=True)]  # fmt: skip
+
+
+def apart(objective: Objective, network: DictConfig, corpora: Sequence[np.ndarray], ae_cfg: DictConfig,
+          arithmetic: str) -> str | None:  # fmt: skip
+    """Why K seeds' models cannot pretrain as one (`fit_together`), or None where they can: the paper's auto-encoder
+    on a dense chain (CartPole's), in fp32, without augmentation, on corpora of one size."""
+    if not objective.is_default:
+        return f"objective={objective.name} has no batched step (only the paper's auto-encoder has)"
+    if ae_cfg.augment:
+        return "autoencoder.augment draws each seed's shifts batch by batch"
+    if arithmetic != "fp32":
+        return f"precision={arithmetic} (the batched step is fp32's)"
+    if DenseChain.of(objective.build(network, corpora[0].shape[1:])) is None:
+        return "its network is not a chain of dense layers"
+    if len({len(corpus) for corpus in corpora}) > 1:
+        return f"their corpora differ in size ({sorted({len(corpus) for corpus in corpora})})"
+    return None
 
 
 def fit_together(
@@ -101,7 +135,7 @@ def fit_together(
     log_metrics: Sequence[Callable[[dict, int], None]],
     init: str = "keras",
 ) -> list[EncoderModel]:
-    """`fit` for K seeds at once (where `fits_together`), one model each, as `fit` would train it within rounding:
+    """`fit` for K seeds at once (where nothing is `apart`), one model each, as `fit` would train it within rounding:
     its own initial weights, corpus and batch order (its seed's generator), its own loss logged to its own
     `log_metrics`. The K auto-encoders are stacked (daqn.nets.stacked) and take the written-out dense step
     (daqn.dense) as one batched computation, one optimiser step over the stacked tensors (elementwise: each
@@ -113,7 +147,7 @@ def fit_together(
         models = [initial_model(objective, network, corpora[0].shape[1:], seed, init, device) for seed in seeds]
     stacked = Stacked(models)
     chain = DenseChain.of_stacked(stacked)
-    assert chain is not None, "fits_together says which models can"
+    assert chain is not None, "`apart` says which models can"
     optimizer = optim.make(ae_cfg.optimizer, stacked.trainable(), ae_cfg.lr, where="autoencoder")
     data = [torch.from_numpy(corpus) for corpus in corpora]
     orders = [torch.Generator().manual_seed(seed) for seed in seeds]

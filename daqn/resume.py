@@ -25,7 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from daqn import torchfile
 from daqn.corpora import Corpus
-from daqn.dqn import loop
+from daqn.dqn.state import TrainState
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 from daqn.paths import file_sha256, json_digest
@@ -178,7 +178,7 @@ def _stored_checkpoint(store: Store, run_id: str, folder: Path) -> Path | None:
     return path
 
 
-def save_checkpoint(state: loop.TrainState, cfg: DictConfig, data: dict, out: Path, run: runs.Run) -> None:
+def save_checkpoint(state: TrainState, cfg: DictConfig, data: dict, out: Path, run: runs.Run) -> None:
     """Written aside, then renamed (a crash mid-write leaves the previous one whole), with its manifest
     (step, checksum); then both uploaded (replacing the last), so that the same command can resume
     the run on any machine that reaches the store.

@@ -1,5 +1,6 @@
-"""K seeds trained in lockstep (daqn.dqn.lockstep) are K replicates: each takes the steps its own single-seed run
-takes, its checkpoints are a single-seed run's, and a seed that fails drops out alone."""
+"""K seeds trained in lockstep (daqn.dqn.loop.train of K seats, their learning batched by daqn.dqn.lockstep) are K
+replicates: each takes the steps its own single-seed run takes, its checkpoints are a single-seed run's, and a seed
+that fails drops out alone."""
 
 import copy
 import subprocess
@@ -13,7 +14,8 @@ import torch
 from omegaconf import DictConfig
 
 from daqn import envs, pipeline
-from daqn.dqn import lockstep, loop
+from daqn.dqn import loop
+from daqn.dqn import state as dqn_state
 from daqn.errors import SeedsFailed
 from daqn.evaluate import Together
 from daqn.tracking import sweep
@@ -43,36 +45,34 @@ def probe(cfg: DictConfig):
     return lambda qnet: {"eval/q": float(qnet(observations).detach().sum())}
 
 
-def seat(cfg: DictConfig, seed: int, logged: list, saved: list | None = None, episodes: bool = False) -> lockstep.Seat:
+def seat(cfg: DictConfig, seed: int, logged: list, saved: list | None = None, episodes: bool = False) -> loop.Seat:
     """A seed's seat, tested by `probe`, or with `episodes` by its env's own greedy test episodes (a group plays
     them together, evaluate.Together)."""
     plugin = envs.plugin(cfg.env)
     game = plugin.make()
     qnet = pipeline.initial_qnetwork(cfg.env.network, cfg.semantics.init, seed, game)
-    state = loop.init_state(qnet, game, cfg.agent, cfg.semantics, seed)
+    state = dqn_state.init_state(qnet, game, cfg.agent, cfg.semantics, seed)
     checkpoint = None if saved is None else (lambda s: saved.append(copy.deepcopy(s.state_dict())))
     evaluate = plugin.evaluator(cfg.eval, seed) if episodes else probe(cfg)
-    return lockstep.Seat(state, game, evaluate, lambda m, s: logged.append((s, m)), seed, checkpoint)
+    return loop.Seat(state, game, evaluate, lambda m, s: logged.append((s, m)), seed, checkpoint)
 
 
-def schedule(steps: int, checkpoint_every: int = 0) -> loop.Schedule:
-    return loop.Schedule(steps, eval_every=steps // 3, log_every=steps // 3, checkpoint_every=checkpoint_every)
+def schedule(steps: int, checkpoint_every: int = 0) -> dqn_state.Schedule:
+    return dqn_state.Schedule(steps, eval_every=steps // 3, log_every=steps // 3, checkpoint_every=checkpoint_every)
 
 
-def alone(cfg: DictConfig, one: lockstep.Seat, steps: int, checkpoint_every: int = 0) -> loop.TrainState:
-    loop.train(one.state, one.game, cfg.agent, cfg.semantics, schedule(steps, checkpoint_every), one.evaluate,
-               one.log_metrics, one.seed, one.checkpoint)  # fmt: skip
+def alone(cfg: DictConfig, one: loop.Seat, steps: int, checkpoint_every: int = 0) -> dqn_state.TrainState:
+    loop.train([one], cfg.agent, cfg.semantics, schedule(steps, checkpoint_every))
     return one.state
 
 
-def group(cfg: DictConfig, seats: list[lockstep.Seat], steps: int, checkpoint_every: int = 0) -> tuple[list[int], dict]:
+def group(cfg: DictConfig, seats: list[loop.Seat], steps: int, checkpoint_every: int = 0) -> tuple[list[int], dict]:
     failures: dict[int, Exception] = {}
-    finished = lockstep.train_group(seats, cfg.agent, cfg.semantics, schedule(steps, checkpoint_every),
-                                    lambda k, error: failures.__setitem__(k, error))  # fmt: skip
+    finished = loop.train(seats, cfg.agent, cfg.semantics, schedule(steps, checkpoint_every), failures.__setitem__)
     return finished, failures
 
 
-def assert_same_run(mine: loop.TrainState, theirs: loop.TrainState, mine_logged: list, theirs_logged: list) -> None:
+def assert_same_run(mine: dqn_state.TrainState, theirs: dqn_state.TrainState, mine_logged: list, theirs_logged: list) -> None:
     assert (mine.step, mine.updates, mine.episodes) == (theirs.step, theirs.updates, theirs.episodes)
     assert mine.replay.state_dict()["action"].tolist() == theirs.replay.state_dict()["action"].tolist()
     for (name, a), b in zip(mine.qnet.state_dict().items(), theirs.qnet.state_dict().values(), strict=True):

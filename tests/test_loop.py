@@ -6,6 +6,7 @@ from gymnasium.wrappers import TimeLimit
 from omegaconf import OmegaConf
 
 from daqn.dqn import learner, loop
+from daqn.dqn import state as dqn_state
 from daqn.nets import QNetwork
 from tests.conftest import make_cfg
 
@@ -40,21 +41,18 @@ def agent(**changes):
 def make_state(env, agent_cfg, semantics=STANDARD):
     cfg = make_cfg("pretrain=none")
     qnet = QNetwork(cfg.env.network, env.observation_space.shape, env.action_space.n)
-    return loop.init_state(qnet, env, agent_cfg, semantics, seed=0)
+    return dqn_state.init_state(qnet, env, agent_cfg, semantics, seed=0)
+
+
+def alone(state, env, agent_cfg, semantics, schedule, evaluate, log_metrics, seed=0, checkpoint=None):
+    """loop.train of one seat, as a job of one seed trains it."""
+    loop.train([loop.Seat(state, env, evaluate, log_metrics, seed, checkpoint)], agent_cfg, semantics, schedule)
 
 
 def train(state, env, agent_cfg, steps, log_every=None, semantics=STANDARD):
     logged = []
-    loop.train(
-        state,
-        env,
-        agent_cfg,
-        semantics,
-        loop.Schedule(steps, eval_every=steps, log_every=log_every or steps),
-        evaluate=lambda q: {"eval/x": 0.0},
-        log_metrics=lambda m, s: logged.append((s, m)),
-        seed=0,
-    )
+    schedule = dqn_state.Schedule(steps, eval_every=steps, log_every=log_every or steps)
+    alone(state, env, agent_cfg, semantics, schedule, lambda q: {"eval/x": 0.0}, lambda m, s: logged.append((s, m)))
     return logged
 
 
@@ -167,14 +165,14 @@ class DropoutNet(torch.nn.Module):
 def test_acting_and_evaluation_run_in_eval_mode_and_updates_in_train_mode():
     env, cfg = TimeLimit(Corridor(), 50), agent(warmup=3, double_dqn=True)
     net = DropoutNet()
-    state = loop.init_state(net, env, cfg, STANDARD, seed=0)
+    state = dqn_state.init_state(net, env, cfg, STANDARD, seed=0)
     evaluated_in_training_mode = []
 
     def evaluate(qnet):
         evaluated_in_training_mode.append(qnet.training)
         return {}
 
-    loop.train(state, env, cfg, STANDARD, loop.Schedule(6, 6, 6), evaluate=evaluate, log_metrics=lambda m, s: None, seed=0)
+    alone(state, env, cfg, STANDARD, dqn_state.Schedule(6, 6, 6), evaluate=evaluate, log_metrics=lambda m, s: None, seed=0)
     assert evaluated_in_training_mode == [False, False]  # at step 0 and at the end
     # per step: act (eval); from step 4 on also the Double-DQN argmax (eval) and the loss forward (train)
     assert net.modes == [False] * 4 + [False, False, True] * 2
@@ -204,8 +202,8 @@ def test_a_checkpoint_without_its_replay_resumes_by_refilling_it():
     env, cfg, saved = TimeLimit(Corridor(), 20), agent(warmup=5), []
 
     def run(state, steps, checkpoint=None):
-        loop.train(state, env, cfg, STANDARD, loop.Schedule(steps, steps, steps, checkpoint_every=30),
-                   evaluate=lambda q: {"eval/x": 0.0}, log_metrics=lambda m, s: None, seed=0, checkpoint=checkpoint)  # fmt: skip
+        alone(state, env, cfg, STANDARD, dqn_state.Schedule(steps, steps, steps, checkpoint_every=30),
+              evaluate=lambda q: {"eval/x": 0.0}, log_metrics=lambda m, s: None, seed=0, checkpoint=checkpoint)  # fmt: skip
 
     state = make_state(env, cfg)
     run(state, 60, checkpoint=lambda s: saved.append((s.state_dict(with_replay=False), len(s.replay))))
@@ -236,8 +234,8 @@ class Lives(Corridor):
 def test_checkpoints_wait_for_an_episode_that_ends_the_game():
     env, cfg, saved = Lives(), agent(warmup=5), []
     state = make_state(env, cfg)
-    loop.train(state, env, cfg, STANDARD, loop.Schedule(100, 100, 100, checkpoint_every=15), evaluate=lambda q: {"eval/x": 0.0},
-               log_metrics=lambda m, s: None, seed=0, checkpoint=lambda s: saved.append(s.step))  # fmt: skip
+    alone(state, env, cfg, STANDARD, dqn_state.Schedule(100, 100, 100, checkpoint_every=15), evaluate=lambda q: {"eval/x": 0.0},
+          log_metrics=lambda m, s: None, seed=0, checkpoint=lambda s: saved.append(s.step))  # fmt: skip
     assert saved == [30, 60, 90, 100]  # not at 20, 40, 50, 70, 80: lives of a game that goes on; 100: the end
 
 
@@ -245,11 +243,11 @@ def test_the_last_100_training_returns_are_logged_at_each_evaluation_and_resume_
     env = Corridor(terminate_at=3)  # every episode returns 3.0
     cfg = agent(warmup=2)
     state, logged = make_state(env, cfg), []
-    loop.train(state, env, cfg, STANDARD, loop.Schedule(30, eval_every=10, log_every=10), lambda q: {"eval/x": 0.0},
-               lambda m, s: logged.append((s, m)), seed=0)  # fmt: skip
-    recent = {s: m for s, m in logged if loop.RECENT_RETURN in m}
+    alone(state, env, cfg, STANDARD, dqn_state.Schedule(30, eval_every=10, log_every=10), lambda q: {"eval/x": 0.0},
+          lambda m, s: logged.append((s, m)), seed=0)  # fmt: skip
+    recent = {s: m for s, m in logged if dqn_state.RECENT_RETURN in m}
     assert sorted(recent) == [10, 20, 30]  # at each evaluation once an episode has ended (none by step 0)
-    assert recent[30] == {loop.RECENT_RETURN: 3.0, f"{loop.RECENT_RETURN}_episodes": 10}
+    assert recent[30] == {dqn_state.RECENT_RETURN: 3.0, f"{dqn_state.RECENT_RETURN}_episodes": 10}
     again = make_state(env, cfg)
     again.load_state_dict(state.state_dict())
-    assert list(again.recent) == list(state.recent) and again.recent.maxlen == loop.RECENT
+    assert list(again.recent) == list(state.recent) and again.recent.maxlen == dqn_state.RECENT

@@ -129,9 +129,9 @@ def test_minatar_runs_minatars_loop_unless_the_papers_is_chosen():
 def test_the_training_measure_is_the_one_the_loop_logs_and_old_runs_are_named_in_one_line():
     from types import SimpleNamespace
 
-    from daqn.dqn import loop
+    from daqn.dqn import state as dqn_state
 
-    assert multigame.MEASURES["training"] == loop.RECENT_RETURN
+    assert multigame.MEASURES["training"] == dqn_state.RECENT_RETURN
     old = [SimpleNamespace(info=SimpleNamespace(run_id=f"r{i}"), data=SimpleNamespace(metrics={"eval/reward": 1.0}))
            for i in range(2)]  # fmt: skip
     with pytest.raises(SystemExit, match=r"--measure training reads train/return_last100, which 2 run\(s\) did not log .*r0, r1"):

@@ -6,7 +6,6 @@ import pytest
 import torch
 
 from daqn import envs, pipeline
-from daqn.dqn import loop
 from daqn.evaluate import episode_seeds
 from tests.conftest import TINY, make_cfg
 
@@ -49,9 +48,9 @@ def test_every_method_of_a_seed_starts_from_the_same_q_network():
 def test_pretraining_leaves_the_fresh_head_of_a_seed_unchanged(store, monkeypatch):
     """Through the real pipeline: the Q head DQN starts from is the same with and without an auto-encoder."""
     heads = []
-    original = loop.init_state
+    original = pipeline.init_state
     monkeypatch.setattr(
-        loop,
+        pipeline,
         "init_state",
         lambda qnet, *a, **k: (heads.append({k: v.clone() for k, v in qnet.head.state_dict().items()}), original(qnet, *a, **k))[
             1

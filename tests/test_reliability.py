@@ -24,7 +24,7 @@ from daqn.tracking.store import Store
 from tests import warm
 from tests.conftest import CEILING, ROOT, TINY, make_cfg
 from tests.jobs import SEQUENTIAL, assert_policy_model_serves_the_trained_network, bound_journal, history, store_client
-from tests.test_loop import Corridor, agent, make_state, train
+from tests.test_loop import Corridor, agent, alone, make_state, train
 
 pytestmark = pytest.mark.integration  # jobs in processes, sweeps, servers
 
@@ -376,12 +376,18 @@ def test_a_reward_q_value_or_evaluation_that_is_not_finite_stops_the_run_naming_
     with pytest.raises(FloatingPointError, match=r"the Q-values at step 0 are \[nan, nan\]: the network diverged"):
         train(state, env, agent(), steps=20)  # CartPole's Boltzmann policy reads the Q-values at every step
 
-    from daqn.dqn import loop
+    from daqn.dqn.state import Schedule
 
     with pytest.raises(FloatingPointError, match=r"^eval/reward is inf at step 0"):
-        loop.train(make_state(env, agent()), env, agent(), make_cfg("pretrain=none").semantics,
-                   loop.Schedule(20, eval_every=20, log_every=20), lambda q: {"eval/reward": float("inf")},
-                   lambda m, s: None, seed=0)  # fmt: skip
+        alone(
+            make_state(env, agent()),
+            env,
+            agent(),
+            make_cfg("pretrain=none").semantics,
+            Schedule(20, eval_every=20, log_every=20),
+            lambda q: {"eval/reward": float("inf")},
+            lambda m, s: None,
+        )
 
 
 def test_a_diverged_auto_encoder_fails_its_run_and_is_never_reused(store):

@@ -188,15 +188,17 @@ def test_a_groups_auto_encoders_trained_together_are_each_seeds_own_fit():
     assert not torch.equal(together[0].encoder[0][0].weight, together[1].encoder[0][0].weight)  # each seed its own
 
 
-def test_only_the_papers_dense_auto_encoder_in_fp32_pretrains_together():
+def test_only_the_papers_dense_auto_encoder_in_fp32_pretrains_together_and_any_other_says_why_not():
     dense_net = OmegaConf.create({"input_scale": 1.0, "decoder_output": "linear", "encoder": [{"kind": "dense", "units": 4}]})
     conv = [{"kind": "conv", "filters": 2, "kernel": 3}, {"kind": "dense", "units": 4}]
     conv_net = OmegaConf.create({"input_scale": 1.0, "decoder_output": "linear", "decoder": "transposed", "encoder": conv})
     plain = OmegaConf.create({"augment": None})
-    assert pretraining.fits_together(AutoEncoding("ae"), dense_net, (4,), plain, "fp32")
-    assert not pretraining.fits_together(AutoEncoding("ae"), conv_net, (8, 8, 1), plain, "fp32")
-    assert not pretraining.fits_together(AutoEncoding("ae"), dense_net, (4,), plain, "bf16")
-    assert not pretraining.fits_together(
-        AutoEncoding("ae"), dense_net, (4,), OmegaConf.create({"augment": {"flip": True}}), "fp32"
-    )
-    assert not pretraining.fits_together(Denoising("denoising"), dense_net, (4,), plain, "fp32")
+    vectors, images = [np.zeros((6, 4), np.float32)] * 2, [np.zeros((6, 8, 8, 1), np.float32)] * 2
+    assert pretraining.apart(AutoEncoding("ae"), dense_net, vectors, plain, "fp32") is None
+    assert "not a chain of dense layers" in pretraining.apart(AutoEncoding("ae"), conv_net, images, plain, "fp32")
+    assert "precision=bf16" in pretraining.apart(AutoEncoding("ae"), dense_net, vectors, plain, "bf16")
+    flips = OmegaConf.create({"augment": {"flip": True}})
+    assert "autoencoder.augment" in pretraining.apart(AutoEncoding("ae"), dense_net, vectors, flips, "fp32")
+    assert "objective=denoising" in pretraining.apart(Denoising("denoising"), dense_net, vectors, plain, "fp32")
+    uneven = [np.zeros((6, 4), np.float32), np.zeros((5, 4), np.float32)]
+    assert "differ in size ([5, 6])" in pretraining.apart(AutoEncoding("ae"), dense_net, uneven, plain, "fp32")

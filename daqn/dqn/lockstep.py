@@ -1,4 +1,4 @@
-"""K seeds of one variant trained in one process (`launch.seeds_per_process`, issue 38), their learning batched.
+"""The learning of K > 1 seeds of one variant trained in one process (`launch.seeds_per_process`, issue 38), batched.
 
 Each seed stays a replicate: its own env and episode seeds, its own exploration draws and replay sampled with its
 own generator, its own initial network, evaluations, checkpoints and MLflow run. Only the arithmetic is shared: the
@@ -8,37 +8,26 @@ vmapped) and one optimiser step over all of them, and a seed whose step is not d
 keras-rl episode end of another seed, a seed resumed at another step, one that failed) keeps its weights and its
 optimiser's state, step count included.
 
-A seed's networks and optimiser are still its own objects (loop.TrainState), viewing the group's numbers: acting,
+A seed's networks and optimiser are still its own objects (state.TrainState), viewing the group's numbers: acting,
 evaluation and checkpoints read them as a single-seed run's, and a seed's checkpoint is the one a single-seed run
 of it would write, so either resumes it.
 """
 
 import contextlib
-import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from functools import partial
-from typing import TypeVar
 
-import gymnasium as gym
 import numpy as np
 import torch
-from omegaconf import DictConfig, ListConfig
+from omegaconf import DictConfig
 from torch import nn
 
-from daqn import optim, stopwatch
+from daqn import optim
 from daqn.dense import DenseChain
 from daqn.dqn import learner as dqn_update
-from daqn.dqn.loop import Due, Pending, Replicate, Schedule, TrainState
-from daqn.errors import ConfigError
-from daqn.evaluate import Together
+from daqn.dqn.state import Due, Pending, TrainState
 from daqn.nets import evaluating
 from daqn.nets.stacked import Stacked
 from daqn.precision import Forward
-from daqn.terminal import Progress
-
-log = logging.getLogger(__name__)
-T = TypeVar("T")
 
 
 class GroupStep:
@@ -65,8 +54,8 @@ class GroupStep:
 
 
 class GroupLearner:
-    """The learning side of K seeds' steps (loop.Learner's, for a group): the gradient steps due at the seeds'
-    steps in one batched update, then each seed's target sync. Build it after any checkpoint is loaded into the
+    """The learning side of K seeds' steps (loop.Learner's, for a group; loop.Learning): the gradient steps due at the
+    seeds' steps in one batched update, then each seed's target sync. Build it after any checkpoint is loaded into the
     seeds' states: it stacks their weights as they are."""
 
     def __init__(self, states: Sequence[TrainState], agent: DictConfig, forward: Forward = contextlib.nullcontext,
@@ -147,103 +136,3 @@ class GroupLearner:
         else:
             stepped = [self.own_params[k] for k in rows]
             dqn_update.soft_update([p for t, _ in stepped for p in t], [p for _, q in stepped for p in q], self.tau)
-
-
-@dataclass
-class Seat:
-    """What one seed of a group brings to it: loop.train's arguments that are its own."""
-
-    state: TrainState
-    game: gym.Env
-    evaluate: Callable[[nn.Module], dict]
-    log_metrics: Callable[[dict, int], None]
-    seed: int
-    checkpoint: Callable[[TrainState], None] | None = None
-
-
-def train_group(
-    seats: Sequence[Seat],
-    agent: DictConfig,
-    semantics: DictConfig,
-    schedule: Schedule,
-    failed: Callable[[int, Exception], None],
-    forward: Forward = contextlib.nullcontext,
-    compile_optimizer: bool = False,
-) -> list[int]:
-    """loop.train for K seeds at once, each seed's steps in the same order as its own run's, from wherever its state
-    is (a resumed seed may be at another step). A seed whose own work raises (its loss or test reward not finite, its
-    run's logging) is handed to `failed(k, error)` and drops out; the others go on (`failed` may raise to stop them
-    all). The seeds that finished, by index."""
-    learner = GroupLearner([seat.state for seat in seats], agent, forward, compile_optimizer)
-    together = Together.of([seat.evaluate for seat in seats], [seat.state.qnet for seat in seats])
-    replicates: dict[int, Replicate] = {}
-    dropped: set[int] = set()
-
-    def alone(k: int, work: Callable[[], T]) -> T | None:
-        try:
-            return work()
-        except Exception as error:  # one seed's failure is its own; failed() re-raises what is not
-            dropped.add(k)
-            failed(k, error)
-            return None
-
-    def seated(k: int, seat: Seat) -> Replicate:  # a fresh seed's first evaluation is in here
-        return Replicate(seat.state, seat.game, agent, semantics, schedule, seat.evaluate, seat.log_metrics, seat.seed,
-                         seat.checkpoint, learner.settle(k))  # fmt: skip
-
-    for k, seat in enumerate(seats):
-        if isinstance(made := alone(k, partial(seated, k, seat)), Replicate):
-            replicates[k] = made
-    remaining = sum(schedule.steps - seat.state.step for seat in seats)
-    with Progress(remaining, f"DQN training, {len(seats)} seeds in lockstep", "steps") as progress:
-        while active := [k for k, r in replicates.items() if k not in dropped and not r.done]:
-            observed = {k: obs for k in active if (obs := alone(k, replicates[k].observation)) is not None}
-            if not (active := list(observed)):
-                continue
-            q_values = learner.q_values(active, np.stack(list(observed.values()))[:, None])[:, 0]
-            due = [(k, step) for k, q in zip(active, q_values, strict=True)
-                   if isinstance(step := alone(k, partial(replicates[k].act, q)), int)]  # fmt: skip
-            due = [(k, step) for k, step in due if k not in dropped]
-            learner.learn(due)
-            ends = [(k, step + 1) for k, step in due if alone(k, replicates[k].end_episode)]
-            learner.learn([(k, step) for k, step in ends if k not in dropped])
-            for k, _ in due:
-                if k not in dropped:
-                    alone(k, replicates[k].count_step)
-            closing = [k for k, _ in due if k not in dropped]
-            testing = [k for k in closing if replicates[k].testing]
-            for k in testing:  # no evaluation of a seed whose loss diverged: it drops out here
-                alone(k, replicates[k].settle)
-            tested = tested_together(together, learner, [k for k in testing if k not in dropped])
-            for k in closing:
-                if k not in dropped:
-                    alone(k, partial(replicates[k].finish_step, tested.get(k)))
-            progress.advance(len(due))
-    for k, replicate in replicates.items():
-        if k not in dropped:
-            alone(k, replicate.finish)
-    if together is not None:
-        together.close()
-    learner.release()
-    return [k for k in replicates if k not in dropped]
-
-
-def tested_together(together: Together | None, learner: GroupLearner, rows: list[int]) -> dict[int, dict]:
-    """The evaluations due of seeds `rows`, played as one (evaluate.Together), or {} where they cannot be: each of
-    them then evaluates alone (a failure of the joint evaluation included, so that a seed's own fails it alone)."""
-    if together is None or len(rows) < 2:
-        return {}
-    try:
-        with stopwatch.stage("evaluation"):
-            return together(rows, learner.q_values)
-    except Exception as error:
-        log.warning("the seeds' joint evaluation failed (%s: %s); each evaluates alone", type(error).__name__, error)
-        return {}
-
-
-def check_group(group: object) -> list[int]:
-    """`launch.group` (set by the sweeper for `launch.seeds_per_process`): distinct non-negative integer seeds."""
-    seeds = list(group) if isinstance(group, Sequence | ListConfig) and not isinstance(group, str) else None
-    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds) or len(set(seeds)) < len(seeds):
-        raise ConfigError(f"launch.group={group!r}: it lists the distinct seeds (non-negative integers) one job trains together")
-    return seeds

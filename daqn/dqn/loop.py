@@ -1,23 +1,27 @@
-"""The DQN training loop, CleanRL-style: one loop reads act -> step the env -> store -> learn ->
-(episode end) -> log / evaluate / checkpoint, each a small named piece below. Everything a run
-needs to continue lives in one TrainState. `game` is the gymnasium env trained on, as in the pipeline.
+"""The DQN training loop, CleanRL-style, for K >= 1 seeds (a job's seats; K = 1 is the ordinary job): one loop
+reads act -> step the env -> store -> learn -> (episode end) -> log / evaluate / checkpoint, each a small named piece
+below. Everything a seed needs to continue lives in its TrainState (daqn.dqn.state). `game` is the gymnasium env
+trained on, as in the pipeline.
+
+Each seed stays a replicate (its own env, exploration, replay, network, evaluations, checkpoints and run); a group of
+K > 1 seeds shares only the arithmetic: its learning is batched (daqn.dqn.lockstep), its Q-values for acting come
+from one forward pass and its greedy evaluations are played together (daqn.evaluate.Together). One seed learns alone
+(`Learner`), with the same loop around it.
 
 `semantics` (conf/semantics/: which loop a run reproduces) chooses between keras-rl's loop, which
 the paper ran, and the standard one: whether an episode end adds a padding entry and one more
 learning step, and whether a time-limit end is stored as terminal. Both switches are read in
-`train`, where the loop uses them.
+`Replicate`, where the loop uses them.
 """
 
 import contextlib
-import copy
 import logging
 import math
 import time
-from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from functools import partial
-from typing import Any
+from typing import Protocol, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -25,147 +29,48 @@ import torch
 from omegaconf import DictConfig
 from torch import nn
 
-from daqn import dense, optim, stopwatch
-from daqn.dqn import learner as dqn_update  # the module; `learner` names a Learner below
-from daqn.dqn import replay as replays
+from daqn import dense, stopwatch
+from daqn.dqn import learner as dqn_update  # the module; `learner` names a seat's Learner below
 from daqn.dqn.explore import Explorer
+from daqn.dqn.lockstep import GroupLearner
+from daqn.dqn.state import RECENT_RETURN, Due, Pending, Schedule, TrainState
+from daqn.evaluate import Together
 from daqn.nets import evaluating
 from daqn.precision import Forward
 from daqn.terminal import Progress
 
 log = logging.getLogger(__name__)
-
-
-RECENT = 100  # training episodes in `train/return_last100`: MinAtar's published measure (its moving average over 100)
-RECENT_RETURN = f"train/return_last{RECENT}"
+T = TypeVar("T")
 
 
 @dataclass
-class TrainState:
-    qnet: nn.Module
-    target: nn.Module
-    optimizer: torch.optim.Optimizer
-    replay: replays.Replay
-    rng: np.random.Generator  # exploration and replay sampling
-    step: int = 0  # DQN steps done (keras-rl's `step` of the next action)
-    updates: int = 0  # gradient steps done
-    episodes: int = 0
-    history: list = field(default_factory=list)  # (step, metrics) of every evaluation
-    window: dict = field(default_factory=lambda: {"loss": [], "mean_q": [], "episode_reward": []})  # since the last log
-    checkpointed: int = 0  # the step of the last checkpoint
-    env_rng: Any = None  # the env's RNG at that checkpoint, an episode boundary: its next reset continues from it
-    recent: deque = field(default_factory=lambda: deque(maxlen=RECENT))  # the last completed training episodes' returns
+class Seat:
+    """One seed of a job: its state, the env it trains on, how it is tested, where its metrics and checkpoints go."""
 
-    def state_dict(self, with_replay: bool = True) -> dict:
-        """Everything to continue; without the replay, a resumed run refills it (and is no longer exact)."""
-        return {
-            "qnet": own(self.qnet.state_dict()),
-            "target": own(self.target.state_dict()),
-            "optimizer": self.optimizer.state_dict(),
-            "replay": self.replay.state_dict() if with_replay else None,
-            "rng": self.rng.bit_generator.state,
-            "torch_rng": torch.get_rng_state(),
-            "step": self.step,
-            "updates": self.updates,
-            "episodes": self.episodes,
-            "history": self.history,
-            "window": self.window,
-            "checkpointed": self.checkpointed,
-            "env_rng": self.env_rng,
-            "recent": list(self.recent),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        self.qnet.load_state_dict(state["qnet"])
-        self.target.load_state_dict(state["target"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        if state["replay"] is not None:
-            self.replay.load_state_dict(state["replay"])
-        self.rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])
-        self.step, self.updates, self.episodes = state["step"], state["updates"], state["episodes"]
-        self.history, self.window = state["history"], state["window"]
-        self.checkpointed, self.env_rng = state["checkpointed"], state["env_rng"]
-        self.recent = deque(state.get("recent", []), maxlen=RECENT)
+    state: TrainState
+    game: gym.Env
+    evaluate: Callable[[nn.Module], dict]
+    log_metrics: Callable[[dict, int], None]
+    seed: int
+    checkpoint: Callable[[TrainState], None] | None = None
 
 
-def own(weights: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """The tensors of a state dict that views another's storage copied (a seed of a lockstep group, daqn.dqn.lockstep,
-    holds slices of its group's stacked weights): saving a view would save the whole group's."""
-    return {name: t.clone() if t._base is not None else t for name, t in weights.items()}
+class Learning(Protocol):
+    """The learning side of K seeds' steps (keras-rl's `backward()` after a transition is stored): `Learner` for one
+    seed, lockstep.GroupLearner for a group."""
 
+    def q_values(self, seeds: Sequence[int], observations: np.ndarray) -> np.ndarray: ...
 
-def init_state(
-    qnet: nn.Module,
-    game: gym.Env,
-    agent: DictConfig,
-    semantics: DictConfig,
-    seed: int,
-    frame_stack: int = 0,
-    storage: torch.device | None = None,
-    compile_optimizer: bool = False,
-) -> TrainState:
-    """A fresh training state; `frame_stack` > 1 stores stacked observations frame by frame (replay.FrameReplay),
-    on the host or on device `storage` (replay.storage_for); `compile_optimizer`: optim.make's `compiled`."""
-    target = copy.deepcopy(qnet).eval()  # the target network only ever predicts
-    target.requires_grad_(False)
-    space = game.observation_space
-    assert space.shape is not None and space.dtype is not None, "DQN needs an observation space with a shape and dtype"
-    return TrainState(
-        qnet=qnet,
-        target=target,
-        optimizer=optim.make(
-            agent.optimizer, qnet.parameters(), agent.lr, "agent", agent.get("optimizer_options"), compile_optimizer
-        ),
-        replay=replays.make(agent.memory, space.shape, space.dtype, semantics.sampling, frame_stack, storage),
-        rng=np.random.default_rng(seed),
-    )
+    def learn(self, due: Sequence[tuple[int, int]]) -> None: ...
 
+    def settle(self, k: int) -> Callable[[], None]: ...
 
-@dataclass(frozen=True)
-class Schedule:
-    """When things happen, in DQN steps: the run's length, evaluations, log windows, checkpoints (0: none)."""
-
-    steps: int
-    eval_every: int
-    log_every: int
-    checkpoint_every: int = 0
-
-
-class Pending:
-    """One seed's losses still on the device (a gradient step's, or its `row` of a lockstep group's, daqn.dqn.lockstep),
-    read into its log window by `settle`: one wait per log window, not one per update."""
-
-    def __init__(self, state: TrainState):
-        self.state = state
-        self.entries: list[tuple[int, int, dict[str, torch.Tensor], int | None]] = []  # (step, update, losses, row)
-
-    def add(self, step: int, update: int, losses: dict[str, torch.Tensor], row: int | None = None) -> None:
-        self.entries.append((step, update, losses, row))
-
-    def settle(self) -> None:
-        """Read the pending losses into the log window. A loss that is not finite stops the run,
-        naming the step and update it came from."""
-        if not self.entries:
-            return
-        stacked = {key: torch.stack([out[key] if row is None else out[key][row] for _, _, out, row in self.entries])
-                   for key in ("loss", "mean_q")}  # fmt: skip
-        losses, mean_q = stacked["loss"].tolist(), stacked["mean_q"].tolist()
-        for (step, number, _, _), loss in zip(self.entries, losses, strict=True):
-            if not math.isfinite(loss):
-                raise FloatingPointError(
-                    f"the DQN loss became {loss} at step {step} (update {number}); "
-                    "lower agent.lr or set agent.grad_clip / agent.delta_clip"
-                )
-        self.state.window["loss"] += losses
-        self.state.window["mean_q"] += mean_q
-        self.entries.clear()
+    def release(self) -> None: ...
 
 
 class Learner:
-    """The learning side of a step, keras-rl's `backward()` after a transition is stored: a gradient
-    step when one is due, then the target network's sync. Losses stay on the device until `settle`
-    reads them (Pending)."""
+    """One seed's learning: a gradient step when one is due, then the target network's sync. Losses stay on the
+    device until `settle` reads them (Pending)."""
 
     def __init__(self, state: TrainState, agent: DictConfig, forward: Forward = contextlib.nullcontext):
         self.state = state
@@ -180,39 +85,63 @@ class Learner:
             state.qnet, state.target, state.optimizer, float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip),
             grad_clip, forward,
         )  # fmt: skip
+        self.network = dense.forward_of(state.qnet)
         self.pending = Pending(state)
-        self.settle = self.pending.settle
 
-    def learn(self, step: int) -> None:
-        """At keras-rl's step `step`: a gradient step when one is due (Due), then the hard target copy
-        every `target_update` steps, or the soft one after every gradient step."""
+    @torch.inference_mode()
+    def q_values(self, seeds: Sequence[int], observations: np.ndarray) -> np.ndarray:
+        """Its Q-values of observations [1, n, ...], in eval mode: [1, n, actions]."""
+        with evaluating(self.state.qnet):
+            return self.network(torch.as_tensor(observations[0], device=self.device)).cpu().numpy()[None]
+
+    def learn(self, due: Sequence[tuple[int, int]]) -> None:
+        """At keras-rl's step of each (seed, step) in `due`: a gradient step when one is due (Due), then the hard
+        target copy every `target_update` steps, or the soft one after every gradient step."""
         state = self.state
-        if self.due.update(step, state):
-            batch = state.replay.sample(self.batch_size, state.rng, self.device)
-            losses = self.update(batch)
-            state.updates += 1
-            self.pending.add(step, state.updates, losses)
-            if not self.due.hard_every:
-                dqn_update.soft_update(self.target_params, self.online_params, self.tau)
-        if self.due.copy(step):
-            dqn_update.hard_update(state.target, state.qnet)
+        for _, step in due:
+            if self.due.update(step, state):
+                batch = state.replay.sample(self.batch_size, state.rng, self.device)
+                losses = self.update(batch)
+                state.updates += 1
+                self.pending.add(step, state.updates, losses)
+                if not self.due.hard_every:
+                    dqn_update.soft_update(self.target_params, self.online_params, self.tau)
+            if self.due.copy(step):
+                dqn_update.hard_update(state.target, state.qnet)
+
+    def settle(self, k: int) -> Callable[[], None]:
+        return self.pending.settle
+
+    def release(self) -> None:
+        """Its networks hold their own weights already."""
 
 
-class Due:
-    """When a seed learns, in keras-rl's steps: a gradient step if step > warmup and step % train_interval == 0
-    (a replay without a complete transition, refilling after a resume without it, waits); the hard target
-    copy every `target_update` steps (>= 1; below 1 it is a soft update's rate, after every gradient step)."""
+def learner_for(states: Sequence[TrainState], agent: DictConfig, forward: Forward = contextlib.nullcontext,
+                compile_optimizer: bool = False) -> Learning:  # fmt: skip
+    """One seed's Learner, or K > 1 seeds' GroupLearner (their updates batched). `compile_optimizer`: a group's
+    one optimiser compiled (a seed's own was built so by state.init_state)."""
+    if len(states) == 1:
+        return Learner(states[0], agent, forward)
+    return GroupLearner(states, agent, forward, compile_optimizer)
 
-    def __init__(self, agent: DictConfig):
-        # Plain values: a config lookup per step costs as much as a small network's forward pass.
-        self.warmup, self.train_interval = int(agent.warmup), int(agent.train_interval)
-        self.hard_every = int(agent.target_update) if agent.target_update >= 1 else 0
 
-    def update(self, step: int, state: TrainState) -> bool:
-        return step > self.warmup and step % self.train_interval == 0 and len(state.replay) >= 2
+class Acting:
+    """The Q-values K seeds act on at one step, computed on first need for all of them in one forward pass: a step
+    on which every seed explores (an epsilon-greedy random action) costs no forward pass."""
 
-    def copy(self, step: int) -> bool:
-        return bool(self.hard_every) and step % self.hard_every == 0
+    def __init__(self, learner: Learning, seeds: Sequence[int], observations: Sequence[np.ndarray]):
+        self.learner, self.seeds, self.observations = learner, list(seeds), observations
+        self.computed: np.ndarray | None = None
+
+    def of(self, row: int) -> Callable[[], np.ndarray]:
+        """Row `row`'s Q-values, as the explorer asks for them."""
+
+        def q_values() -> np.ndarray:
+            if self.computed is None:
+                self.computed = self.learner.q_values(self.seeds, np.stack(self.observations)[:, None])[:, 0]
+            return self.computed[row]
+
+        return q_values
 
 
 class Actor:
@@ -221,19 +150,10 @@ class Actor:
     def __init__(self, state: TrainState, agent: DictConfig, n_actions: int):
         self.state, self.n_actions = state, n_actions
         self.explorer = Explorer(agent.exploration)
-        self.device = next(state.qnet.parameters()).device
-        self.network = dense.forward_of(state.qnet)
 
-    @torch.inference_mode()
-    def q_values(self, observation: np.ndarray, step: int) -> np.ndarray:
-        with evaluating(self.state.qnet):
-            q = self.network(torch.as_tensor(observation, device=self.device).unsqueeze(0))[0].cpu().numpy()
-        return finite_q(q, step)
-
-    def act(self, observation: np.ndarray, step: int, q_values: np.ndarray | None = None) -> int:
-        """The action at `step`; `q_values`: the network's, computed already (a lockstep group's, for all its seeds at once)."""
-        q = partial(self.q_values, observation, step) if q_values is None else partial(finite_q, q_values, step)
-        return self.explorer.act(q, self.n_actions, step, self.state.rng)
+    def act(self, step: int, q_values: Callable[[], np.ndarray]) -> int:
+        """The action at `step`; `q_values`: the network's, asked for only when the choice needs them."""
+        return self.explorer.act(lambda: finite_q(q_values(), step), self.n_actions, step, self.state.rng)
 
 
 def finite_q(q: np.ndarray, step: int) -> np.ndarray:
@@ -293,8 +213,8 @@ def first_observation(state: TrainState, game: gym.Env, seed: int, steps: int) -
 
 class Replicate:
     """One seed's side of the loop, around its learning: `act` (act, step the env, store), then the learner's
-    step, then `end_episode` (and keras-rl's post-episode learning), then `close_step` (log, evaluate, checkpoint).
-    `train` runs one; daqn.dqn.lockstep runs K seeds' in lockstep, their learning batched."""
+    step, then `end_episode` (and keras-rl's post-episode learning), then `count_step` (log) and `finish_step`
+    (evaluate, checkpoint). `train` runs K >= 1 of them, their learning batched where K > 1."""
 
     def __init__(
         self,
@@ -332,11 +252,11 @@ class Replicate:
             self.obs, _ = self.game.reset()
         return self.obs
 
-    def act(self, q_values: np.ndarray | None = None) -> int:
-        """Act (on `q_values` where they are computed already), step the env and store the transition; the step it
-        was (the learner's step number)."""
+    def act(self, q_values: Callable[[], np.ndarray]) -> int:
+        """Act (on `q_values`, asked for only when the choice needs them), step the env and store the transition; the
+        step it was (the learner's step number)."""
         state, step = self.state, self.state.step
-        action = self.actor.act(self.observation(), step, q_values)
+        action = self.actor.act(step, q_values)
         assert self.obs is not None
         next_obs, reward, terminated, truncated, self.info = self.game.step(action)
         if not math.isfinite(reward):
@@ -361,11 +281,6 @@ class Replicate:
         self.restartable = self.info.get("game_over", True)
         return self.episode_end_update
 
-    def close_step(self) -> None:
-        """The step done: log its window, evaluate and checkpoint when due."""
-        self.count_step()
-        self.finish_step()
-
     def count_step(self) -> None:
         """The step done, its window logged when due; `finish_step` follows (`testing` says whether it evaluates)."""
         state, schedule = self.state, self.schedule
@@ -381,7 +296,7 @@ class Replicate:
         return step % schedule.eval_every == 0 or step == schedule.steps
 
     def finish_step(self, tested: dict | None = None) -> None:
-        """After `count_step`: evaluate when due (`tested`: the metrics, computed already by a lockstep group), then
+        """After `count_step`: evaluate when due (`tested`: the metrics, computed already for a lockstep group), then
         checkpoint when due."""
         state, schedule = self.state, self.schedule
         steps = schedule.steps
@@ -409,18 +324,21 @@ class Replicate:
 
 
 def train(
-    state: TrainState,
-    game: gym.Env,
+    seats: Sequence[Seat],
     agent: DictConfig,
     semantics: DictConfig,
     schedule: Schedule,
-    evaluate: Callable[[nn.Module], dict],
-    log_metrics: Callable[[dict, int], None],
-    seed: int,
-    checkpoint: Callable[[TrainState], None] | None = None,
+    failed: Callable[[int, Exception], None] | None = None,
     forward: Forward = contextlib.nullcontext,
-) -> TrainState:
-    """Run DQN from `state.step` to `schedule.steps`; evaluate at 0, every `eval_every` and at the end.
+    compile_optimizer: bool = False,
+) -> list[int]:
+    """Run DQN for each seat from its `state.step` to `schedule.steps`; evaluate at 0, every `eval_every` and at the
+    end. K > 1 seats train in lockstep, each seed's steps in the same order as its own run's, from wherever its state
+    is (a resumed seed may be at another step). The seats that finished, by index.
+
+    A seat whose own work raises (its loss or test reward not finite, its run's logging) is handed to
+    `failed(k, error)` and drops out; the others go on (`failed` may raise to stop them all; without one, the error
+    is raised).
 
     Checkpoints are taken at the first episode boundary at or after every `checkpoint_every`
     steps (for one-step games, exactly there): the env is between episodes, so its RNG is all of
@@ -431,15 +349,66 @@ def train(
     Training metrics are means over each `log_every` window, so one-step RPS episodes do not log a
     point per step. The update's forward passes run in `forward` (daqn.precision).
     """
-    learner = Learner(state, agent, forward)
-    replicate = Replicate(state, game, agent, semantics, schedule, evaluate, log_metrics, seed, checkpoint, learner.settle)
-    with Progress(schedule.steps, "DQN training", "steps", start=state.step) as progress:
-        while not replicate.done:
-            step = replicate.act()
-            learner.learn(step)
-            if replicate.end_episode():
-                learner.learn(step + 1)
-            replicate.close_step()
-            progress.advance()
-    replicate.finish()
-    return state
+    learner = learner_for([seat.state for seat in seats], agent, forward, compile_optimizer)
+    together = Together.of([seat.evaluate for seat in seats], [seat.state.qnet for seat in seats])
+    replicates: dict[int, Replicate] = {}  # the seats still in: one that fails leaves
+
+    def alone(k: int, work: Callable[[], T]) -> T | None:
+        try:
+            return work()
+        except Exception as error:  # one seed's failure is its own; failed() re-raises what is not
+            replicates.pop(k, None)
+            if failed is None:
+                raise
+            failed(k, error)
+            return None
+
+    def seated(k: int, seat: Seat) -> Replicate:  # a fresh seed's first evaluation is in here
+        return Replicate(seat.state, seat.game, agent, semantics, schedule, seat.evaluate, seat.log_metrics, seat.seed,
+                         seat.checkpoint, learner.settle(k))  # fmt: skip
+
+    def still(steps: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        return [(k, step) for k, step in steps if k in replicates]
+
+    for k, seat in enumerate(seats):
+        if isinstance(made := alone(k, partial(seated, k, seat)), Replicate):
+            replicates[k] = made
+    label = "DQN training" if len(seats) == 1 else f"DQN training, {len(seats)} seeds in lockstep"
+    start = sum(seat.state.step for seat in seats)
+    with Progress(schedule.steps * len(seats), label, "steps", start=start) as progress:
+        while active := [k for k, r in replicates.items() if not r.done]:
+            observed = {k: obs for k in active if (obs := alone(k, replicates[k].observation)) is not None}
+            acting = Acting(learner, list(observed), list(observed.values()))
+            stepped = [(k, step) for row, k in enumerate(observed)
+                       if isinstance(step := alone(k, partial(replicates[k].act, acting.of(row))), int)]  # fmt: skip
+            learner.learn(still(stepped))
+            ends = [(k, step + 1) for k, step in still(stepped) if alone(k, replicates[k].end_episode)]
+            learner.learn(still(ends))
+            for k, _ in still(stepped):
+                alone(k, replicates[k].count_step)
+            testing = [k for k, _ in still(stepped) if replicates[k].testing]
+            for k in testing:  # no evaluation of a seed whose loss diverged: it drops out here
+                alone(k, replicates[k].settle)
+            tested = tested_together(together, learner, [k for k in testing if k in replicates])
+            for k, _ in still(stepped):
+                alone(k, partial(replicates[k].finish_step, tested.get(k)))
+            progress.advance(len(stepped))
+    for k, replicate in list(replicates.items()):
+        alone(k, replicate.finish)
+    if together is not None:
+        together.close()
+    learner.release()
+    return list(replicates)
+
+
+def tested_together(together: Together | None, learner: Learning, rows: list[int]) -> dict[int, dict]:
+    """The evaluations due of seeds `rows`, played as one (evaluate.Together), or {} where they cannot be: each of
+    them then evaluates alone (a failure of the joint evaluation included, so that a seed's own fails it alone)."""
+    if together is None or len(rows) < 2:
+        return {}
+    try:
+        with stopwatch.stage("evaluation"):
+            return together(rows, learner.q_values)
+    except Exception as error:
+        log.warning("the seeds' joint evaluation failed (%s: %s); each evaluates alone", type(error).__name__, error)
+        return {}
