@@ -97,15 +97,17 @@ class DenseChain:
             return None
         names = {id(p): name for name, p in stacked.base.named_parameters()}
         params = stacked.params  # each requires grad as the replicates' layer does (a frozen transferred one not)
-        layers = [Layer(params[names[id(layer.weight)]], params[names[id(layer.bias)]], layer.activation)
-                  for layer in chain.layers]  # fmt: skip
+        layers = [
+            Layer(params[names[id(layer.weight)]], params[names[id(layer.bias)]], layer.activation) for layer in chain.layers
+        ]
         return cls(chain.scale, layers)
 
     @torch.no_grad()
     def select(self, rows: torch.Tensor) -> "DenseChain":
         """Stacked replicates `rows` alone, as copies: `gradients` sets theirs, `scatter_gradients` hands them back."""
-        layers = [Layer(layer.weight.index_select(0, rows), layer.bias.index_select(0, rows), layer.activation)
-                  for layer in self.layers]  # fmt: skip
+        layers = [
+            Layer(layer.weight.index_select(0, rows), layer.bias.index_select(0, rows), layer.activation) for layer in self.layers
+        ]
         return DenseChain(self.scale, layers, self.trainable)
 
     def scatter_gradients(self, rows: torch.Tensor, selected: "DenseChain") -> None:

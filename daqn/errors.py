@@ -71,8 +71,10 @@ class SeedsFailed(RuntimeError):
 
     def __init__(self, failures: dict[int, Exception], results: dict[int, dict]):
         self.failures, self.results = failures, results
-        lines = [f"seed {seed}: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
-                 for seed, error in failures.items()]  # fmt: skip
+        lines = [
+            f"seed {seed}: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+            for seed, error in failures.items()
+        ]
         super().__init__(f"{len(failures)} seed(s) of this lockstep job failed, the others finished: " + "; ".join(lines))
 
     def __reduce__(self):  # across a launcher's process boundary, with its parts

@@ -81,8 +81,9 @@ class GreedyEpisodes:
         while not done.all():
             actions = greedy(obs)
             if self.epsilon > 0:  # each episode's draws in the order Episode.play makes them
-                actions = np.array([rng.integers(n_actions) if rng.random() < self.epsilon else a
-                                    for rng, a in zip(rngs, actions, strict=True)])  # fmt: skip
+                actions = np.array(
+                    [rng.integers(n_actions) if rng.random() < self.epsilon else a for rng, a in zip(rngs, actions, strict=True)]
+                )
             obs, reward, terminated, truncated, _ = envs.step(actions)
             returns += np.where(done, 0.0, reward)
             clipped += np.where(done, 0.0, np.clip(reward, -1.0, 1.0))

@@ -103,8 +103,9 @@ def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvP
     if cfg.compile_optimizer:
         optim.check_compiler()
     _check_training(cfg.train, cfg.eval)
-    video.check(cfg.video, cfg.train.steps, cfg.eval.every, plugin.can_film() if cfg.video.record else True, cfg.env.name,
-                envs.filmable)  # fmt: skip
+    video.check(
+        cfg.video, cfg.train.steps, cfg.eval.every, plugin.can_film() if cfg.video.record else True, cfg.env.name, envs.filmable
+    )
     if cfg.video.record:
         plugin.check_film()
     _check_agent(cfg.agent)
@@ -186,8 +187,7 @@ def plan(cfg: DictConfig, out: Path, grouped: bool = False) -> Job:
     names = Names.of(method, cfg.seed, context.swept, provenance.hydra_overrides())
     data = resume.data_fingerprint(plugin, corpus)
     key = resume.run_key(cfg, data)
-    return Job(cfg, plugin, corpus, objective, method, opened, context, names, data, key, out, torch.device(cfg.device),
-               grouped)  # fmt: skip
+    return Job(cfg, plugin, corpus, objective, method, opened, context, names, data, key, out, torch.device(cfg.device), grouped)
 
 
 def initial_qnetwork(network: DictConfig, init: str, seed: int, game: gym.Env) -> QNetwork:
@@ -315,10 +315,17 @@ def _fit(claimed: Sequence[tuple[Job, Claim]]) -> dict[int, tuple[EncoderModel, 
                 inputs.append(_pretraining_inputs(job, run, own.corpus))
         with stopwatch.stage("auto-encoder"):
             models = pretraining.fit_seeds(
-                first.objective, cfg.env.network, [observations for observations, _ in inputs], cfg.autoencoder,
-                seeds, first.device, [run.log_metrics for run in runs_of], cfg.semantics.init,
-                first.corpus.stride(first.plugin), cfg.precision,
-            )  # fmt: skip
+                first.objective,
+                cfg.env.network,
+                [observations for observations, _ in inputs],
+                cfg.autoencoder,
+                seeds,
+                first.device,
+                [run.log_metrics for run in runs_of],
+                cfg.semantics.init,
+                first.corpus.stride(first.plugin),
+                cfg.precision,
+            )
         for (job, _), run, ae, (observations, _) in zip(claimed, runs_of, models, inputs, strict=True):
             _publish_pretrained(job, run, ae, observations)
     return {job.cfg.seed: (ae, corpus_data) for (job, _), ae, (_, corpus_data) in zip(claimed, models, inputs, strict=True)}
@@ -389,8 +396,14 @@ def reopen_run(job: Job, previous_id: str, qnet: QNetwork, transfer: Transfer) -
     """The crashed run, RUNNING again; the checkpoint holds the trained weights (no pretraining), and
     frozen layers stay frozen."""
     transfer.set_frozen(qnet.encoder, job.method.frozen)
-    return runs.Run.resume(job.store.client, previous_id, local=job.out, log_file=runs.job_log(),
-                           system_metrics=job.store.system_metrics, flush_when=record.at_evaluation)  # fmt: skip
+    return runs.Run.resume(
+        job.store.client,
+        previous_id,
+        local=job.out,
+        log_file=runs.job_log(),
+        system_metrics=job.store.system_metrics,
+        flush_when=record.at_evaluation,
+    )
 
 
 def seat(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict | None) -> tuple[loop.Seat, Evaluator]:
@@ -408,9 +421,14 @@ def seat(job: Job, run: runs.Run, game: gym.Env, qnet: QNetwork, resumed: dict |
         floor = evaluator(UniformQ(int(game.action_space.n), cfg.seed))  # type: ignore[attr-defined]
         run.log_metrics({naming.random_metric(k): v for k, v in floor.items()}, 0)
     if cfg.video.record:  # after the floor: what is filmed is the agent
-        evaluator = video.Filmed(evaluator, job.plugin.film(cfg.eval, cfg.seed, cfg.video),
-                                 video.filmed_steps(cfg.video.at, cfg.train.steps, cfg.eval.every), lambda: state.step,
-                                 job.out, lambda path: run.log_artifact(path, video.FOLDER))  # fmt: skip
+        evaluator = video.Filmed(
+            evaluator,
+            job.plugin.film(cfg.eval, cfg.seed, cfg.video),
+            video.filmed_steps(cfg.video.at, cfg.train.steps, cfg.eval.every),
+            lambda: state.step,
+            job.out,
+            lambda path: run.log_artifact(path, video.FOLDER),
+        )
 
     def checkpoint(s: TrainState) -> None:
         resume.save_checkpoint(s, cfg, job.data, job.out, run)
@@ -462,11 +480,12 @@ def summary(job: Job, run: runs.Run, state: TrainState) -> dict:
     where = ui.where(ui.run_link(run.experiment_id, run.id), job.store.uri)
     print(
         f"\n{job.method.name} seed {cfg.seed} on {cfg.env.name}: "
-        + ", ".join(f"{k}={v:.4g}" for k, v in final.items()) + f" at DQN step {step}\n"
+        + ", ".join(f"{k}={v:.4g}" for k, v in final.items())
+        + f" at DQN step {step}\n"
         f"MLflow run {run.id} in experiment {cfg.tracking.experiment}; its model: runs:/{run.id}/{names.model}\n"
         f"Open it with: {where}\n",
         flush=True,
-    )  # fmt: skip
+    )
     return {"run_id": run.id, "method": job.method.name, "step": step, **final}
 
 
@@ -474,8 +493,12 @@ def _give_way(run: runs.Run, older: StoredRun) -> None:
     """This job's new run ends KILLED, tagged with the run of the same config another job started first."""
     run.client.set_tag(run.id, claim.SUPERSEDED, older.info.run_id)
     run.end(RunStatus.KILLED)
-    log.warning("MLflow run %s of the same config started first (%s): this job's run %s gives way to it",
-                older.info.run_id, claim.holder(older), run.id)  # fmt: skip
+    log.warning(
+        "MLflow run %s of the same config started first (%s): this job's run %s gives way to it",
+        older.info.run_id,
+        claim.holder(older),
+        run.id,
+    )
 
 
 def run_job(cfg: DictConfig) -> dict | list[dict]:
@@ -509,8 +532,12 @@ def _stages(cfg: DictConfig, out: Path) -> list[dict]:
             return plan(seed_config(cfg, seed), _seed_folder(out, seed), grouped=True)
 
     if len(seeds) > 1 and not envs.plugin(cfg.env).lockstep:
-        log.warning("%s: K seeds in lockstep cost more than one by one for this network (benchmarks.speed --only seeds); "
-                    "the %d seeds of this job train one after another", cfg.env.name, len(seeds))  # fmt: skip
+        log.warning(
+            "%s: K seeds in lockstep cost more than one by one for this network (benchmarks.speed --only seeds); "
+            "the %d seeds of this job train one after another",
+            cfg.env.name,
+            len(seeds),
+        )
         return [result for seed in seeds for result in _seats([planned(seed)])]
     return _seats([planned(seed) for seed in seeds])
 
@@ -626,8 +653,14 @@ def _train(opened: dict[int, Opened]) -> dict[int, dict]:
     cfg, seeds = first.job.cfg, list(opened)
     space = first.game.observation_space
     assert space.shape is not None and space.dtype is not None
-    replays.check_fits(cfg.agent.memory, space.shape, space.dtype, first.job.plugin.frame_stack(),
-                       psutil.virtual_memory().available, replicates=len(opened))  # fmt: skip
+    replays.check_fits(
+        cfg.agent.memory,
+        space.shape,
+        space.dtype,
+        first.job.plugin.frame_stack(),
+        psutil.virtual_memory().available,
+        replicates=len(opened),
+    )
     results: dict[int, dict] = {}
     failures: dict[int, Exception] = {}
     with contextlib.ExitStack() as every:
@@ -660,8 +693,15 @@ def _train(opened: dict[int, Opened]) -> dict[int, dict]:
         if len(seeds) > 1:
             print(f"training seeds {', '.join(map(str, seeds))} in lockstep", flush=True)
         with stopwatch.stage("DQN"):
-            done = loop.train(seats, cfg.agent, cfg.semantics, schedule(cfg), failed,
-                              precision.forward(cfg.precision, first.job.device), cfg.compile_optimizer)  # fmt: skip
+            done = loop.train(
+                seats,
+                cfg.agent,
+                cfg.semantics,
+                schedule(cfg),
+                failed,
+                precision.forward(cfg.precision, first.job.device),
+                cfg.compile_optimizer,
+            )
         for k in done:
             seed, one = seeds[k], opened[seeds[k]]
             log_evaluator_files(one.run, one.qnet, evaluators[k], one.job.out)

@@ -71,13 +71,25 @@ def fit(
                     if not math.isfinite(value):  # the run ends FAILED: never reused
                         raise FloatingPointError(f"ae/{term} is {value} at epoch {epoch}; lower autoencoder.lr")
                 log_metrics({f"ae/{term}": value for term, value in means.items()}, epoch)
-                log.info("%s epoch %d/%d: %s", objective.name, epoch, ae_cfg.epochs,
-                         "  ".join(f"{k} {v:.5g}" for k, v in means.items()))  # fmt: skip
+                log.info(
+                    "%s epoch %d/%d: %s",
+                    objective.name,
+                    epoch,
+                    ae_cfg.epochs,
+                    "  ".join(f"{k} {v:.5g}" for k, v in means.items()),
+                )
     return model
 
 
-def initial_model(objective: Objective, network: DictConfig, obs_shape: tuple, seed: int, init: str,
-                  device: torch.device, arithmetic: str = "fp32") -> EncoderModel:  # fmt: skip
+def initial_model(
+    objective: Objective,
+    network: DictConfig,
+    obs_shape: tuple,
+    seed: int,
+    init: str,
+    device: torch.device,
+    arithmetic: str = "fp32",
+) -> EncoderModel:
     """Seed `seed`'s model before pretraining (it draws from torch's global generator: fork it around the call)."""
     torch.manual_seed(seed)
     return precision.prepare(initialise(objective.build(network, obs_shape), init).to(device), arithmetic)
@@ -104,12 +116,15 @@ def fit_seeds(
             print(f"pretraining seeds {shown} together", flush=True)
             return fit_together(objective, network, corpora, ae_cfg, seeds, device, log_metrics, init)
         print(f"pretraining seeds {shown} one by one: {why}", flush=True)
-    return [fit(objective, network, corpus, ae_cfg, seed, device, log_to, init, stride, arithmetic)
-            for corpus, seed, log_to in zip(corpora, seeds, log_metrics, strict=True)]  # fmt: skip
+    return [
+        fit(objective, network, corpus, ae_cfg, seed, device, log_to, init, stride, arithmetic)
+        for corpus, seed, log_to in zip(corpora, seeds, log_metrics, strict=True)
+    ]
 
 
-def apart(objective: Objective, network: DictConfig, corpora: Sequence[np.ndarray], ae_cfg: DictConfig,
-          arithmetic: str) -> str | None:  # fmt: skip
+def apart(
+    objective: Objective, network: DictConfig, corpora: Sequence[np.ndarray], ae_cfg: DictConfig, arithmetic: str
+) -> str | None:
     """Why K seeds' models cannot pretrain as one (`fit_together`), or None where they can: the paper's auto-encoder
     on a dense chain (CartPole's), in fp32, without augmentation, on corpora of one size."""
     if not objective.is_default:
@@ -168,16 +183,23 @@ def fit_together(
                     raise FloatingPointError(f"seed {seed}: ae/loss is {mean} at epoch {epoch}; lower autoencoder.lr")
             for log_to, mean in zip(log_metrics, means, strict=True):
                 log_to({"ae/loss": mean}, epoch)
-            log.info("%s epoch %d/%d, seeds %s: loss %s", objective.name, epoch, ae_cfg.epochs,
-                     ", ".join(map(str, seeds)), " ".join(f"{m:.5g}" for m in means))  # fmt: skip
+            log.info(
+                "%s epoch %d/%d, seeds %s: loss %s",
+                objective.name,
+                epoch,
+                ae_cfg.epochs,
+                ", ".join(map(str, seeds)),
+                " ".join(f"{m:.5g}" for m in means),
+            )
     for k, model in enumerate(models):
         stacked.unstack(k, model)
     return models
 
 
 @torch.no_grad()
-def picture(objective: Objective, model: EncoderModel, shown: np.ndarray, pool: np.ndarray, device: torch.device,
-            scale: int = 2) -> np.ndarray:  # fmt: skip
+def picture(
+    objective: Objective, model: EncoderModel, shown: np.ndarray, pool: np.ndarray, device: torch.device, scale: int = 2
+) -> np.ndarray:
     """The pretraining run's picture as one RGB uint8 image: the inputs (top row) over their
     reconstructions or, for an objective without a decoder, their nearest neighbours in `pool`
     (objective.picture); a stacked observation (Atari) shows its newest frame."""

@@ -201,8 +201,9 @@ def already_finished(cfg: DictConfig, previous: StoredRun, method: str) -> dict:
     final = {k: v for k, v in previous.data.metrics.items() if k.startswith("eval/")}
     print(
         f"\n{method} seed {cfg.seed} on {cfg.env.name} already finished as MLflow run {previous.info.run_id} "
-        f"in experiment {cfg.tracking.experiment}: " + ", ".join(f"{k}={v:.4g}" for k, v in final.items())
+        f"in experiment {cfg.tracking.experiment}: "
+        + ", ".join(f"{k}={v:.4g}" for k, v in final.items())
         + "\nNot run again; resume=false runs it anew.\n",
         flush=True,
-    )  # fmt: skip
+    )
     return {"run_id": previous.info.run_id, "method": method, "step": cfg.train.steps, "already_finished": True, **final}

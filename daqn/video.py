@@ -144,8 +144,9 @@ def q_bars(draw: ImageDraw.ImageDraw, box: tuple[int, int, int, int], q: np.ndar
         draw.text((left, y), names[a][:12], fill=INK, font=font)
         length = int(room * bar_fraction(float(value), low, high))
         if length > 0:
-            draw.rectangle((left + label_width, y + 2, left + label_width + length - 1, y + row - 3),
-                           fill=CHOSEN if a == chosen else OTHER)  # fmt: skip
+            draw.rectangle(
+                (left + label_width, y + 2, left + label_width + length - 1, y + row - 3), fill=CHOSEN if a == chosen else OTHER
+            )
         draw.text((left + label_width + length + 4, y), value_text(float(value)), fill=INK, font=font)
 
 
@@ -220,8 +221,14 @@ class Episode:
     seed `seed`, the same greedy policy, or with `epsilon` its random actions from a generator of
     that seed), filmed from the env's own render, at most `max_frames` frames."""
 
-    def __init__(self, make: Callable[[], "gym.Env"], seed: int, names: Callable[["gym.Env"], list[str]], video: DictConfig,
-                 epsilon: float = 0.0):  # fmt: skip
+    def __init__(
+        self,
+        make: Callable[[], "gym.Env"],
+        seed: int,
+        names: Callable[["gym.Env"], list[str]],
+        video: DictConfig,
+        epsilon: float = 0.0,
+    ):
         self.make, self.seed, self.names, self.video, self.epsilon = make, seed, names, video, epsilon
         self.env: gym.Env | None = None  # made at the first film, kept
 
@@ -271,8 +278,9 @@ class Strip:
     """The last `len(pictures)` rounds of a one-step game's evaluation, side by side in one PNG: each
     photo with the agent's hand, the opponent's, the outcome and the Q-values."""
 
-    def __init__(self, pictures: np.ndarray, opponents: np.ndarray, names: list[str],
-                 outcome: Callable[[int, int], "np.ndarray | int"]):  # fmt: skip
+    def __init__(
+        self, pictures: np.ndarray, opponents: np.ndarray, names: list[str], outcome: Callable[[int, int], "np.ndarray | int"]
+    ):
         self.pictures, self.opponents, self.names, self.outcome = pictures, opponents, names, outcome
 
     def __call__(self, qnet: "nn.Module", step: int, out: Path) -> Path:
@@ -309,8 +317,15 @@ class Filmed:
     """An evaluator that, at the chosen steps, also films (`film`) and logs the file to the run (`log`) before
     the loop goes on, so that a checkpoint after the evaluation never precedes its video."""
 
-    def __init__(self, evaluator: "Evaluator", film: Film, steps: set[int], step_now: Callable[[], int], out: Path,
-                 log_file: Callable[[Path], None]):  # fmt: skip
+    def __init__(
+        self,
+        evaluator: "Evaluator",
+        film: Film,
+        steps: set[int],
+        step_now: Callable[[], int],
+        out: Path,
+        log_file: Callable[[Path], None],
+    ):
         self.evaluator, self.film, self.steps, self.step_now = evaluator, film, steps, step_now
         self.out, self.log_file, self.failed = out / FOLDER, log_file, False
 
@@ -326,8 +341,7 @@ class Filmed:
                 try:
                     self.log_file(self.film(qnet, step, self.out))
                 except Exception as error:  # a full disk, an env whose render fails, a bug of ours: a video is no result
-                    log.warning("no video of step %d (%s: %s); the run goes on without videos", step,
-                                type(error).__name__, error)  # fmt: skip
+                    log.warning("no video of step %d (%s: %s); the run goes on without videos", step, type(error).__name__, error)
                     log.debug("the film's failure", exc_info=True)
                     self.failed = True
         return metrics

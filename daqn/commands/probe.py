@@ -87,9 +87,16 @@ def pretrained(cfg: DictConfig, corpus: str) -> EncoderModel:
     data = source.observations(plugin, cfg.seed)
     print(f"  pretraining ({objective.name}) on {len(data)} {corpus} images for {cfg.autoencoder.epochs} epochs", flush=True)
     return pretraining.fit(
-        objective, cfg.env.network, data, cfg.autoencoder, cfg.seed, torch.device("cpu"), lambda m, s: None,
-        cfg.semantics.init, source.stride(plugin),
-    )  # fmt: skip
+        objective,
+        cfg.env.network,
+        data,
+        cfg.autoencoder,
+        cfg.seed,
+        torch.device("cpu"),
+        lambda m, s: None,
+        cfg.semantics.init,
+        source.stride(plugin),
+    )
 
 
 def measure(ae: EncoderModel, image_set: imageset.ImageSet) -> dict[str, float]:

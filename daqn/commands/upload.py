@@ -56,8 +56,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {shown(journal, 300)} refused, nothing of it was sent: {refused}", file=sys.stderr)
             return 2
         except (MlflowException, OSError) as error:
-            print(f"error: {shown(journal, 300)}: the store still refuses it ({store.first_line(error)}); nothing is lost, "
-                  "try again later", file=sys.stderr)  # fmt: skip
+            print(
+                f"error: {shown(journal, 300)}: the store still refuses it ({store.first_line(error)}); nothing is lost, "
+                "try again later",
+                file=sys.stderr,
+            )
             return 1
         print(f"run {run_id}: {points} metric points and {files} artifacts sent from {shown(journal, 300)}")
     return 0

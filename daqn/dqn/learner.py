@@ -159,8 +159,9 @@ def group_updater(
 
 
 @torch.no_grad()
-def dense_gradients(chain: DenseChain, target: DenseChain, batch: Batch, gamma: float, double_dqn: bool, delta: float,
-                    grad_clip: float | None) -> dict[str, torch.Tensor]:  # fmt: skip
+def dense_gradients(
+    chain: DenseChain, target: DenseChain, batch: Batch, gamma: float, double_dqn: bool, delta: float, grad_clip: float | None
+) -> dict[str, torch.Tensor]:
     """`update`'s gradients, set on a dense chain's parameters, written out (daqn.dense): one network's with
     autograd's kernels, or stacked replicates' (each its own mean over its batch, its own clipping norm)."""
     y = td_target(batch, chain, target, gamma, double_dqn)

@@ -58,8 +58,13 @@ class GroupLearner:
     seeds' steps in one batched update, then each seed's target sync. Build it after any checkpoint is loaded into the
     seeds' states: it stacks their weights as they are."""
 
-    def __init__(self, states: Sequence[TrainState], agent: DictConfig, forward: Forward = contextlib.nullcontext,
-                 compile_optimizer: bool = False):  # fmt: skip
+    def __init__(
+        self,
+        states: Sequence[TrainState],
+        agent: DictConfig,
+        forward: Forward = contextlib.nullcontext,
+        compile_optimizer: bool = False,
+    ):
         self.states = list(states)
         networks, targets = [s.qnet for s in states], [s.target for s in states]
         self.online = Stacked(networks).share(networks)
@@ -74,8 +79,16 @@ class GroupLearner:
                 optimizer.state[param] = state.optimizer.state[param]
         self.step = GroupStep(self.online, networks, optimizer)
         grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
-        self.update = dqn_update.group_updater(self.online, self.target, self.step, float(agent.gamma),
-                                               bool(agent.double_dqn), float(agent.delta_clip), grad_clip, forward)  # fmt: skip
+        self.update = dqn_update.group_updater(
+            self.online,
+            self.target,
+            self.step,
+            float(agent.gamma),
+            bool(agent.double_dqn),
+            float(agent.delta_clip),
+            grad_clip,
+            forward,
+        )
         self.chain = DenseChain.of_stacked(self.online)  # acting: a dense group's Q-values with no vmap
         self.pending = [Pending(state) for state in states]
         self.own_params = [(list(t.parameters()), list(q.parameters())) for t, q in zip(targets, networks, strict=True)]

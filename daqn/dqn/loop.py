@@ -82,9 +82,15 @@ class Learner:
         self.online_params: list[torch.Tensor] = list(state.qnet.parameters())
         grad_clip = None if agent.grad_clip is None else float(agent.grad_clip)
         self.update = dqn_update.updater(
-            state.qnet, state.target, state.optimizer, float(agent.gamma), bool(agent.double_dqn), float(agent.delta_clip),
-            grad_clip, forward,
-        )  # fmt: skip
+            state.qnet,
+            state.target,
+            state.optimizer,
+            float(agent.gamma),
+            bool(agent.double_dqn),
+            float(agent.delta_clip),
+            grad_clip,
+            forward,
+        )
         self.network = dense.forward_of(state.qnet)
         self.pending = Pending(state)
 
@@ -116,8 +122,9 @@ class Learner:
         """Its networks hold their own weights already."""
 
 
-def learner_for(states: Sequence[TrainState], agent: DictConfig, forward: Forward = contextlib.nullcontext,
-                compile_optimizer: bool = False) -> Learning:  # fmt: skip
+def learner_for(
+    states: Sequence[TrainState], agent: DictConfig, forward: Forward = contextlib.nullcontext, compile_optimizer: bool = False
+) -> Learning:
     """One seed's Learner, or K > 1 seeds' GroupLearner (their updates batched). `compile_optimizer`: a group's
     one optimiser compiled (a seed's own was built so by state.init_state)."""
     if len(states) == 1:
@@ -165,8 +172,14 @@ def finite_q(q: np.ndarray, step: int) -> np.ndarray:
     return q
 
 
-def evaluate_now(state: TrainState, settle: Callable[[], None], evaluate: Callable[[nn.Module], dict], log_metrics,
-                 steps: int, tested: dict | None = None) -> None:  # fmt: skip
+def evaluate_now(
+    state: TrainState,
+    settle: Callable[[], None],
+    evaluate: Callable[[nn.Module], dict],
+    log_metrics,
+    steps: int,
+    tested: dict | None = None,
+) -> None:
     """Test the network as it is (in eval mode) and log the metrics at this step; `tested`: its metrics, where
     computed already (a lockstep group's evaluation, after each seed's `settle`)."""
     settle()  # no evaluation of a network whose loss already diverged
@@ -364,8 +377,18 @@ def train(
             return None
 
     def seated(k: int, seat: Seat) -> Replicate:  # a fresh seed's first evaluation is in here
-        return Replicate(seat.state, seat.game, agent, semantics, schedule, seat.evaluate, seat.log_metrics, seat.seed,
-                         seat.checkpoint, learner.settle(k))  # fmt: skip
+        return Replicate(
+            seat.state,
+            seat.game,
+            agent,
+            semantics,
+            schedule,
+            seat.evaluate,
+            seat.log_metrics,
+            seat.seed,
+            seat.checkpoint,
+            learner.settle(k),
+        )
 
     def still(steps: list[tuple[int, int]]) -> list[tuple[int, int]]:
         return [(k, step) for k, step in steps if k in replicates]
@@ -379,8 +402,11 @@ def train(
         while active := [k for k, r in replicates.items() if not r.done]:
             observed = {k: obs for k in active if (obs := alone(k, replicates[k].observation)) is not None}
             acting = Acting(learner, list(observed), list(observed.values()))
-            stepped = [(k, step) for row, k in enumerate(observed)
-                       if isinstance(step := alone(k, partial(replicates[k].act, acting.of(row))), int)]  # fmt: skip
+            stepped = [
+                (k, step)
+                for row, k in enumerate(observed)
+                if isinstance(step := alone(k, partial(replicates[k].act, acting.of(row))), int)
+            ]
             learner.learn(still(stepped))
             ends = [(k, step + 1) for k, step in still(stepped) if alone(k, replicates[k].end_episode)]
             learner.learn(still(ends))

@@ -263,8 +263,9 @@ def bytes_per_transition(obs_shape: tuple[int, ...], obs_dtype: np.dtype, frame_
     return observations + 8 + 4 + 4 + 1  # action int64, reward and terminal float32, padding bool
 
 
-def check_fits(capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, frame_stack: int, available: int,
-               replicates: int = 1) -> None:  # fmt: skip
+def check_fits(
+    capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, frame_stack: int, available: int, replicates: int = 1
+) -> None:
     """Refuse a memory of `capacity` slots (one for each of `replicates` seeds trained in one process) that needs more
     than `available` bytes, naming the sizes."""
     per = bytes_per_transition(obs_shape, obs_dtype, frame_stack)

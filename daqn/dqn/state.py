@@ -146,8 +146,10 @@ class Pending:
         naming the step and update it came from."""
         if not self.entries:
             return
-        stacked = {key: torch.stack([out[key] if row is None else out[key][row] for _, _, out, row in self.entries])
-                   for key in ("loss", "mean_q")}  # fmt: skip
+        stacked = {
+            key: torch.stack([out[key] if row is None else out[key][row] for _, _, out, row in self.entries])
+            for key in ("loss", "mean_q")
+        }
         losses, mean_q = stacked["loss"].tolist(), stacked["mean_q"].tolist()
         for (step, number, _, _), loss in zip(self.entries, losses, strict=True):
             if not math.isfinite(loss):

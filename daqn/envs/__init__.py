@@ -52,8 +52,9 @@ def check_id(env_id: str) -> None:
             importlib.import_module(module)
         except Exception as error:  # whatever the module raises as it imports: its last line says why
             last = (str(error).strip().splitlines() or [type(error).__name__])[-1]
-            raise ConfigError(f"env.id={shown(env_id)}: its module {module} fails to import ({type(error).__name__}: "
-                              f"{last[:200]})") from None  # fmt: skip
+            raise ConfigError(
+                f"env.id={shown(env_id)}: its module {module} fails to import ({type(error).__name__}: {last[:200]})"
+            ) from None
         env_id = name
     try:
         gym.spec(str(env_id))

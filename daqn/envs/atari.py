@@ -181,8 +181,10 @@ class Atari(EnvPlugin):
         games = get_all_rom_ids()
         if self.env.game not in games:
             near = difflib.get_close_matches(str(self.env.game), games, n=3)
-            raise ConfigError(f"env.game={shown(self.env.game)} is no ALE game" + (f"; did you mean {', '.join(near)}?" if near
-                              else f"; ale-py has {len(games)}: {', '.join(games[:8])}, …"))  # fmt: skip
+            raise ConfigError(
+                f"env.game={shown(self.env.game)} is no ALE game"
+                + (f"; did you mean {', '.join(near)}?" if near else f"; ale-py has {len(games)}: {', '.join(games[:8])}, …")
+            )
         if self.env.fire_on_reset:
             env = gym.make(self.env.id, **(self.gym_kwargs() | {"fire_on_reset": False}))
             meanings = self.action_names(env)

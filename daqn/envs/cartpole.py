@@ -59,8 +59,14 @@ class PaperCartPoleVector(CartPoleVectorEnv):
     expressions on arrays), because each env keeps its own generator, seeded as SyncVectorEnv
     seeds its envs, for its first and every later start state (gymnasium's shares one)."""
 
-    def __init__(self, num_envs: int = 1, angle_limit_deg: float = 12.0, max_episode_steps: int = 300, render_mode=None,
-                 first_episodes_only: bool = False):  # fmt: skip
+    def __init__(
+        self,
+        num_envs: int = 1,
+        angle_limit_deg: float = 12.0,
+        max_episode_steps: int = 300,
+        render_mode=None,
+        first_episodes_only: bool = False,
+    ):
         """`first_episodes_only` (test episodes, daqn.evaluate): an env that ends starts again from the shared
         generator, as gymnasium's vector CartPole does, not from its own: its first episode is SyncVectorEnv's,
         its later ones are not, and the per-env draws (most of an evaluation's time) are saved."""
@@ -106,8 +112,9 @@ class CartPole(EnvPlugin):
         return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="vector_entry_point", **self.gym_kwargs())
 
     def make_test_vec(self, num_envs: int) -> gym.vector.VectorEnv:
-        return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                            first_episodes_only=True, **self.gym_kwargs())  # fmt: skip
+        return gym.make_vec(
+            self.env.id, num_envs=num_envs, vectorization_mode="vector_entry_point", first_episodes_only=True, **self.gym_kwargs()
+        )
 
     def gym_kwargs(self) -> dict:
         return {"angle_limit_deg": self.env.angle_limit_deg, "max_episode_steps": self.env.max_episode_steps}

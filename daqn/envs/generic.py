@@ -71,8 +71,7 @@ class Gym(EnvPlugin):
         if image.grayscale:
             chain.append(functools.partial(gym.wrappers.GrayscaleObservation, keep_dim=True))
         if positive_int(image.frame_stack, "env.image.frame_stack") > 1:
-            chain += [functools.partial(gym.wrappers.FrameStackObservation, stack_size=int(image.frame_stack)),
-                      StackedOnChannels]  # fmt: skip
+            chain += [functools.partial(gym.wrappers.FrameStackObservation, stack_size=int(image.frame_stack)), StackedOnChannels]
         return chain
 
     def _wrapped(self, env: gym.Env) -> gym.Env:
@@ -105,11 +104,15 @@ class Gym(EnvPlugin):
         limit, wrappers = ARRAY_ENVS.get(self.env.id), self.wrappers()
         if limit is not None and not self.env.kwargs and not wrappers:
             steps = int(self.env.max_episode_steps or limit)
-            return gym.make_vec("daqn/CartPole300-v1", num_envs=num_envs, vectorization_mode="vector_entry_point",
-                                angle_limit_deg=12.0, max_episode_steps=steps,
-                                first_episodes_only=first_episodes_only)  # fmt: skip
-        return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="sync", wrappers=wrappers,
-                            **self.gym_kwargs())  # fmt: skip
+            return gym.make_vec(
+                "daqn/CartPole300-v1",
+                num_envs=num_envs,
+                vectorization_mode="vector_entry_point",
+                angle_limit_deg=12.0,
+                max_episode_steps=steps,
+                first_episodes_only=first_episodes_only,
+            )
+        return gym.make_vec(self.env.id, num_envs=num_envs, vectorization_mode="sync", wrappers=wrappers, **self.gym_kwargs())
 
     def film_env(self) -> gym.Env:
         return self._made(render_mode="rgb_array")
@@ -131,8 +134,10 @@ class Gym(EnvPlugin):
         if not isinstance(actions, spaces.Discrete):
             raise ConfigError(f"env.id={self.env.id} has actions {actions}; DAQN needs {SUPPORTED} (DQN picks one action)")
         if not (isinstance(observations, spaces.Box) and len(observations.shape) in (1, 3)):
-            raise ConfigError(f"env.id={self.env.id} observes {observations}; DAQN takes {SUPPORTED}, or add env.wrappers "
-                              "that make one (e.g. gymnasium.wrappers.FlattenObservation)")  # fmt: skip
+            raise ConfigError(
+                f"env.id={self.env.id} observes {observations}; DAQN takes {SUPPORTED}, or add env.wrappers "
+                "that make one (e.g. gymnasium.wrappers.FlattenObservation)"
+            )
         image = len(observations.shape) == 3
         chosen = OmegaConf.to_container(self.env.image_network if image else self.env.vector_network, resolve=True)
         self.env.network = OmegaConf.create(chosen | {"input_scale": input_scale(observations)})  # type: ignore[operator]

@@ -70,8 +70,10 @@ class EnvPlugin:
         """The `eval` settings this env's evaluator reads."""
         positive_int(evaluation.episodes, "eval.episodes")
         if evaluation.get("max_episode_steps") is not None:  # evaluation=mnih: ALE's test protocol, read by env=atari
-            raise ConfigError(f"eval.max_episode_steps={evaluation.max_episode_steps} (evaluation=mnih) is ALE's test "
-                              f"protocol, read by env=atari only; env={self.env.name} tests on its own episodes")  # fmt: skip
+            raise ConfigError(
+                f"eval.max_episode_steps={evaluation.max_episode_steps} (evaluation=mnih) is ALE's test "
+                f"protocol, read by env=atari only; env={self.env.name} tests on its own episodes"
+            )
 
     def observations(self, corpus: str, samples: int, seed: int) -> np.ndarray:
         """`samples` reward-free observations of the env's own corpus `corpus` (one of `env.corpora`;

@@ -12,8 +12,23 @@ from daqn.nets.stacked import Stacked
 
 _OURS = (Preprocess, QNetwork, AutoEncoder, Crop)  # their forward passes never read `self.training`
 
-MODE_FREE = frozenset({nn.Linear, nn.Conv2d, nn.ConvTranspose2d, nn.MaxPool2d, nn.Upsample, nn.ReLU, nn.Sigmoid,
-                       nn.Tanh, nn.Identity, nn.Flatten, nn.Unflatten, nn.Sequential, nn.ZeroPad2d})  # fmt: skip
+MODE_FREE = frozenset(
+    {
+        nn.Linear,
+        nn.Conv2d,
+        nn.ConvTranspose2d,
+        nn.MaxPool2d,
+        nn.Upsample,
+        nn.ReLU,
+        nn.Sigmoid,
+        nn.Tanh,
+        nn.Identity,
+        nn.Flatten,
+        nn.Unflatten,
+        nn.Sequential,
+        nn.ZeroPad2d,
+    }
+)
 _mode_free: "weakref.WeakKeyDictionary[nn.Module | Stacked, bool]" = weakref.WeakKeyDictionary()
 
 

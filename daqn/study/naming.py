@@ -16,8 +16,18 @@ METHOD_KEYS = {"arm", "pretrain", "objective", "transfer", "transfer.depth", "tr
 METHOD_SECTIONS = ("seed", "pretrain", "transfer", "autoencoder")
 # Config sections that say how a run is launched and recorded, not what it computes: no part of its identity
 # (daqn.resume). compile_optimizer, like threads, changes no more than the rounding of the same arithmetic; videos watch.
-NOT_IDENTITY = ("tracking", "launch", "study", "tune", "analysis", "threads", "resume", "replay_storage", "compile_optimizer",
-                "video")  # fmt: skip
+NOT_IDENTITY = (
+    "tracking",
+    "launch",
+    "study",
+    "tune",
+    "analysis",
+    "threads",
+    "resume",
+    "replay_storage",
+    "compile_optimizer",
+    "video",
+)
 # ... and the task axis: each game of a multi-game study is its own protocol, where a method is compared with dqn
 TASK_KEYS = {"env.game", "task"}
 VERDICT_END = "<!-- end of the verdict -->"  # what precedes it in a parent's description is the analysis's verdict

@@ -41,8 +41,13 @@ def sequential_design(config: DictConfig) -> dict | None:
         raise ConfigError(f"study.spending={study.spending}; valid: {', '.join(SPENDING)}")
     if margin is not None and not (math.isfinite(float(margin)) and float(margin) > 0):
         raise ConfigError(f"analysis.margin={margin}: it must be a positive difference in the metric, e.g. analysis.margin=10")
-    return {"batch": batch, "max_seeds": most, "spending": str(study.spending),
-            "margin": None if margin is None else float(margin), "alpha": ALPHA}  # fmt: skip
+    return {
+        "batch": batch,
+        "max_seeds": most,
+        "spending": str(study.spending),
+        "margin": None if margin is None else float(margin),
+        "alpha": ALPHA,
+    }
 
 
 def effect(config: DictConfig) -> float | None:

@@ -107,8 +107,11 @@ class SweepParentRun(Callback):
             client.log_batch(run_id, tags=[RunTag(k, v) for k, v in tags.items()])
             client.update_run(run_id, status="RUNNING")
             sweep.forget_parent_runs()
-            log.info("adopting MLflow parent run %s of the same sweep (launched before as %s)", run_id,
-                     adopted.data.tags.get("sweep_id"))  # fmt: skip
+            log.info(
+                "adopting MLflow parent run %s of the same sweep (launched before as %s)",
+                run_id,
+                adopted.data.tags.get("sweep_id"),
+            )
         # The parent is reported on and closed when the sweep ends, or, since Hydra skips on_multirun_end when a job
         # failed, at exit (where no thread pool takes work any more: MLflow downloads nothing there).
         heartbeat = claim.Heartbeat(client, run_id).start()  # until the parent closes
@@ -208,8 +211,10 @@ class SweepParentRun(Callback):
                 client.set_tag(run_id, "report_error", f"{type(error).__name__}: {error}"[:5000])
         failed = sorted((k.removeprefix(FAILED_JOB), v) for k, v in run.data.tags.items() if k.startswith(FAILED_JOB))
         if failed:  # above the verdict: it covers the other jobs only
-            lines = "\n".join(f"- job #{job}: `{what.partition(' -> ')[0]}`: {what.partition(' -> ')[2].splitlines()[0]}"
-                              for job, what in failed)  # fmt: skip
+            lines = "\n".join(
+                f"- job #{job}: `{what.partition(' -> ')[0]}`: {what.partition(' -> ')[2].splitlines()[0]}"
+                for job, what in failed
+            )
             description = client.get_run(run_id).data.tags.get(ui.DESCRIPTION, "")
             note = f"**{len(failed)} job{'s' if len(failed) > 1 else ''} failed**; the verdict covers the others:\n{lines}\n\n"
             client.set_tag(run_id, ui.DESCRIPTION, note + description)
@@ -240,8 +245,10 @@ def study_tags(config: DictConfig) -> dict[str, str]:
     if design is not None:
         tags[plan.SEQUENTIAL_TAG] = json.dumps({"design": design, "looks": [], "stopped": None})
     if tune.tuning(config) is not None and design is not None:
-        raise ConfigError("tune.trials and study.until=decided each choose the seeds: run the tuning first, then a sequential "
-                          "study of the tuned settings")  # fmt: skip
+        raise ConfigError(
+            "tune.trials and study.until=decided each choose the seeds: run the tuning first, then a sequential "
+            "study of the tuned settings"
+        )
     return tags
 
 
@@ -258,8 +265,10 @@ def extension(client: mlflow.MlflowClient, parent_id: str, given: dict[str, str]
     except MlflowException:
         raise ConfigError(f"study.extend={parent_id}: no such MLflow run in this store") from None
     if parent.data.tags.get("stage") != "sweep":
-        raise ConfigError(f"study.extend={parent_id}: that run is a {parent.data.tags.get('stage', 'non-sweep')} run, "
-                          "not a sweep's parent (its run name starts with sweep-)")  # fmt: skip
+        raise ConfigError(
+            f"study.extend={parent_id}: that run is a {parent.data.tags.get('stage', 'non-sweep')} run, "
+            "not a sweep's parent (its run name starts with sweep-)"
+        )
     kept = {k: v[:MAX_PARAM_VAL_LENGTH] for k, v in given.items() if not k.startswith(EXTENSIBLE)}
     theirs = {k: v for k, v in parent.data.params.items() if not k.startswith(EXTENSIBLE)}
     differing = sorted(k for k in kept.keys() | theirs.keys() if kept.get(k) != theirs.get(k))

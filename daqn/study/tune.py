@@ -83,9 +83,15 @@ class Tuning:
 
     def settings(self) -> dict:
         """What a stored study must share with this one to be resumed by it."""
-        return {"trials": self.trials, "seeds": list(self.seeds), "objective": self.objective, "metric": self.metric,
-                "pruner": self.pruner, "prune_after": self.prune_after,
-                "space": {d.key: d.as_json() for d in self.space}}  # fmt: skip
+        return {
+            "trials": self.trials,
+            "seeds": list(self.seeds),
+            "objective": self.objective,
+            "metric": self.metric,
+            "pruner": self.pruner,
+            "prune_after": self.prune_after,
+            "space": {d.key: d.as_json() for d in self.space},
+        }
 
 
 def seed_span(seeds) -> str:
@@ -115,16 +121,30 @@ def tuning(config: DictConfig) -> Tuning | None:
         raise ConfigError(f"tune.per_round={per_round}: it must be a whole number of trials, at least 1")
     space = tuple(_dimension(config, key, spec) for key, spec in (tune.space or {}).items())
     if not space:
-        raise ConfigError("tune.space is empty: name at least one setting to tune, e.g. "
-                          "tune.space='{agent.lr: {low: 1e-4, high: 1e-2, log: true}}'")  # fmt: skip
+        raise ConfigError(
+            "tune.space is empty: name at least one setting to tune, e.g. "
+            "tune.space='{agent.lr: {low: 1e-4, high: 1e-2, log: true}}'"
+        )
     if tune.pruner not in PRUNERS:
         raise ConfigError(f"tune.pruner={tune.pruner}; valid: {', '.join(PRUNERS)}")
     after = tune.prune_after
     if not isinstance(after, (int, float)) or isinstance(after, bool) or not 0 <= after < 1:
-        raise ConfigError(f"tune.prune_after={after}: it must be the fraction of a trial's steps before which it is never "
-                          "pruned, at least 0 and below 1 (e.g. 0.25)")  # fmt: skip
-    return Tuning(trials, seeds, str(tune.objective), space, str(config.env.headline_metric), str(tune.name), per_round,
-                  bool(tune.untuned), str(tune.pruner), float(after))  # fmt: skip
+        raise ConfigError(
+            f"tune.prune_after={after}: it must be the fraction of a trial's steps before which it is never "
+            "pruned, at least 0 and below 1 (e.g. 0.25)"
+        )
+    return Tuning(
+        trials,
+        seeds,
+        str(tune.objective),
+        space,
+        str(config.env.headline_metric),
+        str(tune.name),
+        per_round,
+        bool(tune.untuned),
+        str(tune.pruner),
+        float(after),
+    )
 
 
 def _dimension(config: DictConfig, key: str, spec) -> Dimension:
@@ -163,8 +183,11 @@ def _keys(node, prefix: str = "") -> list[str]:
 def study_key(given: dict[str, str]) -> str:
     """What a tuning study tunes, whatever its budget and test seeds: a sweep's given settings less how it is
     launched, read and tuned and which seeds it tests on. The same key and `tune.name` resume one study."""
-    kept = {k: v for k, v in given.items() if k != "seed" and not k.startswith(("hydra.", "hydra/", "launch.", "analysis.",
-                                                                               "study.", "tune."))}  # fmt: skip
+    kept = {
+        k: v
+        for k, v in given.items()
+        if k != "seed" and not k.startswith(("hydra.", "hydra/", "launch.", "analysis.", "study.", "tune."))
+    }
     return json_digest(kept)[:12]
 
 

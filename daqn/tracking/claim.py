@@ -185,12 +185,20 @@ def current(store: Store, tags: dict[str, str], what: str) -> StoredRun | None:
             log.warning(
                 "waiting for MLflow run %s: %s is running the same %s (its last beat %.0f s ago); this job reports it "
                 "when it ends, or continues it should that process die or stay silent for %.0f s",
-                waiting_for, holder(live[0]), what, silent, STALE_SECONDS,
-            )  # fmt: skip
+                waiting_for,
+                holder(live[0]),
+                what,
+                silent,
+                STALE_SECONDS,
+            )
         elif time.monotonic() - said_at >= WAIT_REPORT_SECONDS:  # a long wait says it is still one
             said_at = time.monotonic()
-            log.warning("still waiting for MLflow run %s (%.0f s so far; its last beat %.0f s ago)", waiting_for,
-                        time.monotonic() - since, silent)  # fmt: skip
+            log.warning(
+                "still waiting for MLflow run %s (%.0f s so far; its last beat %.0f s ago)",
+                waiting_for,
+                time.monotonic() - since,
+                silent,
+            )
         time.sleep(POLL_SECONDS)
 
 

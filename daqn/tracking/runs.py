@@ -115,8 +115,17 @@ class Run:
         if reopen:
             client.update_run(run_id, status="RUNNING")
         stored = client.get_run(run_id)
-        run = cls(client, stored.info.experiment_id, "", {}, run_id=run_id, local=local, log_file=log_file,
-                  system_metrics=system_metrics, flush_when=flush_when)  # fmt: skip
+        run = cls(
+            client,
+            stored.info.experiment_id,
+            "",
+            {},
+            run_id=run_id,
+            local=local,
+            log_file=log_file,
+            system_metrics=system_metrics,
+            flush_when=flush_when,
+        )
         if bind:
             client.set_tag(run_id, offline.KEYS_TAG, offline.keys_with(stored.data.tags, run.key))
         for key in stored.data.metrics:
@@ -143,8 +152,13 @@ class Run:
                     )
                 except OSError as unwritable:
                     raise self._nowhere(unwritable) from error
-                log.warning("MLflow store %s refused a write (%s); run %s goes on into %s", uri, store.first_line(error),
-                            self.id, self.journal.folder)  # fmt: skip
+                log.warning(
+                    "MLflow store %s refused a write (%s); run %s goes on into %s",
+                    uri,
+                    store.first_line(error),
+                    self.id,
+                    self.journal.folder,
+                )
         try:
             keep(self.journal)
         except OSError as unwritable:  # a full disk: the store's refusal stays the first error named
@@ -399,5 +413,13 @@ def open_run(
     the entry script), under `parent` if given. With `local`, the folder that keeps its journal
     should the store stop answering. The job's log is uploaded with it when it ends."""
     tags = provenance.source_tags() | tags | ({"mlflow.parentRunId": parent} if parent else {})
-    return Run(store.client, store.experiment_id, name, tags, local=local, log_file=job_log(),
-               system_metrics=store.system_metrics, flush_when=flush_when)  # fmt: skip
+    return Run(
+        store.client,
+        store.experiment_id,
+        name,
+        tags,
+        local=local,
+        log_file=job_log(),
+        system_metrics=store.system_metrics,
+        flush_when=flush_when,
+    )

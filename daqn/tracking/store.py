@@ -24,9 +24,16 @@ from daqn.tracking import credentials
 
 # MLflow's answers that a request was wrong (a bad name, a missing run), not that the store failed.
 REFUSALS = frozenset(
-    {"INVALID_PARAMETER_VALUE", "RESOURCE_ALREADY_EXISTS", "RESOURCE_DOES_NOT_EXIST", "INVALID_STATE", "BAD_REQUEST",
-     "PERMISSION_DENIED", "UNAUTHENTICATED"}
-)  # fmt: skip
+    {
+        "INVALID_PARAMETER_VALUE",
+        "RESOURCE_ALREADY_EXISTS",
+        "RESOURCE_DOES_NOT_EXIST",
+        "INVALID_STATE",
+        "BAD_REQUEST",
+        "PERMISSION_DENIED",
+        "UNAUTHENTICATED",
+    }
+)
 
 
 def is_outage(error: BaseException) -> bool:
@@ -138,8 +145,10 @@ def client_for(tracking: DictConfig) -> tuple[mlflow.MlflowClient, str]:
         if locked:
             why = "is locked by another process (database is locked): wait for it, or stop the process that holds it"
         elif damaged:
-            why = (f"cannot be read ({first_line(error)}): it is damaged or not an MLflow database; move it aside "
-                   "(its runs stay in it) or choose another tracking.uri")  # fmt: skip
+            why = (
+                f"cannot be read ({first_line(error)}): it is damaged or not an MLflow database; move it aside "
+                "(its runs stay in it) or choose another tracking.uri"
+            )
         else:
             why = f"does not answer ({first_line(error)}): check the server, or use tracking=local"
         raise StoreFault(f"the MLflow store {uri} {why}") from error

@@ -58,22 +58,28 @@ class Arm:
     """One arm of the study (its jobs' `overrides`; `label`, what sets it apart, e.g. "arm=dqn"): its Optuna
     study and its tuning parent run."""
 
-    def __init__(self, overrides: list[str], label: str, space: tuple[tune.Dimension, ...], study: optuna.Study, parent: str,
-                 token: str):  # fmt: skip
+    def __init__(
+        self, overrides: list[str], label: str, space: tuple[tune.Dimension, ...], study: optuna.Study, parent: str, token: str
+    ):
         self.overrides, self.label, self.space = overrides, label, space
         self.study, self.parent, self.token = study, parent, token
 
     def ended(self) -> int:
         """Trials that count against the budget: those that ended, less the ones a kill cut short (asked again)."""
-        return sum(1 for t in self.study.get_trials(deepcopy=False, states=ENDED)
-                   if t.state != optuna.trial.TrialState.FAIL or FAILED_ATTR in t.user_attrs)  # fmt: skip
+        return sum(
+            1
+            for t in self.study.get_trials(deepcopy=False, states=ENDED)
+            if t.state != optuna.trial.TrialState.FAIL or FAILED_ATTR in t.user_attrs
+        )
 
     def jobs(self, trial: optuna.trial.Trial, seeds: Sequence[int]) -> list[list[str]]:
         values = [tune.override(key, value) for key, value in trial.params.items()]
         # which trial each job reports to (its pruner): Optuna names a trial to its storage by an id it keeps private
         which = f"study:{json.dumps(self.study.study_name)},id:{trial._trial_id},number:{trial.number}"
-        return [[f"seed={seed}", *self.overrides, *values, f"launch.sweep={self.token}", f"tune.trial={{{which},index:{i}}}"]
-                for i, seed in enumerate(seeds)]  # fmt: skip
+        return [
+            [f"seed={seed}", *self.overrides, *values, f"launch.sweep={self.token}", f"tune.trial={{{which},index:{i}}}"]
+            for i, seed in enumerate(seeds)
+        ]
 
 
 class TuningStudy:
@@ -87,8 +93,9 @@ class TuningStudy:
         latest = {o.key_or_group: o for o in parser.parse_overrides(params + list(arguments))}  # the command line wins
         seeds = latest.pop("seed", None)
         if seeds is None:
-            raise ConfigError("a tuned study tests every arm on the sweep's seeds, which the tuning never sees: give them, "
-                              "e.g. seed=range(20)")  # fmt: skip
+            raise ConfigError(
+                "a tuned study tests every arm on the sweep's seeds, which the tuning never sees: give them, e.g. seed=range(20)"
+            )
         self.test_seeds = [int(s[0].partition("=")[2]) for s in sweeper.split_arguments([seeds], None)[0]]
         tune.check_seeds(tuning.seeds, self.test_seeds)
         self.arm_overrides = sweeper.split_arguments(list(latest.values()), None)[0]
@@ -112,9 +119,12 @@ class TuningStudy:
             self._round(arms)
         best = {arm.label: self._close_tuning(arm) for arm in arms}
         untuned = self._child("all", "untuned", "every arm at the defaults on the test seeds") if self.tuning.untuned else None
-        record = self.tuning.settings() | {"test_seeds": self.test_seeds, "best": {k: v[0] for k, v in best.items()},
-                                           "values": {k: v[1] for k, v in best.items()},
-                                           "untuned": untuned[0] if untuned else None}  # fmt: skip
+        record = self.tuning.settings() | {
+            "test_seeds": self.test_seeds,
+            "best": {k: v[0] for k, v in best.items()},
+            "values": {k: v[1] for k, v in best.items()},
+            "untuned": untuned[0] if untuned else None,
+        }
         self.opened.client.set_tag(self.parent, tune.TAG, json.dumps(record))
         batch = []
         for seed in self.test_seeds:  # outermost: a test stopped early still has whole seeds of every arm
@@ -149,8 +159,9 @@ class TuningStudy:
         settings = self.tuning.settings() | {"space": {d.key: d.as_json() for d in space}}
         tune.resumable(study.user_attrs.get("settings", {}), settings, name)
         study.set_user_attr("settings", settings)
-        parent, token = self._child(label, "trials", f"{self.tuning.trials} trials over {', '.join(d.key for d in space)}",
-                                    swept=[d.key for d in space])  # fmt: skip
+        parent, token = self._child(
+            label, "trials", f"{self.tuning.trials} trials over {', '.join(d.key for d in space)}", swept=[d.key for d in space]
+        )
         return Arm(overrides, label, space, study, parent, token)
 
     def label(self, overrides: list[str]) -> str:
@@ -170,8 +181,14 @@ class TuningStudy:
             client.update_run(found[0].info.run_id, status="RUNNING")
             return found[0].info.run_id, found[0].data.tags["sweep_token"]
         token = uuid.uuid4().hex
-        tags = {"stage": "tuning", "sweep_token": token, "swept_keys": json.dumps(["seed", *(swept or [])]),
-                "mlflow.parentRunId": self.parent, tune.ARM_TAG: label, tune.ROLE_TAG: role}  # fmt: skip
+        tags = {
+            "stage": "tuning",
+            "sweep_token": token,
+            "swept_keys": json.dumps(["seed", *(swept or [])]),
+            "mlflow.parentRunId": self.parent,
+            tune.ARM_TAG: label,
+            tune.ROLE_TAG: role,
+        }
         run = client.create_run(self.opened.experiment_id, run_name=f"{role}-{label.replace(' ', '-')}", tags=tags)
         members = ui.experiment_link(self.opened.experiment_id, searchFilter=sweep.member_filter(run.info.run_id))
         description = f"The {role} of `{label}` in the tuned study {self.parent}: {what}. [Its runs]({members})."
@@ -197,8 +214,12 @@ class TuningStudy:
     def _ask_again_what_a_kill_cut_short(self, arm: Arm) -> None:
         cut = tune.ask_again_what_a_kill_cut_short(arm.study)
         if cut:
-            log.info("tuning %s: %d trial(s) a kill cut short asked again: %s", arm.label, len(cut),
-                     ", ".join(f"#{number}" for number in cut))  # fmt: skip
+            log.info(
+                "tuning %s: %d trial(s) a kill cut short asked again: %s",
+                arm.label,
+                len(cut),
+                ", ".join(f"#{number}" for number in cut),
+            )
 
     def _round(self, arms: list[Arm]) -> None:
         asked: list[tuple[Arm, optuna.trial.Trial, slice]] = []
@@ -214,8 +235,11 @@ class TuningStudy:
         for arm, trial, where in asked:
             ran = results[where]
             failed = [r for r in ran if r.status != JobStatus.COMPLETED]
-            scores = [] if failed else [tune.score(client, r.return_value["run_id"], self.tuning.metric, self.tuning.objective)
-                                        for r in ran]  # fmt: skip
+            scores = (
+                []
+                if failed
+                else [tune.score(client, r.return_value["run_id"], self.tuning.metric, self.tuning.objective) for r in ran]
+            )
             if failed or not all(math.isfinite(s) for s in scores):
                 why = "; ".join(cause(r)[:300] for r in failed) or "no score"
                 trial.set_user_attr(FAILED_ATTR, why)
@@ -230,8 +254,16 @@ class TuningStudy:
             value = sum(scores) / len(scores)
             arm.study.tell(trial, value)
             shown = ", ".join(tune.override(k, v) for k, v in trial.params.items())
-            log.info("tuning %s: trial #%d (%s): %s -> %s %.4g (best %.4g)", arm.label, trial.number, self._progress(arm),
-                     shown, self.tuning.objective, value, arm.study.best_value)  # fmt: skip
+            log.info(
+                "tuning %s: trial #%d (%s): %s -> %s %.4g (best %.4g)",
+                arm.label,
+                trial.number,
+                self._progress(arm),
+                shown,
+                self.tuning.objective,
+                value,
+                arm.study.best_value,
+            )
 
     def _progress(self, arm: Arm) -> str:
         """How far the arm's budget is spent (Optuna numbers trials from 0, and a trial a kill cut short takes a number)."""
@@ -243,8 +275,10 @@ class TuningStudy:
         complete = arm.study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
         if not complete:
             client.set_terminated(arm.parent, "FAILED")
-            raise ConfigError(f"tuning {arm.label}: none of its {self.tuning.trials} trials finished; their errors are on the "
-                              f"tuning run {arm.parent} (trials.csv) and in the log")  # fmt: skip
+            raise ConfigError(
+                f"tuning {arm.label}: none of its {self.tuning.trials} trials finished; their errors are on the "
+                f"tuning run {arm.parent} (trials.csv) and in the log"
+            )
         best = arm.study.best_trial
         params = [Param(f"best.{k}", str(v)[:MAX_PARAM_VAL_LENGTH]) for k, v in best.params.items()]
         logged = client.get_run(arm.parent).data.params
@@ -260,8 +294,14 @@ class TuningStudy:
             for path in sorted(out.iterdir()):
                 client.log_artifact(arm.parent, str(path), "tuning")
         client.set_terminated(arm.parent, "FINISHED")
-        log.info("tuning %s: best of %d trials: %s (%s %.4g)", arm.label, self.tuning.trials,
-                 ", ".join(tune.override(k, v) for k, v in best.params.items()), self.tuning.objective, value)  # fmt: skip
+        log.info(
+            "tuning %s: best of %d trials: %s (%s %.4g)",
+            arm.label,
+            self.tuning.trials,
+            ", ".join(tune.override(k, v) for k, v in best.params.items()),
+            self.tuning.objective,
+            value,
+        )
         return best.params, value
 
     @staticmethod
