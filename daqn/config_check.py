@@ -32,7 +32,7 @@ def reference() -> DictConfig | None:
 
 # A sweep that runs its jobs in its own process composes each job's reference; its jobs share a few group choices,
 # and each composition reads and parses every config file again (a third to half a second on the 2-core machines
-# here). Read-only: check() copies it.
+# here). Read-only: check_against_reference() copies it.
 @functools.lru_cache(maxsize=16)
 def _composed(config_name: str, choices: tuple[str, ...]) -> DictConfig:
     if GlobalHydra.instance().is_initialized():
@@ -75,7 +75,7 @@ def _refusal(key: str, value: Any, expected: Any) -> str | None:
     return None
 
 
-def check(cfg: DictConfig, against: DictConfig | None) -> None:
+def check_against_reference(cfg: DictConfig, against: DictConfig | None) -> None:
     """Refuse the first value of `cfg` that `against` (the reference) says cannot be, in one line."""
     if against is None:
         return

@@ -47,7 +47,7 @@ class Corpus:
             raise ConfigError(f"pretrain._target_={pretrain.get('_target_')!r} does not build a daqn.corpora.Corpus")
         return corpus
 
-    def check(self, plugin: EnvPlugin) -> None:
+    def check_offered(self, plugin: EnvPlugin) -> None:
         """Refuse, before any work, a corpus the env of `plugin` cannot pretrain on (naming the valid ones)."""
         valid = ["none", *plugin.env.corpora]
         if self.name not in valid:
@@ -79,7 +79,7 @@ class NoCorpus(Corpus):
     def pretrains(self) -> bool:
         return False
 
-    def check(self, plugin: EnvPlugin) -> None:
+    def check_offered(self, plugin: EnvPlugin) -> None:
         pass
 
 
@@ -107,8 +107,8 @@ class Mnist(Corpus):
 
     file: str | None = None  # None: mnist.npz in the data cache (daqn.data.mnist)
 
-    def check(self, plugin: EnvPlugin) -> None:
-        super().check(plugin)
+    def check_offered(self, plugin: EnvPlugin) -> None:
+        super().check_offered(plugin)
         mnist.load_digits(mnist.location(self.file))  # a corrupt or foreign file is refused now, not mid-run
 
     def observations(self, plugin: EnvPlugin, seed: int) -> np.ndarray:

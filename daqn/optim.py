@@ -28,7 +28,7 @@ def options_of(name: str) -> list[str]:
     return [p for p in inspect.signature(OPTIMIZERS[name]).parameters if p not in OWN_ARGUMENTS]
 
 
-def check(name: str, lr: object, where: str, options: Mapping | None = None) -> None:
+def check_optimizer(name: str, lr: object, where: str, options: Mapping | None = None) -> None:
     """Refuse an unknown optimiser, a learning rate that is not a positive, finite number, or an option the
     optimiser does not take; `where` names the config section."""
     if name not in OPTIMIZERS:
@@ -52,7 +52,7 @@ def make(
     """The optimiser over the trainable parameters only (frozen transferred layers stay as copied), with
     PyTorch's defaults but where `options` (a config's `optimizer_options`) says otherwise; `compiled`:
     an optimiser without a fused kernel takes its step under torch.compile (`compile_optimizer`)."""
-    check(name, lr, where, options)
+    check_optimizer(name, lr, where, options)
     # One kernel per step over all tensors, not a Python loop over them (CPU's default): fused where
     # PyTorch has it (Adam, SGD; a third of foreach's time on a small network, rounding in the last
     # bits differently), else foreach (the loop's arithmetic, bit for bit).

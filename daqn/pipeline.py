@@ -32,15 +32,15 @@ from mlflow.exceptions import MlflowException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from sqlalchemy.exc import SQLAlchemyError
 
-from daqn import config_check, envs, machine, optim, precision, pretraining, resume, semantics, stopwatch, torchfile, video
+from daqn import envs, machine, precision, pretraining, resume, semantics, stopwatch, torchfile, validation, video
 from daqn.corpora import Corpus
-from daqn.data import augment, datasets
+from daqn.data import datasets
 from daqn.data.contact_sheet import save_png
-from daqn.dqn import explore, loop
+from daqn.dqn import loop
 from daqn.dqn import replay as replays
 from daqn.dqn.state import Schedule, TrainState, init_state
 from daqn.envs.plugin import EnvPlugin
-from daqn.errors import ConfigError, SeedsFailed, StoreFault, boolean, non_negative_int, number_in, positive_int, positive_number
+from daqn.errors import ConfigError, SeedsFailed, StoreFault
 from daqn.evaluate import Evaluator
 from daqn.nets import EncoderModel, QNetwork, initialise
 from daqn.objectives import Objective
@@ -80,86 +80,6 @@ class Job:
         return provenance.replicate(self.cfg.seed) if self.grouped else contextlib.nullcontext()
 
 
-def validate(cfg: DictConfig, reference: DictConfig | None = None) -> tuple[EnvPlugin, Corpus, Objective]:
-    """Fail before any work on a config that cannot run, naming the valid choices; return the env's
-    plug-in, the corpus and the objective. `reference`: the config the same group choices compose to
-    (daqn.config_check), inside a Hydra job its own."""
-    config_check.check(cfg, reference if reference is not None else config_check.reference())
-    plugin = envs.plugin(cfg.env)
-    envs.check_id(cfg.env.id)
-    plugin.settle()
-    store.check_experiment_name(cfg.tracking.experiment)
-    corpus, objective = Corpus.of(cfg.pretrain), Objective.of(cfg.pretrain.objective)
-    corpus.check(plugin)
-    plugin.check(cfg.eval)
-    semantics.check(cfg.semantics)
-    precision.check(cfg.precision)
-    replays.storage_for(cfg.replay_storage, torch.device("cpu"))  # refuses an unknown choice before any work
-    non_negative_int(cfg.seed, "seed")
-    if cfg.threads is not None:
-        positive_int(cfg.threads, "threads")
-    boolean(cfg.resume, "resume")
-    boolean(cfg.compile_optimizer, "compile_optimizer")
-    if cfg.compile_optimizer:
-        optim.check_compiler()
-    _check_training(cfg.train, cfg.eval)
-    video.check(
-        cfg.video, cfg.train.steps, cfg.eval.every, plugin.can_film() if cfg.video.record else True, cfg.env.name, envs.filmable
-    )
-    if cfg.video.record:
-        plugin.check_film()
-    _check_agent(cfg.agent)
-    if corpus.pretrains:
-        _check_autoencoder(cfg.autoencoder)
-        objective.check()
-    for key in ("max_episode_steps", "collect_envs"):
-        if cfg.env.get(key) is not None:  # (env=gym: null is the env's own time limit)
-            positive_int(cfg.env[key], f"env.{key}")
-    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"device={cfg.device} but no CUDA device is available; valid here: cpu")
-    store.check_reachable(cfg.tracking.uri)
-    store.check_writable(cfg.tracking)
-    return plugin, corpus, objective
-
-
-def _check_training(train: DictConfig, evaluation: DictConfig) -> None:
-    positive_int(train.steps, "train.steps")
-    positive_int(train.log_every, "train.log_every")
-    non_negative_int(train.checkpoint_every, "train.checkpoint_every")
-    boolean(train.checkpoint_replay, "train.checkpoint_replay")
-    non_negative_int(evaluation.seed_offset, "eval.seed_offset")
-    if evaluation.every > train.steps:  # (the env's plug-in has checked it is a positive integer)
-        raise ConfigError(
-            f"eval.every={evaluation.every} is more than train.steps={train.steps}: the run would be tested only at "
-            f"its first and last step, with no curve between; set eval.every to at most {train.steps}"
-        )
-
-
-def _check_agent(agent: DictConfig) -> None:
-    optim.check(agent.optimizer, agent.lr, "agent", agent.get("optimizer_options"))
-    explore.check(agent.exploration)
-    number_in(agent.gamma, "agent.gamma", 0.0, 1.0)
-    positive_int(agent.memory, "agent.memory")
-    positive_int(agent.batch_size, "agent.batch_size")
-    positive_int(agent.train_interval, "agent.train_interval")
-    non_negative_int(agent.warmup, "agent.warmup")
-    boolean(agent.double_dqn, "agent.double_dqn")
-    # keras-rl: target_update >= 1 copies every that many steps, < 1 is a soft update's rate; 0 never updates
-    positive_number(agent.target_update, "agent.target_update")
-    positive_number(agent.delta_clip, "agent.delta_clip")
-    positive_number(agent.grad_clip, "agent.grad_clip", none="no clipping")
-    if agent.batch_size > agent.memory:
-        raise ConfigError(f"agent.batch_size={agent.batch_size} must be at most agent.memory={agent.memory}")
-
-
-def _check_autoencoder(ae: DictConfig) -> None:
-    optim.check(ae.optimizer, ae.lr, "autoencoder")
-    positive_int(ae.epochs, "autoencoder.epochs")
-    positive_int(ae.batch_size, "autoencoder.batch_size")
-    number_in(ae.wait_minutes, "autoencoder.wait_minutes", 0.0, 7 * 24 * 60.0)
-    augment.check_augment(ae.augment)
-
-
 def _output_dir() -> Path:
     if HydraConfig.initialized():
         return Path(HydraConfig.get().runtime.output_dir)
@@ -172,13 +92,13 @@ def _method(cfg: DictConfig, corpus: Corpus, objective: Objective) -> Method:
 
 def method_of(cfg: DictConfig) -> Method:
     """The method a config trains, as its job names and tags it (the README's methods table is tested with it)."""
-    _, corpus, objective = validate(cfg)
+    _, corpus, objective = validation.validate(cfg)
     return _method(cfg, corpus, objective)
 
 
 def plan(cfg: DictConfig, out: Path, grouped: bool = False) -> Job:
     """The job of config `cfg` (a lockstep group's seed with `grouped`, run inside provenance.replicate of its seed)."""
-    plugin, corpus, objective = validate(cfg)
+    plugin, corpus, objective = validation.validate(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     opened = Store.open(cfg.tracking)

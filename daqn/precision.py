@@ -28,7 +28,7 @@ Forward = Callable[[], AbstractContextManager]
 M = TypeVar("M", bound=nn.Module)
 
 
-def check(precision: str) -> None:
+def check_precision(precision: str) -> None:
     if precision not in PRECISIONS:
         raise ConfigError(f"precision={precision!r}; valid: {', '.join(PRECISIONS)}")
 

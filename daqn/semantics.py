@@ -19,7 +19,7 @@ def presets() -> list[str]:
     return sorted(p.stem for p in PRESETS.glob("*.yaml"))
 
 
-def check(semantics: DictConfig) -> None:
+def check_semantics(semantics: DictConfig) -> None:
     if semantics.name not in presets():
         raise ConfigError(f"semantics.name={semantics.name!r}; valid: {', '.join(presets())}")
     for option, valid in OPTIONS.items():

@@ -68,7 +68,7 @@ def filmed_steps(at: Sequence[str | int], steps: int, every: int) -> set[int]:
     return {named[item] if isinstance(item, str) else int(item) for item in at}
 
 
-def check(video: DictConfig, steps: int, every: int, can_film: bool, env: str, filmable: Callable[[], list[str]]) -> None:
+def check_video(video: DictConfig, steps: int, every: int, can_film: bool, env: str, filmable: Callable[[], list[str]]) -> None:
     """Refuse, before any work, settings no run could film with; with `video.record` on an env that
     cannot render its frames (`can_film`), name the envs that can (`filmable()`: it loads every shipped env's
     plug-in, seconds, so only for the refusal)."""

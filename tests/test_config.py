@@ -8,7 +8,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import MissingConfigException
 from omegaconf import OmegaConf
 
-from daqn import paths, pipeline
+from daqn import paths, validation
 from daqn.errors import ConfigError
 from tests.conftest import CEILING, CONF, ROOT, make_cfg, options
 
@@ -21,11 +21,11 @@ def test_every_combination_composes_and_validates_or_names_valid_corpora(env, pr
     assert cfg.env.name == env and cfg.pretrain.corpus == pretrain
     assert cfg.agent and cfg.autoencoder  # specialised by the env choice
     if pretrain == "none" or pretrain in cfg.env.corpora:
-        pipeline.validate(cfg)
+        validation.validate(cfg)
     else:
         valid = ", ".join(["none", *cfg.env.corpora])
         with pytest.raises(ConfigError, match=f"pretrain={pretrain} .* env={env}; valid: {valid}"):
-            pipeline.validate(cfg)
+            validation.validate(cfg)
 
 
 def test_cartpole_defaults_follow_the_paper():
@@ -71,7 +71,7 @@ def test_unknown_choice_lists_available_options():
 )
 def test_bad_values_are_rejected_before_work(override, message):
     with pytest.raises(ConfigError, match=message):
-        pipeline.validate(make_cfg(override))
+        validation.validate(make_cfg(override))
 
 
 SWEEPS = sorted(p.stem for p in (ROOT / "sweeps").glob("*.yaml"))
@@ -94,7 +94,7 @@ def test_every_sweep_file_composes_into_a_valid_sweep(name):
         if arm:
             with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
                 job = compose(config_name="config", overrides=[f"sweeps={name}", f"arm={arm}"])
-            pipeline.validate(job)
+            validation.validate(job)
 
 
 @pytest.mark.integration
@@ -143,12 +143,12 @@ def test_every_numeric_and_boolean_knob_refuses_a_bad_value_before_any_work(env)
         cfg = copy.deepcopy(reference)  # `key=bad` as Hydra would set it (-1 an int, maybe a string), without composing again
         OmegaConf.update(cfg, key, bad)
         with pytest.raises(ConfigError, match=rf"^{key}=.*; it must"):
-            pipeline.validate(cfg, reference)
+            validation.validate(cfg, reference)
     for key in ("threads", "agent.grad_clip"):  # null by default: no type to hold them to, their own rules
         with pytest.raises(ConfigError, match=rf"^{key}=-1"):
-            pipeline.validate(make_cfg(f"env={env}", f"{key}=-1"), reference)
+            validation.validate(make_cfg(f"env={env}", f"{key}=-1"), reference)
     with pytest.raises(ConfigError, match="^foo is not a setting"):
-        pipeline.validate(make_cfg(f"env={env}", "+foo=1"), reference)
+        validation.validate(make_cfg(f"env={env}", "+foo=1"), reference)
 
 
 @pytest.mark.integration

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from daqn import envs, pipeline, video
+from daqn import envs, pipeline, validation, video
 from daqn.errors import ConfigError
 from tests.conftest import make_cfg
 from tests.jobs import run_cli
@@ -19,7 +19,7 @@ OWN = "tests.my_envs"
 
 def settled(*overrides: str):
     cfg = make_cfg("env=gym", *overrides)
-    pipeline.validate(cfg)
+    validation.validate(cfg)
     return cfg
 
 
@@ -84,7 +84,7 @@ def test_what_daqn_cannot_take_is_one_line_before_any_work(overrides, message):
 def test_an_id_on_a_paper_envs_config_is_refused_naming_env_gym():
     with pytest.raises(ConfigError, match=r"env.id=Acrobot-v1 on env=cartpole: .* daqn/CartPole300-v1; for another "
                                           "gymnasium env use env=gym env.id=Acrobot-v1"):  # fmt: skip
-        pipeline.validate(make_cfg("env.id=Acrobot-v1"))
+        validation.validate(make_cfg("env.id=Acrobot-v1"))
 
 
 def test_a_corpus_the_env_has_not_is_refused_naming_the_ones_it_has():
@@ -129,26 +129,26 @@ def noop_steps_until_the_end(make_vec) -> int:
 
 def test_any_ale_game_plays_with_breakouts_preprocessing_and_an_unknown_one_names_the_nearest():
     pong = make_cfg("env=atari", "env.game=pong")
-    pipeline.validate(pong)
+    validation.validate(pong)
     env = envs.plugin(pong.env).make()
     assert pong.env.id == "daqn/Atari-v0" and env.observation_space.shape == (88, 88, 4) and env.action_space.n == 6
     assert make_cfg("env=atari").env.id == "daqn/Breakout-v0"  # the paper's game stays the default
     with pytest.raises(ConfigError, match=r"env.game='pongg' is no ALE game; did you mean pong"):
-        pipeline.validate(make_cfg("env=atari", "env.game=pongg"))
+        validation.validate(make_cfg("env=atari", "env.game=pongg"))
     with pytest.raises(ConfigError, match=r"env.fire_on_reset=true but freeway has no FIRE action \(NOOP, UP, DOWN\)"):
-        pipeline.validate(make_cfg("env=atari", "env.game=freeway", "env.fire_on_reset=true"))
+        validation.validate(make_cfg("env=atari", "env.game=freeway", "env.fire_on_reset=true"))
 
 
 def test_evaluation_mnih_caps_a_stalled_test_game_and_is_refused_off_ale():
     capped = make_cfg("env=atari", "evaluation=mnih", "eval.max_episode_steps=40")
     assert (capped.eval.epsilon, make_cfg("env=atari", "evaluation=mnih").eval.max_episode_steps) == (0.05, 4500)
-    pipeline.validate(capped)
+    validation.validate(capped)
     plugin = envs.plugin(capped.env)
     assert noop_steps_until_the_end(plugin.evaluator(capped.eval, 0).make_vec) <= 40  # (the no-op start takes some)
     paper = make_cfg("env=atari", "env.max_episode_steps=80")  # the paper's test: the training env's cap
     assert 40 < noop_steps_until_the_end(envs.plugin(paper.env).evaluator(paper.eval, 0).make_vec) <= 80
     with pytest.raises(ConfigError, match=r"eval.max_episode_steps=4500 \(evaluation=mnih\) is ALE's test protocol"):
-        pipeline.validate(make_cfg("env=cartpole", "evaluation=mnih"))
+        validation.validate(make_cfg("env=cartpole", "evaluation=mnih"))
 
 
 def test_every_task_of_the_cross_task_study_composes_and_validates_on_its_own_env():
@@ -157,7 +157,7 @@ def test_every_task_of_the_cross_task_study_composes_and_validates_on_its_own_en
     ids = {}
     for task in options("task"):
         cfg = make_cfg(f"task={task}")
-        pipeline.validate(cfg)
+        validation.validate(cfg)
         ids[task] = cfg.env.id
     assert ids["acrobot"] == "Acrobot-v1" and ids["lunar_lander"] == "LunarLander-v3"
     assert ids["minatar_asterix"] == "daqn/MinAtar-Asterix-v0" and len(set(ids.values())) == len(ids)  # each its own task

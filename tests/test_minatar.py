@@ -14,7 +14,7 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 from analysis import games as multigame
-from daqn import envs, optim, pipeline, resume
+from daqn import envs, optim, resume, validation
 from daqn.dqn import learner, replay
 from daqn.envs.minatar import MinAtarGame
 from daqn.errors import ConfigError
@@ -100,7 +100,7 @@ def test_random_policy_corpus_is_deterministic_under_its_seed():
 def test_an_unknown_game_is_refused_naming_the_five():
     cfg = make_cfg("env=minatar", "env.game=pong")
     with pytest.raises(ConfigError, match="env.game='pong'; valid: asterix, breakout, freeway, seaquest, space_invaders"):
-        envs.plugin(cfg.env).check(cfg.eval)
+        envs.plugin(cfg.env).check_settings(cfg.eval)
 
 
 def test_minatars_network_and_centered_rmsprop_reach_pytorch():
@@ -154,7 +154,7 @@ def test_minatars_published_dqn_is_the_reference_of_the_training_measure_on_the_
 
 def test_an_optimizer_option_the_optimizer_lacks_is_refused_naming_its_options():
     with pytest.raises(ConfigError, match=r"agent.optimizer_options.centered: adam has no such option; valid: .*betas"):
-        optim.check("adam", 0.001, "agent", {"centered": True})
+        optim.check_optimizer("adam", 0.001, "agent", {"centered": True})
 
 
 @pytest.mark.integration
@@ -293,4 +293,4 @@ def test_compile_optimizer_leaves_fused_optimizers_alone_and_not_the_runs_identi
 
     monkeypatch.setattr(inductor.cpp, "cxx", (None, "no-such-compiler"))
     with pytest.raises(ConfigError, match="compile_optimizer=true needs a C\\+\\+ compiler .*'no-such-compiler'"):
-        pipeline.validate(make_cfg("compile_optimizer=true"))
+        validation.validate(make_cfg("compile_optimizer=true"))

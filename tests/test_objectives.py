@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from daqn import envs, pipeline, pretraining
+from daqn import envs, pipeline, pretraining, validation
 from daqn.corpora import Corpus
 from daqn.errors import ConfigError
 from daqn.nets import QNetwork
@@ -92,9 +92,9 @@ def test_the_reuse_key_differs_per_objective_and_per_value_but_the_corpus_does_n
 
 def test_a_bad_objective_value_is_refused_before_any_work_naming_the_valid_ones():
     with pytest.raises(ConfigError, match=r"pretrain.objective.noise='salt'; valid: gaussian, masking"):
-        pipeline.validate(make_cfg("objective=denoising", "pretrain.objective.noise=salt"))
+        validation.validate(make_cfg("objective=denoising", "pretrain.objective.noise=salt"))
     with pytest.raises(ConfigError, match=r"pretrain.objective.positives='future'; valid: auto, temporal, augmented"):
-        pipeline.validate(make_cfg("objective=contrastive", "pretrain.objective.positives=future"))
+        validation.validate(make_cfg("objective=contrastive", "pretrain.objective.positives=future"))
 
 
 @pytest.mark.integration

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from daqn import optim, pipeline, precision, pretraining
+from daqn import optim, pipeline, precision, pretraining, validation
 from daqn.dqn import learner, replay
 from daqn.errors import ConfigError
 from daqn.nets import QNetwork
@@ -63,7 +63,7 @@ def test_bf16_pretraining_learns_as_fp32_does(tmp_path):
 
 def test_an_unknown_precision_is_refused_naming_the_valid_ones():
     with pytest.raises(ConfigError, match=r"precision='fp8'; valid: fp32, bf16"):
-        pipeline.validate(make_cfg("precision=fp8"))
+        validation.validate(make_cfg("precision=fp8"))
 
 
 def test_bf16_where_the_hardware_would_emulate_it_is_warned_of_before_a_conv_job_runs(monkeypatch, tmp_path, store, caplog):

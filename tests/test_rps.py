@@ -335,7 +335,7 @@ def test_a_photo_folder_with_a_fifo_or_a_looping_link_is_refused_in_one_line(tmp
     plant(root / "paper" / "odd.png")
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
     with pytest.raises(ConfigError, match=rf"^'{root / 'paper' / 'odd.png'}' {re.escape(message)}"):
-        envs.plugin(cfg.env).check(cfg.eval)
+        envs.plugin(cfg.env).check_settings(cfg.eval)
 
 
 def test_a_file_name_with_a_newline_is_shown_escaped_and_cannot_forge_a_log_line(tmp_path):
@@ -356,7 +356,7 @@ def test_one_photo_per_class_is_refused_at_validation_before_any_run_opens(tmp_p
         write_photo(root / name / "a.png", (40 * c, 80, 200))
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
     with pytest.raises(ConfigError, match=r"its test split holds no hand images \(rock: 1 train, 0 test, paper: 1 train"):
-        envs.plugin(cfg.env).check(cfg.eval)  # the config check (pipeline.validate), which runs before a run opens
+        envs.plugin(cfg.env).check_settings(cfg.eval)  # the config check (validation.validate), which runs before a run opens
 
 
 def test_a_photo_set_without_test_hands_is_refused_before_any_run(tmp_path):
@@ -368,4 +368,4 @@ def test_a_photo_set_without_test_hands_is_refused_before_any_run(tmp_path):
         write_photo(root / "test" / name / "0.png", (5, 80, 200))
     cfg = make_cfg(*SMALL, f"env.images.path={root}", f"env.images.cache={tmp_path / 'cache'}")
     with pytest.raises(ConfigError, match=r"photos/test' lacks class sub-folder\(s\) scissors"):  # at validation, not in a run
-        envs.plugin(cfg.env).check(cfg.eval)
+        envs.plugin(cfg.env).check_settings(cfg.eval)

@@ -12,7 +12,7 @@ import pytest
 import torch
 from mlflow.artifacts import list_artifacts
 
-from daqn import pipeline
+from daqn import pipeline, validation
 from daqn.errors import ConfigError, StoreFault
 from tests import warm
 from tests.conftest import CEILING, ROOT, free_port, make_cfg, mlflow_server
@@ -87,7 +87,7 @@ def test_jobs_that_start_together_on_a_new_store_all_land(tmp_path):
 def test_an_unreachable_tracking_server_is_named_in_seconds_before_any_work():
     start = time.perf_counter()
     with pytest.raises(ConfigError, match=r"tracking.uri=http://127.0.0.1:9 does not answer .* tracking=local"):
-        pipeline.validate(make_cfg("tracking=server", "tracking.uri=http://127.0.0.1:9"))
+        validation.validate(make_cfg("tracking=server", "tracking.uri=http://127.0.0.1:9"))
     assert time.perf_counter() - start < 10
 
 
@@ -119,9 +119,9 @@ def test_an_unwritable_store_or_artifact_folder_is_refused_before_any_work(tmp_p
     blocker = tmp_path / "a-file"
     blocker.write_text("")  # nothing can be written below a file, whoever runs the test
     with pytest.raises(ConfigError, match="the MLflow store's folder .*a-file.* is not writable"):
-        pipeline.validate(make_cfg(f"tracking.uri=sqlite:///{blocker / 'mlflow.db'}"))
+        validation.validate(make_cfg(f"tracking.uri=sqlite:///{blocker / 'mlflow.db'}"))
     with pytest.raises(ConfigError, match=r"the artifact folder \(tracking.artifacts\) .*a-file.* is not writable"):
-        pipeline.validate(make_cfg(f"tracking.uri=sqlite:///{tmp_path / 'mlflow.db'}", f"tracking.artifacts={blocker / 'art'}"))
+        validation.validate(make_cfg(f"tracking.uri=sqlite:///{tmp_path / 'mlflow.db'}", f"tracking.artifacts={blocker / 'art'}"))
     assert not (tmp_path / "mlflow.db").exists()  # refused before the store was even created
 
 

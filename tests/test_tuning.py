@@ -200,7 +200,7 @@ def test_a_trial_job_behind_the_others_is_pruned_and_its_siblings_stop_too(tmp_p
     logged = []
 
     def job(index: int):
-        which = {"study": name, "id": trial._trial_id, "number": trial.number, "index": index}
+        which = {"study": name, "number": trial.number, "index": index}
         cfg = make_cfg("tune.pruner=median", f"tune.storage={storage}", "train.steps=40")
         cfg.tune.trial = which
         return pruning.watched(lambda metrics, step: logged.append((index, step)), cfg, "sqlite:///unused.db")
@@ -217,7 +217,7 @@ def test_a_trial_job_behind_the_others_is_pruned_and_its_siblings_stop_too(tmp_p
 def trial_job(storage: str, name: str, trial: optuna.trial.Trial, logged, *overrides: str, earlier=()):
     """Seed 0's watched metric logging for `trial`, each call kept in `logged`."""
     cfg = make_cfg("tune.pruner=median", f"tune.storage={storage}", "train.steps=40", *overrides)
-    cfg.tune.trial = {"study": name, "id": trial._trial_id, "number": trial.number, "index": 0}
+    cfg.tune.trial = {"study": name, "number": trial.number, "index": 0}
     return pruning.watched(lambda metrics, step: logged.append(step), cfg, "sqlite:///unused.db", lambda metric: earlier)
 
 
@@ -259,7 +259,7 @@ def test_a_pruned_job_ends_its_run_killed_and_says_so(store):
     storage = tune.storage_url(OmegaConf.create({"tune": {"storage": None}}), store)
     name = f"prune-{uuid.uuid4().hex[:8]}"
     trial = hopeless_trial(storage, name)
-    which = f"tune.trial={{study:{name},id:{trial._trial_id},number:{trial.number},index:0}}"
+    which = f"tune.trial={{study:{name},number:{trial.number},index:0}}"
     result, client = tiny_run(store, "env=cartpole", "pretrain=none", "tune.pruner=median", which)
     assert "pruned" in result
     run = client.get_run(result["run_id"])

@@ -12,7 +12,7 @@ import torch
 from PIL import Image
 from torch import nn
 
-from daqn import envs, video
+from daqn import envs, validation, video
 from daqn.errors import ConfigError
 from daqn.evaluate import GreedyEpisodes
 from tests.conftest import TINY, make_cfg
@@ -29,17 +29,17 @@ def test_the_default_films_are_the_first_middle_and_last_evaluation():
 def test_a_bad_video_setting_is_one_error_naming_what_is_valid():
     cfg = make_cfg("video.at=[first,midle]").video
     with pytest.raises(ConfigError, match=r"video.at holds 'midle'; valid: first, middle, last, or a step .*\(0, 250, 500"):
-        video.check(cfg, 3000, 250, True, "cartpole", list)
+        video.check_video(cfg, 3000, 250, True, "cartpole", list)
     with pytest.raises(ConfigError, match=r"video.at holds 260"):
-        video.check(make_cfg("video.at=[260]").video, 3000, 250, True, "cartpole", list)
+        video.check_video(make_cfg("video.at=[260]").video, 3000, 250, True, "cartpole", list)
     with pytest.raises(ConfigError, match=r"video.max_frames"):
-        video.check(make_cfg("video.max_frames=0").video, 3000, 250, True, "cartpole", list)
+        video.check_video(make_cfg("video.max_frames=0").video, 3000, 250, True, "cartpole", list)
     assert envs.filmable() == ["atari", "cartpole", "gym", "minatar", "rps"]  # every shipped env renders its frames
     on = make_cfg("video.record=true").video
     with pytest.raises(
         ConfigError, match=r"env blackbox cannot render its frames; envs that can: atari, cartpole, gym, minatar, rps"
     ):
-        video.check(on, 3000, 250, False, "blackbox", envs.filmable)
+        video.check_video(on, 3000, 250, False, "blackbox", envs.filmable)
 
 
 def a_qnet(inputs: int, actions: int, seed: int = 3) -> nn.Module:
@@ -273,7 +273,7 @@ def test_an_env_whose_render_fails_is_refused_in_one_line_before_any_run_opens(g
                    "video.record=true", f"tracking.uri={store}", f"tracking.experiment={experiment}")  # fmt: skip
     expected = r"fails to render a frame \(RuntimeError: no display surface\)" if gives is None else r"not an RGB picture"
     with pytest.raises(ConfigError, match=rf"video.record=true but env daqn-test/BrokenRender-v0.*{expected}"):
-        pipeline.validate(cfg)
+        validation.validate(cfg)
     with pytest.raises(ConfigError):
         pipeline.run_job(cfg)
     client = mlflow.MlflowClient(store)

@@ -70,7 +70,7 @@ def run(cfg: DictConfig) -> dict[str, list[float]]:
     unknown = [n for n in cfg.classifier.networks if n not in cfg.classifier.specs]
     if unknown:
         raise ConfigError(f"classifier.networks has {', '.join(unknown)}; valid: {', '.join(cfg.classifier.specs)}")
-    optim.check(cfg.classifier.optimizer, cfg.classifier.lr, "classifier")
+    optim.check_optimizer(cfg.classifier.optimizer, cfg.classifier.lr, "classifier")
     for key in ("epochs", "trials", "batch_size"):
         positive_int(cfg.classifier[key], f"classifier.{key}")
     if cfg.threads:

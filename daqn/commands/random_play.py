@@ -25,7 +25,7 @@ RANDOM = "random"
 def run(cfg: DictConfig) -> dict[str, dict[str, float]]:
     """The evaluator's metrics for the random policy (key "random") and for each action held (by its name)."""
     plugin = envs.plugin(cfg.env)
-    plugin.check_evaluation(cfg.eval)
+    plugin.check_settings(cfg.eval)
     env = plugin.make()
     n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
     policies: dict[str, nn.Module] = {RANDOM: UniformQ(n_actions, cfg.seed)}

@@ -11,7 +11,7 @@ from daqn.errors import ConfigError, number_in
 KINDS = ("boltzmann", "eps_greedy")
 
 
-def check(cfg: DictConfig) -> None:
+def check_exploration(cfg: DictConfig) -> None:
     """Refuse an unknown policy or settings it cannot act with (`agent.exploration`)."""
     if cfg.kind not in KINDS:
         raise ConfigError(f"agent.exploration.kind={cfg.kind!r}; valid: {', '.join(KINDS)}")
@@ -40,7 +40,7 @@ class Explorer:
     cfg: DictConfig
 
     def __post_init__(self):
-        check(self.cfg)
+        check_exploration(self.cfg)
         # Plain values: `act` runs every step, and a config lookup costs microseconds.
         self.boltzmann = self.cfg.kind == "boltzmann"
         if self.boltzmann:

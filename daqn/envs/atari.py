@@ -175,7 +175,7 @@ class Atari(EnvPlugin):
     def frame_stack(self) -> int:
         return int(self.env.frame_stack)
 
-    def check(self, evaluation: DictConfig) -> None:
+    def check_settings(self, evaluation: DictConfig) -> None:
         from ale_py.roms import get_all_rom_ids
 
         games = get_all_rom_ids()
@@ -191,7 +191,7 @@ class Atari(EnvPlugin):
             env.close()
             if "FIRE" not in meanings:
                 raise ConfigError(f"env.fire_on_reset=true but {self.env.game} has no FIRE action ({', '.join(meanings)})")
-        super().check(evaluation)
+        super().check_settings(evaluation)
 
     def check_evaluation(self, evaluation: DictConfig) -> None:
         positive_int(evaluation.episodes, "eval.episodes")

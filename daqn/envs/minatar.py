@@ -89,10 +89,10 @@ class MinAtarGame(gym.Env):
 
 
 class MinAtar(EnvPlugin):
-    def check(self, evaluation: DictConfig) -> None:
+    def check_settings(self, evaluation: DictConfig) -> None:
         if self.env.game not in GAMES:
             raise ConfigError(f"env.game={self.env.game!r}; valid: {', '.join(GAMES)}")
-        super().check(evaluation)
+        super().check_settings(evaluation)
 
     def gym_kwargs(self) -> dict:
         return {

@@ -55,7 +55,7 @@ class EnvPlugin:
         """Decide, before the config is checked further or logged, what the env's family leaves to its spaces (the
         generic plug-in's network); the shipped envs' configs say it all."""
 
-    def check(self, evaluation: DictConfig) -> None:
+    def check_settings(self, evaluation: DictConfig) -> None:
         """Refuse, before any work, what this env cannot run: its own settings and the `eval` section."""
         own = self.own_id()
         if own is not None and self.env.id != own:

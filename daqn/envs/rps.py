@@ -134,8 +134,8 @@ class RockPaperScissors(EnvPlugin):
         # Opponents show hands from the training split only; background images are not opponents.
         return {"hands": self.image_set().split("train", HANDS)}
 
-    def check(self, evaluation: DictConfig) -> None:
-        super().check(evaluation)
+    def check_settings(self, evaluation: DictConfig) -> None:
+        super().check_settings(evaluation)
         positive_int(self.env.image_size, "env.image_size")
         if self.env.images.path:  # a user's folder is read (and refused, if it must be) before any run exists
             image_set = self.image_set()

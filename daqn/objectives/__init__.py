@@ -57,7 +57,7 @@ class Objective:
         """The paper's plain auto-encoder: method names and labels leave it unsaid."""
         return self.name == "ae"
 
-    def check(self) -> None:
+    def check_settings(self) -> None:
         """Refuse, before any work, settings this objective cannot use, naming the valid ones."""
 
     def build(self, network: DictConfig, obs_shape: tuple) -> EncoderModel:

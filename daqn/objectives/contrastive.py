@@ -49,7 +49,7 @@ class Contrastive(Objective):
     positives: str = "auto"
     shift: float = 0.1  # augmented positives: images shifted by up to this share of their size; vectors jittered by it
 
-    def check(self) -> None:
+    def check_settings(self) -> None:
         if self.positives not in POSITIVES:
             raise ConfigError(f"pretrain.objective.positives={self.positives!r}; valid: {', '.join(POSITIVES)}")
         if not (isinstance(self.temperature, int | float) and self.temperature > 0):

@@ -20,7 +20,7 @@ class Denoising(Objective):
     noise: str = "gaussian"  # gaussian: x + level * N(0, 1); masking: each input value zeroed with probability level
     level: float = 0.1
 
-    def check(self) -> None:
+    def check_settings(self) -> None:
         if self.noise not in NOISES:
             raise ConfigError(f"pretrain.objective.noise={self.noise!r}; valid: {', '.join(NOISES)}")
         check_level(self.level, "pretrain.objective.level", high=1.0 if self.noise == "masking" else 10.0)

@@ -31,7 +31,7 @@ class GaussianAutoEncoder(AutoEncoder):
 class Variational(Objective):
     beta: float = 1.0  # 1: the VAE; > 1: beta-VAE
 
-    def check(self) -> None:
+    def check_settings(self) -> None:
         if not (isinstance(self.beta, int | float) and not isinstance(self.beta, bool) and self.beta >= 0):
             raise ConfigError(f"pretrain.objective.beta={self.beta!r}; valid: a number >= 0")
 

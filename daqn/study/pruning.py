@@ -51,9 +51,11 @@ def watched(
     trial_of = cfg.tune.trial
     if trial_of is None or cfg.tune.pruner == "none":
         return log_metrics
-    storage = tune.storage_url(cfg, tracking_uri)
+    storage = optuna.storages.RDBStorage(tune.storage_url(cfg, tracking_uri))
     study = optuna.load_study(study_name=str(trial_of.study), storage=storage, pruner=pruner(str(cfg.tune.pruner)))
-    trial, number = optuna.trial.Trial(study, int(trial_of.id)), int(trial_of.number)
+    number = int(trial_of.number)  # the storage's id of the trial, found through its public API
+    trial_id = storage.get_trial_id_from_study_id_trial_number(storage.get_study_id_from_name(study.study_name), number)
+    trial = optuna.trial.Trial(study, trial_id)
     steps = int(cfg.train.steps)
     offset, metric, objective = int(trial_of.index) * (steps + 1), str(cfg.env.headline_metric), cfg.tune.objective
     warmup = max(1, math.ceil(float(cfg.tune.prune_after) * steps))  # step 0 is the untrained network's

@@ -104,7 +104,7 @@ def seed_span(seeds) -> str:
 
 def tuning(config: DictConfig) -> Tuning | None:
     """The tuning `config` asks for (None: no tuning), each value checked (ConfigError naming it and what is valid).
-    Whether each range's values can run is the sweeper's check (`pipeline.validate` at its ends)."""
+    Whether each range's values can run is the sweeper's check (`validation.validate` at its ends)."""
     if OmegaConf.select(config, "tune.trials") is None:
         return None
     tune = config.tune

@@ -7,7 +7,7 @@ does not stop or wait: `runs.Run` writes from then on into a journal folder (`ru
 points the store already holds are skipped, so an upload that is cut off can simply be repeated.
 
 A journal is data, never instructions: it may have been cut short by the crash it records, or
-planted in a shared folder. `Journal.check` refuses, before anything is sent, one that holds a
+planted in a shared folder. `Journal.check_intact` refuses, before anything is sent, one that holds a
 link (it would send the file it points to) or a record, params or tags that are not what a
 journal writes; a metrics file cut mid-line (what a crash or a full disk leaves) is read up to
 that line, and said so; a checkpoint its manifest does not vouch for is not sent.
@@ -115,7 +115,7 @@ class Journal:
             raise DamagedJournal(f"{path} is not a map of names to text, as a journal writes")
         return values
 
-    def check(self) -> None:
+    def check_intact(self) -> None:
         """Refuse (DamagedJournal) a journal with a link anywhere in it or a damaged record. Its params,
         tags and metrics are refused as they are read, which the upload does before sending anything."""
         links = sorted(str(p.relative_to(self.folder)) for p in self.folder.rglob("*") if p.is_symlink())

@@ -285,7 +285,7 @@ def upload(
 ) -> tuple[str, int, int]:
     """Send a journal to its run; return the run id and the numbers of metric points and artifacts sent.
 
-    The journal is data: it is checked whole (offline.Journal.check, its checkpoint's and `model`'s reading of it,
+    The journal is data: it is checked whole (offline.Journal.check_intact, its checkpoint's and `model`'s reading of it,
     its binding to the run) before anything is sent, so a refused one leaves the store as it was. It goes to `uri`,
     the store the user names, or else to the one it names only when that is the user's own (store.tracking_uri:
     $MLFLOW_TRACKING_URI or the project's): a planted `run.json` never sends the user's credentials elsewhere.
@@ -298,7 +298,7 @@ def upload(
     (`model(journal)` reads it and gives what logs it, or None). A run it finishes is handed to `finished` (the study's
     bookkeeping of replicates)."""
     journal = offline.Journal(folder)
-    journal.check()
+    journal.check_intact()
     record = journal.record
     if uri is not None:
         uri = credentials.taken(uri)

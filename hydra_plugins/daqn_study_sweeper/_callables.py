@@ -11,5 +11,5 @@ if TYPE_CHECKING:
 
 # look(client, parent run id, experiment, design, seeds so far) -> whether every variant is decided
 Look = Callable[["mlflow.MlflowClient", str, str, dict, int], bool]
-# check(job config, reference) raises ConfigError on a value the job would refuse (pipeline.validate)
+# check(job config, reference) raises ConfigError on a value the job would refuse (validation.validate)
 Check = Callable[[DictConfig, DictConfig], object]

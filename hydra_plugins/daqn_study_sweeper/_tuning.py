@@ -74,8 +74,8 @@ class Arm:
 
     def jobs(self, trial: optuna.trial.Trial, seeds: Sequence[int]) -> list[list[str]]:
         values = [tune.override(key, value) for key, value in trial.params.items()]
-        # which trial each job reports to (its pruner): Optuna names a trial to its storage by an id it keeps private
-        which = f"study:{json.dumps(self.study.study_name)},id:{trial._trial_id},number:{trial.number}"
+        # which trial each job reports to (its pruner): the job finds the storage's id of it by its number
+        which = f"study:{json.dumps(self.study.study_name)},number:{trial.number}"
         return [
             [f"seed={seed}", *self.overrides, *values, f"launch.sweep={self.token}", f"tune.trial={{{which},index:{i}}}"]
             for i, seed in enumerate(seeds)
