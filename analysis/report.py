@@ -19,6 +19,7 @@ import json
 import logging
 import time
 from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from analysis import command_parser
@@ -138,15 +139,37 @@ def paired_only(data: pd.DataFrame, runs: list, notes: list[str]) -> pd.DataFram
     return data[data.seed.isin(base & set(data.seed[others]))]
 
 
+@dataclass(frozen=True)
+class Query:
+    """What a report compares: the DQN runs of `experiments` that `selection` picks (frames.search's filters: sweep_id,
+    parent, filter_string, protocol), at `metric` (default: the env's headline) and `at_step` (default: the last
+    common one), `threshold` for the steps-to-threshold (default: verdict.threshold_for's), the sweep `parent` the
+    results are written to, the `effect` whose seeds the verdict names, and a sequential study's looks."""
+
+    experiments: list[str]
+    selection: dict = field(default_factory=dict)
+    metric: str | None = None
+    at_step: int | None = None
+    threshold: float | None = None
+    parent: str | None = None
+    effect: float | None = None
+    sequential: Sequential | None = None
+
+    @classmethod
+    def of_sweep(cls, experiment: str, parent: str, **settings) -> "Query":
+        """A sweep's own runs, its report written to its parent run."""
+        return cls([experiment], {"parent": parent}, parent=parent, **settings)
+
+
 def study(
-    client, experiments, protocol, runs, notes, metric, at_step, threshold, scope, effect=None, sequential=None
+    client: mlflow.MlflowClient, query: Query, protocol: str, runs: list, notes: list[str], metric: str
 ) -> tuple[Study, pd.DataFrame]:
-    """One protocol's comparison and the metric histories behind it (variants as sweep `scope` labels them);
-    `effect`: the difference whose seeds to detect it the verdict names (default: the one measured)."""
-    notes = list(notes)
+    """One protocol's comparison and the metric histories behind it (variants as the sweep the query selects labels
+    them)."""
+    notes, scope = list(notes), query.selection.get("parent")
     data = frames.histories(client, runs, [metric], scope)
     if not verdict.has_baseline(set(data.variant)):
-        extra, note = baseline_runs(client, experiments, protocol, runs)
+        extra, note = baseline_runs(client, query.experiments, protocol, runs)
         data = pd.concat([data, frames.histories(client, extra, [metric])], ignore_index=True)
         notes.append(note)
     data = paired_only(data, runs, notes)
@@ -158,10 +181,21 @@ def study(
     envs = {r.data.tags.get("env") for r in runs} - {None}
     # the game of an env of several: MinAtar's env.game, or env=gym's env.id
     games = {r.data.params.get("env.id" if r.data.tags.get("env") == "gym" else "env.game") for r in runs}
-    step = verdict.table_step(tables, at_step)
-    level, how = verdict.threshold_for(tables, step, threshold)
-    found = Study(protocol, envs.pop() if len(envs) == 1 else None, metric, tables, step, level, how, notes=notes, effect=effect,
-                  sequential=sequential, game=games.pop() if len(games) == 1 else None)  # fmt: skip
+    step = verdict.table_step(tables, query.at_step)
+    level, how = verdict.threshold_for(tables, step, query.threshold)
+    found = Study(
+        protocol,
+        envs.pop() if len(envs) == 1 else None,
+        metric,
+        tables,
+        step,
+        level,
+        how,
+        notes=notes,
+        effect=query.effect,
+        sequential=query.sequential,
+        game=games.pop() if len(games) == 1 else None,
+    )
     found.results = verdict.compare(found)
     return found, data
 
@@ -199,14 +233,12 @@ def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out:
     sweep names (analysis.effect) and a sequential study's looks come from its parent's tags."""
     tags = client.get_run(parent).data.tags
     effect = float(tags[plan.EFFECT_TAG]) if plan.EFFECT_TAG in tags else None
-    tested = report(client, [experiment], out, {"parent": parent}, parent=parent, echo=False, effect=effect,
-                    sequential=sequential_of(tags))  # fmt: skip
+    tested = report(client, Query.of_sweep(experiment, parent, effect=effect, sequential=sequential_of(tags)), out, echo=False)
     record = tuning.record_of(tags)
     if record is None:
         return tested[1]
     untuned = record.get("untuned")  # the defaults on the same test seeds: a verdict of its own, on its own run
-    beside = report(client, [experiment], out / "untuned", {"parent": untuned}, parent=untuned, echo=False, effect=effect) \
-        if untuned else None  # fmt: skip
+    beside = report(client, Query.of_sweep(experiment, untuned, effect=effect), out / "untuned", echo=False) if untuned else None
     text = tuning.frame_verdict(client, parent, record, tested, beside)
     (out / "verdict.md").write_text(text)
     client.log_artifact(parent, str(out / "verdict.md"), "analysis")
@@ -229,7 +261,7 @@ def sweep_look(client: mlflow.MlflowClient, parent: str, experiment: str, design
     earlier = sequential_of(tags)
     looks = [n for n in (earlier.looks if earlier else []) if n < seeds] + [seeds]
     sequential = Sequential(Design.from_tag(design), looks)
-    studies = collect(client, [experiment], {"parent": parent}, parent=parent, sequential=sequential)[0]
+    studies = collect(client, Query.of_sweep(experiment, parent, sequential=sequential))[0]
     rows = [r for s in studies for r in s.results.to_dict("records") if isinstance(r.get("baseline"), str)]
     decisions = [r["decision"] if isinstance(r.get("decision"), str) else None for r in rows]
     for r, decision in zip(rows, decisions, strict=True):
@@ -244,63 +276,39 @@ def sweep_look(client: mlflow.MlflowClient, parent: str, experiment: str, design
     return decided
 
 
-def collect(
-    client: mlflow.MlflowClient,
-    experiments: list[str],
-    selection: dict,
-    metric: str | None = None,
-    at_step: int | None = None,
-    threshold: float | None = None,
-    parent: str | None = None,
-    effect: float | None = None,
-    sequential: Sequential | None = None,
-) -> tuple[list[Study], list[pd.DataFrame], dict[str, list]]:
-    """The selected DQN runs' comparison, one Study per protocol, with the histories behind each and the
-    runs of each protocol."""
-    found = frames.search(client, experiments, **selection)
+def collect(client: mlflow.MlflowClient, query: Query) -> tuple[list[Study], list[pd.DataFrame], dict[str, list]]:
+    """The query's comparison, one Study per protocol, with the histories behind each and the runs of each protocol."""
+    found = frames.search(client, query.experiments, **query.selection)
     if not found:
         raise SystemExit("no DQN runs match the selection")
-    scope = selection.get("parent")  # a sweep labels its members' variants
-    chosen = frames.replicates(found, scope)
+    chosen = frames.replicates(found, query.selection.get("parent"))  # a sweep labels its members' variants
     if not chosen.runs:
         raise SystemExit(f"none of the {len(found)} selected DQN runs finished")
     groups: dict[str, list] = {}
     for run in chosen.runs:
         groups.setdefault(frames.protocol_of(run), []).append(run)
-    if len(groups) > 1 and parent is None:
+    if len(groups) > 1 and query.parent is None:
         raise SystemExit(
             f"the selection mixes {len(groups)} protocols, which are never averaged together: {protocols_line(groups)}; "
             "choose one with --protocol"
         )
-    metric = metric or headline(chosen.runs)
+    metric = query.metric or headline(chosen.runs)
     studies, histories = [], []
     for protocol, runs in sorted(groups.items(), key=lambda item: -len(item[1])):
         notes = [n for n in chosen.notes if f"(protocol {protocol[:8]})" in n]
-        found_study, data = study(
-            client, experiments, protocol, runs, notes, metric, at_step, threshold, scope, effect, sequential
-        )
+        found_study, data = study(client, query, protocol, runs, notes, metric)
         studies.append(found_study)
         histories.append(data)
     return studies, histories, groups
 
 
 def report(
-    client: mlflow.MlflowClient,
-    experiments: list[str],
-    out: Path,
-    selection: dict,
-    metric: str | None = None,
-    at_step: int | None = None,
-    threshold: float | None = None,
-    title: str | None = None,
-    parent: str | None = None,
-    echo: bool = True,
-    effect: float | None = None,
-    sequential: Sequential | None = None,
+    client: mlflow.MlflowClient, query: Query, out: Path, title: str | None = None, echo: bool = True
 ) -> tuple[pd.DataFrame, str]:
-    """The verdict, tables and figures of the selected DQN runs in `out` (and, with `parent`, in that
-    sweep's parent run), printed if `echo`; the results table and the verdict text."""
-    studies, histories, groups = collect(client, experiments, selection, metric, at_step, threshold, parent, effect, sequential)
+    """The verdict, tables and figures of the query's runs in `out` (and, with its `parent`, in that sweep's parent
+    run), printed if `echo`; the results table and the verdict text."""
+    studies, histories, groups = collect(client, query)
+    parent = query.parent
     out.mkdir(parents=True, exist_ok=True)
     files = []
     for found_study in studies:
@@ -369,11 +377,8 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     if args.parent and tuning.record_of(client.get_run(args.parent).data.tags):  # a tuned study: its verdict as it ended
         print(terminal.plain(sweep_report(client, args.parent, args.experiment[0], Path(args.out))), flush=True)
         return pd.read_csv(Path(args.out) / "results.csv")
-    results, _ = report(
-        client, args.experiment, Path(args.out), selection, args.metric, args.at_step, args.threshold, args.title, args.parent,
-        effect=args.effect,
-    )  # fmt: skip
-    return results
+    query = Query(args.experiment, selection, args.metric, args.at_step, args.threshold, args.parent, args.effect)
+    return report(client, query, Path(args.out), args.title)[0]
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ COMMANDS = (
     ("python run.py preset=rps_small ...", "the RPS protocol cut to fit a 2-core CPU"),
     (
         "python run.py env=minatar env.game=seaquest ...",
-        "MinAtar's five games (asterix, breakout, freeway, seaquest, space_invaders)",
+        f"MinAtar's {len(envs.MINATAR_GAMES)} games ({', '.join(envs.MINATAR_GAMES)})",
     ),
     ("python run.py env=gym env.id=Acrobot-v1 ...", "any gymnasium env with discrete actions (or module:EnvId, your own)"),
     ("python run.py env=atari env.game=pong ...", "any ALE game, Breakout's preprocessing (evaluation=mnih: Mnih 2015's test)"),

@@ -150,7 +150,7 @@ def test_a_rerun_seed_counts_once_and_the_report_says_which_it_used(fresh_store,
         add_run(client, experiment, "daqn-all", seed, [20.0 + seed], steps=[100], parent=parent)
     time.sleep(0.01)
     newest = add_run(client, experiment, "dqn", 1, [30.0], steps=[100], parent=parent)  # resume=false ran seed 1 again
-    results, text = report.report(client, ["daqn-cartpole"], tmp_path, {"parent": parent})
+    results, text = report.report(client, report.Query(["daqn-cartpole"], {"parent": parent}), tmp_path)
     by_variant = results.set_index("variant")
     assert by_variant.loc["dqn", "seeds"] == 2 and by_variant.loc["dqn", "mean"] == np.mean([10.0, 30.0])
     assert f"dqn seed 1 ran 2 times (protocol {PROTOCOL[:8]}); the newest, {newest}, is used" in text
@@ -164,8 +164,8 @@ def test_protocols_are_never_averaged_together(fresh_store, tmp_path):
     smoke = add_run(client, experiment, "dqn", 0, [1.0], steps=[300], protocol="q" * 20)
     client.log_param(smoke, "train.steps", "300")
     with pytest.raises(SystemExit, match=r"mixes 2 protocols.*pppppppp \(2 runs.*qqqqqqqq \(1 run: train.steps=300.*--protocol"):
-        report.report(client, ["daqn-cartpole"], tmp_path, {})
-    results, _ = report.report(client, ["daqn-cartpole"], tmp_path, {"protocol": PROTOCOL})
+        report.report(client, report.Query(["daqn-cartpole"], {}), tmp_path)
+    results, _ = report.report(client, report.Query(["daqn-cartpole"], {"protocol": PROTOCOL}), tmp_path)
     assert results.set_index("variant").loc["dqn", "mean"] == 100.0  # the smoke test's 1.0 is not in it
 
 
@@ -174,11 +174,11 @@ def test_a_study_without_dqn_takes_the_experiments_dqn_runs_of_its_protocol_or_s
     for seed in range(2):
         run = add_run(client, experiment, "daqn-background", seed, [0.9], steps=[500], parent=parent)
         client.log_param(run, "overrides", f"env=rps preset=rps_small pretrain=background seed={seed}")
-    _, text = report.report(client, ["daqn-cartpole"], tmp_path, {"parent": parent})
+    _, text = report.report(client, report.Query(["daqn-cartpole"], {"parent": parent}), tmp_path)
     assert "`python run.py env=rps preset=rps_small pretrain=none -m seed=0,1`" in text
     baseline = [add_run(client, experiment, "dqn", seed, [0.8], steps=[500]) for seed in range(2)]
     add_run(client, experiment, "dqn", 0, [0.1], steps=[500], protocol="q" * 20)  # another protocol: not a baseline
-    results, text = report.report(client, ["daqn-cartpole"], tmp_path, {"parent": parent})
+    results, text = report.report(client, report.Query(["daqn-cartpole"], {"parent": parent}), tmp_path)
     assert results.set_index("variant").loc["daqn-background", "diff"] == pytest.approx(0.1)
     assert f"seed 0: {baseline[0]}" in text and "from outside this study" in text
 
@@ -190,7 +190,7 @@ def test_an_experiment_wide_report_compares_only_the_seeds_both_sides_have_and_s
         client.log_param(run, "overrides", f"env=rps preset=rps_small pretrain=background seed={seed}")
     for seed in (0, 5):
         add_run(client, experiment, "dqn", seed, [0.8 + seed / 10], steps=[500])
-    results, text = report.report(client, ["daqn-cartpole"], tmp_path, {})
+    results, text = report.report(client, report.Query(["daqn-cartpole"], {}), tmp_path)
     rows = results.set_index("variant")
     assert rows.loc["daqn-background", "seeds"] == 1 and rows.loc["dqn", "seeds"] == 1  # seed 0 alone, on both sides
     assert rows.loc["daqn-background", "mean"] == pytest.approx(0.9) and rows.loc["dqn", "mean"] == pytest.approx(0.8)
@@ -206,7 +206,7 @@ def test_the_verdict_says_when_a_variant_never_reaches_the_threshold_that_dqn_re
     for seed in range(SEEDS):
         add_run(client, experiment, "dqn", seed, [seed, 50.0 + seed, 100.0 + seed], parent=parent)
         add_run(client, experiment, "daqn-all", seed, [seed, 10.0 + seed, 20.0 + seed], parent=parent)
-    results, text = report.report(client, ["daqn-cartpole"], tmp_path, {"parent": parent})
+    results, text = report.report(client, report.Query(["daqn-cartpole"], {"parent": parent}), tmp_path)
     reached = results.set_index("variant").loc["dqn", "steps_to"]
     assert np.isfinite(reached) and results.set_index("variant").loc["daqn-all", "steps_to"] == np.inf
     level = verdict.RELATIVE_THRESHOLD * (100.0 + np.mean(range(SEEDS)))  # the default: 90% of the best final mean

@@ -42,6 +42,6 @@ def test_a_frozen_run_beside_fine_tuned_ones_is_reported_as_its_own_method(store
     for transfer in ("transfer=all", "transfer.freeze=true"):
         pipeline.run_job(make_cfg(*where, transfer))
     pipeline.run_job(make_cfg(*where, "pretrain=none"))
-    results, _ = report.report(mlflow.MlflowClient(store), [experiment], tmp_path, {})
+    results, _ = report.report(mlflow.MlflowClient(store), report.Query([experiment], {}), tmp_path)
     assert sorted(results.variant) == ["daqn-all", "daqn-all-frozen", "dqn"]
     assert set(results.seeds) == {1}  # neither counted as a re-run of the other

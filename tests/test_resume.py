@@ -32,7 +32,7 @@ def test_a_seed_run_again_with_resume_false_supersedes_the_older_run_and_counts_
     client = mlflow.MlflowClient(store)
     old, new = client.get_run(first["run_id"]).data.tags, client.get_run(rerun["run_id"]).data.tags
     assert (old["replicate"], new["replicate"]) == ("superseded", "newest") and old["protocol"] == new["protocol"]
-    results, text = report.report(client, [experiment], tmp_path, {})
+    results, text = report.report(client, report.Query([experiment], {}), tmp_path)
     assert results.set_index("variant").loc["dqn", "seeds"] == 1
     assert f"dqn seed 1 ran 2 times (protocol {new['protocol'][:8]}); the newest, {rerun['run_id']}, is used" in text
 

@@ -76,16 +76,17 @@ def edge_coherence(conv_weight: torch.Tensor) -> float:
 OBJECTIVES = tuple(sorted(p.stem for p in (paths.CONF / "objective").glob("*.yaml")))  # conf/objective/
 
 
-def pretrained(cfg: DictConfig, corpus: str) -> EncoderModel:
-    """The model a DAQN run of this config would pretrain (`none`: the random encoder a DQN starts from)."""
+def pretrained(cfg: DictConfig, source: Corpus) -> EncoderModel:
+    """The model a DAQN run of this config would pretrain (a corpus that does not pretrain: the random encoder a DQN
+    starts from)."""
     shape = (cfg.env.image_size, cfg.env.image_size, 3)
     objective = Objective.of(cfg.pretrain.objective)
-    if corpus == "none":
+    if not source.pretrains:
         torch.manual_seed(cfg.seed)
         return initialise(AutoEncoder(cfg.env.network, shape), cfg.semantics.init)
-    plugin, source = envs.plugin(cfg.env), Corpus.of(cfg.pretrain)
+    plugin = envs.plugin(cfg.env)
     data = source.observations(plugin, cfg.seed)
-    print(f"  pretraining ({objective.name}) on {len(data)} {corpus} images for {cfg.autoencoder.epochs} epochs", flush=True)
+    print(f"  pretraining ({objective.name}) on {len(data)} {source.name} images for {cfg.autoencoder.epochs} epochs", flush=True)
     return pretraining.fit(
         objective,
         cfg.env.network,
@@ -186,15 +187,17 @@ def run(probe_cfg: DictConfig) -> dict[str, dict[str, float]]:
     objectives = list(probe_cfg.probe.objectives)
     if unknown := sorted(set(objectives) - set(OBJECTIVES)):
         raise ConfigError(f"probe.objectives has {', '.join(unknown)}; valid: {', '.join(OBJECTIVES)}")
-    pairs = [(c, o) for c in chosen for o in (objectives if c != "none" else objectives[:1])]
     results, filters = {}, {}
-    for corpus, objective in pairs:
+    for corpus, objective in ((c, o) for c in chosen for o in objectives):
         cfg = for_pair(corpus, objective)
+        source = Corpus.of(cfg.pretrain)
+        if not source.pretrains and corpus in results:
+            continue  # an encoder nothing trains: measured once, whatever the objective
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
-        label = corpus if corpus == "none" or objective == "ae" else f"{corpus}+{objective}"
+        label = corpus if not source.pretrains or Objective.of(cfg.pretrain.objective).is_default else f"{corpus}+{objective}"
         print(f"{label}:", flush=True)
-        model = pretrained(cfg, corpus)
+        model = pretrained(cfg, source)
         results[label] = measure(model, imageset.for_env(cfg.env))
         filters[label] = next(m for m in model.encoder.modules() if isinstance(m, torch.nn.Conv2d)).weight
         print("  " + ", ".join(f"{k}={v:.4f}" for k, v in results[label].items()), flush=True)

@@ -164,8 +164,9 @@ class RockPaperScissors(EnvPlugin):
         return None  # photographs, in no time order
 
     def observations_source(self, corpus: str) -> str:
-        classes = "every class" if corpus == "all" else "background"
-        return f"{self.image_set().source}: training split, {classes}"
+        classes = PRETRAIN_CLASSES[corpus]
+        shown = "every class" if set(classes) == set(CLASSES) else ", ".join(classes)
+        return f"{self.image_set().source}: training split, {shown}"
 
     def env_fingerprint(self) -> dict:
         """The photo folder's files, or the image generator's version."""

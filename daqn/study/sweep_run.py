@@ -51,6 +51,8 @@ class SweepParentRun(Callback):
         self.closing: tuple | None = None  # what _close takes, once the parent exists
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        """The sweep's parent run, before any job: its study checked, then the parent found (a study that grows, or
+        the same sweep again after a kill) or created, then its heartbeat and its closing at the end."""
         try:  # before anything is stored; Hydra turns a callback's error into a warning: one line and the exit here
             checked = study_tags(config)
         except ConfigError as error:
@@ -58,33 +60,35 @@ class SweepParentRun(Callback):
         sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
         opened = Store.open(config.tracking)
-        client, experiment_id = opened.client, opened.experiment_id
         record.present_experiment(opened, config.tracking.experiment, config.env.headline_metric)
-        overrides = " ".join(config.hydra.overrides.task)
-        swept = naming.sweep_overrides(config)
-        given = naming.sweep_overrides(config, swept_only=False)
-        if plan.SEQUENTIAL_TAG in checked:  # its sweeper draws the seeds: say which, not the sweep file's list
-            design = json.loads(checked[plan.SEQUENTIAL_TAG])["design"]
-            swept["seed"] = given["seed"] = f"range({design['max_seeds']}) in batches of {design['batch']}, until decided"
-        tags = {
-            "stage": "sweep",
-            "sweep_id": str(sweep_dir),
-            "sweep_token": config.launch.sweep,
-            "swept_keys": json.dumps(sorted(swept)),
-            "overrides": overrides,
-        } | provenance.source_tags()
-        tags["sweep_key"] = sweep.sweep_key(given)
-        tags |= claim.claimant() | claim.beat_now()
-        tags |= checked
+        swept, given = swept_and_given(config, checked)
+        tags = parent_tags(config, sweep_dir, swept, given) | checked
+        adopted = self.adopted(opened, config, given, tags)
+        if adopted is None:
+            run_id = self.created(opened, config, swept, given, sweep_dir, tags)
+        else:
+            run_id = readopt(opened.client, adopted, tags)
+        # The parent is reported on and closed when the sweep ends, or, since Hydra skips on_multirun_end when a job
+        # failed, at exit (where no thread pool takes work any more: MLflow downloads nothing there).
+        heartbeat = claim.Heartbeat(opened.client, run_id).start()  # until the parent closes
+        self.closing = (opened.client, run_id, config.tracking.experiment, sweep_dir / "analysis", self.report, heartbeat)
+        atexit.register(self._close, *self.closing)
+        log.info("MLflow parent run %s for sweep %s", run_id, sweep_dir)
+
+    @staticmethod
+    def adopted(opened: Store, config: DictConfig, given: dict[str, str], tags: dict[str, str]) -> StoredRun | None:
+        """The parent this sweep continues: the study `study.extend` grows (its identity kept, `tags` then saying how
+        it grew), or the same sweep's from an earlier launch; None for a new one. A parent whose sweep is still
+        running elsewhere stops this one."""
         try:
-            extended = extension(client, config.study.extend, given) if config.study.extend else None
+            extended = extension(opened.client, config.study.extend, given) if config.study.extend else None
         except ConfigError as error:
             refuse(error)
-        if extended is not None:  # another sweep's study grows: it keeps its identity, and says how it grew
+        if extended is not None:
             tags.pop("sweep_key")
-            grown = f"- **grown** {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: `{overrides}`\n"
+            grown = f"- **grown** {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: `{tags['overrides']}`\n"
             tags[ui.DESCRIPTION] = extended.data.tags.get(ui.DESCRIPTION, "").rstrip("\n") + "\n" + grown
-        adopted = extended or sweep.adoptable(client, experiment_id, tags["sweep_key"])
+        adopted = extended or sweep.adoptable(opened.client, opened.experiment_id, tags["sweep_key"])
         if adopted is not None and claim.alive(adopted):
             print(
                 f"error: the same sweep is running in process {claim.holder(adopted)} (MLflow parent run "
@@ -94,30 +98,24 @@ class SweepParentRun(Callback):
                 flush=True,
             )
             raise SystemExit(2)
-        if adopted is None:
-            run_id = client.create_run(experiment_id, run_name=study_name(config, swept, sweep_dir), tags=tags).info.run_id
-            params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in given.items()]
-            description = RunTag(ui.DESCRIPTION, self.description(config, swept, experiment_id, run_id))
-            client.log_batch(run_id, params=params, tags=[description])
-        else:  # the same sweep again (after a kill, say): its parent goes on, its jobs resume or are reused
-            run_id = adopted.info.run_id
-            for key in adopted.data.tags:
-                if key.startswith(FAILED_JOB):  # this launch records its own failures
-                    client.delete_tag(run_id, key)
-            client.log_batch(run_id, tags=[RunTag(k, v) for k, v in tags.items()])
-            client.update_run(run_id, status="RUNNING")
-            sweep.forget_parent_runs()
-            log.info(
-                "adopting MLflow parent run %s of the same sweep (launched before as %s)",
-                run_id,
-                adopted.data.tags.get("sweep_id"),
-            )
-        # The parent is reported on and closed when the sweep ends, or, since Hydra skips on_multirun_end when a job
-        # failed, at exit (where no thread pool takes work any more: MLflow downloads nothing there).
-        heartbeat = claim.Heartbeat(client, run_id).start()  # until the parent closes
-        self.closing = (client, run_id, config.tracking.experiment, sweep_dir / "analysis", self.report, heartbeat)
-        atexit.register(self._close, *self.closing)
-        log.info("MLflow parent run %s for sweep %s", run_id, sweep_dir)
+        return adopted
+
+    def created(
+        self,
+        opened: Store,
+        config: DictConfig,
+        swept: dict[str, str],
+        given: dict[str, str],
+        sweep_dir: Path,
+        tags: dict[str, str],
+    ) -> str:
+        """A new parent run: its name, tags, the sweep's settings as params and the description it starts with."""
+        client, experiment_id = opened.client, opened.experiment_id
+        run_id = client.create_run(experiment_id, run_name=study_name(config, swept, sweep_dir), tags=tags).info.run_id
+        params = [Param(k, v[:MAX_PARAM_VAL_LENGTH]) for k, v in given.items()]
+        description = RunTag(ui.DESCRIPTION, self.description(config, swept, experiment_id, run_id))
+        client.log_batch(run_id, params=params, tags=[description])
+        return run_id
 
     def __getstate__(self) -> dict:
         """What a launcher sends its workers with each job's config: the parent's closing stays in this process."""
@@ -255,6 +253,44 @@ def study_tags(config: DictConfig) -> dict[str, str]:
 # What may differ between a study and the sweep that extends it: its seeds, how either is launched, read or recorded,
 # and all else that is no part of a run's identity; but its tuning, which chose the settings its runs train with.
 EXTENSIBLE = ("seed", "hydra.", "hydra/", *(section for section in naming.NOT_IDENTITY if section != "tune"))
+
+
+def swept_and_given(config: DictConfig, checked: dict[str, str]) -> tuple[dict[str, str], dict[str, str]]:
+    """The sweep's swept keys and every setting it was given, as the parent records them: a sequential study's
+    sweeper draws the seeds, so its seeds say which, not the sweep file's list."""
+    swept = naming.sweep_overrides(config)
+    given = naming.sweep_overrides(config, swept_only=False)
+    if plan.SEQUENTIAL_TAG in checked:
+        design = json.loads(checked[plan.SEQUENTIAL_TAG])["design"]
+        swept["seed"] = given["seed"] = f"range({design['max_seeds']}) in batches of {design['batch']}, until decided"
+    return swept, given
+
+
+def parent_tags(config: DictConfig, sweep_dir: Path, swept: dict[str, str], given: dict[str, str]) -> dict[str, str]:
+    """The parent's tags: its sweep (folder, token, keys, overrides, identity), its source and its claimant."""
+    tags = {
+        "stage": "sweep",
+        "sweep_id": str(sweep_dir),
+        "sweep_token": config.launch.sweep,
+        "swept_keys": json.dumps(sorted(swept)),
+        "overrides": " ".join(config.hydra.overrides.task),
+    } | provenance.source_tags()
+    tags["sweep_key"] = sweep.sweep_key(given)
+    return tags | claim.claimant() | claim.beat_now()
+
+
+def readopt(client: mlflow.MlflowClient, adopted: StoredRun, tags: dict[str, str]) -> str:
+    """The same sweep again (after a kill, say): its parent goes on, RUNNING, with this launch's tags and none of the
+    last one's failures; its jobs resume or are reused."""
+    run_id = adopted.info.run_id
+    for key in adopted.data.tags:
+        if key.startswith(FAILED_JOB):  # this launch records its own failures
+            client.delete_tag(run_id, key)
+    client.log_batch(run_id, tags=[RunTag(k, v) for k, v in tags.items()])
+    client.update_run(run_id, status="RUNNING")
+    sweep.forget_parent_runs()
+    log.info("adopting MLflow parent run %s of the same sweep (launched before as %s)", run_id, adopted.data.tags.get("sweep_id"))
+    return run_id
 
 
 def extension(client: mlflow.MlflowClient, parent_id: str, given: dict[str, str]) -> StoredRun:
