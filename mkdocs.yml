@@ -6,6 +6,8 @@ site_description: Deep Auto-encoder and Q-Network (Kimura, 2018), reproduced and
 docs_dir: docs
 site_dir: .cache/site
 theme: readthedocs
+extra_css:
+  - css/tables.css  # wide tables wrap their cells and scroll inside the page, never past it
 exclude_docs: |
   hooks.py
 hooks:
@@ -29,5 +31,30 @@ nav:
   - Reliability: reliability.md
   - Beyond one machine: scale-out.md
   - Benchmarks: benchmarks.md
-  - Results: results.md
+  - Results:
+      - results/index.md
+      - Studies:
+          - results/default-run.md
+          - results/sequential-cartpole.md
+          - results/tuned-cartpole.md
+          - results/tuned-rps.md
+          - results/objectives-cartpole.md
+          - results/breakout.md
+          - results/minatar.md
+          - results/across-tasks.md
+          - results/intervals.md
+      - Speed and cost:
+          - results/speed-steps.md
+          - results/speed-levers.md
+          - results/speed-stacked-seeds.md
+          - results/speed-many-seeds.md
+          - results/study-50-seeds.md
+          - results/speed-compile-optimizer.md
+          - results/speed-videos.md
+          - results/speed-launchers.md
+          - results/speed-any-env.md
+          - results/server-killed.md
+          - results/cartpole-figure-history.md
+          - results/cost.md
+          - results/test-suite.md
   - Developing DAQN: development.md

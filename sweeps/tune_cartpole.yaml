@@ -3,7 +3,7 @@
 # trials on tuning seeds 100-102, then tested at its own best on seeds 0-19, beside all three at the defaults.
 # Scored by how fast it learns (the mean of eval/reward over its curve), the paper's claim.
 # Run: python run.py sweeps=tune_cartpole -m     (watch: optuna-dashboard sqlite:///mlruns/optuna.db)
-# About 15 min on 2 cores (AMD EPYC, AVX2): docs/results.md#a-tuned-cartpole-study.
+# About 15 min on 2 cores (AMD EPYC, AVX2): docs/results/tuned-cartpole.md.
 defaults:
   - override /env: cartpole
 

@@ -5,7 +5,7 @@
 # depends on the CPU 5-fold: about 4 minutes two at a time on one 2-core AMD EPYC (AVX2, 53 steps/s, 2026-12-18),
 # 16 on another (AVX2, 12.5 steps/s: one 64x64 update 39 ms on one thread, 2026-12-23; its auto-encoders 10 min each).
 # Run: python run.py sweeps=tune_rps_small -m
-# Cut to fit 80 minutes of the slower one (as run for docs/results.md): 3k steps, 4 trials on 2 seeds, tested on 3:
+# Cut to fit 80 minutes of the slower one (as run for docs/results/tuned-rps.md): 3k steps, 4 trials on 2 seeds, tested on 3:
 #   python run.py sweeps=tune_rps_small -m tune.trials=4 'tune.seeds=[100,101]' tune.per_round=2 train.steps=3000 'seed=range(3)'
 defaults:
   - override /preset: rps_small

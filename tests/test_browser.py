@@ -183,3 +183,32 @@ def test_a_run_shows_its_test_episode_in_place_and_the_parent_links_its_methods_
     tiled.locator("img[src^='blob:']").first.wait_for()
     assert "side_by_side-seed0.gif" in tiled.url
     tiled.screenshot(path=str(page.shots / "parent_side_by_side.png"))
+
+
+@pytest.fixture(scope="module")
+def docs_site(tmp_path_factory) -> Path:
+    """The documentation site, built as `make docs` builds it."""
+    site = tmp_path_factory.mktemp("docs") / "site"
+    built = warm.run([sys.executable, "-m", "mkdocs", "build", "-q", "-d", str(site)], cwd=ROOT, capture_output=True, text=True)
+    assert built.returncode == 0, built.stderr[-2000:]
+    return site
+
+
+@pytest.mark.parametrize("width", [1280, 1440])
+def test_no_table_of_the_docs_site_runs_past_its_page(browser, docs_site, width):
+    """The readthedocs theme keeps a cell on one line; docs/css/tables.css lets cells wrap. Every table of every
+    page, the results' included, fits the page's width at a laptop's screen sizes."""
+    site = docs_site
+    pages = sorted(site.rglob("index.html"))
+    assert len([p for p in pages if p.parent.parent.name == "results"]) >= 20  # one page per study or measurement
+    viewed = browser.new_page(viewport={"width": width, "height": 900})
+    tables, wide = 0, []
+    for html in pages:
+        viewed.goto(html.as_uri())
+        overflowing = viewed.evaluate(
+            "() => [...document.querySelectorAll('.rst-content table')].map(t => t.scrollWidth > t.clientWidth + 1)"
+        )
+        tables += len(overflowing)
+        wide += [str(html.relative_to(site))] * sum(overflowing)
+    viewed.close()
+    assert tables > 50 and not wide, f"{len(wide)} of {tables} tables wider than the page at {width} px: {sorted(set(wide))}"

@@ -1,7 +1,8 @@
 """A store that holds under load: a sweep of 60 CartPole jobs, 4 at a time through the joblib launcher, into one
 `mlflow server` on PostgreSQL that is killed and restarted twice while they run. What the jobs logged while it was
 down is kept in their journals; the upload sends it, the same sweep command runs what never started, and then every
-run is FINISHED with every evaluation point once. Minutes: run on demand (`make test-slow`), reported in docs/results.md.
+run is FINISHED with every evaluation point once. Minutes: run on demand (`make test-slow`), reported in
+docs/results/server-killed.md.
 """
 
 import sys

@@ -21,7 +21,7 @@ train:
 eval:
   every: 5000
   episodes: 10
-  epsilon: 0.05                # as keras-rl v0.2.x tested (and as this preset's table in docs/results.md was measured): a greedy
+  epsilon: 0.05                # as keras-rl v0.2.x tested (and as this preset's table in docs/results/breakout.md was measured): a greedy
                                # agent that never serves plays each test game to its time limit; the full protocol is greedy
 
 agent:
