@@ -7,7 +7,8 @@ replicate's numbers stay its own: a replicate's slice of every stacked tensor is
 parameters, no operation mixes slices, and an elementwise optimiser (SGD, Adam, RMSprop) over the
 stacked tensors takes each replicate's own step.
 
-Measured on a 2-core CPU (`python -m benchmarks.speed --only seeds` and `--only lockstep`, docs/results/speed-stacked-seeds.md): it
+Measured on a 2-core CPU (`python -m benchmarks.speed --only seeds` and `--only lockstep`,
+docs/results/speed-stacked-seeds.md): it
 barely pays for MinAtar's network (a loop step 0.91x a single seed's at K = 8), while vmap's batched convolutions cost
 more than separate ones for the Breakout and RPS networks. Dense networks (CartPole) skip vmap: their stacked
 tensors take the written-out step of daqn.dense (`DenseChain.of_stacked`; a loop step 0.41x at K = 8).
