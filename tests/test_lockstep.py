@@ -13,7 +13,7 @@ import pytest
 import torch
 from omegaconf import DictConfig
 
-from daqn import envs, pipeline
+from daqn import envs, pipeline, validation
 from daqn.dqn import loop
 from daqn.dqn import state as dqn_state
 from daqn.errors import SeedsFailed
@@ -235,6 +235,25 @@ def test_a_lockstep_job_killed_mid_run_resumes_every_seed_to_the_histories_of_th
         seed = int(run.data.params["seed"])
         single = pipeline.run_job(make_cfg(*where, f"tracking.experiment={experiment}-alone", f"seed={seed}"))
         histories_close(history(client, run.info.run_id), history(client, single["run_id"]), until=500)
+
+
+@pytest.mark.integration
+def test_a_group_plans_and_validates_each_seed_once_and_a_model_that_cannot_fit_together_says_why(store, monkeypatch, capsys):
+    experiment, client = f"test-lockstep-once-{uuid.uuid4().hex[:8]}", mlflow.MlflowClient(store)
+    planned = []
+    validate = validation.validate
+    monkeypatch.setattr(validation, "validate", lambda cfg, *a: (planned.append(cfg.seed), validate(cfg, *a))[1])
+    cfg = make_cfg("env=cartpole", "pretrain=all", "objective=denoising", *TINY, f"tracking.uri={store}",
+                   f"tracking.experiment={experiment}", "seed=0", "launch.group=[0,1,2]")  # fmt: skip
+    results = pipeline.run_job(cfg)
+    assert sorted(planned) == [0, 1, 2]  # each seed once: no second plan to pretrain, none to open its run
+    out = capsys.readouterr().out
+    assert "pretraining seeds 0, 1, 2 one by one: objective=denoising has no batched step" in out
+    assert "training seeds 0, 1, 2 in lockstep" in out
+    for seed, result in enumerate(results):
+        dqn = client.get_run(result["run_id"])
+        ae = client.get_run(dqn.data.tags["pretrain_run_id"])
+        assert (dqn.info.status, ae.info.status, ae.data.params["seed"]) == ("FINISHED", "FINISHED", str(seed))
 
 
 @pytest.mark.integration
