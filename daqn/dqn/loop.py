@@ -229,27 +229,22 @@ class Replicate:
     step, then `end_episode` (and keras-rl's post-episode learning), then `count_step` (log) and `finish_step`
     (evaluate, checkpoint). `train` runs K >= 1 of them, their learning batched where K > 1."""
 
-    def __init__(
-        self,
-        state: TrainState,
-        game: gym.Env,
-        agent: DictConfig,
-        semantics: DictConfig,
-        schedule: Schedule,
-        evaluate: Callable[[nn.Module], dict],
-        log_metrics: Callable[[dict, int], None],
-        seed: int,
-        checkpoint: Callable[[TrainState], None] | None,
-        settle: Callable[[], None],
-    ):
-        self.state, self.game, self.schedule, self.evaluate, self.log_metrics = state, game, schedule, evaluate, log_metrics
-        self.checkpoint, self.settle = checkpoint, settle
+    def __init__(self, seat: Seat, agent: DictConfig, semantics: DictConfig, schedule: Schedule, settle: Callable[[], None]):
+        state, game = seat.state, seat.game
+        self.state, self.game, self.schedule, self.evaluate, self.log_metrics = (
+            state,
+            game,
+            schedule,
+            seat.evaluate,
+            seat.log_metrics,
+        )
+        self.checkpoint, self.settle = seat.checkpoint, settle
         self.timelimit_terminal = bool(semantics.timelimit_terminal)
         self.episode_end_update = bool(semantics.episode_end_update)
         self.actor = Actor(state, agent, int(game.action_space.n))  # type: ignore[attr-defined]
         if state.step == 0:
-            evaluate_now(state, settle, evaluate, log_metrics, schedule.steps)
-        self.obs = first_observation(state, game, seed, schedule.steps)
+            evaluate_now(state, settle, seat.evaluate, seat.log_metrics, schedule.steps)
+        self.obs = first_observation(state, game, seat.seed, schedule.steps)
         self.episode_reward, self.restartable, self.ended = 0.0, True, False
         self.next_obs: np.ndarray | None = None
         self.info: dict = {}
@@ -376,25 +371,11 @@ def train(
             failed(k, error)
             return None
 
-    def seated(k: int, seat: Seat) -> Replicate:  # a fresh seed's first evaluation is in here
-        return Replicate(
-            seat.state,
-            seat.game,
-            agent,
-            semantics,
-            schedule,
-            seat.evaluate,
-            seat.log_metrics,
-            seat.seed,
-            seat.checkpoint,
-            learner.settle(k),
-        )
-
     def still(steps: list[tuple[int, int]]) -> list[tuple[int, int]]:
         return [(k, step) for k, step in steps if k in replicates]
 
-    for k, seat in enumerate(seats):
-        if isinstance(made := alone(k, partial(seated, k, seat)), Replicate):
+    for k, seat in enumerate(seats):  # a fresh seed's first evaluation is in here
+        if isinstance(made := alone(k, partial(Replicate, seat, agent, semantics, schedule, learner.settle(k))), Replicate):
             replicates[k] = made
     label = "DQN training" if len(seats) == 1 else f"DQN training, {len(seats)} seeds in lockstep"
     start = sum(seat.state.step for seat in seats)
