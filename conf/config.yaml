@@ -45,7 +45,7 @@ tune:
   prune_after: 0.25            # no trial is pruned before this fraction of its steps; the pruner compares the objective
                                # of each curve so far (auc: its mean height up to the step), not a single evaluation
   tested: false                # set by the sweeper on a test job: the space's keys are its method's tuned choice, not the protocol
-  trial: null                  # set by the sweeper on a trial's job: {study, number, index} for the pruner
+  trial: null                  # set by the sweeper on a trial's job: {study, number, seeds} for the pruner
 
 # How a sweep's verdict is read (analysis/verdict.py). Not part of a run's identity, nor of a sweep's.
 analysis:

@@ -200,8 +200,8 @@ def test_a_trial_job_behind_the_others_is_pruned_and_its_siblings_stop_too(tmp_p
     logged = []
 
     def job(index: int):
-        which = {"study": name, "number": trial.number, "index": index}
-        cfg = make_cfg("tune.pruner=median", f"tune.storage={storage}", "train.steps=40")
+        which = {"study": name, "number": trial.number, "seeds": [0, 1]}
+        cfg = make_cfg("tune.pruner=median", f"tune.storage={storage}", "train.steps=40", f"seed={index}")
         cfg.tune.trial = which
         return pruning.watched(lambda metrics, step: logged.append((index, step)), cfg, "sqlite:///unused.db")
 
@@ -217,7 +217,7 @@ def test_a_trial_job_behind_the_others_is_pruned_and_its_siblings_stop_too(tmp_p
 def trial_job(storage: str, name: str, trial: optuna.trial.Trial, logged, *overrides: str, earlier=()):
     """Seed 0's watched metric logging for `trial`, each call kept in `logged`."""
     cfg = make_cfg("tune.pruner=median", f"tune.storage={storage}", "train.steps=40", *overrides)
-    cfg.tune.trial = {"study": name, "number": trial.number, "index": 0}
+    cfg.tune.trial = {"study": name, "number": trial.number, "seeds": [0]}
     return pruning.watched(lambda metrics, step: logged.append(step), cfg, "sqlite:///unused.db", lambda metric: earlier)
 
 
@@ -259,7 +259,7 @@ def test_a_pruned_job_ends_its_run_killed_and_says_so(store):
     storage = tune.storage_url(OmegaConf.create({"tune": {"storage": None}}), store)
     name = f"prune-{uuid.uuid4().hex[:8]}"
     trial = hopeless_trial(storage, name)
-    which = f"tune.trial={{study:{name},number:{trial.number},index:0}}"
+    which = f"tune.trial={{study:{name},number:{trial.number},seeds:[0]}}"
     result, client = tiny_run(store, "env=cartpole", "pretrain=none", "tune.pruner=median", which)
     assert "pruned" in result
     run = client.get_run(result["run_id"])
@@ -296,3 +296,36 @@ def test_a_study_killed_in_its_start_up_trials_asks_only_new_settings_when_resum
     settings = [tuple(t.params.items()) for t in told]
     assert len(told) == 4 and len(set(settings)) == len(settings) == len(uninterrupted)  # no draw replayed
     assert tune.open_study("uninterrupted", storage).trials[0].params == whole.trials[0].params  # the same draws anew
+
+
+@pytest.mark.unit
+def test_a_trials_tuning_seeds_reach_the_launcher_as_one_lockstep_job():
+    """The jobs of one trial differ only in their seed, so `launch.seeds_per_process` groups them: the launcher
+    receives one job per trial, training its three tuning seeds in lockstep (and fitting their auto-encoders as one)."""
+    from hydra.core.utils import JobReturn, JobStatus
+
+    from hydra_plugins.daqn_study_sweeper import _grouping
+    from hydra_plugins.daqn_study_sweeper._tuning import Arm
+
+    study = optuna.create_study(study_name="grouped", direction="maximize")
+    space = (tune.Dimension("agent.lr", 1e-4, 1e-2, log=True),)
+    arm = Arm(["arm=daqn"], "arm=daqn", space, study, "parent", "token")
+    trials = [study.ask({d.key: d.distribution() for d in space}) for _ in range(2)]
+    jobs = [job for trial in trials for job in arm.jobs(trial, [100, 101, 102])]
+    received = []
+
+    class Launcher:
+        def launch(self, batch, initial_job_idx):
+            received.extend(batch)
+            answers = []
+            for overrides in batch:
+                answer = JobReturn(overrides=overrides, status=JobStatus.COMPLETED)
+                answer._return_value = [{"seed": s} for s in (100, 101, 102)]
+                answers.append(answer)
+            return answers
+
+    results = _grouping.wrap(Launcher(), 3).launch(jobs, 0)
+    assert len(received) == 2  # one job per trial
+    for trial, job in zip(trials, received, strict=True):
+        assert "launch.group=[100,101,102]" in job and f"number:{trial.number}" in next(o for o in job if "tune.trial" in o)
+    assert [r.return_value["seed"] for r in results] == [100, 101, 102] * 2  # one answer per seed, as asked

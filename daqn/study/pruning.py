@@ -57,7 +57,8 @@ def watched(
     trial_id = storage.get_trial_id_from_study_id_trial_number(storage.get_study_id_from_name(study.study_name), number)
     trial = optuna.trial.Trial(study, trial_id)
     steps = int(cfg.train.steps)
-    offset, metric, objective = int(trial_of.index) * (steps + 1), str(cfg.env.headline_metric), cfg.tune.objective
+    place = list(trial_of.seeds).index(int(cfg.seed))  # the trial's seeds' curves are reported one after another
+    offset, metric, objective = place * (steps + 1), str(cfg.env.headline_metric), cfg.tune.objective
     warmup = max(1, math.ceil(float(cfg.tune.prune_after) * steps))  # step 0 is the untrained network's
     curve = dict(logged(metric))
 

@@ -73,13 +73,12 @@ class Arm:
         )
 
     def jobs(self, trial: optuna.trial.Trial, seeds: Sequence[int]) -> list[list[str]]:
+        """The trial's jobs, one per tuning seed, alike but for `seed=`: `launch.seeds_per_process` trains them as one
+        lockstep group (_grouping). Each finds its place among the trial's seeds, and the trial it reports to (its
+        pruner), in `tune.trial`."""
         values = [tune.override(key, value) for key, value in trial.params.items()]
-        # which trial each job reports to (its pruner): the job finds the storage's id of it by its number
-        which = f"study:{json.dumps(self.study.study_name)},number:{trial.number}"
-        return [
-            [f"seed={seed}", *self.overrides, *values, f"launch.sweep={self.token}", f"tune.trial={{{which},index:{i}}}"]
-            for i, seed in enumerate(seeds)
-        ]
+        which = f"study:{json.dumps(self.study.study_name)},number:{trial.number},seeds:[{','.join(map(str, seeds))}]"
+        return [[f"seed={seed}", *self.overrides, *values, f"launch.sweep={self.token}", f"tune.trial={{{which}}}"] for seed in seeds]
 
 
 class TuningStudy:
