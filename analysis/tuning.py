@@ -21,7 +21,7 @@ def heading(record: dict) -> str:
     """What the verdict below it compares: each method at its best of N trials, where it was tuned and tested."""
     objective = OBJECTIVE_WORDS[record["objective"]].format(metric=f"`{record['metric']}`")
     rows = [
-        f"| {arm} | {', '.join(f'`{tune.override(k, v)}`' for k, v in best.items())} | {record['values'][arm]:.4g} |"
+        f"| {arm} | {', '.join(f'`{tune.shown(k, v)}`' for k, v in best.items())} | {record['values'][arm]:.4g} |"
         for arm, best in record["best"].items()
     ]
     return "\n".join([

@@ -47,7 +47,7 @@ from daqn.objectives import Objective
 from daqn.policy import mlflow_model
 from daqn.policy.baselines import UniformQ
 from daqn.policy.files import save_policy
-from daqn.study import naming, pruning, record
+from daqn.study import naming, pruning, record, tune
 from daqn.study.naming import Method, Names
 from daqn.tracking import claim, provenance, runs, store, sweep, ui
 from daqn.tracking.store import Store
@@ -104,7 +104,8 @@ def plan(cfg: DictConfig, out: Path, grouped: bool = False) -> Job:
     opened = Store.open(cfg.tracking)
     context = record.job_context(cfg, opened)
     method = _method(cfg, corpus, objective)
-    names = Names.of(method, cfg.seed, context.swept, provenance.hydra_overrides())
+    trial = None if cfg.tune.trial is None else int(cfg.tune.trial.number)
+    names = Names.of(method, cfg.seed, context.swept, provenance.hydra_overrides(), trial)
     data = resume.data_fingerprint(plugin, corpus)
     key = resume.run_key(cfg, data)
     return Job(cfg, plugin, corpus, objective, method, opened, context, names, data, key, out, torch.device(cfg.device), grouped)
@@ -290,9 +291,9 @@ def open_new_run(job: Job, pretrained: tuple[dict[str, str], datasets.Record] | 
         "job_folder": str(job.out),  # where a verified copy of its checkpoint is, should the store's be damaged
         **claim.claimant(),  # this process writes it (daqn.tracking.claim)
         **machine.tags(job.device),  # the same seed takes another path on another CPU
+        **tune.trial_tags(cfg.tune.trial),  # a tuning trial's job: its Optuna study and trial
     }
-    name = f"{job.method.name}-seed{cfg.seed}"
-    run = record.start(cfg, job.store, job.context, "dqn", name, tags | job.method.tags(), job.out, job.names)
+    run = record.start(cfg, job.store, job.context, "dqn", job.names.run, tags | job.method.tags(), job.out, job.names)
     record.describe(run, job.context, record.dqn_notes(run, cfg, job.method, job.names, lineage, data, tags["protocol"]))
     return run, data
 

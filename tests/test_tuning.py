@@ -37,8 +37,7 @@ def optuna_url(store: str) -> str:
 def studies(store: str) -> dict[str, list]:
     """Each Optuna study's trials, by its arm."""
     found = optuna.get_all_study_summaries(optuna_url(store))
-    return {s.study_name.rpartition(":")[2]: optuna.load_study(study_name=s.study_name, storage=optuna_url(store)).trials
-            for s in found}  # fmt: skip
+    return {s.user_attrs["arm"]: optuna.load_study(study_name=s.study_name, storage=optuna_url(store)).trials for s in found}
 
 
 def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unseen_seeds(own_store, tmp_path):
@@ -74,6 +73,25 @@ def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unsee
         scores = [tune.score(client, m.info.run_id, "eval/reward", "auc") for m in members
                   if float(m.data.params["agent.lr"]) == best.params["agent.lr"]]  # fmt: skip
         assert best.value == pytest.approx(np.mean(scores))  # the trial's value: its seeds' mean score
+
+    # the storage read with Optuna's own API: each study named in words, its objective named, each trial linked to
+    # its MLflow runs and each run to its trial; the trials' runs named by their trial
+    for summary in optuna.get_all_study_summaries(optuna_url(store)):
+        arm = summary.user_attrs["arm"]
+        assert summary.study_name.startswith(f"sweep {arm}: daqn/CartPole300-v1, 40 steps (default, ")
+        study = optuna.load_study(study_name=summary.study_name, storage=optuna_url(store))
+        assert study.metric_names == ["auc of eval/reward over seeds 100, 101"]
+        members = client.search_runs([experiment_id], sweep.member_filter(tuning[arm].info.run_id))
+        for trial in study.trials:
+            linked = {client.get_run(run_id) for run_id in trial.user_attrs["mlflow_runs"]}
+            assert sorted(r.data.tags["seed"] for r in linked) == ["100", "101"]
+            for run in linked:
+                assert run.data.tags[tune.STUDY_TAG] == summary.study_name and run.data.tags[tune.TRIAL_TAG] == str(trial.number)
+                assert run.info.run_name == f"{run.data.tags['method']}-trial{trial.number}-seed{run.data.tags['seed']}"
+        assert {r.info.run_id for t in study.trials for r in [client.get_run(i) for i in t.user_attrs["mlflow_runs"]]} == {
+            m.info.run_id for m in members
+        }
+    assert parent.info.run_name == "tune-arm"  # a tuned study's parent says it is tuned
 
     tested = client.search_runs([experiment_id], sweep.member_filter(parent.info.run_id))
     assert sorted(int(m.data.tags["seed"]) for m in tested) == [0, 0, 1, 1]  # never a tuning seed
@@ -119,6 +137,23 @@ def test_a_killed_tuning_study_asks_again_the_trial_it_cut_short_and_resumes(own
     states = [t.state for t in trials]
     assert states == [optuna.trial.TrialState.FAIL, optuna.trial.TrialState.COMPLETE]
     assert trials[1].params == trials[0].params  # the same trial, asked again: its jobs resumed or were reused
+
+
+def test_a_tuning_study_stopped_by_ctrl_c_leaves_no_run_running_and_counts_the_trials_that_ended(own_store, tmp_path):
+    store = own_store
+    experiment = f"test-tune-stop-{uuid.uuid4().hex[:8]}"
+    args = tuning_args(store, experiment, tmp_path / "a", arms="dqn", seeds="0", trials=1, steps=400)
+    said = tmp_path / "first.log"
+    with open(said, "w") as log:  # held once a trial's job has trained 200 steps
+        job, _ = held_job(200, tmp_path / "gate", *args, log=said, start_new_session=True, stdout=log, stderr=subprocess.STDOUT)
+    os.kill(job.pid, signal.SIGINT)  # Ctrl-C
+    assert job.wait(timeout=CEILING) != 0
+    client = mlflow.MlflowClient(store)
+    found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    assert not [r.info.run_name for r in found if r.info.status == "RUNNING"]
+    stages = {r.data.tags.get("stage"): r.info.status for r in found}
+    assert stages["sweep"] == stages["tuning"] == stages["dqn"] == "KILLED"  # the parent, the arm's trials, the trial's run
+    assert "tuning trials that ended (finished or pruned): 0" in said.read_text()
 
 
 @pytest.mark.parametrize(

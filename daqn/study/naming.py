@@ -89,11 +89,15 @@ class Names:
 
     variant: str
     model: str
+    run: str
 
     @staticmethod
-    def of(method: Method, seed: int, swept: list[str], overrides: list[str]) -> "Names":
+    def of(method: Method, seed: int, swept: list[str], overrides: list[str], trial: int | None = None) -> "Names":
+        """A tuning trial's job (`trial`: its number) is named by its trial, its settings being the trial's params."""
         variant = variant_name(method.name, swept, overrides)
-        return Names(variant, model_name(variant, seed))
+        if trial is not None:
+            return Names(variant, model_name(f"{method.name}-trial{trial}", seed), f"{method.name}-trial{trial}-seed{seed}")
+        return Names(variant, model_name(variant, seed), f"{method.name}-seed{seed}")
 
 
 def model_name(variant: str, seed: int) -> str:

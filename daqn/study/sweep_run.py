@@ -221,10 +221,11 @@ class SweepParentRun(Callback):
 
 def study_name(config: DictConfig, swept: dict[str, str], sweep_dir: Path) -> str:
     """The parent run's name: the study's sweep file (`sweep-cartpole_paper`), else what an ad-hoc `-m`
-    compares (`sweep-arm,semantics`), else its folder."""
+    compares (`sweep-arm,semantics`), else its folder; a tuned study's says so (`tune-cartpole_paper`)."""
     named = OmegaConf.select(config, "hydra.runtime.choices.sweeps")
     compared = ",".join(sorted(k for k in swept if k != "seed"))
-    return f"sweep-{named or compared or sweep_dir.name}"
+    kind = "tune" if tune.tuning(config) is not None else "sweep"
+    return f"{kind}-{named or compared or sweep_dir.name}"
 
 
 def refuse(error: ConfigError) -> NoReturn:
@@ -317,20 +318,25 @@ def extension(client: mlflow.MlflowClient, parent_id: str, given: dict[str, str]
 def _close_interrupted(client: mlflow.MlflowClient, parent: StoredRun, stop: str, wait_seconds: float = 15.0) -> None:
     """The parent of a sweep this process was told to stop (`stop`, a signal's name) ends KILLED: no
     verdict over part of its jobs. Its jobs' runs still RUNNING here end KILLED once their processes are
-    gone (a worker killed with its pool never ends its own), and the description lists what finished."""
-    run_id = parent.info.run_id
-    members = client.search_runs([parent.info.experiment_id], sweep.member_filter(run_id))
+    gone (a worker killed with its pool never ends its own), as do a tuned study's tuning runs and their trials' runs;
+    the description lists what finished and the closing line counts the trials that ended."""
+    run_id, experiment_id = parent.info.run_id, parent.info.experiment_id
     deadline = time.monotonic() + wait_seconds
-    for member in (m for m in members if m.info.status == "RUNNING"):
-        while claim.alive(member) and time.monotonic() < deadline:  # a job ending its own run
-            time.sleep(0.5)
-            member = client.get_run(member.info.run_id)
-        if member.info.status == "RUNNING" and not claim.alive(member):
-            client.set_tag(member.info.run_id, "stopped_with_sweep", stop)
-            client.set_terminated(member.info.run_id, "KILLED")
+    _kill_members(client, experiment_id, run_id, stop, deadline)
+    tunings = client.search_runs([experiment_id], f"tags.`mlflow.parentRunId` = '{run_id}' and tags.stage = 'tuning'")
+    trials = set()
+    for tuning in tunings:
+        ended = _kill_members(client, experiment_id, tuning.info.run_id, stop, deadline)
+        trials |= {
+            (tuning.info.run_id, m.data.tags.get(tune.TRIAL_TAG))
+            for m in ended
+            if m.info.status == "FINISHED" or "pruned" in m.data.tags
+        }
+        if tuning.info.status == "RUNNING":
+            client.set_terminated(tuning.info.run_id, "KILLED")
     finished = sorted(
         f"{m.data.tags.get(sweep.variant_tag(run_id), m.data.tags.get('variant', '?'))} seed {m.data.tags.get('seed', '?')}"
-        for m in client.search_runs([parent.info.experiment_id], sweep.member_filter(run_id))
+        for m in client.search_runs([experiment_id], sweep.member_filter(run_id))
         if m.info.status == "FINISHED"
     )
     note = (
@@ -341,4 +347,21 @@ def _close_interrupted(client: mlflow.MlflowClient, parent: StoredRun, stop: str
     opening = description.partition(VERDICT_END)
     client.set_tag(run_id, ui.DESCRIPTION, note + VERDICT_END + opening[2] if opening[1] else note + description)
     client.set_terminated(run_id, "KILLED")
-    log.warning("sweep parent run %s ends KILLED (%s): finished so far: %s", run_id, stop, ", ".join(finished) or "none")
+    tuned = f"; tuning trials that ended (finished or pruned): {len(trials)}" if tunings else ""
+    log.warning("sweep parent run %s ends KILLED (%s): finished so far: %s%s", run_id, stop, ", ".join(finished) or "none", tuned)
+
+
+def _kill_members(client: mlflow.MlflowClient, experiment_id: str, run_id: str, stop: str, deadline: float) -> list[StoredRun]:
+    """The member runs of `run_id`, each still RUNNING ended KILLED once its process is gone (waiting until `deadline`
+    for one that is ending its own run); every member as it is then."""
+    members = []
+    for member in client.search_runs([experiment_id], sweep.member_filter(run_id)):
+        while member.info.status == "RUNNING" and claim.alive(member) and time.monotonic() < deadline:
+            time.sleep(0.5)
+            member = client.get_run(member.info.run_id)
+        if member.info.status == "RUNNING" and not claim.alive(member):
+            client.set_tag(member.info.run_id, "stopped_with_sweep", stop)
+            client.set_terminated(member.info.run_id, "KILLED")
+            member = client.get_run(member.info.run_id)
+        members.append(member)
+    return members

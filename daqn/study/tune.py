@@ -29,6 +29,7 @@ OBJECTIVES = ("auc", "final")  # the curve's mean height (how fast it learns) | 
 TAG = "tuning"  # JSON on a tuned sweep's parent run: the budget, the seeds, each arm's best configuration
 ARM_TAG = "tune.arm"  # on a tuning parent run: the arm whose trials it holds
 ROLE_TAG = "tune.role"  # trials | untuned
+STUDY_TAG, TRIAL_TAG = "optuna.study", "optuna.trial"  # on a tuning trial's DQN run: which Optuna trial it ran
 # Sections only a pretraining arm reads: a plain DQN arm leaves their keys out of its space.
 PRETRAINING_SECTIONS = ("autoencoder.", "pretrain.")
 
@@ -207,6 +208,12 @@ def override(key: str, value) -> str:
     return f"{key}={value!r}" if isinstance(value, float) else f"{key}={json.dumps(value) if isinstance(value, str) else value}"
 
 
+def shown(key: str, value) -> str:
+    """A trial's setting as people read it: floats to 3 significant figures (`agent.lr=0.00851`); `override` keeps
+    the value whole, as the job and its params do."""
+    return f"{key}={value:.3g}" if isinstance(value, float) else override(key, value)
+
+
 def score(client: mlflow.MlflowClient, run_id: str, metric: str, objective: str) -> float:
     """One run's score, from its logged evaluation curve."""
     return curve_score(sorted((m.step, m.value) for m in client.get_metric_history(run_id, metric)), objective)
@@ -234,6 +241,11 @@ def storage_url(config: DictConfig, tracking_uri: str) -> str:
         f"tune.storage is unset and the tracking store {tracking_uri} is not a local SQLite file: give the Optuna studies a "
         "database of their own, e.g. tune.storage=postgresql://user@host/optuna (trials then run on any machine of the team)"
     )
+
+
+def trial_tags(trial: DictConfig | None) -> dict[str, str]:
+    """A tuning trial's DQN run's link back to Optuna: its study's name and its trial's number (none outside a trial)."""
+    return {} if trial is None else {STUDY_TAG: str(trial.study), TRIAL_TAG: str(trial.number)}
 
 
 def open_study(name: str, storage: str) -> optuna.Study:

@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 
 ENDED = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL, optuna.trial.TrialState.PRUNED)
 FAILED_ATTR = "failed_runs"  # on a trial that ended FAIL because a run failed (not one a kill left running)
+RUNS_ATTR = "mlflow_runs"  # on every trial whose jobs ended: the ids of its MLflow runs
 
 
 def cause(result: JobReturn) -> str:
@@ -78,7 +79,9 @@ class Arm:
         pruner), in `tune.trial`."""
         values = [tune.override(key, value) for key, value in trial.params.items()]
         which = f"study:{json.dumps(self.study.study_name)},number:{trial.number},seeds:[{','.join(map(str, seeds))}]"
-        return [[f"seed={seed}", *self.overrides, *values, f"launch.sweep={self.token}", f"tune.trial={{{which}}}"] for seed in seeds]
+        return [
+            [f"seed={seed}", *self.overrides, *values, f"launch.sweep={self.token}", f"tune.trial={{{which}}}"] for seed in seeds
+        ]
 
 
 class TuningStudy:
@@ -153,8 +156,13 @@ class TuningStudy:
         composed = self.loader.load_sweep_config(self.config, [*overrides, "seed=0"])
         space = self.tuning.space_for(composed.pretrain.corpus != "none")
         label = self.label(overrides)
-        name = f"{self.tuning.name}:{self.config.tracking.experiment}:{self.key}:{label}"
+        name = self.study_name(composed, label)
         study = tune.open_study(name, self.storage)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            seeds = tune.seed_span(self.tuning.seeds)
+            study.set_metric_names([f"{self.tuning.objective} of {self.tuning.metric} over seeds {seeds}"])
+        study.set_user_attr("arm", label)  # what the study's name says in words, for a reader of the storage
         settings = self.tuning.settings() | {"space": {d.key: d.as_json() for d in space}}
         tune.resumable(study.user_attrs.get("settings", {}), settings, name)
         study.set_user_attr("settings", settings)
@@ -162,6 +170,14 @@ class TuningStudy:
             label, "trials", f"{self.tuning.trials} trials over {', '.join(d.key for d in space)}", swept=[d.key for d in space]
         )
         return Arm(overrides, label, space, study, parent, token)
+
+    def study_name(self, composed: DictConfig, label: str) -> str:
+        """The arm's Optuna study, named in words (the sweep, the arm, the env and its steps, `tune.name`) and by the
+        key of what it tunes: the same command finds it again. A study begun under the older name keeps it."""
+        sweep_file = OmegaConf.select(self.config, "hydra.runtime.choices.sweeps") or "sweep"
+        name = f"{sweep_file} {label}: {composed.env.id}, {composed.train.steps:,} steps ({self.tuning.name}, {self.key})"
+        legacy = f"{self.tuning.name}:{self.config.tracking.experiment}:{self.key}:{label}"
+        return legacy if legacy in optuna.get_all_study_names(self.storage) else name
 
     def label(self, overrides: list[str]) -> str:
         """What sets the arm apart (`arm=dqn`): the swept values, else the method's own keys as given."""
@@ -234,6 +250,8 @@ class TuningStudy:
         for arm, trial, where in asked:
             ran = results[where]
             failed = [r for r in ran if r.status != JobStatus.COMPLETED]
+            runs = [r.return_value["run_id"] for r in ran if r.status == JobStatus.COMPLETED]
+            trial.set_user_attr(RUNS_ATTR, runs)  # the trial's MLflow runs, one per tuning seed
             scores = (
                 []
                 if failed
@@ -252,7 +270,7 @@ class TuningStudy:
                 continue
             value = sum(scores) / len(scores)
             arm.study.tell(trial, value)
-            shown = ", ".join(tune.override(k, v) for k, v in trial.params.items())
+            shown = ", ".join(tune.shown(k, v) for k, v in trial.params.items())
             log.info(
                 "tuning %s: trial #%d (%s): %s -> %s %.4g (best %.4g)",
                 arm.label,
@@ -286,7 +304,10 @@ class TuningStudy:
         client.log_metric(arm.parent, f"tune/best_{self.tuning.objective}", value)
         with tempfile.TemporaryDirectory() as folder:
             out = Path(folder)
-            arm.study.trials_dataframe().to_csv(out / "trials.csv", index=False)
+            trials = arm.study.trials_dataframe()
+            for column in [c for c in trials if c.startswith("params_") and trials[c].dtype.kind == "f"]:
+                trials[column] = trials[column].map(lambda v: float(f"{v:.3g}"))  # as read; the full value is each run's param
+            trials.to_csv(out / "trials.csv", index=False)
             chosen = {"params": best.params, "value": value, "trial": best.number}
             (out / "best.json").write_text(json.dumps(chosen, indent=1))
             self._plot(arm.study, out)
@@ -297,7 +318,7 @@ class TuningStudy:
             "tuning %s: best of %d trials: %s (%s %.4g)",
             arm.label,
             self.tuning.trials,
-            ", ".join(tune.override(k, v) for k, v in best.params.items()),
+            ", ".join(tune.shown(k, v) for k, v in best.params.items()),
             self.tuning.objective,
             value,
         )
