@@ -571,67 +571,71 @@ def _train(opened: dict[int, Opened]) -> dict[int, dict]:
     """The open runs trained, K >= 1 seeds through one loop (daqn.dqn.loop), each finished as its own job's: a seed
     that fails is its run's alone (FAILED, or KILLED if pruned), the others go on; a store outage stops them all."""
     first = next(iter(opened.values()))
-    cfg, seeds = first.job.cfg, list(opened)
+    cfg = first.job.cfg
     space = first.game.observation_space
     assert space.shape is not None and space.dtype is not None
-    replays.check_fits(
-        cfg.agent.memory,
-        space.shape,
-        space.dtype,
-        first.job.plugin.frame_stack(),
-        psutil.virtual_memory().available,
-        replicates=len(opened),
-    )
-    results: dict[int, dict] = {}
-    failures: dict[int, Exception] = {}
+    available = psutil.virtual_memory().available
+    replays.check_fits(cfg.agent.memory, space.shape, space.dtype, first.job.plugin.frame_stack(), available, len(opened))
     with contextlib.ExitStack() as every:
-        stacks: dict[int, contextlib.ExitStack] = {}
-        seats, evaluators = [], []
+        seated = Seated(opened, every)
+        if len(opened) > 1:
+            print(f"training seeds {', '.join(map(str, opened))} in lockstep", flush=True)
+        forward = precision.forward(cfg.precision, first.job.device)
+        with stopwatch.stage("DQN"):
+            done = loop.train(
+                seated.seats, cfg.agent, cfg.semantics, schedule(cfg), seated.failed, forward, cfg.compile_optimizer
+            )
+        for k in done:
+            seated.finish(k)
+    if seated.failures:
+        raise SeedsFailed(seated.failures, seated.results)
+    return seated.results
+
+
+class Seated:
+    """The open runs of a job's seeds while they train: each seed's run and heartbeat held by a stack of its own
+    (inside `every`), so that a seed that fails ends its run alone and one that finishes closes its run FINISHED."""
+
+    def __init__(self, opened: dict[int, Opened], every: contextlib.ExitStack):
+        self.opened, self.seeds = opened, list(opened)
+        self.results: dict[int, dict] = {}
+        self.failures: dict[int, Exception] = {}
+        self.stacks: dict[int, contextlib.ExitStack] = {}
+        self.seats: list[loop.Seat] = []
+        self.evaluators: list[Evaluator] = []
         for seed, one in opened.items():
-            stacks[seed] = every.enter_context(contextlib.ExitStack())
-            stacks[seed].enter_context(one.run)
-            stacks[seed].enter_context(claim.Heartbeat(one.run.client, one.run.id))
+            stack = self.stacks[seed] = every.enter_context(contextlib.ExitStack())
+            stack.enter_context(one.run)
+            stack.enter_context(claim.Heartbeat(one.run.client, one.run.id))
             with one.job.own():
                 if one.resumed is None:
                     record_inputs(one.job, one.run, one.data)
                 trains, evaluator = seat(one.job, one.run, one.game, one.qnet, one.resumed)
-            seats.append(trains)
-            evaluators.append(evaluator)
+            self.seats.append(trains)
+            self.evaluators.append(evaluator)
 
-        def failed(k: int, error: Exception) -> None:
-            if isinstance(error, (MlflowException, SQLAlchemyError)) and store.is_outage(error):
-                raise error  # the store, not the seed: every run goes offline (run_job says what to do)
-            if len(seeds) == 1 and not isinstance(error, pruning.Pruned):
-                raise error  # a job of one seed fails with its error
-            seed = seeds[k]
-            stacks[seed].__exit__(type(error), error, error.__traceback__)  # its run ends FAILED (KILLED if pruned)
-            if isinstance(error, pruning.Pruned):
-                results[seed] = _pruned(opened[seed], error)
-            else:
-                failures[seed] = error
-                log.error("seed %d of this job failed; the others go on", seed, exc_info=error)
+    def failed(self, k: int, error: Exception) -> None:
+        """Seat k's own failure (loop.train's `failed`): its run ends FAILED, or KILLED with its result if pruned."""
+        if isinstance(error, (MlflowException, SQLAlchemyError)) and store.is_outage(error):
+            raise error  # the store, not the seed: every run goes offline (run_job says what to do)
+        if len(self.seeds) == 1 and not isinstance(error, pruning.Pruned):
+            raise error  # a job of one seed fails with its error
+        seed = self.seeds[k]
+        self.stacks[seed].__exit__(type(error), error, error.__traceback__)
+        if isinstance(error, pruning.Pruned):
+            self.results[seed] = _pruned(self.opened[seed], error)
+        else:
+            self.failures[seed] = error
+            log.error("seed %d of this job failed; the others go on", seed, exc_info=error)
 
-        if len(seeds) > 1:
-            print(f"training seeds {', '.join(map(str, seeds))} in lockstep", flush=True)
-        with stopwatch.stage("DQN"):
-            done = loop.train(
-                seats,
-                cfg.agent,
-                cfg.semantics,
-                schedule(cfg),
-                failed,
-                precision.forward(cfg.precision, first.job.device),
-                cfg.compile_optimizer,
-            )
-        for k in done:
-            seed, one = seeds[k], opened[seeds[k]]
-            log_evaluator_files(one.run, one.qnet, evaluators[k], one.job.out)
-            finish(one.job, one.run, one.game, one.qnet, seats[k].state)
-            stacks[seed].close()  # its run ends FINISHED
-            results[seed] = _finished(one, seats[k].state)
-    if failures:
-        raise SeedsFailed(failures, results)
-    return results
+    def finish(self, k: int) -> None:
+        """Seat k trained: its evaluator's files, its policy and model logged, its run closed FINISHED, its result."""
+        seed = self.seeds[k]
+        one, state = self.opened[seed], self.seats[k].state
+        log_evaluator_files(one.run, one.qnet, self.evaluators[k], one.job.out)
+        finish(one.job, one.run, one.game, one.qnet, state)
+        self.stacks[seed].close()
+        self.results[seed] = _finished(one, state)
 
 
 def _pruned(opened: Opened, pruned: pruning.Pruned) -> dict:
