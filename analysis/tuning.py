@@ -18,22 +18,20 @@ OBJECTIVE_WORDS = {"auc": "the mean of {metric} over its evaluation curve", "fin
 
 
 def heading(record: dict) -> str:
-    """What the verdict below it compares: each method at its best of N trials, where it was tuned and tested."""
+    """What the verdict below it compares: each method at its best of N trials, where it was tuned and tested. The
+    best configurations are a list: MLflow's UI draws a description's table with no borders or cell padding (its
+    renderer drops HTML attributes too), so a table's columns would touch."""
     objective = OBJECTIVE_WORDS[record["objective"]].format(metric=f"`{record['metric']}`")
     rows = [
-        f"| {arm} | {', '.join(f'`{tune.shown(k, v)}`' for k, v in best.items())} | {record['values'][arm]:.4g} |"
+        f"- **{arm}** (tuning score {record['values'][arm]:.4g}): {', '.join(f'`{tune.shown(k, v)}`' for k, v in best.items())}"
         for arm, best in record["best"].items()
     ]
-    return "\n".join([
-        f"**Tuned**: each method at its best of {record['trials']} trials (Optuna's TPE; the score: {objective}, the mean over "
-        f"the tuning seeds) on seeds {tune.seed_span(record['seeds'])}; tested on seeds {tune.seed_span(record['test_seeds'])}, "
-        "which the tuning never saw.",
-        "",
-        "| arm | best configuration | tuning score |",
-        "|---|---|---|",
-        *rows,
-        "",
-    ])  # fmt: skip
+    opening = (
+        f"**Tuned**: each method at its best of {record['trials']} trials (Optuna's TPE; the score: {objective}, the mean "
+        f"over the tuning seeds) on seeds {tune.seed_span(record['seeds'])}; tested on seeds "
+        f"{tune.seed_span(record['test_seeds'])}, which the tuning never saw. Each at its best:"
+    )
+    return "\n".join([opening, "", *rows, ""])
 
 
 def changes(tuned: pd.DataFrame, untuned: pd.DataFrame) -> str:

@@ -107,6 +107,8 @@ def test_each_arm_is_tuned_with_the_same_budget_then_tested_at_its_best_on_unsee
     description = client.get_run(parent.info.run_id).data.tags[ui.DESCRIPTION]
     assert description.startswith("**Tuned**: each method at its best of 2 trials")
     assert "on seeds 100, 101; tested on seeds 0, 1" in description
+    best_lr = max(trials["arm=dqn"], key=lambda t: t.value).params["agent.lr"]
+    assert "- **arm=dqn** (tuning score " in description and f"`agent.lr={best_lr:.3g}`" in description  # read, not 18 digits
     assert "**Untuned**: every method at the defaults" in description and "**Did tuning change the conclusion?**" in description
     record = json.loads(client.get_run(parent.info.run_id).data.tags[tune.TAG])
     assert record["best"]["arm=dqn"] == max(trials["arm=dqn"], key=lambda t: t.value).params
