@@ -9,6 +9,8 @@ their seeds are drawn together. We do not depend on rliable itself: it ships onl
 package that pulls arch, seaborn and absl.
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 from scipy import stats
@@ -258,21 +260,64 @@ def paired(baseline: pd.DataFrame, method: pd.DataFrame) -> tuple[pd.DataFrame, 
     return baseline.loc[seeds, steps], method.loc[seeds, steps]
 
 
-def speedup_ci(baseline: pd.DataFrame, method: pd.DataFrame, threshold: float, seed: int = 0) -> tuple[float, float, float]:
-    """steps_to(baseline) / steps_to(method) over the seeds both ran, with a paired bootstrap interval
-    (seeds resampled together; nan where either never gets there)."""
+SPEEDUP_METHOD = (
+    "the geometric mean over seeds of the paired ratio (the baseline's steps to the threshold over the variant's, each "
+    "seed's own curve read between evaluations), with Student's t interval on the log ratios; a seed that never gets "
+    "there counts at its last step (censored), which moves its ratio toward 1"
+)
+
+
+def seed_steps_to(table: pd.DataFrame, threshold: float) -> tuple[pd.Series, pd.Series]:
+    """Each seed's first step at or above `threshold` on its own curve, linear between evaluations, and whether it
+    got there; a seed that never does is censored at its last logged step."""
+    steps = table.columns.to_numpy(float)
+    found, reached = {}, {}
+    for seed, row in table.iterrows():
+        values = row.to_numpy(float)
+        logged = ~np.isnan(values)
+        first = _steps_to(values[logged][None, :], steps[logged], threshold) if logged.any() else np.inf
+        reached[seed] = bool(np.isfinite(first))
+        found[seed] = first if np.isfinite(first) else (float(steps[logged][-1]) if logged.any() else np.nan)
+    return pd.Series(found, dtype=float), pd.Series(reached, dtype=bool)
+
+
+@dataclass(frozen=True)
+class SpeedUp:
+    """A variant's paired speed-up over its baseline (SPEEDUP_METHOD): the estimate and its interval, the pairs it
+    rests on, how many seeds of each side reached the threshold, and the log ratios (for a sequential study)."""
+
+    value: float
+    low: float
+    high: float
+    pairs: int
+    baseline_reached: int
+    variant_reached: int
+    log_ratios: np.ndarray
+
+    def censored(self) -> bool:
+        return min(self.baseline_reached, self.variant_reached) < self.pairs
+
+
+def paired_speedup(baseline: pd.DataFrame, method: pd.DataFrame, threshold: float) -> SpeedUp:
+    """`method`'s speed-up over `baseline` to `threshold` on the seeds both ran (SPEEDUP_METHOD); a step-0 crossing
+    (a curve that starts at the threshold) counts as the first evaluation step after 0, so no ratio divides by 0."""
     baseline, method = paired(baseline, method)
-    steps = baseline.columns.to_numpy(float)
-
-    def ratio(both: np.ndarray) -> float:
-        steps_a, steps_b = (_steps_to(both[:, 0, :, k], steps, threshold) for k in (0, 1))
-        return steps_a / steps_b if np.isfinite(steps_a) and np.isfinite(steps_b) and steps_b > 0 else np.nan
-
-    both = np.stack([baseline.to_numpy(float), method.to_numpy(float)], axis=-1)[:, None]  # seeds × 1 × steps × 2
-    point = ratio(both)
-    if np.isnan(point):
-        return point, np.nan, np.nan
-    return bootstrap((both,), ratio, seed, bca=True)
+    base_steps, base_reached = seed_steps_to(baseline, threshold)
+    own_steps, own_reached = seed_steps_to(method, threshold)
+    floor = float(baseline.columns[baseline.columns > 0].min()) if (baseline.columns > 0).any() else 1.0
+    base, own = (np.where(x > 0, x, floor) for x in (base_steps.to_numpy(), own_steps.to_numpy()))
+    ratios = np.log(base) - np.log(own)
+    ratios = ratios[np.isfinite(ratios)]
+    middle, low, high = mean_ci(ratios) if len(ratios) else (np.nan, np.nan, np.nan)
+    return SpeedUp(
+        float(np.exp(middle)),
+        float(np.exp(low)),
+        float(np.exp(high)),
+        len(ratios),
+        int(base_reached.sum()),
+        int(own_reached.sum()),
+        ratios,
+    )
 
 
 def paired_differences(baseline: pd.Series, method: pd.Series) -> np.ndarray:

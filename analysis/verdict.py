@@ -77,8 +77,10 @@ DIFF = Column(f"Δ vs {BASELINE}", "diff", "diff_low", "diff_high", f"paired dif
 P_IMPROVE = Column("P(improve)", "p_improve", "p_low", "p_high",
                    f"probability that a seed of the variant beats one of {BASELINE} (from {MIN_SEEDS} seeds on)", count="pairs",
                    needs_seeds=True)  # fmt: skip
-STEPS_TO = Column("steps to {threshold}", "steps_to", "steps_low", "steps_high", "steps to reach the threshold")
-SPEEDUP = Column("speed-up", "speedup", "speedup_low", "speedup_high", f"{BASELINE}'s steps to the threshold over the variant's",
+STEPS_TO = Column("steps to {threshold}", "steps_to", "steps_low", "steps_high",
+                  "where the mean curve over seeds first reaches the threshold (descriptive)")  # fmt: skip
+SPEEDUP = Column("speed-up", "speedup", "speedup_low", "speedup_high",
+                 f"per seed, {BASELINE}'s steps to the threshold over the variant's: their geometric mean",
                  count="pairs")  # fmt: skip
 COLUMNS = (MEAN, IQM, DIFF, P_IMPROVE, STEPS_TO, SPEEDUP)  # the table's order, between `seeds` and `paper`
 
@@ -155,7 +157,13 @@ def compare(study: Study) -> pd.DataFrame:
             row["effect"] = study.effect
             P_IMPROVE.fill(row, stats.probability_of_improvement_ci(values, base))
             if study.threshold is not None:
-                SPEEDUP.fill(row, stats.speedup_ci(baseline, table, study.threshold))
+                fast = stats.paired_speedup(baseline, table, study.threshold)
+                SPEEDUP.fill(row, (fast.value, fast.low, fast.high))
+                row["speedup_pairs"], row["reached"], row["baseline_reached"] = (
+                    fast.pairs,
+                    fast.variant_reached,
+                    fast.baseline_reached,
+                )
                 row["threshold"] = study.threshold
                 earlier = {r["variant"]: r for r in rows}  # the baseline's row comes first (`order`)
                 row["baseline_steps_to"] = earlier[against].get("steps_to", math.nan) if against in earlier else math.nan
@@ -230,12 +238,25 @@ def sentence(row: dict, metric: str) -> str:
     if np.isfinite(_get(row, "p_improve")):
         text += f"; P(improvement) {P_IMPROVE.cell(row, {'pairs': pairs})}"
     text += reach_clause(row)
-    speedup, fast_low, fast_high = _get(row, "speedup"), _get(row, "speedup_low"), _get(row, "speedup_high")
-    if np.isfinite(speedup):
-        text += f"; {interval(speedup, fast_low, fast_high, pairs)}× as fast to the threshold"
-        if not (np.isfinite(fast_low) and np.isfinite(fast_high)):
-            text += " (no interval: in some resamples of the seeds one of them never reaches it)"
-    return text
+    return text + speedup_clause(row)
+
+
+def speedup_clause(row: dict) -> str:
+    """The paired speed-up to the threshold (stats.SPEEDUP_METHOD) and how many seeds of each side got there: a
+    seed that never does is in the estimate, at its last step, and the reader is told how many there are."""
+    speedup, pairs = _get(row, "speedup"), int(_get(row, "speedup_pairs") or 0)
+    if not np.isfinite(speedup) or not pairs:
+        return ""
+    shown = interval(speedup, _get(row, "speedup_low"), _get(row, "speedup_high"), pairs)
+    reached = int(row["reached"]), int(row["baseline_reached"])
+    level = _number(row["threshold"], stats.decimals(math.nan, row["threshold"]))
+    text = f"; {shown}× as fast to {level} (geometric mean of the {pairs} seeds' ratios"
+    if min(reached) < pairs:
+        return (
+            text + f"; reached by {reached[0]} of {pairs} seeds, {row['baseline']}'s by {reached[1]}: "
+            "the others count at their last step)"
+        )
+    return text + ")"
 
 
 def reach_clause(row: dict) -> str:
@@ -295,7 +316,9 @@ def block(study: Study) -> str:
                    "whenever it stopped")  # fmt: skip
     if study.threshold is not None:
         digits = stats.decimals(math.nan, study.threshold)
-        how.append(f"threshold {_number(study.threshold, digits)} ({study.threshold_how}); steps to it: {stats.STEPS_TO_METHOD}")
+        level = _number(study.threshold, digits)
+        how.append(f"threshold {level} ({study.threshold_how}); steps to it: {stats.STEPS_TO_METHOD}")
+        how.append(f"speed-up: {stats.SPEEDUP_METHOD}")
     return "\n".join([header, *(f"- {line}" for line in lines), "", *(f"_{line}_  " for line in how + study.notes)]) + "\n"
 
 
@@ -313,8 +336,8 @@ def markdown_table(study: Study) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     meanings = ". ".join(f"{c.header.format(threshold='').strip()}: {c.legend}" for c in columns)
     legend = (
-        f"\n`{study.metric}` at step {study.step}. {meanings}. [a, b]: 95% interval (means and differences: t; the rest: "
-        f"BCa bootstrap), from {MIN_SEEDS} seeds on. "
+        f"\n`{study.metric}` at step {study.step}. {meanings}. [a, b]: 95% interval (means and differences: t; speed-ups: t "
+        f"on the seeds' log ratios; the rest: BCa bootstrap), from {MIN_SEEDS} seeds on. "
         "paper: the paper's value at its step.\n"
     )
     return "\n".join(lines) + "\n" + legend
@@ -338,6 +361,13 @@ def summary_metrics(study: Study, prefixed: frozenset[str] | set[str] = frozense
                 out[f"{name}/p_improve"] = round(_get(r, "p_improve"), 2)
                 if np.isfinite(low) and np.isfinite(high):  # the runs table shows the interval
                     out[f"{name}/diff_lo"], out[f"{name}/diff_hi"] = round(low, digits), round(high, digits)
+        if np.isfinite(_get(r, "speedup")):  # the paired speed-up to the threshold, as the verdict gives it
+            out[f"{name}/speedup"] = round(_get(r, "speedup"), 3)
+            if _get(r, "speedup_pairs") >= MIN_SEEDS and np.isfinite(_get(r, "speedup_low")):
+                out[f"{name}/speedup_lo"], out[f"{name}/speedup_hi"] = (
+                    round(_get(r, "speedup_low"), 3),
+                    round(_get(r, "speedup_high"), 3),
+                )
     return out
 
 

@@ -5,7 +5,12 @@ bimodal scores, how often each interval the verdict prints holds the true value 
 
 The intervals are analysis.stats' own functions: the paired mean difference (t), IQM and
 P(improvement) (BCa, beside the percentile bootstrap they replaced) and the speed-up to a
-threshold (BCa). The truths come from a million draws of each distribution. A bootstrap here draws
+threshold: the verdict's, the geometric mean of the seeds' paired ratios with a t interval on their logs
+(stats.paired_speedup), beside the ratio of the mean curves' crossings with a BCa bootstrap it replaced.
+The speed-up's cells draw each seed's steps to the threshold (a curve rising linearly to it at that step):
+log-normal, skewed (a log-scale lognormal), and with a share of seeds that never get there within the run
+("censored": counted at the last step, the quantity the verdict then estimates). The truths come from a
+million draws of each distribution. A bootstrap here draws
 `--resamples` (the verdict draws stats.RESAMPLES); the coverage of `--studies` studies has a
 standard error of about 1 point at 400.
 """
@@ -38,6 +43,7 @@ def bimodal(rng: np.random.Generator, size) -> np.ndarray:
 
 
 SHAPES: dict[str, Callable] = {"normal": normal, "skewed": skewed, "bimodal": bimodal}
+SPEED = 1.5  # the method's true speed-up in the speed-up cells
 SHIFT = 0.5  # the method's scores: the baseline's shape moved by this much
 
 
@@ -50,13 +56,64 @@ def percentile_improvement(x, y):
     return stats.bootstrap((stats._runs(x), stats._runs(y)), improvement)
 
 
-STEPS = np.linspace(0, 1000, 11)
+STEPS = np.linspace(0, 1000, 21)
+THRESHOLD = 1.0
 
 
-def curves(rng: np.random.Generator, draw: Callable, seeds: int, speed: float) -> pd.DataFrame:
-    """Learning curves 1 - exp(-step * rate / 200) whose rate per seed is |a draw of the shape| + 0.2, times `speed`."""
-    rates = (np.abs(draw(rng, seeds)) + 0.2) * speed
-    return pd.DataFrame(1 - np.exp(-np.outer(rates, STEPS) / 200), columns=STEPS)
+def crossing_steps(rng: np.random.Generator, luck: int, shape: str, seeds: int, speed: float = 1.0) -> np.ndarray:
+    """Each seed's steps to the threshold: log 300, plus the seed's own difficulty (drawn from `luck`, so that the
+    two methods' seed i share it: paired), plus noise of the shape drawn from `rng`, over `speed`. `censored`: a fifth
+    of the seeds take 4 times as long, most of them past the run's 1,000 steps."""
+    difficulty = np.random.default_rng(luck).normal(0.0, 0.4, seeds)
+    skewed_noise = shape == "skewed"  # a lognormal's, centred: mean 0, a long right tail
+    noise = 0.3 * (rng.lognormal(0.0, 1.0, seeds) - np.exp(0.5)) if skewed_noise else rng.normal(0.0, 0.3, seeds)
+    steps = np.exp(np.log(300.0) + difficulty + noise) / speed
+    if shape == "censored":
+        steps = np.where(rng.random(seeds) < 0.2, 4 * steps, steps)
+    return steps
+
+
+def ramps(steps_to: np.ndarray) -> pd.DataFrame:
+    """Curves that rise linearly from 0 to THRESHOLD at each seed's step (and on, to 1.5 times it)."""
+    return pd.DataFrame(np.minimum(np.outer(1 / steps_to, STEPS), 1.5) * THRESHOLD, columns=STEPS)
+
+
+def mean_curve_speedup_ci(baseline: pd.DataFrame, method: pd.DataFrame, threshold: float, seed: int = 0):
+    """The estimator the verdict used before: the ratio of the mean curves' crossings, a paired BCa bootstrap."""
+    steps = baseline.columns.to_numpy(float)
+
+    def ratio(both: np.ndarray) -> float:
+        steps_a, steps_b = (stats._steps_to(both[:, 0, :, k], steps, threshold) for k in (0, 1))
+        return steps_a / steps_b if np.isfinite(steps_a) and np.isfinite(steps_b) and steps_b > 0 else np.nan
+
+    both = np.stack([baseline.to_numpy(float), method.to_numpy(float)], axis=-1)[:, None]  # seeds × 1 × steps × 2
+    point = ratio(both)
+    return (point, np.nan, np.nan) if np.isnan(point) else stats.bootstrap((both,), ratio, seed, bca=True)
+
+
+def speedup_cell(shape: str, seeds: int, studies: int, rng: np.random.Generator) -> dict[str, float]:
+    """The coverage of the speed-up's intervals, new and old, over `studies` studies of `seeds` paired seeds. The new
+    one's truth is the geometric mean of the paired ratios with steps past the run counted at its end (what it
+    estimates); the old one's, the ratio of the population's mean curves' crossings."""
+    last, many = STEPS[-1], TRUTH_DRAWS // 10
+    base, ours = (crossing_steps(rng, 1, shape, many, speed) for speed in (1.0, SPEED))
+    truths = {
+        "speed-up, per-seed ratios (t on logs)": float(np.exp(np.mean(np.log(np.minimum(base, last) / np.minimum(ours, last))))),
+        "speed-up, mean curves (BCa, before)": stats.steps_to(ramps(base[:20_000]), THRESHOLD)
+        / stats.steps_to(ramps(ours[:20_000]), THRESHOLD),
+    }
+    hits = dict.fromkeys(truths, 0)
+    for study in range(studies):
+        luck = int(rng.integers(2**32))
+        baseline, method = (ramps(crossing_steps(rng, luck, shape, seeds, speed)) for speed in (1.0, SPEED))
+        fast = stats.paired_speedup(baseline, method, THRESHOLD)
+        intervals = {
+            "speed-up, per-seed ratios (t on logs)": (fast.value, fast.low, fast.high),
+            "speed-up, mean curves (BCa, before)": mean_curve_speedup_ci(baseline, method, THRESHOLD, study),
+        }
+        for name, (_, low, high) in intervals.items():
+            hits[name] += bool(low <= truths[name] <= high)
+    return {name: hits[name] / studies for name in truths}
 
 
 def cell(draw: Callable, seeds: int, studies: int, rng: np.random.Generator) -> dict[str, float]:
@@ -71,11 +128,6 @@ def cell(draw: Callable, seeds: int, studies: int, rng: np.random.Generator) -> 
         "P(improvement) (BCa)": improvement,
         "P(improvement) (percentile)": improvement,
     }
-    threshold = 0.6
-    big = 200_000
-    truths["speed-up (BCa)"] = stats.steps_to(curves(rng, draw, big, 1.0), threshold) / stats.steps_to(
-        curves(rng, draw, big, 1.5), threshold
-    )
     hits = dict.fromkeys(truths, 0)
     for study in range(studies):
         base = draw(rng, seeds)
@@ -86,7 +138,6 @@ def cell(draw: Callable, seeds: int, studies: int, rng: np.random.Generator) -> 
             "IQM (percentile)": percentile_iqm(base),
             "P(improvement) (BCa)": stats.probability_of_improvement_ci(ours, base, seed=study),
             "P(improvement) (percentile)": percentile_improvement(ours, base),
-            "speed-up (BCa)": stats.speedup_ci(curves(rng, draw, seeds, 1.0), curves(rng, draw, seeds, 1.5), threshold, study),
         }
         for name, (_, low, high) in intervals.items():
             hits[name] += bool(low <= truths[name] <= high)
@@ -110,6 +161,10 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
             for interval, coverage in cell(draw, seeds, args.studies, rng).items():
                 rows.append({"interval": interval, "shape": shape, "seeds": seeds, "coverage": coverage})
             print(f"{shape}, {seeds} seeds: {time.monotonic() - started:.0f} s", flush=True)
+    for shape in ("normal", "skewed", "censored"):
+        for seeds in SEEDS:
+            for interval, coverage in speedup_cell(shape, seeds, args.studies, rng).items():
+                rows.append({"interval": interval, "shape": f"steps {shape}", "seeds": seeds, "coverage": coverage})
     table = pd.DataFrame(rows).pivot_table(index="interval", columns=["shape", "seeds"], values="coverage")
     print(f"\nCoverage of nominal 95% intervals, {args.studies} studies per cell "
           f"(standard error {100 * np.sqrt(0.95 * 0.05 / args.studies):.1f} points):\n")  # fmt: skip

@@ -88,9 +88,27 @@ def test_steps_to_threshold_are_read_between_evaluations_and_speedups_pair_seeds
     daqn_steps = 0 + (99 - 2) / (102 - 2) * 100
     assert stats.steps_to_ci(tables["dqn"], 99.0)[0] == pytest.approx(dqn_steps)
     assert stats.steps_to_ci(tables["daqn-all"], 99.0)[0] == pytest.approx(daqn_steps)
-    assert stats.speedup_ci(tables["dqn"], tables["daqn-all"], 99.0)[0] == pytest.approx(dqn_steps / daqn_steps)
     assert stats.steps_to(tables["dqn"], 1e9) == np.inf
-    assert np.isnan(stats.speedup_ci(tables["dqn"], tables["daqn-all"], 1e9)[0])
+    # the speed-up pairs seeds: each seed's own crossing (its rising curve inverted), the ratio per seed, their
+    # geometric mean, a t interval on the log ratios
+    own = {m: np.array([np.interp(99.0, row, t.columns) for _, row in t.iterrows()]) for m, t in tables.items()}
+    logs = np.log(own["dqn"]) - np.log(own["daqn-all"])
+    half = scipy_stats.t.ppf(0.975, len(logs) - 1) * scipy_stats.sem(logs)
+    fast = stats.paired_speedup(tables["dqn"], tables["daqn-all"], 99.0)
+    assert (fast.value, fast.low, fast.high) == pytest.approx(np.exp([logs.mean(), logs.mean() - half, logs.mean() + half]))
+    assert (fast.pairs, fast.baseline_reached, fast.variant_reached) == (SEEDS, SEEDS, SEEDS) and not fast.censored()
+
+
+def test_a_seed_that_never_reaches_the_threshold_counts_at_its_last_step_and_is_counted():
+    steps = [0, 100, 200, 300]
+    baseline = pd.DataFrame([[0, 5, 10, 20], [0, 2, 4, 6], [0, 1, 2, 3]], columns=steps)  # the last two never reach 10
+    variant = pd.DataFrame([[0, 10, 20, 30], [0, 5, 10, 20], [0, 1, 2, 3]], columns=steps)  # the last one never does
+    fast = stats.paired_speedup(baseline, variant, 10.0)
+    assert (fast.pairs, fast.baseline_reached, fast.variant_reached) == (3, 1, 2) and fast.censored()
+    assert fast.log_ratios == pytest.approx(np.log([200 / 100, 300 / 200, 300 / 300]))  # censored at step 300
+    row = {"speedup": fast.value, "speedup_low": fast.low, "speedup_high": fast.high, "speedup_pairs": 3, "reached": 2,
+           "baseline_reached": 1, "threshold": 10.0, "baseline": "dqn"}  # fmt: skip
+    assert "reached by 2 of 3 seeds, dqn's by 1: the others count at their last step" in verdict.speedup_clause(row)
 
 
 def test_numbers_are_rounded_to_what_the_interval_supports():
@@ -111,7 +129,8 @@ def test_report_of_a_sweep_gives_the_verdict_first_and_logs_it_to_the_parent(syn
         "curves.png", "curves.pdf", "aggregates.png", "verdict.md", "results.md", "results.csv", "runs.csv"
     }  # fmt: skip
     by_variant = results.set_index("variant")
-    assert by_variant.loc["daqn-all", "speedup"] == pytest.approx((100 + 47 / 50 * 100) / 97)
+    per_seed = [(100 + (99 - 50 - s) / 50 * 100) / (99 - s) for s in range(SEEDS)]  # seed s's curve is base + s
+    assert by_variant.loc["daqn-all", "speedup"] == pytest.approx(np.exp(np.mean(np.log(per_seed))))
     assert by_variant.loc["daqn-all", "diff"] == 50.0 and by_variant.loc["daqn-all", "pairs"] == SEEDS
     assert by_variant.loc["dqn", "paper"] == 176.8  # the paper's number sits beside ours
     text = (tmp_path / "verdict.md").read_text()
