@@ -31,10 +31,13 @@ def options() -> argparse.ArgumentParser:
     parser.add_argument("--filter", default=None, help="extra MLflow filter, e.g. \"tags.corpus = 'all'\"")
     parser.add_argument("--metric", default=None, help="default: the env's headline metric (its runs' env.headline_metric)")
     parser.add_argument("--at-step", type=int, default=None, help="step of the table (default: the last all variants logged)")
-    parser.add_argument("--threshold", type=float, default=None, help="default: 90%% of the best variant's mean at that step")
     parser.add_argument(
-        "--effect", type=float, default=None,
-        help="a difference in the metric: the verdict names the seeds that would detect it (default: the one measured)",
+        "--threshold", type=float, default=None, help="default: the paper's (RPS: 0.9), else 90%% of the best variant's mean"
+    )
+    parser.add_argument(
+        "--effect", default=None,
+        help="a difference in the metric (10) or a speed-up (1.25x): the verdict names the seeds that would detect it "
+        "(default: the one measured)",
     )  # fmt: skip
     parser.add_argument("--title", default=None)
     parser.add_argument("--out", required=True, help="folder for the figures and tables")
@@ -154,6 +157,7 @@ class Query:
     parent: str | None = None
     effect: float | None = None
     sequential: Sequential | None = None
+    speedup_effect: float | None = None  # a speed-up whose seeds to detect it the verdict names (analysis.effect=1.25x)
 
     @classmethod
     def of_sweep(cls, experiment: str, parent: str, **settings) -> "Query":
@@ -179,13 +183,15 @@ def study(
         raise SystemExit(f"the selected finished runs logged no {metric}; they have: {', '.join(logged)}")
     notes.append(machines_line(runs))
     envs = {r.data.tags.get("env") for r in runs} - {None}
+    env = envs.pop() if len(envs) == 1 else None
     # the game of an env of several: MinAtar's env.game, or env=gym's env.id
     games = {r.data.params.get("env.id" if r.data.tags.get("env") == "gym" else "env.game") for r in runs}
     step = verdict.table_step(tables, query.at_step)
-    level, how = verdict.threshold_for(tables, step, query.threshold)
+    level, how = verdict.threshold_for(tables, step, query.threshold, env)
+    refuse_below_floor(level, runs, metric)
     found = Study(
         protocol,
-        envs.pop() if len(envs) == 1 else None,
+        env,
         metric,
         tables,
         step,
@@ -195,9 +201,21 @@ def study(
         effect=query.effect,
         sequential=query.sequential,
         game=games.pop() if len(games) == 1 else None,
+        speedup_effect=query.speedup_effect,
     )
     found.results = verdict.compare(found)
     return found, data
+
+
+def refuse_below_floor(level: float | None, runs: list, metric: str) -> None:
+    """A threshold the random policy already reaches (its score on each run's own test episodes, logged at step 0)
+    measures no learning: refused, naming the floor."""
+    floors = [r.data.metrics[naming.random_metric(metric)] for r in runs if naming.random_metric(metric) in r.data.metrics]
+    if level is not None and floors and level <= max(floors):
+        raise SystemExit(
+            f"the threshold {level:g} is at or below the random policy's {metric} ({max(floors):.4g} on some run's test "
+            "episodes): a speed-up to it measures no learning; give a higher one (--threshold, analysis.threshold)"
+        )
 
 
 def machines_line(runs: list) -> str:
@@ -232,17 +250,34 @@ def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out:
     the verdict on its member runs, written to `out` and its parent run; the verdict's text. The effect a
     sweep names (analysis.effect) and a sequential study's looks come from its parent's tags."""
     tags = client.get_run(parent).data.tags
-    effect = float(tags[plan.EFFECT_TAG]) if plan.EFFECT_TAG in tags else None
-    tested = report(client, Query.of_sweep(experiment, parent, effect=effect, sequential=sequential_of(tags)), out, echo=False)
+    named = {**effects(tags.get(plan.EFFECT_TAG))}
+    level = float(tags[plan.THRESHOLD_TAG]) if plan.THRESHOLD_TAG in tags else None
+    query = Query.of_sweep(experiment, parent, threshold=level, sequential=sequential_of(tags), **named)
+    tested = report(client, query, out, echo=False)
     record = tuning.record_of(tags)
     if record is None:
         return tested[1]
     untuned = record.get("untuned")  # the defaults on the same test seeds: a verdict of its own, on its own run
-    beside = report(client, Query.of_sweep(experiment, untuned, effect=effect), out / "untuned", echo=False) if untuned else None
+    beside = (
+        report(client, Query.of_sweep(experiment, untuned, threshold=level, **named), out / "untuned", echo=False)
+        if untuned
+        else None
+    )
     text = tuning.frame_verdict(client, parent, record, tested, beside)
     (out / "verdict.md").write_text(text)
     client.log_artifact(parent, str(out / "verdict.md"), "analysis")
     return text
+
+
+def effects(given: str | None) -> dict[str, float]:
+    """`analysis.effect` as the parent records it (plan.EFFECT_TAG), or as --effect gives it: a difference, or a
+    speed-up (`1.25x`); the Query's field for it."""
+    if given is None:
+        return {}
+    text = str(given).strip().lower()
+    if text.endswith("x"):
+        return {"speedup_effect": float(text[:-1])}
+    return {"effect": float(text)}
 
 
 def sequential_of(tags: dict) -> Sequential | None:
@@ -370,14 +405,20 @@ def side_by_side(client: mlflow.MlflowClient, parent: str, studies: list[Study],
 def main(argv: list[str] | None = None) -> pd.DataFrame:
     parser = options()
     args = parser.parse_args(argv)
-    if args.effect is not None and not (np.isfinite(args.effect) and args.effect > 0):
-        parser.exit(2, f"error: --effect {args.effect}: it must be a positive difference in the metric, e.g. --effect 10\n")
+    try:
+        named = effects(args.effect)
+    except ValueError:
+        named = {"effect": np.nan}
+    ratio, difference = named.get("speedup_effect", 2.0), named.get("effect", 1.0)
+    if not (np.isfinite(difference) and difference > 0 and np.isfinite(ratio) and ratio > 1):
+        parser.exit(2, f"error: --effect {args.effect}: it must be a positive difference in the metric (--effect 10) or a "
+                       "speed-up above 1 (--effect 1.25x)\n")  # fmt: skip
     client = mlflow.MlflowClient(default_uri(args.tracking_uri))
     selection = {"sweep_id": args.sweep_id, "parent": args.parent, "filter_string": args.filter, "protocol": args.protocol}
     if args.parent and tuning.record_of(client.get_run(args.parent).data.tags):  # a tuned study: its verdict as it ended
         print(terminal.plain(sweep_report(client, args.parent, args.experiment[0], Path(args.out))), flush=True)
         return pd.read_csv(Path(args.out) / "results.csv")
-    query = Query(args.experiment, selection, args.metric, args.at_step, args.threshold, args.parent, args.effect)
+    query = Query(args.experiment, selection, args.metric, args.at_step, args.threshold, args.parent, **named)
     return report(client, query, Path(args.out), args.title)[0]
 
 

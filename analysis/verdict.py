@@ -15,6 +15,7 @@ import pandas as pd
 from analysis import stats, words
 from analysis.paper import REPORTED
 from analysis.sequential import Sequential
+from daqn.study import plan
 
 BASELINE = "dqn"
 MIN_SEEDS = 5
@@ -99,6 +100,7 @@ class Study:
     results: pd.DataFrame = field(default_factory=pd.DataFrame)
     notes: list[str] = field(default_factory=list)  # replicates dropped, where the baseline came from
     effect: float | None = None  # the difference whose seeds to detect it the verdict names (None: the measured one)
+    speedup_effect: float | None = None  # the speed-up whose seeds to detect it the verdict names (on the log ratios)
     sequential: Sequential | None = None  # a sequential study's design and looks: its differences' repeated intervals
     game: str | None = None  # the game of an env of several (MinAtar's `env.game`), when every run played the same one
 
@@ -113,10 +115,15 @@ def table_step(tables: dict[str, pd.DataFrame], at_step: int | None) -> int:
     return int(max(common))
 
 
-def threshold_for(tables: dict[str, pd.DataFrame], step: int, threshold: float | None) -> tuple[float | None, str]:
-    """The threshold of 'steps to', and how it was chosen."""
+def threshold_for(
+    tables: dict[str, pd.DataFrame], step: int, threshold: float | None, env: str | None = None
+) -> tuple[float | None, str]:
+    """The threshold of 'steps to' and the speed-up, and how it was chosen: given, the paper's for its env
+    (plan.PAPER_THRESHOLDS), else RELATIVE_THRESHOLD of the best variant's mean at the verdict's step."""
     if threshold is not None:
         return threshold, "given"
+    if env in plan.PAPER_THRESHOLDS:
+        return plan.PAPER_THRESHOLDS[env], "the paper's"
     best = max(stats.value_at(t, step)[1].mean() for t in tables.values())
     if not np.isfinite(best) or best <= 0:
         return None, "none (the best mean is not positive)"
@@ -164,6 +171,12 @@ def compare(study: Study) -> pd.DataFrame:
                     fast.variant_reached,
                     fast.baseline_reached,
                 )
+                spread = float(fast.log_ratios.std(ddof=1)) if fast.pairs > 1 else math.nan
+                if fast.pairs >= MIN_SEEDS:  # sized on the log ratios, as the difference is on the differences
+                    row["speedup_detectable"] = math.exp(stats.detectable(spread, fast.pairs))
+                    wanted = study.speedup_effect or (fast.value if fast.low <= 1 <= fast.high else None)
+                    if wanted is not None and wanted != 1:
+                        row["speedup_wanted"], row["speedup_seeds_for"] = wanted, stats.seeds_for(math.log(wanted), spread)
                 row["threshold"] = study.threshold
                 earlier = {r["variant"]: r for r in rows}  # the baseline's row comes first (`order`)
                 row["baseline_steps_to"] = earlier[against].get("steps_to", math.nan) if against in earlier else math.nan
@@ -244,13 +257,21 @@ def sentence(row: dict, metric: str) -> str:
 def speedup_clause(row: dict) -> str:
     """The paired speed-up to the threshold (stats.SPEEDUP_METHOD) and how many seeds of each side got there: a
     seed that never does is in the estimate, at its last step, and the reader is told how many there are."""
-    speedup, pairs = _get(row, "speedup"), int(_get(row, "speedup_pairs") or 0)
-    if not np.isfinite(speedup) or not pairs:
+    speedup, pairs = _get(row, "speedup"), _get(row, "speedup_pairs")
+    if not (np.isfinite(speedup) and np.isfinite(pairs) and pairs):
         return ""
+    pairs = int(pairs)
     shown = interval(speedup, _get(row, "speedup_low"), _get(row, "speedup_high"), pairs)
     reached = int(row["reached"]), int(row["baseline_reached"])
     level = _number(row["threshold"], stats.decimals(math.nan, row["threshold"]))
     text = f"; {shown}× as fast to {level} (geometric mean of the {pairs} seeds' ratios"
+    detectable = _get(row, "speedup_detectable")
+    if np.isfinite(detectable):
+        text += f"; the study could detect {detectable:.2f}× ({stats.POWER:.0%} power)"
+        wanted, seeds = _get(row, "speedup_wanted"), _get(row, "speedup_seeds_for")
+        if np.isfinite(wanted):
+            shown_seeds = f"{int(seeds)} seeds would detect" if np.isfinite(seeds) else "no affordable study detects"
+            text += f", {shown_seeds} {wanted:.2f}×"
     if min(reached) < pairs:
         return (
             text + f"; reached by {reached[0]} of {pairs} seeds, {row['baseline']}'s by {reached[1]}: "

@@ -49,7 +49,8 @@ tune:
 
 # How a sweep's verdict is read (analysis/verdict.py). Not part of a run's identity, nor of a sweep's.
 analysis:
-  effect: null                 # a difference in the metric: the verdict names the seeds that would detect it (null: the measured one)
+  effect: null                 # a difference in the metric (10), or a speed-up (1.25x): the verdict names the seeds that would detect it (null: the measured one)
+  threshold: null              # the steps-to and speed-up threshold (null: the paper's, RPS 0.9 wins; else 90% of the best variant's mean)
   margin: null                 # methods within +-margin count as equivalent (a sequential study stops on it; null: never)
 
 hydra:

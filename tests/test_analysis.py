@@ -392,3 +392,34 @@ def test_whether_tuning_changed_the_conclusion_is_not_told_from_seeds_too_few_fo
     assert "at the defaults better; each at its best worse: the conclusion changed" in enough
     same = tuning.changes(pd.DataFrame([row(20, -32.0, 34.0)]), pd.DataFrame([row(20, -39.0, 7.0)]))
     assert "at the defaults no difference; each at its best no difference: the conclusion held" in same
+
+
+def test_the_speed_up_threshold_is_the_papers_on_rps_given_or_relative_and_never_at_the_random_floor():
+    from types import SimpleNamespace
+
+    from daqn.study import naming, plan
+    from tests.conftest import make_cfg
+
+    assert plan.threshold(make_cfg("env=rps")) == plan.PAPER_THRESHOLDS["rps"] == 0.9  # "about 2.5x faster to 90% wins"
+    assert plan.threshold(make_cfg("env=cartpole")) is None and plan.threshold(make_cfg("analysis.threshold=195")) == 195
+    table = pd.DataFrame([[0.3, 0.8, 0.95]], columns=[0, 100, 200])
+    assert verdict.threshold_for({"dqn": table}, 200, None, "rps") == (0.9, "the paper's")
+    level, how = verdict.threshold_for({"dqn": table}, 200, None, "cartpole")
+    assert level == pytest.approx(verdict.RELATIVE_THRESHOLD * 0.95) and "best variant's mean" in how
+    runs = [SimpleNamespace(data=SimpleNamespace(metrics={naming.random_metric("eval/reward"): 0.34}))]
+    with pytest.raises(SystemExit, match=r"threshold 0.3 is at or below the random policy's eval/reward \(0.34"):
+        report.refuse_below_floor(0.3, runs, "eval/reward")
+    report.refuse_below_floor(0.9, runs, "eval/reward")  # above chance: measured
+
+
+def test_a_speed_up_effect_sizes_the_study_on_the_log_ratios():
+    logs = np.log([1.11, 1.24, 1.07, 0.88, 1.75, 1.3, 0.95, 1.2])
+    spread = logs.std(ddof=1)
+    row = {"speedup": float(np.exp(logs.mean())), "speedup_low": 0.9, "speedup_high": 1.6, "speedup_pairs": len(logs),
+           "reached": len(logs), "baseline_reached": len(logs), "threshold": 0.9, "baseline": "dqn",
+           "speedup_detectable": float(np.exp(stats.detectable(spread, len(logs)))), "speedup_wanted": 1.25,
+           "speedup_seeds_for": stats.seeds_for(np.log(1.25), spread)}  # fmt: skip
+    text = verdict.speedup_clause(row)
+    assert f"{stats.seeds_for(np.log(1.25), spread)} seeds would detect 1.25×" in text
+    assert f"the study could detect {np.exp(stats.detectable(spread, len(logs))):.2f}× (80% power)" in text
+    assert report.effects("1.25x") == {"speedup_effect": 1.25} and report.effects("10") == {"effect": 10.0}

@@ -78,7 +78,7 @@ def test_a_named_effect_replaces_the_measured_one_and_a_zero_effect_is_one_error
     assert f"about {stats.seeds_for(4.0, spread):,} seeds would detect a difference of 4" in verdict.sentence(row, "eval/reward")
     with pytest.raises(SystemExit) as refused:
         report.main(["--experiment", "x", "--out", "unused", "--effect", "0"])
-    assert refused.value.code == 2 and capsys.readouterr().err.startswith("error: --effect 0.0: it must be a positive")
+    assert refused.value.code == 2 and capsys.readouterr().err.startswith("error: --effect 0: it must be a positive")
 
 
 def test_bca_moves_a_skewed_statistics_interval_towards_its_long_tail_and_leaves_a_symmetric_one():

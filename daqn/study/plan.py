@@ -7,14 +7,18 @@ batch) read it from here.
 
 import math
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from daqn.errors import ConfigError
 
 UNTIL = ("decided",)
 # Tags on a sweep's parent run that its report reads (analysis/report.py)
 SEQUENTIAL_TAG = "sequential"  # JSON: the design below, the seed counts of its looks so far, and why it stopped
-EFFECT_TAG = "analysis.effect"
+EFFECT_TAG = "analysis.effect"  # a difference (`10.0`) or a speed-up (`1.25x`)
+THRESHOLD_TAG = "analysis.threshold"  # the steps-to and speed-up threshold, where the sweep names one
+# The paper's own thresholds: on the camera game its claim is "about 2.5x faster to 90% wins". Other envs have none:
+# their threshold is analysis.threshold, else 90% of the best variant's mean at the verdict's step (analysis.verdict).
+PAPER_THRESHOLDS = {"rps": 0.9}
 SPENDING = ("obrien_fleming", "pocock")  # analysis.sequential.SPENDING: the boundaries it computes
 ALPHA = 0.05
 
@@ -50,23 +54,42 @@ def sequential_design(config: DictConfig) -> dict | None:
     }
 
 
-def effect(config: DictConfig) -> float | None:
-    """`analysis.effect` as a positive difference in the metric (None: the verdict uses the measured one)."""
+def effect(config: DictConfig) -> float | str | None:
+    """`analysis.effect`: a positive difference in the metric, or a speed-up (`1.25x`, a ratio above 1: the
+    verdict sizes a study for it on the seeds' log ratios); None: the verdict uses the measured one."""
     value = config.analysis.effect
     if value is None:
         return None
     if isinstance(value, str) and value.strip().lower().endswith("x"):
-        raise ConfigError(
-            f"analysis.effect={value}: a speed-up effect has no per-seed spread to size a study with (a speed-up compares "
-            "mean curves); give a difference in the metric, e.g. analysis.effect=10"
-        )
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        number = math.nan
+        ratio = _number(value.strip()[:-1])
+        if not (math.isfinite(ratio) and ratio > 1):
+            raise ConfigError(f"analysis.effect={value}: a speed-up is a ratio above 1, e.g. analysis.effect=1.25x")
+        return f"{ratio:g}x"
+    number = _number(value)
     if not (math.isfinite(number) and number > 0):
-        raise ConfigError(f"analysis.effect={value}: it must be a positive difference in the metric, e.g. analysis.effect=10")
+        raise ConfigError(
+            f"analysis.effect={value}: it must be a positive difference in the metric (e.g. analysis.effect=10) or a "
+            "speed-up (e.g. analysis.effect=1.25x)"
+        )
     return number
+
+
+def threshold(config: DictConfig) -> float | None:
+    """`analysis.threshold`, else the paper's for this env (PAPER_THRESHOLDS), else None (the verdict's default)."""
+    value = config.analysis.get("threshold")
+    if value is None:
+        return PAPER_THRESHOLDS.get(str(OmegaConf.select(config, "env.name")))
+    number = _number(value)
+    if not math.isfinite(number):
+        raise ConfigError(f"analysis.threshold={value}: it must be a number in the metric, e.g. analysis.threshold=195")
+    return number
+
+
+def _number(value: object) -> float:
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def looks(design: dict) -> list[int]:

@@ -237,9 +237,11 @@ def study_tags(config: DictConfig) -> dict[str, str]:
     """What the sweep's report reads from its parent run: the effect its verdict names and a sequential
     study's design (its looks follow, one per batch); each value checked (ConfigError)."""
     tags = {}
-    effect = plan.effect(config)
+    effect, level = plan.effect(config), plan.threshold(config)
     if effect is not None:
-        tags[plan.EFFECT_TAG] = repr(effect)
+        tags[plan.EFFECT_TAG] = effect if isinstance(effect, str) else repr(effect)
+    if level is not None:
+        tags[plan.THRESHOLD_TAG] = repr(level)
     design = plan.sequential_design(config)
     if design is not None:
         tags[plan.SEQUENTIAL_TAG] = json.dumps({"design": design, "looks": [], "stopped": None})
