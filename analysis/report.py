@@ -300,7 +300,10 @@ def sweep_look(client: mlflow.MlflowClient, parent: str, experiment: str, design
     rows = [r for s in studies for r in s.results.to_dict("records") if isinstance(r.get("baseline"), str)]
     decisions = [r["decision"] if isinstance(r.get("decision"), str) else None for r in rows]
     for r, decision in zip(rows, decisions, strict=True):
-        shown = verdict.interval(r["diff"], r["diff_low"], r["diff_high"], int(r["pairs"]), signed=True)
+        if r.get("decided_on") == "speedup":
+            shown = verdict.interval(r["speedup"], r["speedup_low"], r["speedup_high"], int(r["speedup_pairs"])) + "× as fast"
+        else:
+            shown = verdict.interval(r["diff"], r["diff_low"], r["diff_high"], int(r["pairs"]), signed=True)
         log.info("look %d (%d seeds): %s vs %s: %s (repeated interval): %s", len(looks), seeds, r["variant"], r["baseline"],
                  shown, decision or "undecided")  # fmt: skip
     decided = bool(rows) and all(decisions)

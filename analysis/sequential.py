@@ -85,6 +85,7 @@ class Design:
     spending: str = "obrien_fleming"
     margin: float | None = None
     alpha: float = plan.ALPHA
+    on: str = "difference"  # or "speedup": the differences are the seeds' log ratios, the margin a log ratio
 
     @property
     def planned(self) -> list[int]:
@@ -118,11 +119,11 @@ class Design:
 
     def as_tag(self) -> dict:
         return {"batch": self.batch, "max_seeds": self.max_seeds, "spending": self.spending, "margin": self.margin,
-                "alpha": self.alpha}  # fmt: skip
+                "alpha": self.alpha, "on": self.on}  # fmt: skip
 
     @classmethod
     def from_tag(cls, tag: dict) -> "Design":
-        return cls(**{k: tag[k] for k in ("batch", "max_seeds", "spending", "margin", "alpha")})
+        return cls(**{k: tag[k] for k in ("batch", "max_seeds", "spending", "margin", "alpha")}, on=tag.get("on", "difference"))
 
 
 @dataclass(frozen=True)

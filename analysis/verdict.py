@@ -150,8 +150,9 @@ def compare(study: Study) -> pd.DataFrame:
             _, base = stats.value_at(baseline, study.step)
             row["baseline_mean"] = base.loc[base.index.intersection(values.index)].mean()
             differences = stats.paired_differences(base, values)
-            if study.sequential is not None and study.sequential.looks:  # the repeated interval: 95% over all its looks
-                design = study.sequential.design
+            sequential = study.sequential if study.sequential is not None and study.sequential.looks else None
+            if sequential is not None and sequential.design.on == "difference":  # the repeated interval: 95% over all looks
+                design = sequential.design
                 DIFF.fill(row, design.interval(differences, study.sequential.looks))
                 decided = len(differences) >= MIN_SEEDS  # below that the verdict gives no interval
                 row["decision"] = design.decision(row["diff_low"], row["diff_high"]) if decided else None
@@ -166,6 +167,13 @@ def compare(study: Study) -> pd.DataFrame:
             if study.threshold is not None:
                 fast = stats.paired_speedup(baseline, table, study.threshold)
                 SPEEDUP.fill(row, (fast.value, fast.low, fast.high))
+                if sequential is not None and sequential.design.on == "speedup":  # decided on the log ratios' repeated interval
+                    design = sequential.design
+                    middle, low, high = design.interval(fast.log_ratios, sequential.looks)
+                    SPEEDUP.fill(row, (math.exp(middle), math.exp(low), math.exp(high)))
+                    row["decision"] = design.decision(low, high) if fast.pairs >= MIN_SEEDS else None
+                    row["sequential"], row["margin"] = design.name(len(sequential.looks)), math.exp(design.margin or 0.0)
+                    row["decided_on"] = "speedup"
                 row["speedup_pairs"], row["reached"], row["baseline_reached"] = (
                     fast.pairs,
                     fast.variant_reached,
@@ -219,7 +227,7 @@ def call(row: dict) -> str:
         return "better"
     if high < 0:
         return "worse"
-    if row.get("decision") == "equivalent" and isinstance(row.get("margin"), float):
+    if row.get("decision") == "equivalent" and isinstance(row.get("margin"), float) and row.get("decided_on") != "speedup":
         return "equivalent"
     return "no difference"
 
@@ -245,7 +253,7 @@ def sentence(row: dict, metric: str) -> str:
         judgement = f"equivalent to {row['baseline']} within ±{row['margin']:g}"
     else:
         judgement = "no detectable difference"
-    if isinstance(row.get("sequential"), str):
+    if isinstance(row.get("sequential"), str) and row.get("decided_on") != "speedup":
         judgement += f" ({row['sequential']})"
     text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}" + power_clause(row, low, high)
     if np.isfinite(_get(row, "p_improve")):
@@ -272,6 +280,11 @@ def speedup_clause(row: dict) -> str:
         if np.isfinite(wanted):
             shown_seeds = f"{int(seeds)} seeds would detect" if np.isfinite(seeds) else "no affordable study detects"
             text += f", {shown_seeds} {wanted:.2f}×"
+    if row.get("decided_on") == "speedup":  # a sequential study that decides on the speed-up says what it decided
+        text += f"; repeated interval ({row['sequential']}): " + {
+            "difference": "faster" if _get(row, "speedup_low") > 1 else "slower",
+            "equivalent": f"as fast within {_get(row, 'margin'):.3g}×",
+        }.get(str(row.get("decision")), "undecided")
     if min(reached) < pairs:
         return (
             text + f"; reached by {reached[0]} of {pairs} seeds, {row['baseline']}'s by {reached[1]}: "

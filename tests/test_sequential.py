@@ -202,3 +202,45 @@ def test_a_bad_study_setting_is_one_error_line_before_any_job_runs(store, tmp_pa
     assert out.stderr.strip().splitlines()[-1] == "error: study.max_seeds=3 is below the first batch (study.batch=5)"
     assert "DQN step" not in out.stdout
     assert mlflow.MlflowClient(store).get_experiment_by_name(experiment) is None  # nothing stored
+
+
+def speedup_studies(studies: int, seeds: int, speed: float, rng: np.random.Generator) -> np.ndarray:
+    """Each simulated study's per-seed log ratios as the verdict computes them (stats.paired_speedup on curves
+    that rise linearly to the threshold at each seed's step), seeds paired by a shared difficulty."""
+    steps = np.linspace(0, 2000, 41)
+    rows = []
+    for _ in range(studies):
+        difficulty = rng.normal(0.0, 0.4, seeds)
+        base, ours = (np.exp(np.log(400.0) + difficulty + rng.normal(0.0, 0.3, seeds)) / s for s in (1.0, speed))
+        tables = [pd.DataFrame(np.minimum(np.outer(1 / c, steps), 1.5), columns=steps) for c in (base, ours)]
+        rows.append(stats.paired_speedup(*tables, 1.0).log_ratios)
+    return np.stack(rows)
+
+
+def test_a_sequential_speed_up_study_claims_a_speed_up_at_most_5_percent_of_the_time_when_there_is_none():
+    studies = 6000  # through the verdict's own estimator: the 5% bound to within 0.6 points
+    design = Design(batch=5, max_seeds=30, on="speedup", margin=float(np.log(1.1)))
+    none = speedup_studies(studies, design.max_seeds, 1.0, np.random.default_rng(3))
+    claimed, _ = sequential.simulate(design, none)
+    assert claimed.mean() <= 0.05 + 2 * np.sqrt(0.05 * 0.95 / studies)
+    faster = speedup_studies(studies // 4, design.max_seeds, 1.5, np.random.default_rng(4))
+    claimed, used = sequential.simulate(design, faster)
+    assert claimed.mean() > 0.9 and used.mean() < design.max_seeds  # a real 1.5x speed-up is found, and early
+
+
+def test_a_speed_up_margin_makes_a_speed_up_study_and_the_verdict_decides_on_the_speed_up():
+    config = study_config("study.until=decided", "analysis.margin=1.1x")
+    design = plan.sequential_design(config)
+    assert design["on"] == "speedup" and design["margin"] == pytest.approx(np.log(1.1))
+    with pytest.raises(ConfigError, match=r"analysis.margin=0.9x: a speed-up's margin is a ratio above 1"):
+        plan.sequential_design(study_config("study.until=decided", "analysis.margin=0.9x"))
+    steps = np.linspace(0, 2000, 41)
+    rng = np.random.default_rng(5)
+    crossings = np.exp(np.log(400.0) + rng.normal(0.0, 0.3, 10))
+    tables = {name: pd.DataFrame(np.minimum(np.outer(speed / crossings, steps), 1.5), columns=steps)
+              for name, speed in (("dqn", 1.0), ("daqn-all", 2.0))}  # fmt: skip
+    study = verdict.Study("p", "cartpole", "eval/reward", tables, 2000, 1.0, "given",
+                          sequential=Sequential(Design.from_tag(design), [5, 10]))  # fmt: skip
+    (row,) = [r for r in verdict.compare(study).to_dict("records") if r["variant"] == "daqn-all"]
+    assert row["decided_on"] == "speedup" and row["decision"] == "difference" and row["speedup"] == pytest.approx(2.0)
+    assert "× as fast to 1.00" in verdict.speedup_clause(row) and "): faster" in verdict.speedup_clause(row)

@@ -36,21 +36,27 @@ def sequential_design(config: DictConfig) -> dict | None:
             f"study.until={study.until} draws the seeds itself, 0 to study.max_seeds - 1 in batches of study.batch: "
             "drop the seed=... override"
         )
-    batch, most, margin = int(study.batch), int(study.max_seeds), config.analysis.margin
+    batch, most, given = int(study.batch), int(study.max_seeds), config.analysis.margin
+    on = "speedup" if isinstance(given, str) and given.strip().lower().endswith("x") else "difference"
+    margin = _number(given.strip()[:-1]) if on == "speedup" else given  # a speed-up's margin: a ratio, `1.1x`
     if batch < 2:
         raise ConfigError(f"study.batch={batch}: a look needs at least 2 seeds")
     if most < batch:
         raise ConfigError(f"study.max_seeds={most} is below the first batch (study.batch={batch})")
     if study.spending not in SPENDING:
         raise ConfigError(f"study.spending={study.spending}; valid: {', '.join(SPENDING)}")
-    if margin is not None and not (math.isfinite(float(margin)) and float(margin) > 0):
-        raise ConfigError(f"analysis.margin={margin}: it must be a positive difference in the metric, e.g. analysis.margin=10")
+    if on == "speedup" and not (math.isfinite(margin) and margin > 1):
+        raise ConfigError(f"analysis.margin={given}: a speed-up's margin is a ratio above 1, e.g. analysis.margin=1.1x")
+    if on == "difference" and margin is not None and not (math.isfinite(_number(margin)) and _number(margin) > 0):
+        raise ConfigError(f"analysis.margin={given}: it must be a positive difference in the metric, e.g. analysis.margin=10")
     return {
         "batch": batch,
         "max_seeds": most,
         "spending": str(study.spending),
-        "margin": None if margin is None else float(margin),
+        # a speed-up study decides on the seeds' log ratios (analysis.stats.paired_speedup): its margin is a log too
+        "margin": None if margin is None else (math.log(margin) if on == "speedup" else float(margin)),
         "alpha": ALPHA,
+        "on": on,
     }
 
 
