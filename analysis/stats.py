@@ -33,11 +33,11 @@ def _resample(scores: np.ndarray, runs: np.ndarray, rng: np.random.Generator) ->
 
 
 BCA = "a BCa bootstrap over seeds (bias-corrected and accelerated: Efron 1987)"
-# What benchmarks/coverage.py measured of the bootstrap intervals (150 studies a cell, 2026-12-17): below
-# ROUGH_BELOW seeds the IQM and speed-up intervals hold less than they say.
+# What benchmarks/coverage.py measured (400 studies a cell, 2026-12-24): below ROUGH_BELOW seeds the IQM's interval
+# holds less than it says; the speed-up's (t on the seeds' log ratios) held 93-97% from 5 seeds on.
 ROUGH_BELOW = 10
-ROUGH = ("below 10 seeds the IQM and speed-up intervals are rough: in simulation (benchmarks/coverage.py) they held "
-         "82-93% at 5 seeds where they say 95% (P(improvement) and the t intervals 93-98%)")  # fmt: skip
+ROUGH = ("below 10 seeds the IQM's interval is rough: in simulation (benchmarks/coverage.py) it held 84-88% at 5 seeds "
+         "where it says 95% (the speed-up's, P(improvement)'s and the t intervals 93-98%)")  # fmt: skip
 
 
 def bootstrap(scores: tuple[np.ndarray, ...], statistic, seed: int = 0, bca: bool = False):
