@@ -43,6 +43,7 @@ nav:
           - results/minatar.md
           - results/across-tasks.md
           - results/intervals.md
+          - results/speedups.md
       - Speed and cost:
           - results/speed-steps.md
           - results/speed-levers.md
