@@ -188,7 +188,7 @@ def study(
     games = {r.data.params.get("env.id" if r.data.tags.get("env") == "gym" else "env.game") for r in runs}
     step = verdict.table_step(tables, query.at_step)
     level, how = verdict.threshold_for(tables, step, query.threshold, env)
-    refuse_below_floor(level, runs, metric)
+    level, how = above_floor(level, how, runs, metric)
     found = Study(
         protocol,
         env,
@@ -207,15 +207,20 @@ def study(
     return found, data
 
 
-def refuse_below_floor(level: float | None, runs: list, metric: str) -> None:
+def above_floor(level: float | None, how: str, runs: list, metric: str) -> tuple[float | None, str]:
     """A threshold the random policy already reaches (its score on each run's own test episodes, logged at step 0)
-    measures no learning: refused, naming the floor."""
+    measures no learning: one given (or the paper's) is refused, naming the floor; the default one (relative to
+    the best variant, which may not have learnt yet) gives no speed-up, and says why."""
     floors = [r.data.metrics[naming.random_metric(metric)] for r in runs if naming.random_metric(metric) in r.data.metrics]
-    if level is not None and floors and level <= max(floors):
+    if level is None or not floors or level > max(floors):
+        return level, how
+    floor = f"the random policy's {metric} ({max(floors):.4g} on some run's test episodes)"
+    if how in ("given", "the paper's"):
         raise SystemExit(
-            f"the threshold {level:g} is at or below the random policy's {metric} ({max(floors):.4g} on some run's test "
-            "episodes): a speed-up to it measures no learning; give a higher one (--threshold, analysis.threshold)"
+            f"the threshold {level:g} is at or below {floor}: a speed-up to it measures no learning; give a higher one "
+            "(--threshold, analysis.threshold)"
         )
+    return None, f"none: {how}, {level:.4g}, is at or below {floor}"
 
 
 def machines_line(runs: list) -> str:

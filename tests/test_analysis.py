@@ -408,8 +408,10 @@ def test_the_speed_up_threshold_is_the_papers_on_rps_given_or_relative_and_never
     assert level == pytest.approx(verdict.RELATIVE_THRESHOLD * 0.95) and "best variant's mean" in how
     runs = [SimpleNamespace(data=SimpleNamespace(metrics={naming.random_metric("eval/reward"): 0.34}))]
     with pytest.raises(SystemExit, match=r"threshold 0.3 is at or below the random policy's eval/reward \(0.34"):
-        report.refuse_below_floor(0.3, runs, "eval/reward")
-    report.refuse_below_floor(0.9, runs, "eval/reward")  # above chance: measured
+        report.above_floor(0.3, "given", runs, "eval/reward")
+    assert report.above_floor(0.9, "the paper's", runs, "eval/reward") == (0.9, "the paper's")  # above chance: measured
+    level, how = report.above_floor(0.3, "90% of the best variant's mean at step 40", runs, "eval/reward")
+    assert level is None and how.startswith("none: 90% of the best variant's mean at step 40, 0.3, is at or below")
 
 
 def test_a_speed_up_effect_sizes_the_study_on_the_log_ratios():
