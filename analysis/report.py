@@ -234,7 +234,7 @@ def machines_line(runs: list) -> str:
 
 
 def write_to_parent(client: mlflow.MlflowClient, parent: str, studies: list[Study], files: list[Path], text: str) -> None:
-    """The analysis files under `analysis/`, rounded summary metrics, and the verdict as the
+    """The analysis files under `analysis/`, exact summary metrics, and the verdict as the
     opening of the parent's description (what the sweep compared follows it)."""
     for path in files:
         client.log_artifact(parent, str(path), "analysis")

@@ -379,29 +379,26 @@ def markdown_table(study: Study) -> str:
 
 def summary_metrics(study: Study, prefixed: frozenset[str] | set[str] = frozenset()) -> dict[str, float]:
     """Per variant: mean, IQM, paired difference (with its interval's ends, `diff_lo` and `diff_hi`, from
-    MIN_SEEDS pairs on) and P(improvement) (from MIN_SEEDS pairs on), rounded; and `<variant>/seeds`.
+    MIN_SEEDS pairs on), P(improvement) (from MIN_SEEDS pairs on) and the speed-up (its interval's ends likewise);
+    and `<variant>/seeds`. Exact: MLflow's own comparison views show them, so only the text rounds.
     Variants in `prefixed` (found in several protocols) are named `<protocol>/<variant>`."""
     out: dict[str, float] = {}
     for r in study.results.to_dict("records"):
         name = (f"{study.protocol[:8]}/" if r["variant"] in prefixed else "") + metric_name(r["variant"])
-        digits = stats.decimals((r["ci_high"] - r["ci_low"]) / 2 if r["seeds"] >= MIN_SEEDS else math.nan, r["mean"])
-        out[f"{name}/{study.metric}"] = round(float(r["mean"]), digits)
-        out[f"{name}/iqm"] = round(float(r["iqm"]), digits)
+        out[f"{name}/{study.metric}"] = float(r["mean"])
+        out[f"{name}/iqm"] = float(r["iqm"])
         out[f"{name}/seeds"] = float(r["seeds"])
         if not math.isnan(_get(r, "diff")):
-            out[f"{name}/diff_vs_{BASELINE}"] = round(_get(r, "diff"), digits)
+            out[f"{name}/diff_vs_{BASELINE}"] = _get(r, "diff")
             low, high = _get(r, "diff_low"), _get(r, "diff_high")
             if _get(r, "pairs") >= MIN_SEEDS:  # below that no interval and no P(improvement), as in the table
-                out[f"{name}/p_improve"] = round(_get(r, "p_improve"), 2)
+                out[f"{name}/p_improve"] = _get(r, "p_improve")
                 if np.isfinite(low) and np.isfinite(high):  # the runs table shows the interval
-                    out[f"{name}/diff_lo"], out[f"{name}/diff_hi"] = round(low, digits), round(high, digits)
+                    out[f"{name}/diff_lo"], out[f"{name}/diff_hi"] = low, high
         if np.isfinite(_get(r, "speedup")):  # the paired speed-up to the threshold, as the verdict gives it
-            out[f"{name}/speedup"] = round(_get(r, "speedup"), 3)
+            out[f"{name}/speedup"] = _get(r, "speedup")
             if _get(r, "speedup_pairs") >= MIN_SEEDS and np.isfinite(_get(r, "speedup_low")):
-                out[f"{name}/speedup_lo"], out[f"{name}/speedup_hi"] = (
-                    round(_get(r, "speedup_low"), 3),
-                    round(_get(r, "speedup_high"), 3),
-                )
+                out[f"{name}/speedup_lo"], out[f"{name}/speedup_hi"] = _get(r, "speedup_low"), _get(r, "speedup_high")
     return out
 
 
