@@ -56,7 +56,7 @@ def curves(study: Study, out: Path, stem: str, title: str | None = None) -> list
             ax.plot(steps, table.to_numpy(float).T, color=line.get_color(), alpha=0.3, linewidth=0.8)
     counts = sorted({len(t) for t in study.tables.values()})
     if max(counts) >= MIN_SEEDS:
-        band = f"95% bootstrap CI of the mean over {'/'.join(map(str, counts))} seeds"
+        band = f"95% t interval of the mean over {'/'.join(map(str, counts))} seeds (as the table's means)"
         ax.fill_between([], [], [], color="grey", alpha=0.18, label=band)
     if min(counts) < MIN_SEEDS:
         ax.plot([], [], color="grey", alpha=0.3, linewidth=0.8, label=f"each seed (under {MIN_SEEDS}: no interval)")
@@ -89,9 +89,9 @@ def aggregates_figure(study: Study):
     rows = study.results.to_dict("records")
     on_metric = words.in_sentence(study.metric)
     panels = (
-        (DIFF, f"paired difference from {BASELINE}", f"{on_metric} at step {study.step}", 0.0),
-        (IQM, "interquartile mean", f"{on_metric} at step {study.step}", None),
-        (P_IMPROVE, f"P(variant > {BASELINE})", "probability over seed pairs", 0.5),
+        (DIFF, f"paired difference from {BASELINE} (t interval)", f"{on_metric} at step {study.step}", 0.0),
+        (IQM, "interquartile mean (BCa bootstrap)", f"{on_metric} at step {study.step}", None),
+        (P_IMPROVE, f"P(variant > {BASELINE}) (BCa bootstrap)", "probability over seed pairs", 0.5),
     )
     fig, axes = plt.subplots(1, len(panels), figsize=(12.0, 0.5 * len(rows) + 2.0), sharey=True)
     y = np.arange(len(rows))[::-1]
@@ -113,7 +113,7 @@ def aggregates_figure(study: Study):
     axes[0].set_yticks(y, [f"{r['variant']} ({r['seeds']} seeds)" for r in rows])
     axes[0].set_ylim(-0.6, len(rows) - 0.4)
     fig.suptitle(
-        f"{words.env_name(study.env)}: each variant against {BASELINE}; bars are 95% bootstrap intervals over seeds "
-        f"(from {MIN_SEEDS} seeds on; fewer seeds: the value alone)", fontsize=10
+        f"{words.env_name(study.env)}: each variant against {BASELINE}; bars are 95% intervals over seeds, each panel's "
+        f"kind in its title (from {MIN_SEEDS} seeds on; fewer seeds: the value alone)", fontsize=10
     )  # fmt: skip
     return fig

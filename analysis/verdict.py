@@ -339,11 +339,11 @@ def block(study: Study) -> str:
     header = f"**Verdict** on {words.env_name(study.env, study.game)}, `{study.metric}` (protocol `{study.protocol[:8]}`):"
     how = [
         "differences are paired by seed (the seeds share their test episodes and starting Q-network); intervals are 95%, "
-        f"given from {MIN_SEEDS} seeds on: means and differences by {stats.MEAN_METHOD}, IQM, P(improvement) and "
-        f"speed-ups by {stats.BCA}; {stats.POWER:.0%} power: " + stats.POWER_METHOD,
+        f"given from {MIN_SEEDS} seeds on: means and differences by {stats.MEAN_METHOD}, speed-ups by a t interval on "
+        f"the seeds' log ratios, IQM and P(improvement) by {stats.BCA}; {stats.POWER:.0%} power: " + stats.POWER_METHOD,
     ]
-    if min((int(t.shape[0]) for t in study.tables.values()), default=0) < stats.ROUGH_BELOW:
-        how.append(stats.ROUGH)
+    if MIN_SEEDS <= min((int(t.shape[0]) for t in study.tables.values()), default=0) < stats.ROUGH_BELOW:
+        how.append(stats.ROUGH)  # below MIN_SEEDS the verdict prints no interval to be rough
     if study.sequential is not None:
         how.insert(0, f"a sequential study: {study.sequential.sentence()}; its differences' intervals are repeated confidence "
                    "intervals on each look's boundary (Jennison & Turnbull), 95% over all its looks together, "

@@ -360,7 +360,11 @@ def test_the_aggregates_figure_leads_with_the_paired_difference_in_titled_panels
     study.results = verdict.compare(study)
     fig = figures.aggregates_figure(study)
     titles = [axis.get_title() for axis in fig.axes]
-    assert titles == ["paired difference from dqn", "interquartile mean", "P(variant > dqn)"]
+    assert titles == [  # each panel names the interval it draws: the difference's is t, as in the table
+        "paired difference from dqn (t interval)",
+        "interquartile mean (BCa bootstrap)",
+        "P(variant > dqn) (BCa bootstrap)",
+    ]
     assert {t.get_text() for t in fig.axes[0].get_yticklabels()} == {"dqn (6 seeds)", "daqn-all (6 seeds)"}
     difference = study.results.set_index("variant").loc["daqn-all", "diff"]
     assert difference in {x for line in fig.axes[0].get_lines() for x in line.get_xdata()}  # drawn where computed
@@ -425,3 +429,10 @@ def test_a_speed_up_effect_sizes_the_study_on_the_log_ratios():
     assert f"{stats.seeds_for(np.log(1.25), spread)} seeds would detect 1.25×" in text
     assert f"the study could detect {np.exp(stats.detectable(spread, len(logs))):.2f}× (80% power)" in text
     assert report.effects("1.25x") == {"speedup_effect": 1.25} and report.effects("10") == {"effect": 10.0}
+
+
+def test_the_curve_band_is_the_tables_own_t_interval_of_the_mean_at_each_step():
+    table = pd.DataFrame({0: [0.0, 1.0, 2.0, 3.0, 4.0], 100: [5.0, 9.0, 6.0, 8.0, 7.0]})
+    mean, low, high = stats.curve_band(table)
+    for k, step in enumerate(table.columns):
+        assert (mean[k], low[k], high[k]) == pytest.approx(stats.mean_ci(table[step]))
