@@ -105,7 +105,7 @@ def plan(cfg: DictConfig, out: Path, grouped: bool = False) -> Job:
     context = record.job_context(cfg, opened)
     method = _method(cfg, corpus, objective)
     trial = None if cfg.tune.trial is None else int(cfg.tune.trial.number)
-    names = Names.of(method, cfg.seed, context.swept, provenance.hydra_overrides(), trial)
+    names = Names.of(method, cfg.seed, context.swept, provenance.hydra_overrides(), trial, naming.game_of(cfg.env))
     data = resume.data_fingerprint(plugin, corpus)
     key = resume.run_key(cfg, data)
     return Job(cfg, plugin, corpus, objective, method, opened, context, names, data, key, out, torch.device(cfg.device), grouped)
@@ -400,7 +400,7 @@ def summary(job: Job, run: runs.Run, state: TrainState) -> dict:
     step, final = state.history[-1]
     where = ui.where(ui.run_link(run.experiment_id, run.id), job.store.uri)
     print(
-        f"\n{job.method.name} seed {cfg.seed} on {cfg.env.name}: "
+        f"\n{job.method.name} seed {cfg.seed} on {naming.task_of(cfg.env)}: "
         + ", ".join(f"{k}={v:.4g}" for k, v in final.items())
         + f" at DQN step {step}\n"
         f"MLflow run {run.id} in experiment {cfg.tracking.experiment}; its model: runs:/{run.id}/{names.model}\n"

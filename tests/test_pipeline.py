@@ -36,13 +36,16 @@ def test_tiny_job_records_runs_tags_params_metrics_and_artifacts(store, tmp_path
     cache = [f"env.images.cache={tmp_path}"] if env == "rps" else []
     result, client = tiny_run(store, f"env={env}", f"pretrain={pretrain}", f"transfer={transfer}", "seed=3", *cache)
     run = client.get_run(result["run_id"])
-    assert run.info.run_name == f"{method}-seed3" and run.info.status == "FINISHED"
+    game = make_cfg(f"env={env}").env.get("game")  # an env of several games names the one played
+    played = f"{method}-{game}" if game else method
+    assert run.info.run_name == f"{played}-seed3" and run.info.status == "FINISHED"
     tags = run.data.tags
     assert [tags[k] for k in ("method", "env", "corpus", "seed", "stage")] == [method, env, pretrain, "3", "dqn"]
     # MLflow's own fields: where it comes from, what it read, what it produced, in words with links
     assert tags["mlflow.source.git.commit"] == provenance.git_commit() and tags["mlflow.source.name"]
     description = tags[ui.DESCRIPTION]
-    assert f"**{method}**, seed 3, on {env}" in description and f"runs:/{run.info.run_id}/{method}-seed3" in description
+    on = f"{env} {game}" if game else env
+    assert f"**{method}**, seed 3, on {on}" in description and f"runs:/{run.info.run_id}/{method}-seed3" in description
     assert tags["protocol"] and tags["run_key"] and tags["replicate"] == "newest"
     params = run.data.params  # its protocol in words, beside its key
     assert f"{int(params['train.steps']):,} DQN steps" in description and f"(protocol `{tags['protocol'][:8]}`)" in description

@@ -92,12 +92,30 @@ class Names:
     run: str
 
     @staticmethod
-    def of(method: Method, seed: int, swept: list[str], overrides: list[str], trial: int | None = None) -> "Names":
-        """A tuning trial's job (`trial`: its number) is named by its trial, its settings being the trial's params."""
+    def of(
+        method: Method, seed: int, swept: list[str], overrides: list[str], trial: int | None = None, game: str | None = None
+    ) -> "Names":
+        """A tuning trial's job (`trial`: its number) is named by its trial, its settings being the trial's params; a
+        run of one game of an env of several (`game`: MinAtar's or ALE's) carries the game in its run's name."""
         variant = variant_name(method.name, swept, overrides)
+        played = f"{method.name}-{game}" if game else method.name
         if trial is not None:
-            return Names(variant, model_name(f"{method.name}-trial{trial}", seed), f"{method.name}-trial{trial}-seed{seed}")
-        return Names(variant, model_name(variant, seed), f"{method.name}-seed{seed}")
+            return Names(variant, model_name(f"{played}-trial{trial}", seed), f"{played}-trial{trial}-seed{seed}")
+        return Names(variant, model_name(variant, seed), f"{played}-seed{seed}")
+
+
+def game_of(env: DictConfig) -> str | None:
+    """The game of an env of several games (`env.game`: MinAtar, ALE), else None."""
+    game = env.get("game")
+    return str(game) if game else None
+
+
+def task_of(env: DictConfig) -> str:
+    """What a run plays, in words: `minatar breakout`, `gym Acrobot-v1`, `cartpole`."""
+    if env.name == "gym":
+        return f"gym {env.id}"
+    game = game_of(env)
+    return f"{env.name} {game}" if game else str(env.name)
 
 
 def model_name(variant: str, seed: int) -> str:

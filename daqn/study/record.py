@@ -15,6 +15,7 @@ from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
 from omegaconf import DictConfig
 
 from daqn.data import datasets
+from daqn.study import naming
 from daqn.study.naming import Method, Names
 from daqn.tracking import provenance, runs, sweep, ui
 from daqn.tracking.store import Store
@@ -173,7 +174,9 @@ def dqn_notes(
 ) -> dict[str, str]:
     """A DQN run's description: what it is, its protocol in words (`protocol`: its key), where its encoder and data
     come from, where its model is."""
-    items = {"run": f"**{method.name}**, seed {cfg.seed}, on {cfg.env.name}; headline metric `{cfg.env.headline_metric}`"}
+    items = {
+        "run": f"**{method.name}**, seed {cfg.seed}, on {naming.task_of(cfg.env)}; headline metric `{cfg.env.headline_metric}`"
+    }
     if lineage:
         reused = " (reused)" if lineage["pretrain_reused"] == "true" else ""
         items["encoder"] = (
