@@ -9,7 +9,6 @@ that stopped answering mid-run (the work is kept locally) with status 3; in a mu
 fails that job only, and the sweep's parent run records it.
 """
 
-import difflib
 import importlib
 import os
 import re
@@ -31,7 +30,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from daqn import envs, paths, signals, terminal
+from daqn import config_check, envs, paths, signals, terminal
 from daqn.errors import ConfigError, StoreFault, StoreOutage, UnwritableFile
 from daqn.tracking import credentials
 
@@ -285,7 +284,7 @@ def config_error_line(error: BaseException) -> str:
     unknown = re.search(r"Could not override '([^']+)'", text)
     if unknown:
         key = unknown.group(1)
-        near = difflib.get_close_matches(key, known_keys(key), n=3, cutoff=0.75)
+        near = config_check.nearest(key, known_keys(key))
         # no "+key=..." hint: every value is checked against the config's own keys (config_check), so a new one is refused too
         return f"{key} is not a setting" + (f"; nearest: {', '.join(near)}" if near else "")
     cause = error.__cause__ or error

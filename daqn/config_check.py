@@ -87,8 +87,25 @@ def check_against_reference(cfg: DictConfig, against: DictConfig | None) -> None
         if key not in expected:
             if any(k.startswith(f"{key}.") or key.startswith(f"{k}.") for k in expected):
                 continue  # a section set as a whole (e.g. autoencoder.augment=null), or one set where none was
-            near = difflib.get_close_matches(key, list(expected), n=3)
+            near = nearest(key, list(expected))
             raise ConfigError(f"{key} is not a setting" + (f"; nearest: {', '.join(near)}" if near else ""))
         reason = _refusal(key, value, expected[key])
         if reason:
             raise ConfigError(f"{key}={value!r}; {reason}")
+
+
+def nearest(key: str, keys: list[str]) -> list[str]:
+    """The settings a mistyped `key` most likely meant: in its own section, the closest spellings of its last part
+    (difflib), else the one its words abbreviate or spell out (`agent.learning_rate` -> `agent.lr`); else, for a
+    mistyped section, the closest whole keys."""
+    section, _, leaf = key.rpartition(".")
+    own = {k.rpartition(".")[2]: k for k in keys if k.rpartition(".")[0] == section}
+    near = [own[name] for name in difflib.get_close_matches(leaf, list(own), n=3)]
+    if not near:
+        initials = "".join(word[0] for word in leaf.split("_") if word)
+        near = [
+            k
+            for name, k in own.items()
+            if name == initials or (len(name) > 2 and (leaf.startswith(name) or name.startswith(leaf)))
+        ]
+    return near[:3] or difflib.get_close_matches(key, keys, n=3, cutoff=0.8)

@@ -8,7 +8,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import MissingConfigException
 from omegaconf import OmegaConf
 
-from daqn import paths, validation
+from daqn import config_check, paths, validation
 from daqn.errors import ConfigError
 from tests.conftest import CEILING, CONF, ROOT, make_cfg, options
 
@@ -155,6 +155,7 @@ def test_every_numeric_and_boolean_knob_refuses_a_bad_value_before_any_work(env)
 def test_hydras_own_config_errors_are_one_line_with_status_2():
     for args, line in [
         (["agent.lrr=0.1"], "error: agent.lrr is not a setting; nearest: agent.lr"),
+        (["agent.learning_rate=0.01"], "error: agent.learning_rate is not a setting; nearest: agent.lr"),  # its words' initials
         (["env=foo"], f"error: env=foo: no such option; valid: {', '.join(options('env'))}"),
         (["seed=abc"], "error: seed='abc'; it must be a number"),
     ]:
@@ -227,3 +228,12 @@ def test_a_config_file_with_a_python_tag_is_one_line_and_nothing_runs(tmp_path):
         "not plain YAML: could not determine a constructor for the tag" in done.stderr and "planted.yaml, line 2" in done.stderr
     )
     assert not (tmp_path / "ran").exists()
+
+
+def test_a_mistyped_key_gets_the_setting_it_most_likely_meant_and_no_unrelated_one():
+    keys = ["agent.lr", "agent.gamma", "agent.memory", "agent.batch_size", "train.steps", "train.log_every"]
+    assert config_check.nearest("agent.lrr", keys) == ["agent.lr"]  # a spelling
+    assert config_check.nearest("agent.learning_rate", keys) == ["agent.lr"]  # what its words abbreviate
+    assert config_check.nearest("train.step", keys) == ["train.steps"]
+    assert config_check.nearest("agetn.lr", keys) == ["agent.lr"]  # a mistyped section
+    assert config_check.nearest("agent.foo", keys) == []  # nothing is better than the section's every key
