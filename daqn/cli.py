@@ -280,7 +280,11 @@ def config_error_line(error: BaseException) -> str:
     if missing:
         group, option = missing.groups()
         options = re.findall(r"^\t(\S+)$", text.split("Config search path")[0], flags=re.MULTILINE)
-        return f"{group}={option}: no such option" + (f"; valid: {', '.join(options)}" if options else "")
+        suffix = ""
+        if group == "pretrain" and options:  # only the corpora the chosen env offers, not every file of the group
+            env, offered = env_corpora()
+            options, suffix = [o for o in options if o in offered] or options, f" (for env={env})"
+        return f"{group}={option}: no such option" + (f"; valid: {', '.join(options)}{suffix}" if options else "")
     unknown = re.search(r"Could not override '([^']+)'", text)
     if unknown:
         key = unknown.group(1)
@@ -289,6 +293,15 @@ def config_error_line(error: BaseException) -> str:
         return f"{key} is not a setting" + (f"; nearest: {', '.join(near)}" if near else "")
     cause = error.__cause__ or error
     return " ".join(str(cause).split("\n")[0:1]) or type(error).__name__
+
+
+def env_corpora() -> tuple[str, list[str]]:
+    """The env the command line chooses (`env=…`, else the default) and the corpora it offers, `none` first."""
+    chosen = [a.partition("=")[2] for a in sys.argv[1:] if a.startswith("env=") and "," not in a]
+    overrides = [f"env={chosen[-1]}"] if chosen else []
+    with initialize_config_dir(config_dir=str(paths.CONF), version_base="1.3"):
+        env = compose("config", overrides=overrides).env
+    return str(env.name), ["none", *env.corpora]
 
 
 def known_keys(key: str) -> list[str]:

@@ -153,11 +153,17 @@ def test_every_numeric_and_boolean_knob_refuses_a_bad_value_before_any_work(env)
 
 @pytest.mark.integration
 def test_hydras_own_config_errors_are_one_line_with_status_2():
+    offered = {"none", *make_cfg("env=cartpole").env.corpora}  # an option list shows only what the env accepts
+    cartpole_corpora = [o for o in options("pretrain") if o in offered]
     for args, line in [
         (["agent.lrr=0.1"], "error: agent.lrr is not a setting; nearest: agent.lr"),
         (["agent.learning_rate=0.01"], "error: agent.learning_rate is not a setting; nearest: agent.lr"),  # its words' initials
         (["env=foo"], f"error: env=foo: no such option; valid: {', '.join(options('env'))}"),
         (["seed=abc"], "error: seed='abc'; it must be a number"),
+        (
+            ["pretrain=backgroud"],
+            f"error: pretrain=backgroud: no such option; valid: {', '.join(cartpole_corpora)} (for env=cartpole)",
+        ),
     ]:
         out = subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
         assert out.returncode == 2 and out.stderr.strip().startswith(line) and "\n" not in out.stderr.strip(), out.stderr
