@@ -25,7 +25,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.plugins import Plugins
-from hydra.errors import HydraException
+from hydra.errors import HydraException, OverrideParseException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -275,6 +275,13 @@ def yaml_error_line(error: yaml.YAMLError) -> str:
 
 def config_error_line(error: BaseException) -> str:
     """Hydra's message for a bad override or choice, in one line naming the key and the valid options."""
+    if isinstance(error, OverrideParseException):  # the grammar's own words name no override: this line does
+        override = str(error.override)
+        why = "it ends with a comma" if override.endswith(",") else f"the parser: {str(error).splitlines()[0]}"
+        return (
+            f"{override}: not an override Hydra can read ({why}); a sweep's values are key=a,b,c, with no space after a "
+            "comma and none at the end (or quoted whole: 'key=a, b')"
+        )
     text = str(error)
     missing = re.search(r"Could not find '([^']+)/([^']+)'", text)
     if missing:

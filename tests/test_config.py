@@ -164,6 +164,8 @@ def test_hydras_own_config_errors_are_one_line_with_status_2():
             ["pretrain=backgroud"],
             f"error: pretrain=backgroud: no such option; valid: {', '.join(cartpole_corpora)} (for env=cartpole)",
         ),
+        (["-m", "seed=0,1,"], "error: seed=0,1,: not an override Hydra can read (it ends with a comma)"),
+        (["-m", "pretrain=none,", "all"], "error: pretrain=none,: not an override Hydra can read (it ends with a comma)"),
     ]:
         out = subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=CEILING)
         assert out.returncode == 2 and out.stderr.strip().startswith(line) and "\n" not in out.stderr.strip(), out.stderr
