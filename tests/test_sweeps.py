@@ -188,3 +188,15 @@ def test_a_sweep_killed_with_its_parent_stops_its_workers_and_a_rerun_adopts_the
     assert parents[0].data.metrics["dqn/seeds"] == 2  # the whole analysis, on the adopted parent
     finished = client.search_runs([experiment_id], "tags.stage = 'dqn' and attributes.status = 'FINISHED'")
     assert len(finished) == 2 and all(r.data.tags[sweep.member_tag(parents[0].info.run_id)] == "member" for r in finished)
+
+
+def test_a_sweep_that_stops_before_its_first_job_leaves_no_parent_run(store, tmp_path):
+    experiment = f"test-no-first-job-{uuid.uuid4().hex[:8]}"
+    args = ["-m", "pretrain=none,backgroud", "seed=0", *TINY, f"tracking.uri={store}", f"tracking.experiment={experiment}",
+            f"hydra.sweep.dir={tmp_path / 'sweep'}"]  # fmt: skip
+    out = run_cli(*args)
+    assert out.returncode != 0 and "pretrain=backgroud: no such option" in out.stderr
+    client = mlflow.MlflowClient(store)
+    made = client.get_experiment_by_name(experiment)
+    left = client.search_runs([made.experiment_id], "tags.stage = 'sweep'") if made else []
+    assert not left, [(r.info.run_name, r.info.status) for r in left]  # none FINISHED saying a verdict will come

@@ -194,6 +194,10 @@ class SweepParentRun(Callback):
     @staticmethod
     def _report_and_end(client: mlflow.MlflowClient, run, experiment: str, out: Path, report: str | None) -> None:
         run_id = run.info.run_id
+        if not ran_anything(client, run):  # stopped before its first job (a bad choice in its list): no study to show
+            client.delete_run(run_id)
+            log.warning("no job of this sweep started: its parent run %s is deleted, not left FINISHED and empty", run_id)
+            return
         if report is not None:
             try:
                 written: Report = get_method(report)
@@ -217,6 +221,14 @@ class SweepParentRun(Callback):
             note = f"**{len(failed)} job{'s' if len(failed) > 1 else ''} failed**; the verdict covers the others:\n{lines}\n\n"
             client.set_tag(run_id, ui.DESCRIPTION, note + description)
         client.set_terminated(run_id, "FAILED" if failed else "FINISHED")
+
+
+def ran_anything(client: mlflow.MlflowClient, parent: StoredRun) -> bool:
+    """Whether any job of the sweep got as far as a run or a recorded failure (a tuning study's runs included)."""
+    if any(key.startswith(FAILED_JOB) for key in parent.data.tags):
+        return True
+    found = [sweep.member_filter(parent.info.run_id), f"tags.`mlflow.parentRunId` = '{parent.info.run_id}'"]
+    return any(client.search_runs([parent.info.experiment_id], where, max_results=1) for where in found)
 
 
 def study_name(config: DictConfig, swept: dict[str, str], sweep_dir: Path) -> str:
