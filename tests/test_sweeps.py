@@ -145,7 +145,9 @@ def broken_report(*args):
 )  # fmt: skip
 def test_a_report_that_raises_anything_is_named_on_the_parent_which_still_closes(store, tmp_path, report, error):
     client = mlflow.MlflowClient(store)
-    run = client.create_run(client.create_experiment(f"test-report-{uuid.uuid4().hex[:8]}"))
+    experiment = client.create_experiment(f"test-report-{uuid.uuid4().hex[:8]}")
+    run = client.create_run(experiment)
+    client.create_run(experiment, tags={sweep.member_tag(run.info.run_id): "member"})  # a job of it ran
     sweep_run.SweepParentRun._close(client, run.info.run_id, "unused", tmp_path, report)
     after = client.get_run(run.info.run_id)
     assert after.info.status == "FINISHED" and after.data.tags["report_error"].startswith(error)

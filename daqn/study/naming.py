@@ -111,9 +111,7 @@ def game_of(env: DictConfig) -> str | None:
 
 
 def task_of(env: DictConfig) -> str:
-    """What a run plays, in words: `minatar breakout`, `gym Acrobot-v1`, `cartpole`."""
-    if env.name == "gym":
-        return f"gym {env.id}"
+    """What a run plays, in words: `minatar breakout`, `cartpole`."""
     game = game_of(env)
     return f"{env.name} {game}" if game else str(env.name)
 
