@@ -137,14 +137,17 @@ def test_a_store_that_stops_answering_before_a_run_exists_says_where_the_jobs_fi
         tiny_run(store, "pretrain=none")
 
 
-def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes_the_run(store, monkeypatch, tmp_path):
+@pytest.mark.parametrize("films", ["video.record=false", "video.record=true"])  # films change the journal's files
+def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes_the_run(store, monkeypatch, tmp_path, films):
     """The store refuses every write from the job's fourth metrics batch on: the job still trains to
-    the end, keeps the rest in a journal, and the upload makes the run what an uninterrupted one is."""
+    the end, keeps the rest in a journal, and the upload makes the run what an uninterrupted one is. With films
+    in the journal its checkpoint went up behind its manifest and was left out (the store's step read again)."""
     from mlflow.exceptions import MlflowException
 
     from daqn.commands import upload
     from daqn.errors import StoreOutage
 
+    kind = "films" if films.endswith("true") else "no-films"  # each its own experiments: no run of the other is reused
     batches, original = [], mlflow.MlflowClient.log_batch
 
     def failing_after_three(self, run_id, metrics=(), **kwargs):
@@ -156,17 +159,17 @@ def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes
     def refused(self, *args, **kwargs):
         raise MlflowException("API request to http://tracking:5000 failed: connection refused")
 
-    overrides = ["pretrain=none", "train.steps=600", "train.log_every=50", "eval.every=200", "train.checkpoint_every=200"]
+    overrides = ["pretrain=none", "train.steps=600", "train.log_every=50", "eval.every=200", "train.checkpoint_every=200", films]
     monkeypatch.setattr(pipeline, "_output_dir", lambda: tmp_path)
     monkeypatch.setattr(mlflow.MlflowClient, "log_batch", failing_after_three)
     monkeypatch.setattr(mlflow.MlflowClient, "set_terminated", refused)
     with pytest.raises(
         StoreOutage, match=r"stopped answering during run .* python -m daqn.commands.upload .*mlflow-offline-"
     ) as outage:
-        tiny_run(store, *overrides, "tracking.experiment=offline")
+        tiny_run(store, *overrides, f"tracking.experiment=offline-{kind}")
     monkeypatch.undo()
     client = mlflow.MlflowClient(store)
-    run_id = dqn_run(client, "offline").info.run_id
+    run_id = dqn_run(client, f"offline-{kind}").info.run_id
     assert client.get_run(run_id).info.status == "RUNNING" and f"mlflow-offline-{run_id}" in str(outage.value)
     journal = tmp_path / f"mlflow-offline-{run_id}"
     assert {p.name for p in (journal / "artifacts").iterdir()} >= {"checkpoint.pt", "qnetwork.pt"}
@@ -177,7 +180,7 @@ def test_a_store_that_stops_answering_mid_run_loses_nothing_and_upload_completes
     uploaded = client.get_run(run_id)
     assert uploaded.info.status == "FINISHED" and len(uploaded.outputs.model_outputs) == 1  # the policy model too
     assert {a.path for a in list_artifacts(run_id=run_id, tracking_uri=store)} >= {"checkpoint.pt", "qnetwork.pt", "config.yaml"}
-    result, _ = tiny_run(store, *overrides, "tracking.experiment=online")
+    result, _ = tiny_run(store, *overrides, f"tracking.experiment=online-{kind}")
     assert history(client, run_id) == history(client, result["run_id"])
 
 

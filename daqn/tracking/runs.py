@@ -349,6 +349,9 @@ def upload(
     sent_points = len(run._metrics)
     run.flush()
     present = {a.path for a in client.list_artifacts(run.id)}
+    # the store's checkpoint as it was before this upload: read again after the kept manifest went up, it would make
+    # the kept checkpoint look as old as the store's and stay behind (the artifacts come in no fixed order)
+    stored_step = _stored_checkpoint_step(client, run.id)
     sent = 0
     for path, artifact_folder in journal.artifacts():
         name = f"{artifact_folder}/{path.name}" if artifact_folder else path.name
@@ -356,7 +359,7 @@ def upload(
             if not vouched:
                 log.warning("%s: the kept checkpoint does not match its manifest; the store's own stays", folder)
                 continue
-            if manifest.step_of(path.with_name(manifest.MANIFEST)) <= _stored_checkpoint_step(client, run.id):
+            if manifest.step_of(path.with_name(manifest.MANIFEST)) <= stored_step:
                 continue  # the store's checkpoint is as new or newer: a rerun went on from it
         elif ended and name in present:
             continue
