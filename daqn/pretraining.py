@@ -135,8 +135,9 @@ def apart(
         return f"precision={arithmetic} (the batched step is fp32's)"
     if DenseChain.of(objective.build(network, corpora[0].shape[1:])) is None:
         return "its network is not a chain of dense layers"
-    if len({len(corpus) for corpus in corpora}) > 1:
-        return f"their corpora differ in size ({sorted({len(corpus) for corpus in corpora})})"
+    sizes = sorted({len(corpus) for corpus in corpora})
+    if len(sizes) > 1:
+        return f"their corpora differ in size ({sizes})"
     return None
 
 
