@@ -41,7 +41,8 @@ eval:                      # eval.every: set by the env's protocol
   seed_offset: 10000       # seed k evaluates on episode seeds seed_offset + k*episodes + i: its own block, shared by its methods
 
 video:                     # the agent at chosen evaluations (daqn/video.py): one of its test episodes as a GIF in the run's videos/
-  record: false            # on for the image envs (their env files), off here for CartPole; not part of a run's identity
+  record: false            # on in each shipped env's file (cartpole, atari, minatar, rps); for env=gym, true films an env
+                           # that renders rgb_array; not part of a run's identity
   at: [first, middle, last]   # which evaluations: first | middle | last | a step at which the run evaluates
   max_frames: 600          # frames at most (the rest of the episode is played, not filmed)
   max_bytes: 3000000       # bytes at most per file: frames are thinned until it fits

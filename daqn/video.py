@@ -92,6 +92,7 @@ class Frame:
     q: np.ndarray  # its Q-values there
     action: int  # the action it took
     returned: float  # the return so far, this step's reward included
+    over: bool = False  # the episode ended here (not the film's frame cap)
 
 
 class Film(Protocol):
@@ -112,6 +113,12 @@ def scaled(picture: np.ndarray, width: int = WIDTH) -> np.ndarray:
     factor = max(1, width // picture.shape[1])
     if factor > 1:  # each pixel a factor x factor block (4x np.kron's speed)
         picture = picture.repeat(factor, axis=0).repeat(factor, axis=1)
+    return shrunk(picture, width)
+
+
+def shrunk(picture: np.ndarray, width: int = WIDTH) -> np.ndarray:
+    """`picture` halved until it is at most about `width` pixels wide: what a film keeps of each frame it plays (a
+    whole episode of CartPole's 600-pixel frames held at full size cost a job 220 MiB)."""
     while picture.shape[1] > 1.5 * width:
         picture = picture[::2, ::2]
     return np.ascontiguousarray(picture)
@@ -176,6 +183,17 @@ def captioned(picture: np.ndarray, line: str, q: np.ndarray, chosen: int, names:
     draw.multiline_text((4, picture.shape[0] + 3), "\n".join(lines), fill=INK, font=font, spacing=4)
     q_bars(draw, (4, picture.shape[0] + text_height + 1, width - 4, canvas.height), q, chosen, names)
     return canvas
+
+
+def episode_over(last: Image.Image, returned: float) -> Image.Image:
+    """A film's closing frame: its last picture faded, `episode over` and the return across it."""
+    card = Image.blend(last.convert("RGB"), Image.new("RGB", last.size, PAPER), 0.6)
+    draw, font = ImageDraw.Draw(card), _font(16)
+    text = f"episode over\nreturn {returned:g}"
+    box = draw.multiline_textbbox((0, 0), text, font=font, align="center", spacing=6)
+    left, top = (card.width - (box[2] - box[0])) // 2, (card.height - (box[3] - box[1])) // 3
+    draw.multiline_text((left, top), text, fill=INK, font=font, align="center", spacing=6)
+    return card
 
 
 def padded(pictures: Sequence[Image.Image]) -> list[Image.Image]:
@@ -255,8 +273,8 @@ class Episode:
                 action = int(rng.integers(len(q)))
             obs, reward, terminated, truncated, _ = env.step(action)
             returned += float(reward)
-            frames.append(Frame(np.asarray(picture), q, action, returned))
             done = terminated or truncated
+            frames.append(Frame(shrunk(np.asarray(picture)), q, action, returned, over=done))
         return frames
 
     def __call__(self, qnet: "nn.Module", step: int, out: Path) -> Path:
@@ -267,6 +285,8 @@ class Episode:
             captioned(f.picture, f"step {step:,}  t {t}  return {f.returned:g}  {names[f.action]}", f.q, f.action, names)
             for t, f in enumerate(frames, start=1)
         ]
+        if frames and frames[-1].over:  # held last in a side-by-side film while the other methods play on
+            pictures.append(episode_over(pictures[-1], frames[-1].returned))
         return write_gif(pictures, out / file_name(step), self.video.fps, self.video.max_bytes)
 
     def close(self) -> None:
@@ -362,7 +382,8 @@ def frames_of(path: Path) -> list[Image.Image]:
 
 def side_by_side(files: list[Path], labels: list[str], out: Path, fps: int, max_bytes: int) -> Path:
     """The methods' films in one artifact, under a caption row naming each: GIFs side by side, frame by
-    frame (a shorter one holds its last frame), or stills (strips) one above another."""
+    frame (a shorter one holds its last frame: `episode over` where its episode ended), or stills (strips) one above
+    another."""
     films = [frames_of(f) for f in files]
     moving = any(len(frames) > 1 for frames in films)
     font, label_height = _font(14), 22

@@ -58,7 +58,35 @@ def test_a_filmed_episode_is_the_first_episode_the_evaluation_scored():
     film.close()
     assert frames[-1].returned == returns[0]  # the same start seed and policy: the same episode
     assert len(frames) == int(returns[0])  # CartPole: one point per step, one frame per step
-    assert all(f.picture.shape == (400, 600, 3) and f.q.shape == (2,) and f.action == int(f.q.argmax()) for f in frames)
+    shown = video.shrunk(np.zeros((400, 600, 3), np.uint8)).shape  # CartPole's 600x400 picture, as a film keeps it
+    assert all(f.picture.shape == shown and f.q.shape == (2,) and f.action == int(f.q.argmax()) for f in frames)
+
+
+def test_a_film_whose_episode_ended_closes_on_an_episode_over_frame_which_a_side_by_side_film_holds(tmp_path):
+    cfg = make_cfg("env=cartpole", "video.record=true")
+    plugin = envs.plugin(cfg.env)
+    films = []
+    for seed in (3, 4):
+        film = plugin.film(cfg.eval, cfg.seed, cfg.video)
+        played = film.play(a_qnet(4, 2, seed))
+        films.append((len(played), film(a_qnet(4, 2, seed), 40, tmp_path / str(seed))))
+        film.close()
+        assert played[-1].over and not any(f.over for f in played[:-1])  # CartPole ends long before the frame cap
+    (short, shorter_film), (long, _) = sorted(films)
+    assert short < long  # the two policies' episodes differ in length: one film is held while the other plays on
+    with Image.open(shorter_film) as shown:
+        assert shown.n_frames == short + 1  # every step's frame, then the closing one
+        shown.seek(short - 1)
+        last_step = np.asarray(shown.convert("L"), dtype=float)
+        shown.seek(short)
+        closing = np.asarray(shown.convert("L"), dtype=float)
+    assert closing.mean() > last_step.mean()  # faded towards the paper, the words across it
+    tiled = video.side_by_side([path for _, path in sorted(films)], ["a", "b"], tmp_path / "tiled", 15, 10_000_000)
+    with Image.open(tiled) as both:
+        assert both.n_frames == long + 1
+        both.seek(both.n_frames - 1)
+        held = np.asarray(both.convert("L"), dtype=float)[22:, : closing.shape[1]]  # the shorter one's side, below the labels
+    assert np.abs(held[: closing.shape[0]] - closing).mean() < 10  # held on its closing frame (within the GIF's palette)
 
 
 def test_with_exploration_each_filmed_episode_takes_the_actions_its_evaluation_took():

@@ -28,3 +28,6 @@ train:
 eval:
   every: 250                 # ours: the paper's curve points are not given
   episodes: 100              # paper: 100 test episodes
+
+video:
+  record: true               # the agent's test episodes in the run (daqn/video.py), drawn with OpenCV (daqn/envs/cartpole.py)
