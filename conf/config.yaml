@@ -21,6 +21,11 @@ launch:
                                # (daqn/dqn/lockstep.py); the same runs as one by one, within rounding
   group: null                  # set by the sweeper: the seeds this job trains in lockstep (its `seed` is the first)
 
+# What a sweep's terminal shows (daqn/cli.py as_sweep_job). Not part of a run's identity.
+log:
+  verbose: false               # false: one line per finished job ([k/N], its result, the sweep's ETA), each job's full log
+                               # in its folder's run.log and MLflow; true: every job's lines in the terminal as well
+
 # How a sweep grows into a study (daqn/study/plan.py). Not part of a run's identity.
 study:
   extend: null                 # a finished sweep's parent run id: this sweep's jobs join that study (more seeds, same protocol)

@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import hydra
@@ -202,6 +203,32 @@ def stop_with_parent(every: float = 2.0, grace: float = 10.0) -> None:
     threading.Thread(target=watch, name="stop-with-parent", daemon=True).start()
 
 
+def as_sweep_job(cfg: DictConfig, task: Callable[[DictConfig], Any]) -> Any:
+    """One job of a sweep: its lines labelled `[job #N]`; unless `log.verbose`, all but its warnings and errors in its
+    own log (`run.log` in the job's folder) and MLflow, and one line in the terminal as it ends: how far the sweep is,
+    what the job found (a task's result says it under `said`), its time and the sweep's ETA."""
+    hydra_cfg = HydraConfig.get()
+    num, verbose = hydra_cfg.job.num, bool(cfg.get("log", {}).get("verbose", True))
+    job_log = Path(hydra_cfg.runtime.output_dir) / f"{hydra_cfg.job.name}.log"
+    count, started = terminal.SweepCount(Path(hydra_cfg.sweep.dir)), time.monotonic()
+    failed: Exception | None = None
+    with terminal.labelled(f"job #{num}", quiet_into=None if verbose else job_log):
+        try:
+            result = task(cfg)
+        except Exception as error:  # said in its line, then raised for the launcher (Ctrl-C and exits stay silent)
+            failed = error
+    if failed is not None:
+        why = str(failed).strip().splitlines()[0] if str(failed).strip() else type(failed).__name__
+        print(count.ended(num, f"job #{num} failed: {why}"), flush=True)
+        raise failed
+    results = result if isinstance(result, list) else [result]
+    said = "; ".join(r["said"] for r in results if isinstance(r, dict) and "said" in r) or f"job #{num} done"
+    if len(results) > 1:  # a lockstep group's seeds (launch.group), one job
+        said = f"{len(results)} seeds in lockstep: {said}"
+    print(count.ended(num, f"{said} ({time.monotonic() - started:.1f} s)"), flush=True)
+    return result
+
+
 def run_experiment(cfg: DictConfig) -> Any:
     """run.py's task, one DAQN job (daqn.pipeline): imported when a job runs, so that `--help` and a refused override
     answer without torch and MLflow (seconds)."""
@@ -221,8 +248,7 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | 
         if HydraConfig.get().mode == RunMode.MULTIRUN:  # parallel jobs share the terminal
             share_cores(cfg)
             stop_with_parent()
-            with terminal.labelled(f"job #{HydraConfig.get().job.num}"):
-                return task(cfg)
+            return as_sweep_job(cfg, task)
         try:
             return task(cfg)
         except (ConfigError, StoreOutage, StoreFault, UnwritableFile, FloatingPointError) as error:
@@ -244,6 +270,12 @@ def hydra_app(config_name: str, task: Callable[[DictConfig], Any], usage: str | 
         os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra then raises its config errors here instead of printing them
         try:
             return main()
+        except KeyboardInterrupt:  # Ctrl-C: the runs ended KILLED on the way out; one line, not Python's traceback
+            if full_trace:
+                raise
+            if not any(a in MULTIRUN_FLAGS for a in sys.argv[1:]):  # a sweep's parent says it, as the process exits
+                print("stopped (SIGINT): the run ended KILLED; the same command resumes it", file=sys.stderr, flush=True)
+            sys.exit(128 + signal.SIGINT)
         except (HydraException, OmegaConfBaseException, yaml.YAMLError) as error:
             if full_trace:
                 raise

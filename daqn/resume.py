@@ -29,6 +29,7 @@ from daqn.dqn.state import TrainState
 from daqn.envs.plugin import EnvPlugin
 from daqn.errors import ConfigError
 from daqn.paths import file_sha256, json_digest
+from daqn.study import naming
 from daqn.study.naming import METHOD_SECTIONS, NOT_IDENTITY
 from daqn.tracking import claim, manifest, runs
 from daqn.tracking.store import Store
@@ -206,4 +207,7 @@ def already_finished(cfg: DictConfig, previous: StoredRun, method: str) -> dict:
         + "\nNot run again; resume=false runs it anew.\n",
         flush=True,
     )
-    return {"run_id": previous.info.run_id, "method": method, "step": cfg.train.steps, "already_finished": True, **final}
+    note = f"already finished as MLflow run {previous.info.run_id}, not run again"
+    said = naming.result_line(method, cfg.seed, final, cfg.env.headline_metric, note)
+    return {"run_id": previous.info.run_id, "method": method, "step": cfg.train.steps, "already_finished": True, **final,
+            "said": said}  # fmt: skip

@@ -167,8 +167,8 @@ def test_a_sweep_with_seeds_per_process_trains_them_in_one_job_each_seed_its_own
     out = run_cli(*common, f"tracking.experiment={experiment}", "-m", "seed=0,1,2", "launch.seeds_per_process=3",
                   f"hydra.sweep.dir={tmp_path}")  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
-    assert "training seeds 0, 1, 2 in lockstep" in out.stdout
-    assert "launch.group=[0,1,2]" in out.stdout and "#1 :" not in out.stdout  # Hydra lists one job, the group
+    assert "[1/1] 3 seeds in lockstep: dqn seed 0: eval/reward " in out.stdout  # the sweep's one job, the group's
+    assert "training seeds 0, 1, 2 in lockstep" in (tmp_path / "0" / "run.log").read_text()  # the job's own log
     client = mlflow.MlflowClient(store)
     found = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
     parent = next(r for r in found if r.data.tags.get("stage") == "sweep")

@@ -1,6 +1,7 @@
 """End to end, a study: multiruns under one parent run, failing and reused jobs, killed sweeps adopted again."""
 
 import json
+import re
 import subprocess
 import sys
 import time
@@ -10,6 +11,7 @@ from pathlib import Path
 import mlflow
 import numpy as np
 import pytest
+from mlflow.entities import ViewType
 
 from analysis import stats, verdict
 from daqn.study import record, sweep_run
@@ -48,10 +50,11 @@ def test_multirun_sweep_puts_every_job_under_one_parent_run_and_counts_the_jobs_
     assert {r.data.tags["method"] for r in children} == {"dqn"}
     ran_here = [r for r in children if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id]
     assert len(ran_here) == 3 and {r.data.tags["sweep_id"] for r in ran_here} == {parent.data.tags["sweep_id"]}
-    assert "Open it with: mlflow ui --backend-store-uri" in out.stdout and "workflowType=machine_learning" in out.stdout
-    # every line a job writes says which job wrote it
-    job_lines = [line for line in out.stdout.splitlines() if "DQN step 40" in line]
-    assert len(job_lines) == 3 and all(line.startswith("[job #") for line in job_lines)
+    assert "the sweep's parent run, mlflow ui --backend-store-uri" in out.stdout and "workflowType=machine_learning" in out.stdout
+    # a line per job as it ends, counted; each job's own lines in its log
+    counted = [line for line in out.stdout.splitlines() if re.match(r"\[\d/4\] dqn(\[semantics=\w+\])? seed \d: ", line)]
+    assert sorted(line[:5] for line in counted) == ["[1/4]", "[2/4]", "[3/4]", "[4/4]"], out.stdout[-3000:]
+    assert sum("at DQN step 40" in (tmp_path / str(n) / "run.log").read_text() for n in range(4)) == 3  # one reused
 
     # the parent carries the study: the verdict first, overrides as params, the analysis, per-variant summaries
     assert parent.data.params["seed"] == "0,1" and parent.data.params["semantics"] == "keras_rl,standard"
@@ -202,3 +205,5 @@ def test_a_sweep_that_stops_before_its_first_job_leaves_no_parent_run(store, tmp
     made = client.get_experiment_by_name(experiment)
     left = client.search_runs([made.experiment_id], "tags.stage = 'sweep'") if made else []
     assert not left, [(r.info.run_name, r.info.status) for r in left]  # none FINISHED saying a verdict will come
+    trashed = client.search_runs([made.experiment_id], "tags.stage = 'sweep'", run_view_type=ViewType.DELETED_ONLY)
+    assert [r.info.status for r in trashed] == ["FAILED"]  # restored from the trash, it says it did not run

@@ -27,6 +27,7 @@ NOT_IDENTITY = (
     "replay_storage",
     "compile_optimizer",
     "video",
+    "log",
 )
 # ... and the task axis: each game of a multi-game study is its own protocol, where a method is compared with dqn
 TASK_KEYS = {"env.game", "task"}
@@ -114,6 +115,15 @@ def task_of(env: DictConfig) -> str:
     """What a run plays, in words: `minatar breakout`, `cartpole`."""
     game = game_of(env)
     return f"{env.name} {game}" if game else str(env.name)
+
+
+def result_line(name: str, seed: int, final: dict[str, float], headline: str, note: str = "") -> str:
+    """A job's result as its sweep's line says it (daqn.cli.as_sweep_job): `daqn-all seed 3: eval/reward 231.4`, or
+    with a `note` first (`already finished as MLflow run …, not run again (eval/reward 231.4)`)."""
+    shown = f"{headline} {final[headline]:.4g}" if headline in final else ", ".join(f"{k} {v:.4g}" for k, v in final.items())
+    if not note:
+        return f"{name} seed {seed}: {shown}"
+    return f"{name} seed {seed}: {note}" + (f" ({shown})" if shown else "")
 
 
 def model_name(variant: str, seed: int) -> str:

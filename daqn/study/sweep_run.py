@@ -195,6 +195,7 @@ class SweepParentRun(Callback):
     def _report_and_end(client: mlflow.MlflowClient, run, experiment: str, out: Path, report: str | None) -> None:
         run_id = run.info.run_id
         if not ran_anything(client, run):  # stopped before its first job (a bad choice in its list): no study to show
+            client.set_terminated(run_id, "FAILED")  # one restored from the trash is not RUNNING for ever
             client.delete_run(run_id)
             log.warning("no job of this sweep started: its parent run %s is deleted, not left FINISHED and empty", run_id)
             return

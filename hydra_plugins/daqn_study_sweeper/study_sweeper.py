@@ -14,6 +14,7 @@ and the study's modules (seconds) only when it sweeps; its helpers' names start 
 import logging
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
@@ -42,11 +43,14 @@ class StudySweeper(BasicSweeper):
     def setup(self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig) -> None:
         from daqn.study import sweep_run
         from hydra_plugins.daqn_study_sweeper import _grouping as grouping
+        from hydra_plugins.daqn_study_sweeper._progress import Counting
 
         super().setup(hydra_context=hydra_context, task_function=task_function, config=config)
         assert self.launcher is not None
+        parallel = config.launch.parallel if config.hydra.launcher.get("n_jobs") is not None else None
+        counted = Counting(self.launcher, Path(config.hydra.sweep.dir), parallel, bool(config.log.verbose))
         try:  # the seeds of one variant K to a process (launch.seeds_per_process), in every kind of sweep
-            self.launcher = grouping.wrap(self.launcher, config.launch.seeds_per_process)
+            self.launcher = grouping.wrap(counted, config.launch.seeds_per_process)  # type: ignore[arg-type]
         except ConfigError as error:
             sweep_run.refuse(error)
 
