@@ -351,7 +351,7 @@ def games_report(
 def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out: Path) -> str:
     """A multi-game sweep's report (its `hydra.callbacks.sweep_parent_run.report`): each game's own
     comparison (analysis.report), then the table across games, all logged to the parent run."""
-    _, text = reports.report(client, reports.Query.of_sweep(experiment, parent), out, echo=False)
+    _, text = reports.report(client, reports.Query.of_sweep(experiment, parent), out, echo=False, index="")
     runs = frames.replicates(frames.search(client, [experiment], parent=parent), parent).runs
     across, files = games_report(client, runs, reports.headline(runs), out, parent, None)
     for path in files:

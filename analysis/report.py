@@ -55,12 +55,12 @@ import pandas as pd
 from mlflow.entities import Metric
 from mlflow.exceptions import MlflowException
 
-from analysis import figures, stats, tuning, verdict
+from analysis import figures, stats, tuning, verdict, words
 from analysis import frame as frames
 from analysis.sequential import Design, Sequential
 from analysis.verdict import BASELINE, Study, order
 from daqn import terminal, video
-from daqn.study import naming, plan
+from daqn.study import naming, plan, record
 from daqn.study.naming import METHOD_KEYS, METHOD_SECTIONS, VERDICT_END
 from daqn.tracking import ui
 from daqn.tracking.store import tracking_uri as default_uri
@@ -255,20 +255,21 @@ def sweep_report(client: mlflow.MlflowClient, parent: str, experiment: str, out:
     the verdict on its member runs, written to `out` and its parent run; the verdict's text. The effect a
     sweep names (analysis.effect) and a sequential study's looks come from its parent's tags."""
     tags = client.get_run(parent).data.tags
-    named = {**effects(tags.get(plan.EFFECT_TAG))}
+    named = effects(tags.get(plan.EFFECT_TAG))
     level = float(tags[plan.THRESHOLD_TAG]) if plan.THRESHOLD_TAG in tags else None
     query = Query.of_sweep(experiment, parent, threshold=level, sequential=sequential_of(tags), **named)
-    tested = report(client, query, out, echo=False)
-    record = tuning.record_of(tags)
-    if record is None:
+    tuned = tuning.record_of(tags)
+    label = f"tuned, each at its best of {tuned['trials']} trials: " if tuned else ""
+    tested = report(client, query, out, echo=False, index=label)
+    if tuned is None:
         return tested[1]
-    untuned = record.get("untuned")  # the defaults on the same test seeds: a verdict of its own, on its own run
+    untuned = tuned.get("untuned")  # the defaults on the same test seeds: a verdict of its own, on its own run
     beside = (
         report(client, Query.of_sweep(experiment, untuned, threshold=level, **named), out / "untuned", echo=False)
         if untuned
         else None
     )
-    text = tuning.frame_verdict(client, parent, record, tested, beside)
+    text = tuning.frame_verdict(client, parent, tuned, tested, beside)
     (out / "verdict.md").write_text(text)
     client.log_artifact(parent, str(out / "verdict.md"), "analysis")
     return text
@@ -279,10 +280,8 @@ def effects(given: str | None) -> dict[str, float]:
     speed-up (`1.25x`); the Query's field for it."""
     if given is None:
         return {}
-    text = str(given).strip().lower()
-    if text.endswith("x"):
-        return {"speedup_effect": float(text[:-1])}
-    return {"effect": float(text)}
+    ratio = plan.speedup_ratio(given)
+    return {"effect": float(given)} if ratio is None else {"speedup_effect": ratio}
 
 
 def sequential_of(tags: dict) -> Sequential | None:
@@ -302,7 +301,7 @@ def sweep_look(client: mlflow.MlflowClient, parent: str, experiment: str, design
     looks = [n for n in (earlier.looks if earlier else []) if n < seeds] + [seeds]
     sequential = Sequential(Design.from_tag(design), looks)
     studies = collect(client, Query.of_sweep(experiment, parent, sequential=sequential))[0]
-    rows = [r for s in studies for r in s.results.to_dict("records") if isinstance(r.get("baseline"), str)]
+    rows = [r for s in studies for r in verdict.compared(s.results)]
     decisions = [r["decision"] if isinstance(r.get("decision"), str) else None for r in rows]
     for r, decision in zip(rows, decisions, strict=True):
         if r.get("decided_on") == "speedup":
@@ -313,8 +312,8 @@ def sweep_look(client: mlflow.MlflowClient, parent: str, experiment: str, design
                  shown, decision or "undecided")  # fmt: skip
     decided = bool(rows) and all(decisions)
     stopped = "decided" if decided else "budget" if seeds >= design["max_seeds"] else None
-    record = {"design": design, "looks": looks, "stopped": stopped}
-    client.set_tag(parent, plan.SEQUENTIAL_TAG, json.dumps(record))
+    look = {"design": design, "looks": looks, "stopped": stopped}
+    client.set_tag(parent, plan.SEQUENTIAL_TAG, json.dumps(look))
     log.info("sequential study: %s", Sequential(sequential.design, looks, stopped).sentence())
     return decided
 
@@ -346,10 +345,16 @@ def collect(client: mlflow.MlflowClient, query: Query) -> tuple[list[Study], lis
 
 
 def report(
-    client: mlflow.MlflowClient, query: Query, out: Path, title: str | None = None, echo: bool = True
+    client: mlflow.MlflowClient,
+    query: Query,
+    out: Path,
+    title: str | None = None,
+    echo: bool = True,
+    index: str | None = None,
 ) -> tuple[pd.DataFrame, str]:
     """The verdict, tables and figures of the query's runs in `out` (and, with its `parent`, in that sweep's parent
-    run), printed if `echo`; the results table and the verdict text."""
+    run), printed if `echo`; the results table and the verdict text. With `index` (a label, "" for none) the study
+    is also listed in its experiment's description (daqn.study.record.index_study)."""
     studies, histories, groups = collect(client, query)
     parent = query.parent
     out.mkdir(parents=True, exist_ok=True)
@@ -370,13 +375,45 @@ def report(
     if echo:
         print(terminal.plain(text) + "\n" + tables + f"\nfigures and tables in {out}/", flush=True)
     if parent:
-        text += side_by_side(client, parent, studies, histories, out)
+        experiment_id = client.get_run(parent).info.experiment_id
+        text += figure_links(experiment_id, parent, files) + side_by_side(client, parent, experiment_id, studies, histories, out)
         write_to_parent(client, parent, studies, files, text)
+        if index is not None:
+            calls, lines = index_entry(studies)
+            record.index_study(client, experiment_id, parent, index + calls, lines)
     return results, text
 
 
-def side_by_side(client: mlflow.MlflowClient, parent: str, studies: list[Study], histories: list[pd.DataFrame],
-                 out: Path) -> str:  # fmt: skip
+def index_entry(studies: list[Study]) -> tuple[str, list[str]]:
+    """A study's entry in its experiment's index: every variant's call in one line, and a line per variant (its
+    protocol named where the study has several) under what was compared."""
+    several = len(studies) > 1
+    calls, lines = [], []
+    for s in studies:
+        where = f" (protocol {s.protocol[:8]})" if several else ""
+        calls.append(verdict.calls(s.results) + where)
+        lines.append(f"{words.env_name(s.env, s.game)}, `{s.metric}`{where}:")
+        lines += [f"- {verdict.headline(r, s.metric)}" for r in verdict.compared(s.results)] or ["- nothing to compare with dqn"]
+    return "; ".join(calls), lines
+
+
+FIGURES = {"curves": "learning curves", "aggregates": "aggregates (the paired differences, IQM, P(improvement))"}
+
+
+def figure_links(experiment_id: str, parent: str, files: list[Path]) -> str:
+    """The verdict's line that links its figures, each shown in place on the parent's Artifacts tab (a study of
+    several protocols draws each its own: `curves-<protocol>.png`)."""
+    links = []
+    for path in files:
+        kind, _, protocol = path.stem.partition("-")
+        if path.suffix == ".png" and kind in FIGURES:
+            label = FIGURES[kind] + (f" (protocol {protocol})" if protocol else "")
+            links.append(f"[{label}]({ui.artifact_link(experiment_id, parent, f'analysis/{path.name}')})")
+    return "\n\n**Figures**: " + ", ".join(links) + "\n" if links else ""
+
+
+def side_by_side(client: mlflow.MlflowClient, parent: str, experiment_id: str, studies: list[Study],
+                 histories: list[pd.DataFrame], out: Path) -> str:  # fmt: skip
     """Each study's methods filmed at their last evaluation on one seed they all ran, in one artifact of the parent
     (`videos/`), and the line of the verdict that links it; nothing where a method's runs filmed nothing."""
     lines = []
@@ -405,7 +442,7 @@ def side_by_side(client: mlflow.MlflowClient, parent: str, studies: list[Study],
         stem = f"side_by_side-seed{seed}" + ("" if len(studies) == 1 else f"-{found_study.protocol[:8]}")
         tiled = video.side_by_side(files, variants, out / stem, video.FPS, video.MAX_BYTES * len(files))
         client.log_artifact(parent, str(tiled), video.FOLDER)
-        link = ui.artifact_link(client.get_run(parent).info.experiment_id, parent, f"{video.FOLDER}/{tiled.name}")
+        link = ui.artifact_link(experiment_id, parent, f"{video.FOLDER}/{tiled.name}")
         lines.append(f"- [{', '.join(variants)} side by side]({link}): seed {seed} at step {step:,}, as each was tested")
     return "\n\n**Watch them**\n" + "\n".join(lines) + "\n" if lines else ""
 

@@ -218,9 +218,9 @@ def curves(frame: pd.DataFrame, metric: str) -> dict[str, pd.DataFrame]:
     return out
 
 
-def curve_band(table: pd.DataFrame, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def curve_band(table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean over seeds per step and its 95% t interval (MEAN_METHOD, as the table's means), each step over the
-    seeds that logged it. `seed` is unused: kept so that every interval function takes one."""
+    seeds that logged it."""
     bands = [mean_ci(column[~np.isnan(column)]) for column in table.to_numpy(float).T]
     mean, low, high = (np.array(part) for part in zip(*bands, strict=True))
     return mean, np.where(np.isnan(low), mean, low), np.where(np.isnan(high), mean, high)

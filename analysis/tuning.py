@@ -38,9 +38,8 @@ def changes(tuned: pd.DataFrame, untuned: pd.DataFrame) -> str:
     """Per variant, its call against the baseline at the defaults and at its best, and whether it moved."""
     calls = {}
     for name, frame in (("untuned", untuned), ("tuned", tuned)):
-        for row in frame.to_dict("records"):
-            if isinstance(row.get("baseline"), str):
-                calls.setdefault(f"{row['variant']} vs {row['baseline']}", {})[name] = verdict.call(row)
+        for row in verdict.compared(frame):
+            calls.setdefault(f"{row['variant']} vs {row['baseline']}", {})[name] = verdict.call(row)
     lines = ["**Did tuning change the conclusion?**"]
     for pair, found in sorted(calls.items()):
         before, after = found.get("untuned", "not run"), found.get("tuned", "not run")

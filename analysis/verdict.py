@@ -209,6 +209,27 @@ def interval(value: float, low: float, high: float, n: int, signed: bool = False
     return f"{_number(value, digits, signed)} [{_number(low, digits)}, {_number(high, digits)}]"
 
 
+def compared(results: pd.DataFrame) -> list[dict]:
+    """The results' rows of variants compared with a baseline (the baseline's own row has none)."""
+    return [r for r in results.to_dict("records") if isinstance(r.get("baseline"), str)]
+
+
+def level(threshold: float) -> str:
+    """A threshold as the verdict writes it: to the digits its own value shows."""
+    return _number(threshold, stats.decimals(math.nan, threshold))
+
+
+TOO_FEW = "too few seeds for an interval"
+
+
+def _seeds(n: int) -> str:
+    return f"{n} seed{'s' if n != 1 else ''}"
+
+
+def _pairs(row: dict) -> int:
+    return 0 if math.isnan(_get(row, "pairs")) else int(_get(row, "pairs"))
+
+
 def _get(row: dict, key: str) -> float:
     value = row.get(key, math.nan)
     return math.nan if value is None or (isinstance(value, float) and math.isnan(value)) else float(value)
@@ -235,31 +256,60 @@ def call(row: dict) -> str:
 def sentence(row: dict, metric: str) -> str:
     """One variant's answer, e.g.
     `daqn-all vs dqn: +4.1 [−8.0, 15.9] reward at step 3000 over 10 seeds: no detectable difference`."""
-    pairs = int(_get(row, "pairs")) if not math.isnan(_get(row, "pairs")) else 0
+    pairs = _pairs(row)
     head = f"{row['variant']} vs {row['baseline']}: "
-    unit = f"{words.in_sentence(metric)} at step {row['step']} over {pairs} seed{'s' if pairs != 1 else ''}"
+    unit = f"{words.in_sentence(metric)} at step {row['step']} over {_seeds(pairs)}"
     diff, low, high = _get(row, "diff"), _get(row, "diff_low"), _get(row, "diff_high")
     if pairs < MIN_SEEDS:
         mean, base = row["mean"], _get(row, "baseline_mean")
         means = f"{interval(mean, math.nan, math.nan, pairs)} vs {interval(base, math.nan, math.nan, pairs)}"
-        return (
-            f"{head}{means} ({interval(diff, math.nan, math.nan, pairs, signed=True)}) {unit}: "
-            "too few seeds for an interval, or to estimate power"
-        )
-    made = call(row)
-    if made in ("better", "worse"):
-        judgement = f"{made} than {row['baseline']}"
-    elif made == "equivalent":
-        judgement = f"equivalent to {row['baseline']} within ±{row['margin']:g}"
-    else:
-        judgement = "no detectable difference"
-    if isinstance(row.get("sequential"), str) and row.get("decided_on") != "speedup":
-        judgement += f" ({row['sequential']})"
-    text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement}" + power_clause(row, low, high)
+        return f"{head}{means} ({interval(diff, math.nan, math.nan, pairs, signed=True)}) {unit}: {TOO_FEW}, or to estimate power"
+    text = f"{head}{interval(diff, low, high, pairs, signed=True)} {unit}: {judgement(row)}" + power_clause(row, low, high)
     if np.isfinite(_get(row, "p_improve")):
         text += f"; P(improvement) {P_IMPROVE.cell(row, {'pairs': pairs})}"
     text += reach_clause(row)
     return text + speedup_clause(row)
+
+
+def judgement(row: dict) -> str:
+    """A variant's call against its baseline in words (its sentence's), e.g. `better than dqn`."""
+    made = call(row)
+    if made in ("better", "worse"):
+        said = f"{made} than {row['baseline']}"
+    elif made == "equivalent":
+        said = f"equivalent to {row['baseline']} within ±{row['margin']:g}"
+    elif made == UNDECIDED:
+        said = made
+    else:
+        said = "no detectable difference"
+    if isinstance(row.get("sequential"), str) and row.get("decided_on") != "speedup":
+        said += f" ({row['sequential']})"
+    return said
+
+
+def headline(row: dict, metric: str) -> str:
+    """A variant's answer in one short line, for the experiment's index of its studies: the paired difference and
+    its call, and the speed-up where the seeds give it an interval (the power, the reach and how many seeds got
+    there are the full sentence's, in the parent run), e.g.
+    `daqn-all vs dqn: +4.1 [−8.0, 15.9] reward at step 3000, 10 seeds: no detectable difference`."""
+    pairs = _pairs(row)
+    diff, low, high = _get(row, "diff"), _get(row, "diff_low"), _get(row, "diff_high")
+    head = f"{row['variant']} vs {row['baseline']}: {interval(diff, low, high, pairs, signed=True)} "
+    head += f"{words.in_sentence(metric)} at step {row['step']}, {_seeds(pairs)}: "
+    if pairs < MIN_SEEDS:  # as its sentence says: no call without an interval
+        return head + TOO_FEW
+    text = head + judgement(row)
+    speedup, speedup_pairs = _get(row, "speedup"), _get(row, "speedup_pairs")
+    if np.isfinite(speedup) and np.isfinite(speedup_pairs) and speedup_pairs >= MIN_SEEDS:
+        shown = interval(speedup, _get(row, "speedup_low"), _get(row, "speedup_high"), int(speedup_pairs))
+        text += f"; {shown}× as fast to {level(row['threshold'])}"
+    return text
+
+
+def calls(results: pd.DataFrame) -> str:
+    """Every variant's call against its baseline in one line, e.g. `daqn-all: better than dqn; first-layer-all: no
+    detectable difference`: what a collapsed index shows of a study."""
+    return "; ".join(f"{r['variant']}: {judgement(r)}" for r in compared(results)) or "nothing to compare"
 
 
 def speedup_clause(row: dict) -> str:
@@ -271,8 +321,7 @@ def speedup_clause(row: dict) -> str:
     pairs = int(pairs)
     shown = interval(speedup, _get(row, "speedup_low"), _get(row, "speedup_high"), pairs)
     reached = int(row["reached"]), int(row["baseline_reached"])
-    level = _number(row["threshold"], stats.decimals(math.nan, row["threshold"]))
-    text = f"; {shown}× as fast to {level} (geometric mean of the {pairs} seeds' ratios"
+    text = f"; {shown}× as fast to {level(row['threshold'])} (geometric mean of the {pairs} seeds' ratios"
     detectable = _get(row, "speedup_detectable")
     if np.isfinite(detectable):
         text += f"; the study could detect {detectable:.2f}× ({stats.POWER:.0%} power)"
@@ -299,12 +348,12 @@ def reach_clause(row: dict) -> str:
     mine, theirs = _get(row, "steps_to"), _get(row, "baseline_steps_to")
     if math.isnan(mine) or math.isnan(theirs) or (np.isfinite(mine) and np.isfinite(theirs)):
         return ""
-    level = _number(row["threshold"], stats.decimals(math.nan, row["threshold"]))
+    shown = level(row["threshold"])
     if np.isfinite(theirs):
-        return f"; never reaches the threshold {level} ({row['baseline']} does, at step {theirs:,.0f})"
+        return f"; never reaches the threshold {shown} ({row['baseline']} does, at step {theirs:,.0f})"
     if np.isfinite(mine):
-        return f"; reaches the threshold {level} at step {mine:,.0f}, which {row['baseline']} never does"
-    return f"; neither reaches the threshold {level}"
+        return f"; reaches the threshold {shown} at step {mine:,.0f}, which {row['baseline']} never does"
+    return f"; neither reaches the threshold {shown}"
 
 
 def power_clause(row: dict, low: float, high: float) -> str:
@@ -330,8 +379,7 @@ def power_clause(row: dict, low: float, high: float) -> str:
 
 def block(study: Study) -> str:
     """The verdict as markdown: a line per variant against the baseline, then how it was read."""
-    rows = study.results.to_dict("records")
-    lines = [sentence(r, study.metric) for r in rows if isinstance(r.get("baseline"), str)]
+    lines = [sentence(r, study.metric) for r in compared(study.results)]
     if not has_baseline(study.tables):
         lines = [f"no {BASELINE} runs of this protocol to compare with"]
     elif not lines:
@@ -349,16 +397,14 @@ def block(study: Study) -> str:
                    "intervals on each look's boundary (Jennison & Turnbull), 95% over all its looks together, "
                    "whenever it stopped")  # fmt: skip
     if study.threshold is not None:
-        digits = stats.decimals(math.nan, study.threshold)
-        level = _number(study.threshold, digits)
-        how.append(f"threshold {level} ({study.threshold_how}); steps to it: {stats.STEPS_TO_METHOD}")
+        how.append(f"threshold {level(study.threshold)} ({study.threshold_how}); steps to it: {stats.STEPS_TO_METHOD}")
         how.append(f"speed-up: {stats.SPEEDUP_METHOD}")
     return "\n".join([header, *(f"- {line}" for line in lines), "", *(f"_{line}_  " for line in how + study.notes)]) + "\n"
 
 
 def markdown_table(study: Study) -> str:
     """The results table (its columns: COLUMNS), with a legend below it."""
-    threshold = "" if study.threshold is None else _number(study.threshold, stats.decimals(math.nan, study.threshold))
+    threshold = "" if study.threshold is None else level(study.threshold)
     columns = [c for c in COLUMNS if threshold or c is not STEPS_TO]
     header = ["variant", "seeds", *(c.header.format(threshold=threshold) for c in columns), "paper"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]

@@ -302,7 +302,7 @@ def record_inputs(job: Job, run: runs.Run, data: list[datasets.Record]) -> None:
     """A new run's params, resolved config and overrides, data sets, and the files that show what the agent sees."""
     cfg = job.cfg
     overrides = provenance.hydra_overrides()
-    run.log_params(runs.flatten(cfg) | {"overrides": " ".join(overrides)})
+    run.log_params(record.in_reading_order(runs.flatten(cfg) | {"overrides": " ".join(overrides)}))
     (job.out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     (job.out / "overrides.yaml").write_text(OmegaConf.to_yaml(overrides))
     run.log_artifact(job.out / "config.yaml")
@@ -407,7 +407,8 @@ def summary(job: Job, run: runs.Run, state: TrainState) -> dict:
         f"Open it with: {where}\n",
         flush=True,
     )
-    return {"run_id": run.id, "method": job.method.name, "step": step, **final}
+    said = naming.result_line(names.variant, cfg.seed, final, cfg.env.headline_metric)
+    return {"run_id": run.id, "method": job.method.name, "step": step, **final, "said": said}
 
 
 def _give_way(run: runs.Run, older: StoredRun) -> None:
@@ -643,7 +644,8 @@ def _pruned(opened: Opened, pruned: pruning.Pruned) -> dict:
     job, run = opened.job, opened.run
     run.client.set_tag(run.id, "pruned", str(pruned))
     print(f"\n{job.method.name} seed {job.cfg.seed}: pruned ({pruned}); MLflow run {run.id}\n", flush=True)
-    return {"run_id": run.id, "method": job.method.name, "pruned": str(pruned)}
+    said = naming.result_line(job.names.variant, job.cfg.seed, {}, job.cfg.env.headline_metric, f"pruned ({pruned})")
+    return {"run_id": run.id, "method": job.method.name, "pruned": str(pruned), "said": said}
 
 
 def _finished(opened: Opened, state: TrainState) -> dict:

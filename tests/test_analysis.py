@@ -141,7 +141,10 @@ def test_report_of_a_sweep_gives_the_verdict_first_and_logs_it_to_the_parent(syn
     assert {"analysis/curves.png", "analysis/aggregates.png", "analysis/results.md"} <= logged
     stored = mlflow.MlflowClient(uri).get_run(parent).data
     assert stored.tags[ui.DESCRIPTION].startswith("**Verdict**") and stored.metrics["daqn-all/seeds"] == SEEDS
-    assert stored.metrics["daqn-all/eval/reward"] == round(np.mean([150 + s for s in range(SEEDS)]), 0)
+    experiment_id = mlflow.MlflowClient(uri).get_run(parent).info.experiment_id
+    for figure in ("curves.png", "aggregates.png"):  # each figure one click from the verdict
+        assert ui.artifact_link(experiment_id, parent, f"analysis/{figure}") in stored.tags[ui.DESCRIPTION]
+    assert stored.metrics["daqn-all/eval/reward"] == pytest.approx(np.mean([150 + s for s in range(SEEDS)]))  # exact, not rounded
 
 
 def test_an_experiment_wide_report_writes_nothing_into_a_sweep(synthetic_store, tmp_path):
@@ -404,8 +407,9 @@ def test_the_speed_up_threshold_is_the_papers_on_rps_given_or_relative_and_never
     from daqn.study import naming, plan
     from tests.conftest import make_cfg
 
-    assert plan.threshold(make_cfg("env=rps")) == plan.PAPER_THRESHOLDS["rps"] == 0.9  # "about 2.5x faster to 90% wins"
-    assert plan.threshold(make_cfg("env=cartpole")) is None and plan.threshold(make_cfg("analysis.threshold=195")) == 195
+    assert plan.threshold(make_cfg("analysis.threshold=195")) == 195  # what a sweep records as given: the user's only
+    assert plan.threshold(make_cfg("env=rps")) is None and plan.threshold(make_cfg("env=cartpole")) is None
+    assert plan.PAPER_THRESHOLDS["rps"] == 0.9  # "about 2.5x faster to 90% wins"
     table = pd.DataFrame([[0.3, 0.8, 0.95]], columns=[0, 100, 200])
     assert verdict.threshold_for({"dqn": table}, 200, None, "rps") == (0.9, "the paper's")
     level, how = verdict.threshold_for({"dqn": table}, 200, None, "cartpole")
@@ -436,3 +440,50 @@ def test_the_curve_band_is_the_tables_own_t_interval_of_the_mean_at_each_step():
     mean, low, high = stats.curve_band(table)
     for k, step in enumerate(table.columns):
         assert (mean[k], low[k], high[k]) == pytest.approx(stats.mean_ci(table[step]))
+
+
+def test_the_experiments_description_lists_its_studies_newest_first_and_leaves_a_hand_edited_one_alone(fresh_store, tmp_path):
+    from daqn.study import record
+    from daqn.tracking.store import Store
+
+    uri, client, experiment, first = fresh_store
+    record.present_experiment(Store(client, experiment, uri), "daqn-cartpole", "eval/reward")
+    time.sleep(0.01)  # the second study starts later: it is the newer
+    second = client.create_run(experiment, run_name="sweep-later", tags={"stage": "sweep"}).info.run_id
+    for parent, gain in ((first, 50.0), (second, -50.0)):
+        for seed in range(SEEDS):
+            add_run(client, experiment, "dqn", seed, [100.0 + seed], steps=[100], parent=parent)
+            add_run(client, experiment, "daqn-all", seed, [100.0 + gain + seed * 1.5], steps=[100], parent=parent)
+        report.sweep_report(client, parent, "daqn-cartpole", tmp_path / parent)
+    description = client.get_experiment(experiment).tags[ui.DESCRIPTION]
+    opening, _, rest = description.partition("\n\n")
+    assert opening.startswith("Newest verdict: daqn-all: worse than dqn ([sweep-later](")
+    assert rest.index("[sweep-later]") < rest.index("[sweep]") < rest.index(record.ABOUT)  # newest first, then the about
+    gained = 50.0 + np.mean([0.5 * seed for seed in range(SEEDS)])  # the first study's paired difference
+    assert f"- daqn-all vs dqn: {gained:+.2f} [" in rest and f"reward at step 100, {SEEDS} seeds: better than dqn" in rest
+    assert ui.run_link(experiment, first) in rest and "Methods side by side" in rest
+    shown = {key for key in client.get_experiment(experiment).tags if not key.startswith("mlflow.")}  # the list's Tags column
+    assert record.unsigned(description) is not None and shown == set()  # signed within the text, no tag of its own
+    for edited in ("Our lab's notes on this experiment.", description.replace("worse than dqn", "worse, we think")):
+        client.set_experiment_tag(experiment, ui.DESCRIPTION, edited)  # written anew, or edited in place
+        report.sweep_report(client, second, "daqn-cartpole", tmp_path / "again")
+        assert client.get_experiment(experiment).tags[ui.DESCRIPTION] == edited
+
+
+def test_the_experiments_index_leaves_out_its_oldest_studies_where_the_description_would_pass_mlflows_limit(fresh_store):
+    from mlflow.utils.validation import MAX_EXPERIMENT_TAG_VAL_LENGTH
+
+    from daqn.study import record
+
+    _, client, experiment, first = fresh_store
+    parents = [first]
+    for n in range(1, record.SHOWN_STUDIES):
+        time.sleep(0.01)  # each started later: the newer
+        parents.append(client.create_run(experiment, run_name=f"sweep-{n}", tags={"stage": "sweep"}).info.run_id)
+    long_lines = [f"- a game's verdict {k}: " + "x" * 90 for k in range(70)]  # a multi-game study's ~7,000 characters
+    for parent in parents:
+        record.index_study(client, experiment, parent, "calls", long_lines)
+    description = client.get_experiment(experiment).tags[ui.DESCRIPTION]
+    assert len(description) <= MAX_EXPERIMENT_TAG_VAL_LENGTH and record.unsigned(description) is not None
+    listed = [p for p in parents if ui.run_link(experiment, p) in description]
+    assert listed and listed == parents[-len(listed) :] and len(listed) < len(parents)  # the newest kept, the oldest out

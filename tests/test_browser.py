@@ -78,10 +78,9 @@ def follow(page, link: str):
 
 
 def test_the_experiment_opens_on_its_runs_and_its_description_links_the_method_comparison(study, page):
-    uri, experiment_id, runs = study
-    sweep = next(name for name in runs if name.startswith("sweep-"))
+    uri, experiment_id, _ = study
     page.goto(f"{uri}/#/experiments/{experiment_id}/runs?workflowType=machine_learning")
-    page.get_by_text(sweep).wait_for()  # the runs table, not "Send your first trace"
+    page.get_by_text(re.compile(r"^\d+ matching runs$")).wait_for()  # the runs table, not "Send your first trace"
     assert page.get_by_text("Send your first trace").count() == 0
     view = follow(page, "Methods side by side")
     # one group per (protocol, variant): the label names both
@@ -102,6 +101,12 @@ def test_a_dqn_run_shows_its_lineage_source_data_and_model_and_links_to_its_auto
     assert "run.py" in overview  # MLflow's own Source field
     assert "cartpole-all" in overview and "Pretraining" in overview  # the corpus, as a data set
     assert "daqn-all" in overview and f"runs:/{run.info.run_id}/daqn-all-seed0" in overview
+    table = overview[overview.index("Parameters (") :].splitlines()  # "Parameters (N)", "Parameter", "Value", pairs
+    keys = table[3 : 3 + 2 * int(table[0].split("(")[1].rstrip(")")) : 2]  # as MLflow lists them: as they were logged
+    compared = [i for i, key in enumerate(keys) if key.startswith(("pretrain.", "transfer.", "seed"))]
+    launched = [i for i, key in enumerate(keys) if key.startswith(("launch.", "tracking.", "study.", "tune."))]
+    assert keys[0] == "overrides" and keys[1].startswith("pretrain.") and keys[-1].startswith("launch.")
+    assert compared and launched and max(compared) < min(launched)  # what a reader compares first, how it ran last
     auto_encoder = follow(page, "its auto-encoder run")
     auto_encoder.get_by_text("ae-all-seed0").first.wait_for()
     assert run.data.tags["pretrain_run_id"] in auto_encoder.url
@@ -135,11 +140,19 @@ def test_the_sweep_parent_holds_the_studys_figure_table_and_summaries(study, pag
     assert parent.data.params["pretrain"] == "none,all" and parent.data.params["train.steps"] == "40"
 
 
-def test_a_reviewer_reaches_the_verdict_from_the_experiments_list_in_at_most_three_clicks(study, page):
-    """A fresh profile (a new browser context): the experiments list, then clicks, counted, until the verdict
-    (each variant's paired difference and its seeds) shows in the page; each page a screenshot."""
+@pytest.mark.parametrize("width, height", [(1280, 800), (1440, 900)])
+def test_a_reviewer_reads_the_verdict_above_the_fold_two_clicks_from_the_experiments_list(study, browser, width, height,
+                                                                                           request):  # fmt: skip
+    """A fresh profile (a new browser context, MLflow's Assistant panel open, GenAI mode) on a laptop's screen: the
+    experiments list, then clicks, counted, until every variant's one-line verdict shows whole in the first screen;
+    each page a screenshot."""
     uri, _, runs = study
     parent = next(r for name, r in runs.items() if name.startswith("sweep-"))
+    context = browser.new_context(viewport={"width": width, "height": height})
+    page = context.new_page()
+    page.set_default_timeout(LOAD_MS)
+    shots = Path(os.environ.get("DAQN_BROWSER_SHOTS") or request.config._tmp_path_factory.getbasetemp())
+    shots.mkdir(parents=True, exist_ok=True)
     clicks = 0
 
     def click(target) -> None:
@@ -149,21 +162,23 @@ def test_a_reviewer_reaches_the_verdict_from_the_experiments_list_in_at_most_thr
 
     page.goto(f"{uri}/#/experiments")
     page.get_by_text("daqn-cartpole").first.wait_for()
-    page.screenshot(path=str(page.shots / "reviewer_1_experiments_list.png"))
-    # MLflow 3.18 opens every experiment in the mode of its global GenAI / Model training switch, GenAI for a new
-    # profile, whatever the experiment's kind tag says; the switch is one click, and the browser keeps it.
-    click(page.get_by_text("Model training", exact=True))
+    page.screenshot(path=str(shots / f"reviewer_{width}x{height}_1_experiments_list.png"))
     click(page.get_by_role("link", name="daqn-cartpole"))
-    page.get_by_text(parent.info.run_name).first.wait_for()  # it lands on the runs table, not on the GenAI overview
-    assert "workflowType=genai" not in page.url and page.get_by_text("Send your first trace").count() == 0
-    page.screenshot(path=str(page.shots / "reviewer_2_landing.png"))
-    click(page.get_by_role("link", name=parent.info.run_name))
-    verdict_line = page.get_by_text(re.compile(r"daqn-all vs dqn: .* over 2 seeds"))
-    verdict_line.first.wait_for()
-    assert verdict_line.first.is_visible() and verdict_line.first.bounding_box()["y"] < 1000  # above the fold
-    page.screenshot(path=str(page.shots / "reviewer_3_parent_run.png"))
-    print(f"{clicks} clicks from the experiments list to the verdict")
-    assert clicks <= 3
+    # whichever page MLflow opens the experiment on (GenAI's overview in a new profile), its description leads it
+    newest = page.get_by_text("Newest verdict")
+    newest.first.wait_for()
+    assert parent.info.run_name in page.inner_text("body")
+    page.screenshot(path=str(shots / f"reviewer_{width}x{height}_2_experiment.png"))
+    click(page.locator("[data-component-id='mlflow.experiment.metadata_editor.expand_button']"))
+    line = page.get_by_text(re.compile("^daqn-all vs dqn: .* 2 seeds: "))  # the study's one variant
+    line.first.wait_for()
+    box = line.first.bounding_box()
+    assert box is not None and box["y"] + box["height"] <= height, f"the verdict ends at {box} on a {height}-px screen"
+    assert page.get_by_text("Show more").count() == 0
+    page.screenshot(path=str(shots / f"reviewer_{width}x{height}_3_verdict.png"))
+    context.close()
+    print(f"{clicks} clicks from the experiments list to the verdict at {width}x{height}")
+    assert clicks <= 2
 
 
 def test_a_run_shows_its_test_episode_in_place_and_the_parent_links_its_methods_side_by_side(study, page):

@@ -63,6 +63,8 @@ def test_a_verdict_says_what_it_could_detect_and_how_many_seeds_would_decide():
     assert f"(80% power); about {stats.seeds_for(diff, spread):,} seeds would detect a difference of " in text
     few = row | {"pairs": 3, "detectable": float("nan")}
     assert verdict.sentence(few, "eval/reward").endswith("too few seeds for an interval, or to estimate power")
+    assert verdict.headline(row, "eval/reward").endswith("reward at step 3000, 10 seeds: no detectable difference")
+    assert verdict.headline(few, "eval/reward").endswith("3 seeds: too few seeds for an interval")  # as its sentence: no call
 
 
 def test_a_named_effect_replaces_the_measured_one_and_a_zero_effect_is_one_error_line(capsys):

@@ -7,7 +7,7 @@ batch) read it from here.
 
 import math
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from daqn.errors import ConfigError
 
@@ -37,8 +37,9 @@ def sequential_design(config: DictConfig) -> dict | None:
             "drop the seed=... override"
         )
     batch, most, given = int(study.batch), int(study.max_seeds), config.analysis.margin
-    on = "speedup" if isinstance(given, str) and given.strip().lower().endswith("x") else "difference"
-    margin = _number(given.strip()[:-1]) if on == "speedup" else given  # a speed-up's margin: a ratio, `1.1x`
+    ratio = speedup_ratio(given)  # a speed-up's margin: a ratio, `1.1x`
+    on = "difference" if ratio is None else "speedup"
+    margin = given if ratio is None else ratio
     if batch < 2:
         raise ConfigError(f"study.batch={batch}: a look needs at least 2 seeds")
     if most < batch:
@@ -66,8 +67,8 @@ def effect(config: DictConfig) -> float | str | None:
     value = config.analysis.effect
     if value is None:
         return None
-    if isinstance(value, str) and value.strip().lower().endswith("x"):
-        ratio = _number(value.strip()[:-1])
+    ratio = speedup_ratio(value)
+    if ratio is not None:
         if not (math.isfinite(ratio) and ratio > 1):
             raise ConfigError(f"analysis.effect={value}: a speed-up is a ratio above 1, e.g. analysis.effect=1.25x")
         return f"{ratio:g}x"
@@ -81,14 +82,23 @@ def effect(config: DictConfig) -> float | str | None:
 
 
 def threshold(config: DictConfig) -> float | None:
-    """`analysis.threshold`, else the paper's for this env (PAPER_THRESHOLDS), else None (the verdict's default)."""
+    """`analysis.threshold`, checked; None: the verdict's own, the paper's for its env (PAPER_THRESHOLDS, which the
+    verdict names as the paper's, not as given) or relative to the best variant."""
     value = config.analysis.get("threshold")
     if value is None:
-        return PAPER_THRESHOLDS.get(str(OmegaConf.select(config, "env.name")))
+        return None
     number = _number(value)
     if not math.isfinite(number):
         raise ConfigError(f"analysis.threshold={value}: it must be a number in the metric, e.g. analysis.threshold=195")
     return number
+
+
+def speedup_ratio(value: object) -> float | None:
+    """The ratio of a speed-up written `1.25x` (nan where the number does not read); None for anything else (a
+    difference in the metric)."""
+    if not (isinstance(value, str) and value.strip().lower().endswith("x")):
+        return None
+    return _number(value.strip()[:-1])
 
 
 def _number(value: object) -> float:

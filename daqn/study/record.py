@@ -6,20 +6,25 @@ Every run carries env, seed, stage and corpus; DQN runs also method, variant and
 A run of a sweep hangs under the sweep's parent run and carries its folder (`sweep_id`).
 """
 
+import hashlib
 import json
+import logging
+import time
 from pathlib import Path
 
 import mlflow
 from mlflow.entities import Run as StoredRun
 from mlflow.utils.mlflow_tags import MLFLOW_GIT_COMMIT, MLFLOW_SOURCE_NAME
+from mlflow.utils.validation import MAX_EXPERIMENT_TAG_VAL_LENGTH, MAX_TAG_VAL_LENGTH
 from omegaconf import DictConfig
 
 from daqn.data import datasets
 from daqn.study import naming
 from daqn.study.naming import Method, Names
 from daqn.tracking import provenance, runs, sweep, ui
-from daqn.tracking.store import Store
+from daqn.tracking.store import Store, exclusive
 
+log = logging.getLogger(__name__)
 VIEW_KEY = "daqn-methods"
 
 
@@ -44,10 +49,18 @@ def comparison_view(headline: str) -> dict:
     }
 
 
+ABOUT = "DAQN runs on **"  # how the part of the description that says what the experiment holds begins
+# The last line of a description DAQN wrote: the digest of the text above it, a comment MLflow's markdown does not
+# show (an experiment tag would: the experiments list shows every tag). A hand edit leaves it false, and the text theirs.
+SIGNED = "<!-- drawn by DAQN: {} -->"
+INDEX_CALLS, INDEX_LINES = "index.calls", "index.lines"  # a parent run's entry in its experiment's index of studies
+SHOWN_STUDIES = 5  # the studies the experiment's description lists, newest first; the runs table holds them all
+
+
 def experiment_description(name: str, experiment_id: str, headline: str) -> str:
     view = ui.experiment_link(experiment_id, viewStateShareKey=VIEW_KEY)
     return (
-        f"DAQN runs on **{name}**: plain DQN, DAQN (the whole pretrained encoder) and the first-layer transfer, "
+        f"{ABOUT}{name}**: plain DQN, DAQN (the whole pretrained encoder) and the first-layer transfer, "
         f"per pretraining corpus and seed.\n\n"
         f"- **[Methods side by side]({view})**: the finished DQN runs, the newest of each seed, grouped by "
         f"protocol (tag `protocol`: every setting but the seed and the method) and variant, with `{headline}` "
@@ -64,10 +77,85 @@ def present_experiment(store: Store, name: str, headline: str) -> None:
         store.uri,
         store.experiment_id,
         {
-            ui.DESCRIPTION: experiment_description(name, store.experiment_id, headline),
+            ui.DESCRIPTION: signed(experiment_description(name, store.experiment_id, headline)),
             ui.view_tag(VIEW_KEY): json.dumps(comparison_view(headline)),
         },
     )
+
+
+def signed(text: str) -> str:
+    return f"{text}\n{SIGNED.format(hashlib.sha256(text.encode()).hexdigest()[:16])}"
+
+
+def unsigned(description: str) -> str | None:
+    """The text of a description DAQN wrote (signed and unchanged, or from before descriptions were signed: it opens
+    as ours); None for one someone wrote or edited."""
+    text = description.rpartition("\n")[0]
+    if text and signed(text) == description:
+        return text
+    return description if description.startswith(ABOUT) and SIGNED.split("{")[0] not in description else None
+
+
+def index_study(client: mlflow.MlflowClient, experiment_id: str, parent: str, calls: str, lines: list[str]) -> None:
+    """A finished study in its experiment's description, which MLflow shows above the runs table (and above the
+    GenAI overview an experiment opens on in a new browser): its parent run records its entry (its variants' calls
+    in a line, their one-line verdicts), then the description is drawn again from the newest SHOWN_STUDIES parents
+    that have one, newest first, so two studies ending together leave both (the last to draw sees both entries).
+    A description someone edited by hand (`unsigned`) stays theirs."""
+    client.set_tag(parent, INDEX_CALLS, calls[:MAX_TAG_VAL_LENGTH])
+    client.set_tag(parent, INDEX_LINES, "\n".join(lines)[:MAX_TAG_VAL_LENGTH])
+    with exclusive(client.tracking_uri):
+        tags = client.get_experiment(experiment_id).tags
+        current = tags.get(ui.DESCRIPTION, "")
+        ours = unsigned(current) if current else ""
+        if ours is None:
+            log.info("the experiment's description was edited by hand: this study is not added to its index (its "
+                     "parent run %s holds the verdict)", parent)  # fmt: skip
+            return
+        about = ours[ours.find(ABOUT) :] if ABOUT in ours else ""
+        newest = client.search_runs(
+            [experiment_id], "tags.stage = 'sweep'", order_by=["attributes.start_time DESC"], max_results=200
+        )
+        entries = [r for r in newest if INDEX_LINES in r.data.tags][:SHOWN_STUDIES]
+        while True:  # the oldest studies left out until it fits MLflow's limit (a multi-game study's index is long)
+            text = signed("\n---\n\n".join(part for part in (index_text(experiment_id, entries), about) if part))
+            if len(text) <= MAX_EXPERIMENT_TAG_VAL_LENGTH or len(entries) <= 1:
+                break
+            entries.pop()
+        client.set_experiment_tag(experiment_id, ui.DESCRIPTION, text[:MAX_EXPERIMENT_TAG_VAL_LENGTH])
+
+
+def index_text(experiment_id: str, parents: list[StoredRun]) -> str:
+    """The studies, newest first: a first line short enough to read in the UI's collapsed description (the newest
+    study's calls), then each study's name, linking its parent run, and its variants' one-line verdicts."""
+    if not parents:
+        return ""
+    first = parents[0]
+    link = ui.run_link(experiment_id, first.info.run_id)
+    text = f"Newest verdict: {first.data.tags[INDEX_CALLS]} ([{first.info.run_name}]({link}))\n\n"  # read in the list too
+    for run in parents:
+        started = time.strftime("%Y-%m-%d %H:%M", time.localtime(run.info.start_time / 1000))
+        link = ui.run_link(experiment_id, run.info.run_id)
+        text += f"**[{run.info.run_name}]({link})** · {started}\n{run.data.tags[INDEX_LINES]}\n\n"
+    return text
+
+
+# A run's params as MLflow's UI lists them (in the order logged): what a reader compares runs by first (what was
+# typed, the method's sections, the seed, then the task and the agent), how the job was launched and recorded last.
+READING_ORDER = ("overrides", "pretrain", "transfer", "autoencoder", "seed", "env", "agent", "train", "eval")
+LAST = ("study", "tune", "analysis", "log", "tracking", "launch")
+
+
+def in_reading_order(params: dict[str, str]) -> dict[str, str]:
+    """`params` (dotted keys) with READING_ORDER's sections first and LAST's last, each section in its own order."""
+
+    def rank(key: str) -> int:
+        section = key.split(".", 1)[0]
+        if section in READING_ORDER:
+            return READING_ORDER.index(section)
+        return len(READING_ORDER) + 1 + LAST.index(section) if section in LAST else len(READING_ORDER)
+
+    return dict(sorted(params.items(), key=lambda item: rank(item[0])))
 
 
 def job_context(cfg: DictConfig, store: Store) -> sweep.JobContext:

@@ -5,7 +5,9 @@
   protocol and variant, is daqn.study.record's). MLflow's UI
   has no server-side default columns, and opens an experiment in the workflow the browser last
   chose (GenAI until the user switches to "Model training"): the links we write and print name
-  the Model training workflow, and the view is one click from the experiment's description.
+  the Model training workflow, and the view is one click from the experiment's description. The
+  description shows above both workflows' first page (the runs table, GenAI's overview), folded to its
+  first line: the study's index of verdicts lives there (daqn.study.record.index_study).
 - Auto-encoder runs stay in the experiment (the DQN runs' lineage, auto-encoder reuse and the
   analysis read one experiment; the UI nests a sweep's runs only within one), tagged
   `stage=autoencoder`: the view hides them, and `tags.stage = 'dqn'` does it by hand.
