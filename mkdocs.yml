@@ -52,6 +52,7 @@ nav:
           - results/study-50-seeds.md
           - results/speed-compile-optimizer.md
           - results/speed-videos.md
+          - results/sweep-terminal.md
           - results/speed-launchers.md
           - results/speed-any-env.md
           - results/server-killed.md
