@@ -301,8 +301,7 @@ def headline(row: dict, metric: str) -> str:
     text = head + judgement(row)
     speedup, speedup_pairs = _get(row, "speedup"), _get(row, "speedup_pairs")
     if np.isfinite(speedup) and np.isfinite(speedup_pairs) and speedup_pairs >= MIN_SEEDS:
-        shown = interval(speedup, _get(row, "speedup_low"), _get(row, "speedup_high"), int(speedup_pairs))
-        text += f"; {shown}× as fast to {level(row['threshold'])}"
+        text += f"; {as_fast(row, int(speedup_pairs))}"
     return text
 
 
@@ -312,6 +311,12 @@ def calls(results: pd.DataFrame) -> str:
     return "; ".join(f"{r['variant']}: {judgement(r)}" for r in compared(results)) or "nothing to compare"
 
 
+def as_fast(row: dict, pairs: int) -> str:
+    """The speed-up to the threshold with its interval over `pairs` seeds, e.g. `1.12 [0.83, 1.51]× as fast to 228`."""
+    shown = interval(_get(row, "speedup"), _get(row, "speedup_low"), _get(row, "speedup_high"), pairs)
+    return f"{shown}× as fast to {level(row['threshold'])}"
+
+
 def speedup_clause(row: dict) -> str:
     """The paired speed-up to the threshold (stats.SPEEDUP_METHOD) and how many seeds of each side got there: a
     seed that never does is in the estimate, at its last step, and the reader is told how many there are."""
@@ -319,9 +324,8 @@ def speedup_clause(row: dict) -> str:
     if not (np.isfinite(speedup) and np.isfinite(pairs) and pairs):
         return ""
     pairs = int(pairs)
-    shown = interval(speedup, _get(row, "speedup_low"), _get(row, "speedup_high"), pairs)
     reached = int(row["reached"]), int(row["baseline_reached"])
-    text = f"; {shown}× as fast to {level(row['threshold'])} (geometric mean of the {pairs} seeds' ratios"
+    text = f"; {as_fast(row, pairs)} (geometric mean of the {pairs} seeds' ratios"
     detectable = _get(row, "speedup_detectable")
     if np.isfinite(detectable):
         text += f"; the study could detect {detectable:.2f}× ({stats.POWER:.0%} power)"

@@ -109,8 +109,8 @@ def test_a_sweeps_job_list_is_folded_to_what_varies():
     from hydra_plugins.daqn_study_sweeper._progress import folded
 
     jobs = [[f"arm={arm}", f"seed={seed}", "sweeps=cartpole_paper"] for arm in ("dqn", "daqn_all") for seed in range(10)]
-    assert folded(jobs) == "arm dqn, daqn_all × seed 0-9"
-    assert folded([["seed=3", "x=1"], ["seed=1", "x=1"]]) == "seed 3, 1"
+    assert folded(jobs) == "arm dqn, daqn_all × seed 0–9"
+    assert folded([["seed=3", "x=1"], ["seed=1", "x=1"]]) == "seed 1, 3"
     assert folded([["seed=0"]]) == ""
     trials = [
         ["seed=100", f"agent.lr={lr}", f"tune.trial={{number: {n}}}", f"launch.sweep=t{n}"]

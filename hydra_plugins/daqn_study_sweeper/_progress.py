@@ -1,5 +1,5 @@
 """What a sweep's terminal says as it launches: one line for the jobs of a batch, folded to what varies among them
-(`30 jobs, 2 at a time: arm dqn, daqn_all, first_layer_all × seed 0-9`), where the launcher would list every job's
+(`30 jobs, 2 at a time: arm dqn, daqn_all, first_layer_all × seed 0–9`), where the launcher would list every job's
 overrides (and joblib its Parallel's repr); and the count its jobs' lines read (`[12/30]`, daqn.terminal.SweepCount).
 `log.verbose=true` keeps the launcher's own lines.
 """
@@ -13,6 +13,7 @@ from hydra.core.utils import JobReturn
 from hydra.plugins.launcher import Launcher
 
 from daqn import terminal
+from daqn.study import tune
 
 log = logging.getLogger(__name__)
 
@@ -32,16 +33,15 @@ def _shown(value: str) -> str:
 
 
 def _span(values: list[str]) -> str:
-    """`0-9` for consecutive integers, else the values in the order asked."""
-    if len(values) > 2 and all(v.lstrip("-").isdigit() for v in values):
-        numbers = sorted(int(v) for v in values)
-        if numbers == list(range(numbers[0], numbers[-1] + 1)):
-            return f"{numbers[0]}-{numbers[-1]}"
+    """A key's values as the line gives them: integers as the tuning lines give seeds (`tune.seed_span`: `0–9` for
+    consecutive ones), others in the order asked."""
+    if all(v.lstrip("-").isdigit() for v in values):
+        return tune.seed_span(values)
     return ", ".join(_shown(v) for v in values)
 
 
 def folded(jobs: Sequence[Sequence[str]]) -> str:
-    """What varies among the jobs' overrides, key by key (`arm dqn, daqn_all × seed 0-9`); '' where nothing does."""
+    """What varies among the jobs' overrides, key by key (`arm dqn, daqn_all × seed 0–9`); '' where nothing does."""
     values: dict[str, list[str]] = {}
     for overrides in jobs:
         for override in overrides:
